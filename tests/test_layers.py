@@ -46,9 +46,7 @@ def _top(path: Path) -> str:
 
 def _imported(path: Path) -> list[tuple[int, str]]:
     rel = path.relative_to(SRC).with_suffix("")
-    package = (
-        ["vlmsearch", *rel.parts[:-1]] if rel.name != "__init__" else ["vlmsearch", *rel.parts[:-1]]
-    )
+    package = ["vlmsearch", *rel.parts[:-1]]
     out: list[tuple[int, str]] = []
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.Import):
