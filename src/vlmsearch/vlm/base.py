@@ -33,6 +33,7 @@ __all__ = [
     "Usage",
     "VLMRequest",
     "VLMResponse",
+    "attribute_queries",
     "decode_png",
     "encode_png",
 ]
@@ -52,6 +53,11 @@ class AttributeQuery:
 
     name: str
     values: tuple[str, ...]
+
+
+def attribute_queries(vocabulary: Any) -> tuple[AttributeQuery, ...]:
+    """One `AttributeQuery` per family of a `world.attributes.Vocabulary`, in its order."""
+    return tuple(AttributeQuery(f.name, tuple(f.values)) for f in vocabulary)
 
 
 @dataclass(frozen=True)
