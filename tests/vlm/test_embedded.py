@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import importlib
 import inspect
 import json
+import pkgutil
 from dataclasses import replace
 
 import numpy as np
@@ -181,10 +183,25 @@ def test_never_receives_ground_truth() -> None:
         "attributes",
     ]
     import vlmsearch.vlm.embedded as emb
+    import vlmsearch.vlm.interfaces as itfs
 
-    src = inspect.getsource(emb)
-    assert "scenario" not in src.split('"""', 2)[2]  # no code path touches the scenario
-    assert "request.attributes" not in src and "request.interface" not in src
+    # every module of the embedded model, and the interfaces' answer writers it calls: no
+    # code path touches the scenario, none reads what the wire format does not carry
+    modules = [
+        emb,
+        *(
+            importlib.import_module(f"{emb.__name__}.{m.name}")
+            for m in pkgutil.iter_modules(emb.__path__)
+        ),
+    ]
+    assert len(modules) >= 6
+    for mod in modules:
+        src = inspect.getsource(mod)
+        assert "scenario" not in src.split('"""', 2)[2], mod.__name__
+        assert "request.attributes" not in src and "request.interface" not in src, mod.__name__
+    for m in pkgutil.iter_modules(itfs.__path__):
+        src = inspect.getsource(importlib.import_module(f"{itfs.__name__}.{m.name}"))
+        assert "request.attributes" not in src and "request.interface" not in src, m.name
 
 
 def test_deterministic_and_seeded(vlm: EmbeddedVLM) -> None:

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from vlmsearch.errors import VlmsearchError
+from vlmsearch.registry import Registry
 from vlmsearch.vlm import (
     INTERFACES,
     TOKEN_LOGPROB_EPS,
@@ -30,6 +31,7 @@ from vlmsearch.vlm import (
     UnknownValueError,
     VLMResponse,
     get_interface,
+    interface_names,
 )
 
 COLOR3 = AttributeQuery("color", ("red", "blue", "green"))
@@ -56,16 +58,32 @@ def parse(name: str, responses: list[VLMResponse], attrs: list[AttributeQuery]) 
 
 
 def test_registry_has_the_six_interfaces() -> None:
-    assert list(INTERFACES) == [
+    assert isinstance(INTERFACES, Registry) and INTERFACES.group == "vlmsearch.interfaces"
+    assert interface_names() == (  # the paper's order, which studies and tables keep
         "direct-score",
         "direct-probability",
         "token-logprob",
         "sampling",
         "verbal-top1",
         "verbal-topk",
-    ]
+    )
+    assert set(INTERFACES) == set(interface_names())
     for name in INTERFACES:
         assert get_interface(name).name == name
+        assert INTERFACES.origin(name) == "vlmsearch"
+
+
+def test_interface_specs() -> None:
+    assert get_interface("sampling:n=5:temperature=0.5") == get_interface(
+        "sampling", n=5, temperature=0.5
+    )
+    assert get_interface("verbal-topk:k=2").k == 2
+    with pytest.raises(VlmsearchError, match="no parameter"):
+        get_interface("direct-score:n=3")
+    with pytest.raises(VlmsearchError, match="integer"):
+        get_interface("sampling:n=many")
+    with pytest.raises(UnknownInterfaceError):
+        get_interface("nope:n=3")
 
 
 def test_unknown_interface_lists_names() -> None:

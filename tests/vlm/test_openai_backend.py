@@ -15,6 +15,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +51,7 @@ from vlmsearch.vlm.base import (
     VLMRequest,
     VLMResponse,
     decode_png,
+    is_local,
 )
 from vlmsearch.vlm.openai_backend import (
     DEFAULT_PRICES,
@@ -146,7 +148,7 @@ def serve() -> Iterator[Callable[..., ServerThread]]:
 def test_build_params_for_openai(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("OPENAI_API_KEY", SECRET)
     backend = OpenAIBackend("gpt-4o-mini", image_detail="low")
-    assert backend.capabilities == OPENAI_CAPABILITIES
+    assert backend.capabilities == replace(OPENAI_CAPABILITIES, pricing=Pricing(0.15, 0.60))
     params = backend.build_params(
         simple_request(n=5, temperature=1.0, logprobs=True, top_logprobs=4, seed=3), n=5, seed=3
     )
@@ -271,6 +273,28 @@ def test_prices_and_estimate(monkeypatch: pytest.MonkeyPatch) -> None:
     assert local.estimate_cost(10, 10, 10) is None and local.meter.snapshot().cost_usd is None
     override = OpenAIBackend("gpt-4o-mini", price_per_1m_output=1.0)
     assert override.pricing == Pricing(0.15, 1.0)
+
+
+def test_pricing_is_a_declared_capability(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("OPENAI_API_KEY", SECRET)
+    mini = OpenAIBackend("gpt-4o-mini-2024-07-18")
+    assert mini.capabilities.pricing == Pricing(0.15, 0.60) == mini.pricing
+    assert not is_local(mini) and not mini.capabilities.local
+    local = OpenAIBackend("llava", base_url="http://127.0.0.1:1/v1")
+    assert local.capabilities.pricing is None  # unknown, not free
+    # a price declared with the capabilities is metered; explicit prices override it
+    own = Capabilities(json_schema=True, pricing=Pricing(1.0, 2.0))
+    served = OpenAIBackend("llava", base_url="http://127.0.0.1:1/v1", capabilities=own)
+    assert served.pricing == Pricing(1.0, 2.0) and served.estimate_cost(1, 1_000_000, 0) == 1.0
+    both = OpenAIBackend(
+        "llava", base_url="http://127.0.0.1:1/v1", capabilities=own, price_per_1m_input=3.0
+    )
+    assert both.capabilities.pricing == Pricing(3.0, 2.0)
+    # the prices moved to vlm.pricing; the old import path still works
+    from vlmsearch.vlm import pricing
+
+    assert price_for is pricing.price_for and Pricing is pricing.Pricing
+    assert DEFAULT_PRICES is pricing.DEFAULT_PRICES
     with pytest.raises(BackendError):
         mini.estimate_cost(-1, 0, 0)
 

@@ -70,18 +70,23 @@ def _backend(backend: str, model: str | None, base_url: str | None, workers: int
 
 def _confirm(backend: Any, plan: Any, yes: bool) -> None:
     """Print what a study will send; ask before spending money on a remote backend."""
+    from vlmsearch.vlm.base import is_local
+
     typer.echo(f"{backend!r}: {plan.describe()}", err=True)
-    if getattr(backend, "name", "") == "embedded" or yes:
+    if is_local(backend) or yes:
         return
     if not typer.confirm("Send these requests?", default=False, err=True):
         raise typer.Abort()
 
 
 def _default_workers(backend: Any, workers: int | None) -> int:
+    from vlmsearch.vlm.base import is_local
+
     if workers is not None:
         return workers
-    # the embedded VLM is CPU-bound (threads would not help); remote servers wait on I/O
-    return 1 if getattr(backend, "name", "") == "embedded" else 8
+    # a local backend (the embedded VLM) is CPU-bound, threads would not help; remote
+    # servers wait on I/O
+    return 1 if is_local(backend) else 8
 
 
 @app.command("interface-study")
@@ -207,7 +212,7 @@ def calibrate(
     (image_quality quantiles), w in [0, 1] minimizes the NLL of q^w / sum q^w. Prints the
     weights and the held-out NLL before/after tempering; use the file with `search`/`episode`.
     """
-    from vlmsearch.belief.calibration import run_calibration
+    from vlmsearch.study.calibration_study import run_calibration
     from vlmsearch.study.interface_study import parse_interfaces, plan_study
     from vlmsearch.study.targets import make_target_set
 

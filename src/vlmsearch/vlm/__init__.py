@@ -2,7 +2,10 @@
 elicitation interfaces, malformed-answer errors and the response cache.
 
 `query_vlm(backend, interface, image, attributes, seed=...)` is the one call
-studies and episodes make; `EmbeddedVLM` is the offline default backend.
+studies and episodes make; `EmbeddedVLM` is the offline default backend. Backends
+(`BACKENDS`) and interfaces (`INTERFACES`) are registries that plugins extend through
+the entry-point groups ``vlmsearch.backends`` and ``vlmsearch.interfaces``; backends
+declare what they are in `Capabilities` (e.g. `local`, `pricing`; `is_local(backend)`).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from vlmsearch.vlm.base import (
     Usage,
     VLMRequest,
     VLMResponse,
+    is_local,
 )
 from vlmsearch.vlm.cache import CachedBackend, ResponseCache, request_key
 from vlmsearch.vlm.embedded import EmbeddedVLM, Percept, PerceptionConfig, read_question
@@ -49,6 +53,7 @@ from vlmsearch.vlm.interfaces import (
     get_interface,
     interface_names,
 )
+from vlmsearch.vlm.pricing import Pricing, price_for
 from vlmsearch.vlm.quality import image_quality, segment_object
 from vlmsearch.vlm.query import BACKENDS, QueryResult, make_backend, query_vlm
 
@@ -75,6 +80,7 @@ __all__ = [
     "NotJSONError",
     "Percept",
     "PerceptionConfig",
+    "Pricing",
     "ProbabilitySumError",
     "QueryResult",
     "RefusalError",
@@ -95,7 +101,9 @@ __all__ = [
     "get_interface",
     "image_quality",
     "interface_names",
+    "is_local",
     "make_backend",
+    "price_for",
     "query_vlm",
     "read_question",
     "request_key",

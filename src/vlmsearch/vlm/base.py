@@ -20,6 +20,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from vlmsearch.errors import VlmsearchError
+from vlmsearch.vlm.pricing import Pricing
 
 __all__ = [
     "AttributeQuery",
@@ -36,6 +37,7 @@ __all__ = [
     "attribute_queries",
     "decode_png",
     "encode_png",
+    "is_local",
 ]
 
 
@@ -130,10 +132,27 @@ class VLMResponse:
 
 @dataclass(frozen=True)
 class Capabilities:
+    """What a backend supports and what it is, declared up front (read, never probed).
+
+    * `logprobs`, `max_top_logprobs`: token log-probabilities of the answer, with up to that
+      many alternatives per token (Token-Logprob needs them);
+    * `n`: several samples in one call (without it Sampling sends n requests);
+    * `json_schema`: structured output constrained by a JSON schema;
+    * `local`: the backend runs in this process (the embedded VLM): no network, no cost,
+      CPU-bound. Callers ask `is_local(backend)` instead of testing names: a local backend
+      needs no confirmation before a study and gains nothing from I/O threads;
+    * `pricing`: the model's list price (`vlm.pricing.Pricing`, USD per million prompt and
+      completion tokens) when the backend knows it, else None, meaning *unknown*, not free.
+      A local backend costs nothing and declares no pricing; the OpenAI backend fills it
+      from `vlm.pricing.price_for(model)` or its price arguments.
+    """
+
     logprobs: bool = False
     max_top_logprobs: int = 0
     n: bool = False
     json_schema: bool = False
+    local: bool = False
+    pricing: Pricing | None = None
 
 
 @runtime_checkable
@@ -145,6 +164,11 @@ class Backend(Protocol):
     capabilities: Capabilities
 
     def complete(self, request: VLMRequest) -> VLMResponse: ...
+
+
+def is_local(backend: object) -> bool:
+    """True when `backend` declares `Capabilities.local` (runs in-process: free, CPU-bound)."""
+    return bool(getattr(getattr(backend, "capabilities", None), "local", False))
 
 
 def encode_png(image: np.ndarray) -> bytes:

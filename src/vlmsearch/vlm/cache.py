@@ -29,9 +29,8 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from vlmsearch.errors import ConfigError
+from vlmsearch.util import image_digest
 from vlmsearch.vlm.base import (
     Backend,
     Capabilities,
@@ -42,11 +41,14 @@ from vlmsearch.vlm.base import (
     VLMResponse,
 )
 from vlmsearch.vlm.errors import CacheMissError
+from vlmsearch.vlm.pricing import Pricing
 
 __all__ = [
     "CACHE_SCHEMA_VERSION",
     "CachedBackend",
     "ResponseCache",
+    "capabilities_from_dict",
+    "capabilities_to_dict",
     "request_key",
     "response_from_dict",
     "response_to_dict",
@@ -78,11 +80,11 @@ CREATE TABLE IF NOT EXISTS meta (k TEXT PRIMARY KEY, v TEXT NOT NULL);
 
 
 def request_key(backend: str, model: str, request: VLMRequest) -> str:
-    """Hex SHA-256 of what determines an answer (never credentials)."""
-    img = np.ascontiguousarray(request.image)
-    image_hash = hashlib.sha256(
-        repr((img.shape, str(img.dtype))).encode() + img.tobytes()
-    ).hexdigest()
+    """Hex SHA-256 of what determines an answer (never credentials).
+
+    The image enters as its `util.image_digest` (SHA-256 of shape, dtype and bytes, the
+    digest this key has always used), so caches written before keep hitting.
+    """
     payload = {
         "backend": backend,
         "model": model,
@@ -90,11 +92,26 @@ def request_key(backend: str, model: str, request: VLMRequest) -> str:
         "system": request.system_prompt,
         "prompt": request.prompt,
         "schema": request.json_schema,
-        "image": image_hash,
+        "image": image_digest(request.image),
         "sampling": dataclasses.asdict(request.sampling),
     }
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def capabilities_to_dict(capabilities: Capabilities) -> dict[str, Any]:
+    """JSON-ready fields of `capabilities` (pricing as a nested object or None)."""
+    return dataclasses.asdict(capabilities)
+
+
+def capabilities_from_dict(data: dict[str, Any]) -> Capabilities:
+    """`Capabilities` from `capabilities_to_dict` output; fields it does not know are ignored,
+    missing ones (caches written before `local` and `pricing`) take their defaults."""
+    known = {f.name for f in dataclasses.fields(Capabilities)}
+    fields = {k: v for k, v in data.items() if k in known}
+    if isinstance(fields.get("pricing"), dict):
+        fields["pricing"] = Pricing(**fields["pricing"])
+    return Capabilities(**fields)
 
 
 def response_to_dict(response: VLMResponse) -> dict[str, Any]:
@@ -334,7 +351,7 @@ class ResponseCache:
                     c.execute(
                         "INSERT OR REPLACE INTO backends (backend, model, capabilities) "
                         "VALUES (?, ?, ?)",
-                        (backend, model, json.dumps(dataclasses.asdict(capabilities))),
+                        (backend, model, json.dumps(capabilities_to_dict(capabilities))),
                     )
 
         try:
@@ -356,7 +373,7 @@ class ResponseCache:
         rows = self._run(
             lambda c: c.execute("SELECT backend, model, capabilities FROM backends").fetchall()
         )
-        return {(b, m): Capabilities(**json.loads(caps)) for b, m, caps in rows}
+        return {(b, m): capabilities_from_dict(json.loads(caps)) for b, m, caps in rows}
 
 
 class CachedBackend:

@@ -5,10 +5,12 @@ them, and parses the answers. A malformed answer does not raise: it comes back i
 `QueryResult.error` (the caller counts a failed query and fuses nothing).
 `BackendError`, `CapabilityError` and `CacheMissError` still raise, because they
 mean the setup is wrong, not that one answer was bad. `make_backend` builds a
-backend by name: `embedded` (the offline VLM with its chat failure model, the
-default), `embedded-ideal` (the same perception without failure model; model name
-"embedded-pixel-v2-ideal", so its cached answers never mix with the default's) or
-`openai`.
+backend by name from the `BACKENDS` registry: `embedded` (the offline VLM with its
+chat failure model, the default), `embedded-ideal` (the same perception without
+failure model; model name "embedded-pixel-v2-ideal", so its cached answers never
+mix with the default's) or `openai`; third-party packages add backends through the
+entry-point group ``vlmsearch.backends`` (a factory taking `model=`, `base_url=`
+and options, returning a `Backend`).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from vlmsearch.errors import ConfigError
+from vlmsearch.registry import Registry
 from vlmsearch.vlm.base import AttributeQuery, Backend, BackendError, Usage, VLMResponse
 from vlmsearch.vlm.errors import MalformedAnswerError
 from vlmsearch.vlm.interfaces import ElicitationInterface, get_interface
@@ -103,6 +106,11 @@ def query_vlm(
     )
 
 
+#: Backend name -> factory(model=None, base_url=None, **options) returning a `Backend`.
+BACKENDS: Registry[Callable[..., Backend]] = Registry("backend", "vlmsearch.backends")
+
+
+@BACKENDS.register("embedded")
 def _embedded(model: str | None = None, base_url: str | None = None, **kw: Any) -> Backend:
     from vlmsearch.vlm.embedded import EmbeddedVLM
 
@@ -111,10 +119,12 @@ def _embedded(model: str | None = None, base_url: str | None = None, **kw: Any) 
     return EmbeddedVLM(**({"model": model} if model else {}), **kw)
 
 
+@BACKENDS.register("embedded-ideal")
 def _embedded_ideal(model: str | None = None, base_url: str | None = None, **kw: Any) -> Backend:
     return _embedded(model, base_url, **{"profile": "ideal", **kw})
 
 
+@BACKENDS.register("openai")
 def _openai(model: str | None = None, base_url: str | None = None, **kw: Any) -> Backend:
     try:
         from vlmsearch.vlm.openai_backend import OpenAIBackend
@@ -127,20 +137,12 @@ def _openai(model: str | None = None, base_url: str | None = None, **kw: Any) ->
     return backend
 
 
-#: Backend name -> factory(model=None, base_url=None, **options).
-BACKENDS: dict[str, Callable[..., Backend]] = {
-    "embedded": _embedded,
-    "embedded-ideal": _embedded_ideal,
-    "openai": _openai,
-}
-
-
 def make_backend(
     name: str, *, model: str | None = None, base_url: str | None = None, **options: Any
 ) -> Backend:
-    """Build a backend by name; the OpenAI one reads its API key from the environment."""
-    try:
-        factory = BACKENDS[name]
-    except KeyError:
-        raise ConfigError(f"unknown backend {name!r}; known: {', '.join(BACKENDS)}") from None
+    """Build a backend by name; the OpenAI one reads its API key from the environment.
+
+    An unknown name raises `ConfigError` listing the known ones.
+    """
+    factory = BACKENDS[name]
     return factory(model=model, base_url=base_url, **options)

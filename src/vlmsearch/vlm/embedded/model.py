@@ -1,0 +1,174 @@
+"""`EmbeddedVLM`, the offline default backend: perception, failure model and the registered
+interfaces' answer writers behind the one `Backend` method, `complete`."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Sequence
+
+import numpy as np
+
+from vlmsearch.errors import ConfigError
+from vlmsearch.util import image_digest
+from vlmsearch.vlm.base import (
+    AttributeQuery,
+    Capabilities,
+    Choice,
+    VLMRequest,
+    VLMResponse,
+)
+from vlmsearch.vlm.embedded.answers import (
+    REFUSAL_TEXT,
+    AnswerWriter,
+    limit_tokens,
+    request_rng,
+    usage_estimate,
+)
+from vlmsearch.vlm.embedded.config import (
+    DEFAULT_PROFILE,
+    PROFILE_MODELS,
+    PROFILES,
+    PerceptionConfig,
+)
+from vlmsearch.vlm.embedded.failure import reading
+from vlmsearch.vlm.embedded.perception import (
+    Percept,
+    distribution_from_percept,
+    percept_of,
+    prepare_prototypes,
+)
+from vlmsearch.vlm.embedded.reading import Question, recognise
+from vlmsearch.vlm.quality import check_image
+
+__all__ = ["EMBEDDED_CAPABILITIES", "EmbeddedVLM"]
+
+#: What the embedded model supports (it is its own server's reference backend); it runs
+#: in-process, so it is `local` (free, CPU-bound) and declares no pricing.
+EMBEDDED_CAPABILITIES = Capabilities(
+    logprobs=True, max_top_logprobs=20, n=True, json_schema=True, local=True
+)
+
+
+class EmbeddedVLM:
+    """Offline perception VLM (the default backend): reads pixels, answers chat requests.
+
+    `profile` picks the constants (`PROFILES`): "chat" (default) adds the failure model
+    of a chat VLM to the perception, "ideal" answers from the perception alone; `config`
+    overrides the profile's constants (give such a model its own `model` name, which keys
+    the response cache). `model` defaults to the profile's name (`PROFILE_MODELS`).
+    The constructor draws the shape and texture prototypes for 64-pixel views (about
+    0.1 s, once per process); other sizes are drawn on first use and cached.
+    Thread-safe: the percept cache is locked, everything else is pure.
+    """
+
+    name = "embedded"
+
+    def __init__(
+        self,
+        *,
+        model: str | None = None,
+        config: PerceptionConfig | None = None,
+        cache_size: int = 512,
+        profile: str = DEFAULT_PROFILE,
+    ) -> None:
+        if profile not in PROFILES:
+            raise ConfigError(
+                f"unknown embedded VLM profile {profile!r}; known: {', '.join(PROFILES)}"
+            )
+        self.profile = profile
+        self.model = model if model is not None else PROFILE_MODELS[profile]
+        self.config = config if config is not None else PROFILES[profile]
+        self.capabilities = EMBEDDED_CAPABILITIES
+        self.cache_size = cache_size
+        self._cache: OrderedDict[str, Percept] = OrderedDict()
+        self._lock = threading.Lock()
+        # Draw the prototypes for the default 64-px views now (shared by all instances);
+        # other sizes are drawn on first use.
+        prepare_prototypes(64, self.config)
+
+    def __repr__(self) -> str:
+        return f"EmbeddedVLM(model={self.model!r}, profile={self.profile!r})"
+
+    # perception --------------------------------------------------------------------------
+
+    def percept(self, image: np.ndarray) -> Percept:
+        """Everything the model reads from `image` (cached by its `util.image_digest`)."""
+        check_image(image)
+        img = np.ascontiguousarray(image)
+        key = image_digest(img)
+        with self._lock:
+            hit = self._cache.get(key)
+            if hit is not None:
+                self._cache.move_to_end(key)
+                return hit
+        out = percept_of(img, self.config)
+        with self._lock:
+            self._cache[key] = out
+            while len(self._cache) > self.cache_size:
+                self._cache.popitem(last=False)
+        return out
+
+    def perceive(
+        self, image: np.ndarray, attributes: Sequence[AttributeQuery]
+    ) -> dict[str, np.ndarray]:
+        """The perception distribution q over each attribute's values (in their order).
+
+        This is the pixel reading only; the chat answers (`complete`, `reading`) add the
+        profile's failure model on top of it.
+        """
+        p = self.percept(image)
+        return {a.name: distribution_from_percept(p, a, self.config) for a in attributes}
+
+    def reading(self, request: VLMRequest) -> dict[str, np.ndarray] | None:
+        """The distributions `complete` writes its answer from (None if the prompt is unclear).
+
+        Per attribute of the question: the perception q, sharpened by the quality-dependent
+        overconfidence, then (with the lapse probability of the measured quality) replaced
+        by a confident misreading; see the package docstring, "Failure model".
+        """
+        found = recognise(request.prompt, request.system_prompt, request.json_schema)
+        if found is None:
+            return None
+        return self._reading(request, found[1])
+
+    def _reading(self, request: VLMRequest, question: Question) -> dict[str, np.ndarray]:
+        cfg = self.config
+        percept = self.percept(request.image)
+        quality = float(percept.evidence.get("quality", 0.0))
+        out = {}
+        for a in question.attributes:
+            q = distribution_from_percept(percept, a, cfg)
+            out[a.name] = reading(q, a, quality, request, question.format, cfg)
+        return out
+
+    # answers -----------------------------------------------------------------------------
+
+    def complete(self, request: VLMRequest) -> VLMResponse:
+        """Answer a chat request from its image and words only (see the package docstring).
+
+        The registered interface that recognises the request writes the answer
+        (`ElicitationInterface.write_embedded_answer`); a request none recognises gets a
+        polite refusal.
+        """
+        t0 = time.perf_counter()
+        s = request.sampling
+        if s.n < 1:
+            raise ConfigError("sampling.n must be >= 1")
+        found = recognise(request.prompt, request.system_prompt, request.json_schema)
+        rng = request_rng(request)
+        if found is None:
+            choices = [Choice(text=REFUSAL_TEXT) for _ in range(s.n)]
+        else:
+            interface, question = found
+            writer = AnswerWriter(s, rng, self.config)
+            readings = self._reading(request, question)
+            choices = interface.write_embedded_answer(question, readings, writer)
+        choices = [limit_tokens(c, s.max_tokens) for c in choices]
+        return VLMResponse(
+            choices=tuple(choices),
+            model=self.model,
+            usage=usage_estimate(request, choices),
+            latency_s=time.perf_counter() - t0,
+        )

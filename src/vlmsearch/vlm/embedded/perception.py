@@ -1,0 +1,313 @@
+"""The embedded VLM's perception: pixels -> `Percept` (log-likelihoods) -> q per attribute.
+
+Colour from the chroma's hue, shape from the silhouette's radial profile against prototypes
+the model draws itself, pattern from texture band energies (the package docstring says how).
+Nothing here knows the scenario: the only input is the image.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+
+from vlmsearch.vlm.base import AttributeQuery
+from vlmsearch.vlm.embedded.config import PerceptionConfig
+from vlmsearch.vlm.quality import CHROMA_MIN, _quantile, sample_rays, segment_object
+from vlmsearch.world.attributes import COLOR_RGB
+from vlmsearch.world.render import (
+    BLUR_SIGMA_FRACTION,
+    PATTERN_PERIOD_FRACTION,
+    PATTERN_SHADE,
+    PATTERNS,
+    RADIUS_FRACTION,
+    SCALE_JITTER,
+    SHAPES,
+)
+
+__all__ = [
+    "KNOWN_VALUES",
+    "N_SHAPE_RAYS",
+    "Percept",
+    "distribution_from_percept",
+    "family_of",
+    "percept_of",
+    "prepare_prototypes",
+    "softmax",
+    "tempered",
+]
+
+#: Families of value words the model can perceive, and the words it knows.
+KNOWN_VALUES: dict[str, tuple[str, ...]] = {
+    "color": tuple(COLOR_RGB),
+    "shape": tuple(SHAPES),
+    "pattern": tuple(PATTERNS),
+}
+_B1 = np.array([2.0, -1.0, -1.0]) / math.sqrt(6.0)
+_B2 = np.array([0.0, 1.0, -1.0]) / math.sqrt(2.0)
+_LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+N_SHAPE_RAYS = 48
+_PATTERN_BLURS = np.arange(0.0, 5.01, 0.5)  # template edge blurs, px at 64 px
+
+
+def _hue_direction(v: np.ndarray) -> np.ndarray:
+    x = np.array([float(v @ _B1), float(v @ _B2)])
+    n = float(np.hypot(x[0], x[1]))
+    return x / n if n > 0 else x
+
+
+_COLOR_DIRS = np.array(
+    [_hue_direction(np.asarray(c, float) - np.mean(c)) for c in COLOR_RGB.values()]
+)
+
+
+@lru_cache(maxsize=8)
+def _grid(size: int) -> tuple[np.ndarray, np.ndarray]:
+    c = np.arange(size, dtype=np.float32) + np.float32(0.5 - size / 2.0)
+    x, y = np.meshgrid(c, c, indexing="xy")
+    return x, y
+
+
+def _radial_profile(alpha: np.ndarray) -> np.ndarray:
+    """r(theta) on N_SHAPE_RAYS rays, divided by its RMS (scale-free)."""
+    s, step, _, _ = sample_rays(alpha, N_SHAPE_RAYS)
+    r = s.sum(axis=1) * np.float32(step)
+    return r / np.float32(max(float(np.sqrt(np.mean(r * r))), 1e-6))
+
+
+def _edge_width(alpha: np.ndarray) -> float:
+    s, step, _, _ = sample_rays(alpha, 32)
+    return _quantile((s * (1.0 - s)).sum(axis=1) * np.float32(step * math.sqrt(math.pi)), 0.5)
+
+
+@lru_cache(maxsize=16)
+def _shape_prototypes(
+    size: int, rotations: tuple[float, ...], blurs: tuple[float, ...]
+) -> np.ndarray:
+    """Radial profiles (n_shapes, n_templates, rays) of every SHAPES entry, drawn by the model."""
+    x, y = _grid(size)
+    r = size * RADIUS_FRACTION * float(np.mean(SCALE_JITTER))
+    out = np.empty((len(SHAPES), len(rotations) * len(blurs), N_SHAPE_RAYS), dtype=np.float32)
+    for i, fn in enumerate(SHAPES.values()):
+        j = 0
+        for rot in np.deg2rad(rotations):
+            ca, sa = np.float32(math.cos(rot)), np.float32(math.sin(rot))
+            alpha = np.clip(0.5 - fn(ca * x + sa * y, -sa * x + ca * y, r), 0.0, 1.0)
+            alpha = alpha.astype(np.float32)
+            for b in blurs:
+                a = (
+                    ndimage.gaussian_filter(alpha, b * size / 64.0, mode="nearest", truncate=3.0)
+                    if b > 0
+                    else alpha
+                )
+                out[i, j] = _radial_profile(a)
+                j += 1
+    out.setflags(write=False)
+    return out
+
+
+@lru_cache(maxsize=16)
+def _bands(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Boolean rfft2 masks of the x, y and diagonal bands, their bin counts, and the noise band."""
+    fy = np.fft.fftfreq(size)[:, None]
+    fx = np.fft.rfftfreq(size)[None, :]
+    rad = np.hypot(fx, fy)
+    ang = np.degrees(np.arctan2(np.abs(fy), fx))
+    f0 = 1.0 / (size * PATTERN_PERIOD_FRACTION)
+    ring = (rad >= 0.72 * f0) & (rad <= 1.28 * f0)
+    bx = ring & (ang <= 22.5)
+    by = ring & (ang >= 67.5)
+    bd = (rad >= 1.12 * f0) & (rad <= 1.76 * f0) & (ang > 22.5) & (ang < 67.5)
+    masks = np.stack([bx, by, bd])
+    noise = rad >= min(2.0 * f0, 0.3)
+    return masks, masks.sum(axis=(1, 2)).astype(np.float64), noise
+
+
+def _band_energy(tex: np.ndarray, w: np.ndarray, size: int) -> tuple[np.ndarray, float, float]:
+    """Band energies of the windowed texture, noise energy per bin (median-based), sum of w^2."""
+    masks, _, noise = _bands(size)
+    sw = float(w.sum())
+    mu = float((w * tex).sum()) / sw
+    spec = np.fft.rfft2(w * (tex - np.float32(mu)))
+    power = spec.real * spec.real + spec.imag * spec.imag
+    energy = np.array([float(power[m].sum()) for m in masks])
+    floor = _quantile(power[noise], 0.5) / math.log(2.0)
+    return energy, floor, float((w * w).sum())
+
+
+@lru_cache(maxsize=16)
+def _pattern_templates(size: int) -> tuple[tuple[str, ...], np.ndarray]:
+    """Band energy per unit window energy, (patterns, blurs, 3), of unit-brightness textures."""
+    x, y = _grid(size)
+    period = size * PATTERN_PERIOD_FRACTION
+    w = np.clip((0.28 * size - np.hypot(x, y)) / 2.0, 0.0, 1.0).astype(np.float32)
+    names = tuple(n for n in PATTERNS if n != "solid")
+    out = np.zeros((len(names), len(_PATTERN_BLURS), 3))
+    rng = np.random.default_rng(0)  # pattern phases of the model's own drawings
+    for i, name in enumerate(names):
+        for rot in np.deg2rad((-8.0, 0.0, 8.0)):
+            for _ in range(2):
+                ca, sa = np.float32(math.cos(rot)), np.float32(math.sin(rot))
+                u = ca * x + sa * y + np.float32(rng.random() * period)
+                v = -sa * x + ca * y + np.float32(rng.random() * period)
+                tex = np.where(PATTERNS[name](u, v, period), PATTERN_SHADE, 1.0).astype(np.float32)
+                for k, b in enumerate(_PATTERN_BLURS):
+                    t = (
+                        ndimage.gaussian_filter(tex, b * size / 64.0, mode="nearest", truncate=3.0)
+                        if b > 0
+                        else tex
+                    )
+                    e, _, sw2 = _band_energy(t, w, size)
+                    out[i, k] += e / sw2
+        out[i] /= 6.0
+    out.setflags(write=False)
+    return names, out
+
+
+def prepare_prototypes(size: int, cfg: PerceptionConfig) -> None:
+    """Draw (and cache, shared by all instances) the shape and texture prototypes for `size`."""
+    _shape_prototypes(size, cfg.shape_rotations, cfg.shape_blurs)
+    _pattern_templates(size)
+
+
+@dataclass(frozen=True)
+class Percept:
+    """Log-likelihoods the model read from one image, per family over the words it knows.
+
+    `logits[family][value]`; `evidence` holds diagnostics (edge width in px at 64 px, the
+    image quality the model measures from it, texture band excess in noise units, ...).
+    `found` is False when no object was seen (quality 0).
+    """
+
+    logits: Mapping[str, Mapping[str, float]]
+    evidence: Mapping[str, Any] = field(default_factory=dict)
+    found: bool = True
+
+
+def percept_of(image: np.ndarray, cfg: PerceptionConfig) -> Percept:
+    """Everything the model reads from one (contiguous, checked) RGB image."""
+    img = image
+    h, w = img.shape[:2]
+    if h != w:  # centre square crop: the model looks at the middle of the view
+        s = min(h, w)
+        img = img[(h - s) // 2 : (h - s) // 2 + s, (w - s) // 2 : (w - s) // 2 + s]
+    size = img.shape[0]
+    if size < 16:
+        return Percept({}, {"reason": "image smaller than 16 px", "quality": 0.0}, found=False)
+    seg = segment_object(img)
+    if not seg.found:
+        return Percept({}, {"reason": "no coloured object", "quality": 0.0}, found=False)
+    alpha = seg.alpha
+    unit = 64.0 / size
+    width = _edge_width(alpha) * unit
+    blur = math.sqrt(max(width * width - cfg.sharp_edge_width**2, 0.0))
+    # the image quality the model reads from its own edge measurement (image_quality's scale)
+    quality = min(max(1.0 - width / (64.0 * BLUR_SIGMA_FRACTION), 0.0), 1.0)
+
+    # colour: hue direction of the summed chroma vector
+    fg_chroma = float(seg.chroma[seg.chroma > CHROMA_MIN].sum())
+    agreement = min(float(np.linalg.norm(seg.hue)) / max(fg_chroma, 1e-9), 1.0)
+    colour = cfg.color_kappa * agreement * (_COLOR_DIRS @ _hue_direction(seg.hue))
+
+    # shape: radial profile against the model's own prototypes
+    protos = _shape_prototypes(size, cfg.shape_rotations, cfg.shape_blurs)
+    prof = _radial_profile(alpha)
+    d2 = ((protos - prof) ** 2).mean(axis=2).min(axis=1)
+    sigma = cfg.shape_sigma * math.sqrt(1.0 + (width / cfg.shape_edge_scale) ** 2)
+    shape = -d2 / (2.0 * sigma * sigma)
+
+    # pattern: texture band energies against each pattern's prediction
+    rgb = img.astype(np.float32)
+    luma = rgb @ _LUMA
+    tex = (luma - (1.0 - alpha) * np.float32(seg.background)) / np.maximum(alpha, 0.5)
+    win = np.clip((alpha - 0.7) / 0.3, 0.0, 1.0)
+    inside = win > 0.5
+    pattern_names, templates = _pattern_templates(size)
+    evidence: dict[str, Any] = {
+        "edge_width_px64": width,
+        "quality": quality,
+        "shape_distance": np.sqrt(d2),
+    }
+    if np.count_nonzero(inside) < 16:
+        pattern = np.zeros(len(PATTERNS))  # no interior to read texture from
+    else:
+        energy, floor, sw2 = _band_energy(tex, win, size)
+        _, nbins, _ = _bands(size)
+        total_floor = floor + cfg.pattern_internal_noise**2 * sw2
+        excess = (energy - nbins * floor) / total_floor
+        noise_var = total_floor / sw2
+        kf = min(blur / 0.5, len(_PATTERN_BLURS) - 1.001)
+        k0 = int(kf)
+        fr = kf - k0
+        log_e = (1.0 - fr) * np.log(templates[:, k0] + 1e-30) + fr * np.log(
+            templates[:, k0 + 1] + 1e-30
+        )
+        e = np.exp(log_e)  # predicted band energy per unit brightness^2, (H, 3)
+        bright = _quantile(tex[inside], 0.95)
+        mu = bright * bright * e.sum(axis=1) / noise_var  # predicted total excess
+        frac = e / e.sum(axis=1, keepdims=True)
+        z = np.linspace(-3.0, 3.0, 25)
+        log_prior = -0.5 * z * z
+        log_prior -= np.log(np.exp(log_prior).sum())
+        c = mu[:, None, None] * np.exp(cfg.pattern_contrast_sd * z)[None, :, None]
+        pred = c * frac[:, None, :]
+        var = nbins + 2.0 * pred + (cfg.pattern_template_error * pred) ** 2
+        ll = -0.5 * (((excess - pred) ** 2) / var + np.log(var / nbins)).sum(axis=-1)
+        ll = ll + log_prior
+        top = ll.max(axis=1, keepdims=True)
+        patterned = top[:, 0] + np.log(np.exp(ll - top).sum(axis=1))
+        solid = -0.5 * float((excess**2 / nbins).sum())
+        by_name = {"solid": solid, **dict(zip(pattern_names, patterned, strict=True))}
+        pattern = np.array([by_name[n] for n in PATTERNS])
+        evidence.update(
+            texture_excess=excess, texture_predicted=dict(zip(pattern_names, mu, strict=True))
+        )
+    return Percept(
+        {
+            "color": dict(zip(COLOR_RGB, map(float, colour), strict=True)),
+            "shape": dict(zip(SHAPES, map(float, shape), strict=True)),
+            "pattern": dict(zip(PATTERNS, map(float, pattern), strict=True)),
+        },
+        evidence,
+    )
+
+
+def family_of(values: Sequence[str]) -> str | None:
+    """Which family of words the values belong to (most of them known), else None."""
+    best, hits = None, 0
+    for fam, words in KNOWN_VALUES.items():
+        n = sum(v.strip().lower() in words for v in values)
+        if n > hits:
+            best, hits = fam, n
+    return best
+
+
+def softmax(x: np.ndarray) -> np.ndarray:
+    """exp(x) normalized (shifted by max x for range)."""
+    z = np.exp(x - x.max())
+    return z / z.sum()
+
+
+def distribution_from_percept(
+    percept: Percept, attribute: AttributeQuery, cfg: PerceptionConfig
+) -> np.ndarray:
+    """The categorical q over `attribute.values` (uniform when the model cannot perceive it)."""
+    k = len(attribute.values)
+    fam = family_of(attribute.values)
+    if not percept.found or fam is None or fam not in percept.logits:
+        return np.full(k, 1.0 / k)
+    table = percept.logits[fam]
+    logits = np.array([table.get(v.strip().lower(), np.nan) for v in attribute.values])
+    known = ~np.isnan(logits)
+    logits[~known] = logits[known].min() - cfg.unknown_value_penalty
+    return softmax(logits)
+
+
+def tempered(q: np.ndarray, temperature: float) -> np.ndarray:
+    """softmax(log q / T): q sharpened (T < 1) or flattened (T > 1)."""
+    return softmax(np.log(np.maximum(q, 1e-300)) / temperature)

@@ -1,0 +1,195 @@
+"""Token-Logprob: options labelled A, B, C, ...; q from the answer token's top log-probabilities."""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+
+from vlmsearch.errors import ConfigError
+from vlmsearch.vlm.base import (
+    AttributeQuery,
+    Capabilities,
+    CapabilityError,
+    Choice,
+    SamplingParams,
+    VLMRequest,
+    VLMResponse,
+)
+from vlmsearch.vlm.errors import InvalidScoreError, RefusalError, SchemaError, UnknownValueError
+from vlmsearch.vlm.interfaces.base import (
+    INTERFACES,
+    ElicitationInterface,
+    Question,
+    check_attributes,
+)
+from vlmsearch.vlm.interfaces.parsing import REFUSAL_RE
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from vlmsearch.vlm.embedded.answers import AnswerWriter
+
+__all__ = ["TOKEN_LOGPROB_EPS", "TokenLogprobInterface", "option_labels"]
+
+#: Token-Logprob: a label whose probability is below this (including a label absent
+#: from `top_logprobs`) is raised to it before renormalizing over the K labels. It is
+#: about the mass a chat model leaves on its 20th-ranked token, so an unlisted label
+#: counts as unlikely, never impossible.
+TOKEN_LOGPROB_EPS = 1e-4
+
+_OPTION_LINE = re.compile(r"^[ \t]*([A-Z])[.)][ \t]+(.+?)[ \t]*$", re.M)
+_ASKED_ATTRIBUTE = re.compile(r"what is the (.+?) of the object", re.I)
+
+
+def option_labels(k: int) -> tuple[str, ...]:
+    """Single-token option labels A, B, C, ... for K values (K <= 26)."""
+    if not 1 <= k <= 26:
+        raise ConfigError(f"token-logprob needs 1 to 26 values, got {k}")
+    return tuple(chr(ord("A") + i) for i in range(k))
+
+
+@INTERFACES.register("token-logprob")
+@dataclass(frozen=True)
+class TokenLogprobInterface(ElicitationInterface):
+    """Token-Logprob: options labelled A, B, C, ...; the answer is one letter token.
+
+    One attribute per request (the labels are per attribute). q = softmax over the
+    K labels of the first answer token's `top_logprobs` (the chosen token counts
+    too); tokens are matched after trimming spaces and a trailing ".", ")" or ":",
+    case-sensitively (a lowercase "a" is the English article, not label A), and
+    several tokens for one label add up. A label's probability is floored at
+    `TOKEN_LOGPROB_EPS` before renormalizing. finish_reason "length" is expected
+    (max_tokens is 1) and ignored. Needs a backend with logprobs.
+
+    The embedded VLM reads the asked attribute and the option lines back from the prompt
+    and answers with `AnswerWriter.letter_choices`.
+    """
+
+    name: ClassVar[str] = "token-logprob"
+    multi_attribute: ClassVar[bool] = False
+    format_marker: ClassVar[re.Pattern[str] | None] = re.compile(
+        r"answer with the letter of the correct option", re.I
+    )
+    top_logprobs: int = 20
+
+    def check(self, capabilities: Capabilities) -> None:
+        if not capabilities.logprobs or capabilities.max_top_logprobs < 1:
+            raise CapabilityError(
+                "token-logprob needs a backend that returns token log-probabilities "
+                "(top_logprobs); this one does not"
+            )
+
+    def sampling(self, seed: int, attributes: Sequence[AttributeQuery]) -> SamplingParams:
+        return SamplingParams(
+            n=1,
+            temperature=0.0,
+            logprobs=True,
+            top_logprobs=self.top_logprobs,
+            max_tokens=1,
+            seed=seed,
+        )
+
+    def _request(
+        self,
+        image: np.ndarray,
+        attrs: tuple[AttributeQuery, ...],
+        seed: int,
+        caps: Capabilities,
+    ) -> VLMRequest:
+        req = super()._request(image, attrs, seed, caps)
+        top = max(1, min(self.top_logprobs, caps.max_top_logprobs))
+        return replace(req, sampling=replace(req.sampling, top_logprobs=top))
+
+    def _prompt(self, attributes: Sequence[AttributeQuery]) -> str:
+        (a,) = attributes
+        labels = option_labels(len(a.values))
+        options = "\n".join(f"{lab}. {v}" for lab, v in zip(labels, a.values, strict=True))
+        return (
+            f"What is the {a.name} of the object in the image?\n\n{options}\n\n"
+            "Answer with the letter of the correct option only."
+        )
+
+    def _schema(self, attributes: Sequence[AttributeQuery]) -> None:
+        return None
+
+    def parse(
+        self, responses: Sequence[VLMResponse], attributes: Sequence[AttributeQuery]
+    ) -> dict[str, np.ndarray]:
+        attrs = check_attributes(attributes)
+        if len(responses) != len(attrs):
+            raise ConfigError(
+                f"token-logprob parses one response per attribute: got {len(responses)} "
+                f"responses for {len(attrs)} attributes"
+            )
+        return {a.name: self._parse_one(r, a) for r, a in zip(responses, attrs, strict=True)}
+
+    def _parse_one(self, response: VLMResponse, attr: AttributeQuery) -> np.ndarray:
+        if not response.choices:
+            raise RefusalError("the backend returned no answer", "")
+        choice = response.choices[0]
+        raw = choice.text
+        if choice.finish_reason in ("refusal", "content_filter"):
+            raise RefusalError(f"the model refused ({choice.finish_reason})", raw)
+        if not raw.strip() and not choice.logprobs:
+            raise RefusalError("empty answer", raw)
+        if not choice.logprobs:
+            raise SchemaError("the answer carries no token log-probabilities", raw)
+        labels = option_labels(len(attr.values))
+        first = choice.logprobs[0]
+        entries = [(first.token, first.logprob), *first.top]
+        mass = np.zeros(len(labels))
+        seen: set[str] = set()
+        for token, lp in entries:
+            if isinstance(lp, bool) or not isinstance(lp, int | float) or math.isnan(lp):
+                raise InvalidScoreError(f"log-probability {lp!r} of token {token!r}", raw)
+            if lp > 1e-6:
+                raise InvalidScoreError(f"log-probability {lp!r} of token {token!r} is > 0", raw)
+            if token in seen:  # the chosen token is usually also listed in `top`
+                continue
+            seen.add(token)
+            key = token.strip().rstrip(".):")
+            if key in labels:
+                mass[labels.index(key)] += math.exp(min(float(lp), 0.0))
+        if not mass.any():
+            if REFUSAL_RE.match(raw):
+                raise RefusalError("the model refused", raw)
+            raise UnknownValueError(
+                f"{attr.name}: no option label ({labels[0]}-{labels[-1]}) among the answer's "
+                "top tokens",
+                raw,
+            )
+        q = np.maximum(mass, TOKEN_LOGPROB_EPS)
+        return q / q.sum()
+
+    # -- the embedded VLM ----------------------------------------------------------------------
+
+    @classmethod
+    def question_from_prompt(
+        cls,
+        prompt: str,
+        match: re.Match[str],
+        schema_attributes: tuple[AttributeQuery, ...],
+    ) -> Question | None:
+        """The asked attribute ("What is the <attribute> of the object") and option lines
+        "A. value" (at least two, distinct labels); the JSON schema is not consulted."""
+        options = _OPTION_LINE.findall(prompt)
+        asked = _ASKED_ATTRIBUTE.search(prompt)
+        labels = tuple(lab for lab, _ in options)
+        if len(options) < 2 or len(set(labels)) != len(labels):
+            return None
+        attr = AttributeQuery(
+            asked.group(1).strip() if asked else "attribute", tuple(v for _, v in options)
+        )
+        return Question(cls.name, (attr,), labels=labels)
+
+    @classmethod
+    def write_embedded_answer(
+        cls,
+        question: Question,
+        readings: Mapping[str, np.ndarray],
+        writer: AnswerWriter,
+    ) -> list[Choice]:
+        return writer.letter_choices(question.labels, readings[question.attributes[0].name])

@@ -1,0 +1,155 @@
+"""The chat-completions wire format as the OpenAI backend speaks it (pure functions).
+
+`chat_params` builds the keyword arguments of ``chat.completions.create`` from a
+`VLMRequest`; `convert_completion` turns a ``ChatCompletion`` back into choices, usage and
+model; the rest read a server's errors (`retry_after`, `status_message`) into one-line
+messages. No network and no secrets here: transport, retries and the key live in
+`vlmsearch.vlm.openai_backend`.
+"""
+
+from __future__ import annotations
+
+import base64
+import math
+from typing import Any
+
+from vlmsearch.vlm.base import Choice, TokenLogprob, Usage, VLMRequest
+
+__all__ = [
+    "cause",
+    "chat_params",
+    "convert_completion",
+    "one_line",
+    "retry_after",
+    "schema_name",
+    "status_message",
+]
+
+
+def chat_params(
+    request: VLMRequest,
+    *,
+    model: str,
+    n: int,
+    seed: int | None,
+    image_detail: str | None = None,
+    json_schema: bool = True,
+    max_tokens_key: str = "max_tokens",
+) -> dict[str, Any]:
+    """The keyword arguments of `chat.completions.create` for `request` (no secrets).
+
+    `json_schema`: send the interface's schema as strict structured output (the server
+    supports it); `max_tokens_key`: "max_completion_tokens" for api.openai.com (which
+    deprecates max_tokens), "max_tokens" for most local servers.
+    """
+    sp = request.sampling
+    url = "data:image/png;base64," + base64.b64encode(request.image_png()).decode("ascii")
+    image_part: dict[str, Any] = {"type": "image_url", "image_url": {"url": url}}
+    if image_detail is not None:
+        image_part["image_url"]["detail"] = image_detail
+    messages: list[dict[str, Any]] = []
+    if request.system_prompt:
+        messages.append({"role": "system", "content": request.system_prompt})
+    messages.append(
+        {"role": "user", "content": [{"type": "text", "text": request.prompt}, image_part]}
+    )
+    params: dict[str, Any] = {
+        "model": model,
+        "messages": messages,
+        "temperature": sp.temperature,
+    }
+    params[max_tokens_key] = sp.max_tokens
+    if n > 1:
+        params["n"] = n
+    if seed is not None:
+        params["seed"] = seed
+    if sp.logprobs:
+        params["logprobs"] = True
+        if sp.top_logprobs > 0:
+            params["top_logprobs"] = sp.top_logprobs
+    if request.json_schema is not None and json_schema:
+        params["response_format"] = {
+            "type": "json_schema",
+            "json_schema": {
+                "name": schema_name(request.interface),
+                "schema": request.json_schema,
+                "strict": True,
+            },
+        }
+    # Without json_schema support the interface's prompt (which states the
+    # JSON format) is all the model gets; its parser checks the answer.
+    return params
+
+
+def schema_name(interface: str) -> str:
+    name = "".join(ch if ch.isalnum() or ch in "_-" else "_" for ch in interface)[:64]
+    return name or "answer"
+
+
+def one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def cause(exc: BaseException) -> str:
+    cause = exc.__cause__ or exc.__context__
+    return type(cause).__name__ if cause is not None else type(exc).__name__
+
+
+def status_message(exc: Any) -> str:
+    body = getattr(exc, "body", None)
+    if isinstance(body, dict) and isinstance(body.get("message"), str):
+        return one_line(body["message"])[:300]
+    return one_line(str(getattr(exc, "message", "")))[:300]
+
+
+def retry_after(exc: Any) -> float | None:
+    """Seconds a server asked us to wait (`retry-after-ms` or numeric `retry-after`), or None."""
+    response = getattr(exc, "response", None)
+    if response is None:
+        return None
+    for header, scale in (("retry-after-ms", 1e-3), ("retry-after", 1.0)):
+        value = response.headers.get(header)
+        try:
+            seconds = float(value) * scale if value is not None else math.nan
+        except ValueError:
+            continue  # an HTTP date: fall back on our own backoff
+        if math.isfinite(seconds):
+            return seconds
+    return None
+
+
+def convert_completion(completion: Any, fallback_model: str) -> tuple[list[Choice], Usage, str]:
+    """`ChatCompletion` → (choices in index order, usage, model)."""
+    raw_choices = getattr(completion, "choices", None)
+    if not isinstance(raw_choices, list) or not raw_choices:
+        raise ValueError("no choices")  # every chat completion has at least one
+    choices: list[Choice] = []
+    for ch in sorted(raw_choices, key=lambda c: c.index):
+        msg = ch.message
+        refusal = getattr(msg, "refusal", None)
+        logprobs: tuple[TokenLogprob, ...] | None = None
+        content_lp = getattr(ch.logprobs, "content", None) if ch.logprobs is not None else None
+        if content_lp is not None:
+            logprobs = tuple(
+                TokenLogprob(
+                    token=t.token,
+                    logprob=float(t.logprob),
+                    top=tuple((a.token, float(a.logprob)) for a in (t.top_logprobs or [])),
+                )
+                for t in content_lp
+            )
+        if refusal:
+            choices.append(Choice(text=str(refusal), logprobs=logprobs, finish_reason="refusal"))
+        else:
+            choices.append(
+                Choice(
+                    text=msg.content or "",
+                    logprobs=logprobs,
+                    finish_reason=str(ch.finish_reason or "stop"),
+                )
+            )
+    u = completion.usage
+    usage = Usage()
+    if u is not None:
+        usage = Usage(int(u.prompt_tokens or 0), int(u.completion_tokens or 0))
+    return choices, usage, str(completion.model or fallback_model)
