@@ -1,7 +1,9 @@
 """Semantic identity belief: fused attribute evidence and the identity posterior (§III-C).
 
-Pure functions implement eq. 7–12 (vectorized, for the planner's hypothetical updates);
-`SemanticBelief` holds the per-candidate log-evidence Λ arrays around them. Entropy in bits.
+`SemanticBelief` holds the per-candidate log-evidence Λ arrays and fuses VLM answers into
+them (eq. 7); everything after Λ — fused distributions, compatibility, odds, the identity
+posterior and its entropy (eq. 8–12) — is `belief.identity`, re-exported here. Candidates are
+named by their cell (`world.grid.Cell`). Entropy in bits.
 
 Batch recipe for a planner (thousands of hypothetical outcomes per step)::
 
@@ -18,23 +20,32 @@ A not-yet-discovered candidate is exactly equivalent to a discovered one with μ
 1): it adds 1 to the denominator of eq. 10–11 like one unit of N − N_t, and eq. 12 equals the
 full entropy over N hypotheses with π∅ split evenly over the N − N_t undiscovered ones. So a
 hypothetical discovery can be modelled as a fixed-width (S, N) μ array whose undiscovered
-slots hold 0.5 (or with the `n_discovered` argument of the batch functions).
+slots hold 0.5 (or with the `n_discovered` argument of the batch functions); changing one
+candidate's odds is O(1) with `identity.replace_odds` / `identity.add_odds`.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Hashable, Mapping, Sequence
-from numbers import Real
-from typing import Protocol, runtime_checkable
+from collections.abc import Callable, Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import entr, logsumexp
 
 from vlmsearch.belief.errors import BeliefError
+from vlmsearch.belief.identity import (
+    EPS_MU,
+    compatibility,
+    compatibility_from_log_evidence,
+    fused_distribution,
+    identity_posterior,
+    identity_posterior_batch,
+    semantic_entropy,
+    semantic_entropy_batch,
+)
+from vlmsearch.belief.reliability import ReliabilityFn, as_reliability, check_covers
 from vlmsearch.errors import ConfigError
 from vlmsearch.world.attributes import Description, Vocabulary
+from vlmsearch.world.grid import Cell
 
 __all__ = [
     "EPS_MU",
@@ -62,22 +73,9 @@ FloatArray = NDArray[np.float64]
 #: it only bites on answers that claim an exact or near-exact zero (e.g. token log-probs).
 EPS_Q: float = 1e-4
 
-#: Clip of the compatibility μ to [EPS_MU, 1 − EPS_MU] in eq. 9 so the odds μ/(1−μ) of
-#: eq. 10 stay finite (at most ~1e6) and no single answer can make a candidate certain:
-#: with N = 10 a candidate at the upper clip and the rest at the lower one has π ≈ 1 − 9e-12,
-#: while the stopping threshold η = 0.95 needs only odds ≈ 19·(others), so the clip never
-#: decides an episode. 1e-6 is also the NLL floor of the VLM metrics (DESIGN §5).
-EPS_MU: float = 1e-6
-
 #: Largest |Σq − 1| an incoming distribution may have before it is rejected; smaller drift
 #: (JSON rounding) is renormalized away.
 SUM_TOLERANCE: float = 1e-3
-
-_LN2 = math.log(2.0)
-
-
-# ---------------------------------------------------------------------------------------------
-# eq. 7-8: fusion of VLM evidence
 
 
 def fuse_log_evidence(log_evidence: ArrayLike, q: ArrayLike, w: ArrayLike) -> FloatArray:
@@ -96,259 +94,6 @@ def fuse_log_evidence(log_evidence: ArrayLike, q: ArrayLike, w: ArrayLike) -> Fl
     return lam + w_arr[..., None] * logq
 
 
-def fused_distribution(log_evidence: ArrayLike) -> FloatArray:
-    """Eq. 8: p(v) = exp Λ(v) / Σ_v' exp Λ(v'), a stable softmax along the last axis."""
-    lam = np.asarray(log_evidence, dtype=np.float64)
-    z = lam - lam.max(axis=-1, keepdims=True)
-    e = np.exp(z)
-    return e / e.sum(axis=-1, keepdims=True)
-
-
-# ---------------------------------------------------------------------------------------------
-# eq. 9: compatibility with the description
-
-
-def compatibility(p_described: ArrayLike) -> FloatArray:
-    """Eq. 9: μ = Π_{a∈A_D} p^a(d_a), clipped to [EPS_MU, 1 − EPS_MU].
-
-    `p_described` (..., |A_D|) holds each described attribute's fused probability of the
-    desired value; the product runs over the last axis.
-    """
-    p = np.asarray(p_described, dtype=np.float64)
-    return np.clip(np.prod(p, axis=-1), EPS_MU, 1.0 - EPS_MU)
-
-
-def compatibility_from_log_evidence(
-    log_evidence: Sequence[ArrayLike], targets: Sequence[int]
-) -> FloatArray:
-    """Eq. 8–9 in one step: μ = Π_a softmax(Λ_a)[d_a], clipped like `compatibility`.
-
-    `log_evidence[i]` is a (..., K_a) Λ array of described attribute i and `targets[i]` the
-    index of its desired value d_a; leading axes broadcast. Computed in log space
-    (Λ_a[d_a] − logsumexp Λ_a), which equals the product of eq. 8 probabilities.
-    """
-    if len(log_evidence) != len(targets):
-        raise BeliefError("need one target index per described attribute")
-    log_mu: FloatArray | float = 0.0
-    for lam, d in zip(log_evidence, targets, strict=True):
-        lam_arr = np.asarray(lam, dtype=np.float64)
-        log_mu = log_mu + (lam_arr[..., d] - logsumexp(lam_arr, axis=-1))
-    return np.clip(np.exp(np.asarray(log_mu, dtype=np.float64)), EPS_MU, 1.0 - EPS_MU)
-
-
-# ---------------------------------------------------------------------------------------------
-# eq. 10-12: identity posterior and semantic entropy
-
-
-def _check_n_total(n_total: int, n_t: int) -> int:
-    n = int(n_total)
-    if n != n_total or n < 1:
-        raise BeliefError(f"n_total must be a positive integer, got {n_total!r}")
-    if n_t > n:
-        raise BeliefError(f"{n_t} discovered candidates exceed the known total N = {n}")
-    return n
-
-
-def _odds(mu: FloatArray) -> FloatArray:
-    if np.isnan(mu).any():
-        raise BeliefError("compatibilities must not be NaN")
-    m = np.clip(mu, EPS_MU, 1.0 - EPS_MU)
-    return m / (1.0 - m)
-
-
-def identity_posterior(mu: ArrayLike, n_total: int) -> tuple[FloatArray, float]:
-    """Eq. 10–11: identity posterior over the N_t discovered candidates and ∅.
-
-    With odds o_j = μ_j / (1 − μ_j) (μ clipped to [EPS_MU, 1 − EPS_MU] first, so μ ∈ {0, 1}
-    is safe), π_j = o_j / (Σ_k o_k + (N − N_t)) and π∅ = (N − N_t) / (Σ_k o_k + (N − N_t)).
-    N_t = 0 gives (empty array, 1.0); N_t = N gives π∅ = 0. N_t > N raises `BeliefError`.
-    """
-    m = np.asarray(mu, dtype=np.float64)
-    if m.ndim != 1:
-        raise BeliefError(f"mu must be a 1-D array of compatibilities, got shape {m.shape}")
-    n = _check_n_total(n_total, m.size)
-    if m.size == 0:
-        return np.zeros(0, dtype=np.float64), 1.0
-    o = _odds(m)
-    rest = float(n - m.size)
-    den = o.sum() + rest
-    return o / den, rest / den
-
-
-def identity_posterior_batch(
-    mu: ArrayLike, n_total: int, n_discovered: ArrayLike | None = None
-) -> tuple[FloatArray, FloatArray]:
-    """Eq. 10–11 for a batch: `mu` (B, N_t) → (π (B, N_t), π∅ (B,)).
-
-    `n_discovered` (B,), optional, says row b has only its first n_discovered[b] columns
-    discovered (the rest are ignored and get π = 0), so rows with different N_t share one
-    array. Without it every row has N_t = mu.shape[1].
-    """
-    m = np.asarray(mu, dtype=np.float64)
-    if m.ndim != 2:
-        raise BeliefError(f"mu must be a (B, N_t) array, got shape {m.shape}")
-    b, n_t = m.shape
-    o = _odds(m)
-    if n_discovered is None:
-        n = _check_n_total(n_total, n_t)
-        rest = np.full(b, float(n - n_t))
-    else:
-        nd = np.asarray(n_discovered)
-        if nd.shape != (b,):
-            raise BeliefError(f"n_discovered must have shape ({b},), got {nd.shape}")
-        if nd.size and (nd.min() < 0 or nd.max() > n_t):
-            raise BeliefError(f"n_discovered must lie in [0, {n_t}]")
-        n = _check_n_total(n_total, int(nd.max()) if nd.size else 0)
-        o = np.where(np.arange(n_t)[None, :] < nd[:, None], o, 0.0)
-        rest = (n - nd).astype(np.float64)
-    den = o.sum(axis=1) + rest
-    return o / den[:, None], rest / den
-
-
-def semantic_entropy(pi_candidates: ArrayLike, pi_undiscovered: float, n_total: int) -> float:
-    """Eq. 12 in bits: −Σ_j π_j log2 π_j − π∅ log2 π∅ + π∅ log2(N − N_t).
-
-    0·log 0 = 0. When N_t = N the last two terms vanish (whatever π∅ is). The value equals
-    the entropy over all N candidates with π∅ spread evenly over the undiscovered ones, so it
-    lies in [0, log2 N].
-    """
-    pi = np.asarray(pi_candidates, dtype=np.float64)
-    if pi.ndim != 1:
-        raise BeliefError(f"pi_candidates must be 1-D, got shape {pi.shape}")
-    n = _check_n_total(n_total, pi.size)
-    h = float(entr(pi).sum()) / _LN2
-    rest = n - pi.size
-    if rest > 0:
-        p0 = float(pi_undiscovered)
-        h += float(entr(p0)) / _LN2 + p0 * math.log2(rest)
-    return h
-
-
-def semantic_entropy_batch(
-    pi_candidates: ArrayLike,
-    pi_undiscovered: ArrayLike,
-    n_total: int,
-    n_discovered: ArrayLike | None = None,
-) -> FloatArray:
-    """Eq. 12 for a batch: π (B, N_t), π∅ (B,) → entropies (B,) in bits.
-
-    `n_discovered` (B,), optional, gives each row's own N_t (columns past it must hold
-    π = 0, as `identity_posterior_batch` returns them); default N_t = pi.shape[1] for all.
-    """
-    pi = np.asarray(pi_candidates, dtype=np.float64)
-    p0 = np.asarray(pi_undiscovered, dtype=np.float64)
-    if pi.ndim != 2 or p0.shape != (pi.shape[0],):
-        raise BeliefError(
-            f"need pi (B, N_t) and pi_undiscovered (B,), got {pi.shape} and {p0.shape}"
-        )
-    if n_discovered is None:
-        n = _check_n_total(n_total, pi.shape[1])
-        rest = np.full(pi.shape[0], n - pi.shape[1], dtype=np.float64)
-    else:
-        nd = np.asarray(n_discovered)
-        if nd.shape != (pi.shape[0],):
-            raise BeliefError(f"n_discovered must have shape ({pi.shape[0]},), got {nd.shape}")
-        if nd.size and (nd.min() < 0 or nd.max() > pi.shape[1]):
-            raise BeliefError(f"n_discovered must lie in [0, {pi.shape[1]}]")
-        n = _check_n_total(n_total, int(nd.max()) if nd.size else 0)
-        rest = (n - nd).astype(np.float64)
-    h = entr(pi).sum(axis=1) / _LN2
-    has_rest = rest > 0
-    tail = entr(p0) / _LN2 + p0 * np.log2(np.where(has_rest, rest, 1.0))
-    return h + np.where(has_rest, tail, 0.0)
-
-
-# ---------------------------------------------------------------------------------------------
-# reliability weights w_t^a (§III-C)
-
-
-@runtime_checkable
-class ReliabilityFn(Protocol):
-    """w_t^a = f(attribute, quality) ∈ [0, 1]: how much one VLM answer counts in eq. 7."""
-
-    def __call__(self, attribute: str, quality: float) -> float: ...
-
-
-def _check_weight(w: float, what: str, error: type[Exception]) -> float:
-    try:
-        wf = float(w)
-    except (TypeError, ValueError):
-        raise error(f"{what} must be a number in [0, 1], got {w!r}") from None
-    if not (0.0 <= wf <= 1.0):  # also rejects NaN
-        raise error(f"{what} must be in [0, 1], got {w!r}")
-    return wf
-
-
-class _ConstantReliability:
-    def __init__(self, w: float) -> None:
-        self.w = w
-
-    def __call__(self, attribute: str, quality: float) -> float:
-        return self.w
-
-    def __repr__(self) -> str:
-        return f"ConstantReliability({self.w})"
-
-
-class _PerAttributeReliability:
-    def __init__(self, weights: Mapping[str, float]) -> None:
-        self.weights = dict(weights)
-
-    def __call__(self, attribute: str, quality: float) -> float:
-        try:
-            return self.weights[attribute]
-        except KeyError:
-            raise BeliefError(f"no reliability weight for attribute {attribute!r}") from None
-
-    def __repr__(self) -> str:
-        return f"PerAttributeReliability({self.weights})"
-
-
-class _CheckedReliability:
-    def __init__(self, fn: Callable[[str, float], float]) -> None:
-        self.fn = fn
-
-    def __call__(self, attribute: str, quality: float) -> float:
-        return _check_weight(
-            self.fn(attribute, quality), f"reliability weight for {attribute!r}", BeliefError
-        )
-
-    def __repr__(self) -> str:
-        return f"CheckedReliability({self.fn!r})"
-
-
-def as_reliability(
-    w: float | Mapping[str, float] | Callable[[str, float], float],
-) -> ReliabilityFn:
-    """Turn a weight spec into a `ReliabilityFn` (§III-C).
-
-    A number is a constant weight for every attribute and quality; a mapping gives one
-    constant per attribute; a callable ``(attribute, quality) -> float`` is used as is (e.g. a
-    fitted calibration), its results checked on every call. Constants outside [0, 1] or NaN
-    raise `ConfigError` now; a callable returning such a value raises `BeliefError` then.
-    """
-    if isinstance(w, _ConstantReliability | _PerAttributeReliability | _CheckedReliability):
-        return w
-    if isinstance(w, bool):
-        raise ConfigError("reliability weight must be a number in [0, 1], got a bool")
-    if isinstance(w, Real | np.floating | np.integer):
-        return _ConstantReliability(_check_weight(w, "reliability weight", ConfigError))
-    if isinstance(w, Mapping):
-        return _PerAttributeReliability(
-            {
-                str(a): _check_weight(v, f"reliability weight for {a!r}", ConfigError)
-                for a, v in w.items()
-            }
-        )
-    if callable(w):
-        return _CheckedReliability(w)
-    raise ConfigError(f"reliability must be a number, a mapping or a callable, got {w!r}")
-
-
-# ---------------------------------------------------------------------------------------------
-# the belief
-
-
 class SemanticBelief:
     """Identity belief over the discovered candidates plus the undiscovered hypothesis ∅.
 
@@ -356,6 +101,10 @@ class SemanticBelief:
     log-evidence Λ (natural log), row j = j-th discovered candidate in discovery order;
     rows past N_t are unused. A new candidate starts at Λ = 0 (uniform fused p). Attributes
     outside the description accumulate evidence too (for display) but do not enter μ.
+
+    Candidates are named by their cell (x, y), a `Cell`: the agent and the planner read the
+    ids back as cells. The belief itself only needs them hashable (a tuple of numpy ints is
+    the same key as the plain-int cell).
 
     Parameters
     ----------
@@ -382,10 +131,7 @@ class SemanticBelief:
         self.description = description
         self.n_total = int(n_total)
         self.reliability: ReliabilityFn = as_reliability(reliability)
-        if isinstance(self.reliability, _PerAttributeReliability):
-            missing = [a for a in vocabulary.attribute_names if a not in self.reliability.weights]
-            if missing:
-                raise ConfigError(f"reliability weights missing for: {', '.join(missing)}")
+        check_covers(self.reliability, vocabulary.attribute_names)
         self._k = {f.name: f.k for f in vocabulary}
         names = vocabulary.attribute_names
         wanted = description.as_dict()
@@ -397,8 +143,8 @@ class SemanticBelief:
             f.name: np.zeros((self.n_total, f.k), dtype=np.float64) for f in vocabulary
         }
         self._n_obs = np.zeros(self.n_total, dtype=np.int64)
-        self._ids: list[Hashable] = []
-        self._index: dict[Hashable, int] = {}
+        self._ids: list[Cell] = []
+        self._index: dict[Cell, int] = {}
 
     # -- candidates ------------------------------------------------------------------------
 
@@ -408,7 +154,7 @@ class SemanticBelief:
         return len(self._ids)
 
     @property
-    def candidate_ids(self) -> tuple[Hashable, ...]:
+    def candidate_ids(self) -> tuple[Cell, ...]:
         """Discovered candidate ids in discovery order (the row order of every array)."""
         return tuple(self._ids)
 
@@ -418,14 +164,14 @@ class SemanticBelief:
         except TypeError:
             return False
 
-    def index_of(self, candidate_id: Hashable) -> int:
+    def index_of(self, candidate_id: Cell) -> int:
         """Row of a discovered candidate; `BeliefError` if unknown."""
         try:
             return self._index[candidate_id]
         except (KeyError, TypeError):
             raise BeliefError(f"unknown candidate {candidate_id!r}") from None
 
-    def add_candidate(self, candidate_id: Hashable) -> int:
+    def add_candidate(self, candidate_id: Cell) -> int:
         """Mark a candidate discovered (no evidence: uniform p); returns its row. Idempotent."""
         try:
             row = self._index.get(candidate_id)
@@ -464,7 +210,7 @@ class SemanticBelief:
         return arr / total
 
     def update(
-        self, candidate_id: Hashable, distributions: Mapping[str, ArrayLike], quality: float = 1.0
+        self, candidate_id: Cell, distributions: Mapping[str, ArrayLike], quality: float = 1.0
     ) -> None:
         """Fuse one VLM observation of a candidate (eq. 7), adding the candidate if new.
 
@@ -488,12 +234,12 @@ class SemanticBelief:
 
     # -- queries ---------------------------------------------------------------------------
 
-    def log_evidence(self, candidate_id: Hashable) -> dict[str, FloatArray]:
+    def log_evidence(self, candidate_id: Cell) -> dict[str, FloatArray]:
         """Λ per attribute (copies) for one candidate."""
         row = self.index_of(candidate_id)
         return {a: lam[row].copy() for a, lam in self._lam.items()}
 
-    def fused(self, candidate_id: Hashable) -> dict[str, FloatArray]:
+    def fused(self, candidate_id: Cell) -> dict[str, FloatArray]:
         """Eq. 8 fused distribution p^{j,a} for every attribute of the vocabulary."""
         row = self.index_of(candidate_id)
         return {a: fused_distribution(lam[row]) for a, lam in self._lam.items()}
@@ -521,8 +267,8 @@ class SemanticBelief:
             self.described_log_evidence(), self.described_targets
         ).reshape(self.n_discovered)
 
-    def posterior(self) -> tuple[tuple[Hashable, ...], FloatArray, float]:
-        """Eq. 10–11: (candidate ids, π over them (N_t,), π∅)."""
+    def posterior(self) -> tuple[tuple[Cell, ...], FloatArray, float]:
+        """Eq. 10–11: (candidate ids, π over them (N_t,), π∅); π∅ = 1.0 before any discovery."""
         pi, pi0 = identity_posterior(self.compatibilities(), self.n_total)
         return self.candidate_ids, pi, pi0
 
@@ -531,7 +277,7 @@ class SemanticBelief:
         _, pi, pi0 = self.posterior()
         return semantic_entropy(pi, pi0, self.n_total)
 
-    def map_estimate(self) -> tuple[Hashable | None, float]:
+    def map_estimate(self) -> tuple[Cell | None, float]:
         """(argmax_j π_j, its probability) — eq. 19; (None, 0.0) before any discovery.
 
         Ties go to the earliest discovered candidate.
@@ -546,9 +292,9 @@ class SemanticBelief:
 
     def posterior_if(
         self,
-        updates: Mapping[Hashable, Mapping[str, ArrayLike]],
-        quality: float | Mapping[Hashable, float] = 1.0,
-    ) -> tuple[tuple[Hashable, ...], FloatArray, FloatArray]:
+        updates: Mapping[Cell, Mapping[str, ArrayLike]],
+        quality: float | Mapping[Cell, float] = 1.0,
+    ) -> tuple[tuple[Cell, ...], FloatArray, FloatArray]:
         """Identity posterior after hypothetical observations, without changing the belief.
 
         `updates[candidate][attribute]` is q of shape (K_a,) or (S, K_a); row s of every
@@ -558,7 +304,7 @@ class SemanticBelief:
         validated here — this is the planner's fast path. Returns (ids, π (S, N_t'), π∅ (S,)).
         """
         ids = list(self._ids)
-        rows: dict[Hashable, int] = {}
+        rows: dict[Cell, int] = {}
         for cid in updates:
             if cid in self._index:
                 rows[cid] = self._index[cid]
@@ -597,8 +343,8 @@ class SemanticBelief:
 
     def entropy_if(
         self,
-        updates: Mapping[Hashable, Mapping[str, ArrayLike]],
-        quality: float | Mapping[Hashable, float] = 1.0,
+        updates: Mapping[Cell, Mapping[str, ArrayLike]],
+        quality: float | Mapping[Cell, float] = 1.0,
     ) -> FloatArray:
         """Eq. 12 entropy (S,) in bits after the hypothetical observations of `posterior_if`."""
         _, pi, pi0 = self.posterior_if(updates, quality)
