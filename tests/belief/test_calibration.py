@@ -16,8 +16,8 @@ from vlmsearch.belief.calibration import (
     fit_calibration,
     fit_weight,
     load_calibration,
+    load_observation_model,
     quality_edges,
-    run_calibration,
     temper,
     tempered_nll,
 )
@@ -25,6 +25,7 @@ from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.belief.semantic import EPS_Q
 from vlmsearch.cli import main
 from vlmsearch.errors import CalibrationError
+from vlmsearch.study.calibration_study import run_calibration
 from vlmsearch.vlm.base import Choice, VLMRequest, VLMResponse
 from vlmsearch.vlm.embedded import EmbeddedVLM
 from vlmsearch.world.attributes import DEFAULT_VOCABULARY, PAPER_VOCABULARY, parse_description
@@ -294,6 +295,31 @@ def test_load_errors_are_one_line_calibration_errors(
     with pytest.raises(CalibrationError, match="interface"):
         load_calibration(ok, interface="verbal-top1")
     load_calibration(ok, vocabulary=PAPER_VOCABULARY, interface="direct-score")
+
+
+def test_load_observation_model_reads_both_formats(
+    embedded_cal: Calibration, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cal_path = _write(tmp_path / "cal.json", embedded_cal.to_dict())
+    bare = _write(tmp_path / "model.json", embedded_cal.observation_model.to_dict())
+    for path in (cal_path, bare):
+        model = load_observation_model(path, "direct-score", "paper")
+        assert model == embedded_cal.observation_model
+    with pytest.raises(CalibrationError, match="interface"):
+        load_observation_model(cal_path, "verbal-top1", "paper")
+    (tmp_path / "bin.json").write_bytes(b"\xff\xfe not utf-8")
+    for bad in (
+        tmp_path / "nope.json",
+        _write(tmp_path / "corrupt.json", "{"),
+        tmp_path / "bin.json",
+    ):
+        with pytest.raises(CalibrationError) as exc:
+            load_observation_model(bad, "direct-score", "paper")
+        assert "\n" not in str(exc.value)
+    # the CLI reports it in one line, exit 2
+    assert main(["episode", "--calibration", str(cal_path), "--interface", "verbal-top1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("vlmsearch: error:") and err.count("\n") == 1
 
 
 # -- command line ------------------------------------------------------------------------------

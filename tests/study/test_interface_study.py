@@ -391,3 +391,18 @@ def test_cli_openai_backend_over_http_matches_embedded(
     assert (remote / "responses.sqlite").exists()  # remote studies cache by default
     cfg = json.loads((remote / "config.json").read_text())
     assert cfg["backend"] == "openai" and "api_key" not in json.dumps(cfg).lower()
+
+
+def test_split_modules_keep_the_old_import_paths() -> None:
+    import vlmsearch.study.interface_answers as answers
+    import vlmsearch.study.interface_metrics as metrics
+    import vlmsearch.study.interface_plan as plan
+    import vlmsearch.study.interface_study as study
+    from vlmsearch.vlm import pricing
+
+    assert study.collect_answers is answers.collect_answers
+    assert study.ANSWER_COLUMNS is answers.ANSWER_COLUMNS
+    assert study.summarize_answers is metrics.summarize_answers
+    assert study.plan_study is plan.plan_study and study.StudyPlan is plan.StudyPlan
+    assert study.IMAGE_PROMPT_TOKENS is pricing.IMAGE_PROMPT_TOKENS
+    assert set(study.__all__) <= set(dir(study))

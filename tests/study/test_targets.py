@@ -109,3 +109,18 @@ def test_prefix_stability() -> None:
 def test_bad_arguments(kwargs) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ConfigError):
         make_target_set(**kwargs)
+
+
+def test_image_hash_is_the_package_image_digest() -> None:
+    import hashlib
+
+    from vlmsearch.study.targets import image_hash
+    from vlmsearch.util import image_digest
+
+    assert image_hash is image_digest
+    view = make_target_set(1, seed=5)[0].image
+    want = hashlib.sha256(repr((view.shape, str(view.dtype))).encode())
+    want.update(view.tobytes())
+    assert image_hash(view) == want.hexdigest() == make_target_set(1, seed=5)[0].image_hash
+    # layout does not matter: a Fortran-ordered copy of the same pixels hashes the same
+    assert image_hash(np.asfortranarray(view)) == want.hexdigest()

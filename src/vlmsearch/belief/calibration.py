@@ -15,17 +15,16 @@ never the simulator's blur level; DESIGN §3, paper §III-C):
    calibration views in the bin and S representative answers for each true value — the
    answers actually observed for that (bin, true value), drawn (seeded) to exactly S.
 
-A fit is saved as versioned JSON (`Calibration.save`, `load_calibration`).
+A fit is saved as versioned JSON (`Calibration.save`, `load_calibration`; the format is in
+`vlmsearch.belief.calibration_format`). Querying a VLM on the calibration split and fitting
+its answers is `vlmsearch.study.calibration_study.run_calibration`.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
-import json
-import math
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -33,13 +32,24 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize_scalar
 from scipy.special import logsumexp
 
+# The file format and its loaders, re-exported: `vlmsearch.belief.calibration` stays the one
+# import path for everything calibration.
+from vlmsearch.belief.calibration_format import (
+    CALIBRATION_FORMAT,
+    FORMAT_VERSION,
+    BinReport,
+    Calibration,
+    load_calibration,
+    load_observation_model,
+)
 from vlmsearch.belief.observation_model import (
     AttributeObservationModel,
     SemanticObservationModel,
 )
 from vlmsearch.belief.semantic import EPS_Q
 from vlmsearch.errors import CalibrationError, ConfigError
-from vlmsearch.world.attributes import Vocabulary, get_vocabulary
+from vlmsearch.util import package_version
+from vlmsearch.world.attributes import Vocabulary
 
 __all__ = [
     "CALIBRATION_FORMAT",
@@ -54,14 +64,12 @@ __all__ = [
     "fit_calibration",
     "fit_weight",
     "load_calibration",
+    "load_observation_model",
     "quality_edges",
-    "run_calibration",
     "temper",
     "tempered_nll",
 ]
 
-CALIBRATION_FORMAT = "vlmsearch.calibration"
-FORMAT_VERSION = 1
 #: Quality bins per attribute. Four quantile bins leave ~90 fitting answers per (attribute,
 #: bin) with the paper's 500 targets and a 25 % hold-out: enough for a one-parameter fit.
 DEFAULT_N_BINS = 4
@@ -193,136 +201,6 @@ def answers_from_table(table: Any, vocabulary: Vocabulary) -> dict[str, Attribut
             target_ids=tuple(str(t) for t in sub["target_id"]),
         )
     return out
-
-
-@dataclass(frozen=True)
-class BinReport:
-    """Fit diagnostics of one (attribute, quality bin)."""
-
-    bin: int
-    lo: float
-    hi: float
-    weight: float
-    n_fit: int
-    n_holdout: int
-    accuracy: float
-    nll_fit_before: float
-    nll_fit_after: float
-    nll_holdout_before: float
-    nll_holdout_after: float
-
-
-def _nan_to_none(x: float) -> float | None:
-    return None if x is None or not math.isfinite(x) else float(x)
-
-
-def _none_to_nan(x: Any) -> float:
-    return float("nan") if x is None else float(x)
-
-
-@dataclass(frozen=True, eq=False)
-class Calibration:
-    """A fitted calibration: the observation model, fit diagnostics and provenance.
-
-    `reliability` is the ``(attribute, quality) -> w`` callable `SemanticBelief` takes;
-    `observation_model` is what the planner's semantic EIG marginalizes over.
-    """
-
-    observation_model: SemanticObservationModel
-    vocabulary: Vocabulary
-    interface: str
-    reports: Mapping[str, tuple[BinReport, ...]]
-    #: held-out NLL per attribute and pooled ("all"): {"before": ..., "after": ..., "n": ...}
-    holdout_nll: Mapping[str, Mapping[str, float]]
-    metadata: Mapping[str, Any] = field(default_factory=dict)
-
-    @property
-    def reliability(self) -> Callable[[str, float], float]:
-        return self.observation_model.weight
-
-    def weight(self, attribute: str, quality: float) -> float:
-        return self.observation_model.weight(attribute, quality)
-
-    def weights(self) -> dict[str, tuple[float, ...]]:
-        """Fitted w per attribute, one per quality bin (lowest quality first)."""
-        return {
-            a.name: tuple(float(w) for w in a.weights) for a in self.observation_model.attributes
-        }
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "format": CALIBRATION_FORMAT,
-            "format_version": FORMAT_VERSION,
-            **{k: v for k, v in self.metadata.items() if k not in ("format", "format_version")},
-            "vocabulary": self.vocabulary.to_dict(),
-            "interface": self.interface,
-            "bins": {
-                a: [
-                    {k: _nan_to_none(v) if isinstance(v, float) else v for k, v in vars(r).items()}
-                    for r in reps
-                ]
-                for a, reps in self.reports.items()
-            },
-            "holdout_nll": {
-                a: {k: _nan_to_none(v) if isinstance(v, float) else v for k, v in d.items()}
-                for a, d in self.holdout_nll.items()
-            },
-            "observation_model": self.observation_model.to_dict(),
-        }
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> Calibration:
-        if not isinstance(data, Mapping) or data.get("format") != CALIBRATION_FORMAT:
-            raise CalibrationError("not a vlmsearch calibration file (no 'format' marker)")
-        version = data.get("format_version")
-        if version != FORMAT_VERSION:
-            raise CalibrationError(
-                f"calibration format version {version!r} is not supported "
-                f"(this vlmsearch reads version {FORMAT_VERSION}); recalibrate"
-            )
-        try:
-            vocab = Vocabulary.from_dict(data["vocabulary"])
-            model = SemanticObservationModel.from_dict(data["observation_model"])
-            reports = {
-                str(a): tuple(
-                    BinReport(
-                        **{
-                            k: (_none_to_nan(v) if k not in ("bin", "n_fit", "n_holdout") else v)
-                            for k, v in r.items()
-                        }
-                    )
-                    for r in reps
-                )
-                for a, reps in data["bins"].items()
-            }
-            holdout = {
-                str(a): {k: _none_to_nan(v) for k, v in d.items()}
-                for a, d in data["holdout_nll"].items()
-            }
-            interface = str(data["interface"])
-        except CalibrationError:
-            raise
-        except (KeyError, TypeError, ValueError, AttributeError, AssertionError) as exc:
-            raise CalibrationError(
-                f"corrupt calibration data ({type(exc).__name__}: {exc})"
-            ) from None
-        model.check_vocabulary(vocab)
-        meta_keys = set(data) - {
-            "format",
-            "format_version",
-            "vocabulary",
-            "interface",
-            "bins",
-            "holdout_nll",
-            "observation_model",
-        }
-        return cls(model, vocab, interface, reports, holdout, {k: data[k] for k in meta_keys})
-
-    def save(self, path: Path | str) -> None:
-        """Write the calibration as JSON, atomically."""
-        from vlmsearch.study.store import atomic_write_json
-
-        atomic_write_json(Path(path), self.to_dict())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -493,7 +371,7 @@ def fit_calibration(
     )
     meta = dict(metadata or {})
     meta.setdefault("created", _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"))
-    meta.setdefault("package_version", _package_version())
+    meta.setdefault("package_version", package_version())
     meta.update(
         n_bins=int(n_bins),
         n_samples=int(n_samples),
@@ -505,121 +383,3 @@ def fit_calibration(
         quality_edges=edges.tolist(),
     )
     return Calibration(model, vocabulary, interface, reports, holdout_nll, meta)
-
-
-def _package_version() -> str:
-    from vlmsearch import __version__
-
-    return __version__
-
-
-# ---------------------------------------------------------------------------------------------
-# end to end and loading
-
-
-def run_calibration(
-    backend: Any,
-    interface: str = "direct-score",
-    *,
-    n_targets: int = 500,
-    vocabulary: Vocabulary | str = "paper",
-    seed: int = 0,
-    blur: str | float = "uniform",
-    image_size: int = 64,
-    n_bins: int = DEFAULT_N_BINS,
-    n_samples: int = DEFAULT_N_SAMPLES,
-    holdout: float = DEFAULT_HOLDOUT,
-    cache: Any = None,
-    workers: int = 1,
-    progress: bool = False,
-) -> Calibration:
-    """Query `backend` with `interface` on the calibration split and fit (`fit_calibration`).
-
-    The calibration split (`make_target_set(split="calibration")`) shares no image with the
-    evaluation split of any study. Failed answers are left out of the fit and counted in
-    ``metadata["failures"]``.
-    """
-    # The study layer does the querying; imported here so beliefs do not depend on it.
-    from vlmsearch.study.interface_study import collect_answers
-    from vlmsearch.study.targets import make_target_set
-
-    vocab = get_vocabulary(vocabulary) if isinstance(vocabulary, str) else vocabulary
-    targets = make_target_set(
-        n_targets, vocab, split="calibration", seed=seed, blur=blur, image_size=image_size
-    )
-    table = collect_answers(
-        backend,
-        [interface],
-        targets,
-        seed=seed,
-        cache=cache,
-        workers=workers,
-        progress=progress,
-        condition=targets.blur,
-    )
-    per_image = table.drop_duplicates("target_id")["quality"].to_numpy(dtype=np.float64)
-    failures = {
-        fam.name: int(((table["attribute"] == fam.name) & (table["error"].fillna("") != "")).sum())
-        for fam in vocab
-    }
-    meta = {
-        "backend": getattr(backend, "name", type(backend).__name__),
-        "model": getattr(backend, "model", None),
-        "seeds": {"targets": int(seed), "fit": int(seed)},
-        "n": int(n_targets),
-        "split": "calibration",
-        "blur": targets.blur,
-        "image_size": int(image_size),
-        "failures": failures,
-    }
-    return fit_calibration(
-        answers_from_table(table, vocab),
-        vocab,
-        interface=interface,
-        n_bins=n_bins,
-        n_samples=n_samples,
-        holdout=holdout,
-        seed=seed,
-        image_quality=per_image,
-        metadata=meta,
-    )
-
-
-def load_calibration(
-    path: Path | str,
-    vocabulary: Vocabulary | str | None = None,
-    interface: str | None = None,
-) -> Calibration:
-    """Read a calibration file; `CalibrationError` (one line) if it cannot be used.
-
-    Raised for a missing or unreadable file, invalid JSON, a file that is not a calibration,
-    another format version, or — when given — another vocabulary (any family or value set
-    differs) or another elicitation interface than the one asked for.
-    """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise CalibrationError(f"calibration file {p} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CalibrationError(f"cannot read calibration file {p}: {exc}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise CalibrationError(f"calibration file {p} is not valid JSON ({exc.msg})") from None
-    try:
-        cal = Calibration.from_dict(data)
-    except CalibrationError as exc:
-        raise CalibrationError(f"{p}: {exc}") from None
-    if vocabulary is not None:
-        vocab = get_vocabulary(vocabulary) if isinstance(vocabulary, str) else vocabulary
-        if vocab.to_dict()["families"] != cal.vocabulary.to_dict()["families"]:
-            raise CalibrationError(
-                f"{p} was calibrated for vocabulary {cal.vocabulary.name!r} "
-                f"({cal.vocabulary.describe()}), not {vocab.name!r} ({vocab.describe()})"
-            )
-    if interface is not None and interface != cal.interface:
-        raise CalibrationError(
-            f"{p} was calibrated for interface {cal.interface!r}, not {interface!r}"
-        )
-    return cal

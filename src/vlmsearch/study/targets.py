@@ -14,7 +14,6 @@ blurred — the paired sharp twin the interface study uses as its sharp conditio
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -23,6 +22,7 @@ from typing import Literal
 import numpy as np
 
 from vlmsearch.errors import ConfigError
+from vlmsearch.util import image_digest
 from vlmsearch.world.attributes import Vocabulary, get_vocabulary
 from vlmsearch.world.render import degrade, render
 
@@ -52,11 +52,9 @@ BlurSpec = Literal["uniform", "sharp"] | float
 SPLIT_KEYS: dict[str, int] = {"eval": 0, "calibration": 1}
 
 
-def image_hash(image: np.ndarray) -> str:
-    """SHA-256 (hex) of an image's shape and pixel bytes: identical views hash the same."""
-    h = hashlib.sha256(repr((image.shape, str(image.dtype))).encode())
-    h.update(np.ascontiguousarray(image).tobytes())
-    return h.hexdigest()
+#: SHA-256 (hex) of an image's shape, dtype and pixel bytes: identical views hash the same.
+#: The package's one image digest (`vlmsearch.util.image_digest`), under its old name.
+image_hash = image_digest
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,90 @@
+"""The calibration study: query a VLM on the calibration split and fit its reliability weights.
+
+`run_calibration` renders the calibration targets (`make_target_set(split="calibration")`,
+never an evaluation image), collects one interface's answers and hands them to
+`vlmsearch.belief.calibration.fit_calibration`, which owns the maths and the file format.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from vlmsearch.belief.calibration import (
+    DEFAULT_HOLDOUT,
+    DEFAULT_N_BINS,
+    DEFAULT_N_SAMPLES,
+    Calibration,
+    answers_from_table,
+    fit_calibration,
+)
+from vlmsearch.study.interface_answers import collect_answers
+from vlmsearch.study.targets import make_target_set
+from vlmsearch.world.attributes import Vocabulary, get_vocabulary
+
+__all__ = ["run_calibration"]
+
+
+def run_calibration(
+    backend: Any,
+    interface: str = "direct-score",
+    *,
+    n_targets: int = 500,
+    vocabulary: Vocabulary | str = "paper",
+    seed: int = 0,
+    blur: str | float = "uniform",
+    image_size: int = 64,
+    n_bins: int = DEFAULT_N_BINS,
+    n_samples: int = DEFAULT_N_SAMPLES,
+    holdout: float = DEFAULT_HOLDOUT,
+    cache: Any = None,
+    workers: int = 1,
+    progress: bool = False,
+) -> Calibration:
+    """Query `backend` with `interface` on the calibration split and fit (`fit_calibration`).
+
+    The calibration split (`make_target_set(split="calibration")`) shares no image with the
+    evaluation split of any study. Failed answers are left out of the fit and counted in
+    ``metadata["failures"]``.
+    """
+    vocab = get_vocabulary(vocabulary) if isinstance(vocabulary, str) else vocabulary
+    targets = make_target_set(
+        n_targets, vocab, split="calibration", seed=seed, blur=blur, image_size=image_size
+    )
+    table = collect_answers(
+        backend,
+        [interface],
+        targets,
+        seed=seed,
+        cache=cache,
+        workers=workers,
+        progress=progress,
+        condition=targets.blur,
+    )
+    per_image = table.drop_duplicates("target_id")["quality"].to_numpy(dtype=np.float64)
+    failures = {
+        fam.name: int(((table["attribute"] == fam.name) & (table["error"].fillna("") != "")).sum())
+        for fam in vocab
+    }
+    meta = {
+        "backend": getattr(backend, "name", type(backend).__name__),
+        "model": getattr(backend, "model", None),
+        "seeds": {"targets": int(seed), "fit": int(seed)},
+        "n": int(n_targets),
+        "split": "calibration",
+        "blur": targets.blur,
+        "image_size": int(image_size),
+        "failures": failures,
+    }
+    return fit_calibration(
+        answers_from_table(table, vocab),
+        vocab,
+        interface=interface,
+        n_bins=n_bins,
+        n_samples=n_samples,
+        holdout=holdout,
+        seed=seed,
+        image_quality=per_image,
+        metadata=meta,
+    )

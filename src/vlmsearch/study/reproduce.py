@@ -1,0 +1,272 @@
+"""The reproduce pipeline: calibration → interface study → search study → report.md.
+
+`reproduce` runs the paper's three experiments in order into one folder and writes the
+report beside them; `vlmsearch reproduce` is a thin front over it. Sizes are data
+(`ReproduceSize`: `QUICK`, `FULL`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from vlmsearch.belief.calibration import Calibration
+from vlmsearch.config import Preset, get_preset
+from vlmsearch.errors import ConfigError
+from vlmsearch.study.calibration_study import run_calibration
+from vlmsearch.study.conditions import PAPER_CONDITIONS
+from vlmsearch.study.interface_study import (
+    InterfaceStudyResult,
+    StudyPlan,
+    make_study_targets,
+    parse_interfaces,
+    plan_study,
+    run_interface_study,
+)
+from vlmsearch.study.report import calibration_summary, usage_line, write_report
+from vlmsearch.study.search_study import (
+    BackendSpec,
+    SearchStudyResult,
+    build_backend,
+    run_search_study,
+)
+from vlmsearch.util import package_version
+from vlmsearch.vlm.base import is_local
+from vlmsearch.vlm.interfaces import get_interface
+
+__all__ = [
+    "FULL",
+    "QUICK",
+    "ReproducePlan",
+    "ReproduceResult",
+    "ReproduceSize",
+    "reproduce",
+]
+
+
+@dataclass(frozen=True)
+class ReproduceSize:
+    """How big each stage is: calibration and interface-study targets, trials, resamples."""
+
+    calibration_targets: int
+    interface_targets: int
+    trials: int
+    n_boot: int
+
+
+#: `--quick`: a small but complete run (well under a minute on 2 cores).
+QUICK = ReproduceSize(calibration_targets=240, interface_targets=150, trials=8, n_boot=300)
+#: The paper's sizes: 500 targets, 7 conditions x 40 paired trials.
+FULL = ReproduceSize(calibration_targets=500, interface_targets=500, trials=40, n_boot=1000)
+
+
+@dataclass(frozen=True)
+class ReproducePlan:
+    """What a run will send, shown to `confirm` before the first query."""
+
+    backend: Any
+    spec: BackendSpec
+    interface: str
+    interface_plan: StudyPlan
+    search_trials: int
+
+
+@dataclass(frozen=True, eq=False)
+class ReproduceResult:
+    """The files a run wrote, the three stages' results and their wall times (seconds)."""
+
+    out: Path
+    report_path: Path
+    calibration_path: Path
+    calibration: Calibration
+    interface_study: InterfaceStudyResult
+    search_study: SearchStudyResult
+    usage: str
+    timings: Mapping[str, float]
+
+    @property
+    def summary(self) -> Any:
+        """The search study's summary table (one row per condition)."""
+        return self.search_study.summary
+
+
+def reproduce(
+    out: Path | str,
+    *,
+    quick: bool = False,
+    size: ReproduceSize | None = None,
+    preset: str = "paper",
+    interface: str = "direct-score",
+    seed: int = 0,
+    trials: int | None = None,
+    workers: int | None = None,
+    executor: str = "local",
+    backend: str = "embedded",
+    model: str | None = None,
+    base_url: str | None = None,
+    progress: bool = True,
+    confirm: Callable[[ReproducePlan], None] | None = None,
+    on_stage: Callable[[str], None] | None = None,
+) -> ReproduceResult:
+    """Run calibration, the interface study and the search study; write `out`/report.md.
+
+    Files: ``calibration.json``, ``interface/`` (metrics.csv, answers.parquet, config.json,
+    interfaces.png), ``search/`` (trials.csv, summary.csv, config.json, outcomes.png) and
+    ``report.md``; with ``backend="openai"`` also the response cache ``responses.sqlite``.
+    `size` overrides the `QUICK`/`FULL` sizes `quick` picks; `trials` overrides its trials
+    per condition. `confirm` (if given) sees the plan before the first query and may raise
+    to stop; `on_stage` receives one line as each stage starts.
+    """
+    size = size or (QUICK if quick else FULL)
+    p = get_preset(preset)
+    get_interface(interface)
+    from vlmsearch.vlm.query import BACKENDS
+
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
+    say = on_stage or (lambda _line: None)
+    n_trials = trials or size.trials
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    spec = BackendSpec(kind=backend, model=model, base_url=base_url)
+    be = build_backend(spec)
+    if not is_local(be):  # remote answers cost money: keep every one in a response cache
+        spec = dataclasses.replace(spec, cache_path=str(out / "responses.sqlite"))
+        be = build_backend(spec)
+    names = parse_interfaces("all")
+    targets = make_study_targets(size.interface_targets, p.world.vocabulary, seed=seed)
+    if confirm is not None:
+        confirm(
+            ReproducePlan(
+                backend=be,
+                spec=spec,
+                interface=interface,
+                interface_plan=plan_study(be, names, targets),
+                search_trials=n_trials * len(PAPER_CONDITIONS),
+            )
+        )
+
+    t0 = time.perf_counter()
+    say(f"[1/3] calibration ({interface}, {size.calibration_targets} targets)")
+    cal = run_calibration(
+        be,
+        interface,
+        n_targets=size.calibration_targets,
+        vocabulary=p.world.vocabulary,
+        seed=seed,
+        progress=progress,
+    )
+    cal_path = out / "calibration.json"
+    cal.save(cal_path)
+    t_cal = time.perf_counter() - t0
+
+    say(f"[2/3] interface study ({len(names)} interfaces, {size.interface_targets} targets)")
+    t1 = time.perf_counter()
+    istudy = run_interface_study(
+        be,
+        names,
+        targets,
+        seed=seed,
+        n_boot=size.n_boot,
+        progress=progress,
+        out=out / "interface",
+    )
+    t_if = time.perf_counter() - t1
+
+    say(f"[3/3] search study ({len(PAPER_CONDITIONS)} conditions x {n_trials} trials)")
+    t2 = time.perf_counter()
+    res = run_search_study(
+        p,
+        PAPER_CONDITIONS,
+        out / "search",
+        trials=n_trials,
+        seed=seed,
+        interface=interface,
+        backend=spec,
+        calibration=cal.observation_model.to_dict(),
+        calibration_path=str(cal_path),
+        executor=executor,
+        workers=workers,
+        progress=progress,
+    )
+    t_search = time.perf_counter() - t2
+    usage = usage_line(res.summary, getattr(be, "capabilities", None))
+
+    report_path = out / "report.md"
+    write_report(
+        report_path,
+        interface_metrics=istudy.metrics,
+        search_summary=res.summary,
+        figures={"interfaces": "interface/interfaces.png", "outcomes": "search/outcomes.png"},
+        settings=_settings(
+            p,
+            backend=f"{getattr(be, 'name', backend)} ({getattr(be, 'model', model)})",
+            size=size,
+            interface=interface,
+            n_trials=n_trials,
+            seed=seed,
+            usage=usage,
+            wall=(t_cal, t_if, t_search),
+        ),
+        calibration_summary=calibration_summary(
+            cal, n_targets=size.calibration_targets, interface=interface
+        ),
+    )
+    return ReproduceResult(
+        out=out,
+        report_path=report_path,
+        calibration_path=cal_path,
+        calibration=cal,
+        interface_study=istudy,
+        search_study=res,
+        usage=usage,
+        timings={
+            "calibration": t_cal,
+            "interface_study": t_if,
+            "search_study": t_search,
+            "total": time.perf_counter() - t0,
+        },
+    )
+
+
+def _settings(
+    p: Preset,
+    *,
+    backend: str,
+    size: ReproduceSize,
+    interface: str,
+    n_trials: int,
+    seed: int,
+    usage: str,
+    wall: tuple[float, float, float],
+) -> dict[str, Any]:
+    """The report's settings lines: what ran, on what, and how long each stage took."""
+    t_cal, t_if, t_search = wall
+    if size == QUICK:
+        mode = "quick"
+    elif size == FULL:
+        mode = "full (paper sizes)"
+    else:
+        mode = (
+            f"custom ({size.calibration_targets} calibration targets, "
+            f"{size.interface_targets} interface-study targets, {size.n_boot} resamples)"
+        )
+    return {
+        "vlmsearch": package_version(),
+        "backend": backend,
+        "mode": mode,
+        "preset": f"{p.name} ({p.world.width}x{p.world.height}, N={p.world.n_candidates}, "
+        f"H={p.search.horizon}, η={p.search.eta}, T_max={p.search.t_max}, "
+        f"FOV radius {p.sensor.radius}, p_d={p.sensor.p_detect}, "
+        f"p_fa={p.sensor.p_false_alarm}, blur U[{p.blur.low}, {p.blur.high}])",
+        "search interface": interface,
+        "trials per condition": n_trials,
+        "seed": seed,
+        "search-study VLM usage": usage.removeprefix("VLM usage: "),
+        "wall time": f"calibration {t_cal:.1f} s, interface study {t_if:.1f} s, "
+        f"search study {t_search:.1f} s",
+    }
