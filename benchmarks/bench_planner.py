@@ -23,18 +23,19 @@ import numpy as np
 
 from vlmsearch.agent import Agent, Perception
 from vlmsearch.config import Preset, get_preset
-from vlmsearch.episode import _PLANNER, World, _attribute_queries, _default_backend, run_episode
+from vlmsearch.env import Declare, SearchEnv
+from vlmsearch.episode import _default_backend, _default_model, run_episode
 from vlmsearch.planning import AgentView, make_planner
 from vlmsearch.planning.tree import path_tree
+from vlmsearch.vlm.base import attribute_queries
 from vlmsearch.vlm.interfaces import get_interface
 
 
 def mid_episode_view(preset: Preset, seed: int, steps: int) -> AgentView:
     """Run a real (α = β = 0.5) episode for `steps` moves and return the agent's view."""
-    world = World(preset, seed)
-    task = world.task()
-    from vlmsearch.episode import _default_model
-
+    env = SearchEnv(preset)
+    obs, _ = env.reset(seed=seed)
+    task = env.task
     agent = Agent(
         task,
         make_planner("eig", alpha=0.5, beta=0.5),
@@ -42,18 +43,15 @@ def mid_episode_view(preset: Preset, seed: int, steps: int) -> AgentView:
         search=preset.search,
         observation_model=_default_model(task.vocabulary.name),
         perception=Perception(
-            _default_backend(), get_interface("direct-score"), _attribute_queries(task)
+            _default_backend(), get_interface("direct-score"), attribute_queries(task.vocabulary)
         ),
+        rng=env.world.planner_rng(),
     )
-    rng = np.random.default_rng(world.streams[_PLANNER])
-    pos = task.start
     for _ in range(steps):
-        obs = world.sense(pos)
-        for cell in agent.observe_occupancy(obs):
-            image, _, vlm_seed, _ = world.camera(cell)
-            agent.perceive(cell, image, seed=vlm_seed)
-        move = agent.plan(rng).move
-        pos = world.move(pos, move)
+        action = agent.act(obs)
+        if isinstance(action, Declare):  # identified early: plan from where it stopped
+            break
+        obs, *_ = env.step(action)
     return agent.view()
 
 

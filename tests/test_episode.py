@@ -53,18 +53,18 @@ def test_result_fields_and_json() -> None:
     json.dumps(d)
     json.dumps(res.to_dict(include_trace=True))
     assert res.trace is not None and len(res.trace) == res.steps + 1
-    assert res.vlm_queries == sum(len(t["queries"]) for t in res.trace)
+    assert res.vlm_queries == sum(len(t.queries) for t in res.trace)
     if res.converged:
-        assert res.trace[-1]["posterior"]["candidates"]
-        assert max(c["pi"] for c in res.trace[-1]["posterior"]["candidates"]) >= 0.95
+        assert res.trace[-1].posterior.candidates
+        assert res.trace[-1].posterior.max_pi >= 0.95
     assert res.correct == (res.converged and res.declared_id == res.target_id)
     first = res.trace[0]
-    assert first["path"] is not None and first["I_sp"] is not None and first["move"]
-    assert tuple(res.trace[1]["position"]) == (
-        first["position"][0] + first["move"][0],
-        first["position"][1] + first["move"][1],
+    assert first.path is not None and first.I_sp is not None and first.move
+    assert res.trace[1].position == (
+        first.position[0] + first.move[0],
+        first.position[1] + first.move[1],
     )
-    assert res.trace[-1]["path"] is None
+    assert res.trace[-1].path is None
 
 
 def test_same_seed_same_episode_and_trace() -> None:
@@ -84,17 +84,11 @@ def test_conditions_share_environment_and_blur_draws() -> None:
         for name, params in (("random", {}), ("eig", {"alpha": 1.0, "beta": 0.0}))
     ]
     assert runs[0].header and runs[1].header
-    assert runs[0].header["scenario"] == runs[1].header["scenario"]
+    assert runs[0].header.scenario == runs[1].header.scenario
     draws = []
     for r in runs:
         assert r.trace is not None
-        draws.append(
-            {
-                (tuple(q["cell"]), q["query_index"]): q["blur"]
-                for step in r.trace
-                for q in step["queries"]
-            }
-        )
+        draws.append({(q.cell, q.query_index): q.blur for step in r.trace for q in step.queries})
     common = set(draws[0]) & set(draws[1])
     assert common, "both conditions should query some candidate"
     assert all(draws[0][k] == draws[1][k] for k in common)
@@ -193,7 +187,7 @@ def test_failed_answers_are_counted_and_fuse_nothing() -> None:
     assert res.candidates_discovered == 0 and not res.converged and res.steps == QUICK.search.t_max
     assert res.declared_id is None and not res.correct
     assert res.trace is not None
-    errors = [q["error"] for t in res.trace for q in t["queries"]]
+    errors = [q.error for t in res.trace for q in t.queries]
     assert all(errors)
 
 
@@ -202,8 +196,8 @@ def test_no_requery_from_the_same_cell() -> None:
     assert res.trace is not None
     used = set()
     for step in res.trace:
-        for q in step["queries"]:
-            key = (tuple(q["cell"]), tuple(step["position"]))
+        for q in step.queries:
+            key = (q.cell, step.position)
             assert key not in used
             used.add(key)
 
@@ -249,8 +243,6 @@ def test_requery_policy_follows_the_preset() -> None:
     preset = PAPER.with_overrides(search={"requery_same_cell": True})
     res = run_episode(preset, "eig", {"alpha": 0.0, "beta": 1.0}, 4, record_trace=True)
     assert res.trace is not None
-    pairs = [
-        (tuple(q["cell"]), tuple(step["position"])) for step in res.trace for q in step["queries"]
-    ]
+    pairs = [(q.cell, step.position) for step in res.trace for q in step.queries]
     # every detection is queried, so queries match detections of real objects one to one
-    assert len(pairs) == sum(len(step["object_cells"]) for step in res.trace)
+    assert len(pairs) == sum(len(step.object_cells) for step in res.trace)

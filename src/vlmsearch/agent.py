@@ -16,7 +16,7 @@ candidate is discovered with its first successful answer), but its viewpoint cou
 from __future__ import annotations
 
 import time
-from collections.abc import Hashable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -27,22 +27,12 @@ from vlmsearch.belief.semantic import SemanticBelief
 from vlmsearch.belief.spatial import SpatialBelief
 from vlmsearch.config import SearchConfig, SensorConfig
 from vlmsearch.planning.base import AgentView, Cell, Planner, PlanResult
-from vlmsearch.planning.semantic_eig import odds_from_log_evidence
-from vlmsearch.world.attributes import Description, Vocabulary
-from vlmsearch.world.sensor import OccupancyObservation
+from vlmsearch.world.actions import Action, Declare, Move
+from vlmsearch.world.grid import as_cell
+from vlmsearch.world.sensor import OccupancyObservation, footprint_cells
+from vlmsearch.world.simulator import Task
 
 __all__ = ["Agent", "Perception", "SemanticObservation", "Task"]
-
-
-@dataclass(frozen=True)
-class Task:
-    """What the robot is told before it starts (no ground truth)."""
-
-    shape: tuple[int, int]
-    start: Cell
-    description: Description
-    vocabulary: Vocabulary
-    n_total: int
 
 
 @dataclass(frozen=True)
@@ -114,6 +104,7 @@ class Agent:
     observation_model: the semantic observation model (reliability weights and EIG).
     perception:       the VLM pipeline used on camera images (None: distributions must be
                       handed in with `observe_semantic`).
+    rng:              the planner's random stream used by `act` (default: seed 0).
     """
 
     def __init__(
@@ -125,6 +116,7 @@ class Agent:
         search: SearchConfig,
         observation_model: SemanticObservationModel,
         perception: Perception | None = None,
+        rng: np.random.Generator | None = None,
     ) -> None:
         self.task = task
         self.planner = planner
@@ -142,8 +134,52 @@ class Agent:
         self.steps = 0
         self.queried_from: dict[Cell, frozenset[Cell]] = {}
         self.stats = _Stats()
-        self._posterior: tuple[tuple[Hashable, ...], np.ndarray, float] | None = None
+        #: The answers fused and the plan chosen by the last `act` (for recorders).
+        self.last_queries: tuple[SemanticObservation, ...] = ()
+        self.last_plan: PlanResult | None = None
+        self._posterior: tuple[tuple[Cell, ...], np.ndarray, float] | None = None
+        self._rng = rng if rng is not None else np.random.default_rng(0)
         planner.reset()
+
+    # -- the environment API -------------------------------------------------------------------
+
+    def observe(self, obs: Mapping[str, Any]) -> tuple[SemanticObservation, ...]:
+        """Fuse one `SearchEnv` observation: the occupancy detections, then every view.
+
+        Each camera view is sent to the agent's VLM (`perceive`) and fused (eq. 7); the
+        answers are returned (and kept in `last_queries`).
+        """
+        position = (int(obs["position"][0]), int(obs["position"][1]))
+        det = np.asarray(obs["detections"])
+        cells = footprint_cells(position, self.task.shape, self.sensor.radius)
+        detected = det[cells[:, 0], cells[:, 1]]
+        if np.any(detected < 0):
+            raise ValueError("the observation's detections do not cover the sensor footprint")
+        views = tuple(obs["views"])
+        occ = OccupancyObservation(
+            position=position,
+            cells=cells,
+            detected=detected.astype(bool),
+            object_cells=tuple((int(v["cell"][0]), int(v["cell"][1])) for v in views),
+        )
+        wanted = set(self.observe_occupancy(occ))
+        answers = []
+        for v in views:
+            cell = (int(v["cell"][0]), int(v["cell"][1]))
+            if cell in wanted:
+                answers.append(self.perceive(cell, np.asarray(v["image"]), seed=int(v["seed"])))
+        self.last_queries = tuple(answers)
+        return self.last_queries
+
+    def act(self, obs: Mapping[str, Any], rng: np.random.Generator | None = None) -> Action:
+        """Observe, then decide: `Declare` the argmax once max π ≥ η (eq. 18–19), else plan
+        (eq. 15) and return the first `Move` of the chosen path."""
+        self.observe(obs)
+        if self.confident():
+            self.last_plan = None
+            return Declare(self.declaration()[0])
+        self.last_plan = self.plan(rng if rng is not None else self._rng)
+        return Move(int(self.last_plan.move[0]), int(self.last_plan.move[1]))
 
     # -- observations -------------------------------------------------------------------------
 
@@ -208,18 +244,10 @@ class Agent:
         self.steps += 1
         return result
 
-    def posterior(self) -> tuple[tuple[Hashable, ...], np.ndarray, float]:
-        """Eq. 10–11 identity posterior (cached until the next fused answer)."""
+    def posterior(self) -> tuple[tuple[Cell, ...], np.ndarray, float]:
+        """Eq. 10–11 identity posterior (ids, π, π∅), cached until the next fused answer."""
         if self._posterior is None:
-            ids = self.semantic.candidate_ids
-            if ids:
-                odds = odds_from_log_evidence(
-                    self.semantic.described_log_evidence(), self.semantic.described_targets
-                )
-                den = float(odds.sum()) + (self.task.n_total - len(ids))
-                self._posterior = (ids, odds / den, (self.task.n_total - len(ids)) / den)
-            else:
-                self._posterior = ((), np.zeros(0), 1.0)
+            self._posterior = self.semantic.posterior()
         return self._posterior
 
     def declaration(self) -> tuple[Cell | None, float]:
@@ -228,8 +256,7 @@ class Agent:
         if not ids:
             return None, 0.0
         j = int(np.argmax(pi))
-        cell = ids[j]
-        return (int(cell[0]), int(cell[1])), float(pi[j])  # type: ignore[index]
+        return as_cell(ids[j]), float(pi[j])
 
     def confident(self) -> bool:
         """Eq. 18 stopping rule: max_j π(c_j) >= η."""

@@ -93,9 +93,9 @@ def posterior_rows(dom: str) -> dict[str, float]:
 
 
 def expected_rows(rep: Replay, t: int) -> dict[str, float]:
-    post = rep.steps[t]["posterior"]
-    rows = {f"{c['cell'][0]},{c['cell'][1]}": float(c["pi"]) for c in post["candidates"]}
-    rows["none"] = float(post["undiscovered"])
+    post = rep.steps[t].posterior
+    rows = {f"{c[0]},{c[1]}": float(p) for c, p in post.candidates}
+    rows["none"] = float(post.undiscovered)
     return rows
 
 
@@ -114,7 +114,7 @@ def profile(tmp_path: Path) -> Path:
 def _mid_step(rep: Replay) -> int:
     """A step after two or more discoveries, with a query, away from the start cell."""
     for t, s in enumerate(rep.steps):
-        if len(s["posterior"]["candidates"]) >= 2 and s["position"] != rep.steps[0]["position"]:
+        if len(s.posterior.candidates) >= 2 and s.position != rep.steps[0].position:
             return t
     return len(rep.steps) - 1
 
@@ -130,7 +130,7 @@ def test_step_from_url_frame_changes_and_bars_match(
         dom = chromium(f"{path.as_uri()}#step={t}", "--dump-dom", profile=profile)
         states[t], rows[t] = body_state(dom), posterior_rows(dom)
         assert states[t]["ready"] == "1" and states[t]["step"] == str(t)
-        x, y = rep.steps[t]["position"]
+        x, y = rep.steps[t].position
         assert states[t]["position"] == f"{x},{y}"
         want = expected_rows(rep, t)
         assert rows[t].keys() == want.keys()

@@ -35,7 +35,7 @@ def test_episode_writes_replay_and_gif(tmp_path: Path, capsys: pytest.CaptureFix
     out = capsys.readouterr().out
     assert f"wrote {html}" in out and f"wrote {gif}" in out
     rep = load_trace(trace)
-    assert html.stat().st_size > 1000 and rep.header["planner"] == "coverage"
+    assert html.stat().st_size > 1000 and rep.header.planner == "coverage"
     with Image.open(gif) as im:
         assert im.n_frames == min(4, len(rep.steps))
 

@@ -39,8 +39,9 @@ def test_embedded_data_round_trips(trace_file: Path) -> None:
     n_img = 0
     for got, want in zip(data["steps"], rep.steps, strict=True):
         queries = got.pop("queries")
-        assert got == {k: v for k, v in want.items() if k not in ("type", "queries")}
-        for q, wq in zip(queries, want["queries"], strict=True):
+        want_d = json.loads(json.dumps(want.to_dict()))
+        assert got == {k: v for k, v in want_d.items() if k != "queries"}
+        for q, wq in zip(queries, want_d["queries"], strict=True):
             assert q.pop("img") == n_img
             n_img += 1
             assert q == wq
@@ -57,7 +58,7 @@ def test_embedded_data_round_trips(trace_file: Path) -> None:
 
 def test_no_images_option_and_script_escaping(episode: EpisodeResult, tmp_path: Path) -> None:
     rep = replay_from_result(episode)
-    rep.header["task"]["description_text"] = "</script><script>alert(1)</script>"
+    rep.header.task["description_text"] = "</script><script>alert(1)</script>"
     page = render_html(rep, images=False)
     assert page.count("</script>") == 3  # the text was escaped inside the JSON
     data = embedded(page, "replay-data")

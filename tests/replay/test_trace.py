@@ -50,7 +50,7 @@ def test_occupancy_map_matches_recorded_entropy(trace_file: Path) -> None:
     p0 = rep.occupancy(0)
     assert p0 is not None and p0.shape == (h, w)
     prior = rep.n_total / (w * h)
-    x, y = rep.steps[0]["position"]
+    x, y = rep.steps[0].position
     far = np.ones((h, w), bool)
     far[max(0, y - 1) : y + 2, max(0, x - 1) : x + 2] = False  # the first footprint
     assert np.allclose(p0[far], prior, atol=2e-5)
@@ -58,7 +58,7 @@ def test_occupancy_map_matches_recorded_entropy(trace_file: Path) -> None:
         occ = rep.occupancy(t)
         assert occ is not None
         # uint16 quantization: entropy recomputed from the map is within a few millibits
-        assert float(binary_entropy(occ).sum()) == pytest.approx(rep.steps[t]["H_sp"], abs=0.01)
+        assert float(binary_entropy(occ).sum()) == pytest.approx(rep.steps[t].H_sp, abs=0.01)
 
 
 def test_confident_step_is_the_last_step_of_a_converged_episode(episode: EpisodeResult) -> None:
@@ -87,7 +87,7 @@ def test_version_1_traces_still_load(trace_file: Path, tmp_path: Path) -> None:
 def test_query_images_are_re_rendered_and_checked(trace_file: Path, tmp_path: Path) -> None:
     rep = load_trace(trace_file)
     imgs = query_images(rep)
-    n = sum(len(s["queries"]) for s in rep.steps)
+    n = sum(len(s.queries) for s in rep.steps)
     assert imgs.n_queries == n and len(imgs.images) == n and imgs.note is None
     side = rep.preset["world"]["image_size"]
     assert all(im.shape == (side, side, 3) and im.dtype == np.uint8 for im in imgs.images.values())

@@ -43,7 +43,10 @@ def test_paper_conditions() -> None:
     ]
     c = parse_condition("EIG:0.25:0.75")
     assert c.planner == "eig" and c.params_dict() == {"alpha": 0.25, "beta": 0.75}
-    for bad in ("eig:1", "eig:a:b", "eig:0:0", "eig:-1:1", "greedy", ""):
+    assert parse_condition("eig:alpha=0.25:beta=0.75") == c  # generic spec, same condition
+    assert parse_condition("eig:beta=0.75:alpha=0.25") == c  # keys in any order
+    bad_specs = ("eig:1:2:3", "eig:a:b", "eig:0:0", "eig:-1:1", "eig:gamma=1", "greedy", "")
+    for bad in bad_specs:
         with pytest.raises(ConfigError):
             parse_conditions(bad)
     with pytest.raises(ConfigError, match="repeated"):
@@ -159,7 +162,7 @@ def test_rerun_with_other_arguments_is_refused(serial_study: Path, capsys) -> No
 @pytest.mark.parametrize(
     "args",
     [
-        ["--conditions", "eig:1"],
+        ["--conditions", "eig:1:2:3"],
         ["--trials", "0"],
         ["--interface", "telepathy"],
         ["--executor", "slurm"],
@@ -250,7 +253,7 @@ def test_search_study_through_openai_client_then_replay_from_cache(tmp_path: Pat
 
 
 def test_search_study_with_calibration_file(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
-    from vlmsearch.belief.calibration import run_calibration
+    from vlmsearch.study.calibration_study import run_calibration
     from vlmsearch.vlm.embedded import EmbeddedVLM
 
     cal_path = tmp_path / "calibration.json"

@@ -62,6 +62,7 @@ HELP_ORDER = (
     "scenario",
     "render",
     "demo",
+    "list",
 )
 
 

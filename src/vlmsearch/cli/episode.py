@@ -17,7 +17,7 @@ from vlmsearch.cli.replay import (
     write_outputs,
 )
 from vlmsearch.config import get_preset
-from vlmsearch.errors import CalibrationError
+from vlmsearch.registry import format_spec
 
 #: Fields `--json` always prints (the library result has a few more).
 SUMMARY_FIELDS = (
@@ -35,27 +35,14 @@ SUMMARY_FIELDS = (
 )
 
 
-def load_observation_model(path: Path, interface: str, vocabulary: str) -> Any:
-    """A `SemanticObservationModel` from a calibration file or a bare observation-model file."""
-    from vlmsearch.belief.observation_model import SemanticObservationModel
-
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CalibrationError(f"calibration file {path} does not exist") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CalibrationError(f"cannot read calibration file {path}: {exc}") from None
-    if isinstance(data, dict) and data.get("format") == "vlmsearch.calibration":
-        from vlmsearch.belief.calibration import load_calibration
-
-        return load_calibration(path, vocabulary=vocabulary, interface=interface).observation_model
-    return SemanticObservationModel.from_dict(data)
-
-
 @app.command()
 def episode(
     preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
-    planner: str = typer.Option("eig", help="Planner: eig, random or coverage."),
+    planner: str = typer.Option(
+        "eig",
+        help="Planner spec NAME or NAME:key=value:... (eig, random, coverage, plugins: "
+        "see `vlmsearch list planners`).",
+    ),
     alpha: float | None = typer.Option(None, min=0.0, help="EIG spatial weight (default 0.5)."),
     beta: float | None = typer.Option(None, min=0.0, help="EIG semantic weight (default 0.5)."),
     horizon: int | None = typer.Option(None, min=1, max=7, help="EIG horizon (default: preset)."),
@@ -76,19 +63,28 @@ def episode(
     as_json: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
 ) -> None:
     """Run one episode: move, sense, query the VLM, fuse, until max π >= η or T_max."""
+    from vlmsearch.belief.calibration import load_observation_model
     from vlmsearch.episode import run_episode, write_trace
-    from vlmsearch.planning import planner_names
+    from vlmsearch.planning import PLANNERS, get_params, make_planner
+    from vlmsearch.registry import parse_spec
 
     p = get_preset(preset)
-    if planner not in planner_names():
-        fail(f"unknown planner {planner!r}; known: {', '.join(planner_names())}")
-    params: dict[str, Any] = {}
-    if planner == "eig":
-        params = {"alpha": 0.5 if alpha is None else alpha, "beta": 0.5 if beta is None else beta}
-        if horizon is not None:
-            params["horizon"] = horizon
-    elif alpha is not None or beta is not None or horizon is not None:
-        fail(f"--alpha, --beta and --horizon apply to the eig planner only, not {planner!r}")
+    name = planner.split(":", 1)[0].strip().lower()
+    cls = PLANNERS[name]  # unknown: one line listing the registered planners
+    spec = parse_spec(planner, positional=tuple(getattr(cls, "spec_positional", ())))
+    params: dict[str, Any] = PLANNERS.check_params(name, spec.params)
+    known = PLANNERS.parameters(name)
+    for key, value in (("alpha", alpha), ("beta", beta), ("horizon", horizon)):
+        if value is None:
+            continue
+        if key not in known:
+            fail(
+                f"--{key} does not apply to the {name!r} planner (its parameters: "
+                f"{', '.join(known) or 'none'})"
+            )
+        params[key] = value
+    full = get_params(make_planner(name, **params))  # validates the combination
+    planner = name
     iface = interface or p.search.interface
     from vlmsearch.vlm.interfaces import interface_names
 
@@ -131,7 +127,11 @@ def episode(
         out.update({k: v for k, v in d.items() if k not in out})
         typer.echo(json.dumps(out))
         return
-    cond = planner if planner != "eig" else f"eig(α={params['alpha']:g}, β={params['beta']:g})"
+    cond = (
+        f"eig(α={full['alpha']:g}, β={full['beta']:g})"
+        if planner == "eig"
+        else format_spec(planner, params)
+    )
     if result.converged:
         verdict = "correct" if result.correct else f"wrong (target is candidate {result.target_id})"
         head = (

@@ -7,7 +7,6 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli import app, fail
-from vlmsearch.cli.episode import load_observation_model
 from vlmsearch.config import get_preset
 from vlmsearch.study.conditions import parse_conditions
 
@@ -61,7 +60,9 @@ def search_study(
     trials: int | None = typer.Option(None, min=1, help="Trials per condition (default: preset)."),
     out: Path = typer.Option(Path("results/search"), help="Output folder (resumable)."),
     conditions: str = typer.Option(
-        "paper", help="Comma list: random, coverage, eig:ALPHA:BETA; 'paper' = the seven."
+        "paper",
+        help="Comma list of planner specs NAME or NAME:key=value:... (random, coverage, "
+        "eig:alpha=0.5:beta=0.5; see `vlmsearch list planners`); 'paper' = the seven.",
     ),
     seed: int = typer.Option(0, help="Base seed; trial i uses seed + i in every condition."),
     interface: str | None = typer.Option(None, help="Elicitation interface (default: preset)."),
@@ -81,7 +82,10 @@ def search_study(
     progress: bool = typer.Option(True, help="Show a progress bar."),
 ) -> None:
     """Run (or resume) the search-and-identify study; write trials, summary and figure."""
-    from vlmsearch.study.search_study import run_search_study
+    from vlmsearch.belief.calibration_format import load_observation_model
+    from vlmsearch.study.report import usage_line
+    from vlmsearch.study.search_study import build_backend, run_search_study
+    from vlmsearch.vlm.base import is_local
     from vlmsearch.vlm.interfaces import get_interface
 
     p = get_preset(preset)
@@ -90,7 +94,7 @@ def search_study(
     get_interface(iface)
     spec = backend_spec(backend, model, base_url, cache, replay)
     n = trials or p.trials
-    if backend == "openai" and not replay:
+    if not replay and not is_local(build_backend(spec)):
         confirm_cost(spec, iface, n * len(conds), yes)
     res = run_search_study(
         p,
@@ -113,29 +117,11 @@ def search_study(
         progress=progress,
     )
     print_summary(res.summary)
-    typer.echo(usage_line(res.summary, backend, model))
+    typer.echo(usage_line(res.summary, getattr(build_backend(spec), "capabilities", None)))
     typer.echo(
         f"{'resumed; ' if res.resumed else ''}{res.n_new} new trials in {res.wall_s:.1f} s; "
         f"wrote {out}/trials.csv, summary.csv, outcomes.png"
     )
-
-
-def usage_line(summary, backend: str, model: str | None) -> str:  # type: ignore[no-untyped-def]
-    """Token accounting of a study (and its cost at list prices for a priced OpenAI model)."""
-    req = int(summary["total_vlm_requests"].sum())
-    pt, ct = (
-        int(summary["total_prompt_tokens"].sum()),
-        int(summary["total_completion_tokens"].sum()),
-    )
-    line = f"VLM usage: {req} requests, {pt} prompt + {ct} completion tokens"
-    if backend == "openai":
-        from vlmsearch.vlm.openai_backend import price_for
-
-        price = price_for(model or "gpt-4o-mini")
-        line += f", ≈ ${price.cost(pt, ct):.2f}" if price else ", cost unknown (unpriced model)"
-    elif backend.startswith("embedded"):
-        line += " (embedded: estimated tokens, no cost)"
-    return line
 
 
 def print_summary(summary) -> None:  # type: ignore[no-untyped-def]

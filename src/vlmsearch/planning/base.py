@@ -8,7 +8,6 @@ alpha=0.5, beta=0.5)`` (constructors only store parameters, scikit-learn style).
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol, TypeVar, runtime_checkable
@@ -19,7 +18,7 @@ from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.belief.semantic import SemanticBelief
 from vlmsearch.belief.spatial import SpatialBelief
 from vlmsearch.config import SensorConfig
-from vlmsearch.errors import ConfigError
+from vlmsearch.registry import Registry, signature_params
 
 __all__ = [
     "PLANNERS",
@@ -27,12 +26,13 @@ __all__ = [
     "Cell",
     "PlanResult",
     "Planner",
+    "get_params",
     "make_planner",
     "planner_names",
     "register_planner",
 ]
 
-Cell = tuple[int, int]
+from vlmsearch.world.grid import Cell  # re-exported: the cell type lives in the world layer
 
 
 @dataclass(frozen=True)
@@ -78,7 +78,7 @@ class PlanResult:
 
 @runtime_checkable
 class Planner(Protocol):
-    """What every planner implements."""
+    """What every planner implements (plus, optionally, ``get_params() -> dict``)."""
 
     name: str
 
@@ -92,39 +92,38 @@ class Planner(Protocol):
 
 P = TypeVar("P")
 
-#: Registered planner factories by name.
-PLANNERS: dict[str, Callable[..., Planner]] = {}
+#: Registered planners by name (entry-point group ``vlmsearch.planners``): each entry is a
+#: class whose constructor takes the planner's parameters (scikit-learn style).
+PLANNERS: Registry[Callable[..., Planner]] = Registry("planner", "vlmsearch.planners")
 
 
 def register_planner(name: str) -> Callable[[type[P]], type[P]]:
     """Class decorator registering a planner under `name` (its constructor takes the params)."""
-
-    def deco(cls: type[P]) -> type[P]:
-        if name in PLANNERS:
-            raise ConfigError(f"planner {name!r} is already registered")
-        PLANNERS[name] = cls  # type: ignore[assignment]
-        return cls
-
-    return deco
+    return PLANNERS.register(name)  # type: ignore[no-any-return]
 
 
 def planner_names() -> tuple[str, ...]:
-    return tuple(sorted(PLANNERS))
+    """Every registered planner, plugins from the ``vlmsearch.planners`` entry points included."""
+    return PLANNERS.names()
 
 
 def make_planner(name: str, **params: Any) -> Planner:
-    """Build a registered planner; unknown names or parameters raise `ConfigError`."""
-    try:
-        factory = PLANNERS[name]
-    except KeyError:
-        raise ConfigError(
-            f"unknown planner {name!r}; known: {', '.join(planner_names())}"
-        ) from None
-    sig = inspect.signature(factory)
-    unknown = [k for k in params if k not in sig.parameters]
-    if unknown:
-        allowed = ", ".join(p for p in sig.parameters) or "none"
-        raise ConfigError(
-            f"planner {name!r} has no parameter {', '.join(map(repr, unknown))}; known: {allowed}"
-        )
-    return factory(**params)
+    """Build a registered planner; unknown names or parameters raise `ConfigError`.
+
+    Values are converted by the constructor's annotations (``"0.5"`` parsed from a spec
+    becomes a float where the parameter is a float).
+    """
+    return PLANNERS.make(name, **params)  # type: ignore[no-any-return]
+
+
+def get_params(planner: Any) -> dict[str, Any]:
+    """The planner's constructor parameters and their current values (scikit-learn style).
+
+    A planner may define its own ``get_params()``; otherwise every constructor parameter
+    stored under the same attribute name is read. Labels, condition keys and reports read
+    this, never a name string.
+    """
+    own = getattr(planner, "get_params", None)
+    if callable(own):
+        return dict(own())
+    return {n: getattr(planner, n) for n in signature_params(type(planner)) if hasattr(planner, n)}

@@ -26,8 +26,10 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -173,6 +175,38 @@ class EIGPlanner:
     """
 
     name = "eig"
+    #: Bare spec values fill these in order: ``eig:0.5:0.5`` = ``eig:alpha=0.5:beta=0.5``.
+    spec_positional = ("alpha", "beta")
+
+    @staticmethod
+    def condition_key(params: Mapping[str, Any], full: Mapping[str, Any]) -> str:
+        """Study key ``eig-ALPHA-BETA`` (then ``-k=v`` for any other parameter set)."""
+        extra = "".join(
+            f"-{k}={v:g}" if isinstance(v, float) else f"-{k}={v}"
+            for k, v in params.items()
+            if k not in ("alpha", "beta")
+        )
+        return f"eig-{full['alpha']:g}-{full['beta']:g}{extra}"
+
+    @staticmethod
+    def condition_label(params: Mapping[str, Any], full: Mapping[str, Any]) -> str:
+        """``Balanced (.5,.5)``, ``Spatial-EIG (1,0)``, ``Pure-Identity (0,1)``, else ``EIG``."""
+        a, b = float(full["alpha"]), float(full["beta"])
+        name = {(1.0, 0.0): "Spatial-EIG", (0.5, 0.5): "Balanced", (0.0, 1.0): "Pure-Identity"}
+        short = [f"{x:g}"[1:] if f"{x:g}".startswith("0.") else f"{x:g}" for x in (a, b)]
+        extra = "".join(f", {k}={v}" for k, v in params.items() if k not in ("alpha", "beta"))
+        return f"{name.get((a, b), 'EIG')} ({short[0]},{short[1]}{extra})"
+
+    def get_params(self) -> dict[str, Any]:
+        """Constructor parameters and values (scikit-learn style)."""
+        return {
+            "alpha": self.alpha,
+            "beta": self.beta,
+            "horizon": self.horizon,
+            "spatial": self.spatial,
+            "mc_samples": self.mc_samples,
+            "semantic_samples": self.semantic_samples,
+        }
 
     def __init__(
         self,

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from vlmsearch.records import StepRecord
 from vlmsearch.replay.html import P_MIN, colormap
 from vlmsearch.replay.images import QueryImages, query_images
 from vlmsearch.replay.trace import Replay, ReplayError
@@ -82,14 +83,13 @@ class _Painter:
         # discovery order -> c1, c2, ... (the viewer's labels)
         self.label: dict[tuple[int, int], str] = {}
         for rec in s:
-            for c in rec["posterior"]["candidates"]:
-                k = (c["cell"][0], c["cell"][1])
+            for k, _ in rec.posterior.candidates:
                 self.label.setdefault(k, f"c{len(self.label) + 1}")
         self.max_pi = [replay.max_pi(t) for t in range(len(s))]
         self.confident = replay.confident_step()
         last, self.last_query = -1, []
         for t, rec in enumerate(s):
-            last = t if rec["queries"] else last
+            last = t if rec.queries else last
             self.last_query.append(last)
         params = replay.planner_params
         self.alpha, self.beta = params.get("alpha"), params.get("beta")
@@ -103,7 +103,7 @@ class _Painter:
         fig = Figure(figsize=_FIGSIZE, dpi=_DPI, facecolor="white")
         FigureCanvasAgg(fig)  # Agg only: no GUI backend, no global pyplot state
         self.fig = fig
-        planner = replay.header.get("planner", "")
+        planner = replay.header.planner
         cond = (
             f"EIG α={self.alpha:g}, β={self.beta:g}"
             if planner == "eig" and self.alpha is not None
@@ -113,7 +113,7 @@ class _Painter:
         fig.text(
             0.01,
             0.975,
-            f"{preset} seed {replay.header.get('seed')} · {cond} · target "
+            f"{preset} seed {replay.header.seed} · {cond} · target "
             f"“{replay.description_text}” · stop when max π ≥ η = {replay.eta:g}",
             fontsize=10,
             weight="bold",
@@ -213,8 +213,8 @@ class _Painter:
 
         # -- entropies over time ------------------------------------------------------------
         ax_e = fig.add_axes((0.58, 0.07, 0.36, 0.21))
-        hsem = [rec["H_sem"] for rec in s]
-        ax_e.plot([rec["H_sp"] for rec in s], color="#2563eb", lw=1.5, label="H_sp (spatial)")
+        hsem = [rec.H_sem for rec in s]
+        ax_e.plot([rec.H_sp for rec in s], color="#2563eb", lw=1.5, label="H_sp (spatial)")
         ax_e.set_ylabel("H_sp bits", fontsize=7, color="#2563eb")
         ax_e.tick_params(labelsize=7)
         ax_e.set_xlim(0, max(self.T, 1))
@@ -249,43 +249,43 @@ class _Painter:
         occ = r.occupancy(t)
         if occ is not None:
             self.im.set_data(occ)
-        pos = rec["position"]
+        pos = rec.position
         cut = max(0, t - _RECENT)  # older moves faded, as in the HTML viewer
         self.old_trail.set_data(
-            [s["position"][0] for s in r.steps[: cut + 1]],
-            [s["position"][1] for s in r.steps[: cut + 1]],
+            [s.position[0] for s in r.steps[: cut + 1]],
+            [s.position[1] for s in r.steps[: cut + 1]],
         )
         self.trail.set_data(
-            [s["position"][0] for s in r.steps[cut : t + 1]],
-            [s["position"][1] for s in r.steps[cut : t + 1]],
+            [s.position[0] for s in r.steps[cut : t + 1]],
+            [s.position[1] for s in r.steps[cut : t + 1]],
         )
         self.robot.set_data([pos[0]], [pos[1]])
         rad = r.sensor_radius
         self.fov.set_xy((pos[0] - rad - 0.5, pos[1] - rad - 0.5))
-        path = rec.get("path") or []
+        path = rec.path or []
         self.path.set_data([pos[0]] + [c[0] for c in path], [pos[1]] + [c[1] for c in path])
-        dets = rec.get("detections") or []
+        dets = rec.detections or []
         for i, sq in enumerate(self.det):
             sq.set_visible(i < len(dets))
             if i < len(dets):
                 sq.set_xy((dets[i][0] - 0.42, dets[i][1] - 0.42))
-        cands = rec["posterior"]["candidates"]
-        top = max(cands, key=lambda c: c["pi"]) if cands else None
-        pis = {(c["cell"][0], c["cell"][1]): c["pi"] for c in cands}
+        top = rec.posterior.top()
+        pis = dict(rec.posterior.candidates)
         for cell, (ring, txt) in self.rings.items():
             on = cell in pis
             ring.set_visible(on)
             txt.set_visible(on)
             if on:
-                is_top = top is not None and (top["cell"][0], top["cell"][1]) == cell
+                is_top = top is not None and top[0] == cell
                 col = ("#ca8a04" if pis[cell] >= r.eta else "#047857") if is_top else "#475569"
                 ring.set_markeredgecolor(col)
                 ring.set_markeredgewidth(3 if is_top else 2)
         for i, cell in enumerate(self.label):
-            self._bar(i, pis.get(cell), top is not None and pis.get(cell) == top["pi"])
-        self._bar(len(self.label), rec["posterior"]["undiscovered"], False)
+            self._bar(i, pis.get(cell), top is not None and pis.get(cell) == top[1])
+        self._bar(len(self.label), rec.posterior.undiscovered, False)
         self.t_status.set_text(
-            f"step {t}/{self.T} · robot at ({pos[0]}, {pos[1]}) · {len(cands)}/{r.n_total} "
+            f"step {t}/{self.T} · robot at ({pos[0]}, {pos[1]}) · "
+            f"{len(rec.posterior.candidates)}/{r.n_total} "
             f"candidates found · max π = {self.max_pi[t]:.3f}"
         )
         self._query_panel(t)
@@ -316,55 +316,55 @@ class _Painter:
             self.t_img_title.set_text("no VLM query yet")
             self.t_answer.set_text("")
             return
-        k = len(self.r.steps[st]["queries"]) - 1
-        q = self.r.steps[st]["queries"][k]
+        k = len(self.r.steps[st].queries) - 1
+        q = self.r.steps[st].queries[k]
         img = self.images.get(st, k)
         self.img.set_data(img if img is not None and img.shape == self.blank.shape else self.blank)
-        cell = (q["cell"][0], q["cell"][1])
+        cell = q.cell
         when = "this step" if st == t else f"step {st}"
         self.t_img_title.set_text(
             f"VLM query ({when}): {self.label.get(cell, 'object')} ({cell[0]}, {cell[1]})\n"
-            f"blur {100 * q['blur']:.0f}%, quality {q['quality']:.2f}"
+            f"blur {100 * (q.blur or 0.0):.0f}%, quality {q.quality or 0.0:.2f}"
         )
-        if q.get("error") or not q.get("distributions"):
+        if q.error or not q.distributions:
             self.t_answer.set_text("answer rejected:\nnothing fused")
             return
         lines = ["VLM answer: top value, p, weight"]
         want = self.r.description
         for a, vals in self.r.vocabulary.items():
-            p = q["distributions"].get(a)
+            p = q.distributions.get(a)
             if p is None:
                 continue
             j = int(np.argmax(p))
             mark = "✓" if want.get(a) == vals[j] else ("✗" if a in want else " ")
-            w = (q.get("weights") or {}).get(a)
+            w = (q.weights or {}).get(a)
             ws = f" w={w:.2f}" if w is not None else ""
             lines.append(f"{a:<8}{vals[j]:<13}{p[j]:.2f}{ws} {mark}")
         self.t_answer.set_text("\n".join(lines))
 
-    def _plan_panel(self, rec: dict[str, Any], top: dict[str, Any] | None) -> None:
-        if rec.get("path") is None and rec.get("move") is None:
-            if top is not None and top["pi"] >= self.r.eta:
-                x, y = top["cell"]
+    def _plan_panel(self, rec: StepRecord, top: tuple[tuple[int, int], float] | None) -> None:
+        if rec.path is None and rec.move is None:
+            if top is not None and top[1] >= self.r.eta:
+                x, y = top[0]
                 txt = (
-                    f"STOPPED: max π = {top['pi']:.3f} ≥ η\ndeclares "
+                    f"STOPPED: max π = {top[1]:.3f} ≥ η\ndeclares "
                     f"{self.label[(x, y)]} at ({x}, {y}) the target"
                 )
             else:
                 txt = "STOPPED at T_max without reaching η"
-        elif rec.get("I_sp") is not None and self.alpha is not None:
-            a, b, sp, se = self.alpha, self.beta, rec["I_sp"], rec["I_sem"]
+        elif rec.I_sp is not None and self.alpha is not None:
+            a, b, sp, se = self.alpha, self.beta, rec.I_sp, rec.I_sem
             share = a * sp / max(a * sp + b * se, 1e-12)
             why = "exploring" if share >= 0.5 else "identifying"
             txt = (
-                f"chosen {len(rec['path'] or [])}-step path (green), best by\n"
+                f"chosen {len(rec.path or [])}-step path (green), best by\n"
                 f"α·I_sp + β·I_sem = {a:g}×{sp:.2f} + {b:g}×{se:.2f}\n"
-                f"  = {a * sp:.2f} + {b * se:.2f} = {rec['score']:.2f} bits\n"
+                f"  = {a * sp:.2f} + {b * se:.2f} = {rec.score:.2f} bits\n"
                 f"→ {why}: {100 * max(share, 1 - share):.0f}% of the score is "
                 f"{'spatial (I_sp)' if share >= 0.5 else 'semantic (I_sem)'}"
             )
         else:
-            txt = f"{self.r.header.get('planner', '')} planner: no information score"
+            txt = f"{self.r.header.planner} planner: no information score"
         self.t_plan.set_text(txt)
 
 

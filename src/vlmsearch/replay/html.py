@@ -76,9 +76,9 @@ def viewer_payload(
     urls: list[str] = []
     steps = []
     for t, rec in enumerate(replay.steps):
-        step = {k: v for k, v in rec.items() if k != "type"}
+        step = rec.to_dict()
         qs = []
-        for k, q in enumerate(rec["queries"]):
+        for k, q in enumerate(step["queries"]):
             img = images.get(t, k) if images is not None else None
             if img is not None:
                 urls.append(png_data_url(img))
@@ -88,21 +88,21 @@ def viewer_payload(
     search = preset.get("search", {})
     sensor = preset.get("sensor", {})
     n_total = replay.n_total
-    config = {k: v for k, v in head.items() if k not in ("scenario", "result", "type")}
+    config = {k: v for k, v in head.to_dict().items() if k not in ("scenario", "result")}
     notes = images.note if images is not None else "images not embedded (--no-images)"
     if images is not None and images.n_queries == 0:
         notes = None
     meta = {
         "version": replay.version,
         "source": replay.source,
-        "seed": head.get("seed"),
+        "seed": head.seed,
         "preset": preset.get("name", ""),
-        "planner": head.get("planner", ""),
+        "planner": head.planner,
         "alpha": params.get("alpha"),
         "beta": params.get("beta"),
         "horizon": params.get("horizon", search.get("horizon")),
-        "interface": head.get("interface", ""),
-        "observation_model": head.get("observation_model", ""),
+        "interface": head.interface,
+        "observation_model": head.observation_model,
         "shape": [w, h],
         "radius": replay.sensor_radius,
         "eta": replay.eta,
@@ -113,7 +113,7 @@ def viewer_payload(
         "description": replay.description,
         "description_text": replay.description_text,
         "vocabulary": replay.vocabulary,
-        "has_occupancy": replay.steps[0].get("occupancy") is not None,
+        "has_occupancy": replay.steps[0].occupancy is not None,
         "images_note": notes,
         "colormap": colormap(n_total / (w * h) if n_total else 0.01),
         "config": config,

@@ -37,16 +37,15 @@ class QueryImages:
 def query_images(replay: Replay) -> QueryImages:
     """Re-render every query image of `replay` (see the module docstring)."""
     from vlmsearch.config import Preset
-    from vlmsearch.episode import World, image_digest
+    from vlmsearch.episode import image_digest
+    from vlmsearch.world.simulator import World
 
-    wanted = [
-        (t, k, q) for t, step in enumerate(replay.steps) for k, q in enumerate(step["queries"])
-    ]
+    wanted = [(t, k, q) for t, step in enumerate(replay.steps) for k, q in enumerate(step.queries)]
     out = QueryImages(n_queries=len(wanted))
     if not wanted:
         return out
     try:
-        world = World(Preset.from_dict(replay.preset), int(replay.header["seed"]))
+        world = World(Preset.from_dict(replay.preset), replay.header.seed)
     except (VlmsearchError, KeyError, TypeError, ValueError) as exc:
         out.note = f"images not re-rendered: cannot rebuild the world ({exc})"
         return out
@@ -55,14 +54,13 @@ def query_images(replay: Replay) -> QueryImages:
         return out
     mismatched = 0
     for t, k, q in wanted:
-        cell = (int(q["cell"][0]), int(q["cell"][1]))
         try:
-            image, blur, _ = world.view(cell, int(q.get("query_index", 0)))
+            image, blur, _ = world.view(q.cell, q.query_index)
         except (KeyError, TypeError, ValueError):
             mismatched += 1
             continue
-        digest = q.get("image_sha256")
-        ok = digest == image_digest(image) if digest else blur == q.get("blur")
+        digest = q.image_sha256
+        ok = digest == image_digest(image) if digest else blur == q.blur
         if ok:
             out.images[(t, k)] = image
         else:

@@ -1,7 +1,12 @@
-"""Search-study conditions: a planner name plus its parameters, parsed from short specs.
+"""Search-study conditions: any registered planner plus its parameters, from a spec.
 
-Specs: `random`, `coverage`, `eig:ALPHA:BETA` (e.g. `eig:0.5:0.5`). The paper's
-seven conditions are `PAPER_CONDITIONS`.
+A condition is named by a spec ``name`` or ``name:key=value:key=value`` over the planner
+registry (`vlmsearch.planning.PLANNERS`, plugins included): ``random``, ``coverage``,
+``eig:alpha=0.5:beta=0.5``. Keys are checked against the planner's constructor and values
+converted by its annotations; bare values fill the planner's ``spec_positional`` names, so
+the older ``eig:0.5:0.5`` still parses. The file key and display label come from the
+planner class (``condition_key``/``condition_label`` class methods) or from a generic rule,
+never from parsing a string back. The paper's seven conditions are `PAPER_CONDITIONS`.
 """
 
 from __future__ import annotations
@@ -10,6 +15,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vlmsearch.errors import ConfigError
+from vlmsearch.planning import PLANNERS, get_params, make_planner
+from vlmsearch.registry import format_spec, parse_spec
 
 __all__ = ["PAPER_CONDITIONS", "Condition", "parse_condition", "parse_conditions"]
 
@@ -21,52 +28,68 @@ class Condition:
     key: str  # stable id used in files, e.g. "eig-0.5-0.5"
     label: str  # display name, e.g. "Balanced (.5,.5)"
     planner: str
-    params: tuple[tuple[str, float], ...] = field(default=())
+    params: tuple[tuple[str, Any], ...] = field(default=())
 
     def params_dict(self) -> dict[str, Any]:
+        """The parameters the spec set (the planner's defaults fill the rest)."""
         return dict(self.params)
 
+    @property
+    def spec(self) -> str:
+        """The canonical spec of this condition (parses back to an equal condition)."""
+        return format_spec(self.planner, self.params_dict())
 
-def _fmt(x: float) -> str:
-    return f"{x:g}"
+    def planner_params(self) -> dict[str, Any]:
+        """Every parameter of the planner this condition builds (`get_params`), defaults too."""
+        return get_params(make_planner(self.planner, **self.params_dict()))
 
 
-def _short(x: float) -> str:
-    s = f"{x:g}"
-    return s[1:] if s.startswith("0.") else s
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return f"{v:g}" if isinstance(v, float) else str(v)
 
 
-_EIG_LABELS = {(1.0, 0.0): "Spatial-EIG", (0.5, 0.5): "Balanced", (0.0, 1.0): "Pure-Identity"}
+def generic_key(name: str, params: dict[str, Any]) -> str:
+    """``name`` or ``name-k=v-k=v``: unique per (planner, set parameters)."""
+    return "-".join([name, *(f"{k}={_fmt(v)}" for k, v in params.items())])
+
+
+def generic_label(name: str, params: dict[str, Any], display: str | None = None) -> str:
+    base = display or name.replace("-", " ").replace("_", " ").title()
+    if not params:
+        return base
+    return f"{base} ({', '.join(f'{k}={_fmt(v)}' for k, v in params.items())})"
 
 
 def parse_condition(spec: str) -> Condition:
-    """Parse `random`, `coverage` or `eig:ALPHA:BETA` (alpha, beta >= 0, not both 0)."""
-    s = spec.strip().lower()
-    if s == "random":
-        return Condition("random", "Random", "random")
-    if s == "coverage":
-        return Condition("coverage", "Coverage", "coverage")
-    parts = s.split(":")
-    if parts[0] == "eig" and len(parts) == 3:
-        try:
-            alpha, beta = float(parts[1]), float(parts[2])
-        except ValueError:
-            raise ConfigError(f"bad condition {spec!r}: alpha and beta must be numbers") from None
-        if (
-            alpha < 0
-            or beta < 0
-            or alpha + beta == 0
-            or not all(x == x and x != float("inf") for x in (alpha, beta))
-        ):
-            raise ConfigError(f"bad condition {spec!r}: need alpha, beta >= 0, not both 0")
-        name = _EIG_LABELS.get((alpha, beta), "EIG")
-        return Condition(
-            f"eig-{_fmt(alpha)}-{_fmt(beta)}",
-            f"{name} ({_short(alpha)},{_short(beta)})",
-            "eig",
-            (("alpha", alpha), ("beta", beta)),
+    """Parse a condition spec into a `Condition`; any mistake raises one-line `ConfigError`."""
+    text = str(spec).strip()
+    name = text.split(":", 1)[0].strip().lower()
+    if name not in PLANNERS:
+        known = ", ".join(PLANNERS.names())
+        raise ConfigError(
+            f"unknown condition {spec!r}; planners: {known} (spec: name or name:key=value)"
         )
-    raise ConfigError(f"unknown condition {spec!r}; use random, coverage or eig:ALPHA:BETA")
+    cls = PLANNERS[name]
+    parsed = parse_spec(text, positional=tuple(getattr(cls, "spec_positional", ())))
+    try:
+        checked = PLANNERS.check_params(name, parsed.params)
+        order = list(PLANNERS.parameters(name))
+        params = {k: checked[k] for k in order if k in checked}
+        planner = make_planner(name, **params)
+    except ConfigError as exc:
+        raise ConfigError(f"bad condition {spec!r}: {exc}") from None
+    full = get_params(planner)
+    key_fn = getattr(cls, "condition_key", None)
+    label_fn = getattr(cls, "condition_label", None)
+    key = key_fn(params, full) if callable(key_fn) else generic_key(name, params)
+    label = (
+        label_fn(params, full)
+        if callable(label_fn)
+        else generic_label(name, params, getattr(cls, "display_name", None))
+    )
+    return Condition(str(key), str(label), name, tuple(params.items()))
 
 
 def parse_conditions(specs: str) -> tuple[Condition, ...]:
@@ -87,10 +110,10 @@ PAPER_CONDITIONS: tuple[Condition, ...] = tuple(
     for s in (
         "random",
         "coverage",
-        "eig:1:0",
-        "eig:0.75:0.25",
-        "eig:0.5:0.5",
-        "eig:0.25:0.75",
-        "eig:0:1",
+        "eig:alpha=1:beta=0",
+        "eig:alpha=0.75:beta=0.25",
+        "eig:alpha=0.5:beta=0.5",
+        "eig:alpha=0.25:beta=0.75",
+        "eig:alpha=0:beta=1",
     )
 )

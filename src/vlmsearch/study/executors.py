@@ -13,6 +13,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Protocol
 
 from vlmsearch.errors import ConfigError
+from vlmsearch.registry import Registry
 
 __all__ = [
     "EXECUTORS",
@@ -106,16 +107,26 @@ class RayExecutor:
                 ray.shutdown()
 
 
-EXECUTORS: dict[str, Callable[..., Executor]] = {
-    "local": lambda workers=None, address=None: LocalExecutor(workers),
-    "serial": lambda workers=None, address=None: SerialExecutor(),
-    "ray": lambda workers=None, address=None: RayExecutor(workers, address),
-}
+def _local(workers: int | None = None, address: str | None = None) -> Executor:
+    return LocalExecutor(workers)
+
+
+def _serial(workers: int | None = None, address: str | None = None) -> Executor:
+    return SerialExecutor()
+
+
+def _ray(workers: int | None = None, address: str | None = None) -> Executor:
+    return RayExecutor(workers, address)
+
+
+#: Executors by name (entry-point group ``vlmsearch.executors``); each factory takes
+#: ``workers`` and ``address`` keywords and returns an object with ``run(fn, tasks)``.
+EXECUTORS: Registry[Callable[..., Executor]] = Registry("executor", "vlmsearch.executors")
+EXECUTORS.register("local", _local)
+EXECUTORS.register("serial", _serial)
+EXECUTORS.register("ray", _ray)
 
 
 def make_executor(name: str, *, workers: int | None = None, address: str | None = None) -> Executor:
-    try:
-        factory = EXECUTORS[name]
-    except KeyError:
-        raise ConfigError(f"unknown executor {name!r}; known: {', '.join(EXECUTORS)}") from None
-    return factory(workers=workers, address=address)
+    """Build a registered executor; an unknown name raises `ConfigError` listing the known."""
+    return EXECUTORS[name](workers=workers, address=address)

@@ -8,14 +8,24 @@ asserted: each line says whether our run shows the paper's finding.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-__all__ = ["PAPER_INTERFACE", "PAPER_SEARCH", "differences", "findings", "write_report"]
+from vlmsearch.study.conditions import PAPER_CONDITIONS, Condition
+
+__all__ = [
+    "PAPER_INTERFACE",
+    "PAPER_SEARCH",
+    "calibration_summary",
+    "differences",
+    "findings",
+    "usage_line",
+    "write_report",
+]
 
 #: Interface-study numbers the paper states (GPT-4o-mini, 500 targets).
 PAPER_INTERFACE: dict[str, dict[str, float]] = {
@@ -42,12 +52,18 @@ def _fmt(x: Any, pct: bool = False, digits: int = 3) -> str:
     return f"{100 * x:.1f} %" if pct else f"{x:.{digits}f}"
 
 
-def _eig_rows(summary: pd.DataFrame) -> pd.DataFrame:
-    eig = summary[summary["condition"].str.startswith("eig-")].copy()
-    eig["beta_share"] = [
-        float(k.split("-")[2]) / (float(k.split("-")[1]) + float(k.split("-")[2]))
-        for k in eig["condition"]
-    ]
+def _eig_rows(summary: pd.DataFrame, conditions: Sequence[Condition] | None = None) -> pd.DataFrame:
+    """The EIG-planner rows of `summary`, ordered by β share β/(α+β) (from `get_params`)."""
+    by_key = {c.key: c for c in (conditions if conditions is not None else PAPER_CONDITIONS)}
+    share: dict[str, float] = {}
+    for key in summary["condition"]:
+        cond = by_key.get(key)
+        if cond is None or cond.planner != "eig":
+            continue
+        p = cond.planner_params()
+        share[key] = float(p["beta"]) / (float(p["alpha"]) + float(p["beta"]))
+    eig = summary[summary["condition"].isin(list(share))].copy()
+    eig["beta_share"] = [share[k] for k in eig["condition"]]
     return eig.sort_values("beta_share")
 
 
@@ -56,14 +72,16 @@ def _eig_rows(summary: pd.DataFrame) -> pd.DataFrame:
 TREND_RHO = -0.7
 
 
-def findings(summary: pd.DataFrame) -> list[tuple[str, str, str]]:
+def findings(
+    summary: pd.DataFrame, conditions: Sequence[Condition] | None = None
+) -> list[tuple[str, str, str]]:
     """(finding, verdict, evidence) for each of the paper's qualitative claims.
 
     Verdicts: "holds", "weak" (right direction, not a clear trend), "does not hold".
     """
     out: list[tuple[str, str, str]] = []
     by = summary.set_index("condition")
-    eig = _eig_rows(summary)
+    eig = _eig_rows(summary, conditions)
     if "random" in by.index and len(eig):
         r = float(by.loc["random", "converged_rate"])
         lo = float(eig["converged_rate"].min())
@@ -248,3 +266,45 @@ def _interface_table(pooled: pd.DataFrame) -> list[str]:
         )
     out.append("")
     return out
+
+
+def calibration_summary(calibration: Any, *, n_targets: int, interface: str) -> str:
+    """The report's calibration section: fitted weights per quality bin and held-out NLL.
+
+    `calibration` is a `vlmsearch.belief.calibration.Calibration`.
+    """
+    weights = calibration.weights()
+    return "\n".join(
+        [
+            f"Reliability weights w per image-quality bin (low → high quality), fitted on "
+            f"{n_targets} calibration targets with {interface}:",
+            "",
+            *[f"- {a}: " + ", ".join(f"{w:.2f}" for w in ws) for a, ws in weights.items()],
+            "",
+            "Held-out NLL (nats) untempered → tempered: "
+            + ", ".join(
+                f"{a} {d['before']:.3f} → {d['after']:.3f}"
+                for a, d in calibration.holdout_nll.items()
+            ),
+        ]
+    )
+
+
+def usage_line(summary: pd.DataFrame, capabilities: Any = None) -> str:
+    """Token accounting of a search study, and its cost at list prices for a priced backend.
+
+    `capabilities` is the backend's `vlm.base.Capabilities`: a local backend (the embedded
+    VLM) estimates its tokens and costs nothing; a remote one is priced by its declared
+    `pricing`, or said to be unpriced.
+    """
+    req = int(summary["total_vlm_requests"].sum())
+    pt, ct = (
+        int(summary["total_prompt_tokens"].sum()),
+        int(summary["total_completion_tokens"].sum()),
+    )
+    line = f"VLM usage: {req} requests, {pt} prompt + {ct} completion tokens"
+    if capabilities is not None and getattr(capabilities, "local", False):
+        return line + " (local backend: estimated tokens, no cost)"
+    price = getattr(capabilities, "pricing", None)
+    line += f", ≈ ${price.cost(pt, ct):.2f}" if price else ", cost unknown (unpriced model)"
+    return line

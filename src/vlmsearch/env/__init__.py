@@ -1,0 +1,37 @@
+"""The environment API: `SearchEnv` (Gymnasium-style reset/step) between world and agent.
+
+`SearchEnv` needs nothing beyond the core install; with the optional extra ``gym``,
+importing this package also registers ``vlmsearch/TargetSearch-v0`` with Gymnasium
+(`vlmsearch.env.gym.TargetSearchEnv`).
+"""
+
+from __future__ import annotations
+
+from vlmsearch.env.core import (
+    MOVES,
+    Action,
+    Declare,
+    Move,
+    SearchEnv,
+    ViewLog,
+    decode_action,
+    encode_action,
+)
+
+__all__ = [
+    "MOVES",
+    "Action",
+    "Declare",
+    "Move",
+    "SearchEnv",
+    "ViewLog",
+    "decode_action",
+    "encode_action",
+]
+
+try:  # register with Gymnasium where the optional extra is installed
+    from vlmsearch.env.gym import register_envs
+except ImportError:  # pragma: no cover - gymnasium not installed
+    pass
+else:
+    register_envs()

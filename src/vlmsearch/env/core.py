@@ -1,0 +1,240 @@
+"""`SearchEnv`: the search-and-identify task as a Gymnasium-style environment.
+
+The environment is the only door between the world (ground truth) and an agent. An
+agent sees observations — the robot's cell, the occupancy sensor's detections over its
+footprint, and the camera views (images) of the objects it detected — and answers with
+an action: one of the 8 moves of eq. 2, or the declaration of one discovered candidate
+(eq. 19). Nothing from the ground truth reaches the agent: `info` carries only the step
+count and, once a declaration ends the episode, whether it was correct.
+
+**Observation** (a dict, Gymnasium style; `vlmsearch.env.gym` gives the spaces):
+
+- ``position``: int64 (2,), the robot cell (x, y);
+- ``detections``: int8 (W, H) indexed ``[x, y]``: -1 outside the sensor footprint, 0 in
+  view without a detection, 1 a detection (a real object or a false alarm, eq. 3–5);
+- ``views``: a tuple of camera views, one per real object detected in view that the
+  camera has not imaged from this robot cell before (unless
+  ``search.requery_same_cell``): ``{"cell": int64 (2,), "image": uint8 (S, S, 3),
+  "seed": int64 ()}``. A false alarm yields no view. ``seed`` seeds the agent's VLM
+  sampling for that view, so paired runs ask identical questions.
+
+**Actions**: `Move(dx, dy)` (an 8-connected step that stays on the grid; ``Move(0, 0)``
+only where no step is feasible, a 1×1 grid), or `Declare(cell)` naming a cell the agent
+holds a candidate at (``None`` declares nothing). The Gymnasium adapter encodes them as
+integers: 0–7 the moves of `MOVES`, ``8 + y·W + x`` a declaration of cell (x, y).
+
+**Episode end**: `Declare` terminates (reward +1 if the declared candidate is the target,
+−1 otherwise); after ``search.t_max`` moves the episode is truncated (reward 0), with the
+last observation still delivered so the agent can fuse it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from vlmsearch.config import Preset, get_preset
+from vlmsearch.errors import ConfigError
+from vlmsearch.world.actions import MOVES, Action, Cell, Declare, Move, decode_action, encode_action
+from vlmsearch.world.simulator import Task, World
+
+__all__ = [
+    "MOVES",
+    "Action",
+    "Declare",
+    "Move",
+    "SearchEnv",
+    "ViewLog",
+    "decode_action",
+    "encode_action",
+]
+
+
+@dataclass(frozen=True)
+class ViewLog:
+    """What the camera did for one view (for recorders and evaluation; never the agent's)."""
+
+    cell: Cell
+    index: int
+    blur: float
+    seed: int
+
+
+class SearchEnv:
+    """One search-and-identify episode over a preset (see the module docstring).
+
+    Parameters
+    ----------
+    preset:  the experiment setting (a `Preset` or a preset name); its world, sensor, blur
+             and search sections fix the task; ``search.t_max`` truncates.
+    seed:    default seed for `reset` (None: `reset` must be given one, or 0 is used).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        preset: Preset | str = "paper",
+        *,
+        seed: int | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        self.preset = get_preset(preset) if isinstance(preset, str) else preset
+        if render_mode not in (None, "rgb_array"):
+            raise ConfigError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        self._default_seed = seed
+        self._world: World | None = None
+        self.position: Cell = self.preset.world.start_cell
+        self.steps = 0
+        self.target_seen = False
+        self.declared: Cell | None = None
+        self.done = False
+        self._imaged_from: dict[Cell, set[Cell]] = {}
+        self._last_views: tuple[ViewLog, ...] = ()
+        self._last_objects: tuple[Cell, ...] = ()
+        self._trail: list[Cell] = []
+
+    # -- the Gymnasium-style API ----------------------------------------------------------------
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        """Start an episode: build the seeded world, sense from the start cell."""
+        if options:
+            raise ConfigError(f"SearchEnv.reset takes no options, got {sorted(options)}")
+        s = seed if seed is not None else self._default_seed
+        self._world = World(self.preset, 0 if s is None else s)
+        self.position = self._world.task().start
+        self.steps = 0
+        self.target_seen = False
+        self.declared = None
+        self.done = False
+        self._imaged_from = {}
+        self._trail = [self.position]
+        return self._observe(), self._info()
+
+    def step(self, action: Any) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
+        """Apply a move or a declaration; return (obs, reward, terminated, truncated, info)."""
+        world = self._require_world()
+        if self.done:
+            raise ConfigError("the episode is over: call reset() first")
+        act = decode_action(action, world.scenario.shape)
+        if isinstance(act, Declare):
+            self.done = True
+            self.declared = None if act.cell is None else (int(act.cell[0]), int(act.cell[1]))
+            correct = self.declared is not None and (
+                world.candidate_id(self.declared) == world.scenario.target_id
+            )
+            self._last_views = ()
+            self._last_objects = ()
+            obs = self._empty_observation()
+            return (
+                obs,
+                (1.0 if correct else -1.0),
+                True,
+                False,
+                {**self._info(), "correct": correct},
+            )
+        move = (int(act.dx), int(act.dy))
+        if move == (0, 0):
+            if self._feasible_moves():
+                raise ConfigError("Move(0, 0) is allowed only where no move is feasible")
+        else:
+            self.position = world.move(self.position, move)
+        self.steps += 1
+        self._trail.append(self.position)
+        obs = self._observe()
+        truncated = self.steps >= self.preset.search.t_max
+        self.done = truncated
+        return obs, 0.0, False, truncated, self._info()
+
+    def render(self) -> np.ndarray | None:
+        """An RGB picture of the map (``render_mode="rgb_array"``), else None."""
+        if self.render_mode != "rgb_array":
+            return None
+        from vlmsearch.env.render import render_map
+
+        world = self._require_world()
+        return render_map(world, self.position, self._trail, self.preset.sensor.radius)
+
+    def close(self) -> None:
+        self._world = None
+
+    # -- what the agent is told and what evaluation may read -----------------------------------
+
+    @property
+    def task(self) -> Task:
+        """The task statement the agent starts from (grid, start, description, N)."""
+        return self._require_world().task()
+
+    @property
+    def world(self) -> World:
+        """The ground truth — for evaluation, recorders and rendering only, never an agent."""
+        return self._require_world()
+
+    @property
+    def last_object_cells(self) -> tuple[Cell, ...]:
+        """Real objects the sensor detected at the last observation (imaged or not): recorders."""
+        return self._last_objects
+
+    @property
+    def last_views(self) -> tuple[ViewLog, ...]:
+        """Camera details of the last observation's views (blur, view index): recorders only."""
+        return self._last_views
+
+    # -- internals --------------------------------------------------------------------------------
+
+    def _require_world(self) -> World:
+        if self._world is None:
+            raise ConfigError("call reset() before using the environment")
+        return self._world
+
+    def _feasible_moves(self) -> list[Cell]:
+        w, h = self.preset.world.shape
+        x, y = self.position
+        return [(dx, dy) for dx, dy in MOVES if 0 <= x + dx < w and 0 <= y + dy < h]
+
+    def _info(self) -> dict[str, Any]:
+        return {"steps": self.steps}
+
+    def _empty_observation(self) -> dict[str, Any]:
+        w, h = self.preset.world.shape
+        return {
+            "position": np.asarray(self.position, dtype=np.int64),
+            "detections": np.full((w, h), -1, dtype=np.int8),
+            "views": (),
+        }
+
+    def _observe(self) -> dict[str, Any]:
+        world = self._require_world()
+        occ = world.sense(self.position)
+        det = np.full(world.scenario.shape, -1, dtype=np.int8)
+        det[occ.cells[:, 0], occ.cells[:, 1]] = occ.detected.astype(np.int8)
+        views = []
+        logs = []
+        requery = self.preset.search.requery_same_cell
+        for cell in occ.object_cells:
+            seen_from = self._imaged_from.setdefault(cell, set())
+            if not requery and self.position in seen_from:
+                continue
+            seen_from.add(self.position)
+            image, blur, vlm_seed, index = world.camera(cell)
+            self.target_seen |= cell == world.scenario.target.cell
+            views.append(
+                {
+                    "cell": np.asarray(cell, dtype=np.int64),
+                    "image": image,
+                    "seed": np.asarray(vlm_seed, dtype=np.int64),
+                }
+            )
+            logs.append(ViewLog(cell, index, blur, vlm_seed))
+        self._last_views = tuple(logs)
+        self._last_objects = occ.object_cells
+        return {
+            "position": np.asarray(self.position, dtype=np.int64),
+            "detections": det,
+            "views": tuple(views),
+        }

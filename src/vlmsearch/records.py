@@ -1,0 +1,442 @@
+"""Typed, versioned trace records: what an episode recorder writes and a replay reads.
+
+A trace file is JSON Lines: one `TraceHeader` (``type: header``), then one `StepRecord`
+(``type: step``) per step t = 0..T, the state after t moves. Each record is a frozen
+dataclass with ``to_dict()`` (the JSON object written) and ``from_dict()`` (which
+validates and raises a one-line `TraceError`). Version history of the JSON layout:
+
+- 1: positions, detections, queries (cell, distributions), entropies, posterior, plan;
+- 2: + the occupancy map (`OCCUPANCY_ENCODING`), image digests, reliability weights,
+  fused beliefs and the ``task`` header (what the agent was told).
+
+Both versions load; fields a version lacks are None. `TRACE_VERSION` is what we write.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vlmsearch.errors import VlmsearchError
+
+__all__ = [
+    "OCCUPANCY_ENCODING",
+    "TRACE_FORMAT",
+    "TRACE_SUFFIXES",
+    "TRACE_VERSION",
+    "PosteriorRecord",
+    "QueryRecord",
+    "StepRecord",
+    "Trace",
+    "TraceError",
+    "TraceHeader",
+    "decode_occupancy",
+    "encode_occupancy",
+    "read_trace",
+]
+
+TRACE_FORMAT = "vlmsearch.trace"
+TRACE_VERSION = 2
+#: How `StepRecord.occupancy` is stored.
+OCCUPANCY_ENCODING = "base64 of uint16 little-endian round(65535 p), rows y = 0..H-1, columns x"
+#: File suffixes a trace file may have.
+TRACE_SUFFIXES = (".jsonl",)
+
+Cell = tuple[int, int]
+
+
+class TraceError(VlmsearchError, ValueError):
+    """A trace is missing, corrupt, or not a vlmsearch episode trace."""
+
+
+def encode_occupancy(p: np.ndarray) -> str:
+    """A (W, H) occupancy map ``p[x, y]`` as `OCCUPANCY_ENCODING` (precision 1.5e-5)."""
+    q = np.rint(np.clip(np.asarray(p, dtype=np.float64).T, 0.0, 1.0) * 65535.0)
+    return base64.b64encode(q.astype("<u2").tobytes()).decode("ascii")
+
+
+def decode_occupancy(text: str, shape: tuple[int, int]) -> np.ndarray:
+    """`encode_occupancy`'s inverse as an (H, W) array (row y, column x)."""
+    w, h = shape
+    raw = np.frombuffer(base64.b64decode(text), dtype="<u2")
+    return raw.reshape(h, w).astype(np.float64) / 65535.0
+
+
+# -- field checks ------------------------------------------------------------------------------
+
+
+def _num(x: Any, what: str) -> float:
+    if not isinstance(x, int | float) or isinstance(x, bool):
+        raise TraceError(f"{what} is missing or not a number")
+    return float(x)
+
+
+def _opt_num(x: Any, what: str) -> float | None:
+    return None if x is None else _num(x, what)
+
+
+def _cell(x: Any, shape: tuple[int, int] | None, what: str) -> Cell:
+    ok = (
+        isinstance(x, list | tuple)
+        and len(x) == 2
+        and all(isinstance(v, int) and not isinstance(v, bool) for v in x)
+    )
+    if ok and shape is not None:
+        ok = 0 <= x[0] < shape[0] and 0 <= x[1] < shape[1]
+    if not ok:
+        raise TraceError(f"{what} {x!r} is not a cell of the grid")
+    return (int(x[0]), int(x[1]))
+
+
+def _cells(x: Any, shape: tuple[int, int] | None, what: str) -> tuple[Cell, ...]:
+    if not isinstance(x, list | tuple):
+        raise TraceError(f"{what} is missing or malformed")
+    return tuple(_cell(c, shape, what) for c in x)
+
+
+def _dist_map(x: Any, what: str) -> dict[str, tuple[float, ...]] | None:
+    if x is None:
+        return None
+    if not isinstance(x, dict) or not all(isinstance(v, list | tuple) for v in x.values()):
+        raise TraceError(f"{what} is malformed")
+    return {str(k): tuple(_num(p, what) for p in v) for k, v in x.items()}
+
+
+# -- records -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class QueryRecord:
+    """One VLM query at a step: the view, the answer and what it did to the belief."""
+
+    cell: Cell
+    query_index: int = 0
+    blur: float | None = None
+    quality: float | None = None
+    distributions: dict[str, tuple[float, ...]] | None = None
+    error: str | None = None
+    vlm_seed: int | None = None
+    image_sha256: str | None = None
+    weights: dict[str, float] | None = None
+    fused: dict[str, tuple[float, ...]] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        def lists(d: dict[str, tuple[float, ...]] | None) -> dict[str, list[float]] | None:
+            return None if d is None else {k: list(v) for k, v in d.items()}
+
+        return {
+            "cell": [self.cell[0], self.cell[1]],
+            "query_index": self.query_index,
+            "blur": self.blur,
+            "quality": self.quality,
+            "distributions": lists(self.distributions),
+            "error": self.error,
+            "vlm_seed": self.vlm_seed,
+            "image_sha256": self.image_sha256,
+            "weights": None if self.weights is None else dict(self.weights),
+            "fused": lists(self.fused),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, shape: tuple[int, int] | None = None) -> QueryRecord:
+        if not isinstance(d, dict):
+            raise TraceError("queries are missing or malformed")
+        weights = d.get("weights")
+        if weights is not None and not isinstance(weights, dict):
+            raise TraceError("query weights are malformed")
+        qi = d.get("query_index", 0)
+        if not isinstance(qi, int) or isinstance(qi, bool) or qi < 0:
+            raise TraceError(f"query_index {qi!r} is not a non-negative integer")
+        return cls(
+            cell=_cell(d.get("cell"), shape, "queries: cell"),
+            query_index=qi,
+            blur=_opt_num(d.get("blur"), "query blur"),
+            quality=_opt_num(d.get("quality"), "query quality"),
+            distributions=_dist_map(d.get("distributions"), "query distributions"),
+            error=None if d.get("error") is None else str(d["error"]),
+            vlm_seed=None if d.get("vlm_seed") is None else int(d["vlm_seed"]),
+            image_sha256=None if d.get("image_sha256") is None else str(d["image_sha256"]),
+            weights=None
+            if weights is None
+            else {str(k): _num(v, "query weight") for k, v in weights.items()},
+            fused=_dist_map(d.get("fused"), "query fused belief"),
+        )
+
+
+@dataclass(frozen=True)
+class PosteriorRecord:
+    """The eq. 10–11 identity posterior: π per candidate (by cell) and π(∅)."""
+
+    candidates: tuple[tuple[Cell, float], ...]
+    undiscovered: float
+
+    @property
+    def max_pi(self) -> float:
+        return max((p for _, p in self.candidates), default=0.0)
+
+    def top(self) -> tuple[Cell, float] | None:
+        """The candidate with the largest π (first on ties), or None."""
+        return max(self.candidates, key=lambda c: c[1]) if self.candidates else None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "candidates": [{"cell": [c[0], c[1]], "pi": p} for c, p in self.candidates],
+            "undiscovered": self.undiscovered,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, shape: tuple[int, int] | None = None) -> PosteriorRecord:
+        if not (isinstance(d, dict) and isinstance(d.get("candidates"), list)):
+            raise TraceError("the identity posterior is missing or malformed")
+        try:
+            cands = tuple(
+                (_cell(c["cell"], shape, "posterior cell"), _num(c["pi"], "posterior pi"))
+                for c in d["candidates"]
+            )
+            pi0 = _num(d.get("undiscovered"), "posterior undiscovered")
+        except (TypeError, KeyError, TraceError):
+            raise TraceError("the identity posterior is missing or malformed") from None
+        return cls(cands, pi0)
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """The state after `step` moves, and the plan chosen from there (None on the last)."""
+
+    step: int
+    position: Cell
+    H_sp: float
+    H_sem: float
+    posterior: PosteriorRecord
+    detections: tuple[Cell, ...] = ()
+    object_cells: tuple[Cell, ...] = ()
+    queries: tuple[QueryRecord, ...] = ()
+    occupancy: str | None = None
+    path: tuple[Cell, ...] | None = None
+    move: Cell | None = None
+    I_sp: float | None = None
+    I_sem: float | None = None
+    score: float | None = None
+    plan_ms: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "step": self.step,
+            "position": [self.position[0], self.position[1]],
+            "detections": [[x, y] for x, y in self.detections],
+            "object_cells": [[x, y] for x, y in self.object_cells],
+            "queries": [q.to_dict() for q in self.queries],
+            "occupancy": self.occupancy,
+            "H_sp": self.H_sp,
+            "H_sem": self.H_sem,
+            "posterior": self.posterior.to_dict(),
+            "path": None if self.path is None else [[x, y] for x, y in self.path],
+            "move": None if self.move is None else [self.move[0], self.move[1]],
+            "I_sp": self.I_sp,
+            "I_sem": self.I_sem,
+            "score": self.score,
+            "plan_ms": self.plan_ms,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, shape: tuple[int, int], t: int | None = None) -> StepRecord:
+        if not isinstance(d, dict) or d.get("type", "step") != "step":
+            raise TraceError("not a step record")
+        if t is not None and d.get("step") != t:
+            raise TraceError(f"expected step {t}, found {d.get('step')!r}")
+        occ = d.get("occupancy")
+        if occ is not None:
+            try:
+                n = len(base64.b64decode(occ, validate=True)) if isinstance(occ, str) else -1
+            except ValueError:
+                n = -1
+            if n != 2 * shape[0] * shape[1]:
+                raise TraceError(f"the occupancy map is not {shape[0]}x{shape[1]} uint16")
+        queries = d.get("queries")
+        if not isinstance(queries, list):
+            raise TraceError("queries are missing or malformed")
+        path = d.get("path")
+        move = d.get("move")
+        return cls(
+            step=int(d["step"]),
+            position=_cell(d.get("position"), shape, "position"),
+            H_sp=_num(d.get("H_sp"), "H_sp"),
+            H_sem=_num(d.get("H_sem"), "H_sem"),
+            posterior=PosteriorRecord.from_dict(d.get("posterior"), shape),
+            detections=_cells(d.get("detections", []), shape, "detection"),
+            object_cells=_cells(d.get("object_cells", []), shape, "object cell"),
+            queries=tuple(QueryRecord.from_dict(q, shape) for q in queries),
+            occupancy=occ,
+            path=None if path is None else _cells(path, shape, "the chosen path"),
+            move=None if move is None else _cell(move, None, "move"),
+            I_sp=_opt_num(d.get("I_sp"), "I_sp"),
+            I_sem=_opt_num(d.get("I_sem"), "I_sem"),
+            score=_opt_num(d.get("score"), "score"),
+            plan_ms=_opt_num(d.get("plan_ms"), "plan_ms"),
+        )
+
+
+@dataclass(frozen=True)
+class TraceHeader:
+    """An episode's configuration, what the agent was told, the truth and the result.
+
+    `task` (version 2) is what the agent was told; `scenario` is the ground truth, for
+    evaluation and post-hoc display only; `result` is the `EpisodeResult` as a dict.
+    """
+
+    preset: dict[str, Any]
+    seed: int = 0
+    planner: str = ""
+    planner_params: dict[str, Any] = field(default_factory=dict)
+    interface: str = ""
+    observation_model: str = ""
+    task: dict[str, Any] | None = None
+    scenario: dict[str, Any] | None = None
+    result: dict[str, Any] | None = None
+    version: int = TRACE_VERSION
+    format: str = TRACE_FORMAT
+    occupancy_encoding: str = OCCUPANCY_ENCODING
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        world = self.preset["world"]
+        return int(world["width"]), int(world["height"])
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        order = ("format", "version", "occupancy_encoding", "seed", "preset", "planner")
+        out = {k: d.pop(k) for k in order}
+        out.update(d)
+        if self.result is None:
+            out.pop("result")
+        return out
+
+    @classmethod
+    def from_dict(cls, d: Any) -> TraceHeader:
+        if not isinstance(d, dict) or d.get("type", "header") != "header":
+            raise TraceError("the first line is not a trace header")
+        fmt = d.get("format", TRACE_FORMAT)
+        if fmt != TRACE_FORMAT:
+            raise TraceError(f"format {fmt!r} is not a vlmsearch episode trace")
+        version = d.get("version", 1)
+        if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+            raise TraceError(f"bad trace version {version!r}")
+        if version > TRACE_VERSION:
+            raise TraceError(
+                f"trace version {version} is newer than this vlmsearch reads "
+                f"({TRACE_VERSION}); upgrade vlmsearch"
+            )
+        preset = d.get("preset")
+        world = preset.get("world") if isinstance(preset, dict) else None
+        if not isinstance(world, dict) or not all(
+            isinstance(world.get(k), int) and world[k] >= 1 for k in ("width", "height")
+        ):
+            raise TraceError("the header has no preset with the grid size")
+        task = d.get("task")
+        if task is not None and not (
+            isinstance(task, dict)
+            and isinstance(task.get("vocabulary"), dict)
+            and isinstance(task["vocabulary"].get("families"), dict)
+            and isinstance(task.get("description"), dict)
+            and isinstance(task.get("n_total"), int)
+        ):
+            raise TraceError("the header's task is malformed")
+        return cls(
+            preset=dict(preset),  # type: ignore[arg-type]
+            seed=int(d.get("seed", 0)),
+            planner=str(d.get("planner", "")),
+            planner_params=dict(d.get("planner_params") or {}),
+            interface=str(d.get("interface", "")),
+            observation_model=str(d.get("observation_model", "")),
+            task=task,
+            scenario=d.get("scenario"),
+            result=d.get("result"),
+            version=version,
+            format=fmt,
+            occupancy_encoding=str(d.get("occupancy_encoding", OCCUPANCY_ENCODING)),
+        )
+
+
+@dataclass(frozen=True)
+class Trace:
+    """A whole episode trace: header and steps 0..T."""
+
+    header: TraceHeader
+    steps: tuple[StepRecord, ...]
+
+    def records(self) -> list[dict[str, Any]]:
+        """The JSON objects of the file: the header, then one per step."""
+        return [
+            {"type": "header", **self.header.to_dict()},
+            *({"type": "step", **s.to_dict()} for s in self.steps),
+        ]
+
+    def write(self, path: Path | str) -> Path:
+        """Write the trace as JSON Lines, atomically (temp file + rename)."""
+        from vlmsearch.util import atomic_write_text
+
+        out = Path(path)
+        text = "".join(json.dumps(rec) + "\n" for rec in self.records())
+        atomic_write_text(out, text)
+        return out
+
+    @classmethod
+    def from_records(cls, records: Iterable[Any], source: str = "<episode>") -> Trace:
+        """Validate records (header first, then steps 0..T); `TraceError` names the line."""
+        it = iter(records)
+        try:
+            head = next(it)
+        except StopIteration:
+            raise TraceError(f"{source}: the trace is empty") from None
+        try:
+            header = TraceHeader.from_dict(head)
+        except TraceError as exc:
+            raise TraceError(f"{source}: line 1: {exc}") from None
+        steps = []
+        for t, rec in enumerate(it):
+            try:
+                steps.append(StepRecord.from_dict(rec, header.shape, t))
+            except TraceError as exc:
+                raise TraceError(f"{source}: line {t + 2}: {exc}") from None
+            except (KeyError, TypeError, ValueError) as exc:
+                raise TraceError(f"{source}: line {t + 2}: malformed step ({exc})") from None
+        if not steps:
+            raise TraceError(f"{source}: the trace has a header but no steps")
+        return cls(header, tuple(steps))
+
+
+def _parse_lines(lines: Sequence[str], source: str) -> list[Any]:
+    out = []
+    for i, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            out.append(json.loads(line, parse_constant=lambda c: math.nan))
+        except json.JSONDecodeError as exc:
+            raise TraceError(f"{source}: line {i} is not valid JSON ({exc.msg})") from None
+    return out
+
+
+def read_trace(path: Path | str) -> Trace:
+    """Read and validate a trace file; any problem raises one-line `TraceError`."""
+    p = Path(path)
+    if p.suffix.lower() not in TRACE_SUFFIXES:
+        raise TraceError(
+            f"{p}: a trace file ends in {', '.join(TRACE_SUFFIXES)} (got {p.suffix or 'none'!r})"
+        )
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise TraceError(f"trace file {p} does not exist") from None
+    except IsADirectoryError:
+        raise TraceError(f"{p} is a directory, not a trace file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TraceError(f"cannot read trace file {p}: {exc}") from None
+    return Trace.from_records(_parse_lines(text.splitlines(), str(p)), str(p))

@@ -1,0 +1,123 @@
+"""The simulated world of one episode: the seeded scenario, the sensor and the camera.
+
+`World` holds the ground truth (`scenario`) and the random streams that turn it into
+observations; only the environment (`vlmsearch.env.SearchEnv`) and evaluation code touch
+it. `Task` is what the robot is told before it starts — grid bounds, start cell,
+description, vocabulary and N — and nothing else.
+
+**Random streams**: ``np.random.SeedSequence(seed)`` spawns independent streams for the
+scenario, the sensor, the camera (blur + render jitter + noise), VLM sampling and the
+planner. A view's blur, image and VLM seed are derived from (seed, candidate cell, that
+candidate's view index), so every condition run with the same seed sees the same
+environment and, as far as its path allows, the same images — and a replay can re-render
+any view from the trace header (`World.view`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vlmsearch.config import Preset
+from vlmsearch.errors import ConfigError
+from vlmsearch.world.attributes import Description, Vocabulary
+from vlmsearch.world.grid import Cell
+from vlmsearch.world.render import degrade, render
+from vlmsearch.world.scenario import Candidate, Scenario, generate_scenario
+from vlmsearch.world.sensor import OccupancyObservation, sense
+
+__all__ = ["STREAMS", "Task", "World"]
+
+#: Spawn-key index of each random stream of an episode.
+STREAMS = {"scenario": 0, "sensor": 1, "camera": 2, "vlm": 3, "planner": 4}
+
+
+@dataclass(frozen=True)
+class Task:
+    """What the robot is told before it starts (no ground truth)."""
+
+    shape: tuple[int, int]
+    start: Cell
+    description: Description
+    vocabulary: Vocabulary
+    n_total: int
+
+
+class World:
+    """The ground truth and the camera: only this side of the loop touches the scenario."""
+
+    def __init__(self, preset: Preset, seed: int) -> None:
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
+        self.preset = preset
+        self.seed = int(seed)
+        self.streams = np.random.SeedSequence(self.seed).spawn(len(STREAMS))
+        self.scenario: Scenario = generate_scenario(
+            preset.world, np.random.default_rng(self.streams[STREAMS["scenario"]])
+        )
+        self.occupancy = self.scenario.occupancy()
+        self._by_cell: dict[Cell, Candidate] = {c.cell: c for c in self.scenario.candidates}
+        self._sensor_rng = np.random.default_rng(self.streams[STREAMS["sensor"]])
+        self._queries: dict[Cell, int] = {}
+
+    def task(self) -> Task:
+        s = self.scenario
+        return Task(
+            shape=s.shape,
+            start=self.preset.world.start_cell,
+            description=s.description,
+            vocabulary=s.vocabulary,
+            n_total=len(s.candidates),
+        )
+
+    def sense(self, position: Cell) -> OccupancyObservation:
+        """One occupancy measurement from `position` (eq. 3–5's detection model)."""
+        return sense(self.occupancy, position, self.preset.sensor, self._sensor_rng)
+
+    def _stream(self, which: int, cell: Cell, index: int) -> np.random.SeedSequence:
+        base = self.streams[which]
+        return np.random.SeedSequence(base.entropy, spawn_key=(*base.spawn_key, *cell, index))
+
+    def camera(self, cell: Cell) -> tuple[np.ndarray, float, int, int]:
+        """(degraded image, blur, VLM seed, view index) of the next view of the object at `cell`."""
+        index = self._queries.get(cell, 0)
+        self._queries[cell] = index + 1
+        image, blur, vlm_seed = self.view(cell, index)
+        return image, blur, vlm_seed, index
+
+    def view(self, cell: Cell, index: int) -> tuple[np.ndarray, float, int]:
+        """(degraded image, blur, VLM seed) of view `index` of the object at `cell`.
+
+        A pure function of (seed, cell, index): no counter moves, so a replay can
+        re-render what the camera showed at any query.
+        """
+        cand = self._by_cell[cell]
+        rng = np.random.default_rng(self._stream(STREAMS["camera"], cell, index))
+        lo, hi = self.preset.blur.low, self.preset.blur.high
+        blur = float(rng.uniform(lo, hi)) if hi > lo else float(lo)
+        image = render(cand.attribute_dict(), rng, size=self.preset.world.image_size)
+        image = degrade(image, blur, rng)
+        vlm_stream = self._stream(STREAMS["vlm"], cell, index)
+        vlm_seed = int(vlm_stream.generate_state(1)[0] & 0x7FFFFFFF)
+        return image, blur, vlm_seed
+
+    def planner_rng(self) -> np.random.Generator:
+        """The planner's own stream (the world never reads it; seeded here for pairing)."""
+        return np.random.default_rng(self.streams[STREAMS["planner"]])
+
+    def candidate_id(self, cell: Cell | None) -> int | None:
+        if cell is None:
+            return None
+        cand = self._by_cell.get((int(cell[0]), int(cell[1])))
+        return None if cand is None else cand.id
+
+    def move(self, position: Cell, move: Cell) -> Cell:
+        dx, dy = int(move[0]), int(move[1])
+        if max(abs(dx), abs(dy)) > 1:
+            raise ConfigError(f"illegal move {move!r}: not an 8-connected primitive")
+        nxt = (position[0] + dx, position[1] + dy)
+        w, h = self.scenario.shape
+        if not (0 <= nxt[0] < w and 0 <= nxt[1] < h):
+            raise ConfigError(f"illegal move {move!r} from {position}: leaves the grid")
+        return nxt

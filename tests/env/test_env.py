@@ -1,0 +1,161 @@
+"""The environment API: Gymnasium conformance, determinism, no truth leaks, a user's agent."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vlmsearch.agent import Agent, Perception
+from vlmsearch.belief.observation_model import default_observation_model
+from vlmsearch.config import get_preset
+from vlmsearch.env import MOVES, Declare, Move, SearchEnv, decode_action, encode_action
+from vlmsearch.errors import ConfigError
+from vlmsearch.planning import make_planner
+from vlmsearch.vlm.base import attribute_queries
+from vlmsearch.vlm.embedded import EmbeddedVLM
+from vlmsearch.vlm.interfaces import get_interface
+
+QUICK = get_preset("quick")
+
+
+def _walk(env: SearchEnv, seed: int, moves: list[int]) -> list[tuple]:
+    obs, _ = env.reset(seed=seed)
+    out = []
+    for a in moves:
+        views = tuple(
+            (tuple(v["cell"]), v["image"].tobytes(), int(v["seed"])) for v in obs["views"]
+        )
+        out.append((tuple(obs["position"]), obs["detections"].tobytes(), views))
+        obs, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            break
+    return out
+
+
+def test_same_seed_same_trajectory() -> None:
+    rng = np.random.default_rng(0)
+    moves = [int(m) for m in rng.integers(0, 8, size=60)]
+    env = SearchEnv(QUICK.with_overrides(world={"width": 30, "height": 30}))
+    a, b = _walk(env, 7, moves), _walk(env, 7, moves)
+    assert a == b
+    assert _walk(env, 8, moves) != a
+
+
+def test_observation_holds_no_truth_and_views_are_images() -> None:
+    env = SearchEnv(QUICK)
+    obs, info = env.reset(seed=3)
+    assert set(obs) == {"position", "detections", "views"} and info == {"steps": 0}
+    w, h = QUICK.world.shape
+    assert obs["detections"].shape == (w, h) and obs["detections"].dtype == np.int8
+    for _ in range(40):
+        for v in obs["views"]:
+            assert set(v) == {"cell", "image", "seed"}
+            assert v["image"].shape == (64, 64, 3) and v["image"].dtype == np.uint8
+            assert obs["detections"][v["cell"][0], v["cell"][1]] == 1  # only detections are imaged
+        x, y = obs["position"]
+        ok = [i for i, (dx, dy) in enumerate(MOVES) if 0 <= x + dx < w and 0 <= y + dy < h]
+        obs, reward, term, _, info = env.step(ok[len(ok) // 2])
+        assert reward == 0.0 and not term and set(info) == {"steps"}
+
+
+def test_declaration_terminates_and_says_if_correct() -> None:
+    env = SearchEnv(QUICK)
+    env.reset(seed=5)
+    target = env.world.scenario.target.cell
+    _, reward, term, trunc, info = env.step(Declare(target))
+    assert term and not trunc and info["correct"] and reward == 1.0
+    env.reset(seed=5)
+    other = next(c.cell for c in env.world.scenario.candidates if c.cell != target)
+    _, reward, term, _, info = env.step(encode_action(Declare(other), QUICK.world.shape))
+    assert term and not info["correct"] and reward == -1.0
+    with pytest.raises(ConfigError, match="reset"):
+        env.step(0)
+
+
+def test_truncation_after_t_max() -> None:
+    env = SearchEnv(QUICK.with_overrides(search={"t_max": 3}))
+    env.reset(seed=0)
+    flags = [env.step(Move(0, 1))[3] for _ in range(3)]
+    assert flags == [False, False, True]
+
+
+def test_action_encoding_round_trips_and_bad_actions_are_refused() -> None:
+    shape = (5, 4)
+    for a in range(8 + 20):
+        assert encode_action(decode_action(a, shape), shape) == a
+    assert decode_action(0, shape) == Move(*MOVES[0])
+    assert decode_action(8 + 2 * 5 + 3, shape) == Declare((3, 2))
+    for bad in (-1, 28, 1.5, "north", True):
+        with pytest.raises(ConfigError):
+            decode_action(bad, shape)
+    env = SearchEnv(QUICK)
+    env.reset(seed=0, options=None)
+    with pytest.raises(ConfigError):
+        env.step(Move(2, 0))
+    with pytest.raises(ConfigError, match="no move is feasible"):
+        env.step(Move(0, 0))
+    with pytest.raises(ConfigError):
+        env.reset(seed=0, options={"difficulty": 3})
+    with pytest.raises(ConfigError):
+        SearchEnv(QUICK, render_mode="human")
+
+
+def test_render_draws_the_map() -> None:
+    env = SearchEnv(QUICK, render_mode="rgb_array")
+    env.reset(seed=1)
+    img = env.render()
+    assert img is not None and img.shape == (12 * 16, 12 * 16, 3) and img.dtype == np.uint8
+    assert SearchEnv(QUICK).render() is None
+
+
+def test_our_agent_runs_on_the_env_api() -> None:
+    """The README's example: a user's loop with our agent (or their own) over `SearchEnv`."""
+    env = SearchEnv(QUICK)
+    obs, info = env.reset(seed=3)
+    task = env.task
+    agent = Agent(
+        task,
+        make_planner("eig", alpha=0.5, beta=0.5),
+        sensor=QUICK.sensor,
+        search=QUICK.search,
+        observation_model=default_observation_model(task.vocabulary, 0),
+        perception=Perception(
+            EmbeddedVLM(), get_interface("direct-score"), attribute_queries(task.vocabulary)
+        ),
+    )
+    terminated = truncated = False
+    while not (terminated or truncated):
+        obs, _, terminated, truncated, info = env.step(agent.act(obs))
+    assert terminated and "correct" in info
+    assert agent.stats.vlm_queries > 0
+
+
+def test_gymnasium_check_env_passes() -> None:
+    gymnasium = pytest.importorskip("gymnasium")
+    from gymnasium.utils.env_checker import check_env
+
+    import vlmsearch.env  # noqa: F401 - registers the id
+
+    env = gymnasium.make("vlmsearch/TargetSearch-v0", preset="quick", render_mode="rgb_array")
+    check_env(env.unwrapped)
+    obs, _ = env.reset(seed=2)
+    assert env.observation_space.contains(obs)
+    frame = env.render()
+    assert frame.shape[2] == 3
+    obs2, *_ = env.step(env.action_space.sample())
+    assert env.observation_space.contains(obs2)
+    env.close()
+    # the module:id form imports the package itself
+    gymnasium.make("vlmsearch.env:vlmsearch/TargetSearch-v0").close()
+
+
+def test_the_documented_ten_line_agent_runs() -> None:
+    """docs/environment.md's 'own agent' example is executed as written."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "environment.md").read_text()
+    block = text.split("## Your own agent in ten lines", 1)[1].split("```python", 1)[1]
+    code = block.split("```", 1)[0]
+    scope: dict[str, object] = {}
+    exec(compile(code, "environment.md", "exec"), scope)
+    assert scope["done"] is True and scope["reward"] in (1.0, -1.0, 0.0)

@@ -1,0 +1,35 @@
+"""Restructuring keeps results: the paper study's trials.csv rows match the recorded file.
+
+`tests/fixtures/paper_trials_v0.1.csv` is `vlmsearch search-study --preset paper` (seven
+conditions x 40 trials, seed 0, default observation model) as written by vlmsearch 0.1.0
+before the architecture step (environment API, registries, typed traces). Trial i depends
+only on (condition, seed 0 + i), so the first trials of a fresh run must reproduce the
+recorded rows byte for byte.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from vlmsearch.config import get_preset
+from vlmsearch.study.conditions import PAPER_CONDITIONS
+from vlmsearch.study.search_study import run_search_study
+
+FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "paper_trials_v0.1.csv"
+N = 3
+
+
+def test_paper_trials_are_byte_identical_to_the_recorded_study(tmp_path: Path) -> None:
+    run_search_study(
+        get_preset("paper"),
+        PAPER_CONDITIONS,
+        tmp_path,
+        trials=N,
+        executor="serial",
+        progress=False,
+        plot=False,
+    )
+    header, *rows = FIXTURE.read_text().splitlines()
+    want = [header] + [r for r in rows if int(r.split(",")[1]) < N]
+    got = (tmp_path / "trials.csv").read_text().splitlines()
+    assert got == want
