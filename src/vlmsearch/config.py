@@ -9,6 +9,8 @@ runs. Use `dataclasses.replace` (or `Preset.with_overrides`) to vary one field.
 from __future__ import annotations
 
 import dataclasses
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,8 +22,12 @@ __all__ = [
     "Preset",
     "SearchConfig",
     "SensorConfig",
+    "VLMConfig",
     "WorldConfig",
+    "apply_overrides",
     "get_preset",
+    "override_keys",
+    "parse_override",
 ]
 
 
@@ -47,9 +53,14 @@ class WorldConfig:
     image_size: int = 64
     #: Robot start cell; None starts at the grid centre (W//2, H//2).
     start: tuple[int, int] | None = None
+    #: Persistent per-object appearance variation (0 = every object of a kind looks alike,
+    #: up to the per-view jitter): each candidate keeps its own small hue offset and size
+    #: factor in every view, scaled by this amount in [0, 1] (`world.render`).
+    appearance_jitter: float = 0.0
 
     def __post_init__(self) -> None:
         _check(self.width >= 1 and self.height >= 1, "grid width and height must be >= 1")
+        _check(0.0 <= self.appearance_jitter <= 1.0, "appearance_jitter must be in [0, 1]")
         _check(self.n_candidates >= 1, "n_candidates must be >= 1")
         _check(0.0 <= self.hard_fraction <= 1.0, "hard_fraction must be in [0, 1]")
         _check(16 <= self.image_size <= 512, "image_size must be in [16, 512]")
@@ -68,14 +79,29 @@ class WorldConfig:
 
 @dataclass(frozen=True)
 class SensorConfig:
-    """Occupancy sensor: square footprint of Chebyshev radius `radius` around the robot."""
+    """Occupancy sensor and camera.
+
+    Detections (eq. 3–5) cover the square footprint of Chebyshev radius `radius` around
+    the robot; the camera images (and the robot queries its VLM about) only the detected
+    objects within Chebyshev radius `image_radius` (None: the same as `radius`).
+    """
 
     radius: int = 1
     p_detect: float = 0.9
     p_false_alarm: float = 0.02
+    image_radius: int | None = None
+
+    @property
+    def imaging_radius(self) -> int:
+        """The camera's Chebyshev range (`image_radius`, or `radius` when None)."""
+        return self.radius if self.image_radius is None else self.image_radius
 
     def __post_init__(self) -> None:
         _check(self.radius >= 0, "sensor radius must be >= 0")
+        _check(
+            self.image_radius is None or 0 <= self.image_radius <= self.radius,
+            "image_radius must be in [0, radius]",
+        )
         _check(0.0 < self.p_detect <= 1.0, "p_detect must be in (0, 1]")
         _check(0.0 <= self.p_false_alarm < self.p_detect, "p_false_alarm must be in [0, p_detect)")
 
@@ -112,6 +138,43 @@ class SearchConfig:
 
 
 @dataclass(frozen=True)
+class VLMConfig:
+    """The embedded VLM's profile and failure-model constants (`vlmsearch.vlm.embedded`).
+
+    `profile` names the base constants ("chat" or "ideal"); every other field, when not
+    None, overrides that profile's value (documented in `vlm.embedded.PerceptionConfig`).
+    Ignored by real-VLM backends.
+    """
+
+    profile: str = "chat"
+    lapse_sharp: float | None = None
+    lapse_degraded: float | None = None
+    lapse_exponent: float | None = None
+    overconfidence: float | None = None
+    #: Share of object-attribute pairs the model persistently misreads (same wrong value
+    #: in most views of that object), and the share of views in which it does.
+    persistent_rate: float | None = None
+    persistence: float | None = None
+
+    def __post_init__(self) -> None:
+        _check(self.profile in ("chat", "ideal"), "vlm.profile must be 'chat' or 'ideal'")
+        for name in ("lapse_sharp", "lapse_degraded", "persistent_rate", "persistence"):
+            v = getattr(self, name)
+            _check(v is None or 0.0 <= v <= 1.0, f"vlm.{name} must be in [0, 1]")
+        for name in ("lapse_exponent", "overconfidence"):
+            v = getattr(self, name)
+            _check(v is None or v >= 0.0, f"vlm.{name} must be >= 0")
+
+    def overrides(self) -> dict[str, float]:
+        """The constants set here (the embedded VLM's `PerceptionConfig` field values)."""
+        return {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)
+            if f.name != "profile" and getattr(self, f.name) is not None
+        }
+
+
+@dataclass(frozen=True)
 class Preset:
     """A named, complete experiment setting."""
 
@@ -120,6 +183,7 @@ class Preset:
     sensor: SensorConfig = field(default_factory=SensorConfig)
     blur: BlurConfig = field(default_factory=BlurConfig)
     search: SearchConfig = field(default_factory=SearchConfig)
+    vlm: VLMConfig = field(default_factory=VLMConfig)
     #: Trials per condition in the search study.
     trials: int = 40
 
@@ -138,6 +202,7 @@ class Preset:
                 sensor=SensorConfig(**data.get("sensor", {})),
                 blur=BlurConfig(**data.get("blur", {})),
                 search=SearchConfig(**data.get("search", {})),
+                vlm=VLMConfig(**data.get("vlm", {})),
                 trials=int(data.get("trials", 40)),
             )
         except (TypeError, KeyError) as exc:
@@ -176,3 +241,99 @@ def get_preset(name: str) -> Preset:
         return PRESETS[name]
     except KeyError:
         raise ConfigError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}") from None
+
+
+# -- overrides from the command line (`--set SECTION.FIELD=VALUE`) --------------------------
+
+#: Preset sections `--set` reaches; `trials` is a plain field.
+SECTIONS = ("world", "sensor", "blur", "search", "vlm")
+
+
+def override_keys(section: str | None = None) -> tuple[str, ...]:
+    """Every ``SECTION.FIELD`` key `--set` accepts (of one section, or all)."""
+    base = Preset(name="keys")
+    secs = SECTIONS if section is None else (section,)
+    keys = [f"{s}.{f.name}" for s in secs for f in dataclasses.fields(getattr(base, s))]
+    return (*keys, "trials") if section is None else tuple(keys)
+
+
+def _annotation(section: str, name: str) -> str:
+    cls = type(getattr(Preset(name="keys"), section))
+    return str(next(f.type for f in dataclasses.fields(cls) if f.name == name))
+
+
+def _parse_typed(text: str, annotation: str, key: str) -> Any:
+    """Parse `text` as the field's annotated type (int, float, bool, str, X | None, cells)."""
+    s = text.strip()
+    kinds = [a.strip() for a in annotation.split("|")]
+    if "None" in kinds and s.lower() in ("none", "null", ""):
+        return None
+    kind = next(k for k in kinds if k != "None")
+    try:
+        if kind == "bool":
+            if s.lower() in ("true", "1", "yes"):
+                return True
+            if s.lower() in ("false", "0", "no"):
+                return False
+            raise ValueError
+        if kind == "int":
+            return int(s)
+        if kind == "float":
+            x = float(s)
+            if math.isfinite(x):
+                return x
+        if kind.startswith("tuple[int"):
+            parts = [int(v) for v in s.replace("(", "").replace(")", "").split(",")]
+            if len(parts) != 2:
+                raise ValueError
+            return tuple(parts)
+        if kind == "str":
+            return s
+    except ValueError:
+        raise ConfigError(f"--set {key}={text}: expected {annotation}") from None
+    if kind == "float":
+        raise ConfigError(f"--set {key}={text}: the value must be a finite number")
+    raise ConfigError(f"--set {key}: a field of type {annotation} cannot be set here")
+
+
+def parse_override(item: str) -> tuple[str, str, Any]:
+    """``SECTION.FIELD=VALUE`` → (section, field, typed value); bad input raises ConfigError.
+
+    The error for an unknown key lists that section's valid keys (or the sections).
+    """
+    key, sep, value = str(item).partition("=")
+    key = key.strip()
+    if not sep:
+        raise ConfigError(f"--set {item!r}: write SECTION.FIELD=VALUE (e.g. sensor.radius=0)")
+    if key == "trials":
+        try:
+            return "trials", "trials", int(value)
+        except ValueError:
+            raise ConfigError(f"--set trials={value}: expected an integer") from None
+    section, dot, name = key.partition(".")
+    if not dot or section not in SECTIONS:
+        raise ConfigError(
+            f"--set {key}: unknown section {section!r}; sections: {', '.join(SECTIONS)}, trials"
+        )
+    valid = override_keys(section)
+    if key not in valid:
+        raise ConfigError(f"--set {key}: unknown key; valid keys: {', '.join(valid)}")
+    return section, name, _parse_typed(value, _annotation(section, name), key)
+
+
+def apply_overrides(preset: Preset, items: Sequence[str]) -> Preset:
+    """The preset with every ``SECTION.FIELD=VALUE`` of `items` applied (later ones win).
+
+    Values are parsed by the field's type and checked by the dataclass, so an unknown key,
+    a wrong type, NaN or an out-of-range value raises a one-line `ConfigError`.
+    """
+    sections: dict[str, dict[str, Any]] = {}
+    for item in items:
+        section, name, value = parse_override(item)
+        if section == "trials":
+            if value < 1:
+                raise ConfigError("--set trials must be >= 1")
+            sections["trials"] = value  # type: ignore[assignment]
+        else:
+            sections.setdefault(section, {})[name] = value
+    return preset.with_overrides(**sections) if sections else preset
