@@ -53,6 +53,7 @@ def _root(
 HELP_ORDER = (
     "reproduce",
     "search-study",
+    "sweep",
     "interface-study",
     "calibrate",
     "episode",

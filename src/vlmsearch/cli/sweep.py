@@ -1,0 +1,75 @@
+"""`vlmsearch sweep`: a grid of preset overrides × search conditions on paired seeds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from vlmsearch.cli import app
+
+__all__ = ["sweep"]
+
+
+@app.command("sweep")
+def sweep(
+    preset: str = typer.Option("paper", help="Base preset (paper, quick, ...)."),
+    grid: list[str] = typer.Option(
+        [], "--grid", help="KEY=V1,V2,... over a preset field (repeatable), e.g. sensor.radius=0,1."
+    ),
+    set_: list[str] = typer.Option(
+        [], "--set", help="SECTION.FIELD=VALUE applied to the base preset first (repeatable)."
+    ),
+    conditions: str = typer.Option(
+        "random,coverage,eig:alpha=0.5:beta=0.5",
+        help="Comma list of planner specs (see `vlmsearch list planners`); 'paper' = the seven.",
+    ),
+    trials: int | None = typer.Option(None, min=1, help="Trials per cell and condition."),
+    seed: int = typer.Option(0, min=0, help="Base seed; trial i uses seed + i everywhere."),
+    out: Path = typer.Option(Path("results/sweep"), "--out", help="Output folder (resumable)."),
+    interface: str | None = typer.Option(None, help="Elicitation interface (default: preset)."),
+    calibrate: bool = typer.Option(
+        True, help="Calibrate each cell on its own setting first (as reproduce does)."
+    ),
+    calibration_targets: int = typer.Option(500, min=50, help="Calibration targets per cell."),
+    executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
+    workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
+    address: str | None = typer.Option(None, help="Ray cluster address (default: start local)."),
+    yes: bool = typer.Option(False, "--yes", "-y", help="Run more than 10 000 trials."),
+    progress: bool = typer.Option(True, help="Show a progress bar."),
+) -> None:
+    """Run (or resume) a sweep; write trials.csv, cells.csv and one heatmap per metric."""
+    from vlmsearch.config import apply_overrides, get_preset
+    from vlmsearch.study.conditions import parse_conditions
+    from vlmsearch.study.sweep import parse_grid, run_sweep
+    from vlmsearch.vlm.interfaces import get_interface
+
+    base = apply_overrides(get_preset(preset), set_)
+    axes = parse_grid(grid)
+    conds = parse_conditions(conditions)
+    iface = interface or base.search.interface
+    get_interface(iface)
+    res = run_sweep(
+        base,
+        axes,
+        conds,
+        out,
+        trials=trials,
+        seed=seed,
+        interface=iface,
+        calibrate=calibrate,
+        calibration_targets=calibration_targets,
+        executor=executor,
+        workers=workers,
+        address=address,
+        yes=yes,
+        progress=progress,
+        on_stage=lambda line: typer.echo(line, err=True),
+    )
+    show = ["cell", "label", "n", "converged", "correct", "accuracy_among_converged"]
+    if len(res.cells):
+        typer.echo(res.cells[show].to_string(index=False, float_format=lambda x: f"{x:.3f}"))
+    typer.echo(
+        f"{'resumed; ' if res.resumed else ''}{res.n_new} new trials in {res.wall_s:.1f} s; "
+        f"wrote {out}/cells.csv, trials.csv, heatmap_*.png"
+    )
