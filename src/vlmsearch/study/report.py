@@ -176,8 +176,13 @@ def write_report(
     figures: Mapping[str, str],
     settings: Mapping[str, Any],
     calibration_summary: str = "",
+    search_trials: pd.DataFrame | None = None,
 ) -> str:
-    """Render the report as Markdown, write it atomically, and return it."""
+    """Render the report as Markdown, write it atomically, and return it.
+
+    With `search_trials` (the search study's trials), the report also lists every number
+    the paper states in §V-B beside ours with its 95 % interval (`study.paper_table`).
+    """
     from vlmsearch.study.store import atomic_write_text
 
     lines = ["# vlmsearch reproduction report", ""]
@@ -238,6 +243,12 @@ def write_report(
     ]
     if "outcomes" in figures:
         lines += [f"![search outcomes]({figures['outcomes']})", ""]
+    if search_trials is not None and len(search_trials):
+        from vlmsearch.study.paper_table import paper_rows, paper_table_lines
+
+        lines += ["## Every number of §V-B: ours beside the paper's", ""]
+        lines += paper_table_lines(paper_rows(search_trials))
+        lines.append("")
     notes = differences(search_summary)
     if notes:
         lines += ["## Where this run differs from the paper, and why", ""]
