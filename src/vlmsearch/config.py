@@ -128,6 +128,9 @@ class SearchConfig:
     #: Query policy: each step, every candidate detected in view is queried once,
     #: except from a cell it was already queried from (no re-query from the same cell).
     requery_same_cell: bool = False
+    #: Stopping rule spec (`vlmsearch.planning.stopping`): None is the paper's eq. 18 at
+    #: `eta`; e.g. "threshold:0.9" or "risk:eps=0.05:lam=0.993" (from `calibrate-stop`).
+    stop: str | None = None
 
     def __post_init__(self) -> None:
         # 8^7 paths is the planner's limit (planning.paths.MAX_HORIZON; H = 7 needs ~2 GB
