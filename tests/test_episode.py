@@ -12,11 +12,17 @@ import numpy as np
 import pytest
 
 import vlmsearch.agent as agent_module
-from vlmsearch.agent import Agent
+from vlmsearch.agent import Agent, Perception
+from vlmsearch.belief.observation_model import default_observation_model
 from vlmsearch.config import get_preset
+from vlmsearch.env import MOVES, Move, SearchEnv
 from vlmsearch.episode import EpisodeResult, World, run_episode, write_trace
 from vlmsearch.errors import ConfigError
-from vlmsearch.vlm.base import Capabilities, Choice, VLMRequest, VLMResponse
+from vlmsearch.planning import EIGPlanner, make_planner
+from vlmsearch.planning.paths import move_sequences
+from vlmsearch.vlm.base import Capabilities, Choice, VLMRequest, VLMResponse, attribute_queries
+from vlmsearch.vlm.embedded import EmbeddedVLM
+from vlmsearch.vlm.interfaces import get_interface
 from vlmsearch.world.scenario import Candidate, Scenario
 
 QUICK = get_preset("quick")
@@ -191,15 +197,27 @@ def test_failed_answers_are_counted_and_fuse_nothing() -> None:
     assert all(errors)
 
 
-def test_no_requery_from_the_same_cell() -> None:
-    res = run_episode(PAPER, "eig", {"alpha": 0.0, "beta": 1.0}, 4, record_trace=True)
+TWO_RANGES = [(1, None), (2, 0), (2, 1), (1, 0)]  # (detection radius, image_radius)
+
+
+def _chebyshev(a: tuple[int, int], b: tuple[int, int]) -> int:
+    return max(abs(a[0] - b[0]), abs(a[1] - b[1]))
+
+
+@pytest.mark.parametrize(("radius", "image_radius"), TWO_RANGES)
+def test_no_requery_from_the_same_cell(radius: int, image_radius: int | None) -> None:
+    preset = PAPER.with_overrides(sensor={"radius": radius, "image_radius": image_radius})
+    reach = preset.sensor.imaging_radius
+    res = run_episode(preset, "eig", {"alpha": 0.0, "beta": 1.0}, 4, record_trace=True)
     assert res.trace is not None
     used = set()
     for step in res.trace:
         for q in step.queries:
             key = (q.cell, step.position)
             assert key not in used
+            assert _chebyshev(q.cell, step.position) <= reach  # the camera's range
             used.add(key)
+    assert used
 
 
 def test_trace_file_round_trip(tmp_path: Path) -> None:
@@ -239,10 +257,101 @@ def test_every_interface_runs(interface: str) -> None:
     assert res.vlm_queries > 0 and res.failed_queries == 0
 
 
-def test_requery_policy_follows_the_preset() -> None:
-    preset = PAPER.with_overrides(search={"requery_same_cell": True})
+@pytest.mark.parametrize(("radius", "image_radius"), TWO_RANGES)
+def test_requery_policy_follows_the_preset(radius: int, image_radius: int | None) -> None:
+    preset = PAPER.with_overrides(
+        sensor={"radius": radius, "image_radius": image_radius},
+        search={"requery_same_cell": True},
+    )
+    reach = preset.sensor.imaging_radius
     res = run_episode(preset, "eig", {"alpha": 0.0, "beta": 1.0}, 4, record_trace=True)
     assert res.trace is not None
     pairs = [(q.cell, step.position) for step in res.trace for q in step.queries]
-    # every detection is queried, so queries match detections of real objects one to one
-    assert len(pairs) == sum(len(step.object_cells) for step in res.trace)
+    assert all(_chebyshev(c, pos) <= reach for c, pos in pairs)
+    # every detection within the camera's range is queried: one to one
+    in_range = [
+        c for step in res.trace for c in step.object_cells if _chebyshev(c, step.position) <= reach
+    ]
+    assert len(pairs) == len(in_range) > 0
+
+
+@pytest.mark.parametrize("requery", [False, True])
+@pytest.mark.parametrize(("radius", "image_radius"), TWO_RANGES)
+def test_planned_query_opportunities_are_the_views_delivered(
+    radius: int, image_radius: int | None, requery: bool
+) -> None:
+    """The planner's opportunity counts for a path equal the views the env delivers along it.
+
+    A sensor that never misses (p_d = 1, p_fa = 0) turns every opportunity into a view. Mid-
+    episode, the EIG planner's `PathScores.opportunities` of a random feasible 5-step path
+    is compared, per real object, with the views the env then delivers walking that path.
+    Objects whose only answers failed to parse are skipped: the planner treats their cell
+    as a possible discovery with no used viewpoints, a documented simplification.
+    """
+    preset = PAPER.with_overrides(
+        world={"n_candidates": 25},
+        sensor={
+            "radius": radius,
+            "image_radius": image_radius,
+            "p_detect": 1.0,
+            "p_false_alarm": 0.0,
+        },
+        search={"requery_same_cell": requery},
+    )
+    reach, h = preset.sensor.imaging_radius, 5
+    checked = 0
+    for seed in range(3):
+        env = SearchEnv(preset)
+        obs, _ = env.reset(seed=seed)
+        agent = Agent(
+            env.task,
+            make_planner("eig", alpha=0.0, beta=1.0, horizon=h),
+            sensor=preset.sensor,
+            search=preset.search,
+            observation_model=default_observation_model(env.task.vocabulary, 0),
+            perception=Perception(
+                EmbeddedVLM(),
+                get_interface("direct-score"),
+                attribute_queries(env.task.vocabulary),
+            ),
+        )
+        rng = np.random.default_rng(seed)
+        w, hh = preset.world.shape
+        history = []
+        for _ in range(6):  # some history: known candidates, used viewpoints
+            agent.observe(obs)
+            x, y = agent.position
+            ok = [Move(*m) for m in MOVES if 0 <= x + m[0] < w and 0 <= y + m[1] < hh]
+            history.append(ok[int(rng.integers(len(ok)))])
+            obs, *_ = env.step(history[-1])
+        agent.observe(obs)
+        view = agent.view()
+        scores = EIGPlanner(alpha=0.0, beta=1.0, horizon=h).score_paths(view, rng)
+        offsets, _ = move_sequences(h)
+        for index in rng.choice(np.nonzero(scores.feasible)[0], 4, replace=False):
+            known, new = scores.opportunities(int(index))
+            env_copy = SearchEnv(preset)  # replay the history, then walk this path
+            env_copy.reset(seed=seed)
+            for move in history:
+                env_copy.step(move)
+            delivered: dict[tuple[int, int], int] = {}
+            prev = view.position
+            for dx, dy in offsets[index]:
+                cell = (int(view.position[0] + dx), int(view.position[1] + dy))
+                obs2, *_ = env_copy.step(Move(cell[0] - prev[0], cell[1] - prev[1]))
+                prev = cell
+                for v in obs2["views"]:
+                    c = (int(v["cell"][0]), int(v["cell"][1]))
+                    delivered[c] = delivered.get(c, 0) + 1
+            for cand in env.world.scenario.candidates:
+                c = cand.cell
+                if c in agent.semantic:
+                    far = _chebyshev(c, view.position) > h + reach
+                    predicted = 0 if far else known[c]
+                elif c in agent.queried_from:
+                    continue  # only failed answers so far (see the docstring)
+                else:
+                    predicted = new.get(c, 0)
+                assert predicted == delivered.get(c, 0), (seed, int(index), c)
+                checked += predicted
+    assert checked > 0

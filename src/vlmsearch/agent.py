@@ -7,10 +7,11 @@ turns into attribute distributions with its own VLM (`perceive`). It names candi
 their cell, never by a world id.
 
 **Query policy** (the one semantic EIG assumes, `planning.semantic_eig`): after each
-occupancy measurement, every *real object detected in view* is queried once — except from
-a robot cell it was already queried from (unless ``requery_same_cell``). A query whose
-answer cannot be parsed (`QueryResult.error`) is counted as failed and fuses nothing (a
-candidate is discovered with its first successful answer), but its viewpoint counts as used.
+occupancy measurement, every *real object detected in view* within the camera's range
+(``sensor.imaging_radius``) is queried once — except from a robot cell it was already
+queried from (unless ``requery_same_cell``). A query whose answer cannot be parsed
+(`QueryResult.error`) is counted as failed and fuses nothing (a candidate is discovered
+with its first successful answer), but its viewpoint counts as used.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from vlmsearch.belief.semantic import SemanticBelief
 from vlmsearch.belief.spatial import SpatialBelief
 from vlmsearch.config import SearchConfig, SensorConfig
 from vlmsearch.planning.base import AgentView, Cell, Planner, PlanResult
+from vlmsearch.planning.stopping import make_stop_rule
 from vlmsearch.world.actions import Action, Declare, Move
 from vlmsearch.world.grid import as_cell
 from vlmsearch.world.sensor import OccupancyObservation, footprint_cells
@@ -122,6 +124,7 @@ class Agent:
         self.planner = planner
         self.sensor = sensor
         self.search = search
+        self.stop_rule = make_stop_rule(search.stop, search.eta)
         self.observation_model = observation_model
         self.perception = perception
         self.spatial = SpatialBelief(
@@ -188,8 +191,11 @@ class Agent:
         self.position = (int(obs.position[0]), int(obs.position[1]))
         self.spatial.update(obs.cells, obs.detected)
         wanted = []
+        reach = self.sensor.imaging_radius
         for c in obs.object_cells:
             cell = (int(c[0]), int(c[1]))
+            if max(abs(cell[0] - self.position[0]), abs(cell[1] - self.position[1])) > reach:
+                continue  # beyond the camera's range (the environment sends no view of it)
             if self.search.requery_same_cell or self.position not in self.queried_from.get(
                 cell, frozenset()
             ):
@@ -259,5 +265,5 @@ class Agent:
         return as_cell(ids[j]), float(pi[j])
 
     def confident(self) -> bool:
-        """Eq. 18 stopping rule: max_j π(c_j) >= η."""
-        return self.declaration()[1] >= self.search.eta
+        """The stopping rule (eq. 18 by default: max_j π(c_j) >= η; `search.stop`)."""
+        return bool(self.stop_rule.should_stop(self.declaration()[1]))

@@ -278,7 +278,7 @@ def _result(
 ) -> EpisodeResult:
     world = env.world
     declared_cell, prob = agent.declaration()
-    converged = prob >= preset.search.eta
+    converged = agent.confident()  # the stopping rule fired (eq. 18 by default)
     declared_id = world.candidate_id(declared_cell)
     plan_ms = np.asarray(agent.stats.plan_ms) if agent.stats.plan_ms else np.zeros(1)
     perception = agent.perception

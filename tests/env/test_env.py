@@ -7,7 +7,7 @@ import pytest
 
 from vlmsearch.agent import Agent, Perception
 from vlmsearch.belief.observation_model import default_observation_model
-from vlmsearch.config import get_preset
+from vlmsearch.config import Preset, get_preset
 from vlmsearch.env import MOVES, Declare, Move, SearchEnv, decode_action, encode_action
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning import make_planner
@@ -56,6 +56,73 @@ def test_observation_holds_no_truth_and_views_are_images() -> None:
         ok = [i for i, (dx, dy) in enumerate(MOVES) if 0 <= x + dx < w and 0 <= y + dy < h]
         obs, reward, term, _, info = env.step(ok[len(ok) // 2])
         assert reward == 0.0 and not term and set(info) == {"steps"}
+
+
+def _sure_sensor(radius: int, image_radius: int | None, requery: bool = False) -> Preset:
+    """QUICK, denser, with a sensor that never misses nor false-alarms, and the two ranges."""
+    return QUICK.with_overrides(
+        world={"n_candidates": 20},
+        sensor={
+            "radius": radius,
+            "image_radius": image_radius,
+            "p_detect": 1.0,
+            "p_false_alarm": 0.0,
+        },
+        search={"requery_same_cell": requery},
+    )
+
+
+@pytest.mark.parametrize("requery", [False, True])
+@pytest.mark.parametrize(("radius", "image_radius"), [(2, 0), (2, 1), (1, 0), (1, None)])
+def test_views_come_only_from_within_the_imaging_range(
+    radius: int, image_radius: int | None, requery: bool
+) -> None:
+    """Detections cover radius R; views only the real objects within R_img, once per cell."""
+    preset = _sure_sensor(radius, image_radius, requery)
+    reach = preset.sensor.imaging_radius
+    env = SearchEnv(preset)
+    obs, _ = env.reset(seed=2)
+    objects = {c.cell for c in env.world.scenario.candidates}
+    w, h = preset.world.shape
+    rng = np.random.default_rng(0)
+    imaged: set[tuple[tuple[int, int], tuple[int, int]]] = set()
+    n_views = 0
+    for _ in range(60):
+        x, y = (int(v) for v in obs["position"])
+        in_view = obs["detections"] >= 0
+        assert in_view.sum() == (min(x + radius, w - 1) - max(x - radius, 0) + 1) * (
+            min(y + radius, h - 1) - max(y - radius, 0) + 1
+        )
+        cells = [(int(v["cell"][0]), int(v["cell"][1])) for v in obs["views"]]
+        expected = [
+            c
+            for c in env.last_object_cells
+            if max(abs(c[0] - x), abs(c[1] - y)) <= reach and (requery or (c, (x, y)) not in imaged)
+        ]
+        assert sorted(cells) == sorted(expected)
+        assert {c for c in objects if max(abs(c[0] - x), abs(c[1] - y)) <= radius} == set(
+            env.last_object_cells
+        )
+        imaged |= {(c, (x, y)) for c in cells}
+        n_views += len(cells)
+        ok = [i for i, (dx, dy) in enumerate(MOVES) if 0 <= x + dx < w and 0 <= y + dy < h]
+        obs, *_ = env.step(ok[int(rng.integers(len(ok)))])
+    assert n_views > 0
+
+
+def test_the_default_imaging_range_is_the_detection_radius() -> None:
+    """image_radius None and image_radius = radius give identical observations."""
+    rng = np.random.default_rng(1)
+    moves = [int(m) for m in rng.integers(0, 8, size=60)]
+    for radius in (1, 2):
+        base = QUICK.with_overrides(world={"n_candidates": 20}, sensor={"radius": radius})
+        same = base.with_overrides(sensor={"image_radius": radius})
+        a = _walk(SearchEnv(base), 4, moves)
+        assert a == _walk(SearchEnv(same), 4, moves)
+        assert any(step[2] for step in a)
+        if radius > 0:
+            short = base.with_overrides(sensor={"image_radius": radius - 1})
+            assert _walk(SearchEnv(short), 4, moves) != a
 
 
 def test_declaration_terminates_and_says_if_correct() -> None:

@@ -36,10 +36,11 @@ def mid_episode_view(
     explored: int = 40,
     horizon: int = 5,
     requery: bool = False,
+    sensor: SensorConfig | None = None,
 ) -> AgentView:
     """A belief state after some exploration: random looks, a few candidates with evidence."""
     rng = np.random.default_rng(seed)
-    sensor = SensorConfig()
+    sensor = sensor if sensor is not None else SensorConfig()
     sp = SpatialBelief(shape, n_total, sensor.p_detect, sensor.p_false_alarm)
     desc = parse_description("red striped triangle", PAPER_VOCABULARY)
     sem = SemanticBelief(PAPER_VOCABULARY, desc, n_total, model.weight)

@@ -113,14 +113,20 @@ def test_bad_arguments() -> None:
         enumerate_paths((0, 0), 9, (5, 5))
 
 
+RADII = [(1, None), (1, 0), (2, 0), (2, 1), (2, 2)]  # (detection R, imaging R_img)
+
+
 @pytest.mark.parametrize("requery", [False, True])
-def test_tree_counts_match_direct_counting(requery: bool) -> None:
-    """Prefix-tree codes: looks-before and opportunities-before equal direct counts."""
-    h, r = 4, 1
-    tree = path_tree(h, r, requery)
+@pytest.mark.parametrize(("r", "ri"), RADII)
+def test_tree_counts_match_direct_counting(requery: bool, r: int, ri: int | None) -> None:
+    """Prefix-tree codes: looks (radius R), opportunities (radius R_img) equal direct counts."""
+    h = 4
+    tree = path_tree(h, r, requery, ri)
+    ri = r if ri is None else ri
+    assert tree.image_radius == ri
     side, c0 = tree.side, tree.centre
     rng = np.random.default_rng(0)
-    fov = np.array([(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)])
+    fov = np.array([(i, j) for i in range(-r, r + 1) for j in range(-r, r + 1)])
     for t, level in enumerate(tree.levels, start=1):
         prefixes = move_sequences(t)[0].astype(int)
         for node in rng.choice(len(prefixes), size=min(40, len(prefixes)), replace=False):
@@ -133,12 +139,25 @@ def test_tree_counts_match_direct_counting(requery: bool) -> None:
             for f, off in enumerate(fov):
                 cell = np.array(here) + off
                 n_prev = sum(np.abs(np.array(e) - cell).max() <= r for e in earlier)
-                near = [np.abs(np.array(e) - cell).max() <= r for e in distinct]
-                m_prev = n_prev if requery else sum(near)
+                imaged = [np.abs(np.array(e) - cell).max() <= ri for e in earlier]
+                near = [np.abs(np.array(e) - cell).max() <= ri for e in distinct]
+                m_prev = sum(imaged) if requery else sum(near)
+                chance = (requery or new) and np.abs(off).max() <= ri
                 code = int(level.code[f, node])
                 win = code % (side * side)
                 rest = code // (side * side)
                 assert win == (cell[0] + c0) * side + (cell[1] + c0)
-                assert rest % 2 == (1 if (requery or new) else 0)
+                assert rest % 2 == int(chance)
                 assert (rest // 2) % h == m_prev
                 assert rest // 2 // h == n_prev
+
+
+@pytest.mark.parametrize("requery", [False, True])
+def test_tree_with_the_full_imaging_range_is_the_radius_only_tree(requery: bool) -> None:
+    """R_img = R and R_img = None share one cached tree; R_img > R is refused."""
+    for r in (0, 1, 2):
+        assert path_tree(4, r, requery) is path_tree(4, r, requery, r)
+    with pytest.raises(ConfigError):
+        path_tree(3, 1, requery, 2)
+    with pytest.raises(ConfigError):
+        path_tree(3, 1, requery, -1)

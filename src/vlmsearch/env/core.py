@@ -2,21 +2,24 @@
 
 The environment is the only door between the world (ground truth) and an agent. An
 agent sees observations — the robot's cell, the occupancy sensor's detections over its
-footprint, and the camera views (images) of the objects it detected — and answers with
-an action: one of the 8 moves of eq. 2, or the declaration of one discovered candidate
-(eq. 19). Nothing from the ground truth reaches the agent: `info` carries only the step
-count and, once a declaration ends the episode, whether it was correct.
+footprint, and the camera views (images) of the detected objects within the camera's
+range — and answers with an action: one of the 8 moves of eq. 2, or the declaration of
+one discovered candidate (eq. 19). Nothing from the ground truth reaches the agent:
+`info` carries only the step count and, once a declaration ends the episode, whether it
+was correct.
 
 **Observation** (a dict, Gymnasium style; `vlmsearch.env.gym` gives the spaces):
 
 - ``position``: int64 (2,), the robot cell (x, y);
 - ``detections``: int8 (W, H) indexed ``[x, y]``: -1 outside the sensor footprint, 0 in
   view without a detection, 1 a detection (a real object or a false alarm, eq. 3–5);
-- ``views``: a tuple of camera views, one per real object detected in view that the
-  camera has not imaged from this robot cell before (unless
-  ``search.requery_same_cell``): ``{"cell": int64 (2,), "image": uint8 (S, S, 3),
-  "seed": int64 ()}``. A false alarm yields no view. ``seed`` seeds the agent's VLM
-  sampling for that view, so paired runs ask identical questions.
+- ``views``: a tuple of camera views, one per real object detected in view that lies within
+  the camera's range (Chebyshev distance <= ``sensor.imaging_radius`` of the robot; the
+  detection ``radius`` unless ``sensor.image_radius`` is shorter) and that the camera has
+  not imaged from this robot cell before (unless ``search.requery_same_cell``):
+  ``{"cell": int64 (2,), "image": uint8 (S, S, 3), "seed": int64 ()}``. A false alarm
+  yields no view. ``seed`` seeds the agent's VLM sampling for that view, so paired runs ask
+  identical questions.
 
 **Actions**: `Move(dx, dy)` (an 8-connected step that stays on the grid; ``Move(0, 0)``
 only where no step is feasible, a 1×1 grid), or `Declare(cell)` naming a cell the agent
@@ -216,7 +219,11 @@ class SearchEnv:
         views = []
         logs = []
         requery = self.preset.search.requery_same_cell
+        reach = self.preset.sensor.imaging_radius
+        x0, y0 = self.position
         for cell in occ.object_cells:
+            if max(abs(cell[0] - x0), abs(cell[1] - y0)) > reach:
+                continue  # detected, but beyond the camera's range: no view
             seen_from = self._imaged_from.setdefault(cell, set())
             if not requery and self.position in seen_from:
                 continue

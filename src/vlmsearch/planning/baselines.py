@@ -84,7 +84,9 @@ class CoveragePlanner:
         self._index = 0
 
     def _build(self, view: AgentView) -> None:
-        spacing = self.spacing if self.spacing is not None else 2 * view.sensor.radius + 1
+        # lanes as wide as the camera's range: objects must be imaged, not only detected
+        r = view.sensor.imaging_radius
+        spacing = self.spacing if self.spacing is not None else 2 * r + 1
         route = lawnmower_waypoints(view.shape, spacing)
         x, y = view.position
 

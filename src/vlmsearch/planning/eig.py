@@ -16,10 +16,16 @@ built from the beliefs:
 
 and every tree level costs (2R+1)^2 gathers plus one parent → child add. Known candidates
 add β · G_j(m_j), where m_j counts the path's query opportunities for candidate j (distinct
-new positions in its view that it was not already queried from). All m_j are tracked at
-once as 3-bit fields of one packed integer per path, and read back through lookup tables
-over four candidates at a time. Only known candidates within H + R of the robot can be
-seen; if more than 21 are (a dense world), the 21 with the largest gains are tracked.
+new positions within the camera's range R_img of it that it was not already queried from).
+All m_j are tracked at once as 3-bit fields of one packed integer per path, and read back
+through lookup tables over four candidates at a time. Only known candidates within
+H + R_img of the robot can be imaged; if more than 21 are (a dense world), the 21 with the
+largest gains are tracked.
+
+Two sensor ranges (`config.SensorConfig`): spatial gains count looks over the detection
+footprint (radius R), semantic gains count query opportunities over the camera's range
+R_img = ``sensor.imaging_radius`` <= R, exactly as `env.SearchEnv` images and the agent
+queries (a possible discovery outside R_img of every path position is worth nothing).
 """
 
 from __future__ import annotations
@@ -36,7 +42,7 @@ from numpy.typing import NDArray
 
 from vlmsearch.belief.spatial import bernoulli_update, binary_entropy
 from vlmsearch.errors import ConfigError
-from vlmsearch.planning.base import AgentView, PlanResult, register_planner
+from vlmsearch.planning.base import AgentView, Cell, PlanResult, register_planner
 from vlmsearch.planning.paths import MAX_HORIZON, MOVES, feasible_sequences, move_sequences
 from vlmsearch.planning.semantic_eig import SemanticGainModel, SemanticState
 from vlmsearch.planning.spatial_eig import spatial_marginal_table
@@ -100,6 +106,10 @@ class _PlanTables:
     t_sem: FloatArray  # flat discovery marginal gains (unweighted)
     packed: NDArray[np.uint64]  # (L*L + 1,) packed valid-viewpoint fields of near candidates
     g_known: FloatArray  # (n_k, H + 1) their gains per number of query opportunities
+    tracked: tuple[Cell, ...]  # the cells of those n_k candidates (field i is tracked[i])
+    candidates: tuple[Cell, ...]  # every known candidate cell (not a possible discovery)
+    origin: Cell  # grid cell of window cell (0, 0)
+    shape: tuple[int, int]  # the grid
 
 
 def _chunk_tables(g_known: FloatArray) -> list[FloatArray]:
@@ -156,6 +166,36 @@ class PathScores:
         for j in range(tabs.g_known.shape[0]):
             i_sem += float(tabs.g_known[j, (m >> (_FIELD_BITS * j)) & 7])
         return i_sp, i_sem
+
+    def opportunities(self, index: int) -> tuple[dict[Cell, int], dict[Cell, int]]:
+        """Query opportunities sequence `index` is scored with (the episode's query policy).
+
+        Returns (per tracked known candidate cell: m_j; per grid cell without a known
+        candidate that some step could image as a discovery: m_c). Known candidates are
+        tracked only with β > 0 (and at most 21, the nearest valuable ones).
+        """
+        tabs = self._tables
+        tree = tabs.tree
+        side = tree.side
+        n_cells = side * side
+        m = 0
+        counts = np.zeros(n_cells, dtype=np.int64)
+        for t, level in enumerate(tree.levels, start=1):
+            node = index // 8 ** (self.horizon - t)
+            code = level.code[:, node].astype(np.int64)
+            chance = (code // n_cells) % 2 == 1
+            np.add.at(counts, code[chance] % n_cells, 1)
+            m += int(tabs.packed[level.pos_new[node]])
+        known = {c: (m >> (_FIELD_BITS * i)) & 7 for i, c in enumerate(tabs.tracked)}
+        skip = set(tabs.candidates)
+        x0, y0 = tabs.origin
+        new: dict[Cell, int] = {}
+        for w in np.nonzero(counts)[0]:
+            cell = (x0 + int(w) // side, y0 + int(w) % side)
+            on_grid = 0 <= cell[0] < tabs.shape[0] and 0 <= cell[1] < tabs.shape[1]
+            if on_grid and cell not in skip:
+                new[cell] = int(counts[w])
+        return known, new
 
 
 @register_planner("eig")
@@ -290,7 +330,8 @@ class EIGPlanner:
 
     def _tables(self, view: AgentView, h: int, rng: np.random.Generator) -> _PlanTables:
         r = int(view.sensor.radius)
-        tree = path_tree(h, r, bool(view.requery_same_cell))
+        ri = int(view.sensor.imaging_radius)
+        tree = path_tree(h, r, bool(view.requery_same_cell), ri)
         side, c0 = tree.side, tree.centre
         n_cells = side * side
         x0, y0 = view.position
@@ -308,6 +349,7 @@ class EIGPlanner:
             t_sp += d_sp.reshape(h, 1, 1, n_cells)
         packed = np.zeros(n_cells + 1, dtype=np.uint64)
         g_rows = np.zeros((0, h + 1))
+        tracked: tuple[Cell, ...] = ()
         if self.beta > 0:
             gain = self._semantic_gain(view, h, rng)
             state = SemanticState.from_belief(view.semantic, view.queried_from)
@@ -319,7 +361,7 @@ class EIGPlanner:
                 wx, wy = cx - x0 + c0, cy - y0 + c0
                 if 0 <= wx < side and 0 <= wy < side:
                     disc[wx, wy] = 0.0  # a known candidate is not a discovery
-                if max(abs(cx - x0), abs(cy - y0)) <= h + r and np.abs(g_known[j]).max() > 0:
+                if max(abs(cx - x0), abs(cy - y0)) <= h + ri and np.abs(g_known[j]).max() > 0:
                     rows.append(j)
             d_new = np.diff(g_new)  # (h,) marginal value of the (m+1)-th opportunity
             t_sem[:, :, 1, :] += d_new[None, :, None] * disc.reshape(1, 1, -1)
@@ -328,18 +370,29 @@ class EIGPlanner:
                 rows = sorted(rows[:_MAX_PACKED])
             if rows:
                 g_rows = g_known[rows]
+                tracked = tuple(state.cells[j] for j in rows)
                 wx_ = np.arange(side)[:, None] - c0 + x0
                 wy_ = np.arange(side)[None, :] - c0 + y0
                 for i, j in enumerate(rows):
                     cx, cy = state.cells[j]
-                    v = (np.abs(wx_ - cx) <= r) & (np.abs(wy_ - cy) <= r)
+                    v = (np.abs(wx_ - cx) <= ri) & (np.abs(wy_ - cy) <= ri)
                     if not view.requery_same_cell:
                         for qx, qy in state.queried_from[j]:
                             ix, iy = qx - x0 + c0, qy - y0 + c0
                             if 0 <= ix < side and 0 <= iy < side:
                                 v[ix, iy] = False
                     packed[:n_cells] += v.ravel().astype(np.uint64) << np.uint64(_FIELD_BITS * i)
-        return _PlanTables(tree, t_sp.ravel(), t_sem.ravel(), packed, g_rows)
+        return _PlanTables(
+            tree,
+            t_sp.ravel(),
+            t_sem.ravel(),
+            packed,
+            g_rows,
+            tracked,
+            tuple(view.semantic.candidate_ids),
+            (x0 - c0, y0 - c0),
+            view.shape,
+        )
 
     def score_paths(self, view: AgentView, rng: np.random.Generator) -> PathScores:
         """Score every move sequence from the robot's cell (eq. 15); infeasible ones are masked."""

@@ -7,10 +7,12 @@ probability, the answer about attribute a is one of its representative distribut
 (b, true value), fused with the bin's reliability weight exactly as eq. 7 fuses real answers.
 
 **Query policy assumed** (the episode's, `vlmsearch.episode`): at every step, each candidate
-the occupancy sensor *detects* in view (probability p_d) is queried once — except from a
-cell it was already queried from (unless ``requery_same_cell``). So the number of answers a
-path yields about a candidate is Binomial(m, p_d), m = its *query opportunities*: the
-distinct path positions that see it and from which it was not queried before.
+the occupancy sensor *detects* in view (probability p_d) and the camera covers (Chebyshev
+distance <= ``sensor.imaging_radius``, which may be shorter than the detection radius) is
+queried once — except from a cell it was already queried from (unless
+``requery_same_cell``). So the number of answers a path yields about a candidate is
+Binomial(m, p_d), m = its *query opportunities*: the distinct path positions within the
+imaging radius of it from which it was not queried before (every such step, under re-query).
 
 **Approximation (per-candidate decomposition).** Exact marginalization is exponential in the
 number of candidates a path sees. We use

@@ -3,11 +3,15 @@
 A path's expected gain is a sum over its steps of *marginal* gains: the value of step t's
 look at a cell depends only on how often (and from how many distinct positions) the same
 path saw that cell before step t. Those counts depend only on the move prefix, relative to
-the start, so they are computed once per (H, R, query policy) for the 1 + 8 + … + 8^H
+the start, so they are computed once per (H, R, R_img, query policy) for the 1 + 8 + … + 8^H
 prefixes and stored as flat indices into a per-plan gain table over a local window of
 side L = 2(H + R) + 1 centred on the robot. Scoring all paths is then one gather and one
 9-column sum per tree level, plus a broadcast add from parents to children — 8/7 · 8^H
 (2R+1)^2 table reads in all, instead of 8^H · H · (2R+1)^2 for path-by-path counting.
+
+Two sensor ranges (`config.SensorConfig`): looks (n_prev) count over the detection footprint
+of radius R; query opportunities (m_prev and the new-opportunity flag) only where the cell is
+within the camera's range R_img <= R of the position, as the episode images and queries.
 """
 
 from __future__ import annotations
@@ -34,10 +38,11 @@ class PathLevel:
             (always True under a re-query-from-the-same-cell policy, where every visit queries).
     pos_new: (8^t,) `pos` where `new`, else L*L (a sentinel slot past the window).
     code:   (F, 8^t) flat index into a gain table of shape (H, H, 2, L*L):
-            (n_prev, m_prev, new, window cell) for each of the F = (2R+1)^2 cells in view at
-            step t, where n_prev counts the earlier steps that saw the cell and m_prev the
-            earlier *query opportunities* for it (distinct earlier positions that saw it, or all
-            earlier steps under re-query).
+            (n_prev, m_prev, opportunity, window cell) for each of the F = (2R+1)^2 cells in
+            view at step t, where n_prev counts the earlier steps that saw the cell (radius
+            R), m_prev the earlier *query opportunities* for it (distinct earlier positions
+            within R_img of it, or all earlier steps within R_img under re-query), and
+            opportunity says whether step t is one (`new` and the cell within R_img).
     """
 
     pos: NDArray[np.int32]
@@ -48,12 +53,13 @@ class PathLevel:
 
 @dataclass(frozen=True)
 class PathTree:
-    """Cached prefix tree for horizon H, sensor radius R and a query policy."""
+    """Cached prefix tree for horizon H, radii R and R_img (<= R) and a query policy."""
 
     horizon: int
     radius: int
     requery_same_cell: bool
     levels: tuple[PathLevel, ...]
+    image_radius: int  # R_img <= R: the camera's range, over which opportunities count
 
     @property
     def side(self) -> int:
@@ -66,20 +72,30 @@ class PathTree:
 
     @property
     def table_shape(self) -> tuple[int, int, int, int]:
-        """(n_prev, m_prev, new, window cell) layout the `code` indices point into."""
+        """(n_prev, m_prev, opportunity, window cell) layout the `code` indices point into."""
         return (self.horizon, self.horizon, 2, self.side * self.side)
 
 
-@lru_cache(maxsize=16)
-def path_tree(horizon: int, radius: int, requery_same_cell: bool = False) -> PathTree:
-    """Build (once) the prefix tree for horizon H, sensor radius R and the query policy."""
+def path_tree(
+    horizon: int, radius: int, requery_same_cell: bool = False, image_radius: int | None = None
+) -> PathTree:
+    """The (cached) prefix tree for horizon H, sensor radius R, the query policy and the
+    imaging radius R_img (None: R; `SensorConfig.imaging_radius`)."""
     if radius < 0:
         raise ConfigError("sensor radius must be >= 0")
-    h = int(horizon)
+    ri = int(radius) if image_radius is None else int(image_radius)
+    if not 0 <= ri <= radius:
+        raise ConfigError(f"image radius must be in [0, {radius}], got {image_radius!r}")
+    return _path_tree(int(horizon), int(radius), bool(requery_same_cell), ri)
+
+
+@lru_cache(maxsize=16)
+def _path_tree(h: int, radius: int, requery_same_cell: bool, ri: int) -> PathTree:
     move_sequences(h)  # validates the horizon
     side = 2 * (h + radius) + 1
     c0 = h + radius
     fov = footprint_offsets(radius).astype(np.int16)  # (F, 2)
+    imaged = np.abs(fov).max(axis=1) <= ri  # (F,) footprint cells the camera covers
     n_cells = side * side
     full = move_sequences(h)[0].astype(np.int16)  # (S, H, 2)
     key = (full[..., 0] + h) * (2 * h + 1) + (full[..., 1] + h)  # one int per position
@@ -99,14 +115,16 @@ def path_tree(horizon: int, radius: int, requery_same_cell: bool = False) -> Pat
         dy = np.abs(earlier[:, :, None, 1] - cells[:, None, :, 1])
         sees = (dx <= radius) & (dy <= radius)  # (P, t-1, F)
         n_prev = sees.sum(axis=1)  # (P, F)
-        if requery_same_cell:
-            m_prev = n_prev
+        images = sees if ri == radius else (dx <= ri) & (dy <= ri)  # earlier camera views
+        if requery_same_cell:  # every step within R_img queries
+            m_prev = images.sum(axis=1)
             new_flag = np.ones(len(pos), dtype=bool)
-        else:
-            m_prev = (sees & first_visit[rows, : t - 1, None]).sum(axis=1)
+        else:  # only first visits query
+            m_prev = (images & first_visit[rows, : t - 1, None]).sum(axis=1)
             new_flag = new
+        opportunity = new_flag[:, None] & imaged[None, :]  # (P, F)
         win = (cells[..., 0].astype(np.int64) + c0) * side + (cells[..., 1] + c0)
-        code = ((n_prev.astype(np.int64) * h + m_prev) * 2 + new_flag[:, None]) * n_cells + win
+        code = ((n_prev.astype(np.int64) * h + m_prev) * 2 + opportunity) * n_cells + win
         pos_w = (pos[:, 0].astype(np.int64) + c0) * side + (pos[:, 1] + c0)
         pos_new = np.where(new_flag, pos_w, n_cells)
         arrays = [
@@ -118,4 +136,4 @@ def path_tree(horizon: int, radius: int, requery_same_cell: bool = False) -> Pat
         for arr in arrays:
             arr.flags.writeable = False
         levels.append(PathLevel(*arrays))
-    return PathTree(h, int(radius), bool(requery_same_cell), tuple(levels))
+    return PathTree(h, radius, requery_same_cell, tuple(levels), ri)

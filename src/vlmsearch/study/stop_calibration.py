@@ -1,0 +1,254 @@
+"""Calibrating the risk-controlled stopping rule on episodes (`vlmsearch calibrate-stop`).
+
+Calibration episodes run the preset, planner, VLM and observation model of the study to
+be controlled, on seeds `CALIBRATION_SEED_BASE` + i — disjoint from every study seed
+(studies use seed + i with small seeds) — to a threshold above every λ of the grid, and
+record per step the posterior's max π and whether declaring its argmax would be right.
+`planning.stopping.select_threshold` then picks λ̂ by Learn-then-Test; the result is a
+versioned JSON file, validated on load, that `search-study --stop risk:EPS
+--stop-calibration FILE` turns into the rule ``risk:eps=EPS:lam=λ̂``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from vlmsearch.config import Preset
+from vlmsearch.errors import ConfigError, VlmsearchError
+from vlmsearch.planning.stopping import (
+    DEFAULT_LAMBDAS,
+    min_episodes_to_certify,
+    select_threshold,
+)
+from vlmsearch.study.conditions import Condition
+from vlmsearch.study.executors import make_executor
+from vlmsearch.study.search_study import BackendSpec, _observation_model, build_backend
+from vlmsearch.util import atomic_write_json, package_version
+
+__all__ = [
+    "CALIBRATION_SEED_BASE",
+    "STOP_FORMAT",
+    "StopCalibration",
+    "StopCalibrationError",
+    "load_stop_calibration",
+    "run_stop_calibration",
+]
+
+STOP_FORMAT = "vlmsearch.stop-calibration"
+STOP_FORMAT_VERSION = 1
+#: Calibration episode i uses seed CALIBRATION_SEED_BASE + i (studies use small seeds).
+CALIBRATION_SEED_BASE = 1_000_000
+#: Calibration episodes run until max π reaches this (above every λ of the grid) or T_max.
+RUN_TO = 0.99999
+
+
+class StopCalibrationError(VlmsearchError, ValueError):
+    """A stop-calibration file is missing, corrupt, or made for another setting."""
+
+
+@dataclass(frozen=True)
+class _StopTask:
+    preset: dict[str, Any]
+    condition: Condition
+    seed: int
+    interface: str
+    backend: BackendSpec
+    observation_model: dict[str, Any] | None
+
+
+def _trajectory(task: _StopTask) -> tuple[list[float], list[bool]]:
+    """One calibration episode: max π and 'declaring now is right' after every step."""
+    from vlmsearch.episode import run_episode
+
+    preset = Preset.from_dict(task.preset)
+    res = run_episode(
+        preset,
+        task.condition.planner,
+        task.condition.params_dict(),
+        task.seed,
+        backend=build_backend(task.backend),
+        interface=task.interface,
+        observation_model=_observation_model(task.observation_model),
+        record_trace=True,
+    )
+    assert res.trace is not None and res.header is not None
+    truth = res.header.scenario or {}
+    target = next(
+        (int(c["x"]), int(c["y"])) for c in truth["candidates"] if c["id"] == res.target_id
+    )
+    pis, oks = [], []
+    for step in res.trace:
+        top = step.posterior.top()
+        pis.append(0.0 if top is None else float(top[1]))
+        oks.append(top is not None and top[0] == target)
+    return pis, oks
+
+
+@dataclass(frozen=True)
+class StopCalibration:
+    """λ̂ and its evidence, with the setting it is valid for."""
+
+    eps: float
+    delta: float
+    lam: float
+    setting: Mapping[str, Any]
+    evidence: Mapping[str, Any]
+
+    @property
+    def spec(self) -> str:
+        """The ``search.stop`` spec this calibration certifies."""
+        return f"risk:eps={self.eps:g}:lam={self.lam:.6g}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "format": STOP_FORMAT,
+            "format_version": STOP_FORMAT_VERSION,
+            "eps": self.eps,
+            "delta": self.delta,
+            "lam": self.lam,
+            "setting": dict(self.setting),
+            "evidence": dict(self.evidence),
+        }
+
+    def save(self, path: Path | str) -> None:
+        atomic_write_json(Path(path), self.to_dict())
+
+
+def setting_of(
+    preset: Preset, condition: Condition, interface: str, backend: BackendSpec, model: Any
+) -> dict[str, Any]:
+    """What a stop calibration is valid for: preset (minus the stop rule), planner, VLM."""
+    p = dataclasses.replace(preset, search=dataclasses.replace(preset.search, stop=None))
+    digest = (
+        None
+        if model is None
+        else hashlib.sha256(json.dumps(model, sort_keys=True).encode()).hexdigest()[:16]
+    )
+    return {
+        "preset": p.to_dict(),
+        "planner": condition.spec,
+        "interface": interface,
+        "backend": {"kind": backend.kind, "model": backend.model},
+        "observation_model": digest,
+    }
+
+
+def run_stop_calibration(
+    preset: Preset,
+    condition: Condition,
+    *,
+    episodes: int,
+    eps: float,
+    delta: float,
+    interface: str | None = None,
+    backend: BackendSpec | None = None,
+    observation_model: dict[str, Any] | None = None,
+    executor: str = "local",
+    workers: int | None = None,
+) -> StopCalibration:
+    """Run the calibration episodes and select λ̂ (raises a one-line error if none is certified)."""
+    for name, v in (("eps", eps), ("delta", delta)):
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v < 1:
+            raise ConfigError(f"--{name} must be in (0, 1), got {v!r}")
+        if not math.isfinite(v):
+            raise ConfigError(f"--{name} must be a finite number")
+    need = min_episodes_to_certify(eps, delta)
+    if episodes < need:
+        raise ConfigError(
+            f"{episodes} calibration episodes cannot certify any threshold for eps={eps:g} at "
+            f"delta={delta:g}: at least {need} must stop (all correct); use --episodes {4 * need} "
+            "or more"
+        )
+    interface = interface or preset.search.interface
+    backend = backend or BackendSpec()
+    run = dataclasses.replace(
+        preset, search=dataclasses.replace(preset.search, stop=f"threshold:{RUN_TO}")
+    )
+    tasks = [
+        _StopTask(
+            run.to_dict(),
+            condition,
+            CALIBRATION_SEED_BASE + i,
+            interface,
+            backend,
+            observation_model,
+        )
+        for i in range(episodes)
+    ]
+    t0 = time.perf_counter()
+    results: list[Any] = [None] * len(tasks)
+    for idx, traj in make_executor(executor, workers=workers).run(_trajectory, tasks):
+        results[idx] = traj
+    pis = [r[0] for r in results]
+    oks = [r[1] for r in results]
+    sel = select_threshold(pis, oks, eps, delta, DEFAULT_LAMBDAS)
+    if sel.lam is None:
+        top = max(sel.n_stop) if sel.n_stop else 0
+        raise ConfigError(
+            f"no threshold certified for eps={eps:g} at delta={delta:g} with {episodes} "
+            f"episodes ({top} reach the strictest threshold; certifying needs at least {need} "
+            "stopped episodes with almost no wrong declaration): use more --episodes or a "
+            "larger --eps"
+        )
+    i = sel.lambdas.index(sel.lam)
+    evidence = {
+        "n_episodes": episodes,
+        "seeds": [CALIBRATION_SEED_BASE, CALIBRATION_SEED_BASE + episodes - 1],
+        "method": "Learn-then-Test, fixed-sequence, binomial tail p-values",
+        "lambdas": list(sel.lambdas),
+        "n_stop": list(sel.n_stop),
+        "n_wrong": list(sel.n_wrong),
+        "p_values": list(sel.p_values),
+        "at_lam": {"n_stop": sel.n_stop[i], "n_wrong": sel.n_wrong[i], "p": sel.p_values[i]},
+        "wall_s": time.perf_counter() - t0,
+        "package_version": package_version(),
+    }
+    setting = setting_of(preset, condition, interface, backend, observation_model)
+    return StopCalibration(float(eps), float(delta), float(sel.lam), setting, evidence)
+
+
+def _finite(x: Any, what: str, where: str) -> float:
+    if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+        raise StopCalibrationError(f"{where}: {what} is not a finite number")
+    return float(x)
+
+
+def load_stop_calibration(
+    path: Path | str, *, expect: Mapping[str, Any] | None = None
+) -> StopCalibration:
+    """Read and validate a stop-calibration file; with `expect`, its setting must match."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise StopCalibrationError(f"stop-calibration file {p} does not exist") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise StopCalibrationError(f"cannot read stop-calibration file {p}: {exc}") from None
+    if not isinstance(data, dict) or data.get("format") != STOP_FORMAT:
+        raise StopCalibrationError(f"{p} is not a vlmsearch stop-calibration file")
+    if data.get("format_version") != STOP_FORMAT_VERSION:
+        raise StopCalibrationError(f"{p}: unsupported version {data.get('format_version')!r}")
+    eps = _finite(data.get("eps"), "eps", str(p))
+    delta = _finite(data.get("delta"), "delta", str(p))
+    lam = _finite(data.get("lam"), "lam", str(p))
+    if not (0 < eps < 1 and 0 < delta < 1 and 0 < lam <= 1):
+        raise StopCalibrationError(f"{p}: eps, delta or lam out of range")
+    setting = data.get("setting")
+    if not isinstance(setting, dict):
+        raise StopCalibrationError(f"{p}: the setting is missing")
+    if expect is not None:
+        diff = [k for k in expect if setting.get(k) != json.loads(json.dumps(expect[k]))]
+        if diff:
+            raise StopCalibrationError(
+                f"{p} was calibrated for another {', '.join(diff)}; run calibrate-stop for "
+                "this setting"
+            )
+    return StopCalibration(eps, delta, lam, setting, dict(data.get("evidence") or {}))
