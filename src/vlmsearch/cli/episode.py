@@ -9,6 +9,7 @@ from typing import Any
 import typer
 
 from vlmsearch.cli import app, fail
+from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.cli.replay import (
     FPS_HELP,
     MAX_FRAMES_HELP,
@@ -16,7 +17,6 @@ from vlmsearch.cli.replay import (
     check_outputs,
     write_outputs,
 )
-from vlmsearch.config import get_preset
 from vlmsearch.registry import format_spec
 
 #: Fields `--json` always prints (the library result has a few more).
@@ -61,14 +61,19 @@ def episode(
     max_frames: int = typer.Option(150, min=2, max=2000, help=MAX_FRAMES_HELP),
     fps: float = typer.Option(5.0, min=0.1, max=60.0, help=FPS_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
+    sets: list[str] | None = SET_OPTION,
 ) -> None:
-    """Run one episode: move, sense, query the VLM, fuse, until max π >= η or T_max."""
+    """Run one episode: move, sense, query the VLM, fuse, until max π >= η or T_max.
+
+    The embedded VLM takes the preset's `vlm` section; a trace records the effective preset.
+    """
     from vlmsearch.belief.calibration import load_observation_model
     from vlmsearch.episode import run_episode, write_trace
     from vlmsearch.planning import PLANNERS, get_params, make_planner
     from vlmsearch.registry import parse_spec
+    from vlmsearch.study.search_study import BackendSpec, build_backend
 
-    p = get_preset(preset)
+    p = effective_preset(preset, sets)
     name = planner.split(":", 1)[0].strip().lower()
     cls = PLANNERS[name]  # unknown: one line listing the registered planners
     spec = parse_spec(planner, positional=tuple(getattr(cls, "spec_positional", ())))
@@ -102,6 +107,7 @@ def episode(
         planner,
         params,
         seed,
+        backend=build_backend(BackendSpec().for_preset(p)),
         interface=iface,
         observation_model=model,
         record_trace=trace is not None or wants_replay,

@@ -8,13 +8,14 @@ from typing import Any
 import typer
 
 from vlmsearch.cli import app
+from vlmsearch.cli.options import SET_OPTION, effective_preset, sets_field
 
 
 @app.command()
 def reproduce(
     out: Path = typer.Option(Path("results/reproduce"), "--out", "-o", help="Output folder."),
     quick: bool = typer.Option(False, "--quick", help="Small version (well under a minute)."),
-    preset: str = typer.Option("paper", help="Search-study preset."),
+    preset: str = typer.Option("paper", help="Preset of all three stages (paper, quick)."),
     interface: str = typer.Option("direct-score", help="Interface the search uses (paper: DS)."),
     seed: int = typer.Option(0, help="Seed of every stage."),
     trials: int | None = typer.Option(None, min=1, help="Override trials per condition."),
@@ -27,10 +28,19 @@ def reproduce(
     base_url: str | None = typer.Option(None, help="OpenAI-compatible server URL."),
     yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before paid requests."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bars."),
+    sets: list[str] | None = SET_OPTION,
 ) -> None:
-    """Run calibration, the interface study and the search study; write DIR/report.md."""
+    """Run calibration, the interface study and the search study; write DIR/report.md.
+
+    All three stages use the effective preset (--preset, then --set): targets, embedded
+    VLM and search; `--set trials=N` is --trials N.
+    """
     from vlmsearch.cli.search import confirm_cost, print_summary
     from vlmsearch.study.reproduce import reproduce as run_reproduce
+
+    p = effective_preset(preset, sets)
+    if trials is None and sets_field(sets, "trials"):
+        trials = p.trials
 
     def confirm(plan: Any) -> None:
         typer.echo(f"interface study: {plan.interface_plan.describe()}", err=True)
@@ -39,7 +49,7 @@ def reproduce(
     result = run_reproduce(
         out,
         quick=quick,
-        preset=preset,
+        preset=p,
         interface=interface,
         seed=seed,
         trials=trials,

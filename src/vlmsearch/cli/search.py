@@ -7,7 +7,8 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli import app, fail
-from vlmsearch.config import get_preset
+from vlmsearch.cli.options import SET_OPTION, effective_preset
+from vlmsearch.config import Preset
 from vlmsearch.study.conditions import parse_conditions
 
 #: Rough VLM queries per trial for the pre-flight cost estimate of a real VLM
@@ -16,8 +17,14 @@ EST_QUERIES_PER_TRIAL = 25
 
 
 def backend_spec(
-    backend: str, model: str | None, base_url: str | None, cache: Path | None, replay: bool
+    backend: str,
+    model: str | None,
+    base_url: str | None,
+    cache: Path | None,
+    replay: bool,
+    preset: Preset | None = None,
 ):  # type: ignore[no-untyped-def]
+    """The study's `BackendSpec`, with `preset`'s `vlm` section when given."""
     from vlmsearch.study.search_study import BackendSpec
     from vlmsearch.vlm.query import BACKENDS
 
@@ -25,13 +32,14 @@ def backend_spec(
         fail(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
     if replay and cache is None:
         fail("--replay needs --cache PATH")
-    return BackendSpec(
+    spec = BackendSpec(
         kind=backend,
         model=model,
         base_url=base_url,
         cache_path=str(cache) if cache else None,
         replay=replay,
     )
+    return spec if preset is None else spec.for_preset(preset)
 
 
 def confirm_cost(spec, interface: str, n_trials: int, yes: bool) -> None:  # type: ignore[no-untyped-def]
@@ -80,19 +88,24 @@ def search_study(
     replay: bool = typer.Option(False, help="Answer only from --cache; no backend call."),
     yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before paid queries."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
+    sets: list[str] | None = SET_OPTION,
 ) -> None:
-    """Run (or resume) the search-and-identify study; write trials, summary and figure."""
+    """Run (or resume) the search-and-identify study; write trials, summary and figure.
+
+    OUT/config.json records the effective preset (after --set); resuming a folder with a
+    different one is refused.
+    """
     from vlmsearch.belief.calibration_format import load_observation_model
     from vlmsearch.study.report import usage_line
     from vlmsearch.study.search_study import build_backend, run_search_study
     from vlmsearch.vlm.base import is_local
     from vlmsearch.vlm.interfaces import get_interface
 
-    p = get_preset(preset)
+    p = effective_preset(preset, sets)
     conds = parse_conditions(conditions)
     iface = interface or p.search.interface
     get_interface(iface)
-    spec = backend_spec(backend, model, base_url, cache, replay)
+    spec = backend_spec(backend, model, base_url, cache, replay, p)
     n = trials or p.trials
     if not replay and not is_local(build_backend(spec)):
         confirm_cost(spec, iface, n * len(conds), yes)

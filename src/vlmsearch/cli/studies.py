@@ -12,6 +12,8 @@ from typing import Any
 import typer
 
 from vlmsearch.cli import app, fail
+from vlmsearch.cli.options import SET_OPTION, effective_preset
+from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
 
 _BACKEND_HELP = (
@@ -26,9 +28,35 @@ _CACHE_HELP = (
 )
 
 
-def _blur(text: str) -> str | float:
+_PRESET_HELP = (
+    "Preset the targets and the VLM come from (paper, quick): world.vocabulary, "
+    "world.image_size, world.appearance_jitter, the blur range and the vlm section."
+)
+_VOCABULARY_HELP = "Attribute vocabulary (default: the preset's; same as --set world.vocabulary)."
+_IMAGE_SIZE_HELP = "Image side in pixels (default: the preset's; same as --set world.image_size)."
+
+
+def _study_preset(
+    name: str, vocabulary: str | None, image_size: int | None, sets: list[str] | None
+) -> Preset:
+    """The effective preset: `--vocabulary`/`--image-size` as early `--set`s, then `--set`."""
+    if vocabulary is not None:
+        from vlmsearch.world.attributes import get_vocabulary
+
+        get_vocabulary(vocabulary)  # its own message, not one about a --set
+    items = [f"world.vocabulary={vocabulary}"] if vocabulary is not None else []
+    items += [f"world.image_size={image_size}"] if image_size is not None else []
+    return effective_preset(name, [*items, *(sets or [])], world=False)
+
+
+def _blur(text: str, preset: Preset) -> str | float:
+    """--blur: 'uniform' is the preset's blur range (U[0, 1] in the paper), or sharp, or a level."""
+    from vlmsearch.study.interface_answers import preset_blur
+
     t = text.strip().lower()
-    if t in ("uniform", "sharp"):
+    if t == "uniform":
+        return preset_blur(preset.blur)
+    if t == "sharp":
         return t
     try:
         level = float(t)
@@ -58,14 +86,19 @@ def _check_writable_file(path: Path) -> None:
     _check_writable_dir(path.parent if str(path.parent) else Path("."))
 
 
-def _backend(backend: str, model: str | None, base_url: str | None, workers: int | None) -> Any:
-    from vlmsearch.vlm.query import BACKENDS, make_backend
+def _backend(
+    backend: str, model: str | None, base_url: str | None, workers: int | None, preset: Preset
+) -> Any:
+    """The VLM backend, the embedded one with `preset`'s `vlm` section."""
+    from vlmsearch.study.search_study import BackendSpec, build_backend
+    from vlmsearch.vlm.query import BACKENDS
 
     if backend not in BACKENDS:
         fail(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
     if workers is not None and workers < 1:
         fail(f"--workers must be >= 1, got {workers}")
-    return make_backend(backend, model=model, base_url=base_url)
+    spec = BackendSpec(kind=backend, model=model, base_url=base_url)
+    return build_backend(spec.for_preset(preset))
 
 
 def _confirm(backend: Any, plan: Any, yes: bool) -> None:
@@ -112,8 +145,9 @@ def interface_study(
         help="Also run the 'sharp' condition: the same targets unblurred (paired design).",
     ),
     seed: int = typer.Option(0, min=0, help="Seed of targets, queries and bootstrap."),
-    vocabulary: str = typer.Option("paper", help="Attribute vocabulary (paper: 3x3x3, default)."),
-    image_size: int = typer.Option(64, min=16, max=512, help="Image side in pixels."),
+    preset: str = typer.Option("paper", help=_PRESET_HELP),
+    vocabulary: str | None = typer.Option(None, help=_VOCABULARY_HELP),
+    image_size: int | None = typer.Option(None, min=16, max=512, help=_IMAGE_SIZE_HELP),
     cache: Path | None = typer.Option(None, help=_CACHE_HELP),
     workers: int | None = typer.Option(
         None, help="Concurrent requests (default: 1 embedded, 8 openai)."
@@ -121,12 +155,14 @@ def interface_study(
     n_boot: int = typer.Option(1000, min=10, help="Bootstrap resamples per CI."),
     yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before paid requests."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+    sets: list[str] | None = SET_OPTION,
 ) -> None:
     """Compare the six uncertainty-elicitation interfaces (paper Fig. 2).
 
     Writes OUT/metrics.csv (accuracy, NLL, Brier, ECE, FCR@0.9 with coverage, 95 % CIs,
     failures per condition x interface x attribute, pooled rows attribute=all),
-    OUT/answers.parquet (every answer), OUT/config.json and OUT/interfaces.png.
+    OUT/answers.parquet (every answer), OUT/config.json (with the effective preset) and
+    OUT/interfaces.png. Targets and the embedded VLM come from the preset and --set.
     """
     from rich.console import Console
 
@@ -137,25 +173,27 @@ def interface_study(
         run_interface_study,
     )
 
+    p = _study_preset(preset, vocabulary, image_size, sets)
     names = parse_interfaces(interfaces)
-    blur_spec = _blur(blur)
+    blur_spec = _blur(blur, p)
+    be = _backend(backend, model, base_url, workers, p)
     _check_writable_dir(out)
-    be = _backend(backend, model, base_url, workers)
     if cache is None and backend == "openai":
         cache = out / "responses.sqlite"
-    sets = make_study_targets(
+    targets = make_study_targets(
         n_targets,
-        vocabulary,
+        p.world.vocabulary,
         seed=seed,
         blur=blur_spec,
-        image_size=image_size,
+        image_size=p.world.image_size,
+        appearance_jitter=p.world.appearance_jitter,
         sharp_twin=sharp_twin,
     )
-    _confirm(be, plan_study(be, names, sets), yes)
+    _confirm(be, plan_study(be, names, targets), yes)
     result = run_interface_study(
         be,
         names,
-        sets,
+        targets,
         seed=seed,
         n_boot=n_boot,
         cache=cache,
@@ -163,6 +201,7 @@ def interface_study(
         progress=progress,
         out=out,
         extra_config={"cache": None if cache is None else str(cache), "base_url": base_url},
+        preset=p,
     )
     console = Console(width=max(100, Console().width))
     for cond in result.config["conditions"]:
@@ -187,9 +226,12 @@ def calibrate(
     base_url: str | None = typer.Option(None, help=_BASE_URL_HELP),
     n_targets: int = typer.Option(500, min=1, help="Calibration-split targets."),
     seed: int = typer.Option(0, min=0, help="Seed of the calibration targets and the fit."),
-    vocabulary: str = typer.Option("paper", help="Attribute vocabulary (paper, default)."),
+    preset: str = typer.Option("paper", help=_PRESET_HELP),
+    vocabulary: str | None = typer.Option(None, help=_VOCABULARY_HELP),
     blur: str = typer.Option(
-        "uniform", help="Blur of the calibration views: 'uniform' (U[0, 1]), 'sharp' or a level."
+        "uniform",
+        help="Blur of the calibration views: 'uniform' (the preset's range, U[0, 1]), "
+        "'sharp' or a level.",
     ),
     n_bins: int = typer.Option(4, min=1, max=20, help="Quality bins (quantiles of image quality)."),
     n_samples: int = typer.Option(
@@ -198,35 +240,45 @@ def calibrate(
     holdout: float = typer.Option(
         0.25, min=0.0, max=0.9, help="Share of targets held out to report NLL before/after."
     ),
-    image_size: int = typer.Option(64, min=16, max=512, help="Image side in pixels."),
+    image_size: int | None = typer.Option(None, min=16, max=512, help=_IMAGE_SIZE_HELP),
     cache: Path | None = typer.Option(None, help=_CACHE_HELP),
     workers: int | None = typer.Option(
         None, help="Concurrent requests (default: 1 embedded, 8 openai)."
     ),
     yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before paid requests."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+    sets: list[str] | None = SET_OPTION,
 ) -> None:
     """Fit reliability weights w(attribute, image quality) and the observation model.
 
     Uses the calibration split (never the evaluation images). Per attribute and quality bin
     (image_quality quantiles), w in [0, 1] minimizes the NLL of q^w / sum q^w. Prints the
     weights and the held-out NLL before/after tempering; use the file with `search`/`episode`.
+    Targets and the embedded VLM come from the preset and --set; the file records the
+    effective preset.
     """
     from vlmsearch.study.calibration_study import run_calibration
     from vlmsearch.study.interface_study import parse_interfaces, plan_study
     from vlmsearch.study.targets import make_target_set
 
+    p = _study_preset(preset, vocabulary, image_size, sets)
     names = parse_interfaces(interface)
     if len(names) != 1:
         fail(f"--interface takes exactly one interface name, got {interface!r}")
     name = names[0]
-    blur_spec = _blur(blur)
+    blur_spec = _blur(blur, p)
+    be = _backend(backend, model, base_url, workers, p)
     _check_writable_file(out)
-    be = _backend(backend, model, base_url, workers)
     if cache is None and backend == "openai":
         cache = out.with_name(out.stem + ".responses.sqlite")
     preview = make_target_set(
-        n_targets, vocabulary, split="calibration", seed=seed, blur=blur_spec, image_size=image_size
+        n_targets,
+        p.world.vocabulary,
+        split="calibration",
+        seed=seed,
+        blur=blur_spec,
+        image_size=p.world.image_size,
+        appearance_jitter=p.world.appearance_jitter,
     )
     _confirm(be, plan_study(be, [name], {"calibration": preview}), yes)
     try:
@@ -234,10 +286,12 @@ def calibrate(
             be,
             name,
             n_targets=n_targets,
-            vocabulary=vocabulary,
+            vocabulary=p.world.vocabulary,
             seed=seed,
             blur=blur_spec,
-            image_size=image_size,
+            image_size=p.world.image_size,
+            appearance_jitter=p.world.appearance_jitter,
+            preset=p,
             n_bins=n_bins,
             n_samples=n_samples,
             holdout=holdout,

@@ -19,6 +19,7 @@ from vlmsearch.belief.calibration import (
     answers_from_table,
     fit_calibration,
 )
+from vlmsearch.config import Preset
 from vlmsearch.study.interface_answers import collect_answers
 from vlmsearch.study.targets import make_target_set
 from vlmsearch.world.attributes import Vocabulary, get_vocabulary
@@ -35,22 +36,31 @@ def run_calibration(
     seed: int = 0,
     blur: str | float = "uniform",
     image_size: int = 64,
+    appearance_jitter: float = 0.0,
     n_bins: int = DEFAULT_N_BINS,
     n_samples: int = DEFAULT_N_SAMPLES,
     holdout: float = DEFAULT_HOLDOUT,
     cache: Any = None,
     workers: int = 1,
     progress: bool = False,
+    preset: Preset | None = None,
 ) -> Calibration:
     """Query `backend` with `interface` on the calibration split and fit (`fit_calibration`).
 
     The calibration split (`make_target_set(split="calibration")`) shares no image with the
     evaluation split of any study. Failed answers are left out of the fit and counted in
-    ``metadata["failures"]``.
+    ``metadata["failures"]``. `preset` (the effective preset the targets and the backend
+    were built from) is recorded in the metadata.
     """
     vocab = get_vocabulary(vocabulary) if isinstance(vocabulary, str) else vocabulary
     targets = make_target_set(
-        n_targets, vocab, split="calibration", seed=seed, blur=blur, image_size=image_size
+        n_targets,
+        vocab,
+        split="calibration",
+        seed=seed,
+        blur=blur,
+        image_size=image_size,
+        appearance_jitter=appearance_jitter,
     )
     table = collect_answers(
         backend,
@@ -75,8 +85,11 @@ def run_calibration(
         "split": "calibration",
         "blur": targets.blur,
         "image_size": int(image_size),
+        "appearance_jitter": float(appearance_jitter),
         "failures": failures,
     }
+    if preset is not None:
+        meta["preset"] = preset.to_dict()
     return fit_calibration(
         answers_from_table(table, vocab),
         vocab,

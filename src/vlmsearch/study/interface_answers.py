@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from vlmsearch.config import BlurConfig
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.store import atomic_write
 from vlmsearch.study.targets import BlurSpec, TargetRecord, TargetSet, make_target_set
@@ -33,6 +34,7 @@ __all__ = [
     "load_answers",
     "make_study_targets",
     "parse_interfaces",
+    "preset_blur",
     "stable_hash",
     "wrap_cache",
     "write_answers",
@@ -83,6 +85,23 @@ def parse_interfaces(spec: str | Sequence[str]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(names))
 
 
+def preset_blur(blur: BlurConfig) -> BlurSpec:
+    """The target-set blur spec of a preset's blur range: U[0, 1] is "uniform", a point its level.
+
+    Target sets draw blur from U[0, 1] or use one level (`make_target_set`); any other range
+    raises `ConfigError` rather than silently studying a different blur.
+    """
+    if (blur.low, blur.high) == (0.0, 1.0):
+        return "uniform"
+    if blur.low == blur.high:
+        return "sharp" if blur.low == 0.0 else float(blur.low)
+    raise ConfigError(
+        f"blur range [{blur.low:g}, {blur.high:g}]: the interface-study and calibration targets "
+        "draw blur from U[0, 1] or use one level; keep blur at [0, 1] or set blur.low = "
+        "blur.high (interface-study and calibrate also take --blur LEVEL)"
+    )
+
+
 def make_study_targets(
     n: int,
     vocabulary: Vocabulary | str = "paper",
@@ -90,15 +109,20 @@ def make_study_targets(
     seed: int = 0,
     blur: BlurSpec = "uniform",
     image_size: int = 64,
+    appearance_jitter: float = 0.0,
     sharp_twin: bool = True,
 ) -> dict[str, TargetSet]:
     """The evaluation target sets of a study, by condition (see module docstring)."""
-    main = make_target_set(n, vocabulary, split="eval", seed=seed, blur=blur, image_size=image_size)
+    kw: dict[str, Any] = {
+        "split": "eval",
+        "seed": seed,
+        "image_size": image_size,
+        "appearance_jitter": appearance_jitter,
+    }
+    main = make_target_set(n, vocabulary, blur=blur, **kw)
     sets = {condition_name(main.blur): main}
     if sharp_twin and main.blur != "sharp":
-        sets["sharp"] = make_target_set(
-            n, main.vocabulary, split="eval", seed=seed, blur="sharp", image_size=image_size
-        )
+        sets["sharp"] = make_target_set(n, main.vocabulary, blur="sharp", **kw)
     return sets
 
 

@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.interface_answers import (
     ANSWER_COLUMNS,
@@ -216,13 +217,15 @@ def run_interface_study(
     figure: bool = True,
     extra_config: Mapping[str, Any] | None = None,
     on_condition: Callable[[str], None] | None = None,
+    preset: Preset | None = None,
 ) -> InterfaceStudyResult:
     """Run the interface study and (if `out` is given) write its files.
 
     `targets` is one `TargetSet` (one condition, named by `condition_name`) or a mapping
     condition -> target set, e.g. `make_study_targets(...)` for the blurred + sharp design.
     `interfaces` is a sequence of names/instances, "all" or a comma list. See the module
-    docstring for conditions, failures and pooling.
+    docstring for conditions, failures and pooling. `preset` (the effective preset the
+    targets and the backend were built from) is recorded in config.json.
     """
     if isinstance(interfaces, str):
         interfaces = parse_interfaces(interfaces)
@@ -275,6 +278,7 @@ def run_interface_study(
         "n_targets": len(first),
         "vocabulary": first.vocabulary.to_dict(),
         "split": first.split,
+        "preset": None if preset is None else preset.to_dict(),
         "seed": int(seed),
         "n_boot": int(n_boot),
         "n_queries": len(answers.drop_duplicates(["condition", "target_id", "interface"])),

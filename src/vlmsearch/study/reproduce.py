@@ -19,6 +19,7 @@ from vlmsearch.config import Preset, get_preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.calibration_study import run_calibration
 from vlmsearch.study.conditions import PAPER_CONDITIONS
+from vlmsearch.study.interface_answers import preset_blur
 from vlmsearch.study.interface_study import (
     InterfaceStudyResult,
     StudyPlan,
@@ -44,6 +45,7 @@ __all__ = [
     "ReproducePlan",
     "ReproduceResult",
     "ReproduceSize",
+    "preset_overrides",
     "reproduce",
 ]
 
@@ -99,7 +101,7 @@ def reproduce(
     *,
     quick: bool = False,
     size: ReproduceSize | None = None,
-    preset: str = "paper",
+    preset: str | Preset = "paper",
     interface: str = "direct-score",
     seed: int = 0,
     trials: int | None = None,
@@ -120,9 +122,14 @@ def reproduce(
     `size` overrides the `QUICK`/`FULL` sizes `quick` picks; `trials` overrides its trials
     per condition. `confirm` (if given) sees the plan before the first query and may raise
     to stop; `on_stage` receives one line as each stage starts.
+
+    `preset` (a name, or the effective `Preset` after overrides) drives all three stages:
+    the calibration and interface-study targets take its vocabulary, image size, appearance
+    jitter and blur range, the embedded VLM its `vlm` section, the search all of it.
     """
     size = size or (QUICK if quick else FULL)
-    p = get_preset(preset)
+    p = get_preset(preset) if isinstance(preset, str) else preset
+    blur = preset_blur(p.blur)
     get_interface(interface)
     from vlmsearch.vlm.query import BACKENDS
 
@@ -131,14 +138,21 @@ def reproduce(
     say = on_stage or (lambda _line: None)
     n_trials = trials or size.trials
     out = Path(out)
+    spec = BackendSpec(kind=backend, model=model, base_url=base_url).for_preset(p)
+    be = build_backend(spec)  # a bad model or URL fails before the folder exists
     out.mkdir(parents=True, exist_ok=True)
-    spec = BackendSpec(kind=backend, model=model, base_url=base_url)
-    be = build_backend(spec)
     if not is_local(be):  # remote answers cost money: keep every one in a response cache
         spec = dataclasses.replace(spec, cache_path=str(out / "responses.sqlite"))
         be = build_backend(spec)
     names = parse_interfaces("all")
-    targets = make_study_targets(size.interface_targets, p.world.vocabulary, seed=seed)
+    targets = make_study_targets(
+        size.interface_targets,
+        p.world.vocabulary,
+        seed=seed,
+        blur=blur,
+        image_size=p.world.image_size,
+        appearance_jitter=p.world.appearance_jitter,
+    )
     if confirm is not None:
         confirm(
             ReproducePlan(
@@ -158,7 +172,11 @@ def reproduce(
         n_targets=size.calibration_targets,
         vocabulary=p.world.vocabulary,
         seed=seed,
+        blur=blur,
+        image_size=p.world.image_size,
+        appearance_jitter=p.world.appearance_jitter,
         progress=progress,
+        preset=p,
     )
     cal_path = out / "calibration.json"
     cal.save(cal_path)
@@ -174,6 +192,7 @@ def reproduce(
         n_boot=size.n_boot,
         progress=progress,
         out=out / "interface",
+        preset=p,
     )
     t_if = time.perf_counter() - t1
 
@@ -233,6 +252,21 @@ def reproduce(
     )
 
 
+def preset_overrides(p: Preset) -> list[str]:
+    """``SECTION.FIELD=value`` of each field where `p` differs from the preset it is named after."""
+    try:
+        base = get_preset(p.name).to_dict()
+    except ConfigError:
+        return []
+    out = []
+    for section, values in p.to_dict().items():
+        if isinstance(values, dict):
+            out += [f"{section}.{k}={v}" for k, v in values.items() if base[section].get(k) != v]
+        elif base.get(section) != values:
+            out.append(f"{section}={values}")
+    return out
+
+
 def _settings(
     p: Preset,
     *,
@@ -255,6 +289,7 @@ def _settings(
             f"custom ({size.calibration_targets} calibration targets, "
             f"{size.interface_targets} interface-study targets, {size.n_boot} resamples)"
         )
+    overrides = preset_overrides(p)
     return {
         "vlmsearch": package_version(),
         "backend": backend,
@@ -263,6 +298,7 @@ def _settings(
         f"H={p.search.horizon}, η={p.search.eta}, T_max={p.search.t_max}, "
         f"FOV radius {p.sensor.radius}, p_d={p.sensor.p_detect}, "
         f"p_fa={p.sensor.p_false_alarm}, blur U[{p.blur.low}, {p.blur.high}])",
+        **({"preset overrides (--set)": ", ".join(overrides)} if overrides else {}),
         "search interface": interface,
         "trials per condition": n_trials,
         "seed": seed,

@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 from vlmsearch import __version__
-from vlmsearch.config import Preset
+from vlmsearch.config import Preset, VLMConfig
 from vlmsearch.study.conditions import Condition
 from vlmsearch.study.executors import make_executor
 from vlmsearch.study.metrics import bootstrap_mean_ci
@@ -39,6 +39,7 @@ from vlmsearch.study.store import (
     TrialLog,
     atomic_write,
     check_or_write_config,
+    normalise_preset,
 )
 
 __all__ = [
@@ -90,19 +91,29 @@ TIMING_FIELDS = (
 
 @dataclass(frozen=True)
 class BackendSpec:
-    """How a worker process builds its VLM backend (picklable; no secrets inside)."""
+    """How a worker process builds its VLM backend (picklable; no secrets inside).
+
+    `vlm` is the preset's `vlm` section as a dict (`VLMConfig`: the embedded VLM's profile
+    and failure constants; real VLMs ignore it), None for the backend's own defaults.
+    """
 
     kind: str = "embedded"  # embedded | openai
     model: str | None = None
     base_url: str | None = None
     cache_path: str | None = None
     replay: bool = False
+    vlm: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
+    def for_preset(self, preset: Preset) -> BackendSpec:
+        """This spec with `preset`'s `vlm` section."""
+        return dataclasses.replace(self, vlm=dataclasses.asdict(preset.vlm))
 
-_BACKENDS: dict[BackendSpec, Any] = {}
+
+#: Built backends by spec (as sorted JSON: the `vlm` dict makes a spec unhashable).
+_BACKENDS: dict[str, Any] = {}
 
 
 def build_backend(spec: BackendSpec) -> Any:
@@ -112,20 +123,28 @@ def build_backend(spec: BackendSpec) -> Any:
     embedded, embedded-ideal, openai); the OpenAI backend reads its key from the worker's
     environment.
     """
-    if spec not in _BACKENDS:
+    import json
+
+    key = json.dumps(spec.to_dict(), sort_keys=True)
+    if key not in _BACKENDS:
         from vlmsearch.vlm.query import make_backend
 
         backend: Any = (
             None
             if spec.replay
-            else make_backend(spec.kind, model=spec.model, base_url=spec.base_url)
+            else make_backend(
+                spec.kind,
+                model=spec.model,
+                base_url=spec.base_url,
+                vlm=None if spec.vlm is None else VLMConfig(**spec.vlm),
+            )
         )
         if spec.cache_path:
             from vlmsearch.vlm.cache import CachedBackend, ResponseCache
 
             backend = CachedBackend(backend, ResponseCache(spec.cache_path), replay=spec.replay)
-        _BACKENDS[spec] = backend
-    return _BACKENDS[spec]
+        _BACKENDS[key] = backend
+    return _BACKENDS[key]
 
 
 @dataclass(frozen=True)
@@ -176,7 +195,7 @@ def run_trial(task: TrialTask) -> dict[str, Any]:
         task.condition.planner,
         task.condition.params_dict(),
         task.seed,
-        backend=build_backend(task.backend),
+        backend=build_backend(task.backend.for_preset(preset)),
         interface=task.interface,
         observation_model=_observation_model(task.observation_model),
         record_trace=record_trace,
@@ -285,6 +304,19 @@ def _write_tables(
     return full, summary
 
 
+def _normalise_config(old: dict[str, Any]) -> dict[str, Any]:
+    """A stored config.json as this version writes it (for the resume comparison).
+
+    A folder written before `Preset.vlm` existed lacks the preset's ``vlm`` section and the
+    backend's ``vlm`` field: both take the defaults they ran with, so it still resumes.
+    """
+    new = normalise_preset(old)
+    spec, stored = new.get("backend"), new.get("preset")
+    if isinstance(spec, dict) and "vlm" not in spec and isinstance(stored, dict):
+        new = {**new, "backend": {**spec, "vlm": stored.get("vlm")}}
+    return new
+
+
 def run_search_study(
     preset: Preset,
     conditions: Sequence[Condition],
@@ -306,13 +338,15 @@ def run_search_study(
     """Run (or resume) the study and write trials.csv, summary.csv, config.json, outcomes.png.
 
     `calibration` is a fitted observation model as a dict (`SemanticObservationModel.to_dict`),
-    or None for the documented default model.
+    or None for the documented default model. The backend takes the preset's `vlm`
+    section (`BackendSpec.for_preset`); config.json records the whole preset, and a
+    resume with any other preset is refused.
     """
     t0 = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     n_trials = trials if trials is not None else preset.trials
-    backend = backend or BackendSpec()
+    backend = (backend or BackendSpec()).for_preset(preset)
     interface = interface or preset.search.interface
     config = {
         "study": "search",
@@ -340,6 +374,7 @@ def run_search_study(
             "backend",
             "calibration",
         ),
+        normalise=_normalise_config,
     )
     log = TrialLog(out / "trials.jsonl", ("condition", "trial"))
     trace_dir = str(out / "traces") if save_traces else None

@@ -13,10 +13,11 @@ from __future__ import annotations
 import json
 import os
 import warnings
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from vlmsearch.config import Preset
 from vlmsearch.errors import VlmsearchError
 from vlmsearch.util import atomic_write, atomic_write_json, atomic_write_text
 
@@ -27,6 +28,7 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_text",
     "check_or_write_config",
+    "normalise_preset",
 ]
 
 
@@ -34,13 +36,36 @@ class StudyError(VlmsearchError, ValueError):
     """A study cannot run as asked (e.g. its output folder holds a different study)."""
 
 
+def normalise_preset(config: dict[str, Any]) -> dict[str, Any]:
+    """`config` with its stored ``preset`` completed by the fields added since it was written.
+
+    A preset written before a field existed (e.g. `Preset.vlm`, `SensorConfig.image_radius`)
+    reads back with that field's default, so an old study folder with the same settings
+    still compares equal. A preset that no longer parses is left as stored (and differs).
+    """
+    stored = config.get("preset")
+    if isinstance(stored, Mapping):
+        try:
+            full = Preset.from_dict(dict(stored)).to_dict()
+        except VlmsearchError:
+            return config
+        config = {**config, "preset": json.loads(json.dumps(full))}
+    return config
+
+
 def check_or_write_config(
-    out_dir: Path, config: Mapping[str, Any], *, key_fields: Iterable[str]
+    out_dir: Path,
+    config: Mapping[str, Any],
+    *,
+    key_fields: Iterable[str],
+    normalise: Callable[[dict[str, Any]], dict[str, Any]] | None = normalise_preset,
 ) -> bool:
     """Write `config.json`, or check that an existing one describes the same study.
 
     Returns True when resuming. Only `key_fields` must agree (others, such as
-    timestamps or the package version, may differ between the runs).
+    timestamps or the package version, may differ between the runs). The stored
+    config passes through `normalise` first (default: `normalise_preset`), so that
+    fields added to the package since it was written take their defaults.
     """
     path = Path(out_dir) / "config.json"
     if path.exists():
@@ -50,17 +75,38 @@ def check_or_write_config(
             raise StudyError(
                 f"{path} is unreadable ({exc}); remove it or choose another --out"
             ) from None
+        if normalise is not None and isinstance(old, dict):
+            old = normalise(old)
         fields = list(key_fields)
         norm = json.loads(json.dumps(dict(config), default=str))
-        diff = [k for k in fields if old.get(k) != norm.get(k)]
+        diff = [_differs(k, old.get(k), norm.get(k)) for k in fields if old.get(k) != norm.get(k)]
         if diff:
             raise StudyError(
-                f"{out_dir} holds a different study (differs in {', '.join(diff)}); "
+                f"{out_dir} holds a different study (differs in {'; '.join(diff)}); "
                 "use another --out or remove the folder"
             )
         return True
     atomic_write_json(path, dict(config))
     return False
+
+
+def _differs(key: str, old: Any, new: Any, limit: int = 3) -> str:
+    """`key`, and for a preset the fields that differ: ``preset: sensor.radius 1 -> 0``."""
+    if key != "preset" or not (isinstance(old, Mapping) and isinstance(new, Mapping)):
+        return key
+    leaves = []
+    for section in dict.fromkeys([*old, *new]):
+        a, b = old.get(section), new.get(section)
+        if isinstance(a, Mapping) and isinstance(b, Mapping):
+            leaves += [
+                f"{section}.{f} {a.get(f)!r} -> {b.get(f)!r}"
+                for f in dict.fromkeys([*a, *b])
+                if a.get(f) != b.get(f)
+            ]
+        elif a != b:
+            leaves.append(f"{section} {a!r} -> {b!r}")
+    more = f", +{len(leaves) - limit} more" if len(leaves) > limit else ""
+    return f"preset: {', '.join(leaves[:limit])}{more}" if leaves else key
 
 
 class TrialLog:
