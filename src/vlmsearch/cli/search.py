@@ -89,6 +89,14 @@ def search_study(
     yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before paid queries."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
     sets: list[str] | None = SET_OPTION,
+    stop: str | None = typer.Option(
+        None,
+        help="Stopping rule: threshold:ETA (the paper's, default threshold at search.eta) or "
+        "risk:EPS with --stop-calibration (P(wrong | stop) <= EPS, certified).",
+    ),
+    stop_calibration: Path | None = typer.Option(
+        None, help="Threshold file from `vlmsearch calibrate-stop` for --stop risk:EPS."
+    ),
 ) -> None:
     """Run (or resume) the search-and-identify study; write trials, summary and figure.
 
@@ -106,6 +114,12 @@ def search_study(
     iface = interface or p.search.interface
     get_interface(iface)
     spec = backend_spec(backend, model, base_url, cache, replay, p)
+    model_dict = (
+        None
+        if calibration is None
+        else load_observation_model(calibration, iface, p.world.vocabulary).to_dict()
+    )
+    p = resolve_stop(p, stop, stop_calibration, conds, iface, spec, model_dict)
     n = trials or p.trials
     if not replay and not is_local(build_backend(spec)):
         confirm_cost(spec, iface, n * len(conds), yes)
@@ -117,11 +131,7 @@ def search_study(
         seed=seed,
         interface=iface,
         backend=spec,
-        calibration=(
-            None
-            if calibration is None
-            else load_observation_model(calibration, iface, p.world.vocabulary).to_dict()
-        ),
+        calibration=model_dict,
         calibration_path=str(calibration) if calibration else None,
         executor=executor,
         workers=workers,
@@ -135,6 +145,41 @@ def search_study(
         f"{'resumed; ' if res.resumed else ''}{res.n_new} new trials in {res.wall_s:.1f} s; "
         f"wrote {out}/trials.csv, summary.csv, outcomes.png"
     )
+
+
+def resolve_stop(  # type: ignore[no-untyped-def]
+    p, stop: str | None, stop_file: Path | None, conds, interface: str, spec, model
+):
+    """The preset with `--stop` in force; ``risk:EPS`` becomes ``risk:eps=EPS:lam=λ̂``.
+
+    The threshold file must have been calibrated for this preset, the (single) planner of
+    the study, the interface, the backend and the observation model.
+    """
+    import dataclasses
+
+    from vlmsearch.planning.stopping import make_stop_rule
+    from vlmsearch.registry import parse_spec
+    from vlmsearch.study.stop_calibration import load_stop_calibration, setting_of
+
+    if stop is None:
+        if stop_file is not None:
+            fail("--stop-calibration needs --stop risk:EPS")
+        return p
+    name = stop.split(":", 1)[0].strip().lower()
+    if name == "risk" and "lam" not in parse_spec(stop, positional=("eps",)).params:
+        if stop_file is None:
+            fail(f"--stop {stop} needs --stop-calibration FILE from `vlmsearch calibrate-stop`")
+        if len(conds) != 1:
+            fail("a risk-controlled threshold is certified for one planner: give one condition")
+        eps = float(parse_spec(stop, positional=("eps",)).params.get("eps", 0.05))
+        cal = load_stop_calibration(
+            stop_file, expect=setting_of(p, conds[0], interface, spec, model)
+        )
+        if abs(cal.eps - eps) > 1e-12:
+            fail(f"{stop_file} certifies eps={cal.eps:g}, not {eps:g}")
+        stop = cal.spec
+    make_stop_rule(stop, p.search.eta)  # bad specs fail here, before any file
+    return dataclasses.replace(p, search=dataclasses.replace(p.search, stop=stop))
 
 
 def print_summary(summary) -> None:  # type: ignore[no-untyped-def]

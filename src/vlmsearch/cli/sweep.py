@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli import app
+from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["sweep"]
 
@@ -17,9 +18,7 @@ def sweep(
     grid: list[str] = typer.Option(
         [], "--grid", help="KEY=V1,V2,... over a preset field (repeatable), e.g. sensor.radius=0,1."
     ),
-    set_: list[str] = typer.Option(
-        [], "--set", help="SECTION.FIELD=VALUE applied to the base preset first (repeatable)."
-    ),
+    sets: list[str] | None = SET_OPTION,
     conditions: str = typer.Option(
         "random,coverage,eig:alpha=0.5:beta=0.5",
         help="Comma list of planner specs (see `vlmsearch list planners`); 'paper' = the seven.",
@@ -39,12 +38,11 @@ def sweep(
     progress: bool = typer.Option(True, help="Show a progress bar."),
 ) -> None:
     """Run (or resume) a sweep; write trials.csv, cells.csv and one heatmap per metric."""
-    from vlmsearch.config import apply_overrides, get_preset
     from vlmsearch.study.conditions import parse_conditions
     from vlmsearch.study.sweep import parse_grid, run_sweep
     from vlmsearch.vlm.interfaces import get_interface
 
-    base = apply_overrides(get_preset(preset), set_)
+    base = effective_preset(preset, sets)
     axes = parse_grid(grid)
     conds = parse_conditions(conditions)
     iface = interface or base.search.interface

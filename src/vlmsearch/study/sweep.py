@@ -204,7 +204,7 @@ def _calibrations(
             cal = load_calibration(path)
         else:
             say(f"calibrating cell {i + 1}/{len(presets)}: {key}")
-            cal = _calibrate(preset, _backend_for(backend, preset), interface, n_targets, seed)
+            cal = _calibrate(preset, backend.for_preset(preset), interface, n_targets, seed)
             cal.save(path)
         models[key] = cal.observation_model.to_dict()
     return models
@@ -270,7 +270,7 @@ def run_sweep(
     log = TrialLog(out / "trials.jsonl", ("cell", "condition", "trial"))
     tasks = []
     for key, preset in presets.items():
-        spec = _backend_for(backend, preset)
+        spec = backend.for_preset(preset)
         for i in range(n_trials):
             for cond in conditions:
                 if (key, cond.key, i) in log:
@@ -321,6 +321,7 @@ def run_sweep(
 def _calibrate(preset: Preset, spec: BackendSpec, interface: str, n_targets: int, seed: int) -> Any:
     """Fit one cell's calibration on the calibration split rendered as that cell renders."""
     from vlmsearch.study.calibration_study import run_calibration
+    from vlmsearch.study.interface_answers import preset_blur
     from vlmsearch.study.search_study import build_backend
 
     return run_calibration(
@@ -329,12 +330,8 @@ def _calibrate(preset: Preset, spec: BackendSpec, interface: str, n_targets: int
         n_targets=n_targets,
         vocabulary=preset.world.vocabulary,
         seed=seed,
+        blur=preset_blur(preset.blur),
         image_size=preset.world.image_size,
+        appearance_jitter=preset.world.appearance_jitter,
+        preset=preset,
     )
-
-
-def _backend_for(backend: BackendSpec, preset: Preset) -> BackendSpec:
-    """The backend spec of a cell: the base spec with the cell's `vlm` section."""
-    if "vlm" in {f.name for f in dataclasses.fields(BackendSpec)}:
-        return dataclasses.replace(backend, vlm=dataclasses.asdict(preset.vlm))  # type: ignore[call-arg]
-    return backend
