@@ -124,3 +124,37 @@ def test_image_hash_is_the_package_image_digest() -> None:
     assert image_hash(view) == want.hexdigest() == make_target_set(1, seed=5)[0].image_hash
     # layout does not matter: a Fortran-ordered copy of the same pixels hashes the same
     assert image_hash(np.asfortranarray(view)) == want.hexdigest()
+
+
+#: SHA-256 of the 30 images of make_target_set(30, seed=11) before styles existed.
+UNSTYLED_TARGETS_DIGEST = "a0dde7dfab7aa37333526d1d4cb636492c368d38d221769bcfa121b974c9d071"
+
+
+def test_jitter_zero_targets_are_bit_identical_to_before_styles() -> None:
+    import hashlib
+
+    for ts in (make_target_set(30, seed=11), make_target_set(30, seed=11, appearance_jitter=0)):
+        h = hashlib.sha256()
+        for r in ts:
+            h.update(r.image.tobytes())
+        assert h.hexdigest() == UNSTYLED_TARGETS_DIGEST
+        assert all(r.style == (0.0, 1.0) for r in ts)
+        assert "appearance_jitter" not in ts.describe()
+
+
+def test_styled_targets_keep_objects_poses_and_blur_but_each_its_own_look() -> None:
+    plain = make_target_set(40, seed=4)
+    styled = make_target_set(40, seed=4, appearance_jitter=0.5)
+    assert [r.attributes for r in styled] == [r.attributes for r in plain]
+    assert [r.blur for r in styled] == [r.blur for r in plain]
+    assert not styled.image_hashes() & plain.image_hashes()
+    styles = [r.style for r in styled]
+    assert len(set(styles)) == len(styles)
+    assert styled.describe()["appearance_jitter"] == 0.5
+    assert styled.subset([1, 2]).appearance_jitter == 0.5
+    # target i's style does not depend on n, and the same arguments give the same pixels
+    small = make_target_set(10, seed=4, appearance_jitter=0.5)
+    assert [r.style for r in small] == styles[:10]
+    assert small.image_hashes() <= styled.image_hashes()
+    with pytest.raises(ConfigError):
+        make_target_set(5, appearance_jitter=1.5)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import importlib
 import inspect
 import json
@@ -175,7 +176,7 @@ def test_swapping_value_order_permutes_the_answer(vlm: EmbeddedVLM) -> None:
 
 def test_never_receives_ground_truth() -> None:
     ctor = inspect.signature(EmbeddedVLM.__init__).parameters
-    assert set(ctor) == {"self", "model", "config", "cache_size", "profile"}
+    assert set(ctor) == {"self", "model", "config", "cache_size", "profile", "overrides"}
     assert list(inspect.signature(EmbeddedVLM.complete).parameters) == ["self", "request"]
     assert list(inspect.signature(EmbeddedVLM.perceive).parameters) == [
         "self",
@@ -202,6 +203,26 @@ def test_never_receives_ground_truth() -> None:
     for m in pkgutil.iter_modules(itfs.__path__):
         src = inspect.getsource(importlib.import_module(f"{itfs.__name__}.{m.name}"))
         assert "request.attributes" not in src and "request.interface" not in src, m.name
+    # the persistent misreadings key on a fingerprint of the percept, i.e. of the pixels:
+    # no embedded module imports the world beyond colour words and drawing constants (not
+    # the scenario, the simulator, the config, nor the world's per-object styles)
+    world_names: set[str] = set()
+    for mod in modules:
+        for node in ast.walk(ast.parse(inspect.getsource(mod))):
+            if isinstance(node, ast.Import):
+                assert not any(a.name.startswith("vlmsearch.world") for a in node.names)
+                assert not any(a.name.startswith("vlmsearch.config") for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                assert not node.module.startswith("vlmsearch.config"), mod.__name__
+                if node.module.startswith("vlmsearch.world"):
+                    assert node.module in ("vlmsearch.world.attributes", "vlmsearch.world.render")
+                    world_names |= {a.name for a in node.names}
+    assert not world_names & {"DEFAULT_STYLE", "HUE_STYLE_FRACTION", "SIZE_STYLE", "draw_style"}
+    assert not any("style" in n.lower() or "Candidate" in n for n in world_names), world_names
+    persistent = importlib.import_module(f"{emb.__name__}.persistent")
+    assert "vlmsearch.world" not in inspect.getsource(persistent)
+    assert list(inspect.signature(emb.fingerprint).parameters) == ["percept", "cfg"]
+    assert list(inspect.signature(emb.persistent_shift).parameters) == ["fp", "attribute", "cfg"]
 
 
 def test_deterministic_and_seeded(vlm: EmbeddedVLM) -> None:

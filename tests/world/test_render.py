@@ -5,7 +5,18 @@ import pytest
 
 from vlmsearch.errors import ConfigError
 from vlmsearch.world.attributes import COLOR_RGB, DEFAULT_VOCABULARY
-from vlmsearch.world.render import BACKGROUND_RGB, blur_sigma, degrade, render
+from vlmsearch.world.render import (
+    BACKGROUND_RGB,
+    DEFAULT_STYLE,
+    HUE_STYLE_FRACTION,
+    MIN_HUE_SPACING_DEG,
+    SIZE_STYLE,
+    blur_sigma,
+    degrade,
+    draw_style,
+    hue_angle,
+    render,
+)
 
 V = DEFAULT_VOCABULARY
 
@@ -135,3 +146,73 @@ def test_degrade_rejects_bad_input() -> None:
         degrade(render(_attrs(), rng), 2.0, rng)
     with pytest.raises(ConfigError):
         render({"color": "teal", "shape": "circle", "pattern": "solid"}, rng)
+
+
+# -- persistent per-object appearance (styles) -------------------------------------------------
+
+#: SHA-256 of renders + degrades (6 objects x 32/64 px, blur 0.4) by the renderer before
+#: styles existed: an unstyled render must stay bit-identical.
+UNSTYLED_DIGEST = "36e9176a1f606c8c39005caeb810692556237775226cc3bcfc928c2f1fa27de8"
+_OBJECTS = [
+    ("red", "circle", "solid"),
+    ("blue", "triangle", "striped"),
+    ("green", "square", "checkerboard"),
+    ("yellow", "star", "dotted"),
+    ("orange", "hexagon", "striped"),
+    ("purple", "diamond", "solid"),
+]
+
+
+@pytest.mark.parametrize("style", ["absent", None, DEFAULT_STYLE])
+def test_unstyled_renders_are_bit_identical_to_before_styles(style: object) -> None:
+    import hashlib
+
+    h = hashlib.sha256()
+    for i, (c, s, p) in enumerate(_OBJECTS):
+        rng = np.random.default_rng(100 + i)
+        for size in (32, 64):
+            kw = {} if style == "absent" else {"style": style}
+            img = render(_attrs(c, s, p), rng, size=size, **kw)  # type: ignore[arg-type]
+            h.update(degrade(img, 0.4, rng).tobytes())
+    assert h.hexdigest() == UNSTYLED_DIGEST
+
+
+def _object_hue(img: np.ndarray) -> float:
+    px = img[_mask(img)].astype(float)
+    return hue_angle(px.mean(axis=0))
+
+
+def test_style_turns_hue_within_the_colour_class_and_scales_size() -> None:
+    assert abs(MIN_HUE_SPACING_DEG - 22.53) < 0.01  # orange vs yellow
+    turn = HUE_STYLE_FRACTION * MIN_HUE_SPACING_DEG
+    refs = {c: hue_angle(rgb) for c, rgb in COLOR_RGB.items()}
+    for color in COLOR_RGB:
+        for sign in (-1.0, 1.0):
+            img = render(_attrs(color=color), np.random.default_rng(3), style=(sign * turn, 1.0))
+            base = render(_attrs(color=color), np.random.default_rng(3))
+            shift = (_object_hue(img) - _object_hue(base) + 180) % 360 - 180
+            assert shift == pytest.approx(sign * turn, abs=0.5)  # the fill is rounded to uint8
+            h = _object_hue(img)
+            nearest = min(refs, key=lambda c: abs((h - refs[c] + 180) % 360 - 180))
+            assert nearest == color
+    small = _mask(render(_attrs(), np.random.default_rng(4), style=(0.0, 0.95))).sum()
+    big = _mask(render(_attrs(), np.random.default_rng(4), style=(0.0, 1.05))).sum()
+    assert big / small == pytest.approx((1.05 / 0.95) ** 2, rel=0.05)
+    with pytest.raises(ConfigError):
+        render(_attrs(), np.random.default_rng(0), style=(0.0, 3.0))
+
+
+def test_draw_style_scales_with_the_jitter_and_draws_nothing_at_zero() -> None:
+    rng = np.random.default_rng(5)
+    state = rng.bit_generator.state
+    assert draw_style(0.0, rng) == DEFAULT_STYLE and rng.bit_generator.state == state
+    styles = np.array([draw_style(1.0, rng) for _ in range(400)])
+    bound = HUE_STYLE_FRACTION * MIN_HUE_SPACING_DEG
+    assert np.abs(styles[:, 0]).max() <= bound and np.abs(styles[:, 0]).max() > 0.9 * bound
+    assert np.abs(styles[:, 1] - 1).max() <= SIZE_STYLE
+    half = [draw_style(0.5, np.random.default_rng(k)) for k in range(5)]
+    full = [draw_style(1.0, np.random.default_rng(k)) for k in range(5)]
+    for (h1, s1), (h2, s2) in zip(half, full, strict=True):  # same draws, half the amount
+        assert h1 == pytest.approx(h2 / 2) and s1 - 1 == pytest.approx((s2 - 1) / 2)
+    with pytest.raises(ConfigError):
+        draw_style(1.5, rng)

@@ -6,10 +6,13 @@ a documented distribution. The evaluation and calibration splits never share an 
 
 Seeding (Gymnasium style, one seed spawns the rest): the root is
 ``SeedSequence(seed, spawn_key=(SPLIT_KEYS[split],))``, so the two splits of one seed are
-independent streams; its three children drive (0) the combination order, (1) the blur
-levels and (2) rendering and camera noise. Because the blur stream is separate, the same
-seed and split with ``blur="sharp"`` gives the *same objects in the same poses*, only not
-blurred — the paired sharp twin the interface study uses as its sharp condition.
+independent streams; its children drive (0) the combination order, (1) the blur levels,
+(2) rendering and camera noise and, with ``appearance_jitter`` > 0, (3) each target's
+persistent appearance (`render.draw_style`), so a jitter-0 set is what it was before styles
+existed and a styled set shows the same poses and noise. Because the blur stream is
+separate, the same seed and split with ``blur="sharp"`` gives the *same objects in the same
+poses*, only not blurred — the paired sharp twin the interface study uses as its sharp
+condition.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ import numpy as np
 from vlmsearch.errors import ConfigError
 from vlmsearch.util import image_digest
 from vlmsearch.world.attributes import Vocabulary, get_vocabulary
-from vlmsearch.world.render import degrade, render
+from vlmsearch.world.render import DEFAULT_STYLE, Style, degrade, draw_style, render
 
 __all__ = [
     "DEFAULT_N_TARGETS",
@@ -65,6 +68,8 @@ class TargetRecord:
     attributes: tuple[tuple[str, str], ...]
     blur: float
     image: np.ndarray
+    #: The object's persistent appearance (hue turn in degrees, size factor).
+    style: Style = DEFAULT_STYLE
 
     def attribute_dict(self) -> dict[str, str]:
         return dict(self.attributes)
@@ -84,6 +89,7 @@ class TargetSet:
     blur: str
     image_size: int
     records: tuple[TargetRecord, ...]
+    appearance_jitter: float = 0.0
 
     def __len__(self) -> int:
         return len(self.records)
@@ -106,11 +112,12 @@ class TargetSet:
             self.blur,
             self.image_size,
             tuple(self.records[i] for i in indices),
+            self.appearance_jitter,
         )
 
     def describe(self) -> dict[str, object]:
-        """JSON-ready summary (no images) for config files."""
-        return {
+        """JSON-ready summary (no images) for config files (the jitter only when > 0)."""
+        out: dict[str, object] = {
             "split": self.split,
             "seed": self.seed,
             "blur": self.blur,
@@ -118,6 +125,9 @@ class TargetSet:
             "image_size": self.image_size,
             "vocabulary": self.vocabulary.to_dict(),
         }
+        if self.appearance_jitter > 0.0:
+            out["appearance_jitter"] = self.appearance_jitter
+        return out
 
 
 def blur_label(blur: BlurSpec) -> str:
@@ -158,6 +168,7 @@ def make_target_set(
     seed: int = 0,
     blur: BlurSpec = "uniform",
     image_size: int = 64,
+    appearance_jitter: float = 0.0,
 ) -> TargetSet:
     """Render `n` seeded targets of `split` spanning the attribute combinations.
 
@@ -165,7 +176,10 @@ def make_target_set(
     n >= n_combinations every combination appears and counts differ by at most one. Each
     view is `render` (seeded pose/pattern-phase jitter) then `degrade` at its blur level
     (`blur_label`: Uniform[0, 1] by default; blur 0 still adds the sensor noise). Target ids
-    are ``"{split}-{i:05d}"``. Same arguments, same pixels.
+    are ``"{split}-{i:05d}"``. With `appearance_jitter` in (0, 1] each target is its own
+    object with a persistent style (`render.draw_style`, hue turn and size factor, from a
+    stream of its own): the same poses and noise as at jitter 0, in slightly different
+    colours and sizes. Same arguments, same pixels.
     """
     if isinstance(n, bool) or int(n) != n or n < 1:
         raise ConfigError(f"number of targets must be a positive integer, got {n!r}")
@@ -175,24 +189,35 @@ def make_target_set(
         raise ConfigError(f"seed must be a nonnegative integer, got {seed!r}")
     if not 16 <= int(image_size) <= 512:
         raise ConfigError("image_size must be in [16, 512]")
+    jitter = float(appearance_jitter)
+    if not 0.0 <= jitter <= 1.0:
+        raise ConfigError(f"appearance_jitter must be in [0, 1], got {appearance_jitter!r}")
     vocab = get_vocabulary(vocabulary) if isinstance(vocabulary, str) else vocabulary
     label = blur_label(blur)
     root = np.random.SeedSequence(int(seed), spawn_key=(SPLIT_KEYS[split],))
-    order_ss, blur_ss, image_ss = root.spawn(3)
+    # spawn(4)'s first three children are spawn(3)'s: the style stream moves nothing else
+    order_ss, blur_ss, image_ss, style_ss = root.spawn(4)
     combos = _balanced_combinations(vocab, int(n), np.random.default_rng(order_ss))
     levels = _blur_levels(label, int(n), np.random.default_rng(blur_ss))
     # One image stream per target: target i's pixels do not depend on n or on the blur.
     image_rngs = [np.random.default_rng(s) for s in image_ss.spawn(int(n))]
+    styles = (
+        [draw_style(jitter, np.random.default_rng(s)) for s in style_ss.spawn(int(n))]
+        if jitter > 0.0
+        else [DEFAULT_STYLE] * int(n)
+    )
     names = vocab.attribute_names
     records = []
-    for i, (values, level, rng) in enumerate(zip(combos, levels, image_rngs, strict=True)):
+    for i, (values, level, rng, style) in enumerate(
+        zip(combos, levels, image_rngs, styles, strict=True)
+    ):
         attrs = tuple(zip(names, values, strict=True))
-        clean = render(dict(attrs), rng, size=int(image_size))
+        clean = render(dict(attrs), rng, size=int(image_size), style=style)
         # `degrade` draws the same noise whatever the level, so the sharp twin (blur 0) and
         # the blurred view share render and sensor noise and differ only by the blur.
         view = degrade(clean, float(level), rng)
-        records.append(TargetRecord(f"{split}-{i:05d}", attrs, float(level), view))
-    return TargetSet(vocab, split, int(seed), label, int(image_size), tuple(records))
+        records.append(TargetRecord(f"{split}-{i:05d}", attrs, float(level), view, style))
+    return TargetSet(vocab, split, int(seed), label, int(image_size), tuple(records), jitter)
 
 
 def check_disjoint(a: TargetSet, b: TargetSet) -> None:

@@ -10,11 +10,14 @@ chat failure model, the default), `embedded-ideal` (the same perception without
 failure model; model name "embedded-pixel-v2-ideal", so its cached answers never
 mix with the default's) or `openai`; third-party packages add backends through the
 entry-point group ``vlmsearch.backends`` (a factory taking `model=`, `base_url=`
-and options, returning a `Backend`).
+and options, returning a `Backend`). A preset's `vlm` section (`VLMConfig`) reaches the
+factories that declare a `vlm` parameter (the embedded ones: profile and failure-model
+constants); the others, `openai` among them, never see it.
 """
 
 from __future__ import annotations
 
+import inspect
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -22,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from vlmsearch.config import VLMConfig
 from vlmsearch.errors import ConfigError
 from vlmsearch.registry import Registry
 from vlmsearch.vlm.base import AttributeQuery, Backend, BackendError, Usage, VLMResponse
@@ -111,17 +115,35 @@ BACKENDS: Registry[Callable[..., Backend]] = Registry("backend", "vlmsearch.back
 
 
 @BACKENDS.register("embedded")
-def _embedded(model: str | None = None, base_url: str | None = None, **kw: Any) -> Backend:
+def _embedded(
+    model: str | None = None,
+    base_url: str | None = None,
+    *,
+    vlm: VLMConfig | None = None,
+    **kw: Any,
+) -> Backend:
+    """The embedded VLM; `vlm` gives its profile and the constants set on top of it."""
     from vlmsearch.vlm.embedded import EmbeddedVLM
 
     if base_url is not None:
         raise ConfigError("the embedded backend runs in-process; --base-url is for openai")
+    if vlm is not None:
+        kw = {"profile": vlm.profile, "overrides": vlm.overrides(), **kw}
     return EmbeddedVLM(**({"model": model} if model else {}), **kw)
 
 
 @BACKENDS.register("embedded-ideal")
-def _embedded_ideal(model: str | None = None, base_url: str | None = None, **kw: Any) -> Backend:
-    return _embedded(model, base_url, **{"profile": "ideal", **kw})
+def _embedded_ideal(
+    model: str | None = None,
+    base_url: str | None = None,
+    *,
+    vlm: VLMConfig | None = None,
+    **kw: Any,
+) -> Backend:
+    """The embedded VLM's ideal profile, whatever `vlm.profile` says, plus its overrides."""
+    if vlm is not None:
+        kw = {"overrides": vlm.overrides(), **kw}
+    return _embedded(model, base_url, **{**kw, "profile": "ideal"})
 
 
 @BACKENDS.register("openai")
@@ -137,12 +159,32 @@ def _openai(model: str | None = None, base_url: str | None = None, **kw: Any) ->
     return backend
 
 
+def _takes_vlm(factory: Callable[..., Backend]) -> bool:
+    try:
+        params = inspect.signature(factory).parameters
+    except (TypeError, ValueError):
+        return False
+    p = params.get("vlm")
+    return p is not None and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)
+
+
 def make_backend(
-    name: str, *, model: str | None = None, base_url: str | None = None, **options: Any
+    name: str,
+    model: str | None = None,
+    base_url: str | None = None,
+    *,
+    vlm: VLMConfig | None = None,
+    **options: Any,
 ) -> Backend:
     """Build a backend by name; the OpenAI one reads its API key from the environment.
 
+    `vlm` (a preset's `vlm` section) goes to factories that declare a `vlm` parameter: the
+    embedded ones (``embedded`` uses `vlm.profile`, ``embedded-ideal`` the ideal profile,
+    both with `vlm.overrides()` on top; constants that differ from the profile's give a
+    model name of their own, `EmbeddedVLM`); others, `openai` among them, ignore it.
     An unknown name raises `ConfigError` listing the known ones.
     """
     factory = BACKENDS[name]
+    if vlm is not None and _takes_vlm(factory):
+        options = {**options, "vlm": vlm}
     return factory(model=model, base_url=base_url, **options)

@@ -11,6 +11,13 @@ level: sigma = blur * image_size / 16 pixels (4 px at 64x64), then mild sensor
 noise. At blur 1.0 the pattern's fundamental (period image_size/8) is damped by
 exp(-2 pi^2 sigma^2 f^2) ~ 0.7 %, so stripes and checkerboard become nearly
 indistinguishable while colour (the DC component) stays intact.
+
+Per-object appearance (`WorldConfig.appearance_jitter`): real objects of one kind differ
+slightly, so an object may carry a persistent *style* (hue turn, size factor), drawn once
+per object by `draw_style` and passed to every `render` of it. The hue turn is at most
+`HUE_STYLE_FRACTION` of the smallest spacing between two colour words' reference hues
+(`MIN_HUE_SPACING_DEG`, 22.5 deg between orange and yellow), so the colour class never
+changes; the default style (0, 1) renders exactly as an object without one.
 """
 
 from __future__ import annotations
@@ -26,10 +33,17 @@ from vlmsearch.world.attributes import COLOR_RGB
 
 __all__ = [
     "BACKGROUND_RGB",
+    "DEFAULT_STYLE",
+    "HUE_STYLE_FRACTION",
+    "MIN_HUE_SPACING_DEG",
     "PATTERNS",
     "SHAPES",
+    "SIZE_STYLE",
+    "Style",
     "blur_sigma",
     "degrade",
+    "draw_style",
+    "hue_angle",
     "render",
 ]
 
@@ -51,6 +65,64 @@ ROTATION_DEG = 10.0
 PATTERN_PERIOD_FRACTION = 1.0 / 8.0
 #: sigma_max = image_size * BLUR_SIGMA_FRACTION at blur level 1.0.
 BLUR_SIGMA_FRACTION = 1.0 / 16.0
+
+#: An object's persistent appearance: (hue turn in degrees about the grey axis, size factor).
+Style = tuple[float, float]
+#: The style of an object without per-object variation (renders as before styles existed).
+DEFAULT_STYLE: Style = (0.0, 1.0)
+#: At appearance_jitter 1 the hue turn is uniform in +/- this fraction of
+#: `MIN_HUE_SPACING_DEG` (+/- 5.6 deg): a quarter of the way to the nearest other colour
+#: word at most, so the nearest reference hue (the colour class) never changes.
+HUE_STYLE_FRACTION = 0.25
+#: At appearance_jitter 1 the size factor is uniform in 1 +/- this (on top of SCALE_JITTER).
+SIZE_STYLE = 0.05
+
+_HUE_B1 = np.array([2.0, -1.0, -1.0]) / np.sqrt(6.0)
+_HUE_B2 = np.array([0.0, 1.0, -1.0]) / np.sqrt(2.0)
+
+
+def hue_angle(rgb: tuple[float, float, float] | np.ndarray) -> float:
+    """Hue of an sRGB colour in degrees: the angle of its chroma about the grey axis."""
+    v = np.asarray(rgb, dtype=np.float64)
+    v = v - v.mean()
+    return float(np.degrees(np.arctan2(v @ _HUE_B2, v @ _HUE_B1)))
+
+
+def _min_hue_spacing() -> float:
+    hues = [hue_angle(c) for c in COLOR_RGB.values()]
+    return min(
+        abs((a - b + 180.0) % 360.0 - 180.0) for i, a in enumerate(hues) for b in hues[i + 1 :]
+    )
+
+
+#: The smallest angle between two colour words' reference hues (`COLOR_RGB`), in degrees.
+MIN_HUE_SPACING_DEG = _min_hue_spacing()
+
+
+def draw_style(jitter: float, rng: np.random.Generator) -> Style:
+    """A persistent per-object style at appearance jitter `jitter` in [0, 1].
+
+    Hue turn uniform in +/- jitter * HUE_STYLE_FRACTION * MIN_HUE_SPACING_DEG, size factor
+    uniform in 1 +/- jitter * SIZE_STYLE (two draws from `rng`); jitter 0 gives
+    `DEFAULT_STYLE` without drawing.
+    """
+    if not 0.0 <= jitter <= 1.0:
+        raise ConfigError(f"appearance jitter must be in [0, 1], got {jitter}")
+    if jitter == 0.0:
+        return DEFAULT_STYLE
+    u_hue, u_size = rng.uniform(-1.0, 1.0, size=2)
+    hue = jitter * HUE_STYLE_FRACTION * MIN_HUE_SPACING_DEG * float(u_hue)
+    return (float(hue), float(1.0 + jitter * SIZE_STYLE * float(u_size)))
+
+
+def _turn_hue(rgb: np.ndarray, degrees: float) -> np.ndarray:
+    """`rgb` with its chroma turned by `degrees` about the grey axis (brightness kept)."""
+    v = rgb.astype(np.float64)
+    mean = v.mean()
+    a, b = (v - mean) @ _HUE_B1, (v - mean) @ _HUE_B2
+    t = np.deg2rad(degrees)
+    a2, b2 = a * np.cos(t) - b * np.sin(t), a * np.sin(t) + b * np.cos(t)
+    return np.clip(mean + a2 * _HUE_B1 + b2 * _HUE_B2, 0.0, 255.0).astype(np.float32)
 
 
 @lru_cache(maxsize=8)
@@ -142,14 +214,21 @@ PATTERNS: dict[str, Callable[[np.ndarray, np.ndarray, float], np.ndarray]] = {
 
 
 def render(
-    attributes: Mapping[str, str], rng: np.random.Generator, *, size: int = 64
+    attributes: Mapping[str, str],
+    rng: np.random.Generator,
+    *,
+    size: int = 64,
+    style: Style | None = None,
 ) -> np.ndarray:
     """Render one candidate as an RGB uint8 image of shape (size, size, 3).
 
     `attributes` needs `color`, `shape` and `pattern` (other keys are ignored).
     Jitter: scale in SCALE_JITTER x RADIUS_FRACTION, centre offset up to
     OFFSET_FRACTION of the side, rotation up to +/-ROTATION_DEG, random pattern
-    phase, background noise of BACKGROUND_NOISE grey levels.
+    phase, background noise of BACKGROUND_NOISE grey levels. `style` is the object's
+    persistent appearance (`draw_style`): its colour turned by style[0] degrees of hue and
+    its size scaled by style[1]; None or `DEFAULT_STYLE` leaves both as they are (and the
+    pixels identical to an unstyled render). The style draws nothing from `rng`.
     """
     try:
         rgb = np.asarray(COLOR_RGB[attributes["color"]], dtype=np.float32)
@@ -159,9 +238,16 @@ def render(
         raise ConfigError(f"cannot render attribute value {exc.args[0]!r}") from None
     if not 16 <= size <= 512:
         raise ConfigError("image size must be in [16, 512]")
+    hue_turn, size_factor = DEFAULT_STYLE if style is None else style
+    if not (np.isfinite(hue_turn) and 0.5 <= size_factor <= 1.2):
+        raise ConfigError(f"bad object style {style!r}: want (hue degrees, size in [0.5, 1.2])")
+    if hue_turn != 0.0:
+        rgb = _turn_hue(rgb, float(hue_turn))
     x, y = _grid(size)
     scale, dx, dy, rot, phase_u, phase_v = rng.random(6)
     r = size * RADIUS_FRACTION * (SCALE_JITTER[0] + (SCALE_JITTER[1] - SCALE_JITTER[0]) * scale)
+    if size_factor != 1.0:
+        r *= float(size_factor)
     cx = size / 2.0 + (2.0 * dx - 1.0) * OFFSET_FRACTION * size
     cy = size / 2.0 + (2.0 * dy - 1.0) * OFFSET_FRACTION * size
     ang = np.deg2rad((2.0 * rot - 1.0) * ROTATION_DEG)

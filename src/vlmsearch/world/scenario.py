@@ -4,13 +4,19 @@ A *hard distractor* shares at least one described attribute with the target and
 differs on at least one described attribute, so no single attribute identifies
 the target. `hard_fraction` of the distractors are hard; the rest are random
 objects that do not match the description.
+
+With `WorldConfig.appearance_jitter` > 0 every candidate also gets a persistent appearance
+(`Candidate.style`, `render.draw_style`) from its own stream, derived from the scenario
+generator's seed and the candidate id (`style_rng`): no draw of the scenario itself moves,
+so positions, attributes and the target are those of jitter 0.
 """
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -23,13 +29,18 @@ from vlmsearch.world.attributes import (
     get_vocabulary,
     parse_description,
 )
+from vlmsearch.world.render import DEFAULT_STYLE, Style, draw_style
 
 __all__ = [
     "Candidate",
     "Scenario",
     "generate_scenario",
     "is_hard_distractor",
+    "style_rng",
 ]
+
+#: Spawn-key element under the scenario generator's seed that marks the style streams.
+STYLE_SPAWN_KEY = 0x5354594C  # "STYL"
 
 
 @dataclass(frozen=True)
@@ -40,6 +51,8 @@ class Candidate:
     x: int
     y: int
     attributes: tuple[tuple[str, str], ...]
+    #: Persistent appearance (hue turn in degrees, size factor) kept in every view.
+    style: Style = DEFAULT_STYLE
 
     @property
     def cell(self) -> tuple[int, int]:
@@ -88,14 +101,35 @@ class Scenario:
             "vocabulary": self.vocabulary.name,
             "description": self.description.text(),
             "target_id": self.target_id,
-            "candidates": [
-                {"id": c.id, "x": c.x, "y": c.y, "attributes": c.attribute_dict()}
-                for c in self.candidates
-            ],
+            "candidates": [_candidate_dict(c) for c in self.candidates],
         }
 
     def to_json(self, **kwargs: Any) -> str:
         return json.dumps(self.to_dict(), **kwargs)
+
+
+def _candidate_dict(c: Candidate) -> dict[str, Any]:
+    d: dict[str, Any] = {"id": c.id, "x": c.x, "y": c.y, "attributes": c.attribute_dict()}
+    if c.style != DEFAULT_STYLE:  # only when styled: unstyled scenarios keep their old dict
+        d["style"] = list(c.style)
+    return d
+
+
+def style_rng(rng: np.random.Generator, candidate_id: int) -> np.random.Generator:
+    """The stream of one candidate's style, independent of every draw `rng` makes.
+
+    Derived from the seed sequence `rng` was built from (its entropy and spawn key, extended
+    by `STYLE_SPAWN_KEY` and the candidate id), so it draws nothing from `rng`; a generator
+    without a seed sequence falls back to a digest of its current state (read, not moved).
+    """
+    seq = getattr(rng.bit_generator, "seed_seq", None)
+    if isinstance(seq, np.random.SeedSequence):
+        entropy, key = seq.entropy, tuple(seq.spawn_key)
+    else:
+        digest = hashlib.sha256(repr(rng.bit_generator.state).encode()).digest()
+        entropy, key = int.from_bytes(digest[:16], "little"), ()
+    child = np.random.SeedSequence(entropy, spawn_key=(*key, STYLE_SPAWN_KEY, int(candidate_id)))
+    return np.random.default_rng(child)
 
 
 def is_hard_distractor(
@@ -133,7 +167,9 @@ def generate_scenario(config: WorldConfig, rng: np.random.Generator) -> Scenario
 
     When `config.description` is None a full description (every attribute) is
     sampled uniformly. Attributes the description leaves free are sampled for
-    the target too. Raises `ScenarioError` for impossible requests.
+    the target too. With `config.appearance_jitter` > 0 each candidate gets a style
+    (`style_rng`, `render.draw_style`) that leaves every other draw unchanged. Raises
+    `ScenarioError` for impossible requests.
     """
     vocab = get_vocabulary(config.vocabulary)
     n_cells = config.width * config.height
@@ -178,11 +214,17 @@ def generate_scenario(config: WorldConfig, rng: np.random.Generator) -> Scenario
             y=cell % config.height,
             attributes=tuple((a, attrs[a]) for a in names),
         )
+    final = tuple(c for c in candidates if c is not None)
+    if config.appearance_jitter > 0.0:
+        final = tuple(
+            replace(c, style=draw_style(config.appearance_jitter, style_rng(rng, c.id)))
+            for c in final
+        )
     return Scenario(
         width=config.width,
         height=config.height,
         vocabulary=vocab,
         description=description,
         target_id=int(order[0]),
-        candidates=tuple(c for c in candidates if c is not None),
+        candidates=final,
     )

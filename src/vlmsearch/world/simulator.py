@@ -96,7 +96,9 @@ class World:
         rng = np.random.default_rng(self._stream(STREAMS["camera"], cell, index))
         lo, hi = self.preset.blur.low, self.preset.blur.high
         blur = float(rng.uniform(lo, hi)) if hi > lo else float(lo)
-        image = render(cand.attribute_dict(), rng, size=self.preset.world.image_size)
+        image = render(
+            cand.attribute_dict(), rng, size=self.preset.world.image_size, style=cand.style
+        )
         image = degrade(image, blur, rng)
         vlm_stream = self._stream(STREAMS["vlm"], cell, index)
         vlm_seed = int(vlm_stream.generate_state(1)[0] & 0x7FFFFFFF)

@@ -118,10 +118,53 @@ differ only in decoding), so consistency does not reveal it; a backend without
 `n` support gets n requests with their own seeds and so independent lapses.
 The failure model changes no perception: `perceive` still returns q.
 
+Persistent misreadings (constants `persistent_rate`, `persistence`,
+`fingerprint_hue_step`; code in `persistent`). Lapses are redrawn per request, so a
+second look fixes them and a planner that looks twice never commits to a distractor.
+A chat VLM's errors are also tied to the image: some inputs it misreads however it is
+asked (Tong et al., "Eyes wide shut? Exploring the visual shortcomings of multimodal
+LLMs", CVPR 2024: systematic failures on specific images), and an error made
+consistently is one that consistency-based confidence (Xiong et al., ICLR 2024) cannot
+expose. The model keeps such misreadings per *object*, recognised from the pixels
+alone:
+
+* fingerprint: the colour and shape words it reads (the top log-likelihoods over every
+  word it knows) and the object's measured hue (the summed chroma's direction) minus
+  that colour's reference hue, quantized in steps of `fingerprint_hue_step` = 0.5 deg.
+  Rendered objects of one kind differ slightly in hue when the world has
+  `appearance_jitter` > 0 (`world.render.draw_style`: up to +/- 5.6 deg at jitter 1);
+  texture, the cue blur wipes out first, is left out;
+* per (fingerprint, attribute name and value set), a SHA-256 digest decides once whether
+  the pair is persistently misread (with probability `persistent_rate` times the
+  family's lapse scale: colour half) and as which value (k = 1..K-1 places after the
+  perceived value in sorted order);
+* in each request about such a pair, with probability `persistence` (drawn from the
+  request's lapse generator, after the lapse draws), the reading is the confident
+  misreading of that value (`failure.confident_reading`, the shape of a lapse); otherwise
+  the lapse model applies as usual.
+
+`persistent_rate` is 0 in both profiles, so their answers are unchanged; a fitted preset
+sets it through its `vlm` section. Evidence for the fingerprint (paper vocabulary, 270
+objects x 20 views, each view its own pose, pattern phase and noise): the share of
+views giving the object's modal fingerprint is 0.997 / 0.994 / 0.994 at blur 0 / 0.5 / 1
+and 0.996 at blur ~ U[0, 1] with `appearance_jitter` 0.5, and 0.999 / 0.994 / 0.992, U:
+0.995 at jitter 1.0; two different objects of the same kind share a fingerprint in
+10.5 % of pairs at jitter 0.5 and 5.2 % at jitter 1.0 (30 objects per kind, blur
+U[0, 1]), and always at jitter 0 (then a misreading is a property of the kind). With
+`appearance_jitter` 1, persistent_rate 0.10, persistence 0.85 and weaker independent
+lapses (lapse_sharp 0.005, lapse_degraded 0.03) the interface study (500 targets, blur
+U[0, 1], all six interfaces) gives pooled accuracy 0.900 (0.894-0.911 over target seeds
+0-4), inside the paper's 0.89-0.93; about 8 % of object-attribute pairs of the paper
+vocabulary are then persistently misread, the share an exploration found to make the
+search study's planners commit to a distractor (DESIGN.md section 4).
+
 Profiles (`PROFILES`, `EmbeddedVLM(profile=...)`, `make_backend("embedded")` /
 `make_backend("embedded-ideal")`): "chat" reports model "embedded-pixel-v2",
 "ideal" (no overconfidence, no lapses: the behaviour before the failure model)
-"embedded-pixel-v2-ideal", so their cached answers never mix.
+"embedded-pixel-v2-ideal", so their cached answers never mix. Constants set on top of
+a profile (`EmbeddedVLM(overrides=...)`, a preset's `vlm` section through
+`make_backend(..., vlm=...)`) that differ from the profile's add a digest of the
+differences to the name (e.g. "embedded-pixel-v2+41805438", `model.model_name`).
 
 Determinism: the same request (image bytes, prompt, system prompt, schema,
 sampling parameters including the seed) gives the same answer, because sampling
@@ -132,6 +175,7 @@ image).
 
 Modules, one concern each: `config` (`PerceptionConfig`, `PROFILES`), `perception`
 (pixels -> `Percept` -> q), `failure` (overconfidence, lapses, misreadings),
+`persistent` (fingerprint, persistently misread pairs),
 `reading` (which interface asks what), `answers` (`AnswerWriter`: rounding, JSON and
 letter-token choices, refusal, usage), `model` (`EmbeddedVLM`).
 """
@@ -151,9 +195,15 @@ from vlmsearch.vlm.embedded.config import (
     PROFILES,
     PerceptionConfig,
 )
-from vlmsearch.vlm.embedded.failure import degradation, lapse_probability, misread
-from vlmsearch.vlm.embedded.model import EMBEDDED_CAPABILITIES, EmbeddedVLM
+from vlmsearch.vlm.embedded.failure import (
+    confident_reading,
+    degradation,
+    lapse_probability,
+    misread,
+)
+from vlmsearch.vlm.embedded.model import EMBEDDED_CAPABILITIES, OVERRIDABLE, EmbeddedVLM
 from vlmsearch.vlm.embedded.perception import KNOWN_VALUES, Percept, distribution_from_percept
+from vlmsearch.vlm.embedded.persistent import fingerprint, persistent_rate_of, persistent_shift
 from vlmsearch.vlm.embedded.reading import Question, read_question
 
 __all__ = [
@@ -163,6 +213,7 @@ __all__ = [
     "FILLER_TOKENS",
     "IMAGE_TOKENS",
     "KNOWN_VALUES",
+    "OVERRIDABLE",
     "PROFILES",
     "PROFILE_MODELS",
     "REFUSAL_TEXT",
@@ -171,9 +222,13 @@ __all__ = [
     "Percept",
     "PerceptionConfig",
     "Question",
+    "confident_reading",
     "degradation",
     "distribution_from_percept",
+    "fingerprint",
     "lapse_probability",
     "misread",
+    "persistent_rate_of",
+    "persistent_shift",
     "read_question",
 ]

@@ -75,6 +75,16 @@ class PerceptionConfig:
     #: g = 1 + overconfidence * d, so stated confidence falls more slowly than accuracy as
     #: the view degrades.
     overconfidence: float = 1.0
+    #: Persistent misreadings (package docstring, "Persistent misreadings"; code in
+    #: `persistent`): the share of (object fingerprint, attribute) pairs the model misreads
+    #: the same way in most views of the object, times the family's lapse scale (colour
+    #: half; 0 in both profiles: a fitted preset sets it through its `vlm` section), and
+    #: the probability that one request about such a pair gives that confident misreading.
+    persistent_rate: float = 0.0
+    persistence: float = 0.85
+    #: Fingerprint: the step (degrees) by which the object's measured hue offset from its
+    #: colour word's reference hue is quantized (bin 0 centred on the reference hue).
+    fingerprint_hue_step: float = 0.5
 
 
 #: Named profiles: "chat" (default) models the failure modes of a chat VLM on top of the

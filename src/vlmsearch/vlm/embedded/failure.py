@@ -2,7 +2,9 @@
 
 `reading` turns the perception q of one attribute into the reading r an answer is written
 from (package docstring, "Failure model"); a lapse is drawn from a generator seeded by what
-the request asks (`lapse_rng`), so the same question is always misread the same way.
+the request asks (`lapse_rng`), so the same question is always misread the same way. A
+persistent misreading (`persistent`) is keyed by the object's fingerprint instead, so it
+comes back in most views of that object.
 """
 
 from __future__ import annotations
@@ -15,8 +17,16 @@ import numpy as np
 from vlmsearch.vlm.base import AttributeQuery, VLMRequest
 from vlmsearch.vlm.embedded.config import PerceptionConfig
 from vlmsearch.vlm.embedded.perception import family_of, tempered
+from vlmsearch.vlm.embedded.persistent import persistent_shift
 
-__all__ = ["degradation", "lapse_probability", "lapse_rng", "misread", "reading"]
+__all__ = [
+    "confident_reading",
+    "degradation",
+    "lapse_probability",
+    "lapse_rng",
+    "misread",
+    "reading",
+]
 
 
 def degradation(quality: float, cfg: PerceptionConfig) -> float:
@@ -55,6 +65,16 @@ def misread(p: np.ndarray, u_value: float, u_doubt: float, cfg: PerceptionConfig
     pick = share * plausible + (1.0 - share) / (k - 1)
     cdf = np.cumsum(pick)
     v = int(others[min(int(np.searchsorted(cdf, u_value * cdf[-1], side="right")), k - 2)])
+    return confident_reading(p, v, u_doubt, cfg)
+
+
+def confident_reading(p: np.ndarray, v: int, u_doubt: float, cfg: PerceptionConfig) -> np.ndarray:
+    """A confident reading of value `v`: c = 1 - doubt on v, the doubt spread over the rest ~ p.
+
+    doubt is log-uniform in `cfg.lapse_doubt_range` (by `u_doubt` in [0, 1)); the shape of
+    every misreading, lapse (`misread`) or persistent.
+    """
+    k = p.size
     lo, hi = cfg.lapse_doubt_range
     doubt = math.exp(math.log(lo) + u_doubt * (math.log(hi) - math.log(lo)))
     rest = p.astype(np.float64).copy()
@@ -104,23 +124,35 @@ def reading(
     request: VLMRequest,
     fmt: str,
     cfg: PerceptionConfig,
+    fingerprint: str | None = None,
 ) -> np.ndarray:
     """The reading r of one attribute: perception `q` through the failure model.
 
     Sharpened by the quality-dependent overconfidence (r = softmax(g log q), g = 1 +
-    `cfg.overconfidence` * d), then, with the lapse probability of the measured `quality`,
-    replaced by a confident misreading drawn from `lapse_rng(request, fmt, attribute)`.
+    `cfg.overconfidence` * d). Then, if the object's `fingerprint` (`persistent.fingerprint`,
+    None: none) and the attribute form a persistently misread pair (`persistent_shift` k),
+    with probability `cfg.persistence` the reading is the confident reading of the value k
+    places after r's argmax (sorted value order); otherwise, with the lapse probability of
+    the measured `quality`, a confident misreading (`misread`). Both draw from
+    `lapse_rng(request, fmt, attribute)`: three numbers for the lapse, then two for the
+    persistent misreading only when the pair has one (so without it nothing changes).
     """
     gain = 1.0 + cfg.overconfidence * degradation(quality, cfg)
     if gain != 1.0:
         q = tempered(q, 1.0 / gain)
     p_lapse = lapse_probability(quality, family_of(attribute.values), cfg)
-    if p_lapse > 0.0:
-        u = lapse_rng(request, fmt, attribute).random(3)  # lapse? which value? how sure?
-        if u[0] < p_lapse:
-            # misread in a canonical (sorted) value order: the answer to a permuted value
-            # list is the permuted answer
-            order = np.argsort([v.strip().lower() for v in attribute.values], kind="stable")
+    shift = persistent_shift(fingerprint, attribute, cfg)
+    if p_lapse > 0.0 or shift is not None:
+        # lapse? which value? how sure? (then: persistent misreading this time? how sure?)
+        u = lapse_rng(request, fmt, attribute).random(3 if shift is None else 5)
+        # misread in a canonical (sorted) value order: the answer to a permuted value list
+        # is the permuted answer
+        order = np.argsort([v.strip().lower() for v in attribute.values], kind="stable")
+        if shift is not None and u[3] < cfg.persistence:
+            q = q.copy()
+            seen = int(np.argmax(q[order]))
+            q[order] = confident_reading(q[order], (seen + shift) % q.size, float(u[4]), cfg)
+        elif u[0] < p_lapse:
             q = q.copy()
             q[order] = misread(q[order], float(u[1]), float(u[2]), cfg)
     return q

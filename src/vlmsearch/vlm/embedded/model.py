@@ -3,10 +3,14 @@ interfaces' answer writers behind the one `Backend` method, `complete`."""
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
+import math
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -39,16 +43,56 @@ from vlmsearch.vlm.embedded.perception import (
     percept_of,
     prepare_prototypes,
 )
+from vlmsearch.vlm.embedded.persistent import fingerprint
 from vlmsearch.vlm.embedded.reading import Question, recognise
 from vlmsearch.vlm.quality import check_image
 
-__all__ = ["EMBEDDED_CAPABILITIES", "EmbeddedVLM"]
+__all__ = ["EMBEDDED_CAPABILITIES", "OVERRIDABLE", "EmbeddedVLM", "model_name"]
 
 #: What the embedded model supports (it is its own server's reference backend); it runs
 #: in-process, so it is `local` (free, CPU-bound) and declares no pricing.
 EMBEDDED_CAPABILITIES = Capabilities(
     logprobs=True, max_top_logprobs=20, n=True, json_schema=True, local=True
 )
+#: The `PerceptionConfig` fields `overrides` may set (the numeric constants).
+OVERRIDABLE: tuple[str, ...] = tuple(
+    f.name for f in dataclasses.fields(PerceptionConfig) if f.type in ("float", float)
+)
+
+
+def _with_overrides(config: PerceptionConfig, overrides: Mapping[str, float]) -> PerceptionConfig:
+    bad = sorted(set(overrides) - set(OVERRIDABLE))
+    if bad:
+        raise ConfigError(
+            f"unknown embedded VLM constant(s) {', '.join(bad)}; known: {', '.join(OVERRIDABLE)}"
+        )
+    values: dict[str, float] = {}
+    for key, value in overrides.items():
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"embedded VLM constant {key} must be a number, got {value!r}")
+        if not math.isfinite(float(value)):
+            raise ConfigError(f"embedded VLM constant {key} must be finite, got {value!r}")
+        values[key] = float(value)
+    return dataclasses.replace(config, **values)
+
+
+def model_name(profile: str, config: PerceptionConfig) -> str:
+    """The model name of `config` under `profile`: the profile's, plus a digest if they differ.
+
+    ``PROFILE_MODELS[profile]`` when `config` is the profile's; otherwise that name followed
+    by ``+`` and the first 8 hex digits of a SHA-256 of the differing fields (sorted JSON),
+    e.g. ``embedded-pixel-v2+1a2b3c4d``, so the response cache never mixes their answers.
+    """
+    base = PROFILES[profile]
+    diff = {
+        f.name: getattr(config, f.name)
+        for f in dataclasses.fields(config)
+        if getattr(config, f.name) != getattr(base, f.name)
+    }
+    if not diff:
+        return PROFILE_MODELS[profile]
+    text = json.dumps(diff, sort_keys=True, separators=(",", ":"), default=repr)
+    return f"{PROFILE_MODELS[profile]}+{hashlib.sha256(text.encode()).hexdigest()[:8]}"
 
 
 class EmbeddedVLM:
@@ -56,8 +100,11 @@ class EmbeddedVLM:
 
     `profile` picks the constants (`PROFILES`): "chat" (default) adds the failure model
     of a chat VLM to the perception, "ideal" answers from the perception alone; `config`
-    overrides the profile's constants (give such a model its own `model` name, which keys
-    the response cache). `model` defaults to the profile's name (`PROFILE_MODELS`).
+    replaces the profile's constants and `overrides` (e.g. `VLMConfig.overrides()`: field
+    name -> number, `OVERRIDABLE`) sets some of them on top. `model` defaults to the
+    profile's name (`PROFILE_MODELS`) when the constants are the profile's, and to that
+    name plus a digest of the differences otherwise (`model_name`), so the response cache,
+    keyed by the model name, never mixes answers of different constants.
     The constructor draws the shape and texture prototypes for 64-pixel views (about
     0.1 s, once per process); other sizes are drawn on first use and cached.
     Thread-safe: the percept cache is locked, everything else is pure.
@@ -72,14 +119,16 @@ class EmbeddedVLM:
         config: PerceptionConfig | None = None,
         cache_size: int = 512,
         profile: str = DEFAULT_PROFILE,
+        overrides: Mapping[str, float] | None = None,
     ) -> None:
         if profile not in PROFILES:
             raise ConfigError(
                 f"unknown embedded VLM profile {profile!r}; known: {', '.join(PROFILES)}"
             )
         self.profile = profile
-        self.model = model if model is not None else PROFILE_MODELS[profile]
-        self.config = config if config is not None else PROFILES[profile]
+        cfg = config if config is not None else PROFILES[profile]
+        self.config = _with_overrides(cfg, overrides) if overrides else cfg
+        self.model = model if model is not None else model_name(profile, self.config)
         self.capabilities = EMBEDDED_CAPABILITIES
         self.cache_size = cache_size
         self._cache: OrderedDict[str, Percept] = OrderedDict()
@@ -125,8 +174,9 @@ class EmbeddedVLM:
         """The distributions `complete` writes its answer from (None if the prompt is unclear).
 
         Per attribute of the question: the perception q, sharpened by the quality-dependent
-        overconfidence, then (with the lapse probability of the measured quality) replaced
-        by a confident misreading; see the package docstring, "Failure model".
+        overconfidence, then possibly replaced by the object's persistent misreading (keyed
+        by its fingerprint) or, with the lapse probability of the measured quality, by a
+        confident misreading; see the package docstring, "Failure model".
         """
         found = recognise(request.prompt, request.system_prompt, request.json_schema)
         if found is None:
@@ -137,10 +187,11 @@ class EmbeddedVLM:
         cfg = self.config
         percept = self.percept(request.image)
         quality = float(percept.evidence.get("quality", 0.0))
+        fp = fingerprint(percept, cfg) if cfg.persistent_rate > 0.0 else None
         out = {}
         for a in question.attributes:
             q = distribution_from_percept(percept, a, cfg)
-            out[a.name] = reading(q, a, quality, request, question.format, cfg)
+            out[a.name] = reading(q, a, quality, request, question.format, cfg, fp)
         return out
 
     # answers -----------------------------------------------------------------------------

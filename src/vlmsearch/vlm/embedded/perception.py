@@ -31,6 +31,7 @@ from vlmsearch.world.render import (
 )
 
 __all__ = [
+    "COLOR_HUE_DEG",
     "KNOWN_VALUES",
     "N_SHAPE_RAYS",
     "Percept",
@@ -64,6 +65,17 @@ def _hue_direction(v: np.ndarray) -> np.ndarray:
 _COLOR_DIRS = np.array(
     [_hue_direction(np.asarray(c, float) - np.mean(c)) for c in COLOR_RGB.values()]
 )
+
+
+def _hue_deg(v: np.ndarray) -> float:
+    """The angle (degrees) of a chroma vector about the grey axis, in the (_B1, _B2) plane."""
+    return math.degrees(math.atan2(float(v @ _B2), float(v @ _B1)))
+
+
+#: The hue (degrees) of every colour word's reference sRGB, as the model measures hue.
+COLOR_HUE_DEG: dict[str, float] = {
+    name: _hue_deg(np.asarray(c, float) - np.mean(c)) for name, c in COLOR_RGB.items()
+}
 
 
 @lru_cache(maxsize=8)
@@ -232,6 +244,8 @@ def percept_of(image: np.ndarray, cfg: PerceptionConfig) -> Percept:
         "edge_width_px64": width,
         "quality": quality,
         "shape_distance": np.sqrt(d2),
+        # the object's measured hue, read by the fingerprint (`persistent.fingerprint`)
+        "hue_deg": _hue_deg(seg.hue.astype(np.float64)),
     }
     if np.count_nonzero(inside) < 16:
         pattern = np.zeros(len(PATTERNS))  # no interior to read texture from
