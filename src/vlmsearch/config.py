@@ -112,9 +112,16 @@ class BlurConfig:
 
     low: float = 0.0
     high: float = 1.0
+    #: Blur added per cell of Chebyshev distance d from robot to object: a view's blur is
+    #: min(1, b + distance_slope · d), b the Uniform[low, high] draw (0: no distance blur).
+    distance_slope: float = 0.0
 
     def __post_init__(self) -> None:
         _check(0.0 <= self.low <= self.high <= 1.0, "blur range must satisfy 0 <= low <= high <= 1")
+        _check(
+            math.isfinite(self.distance_slope) and self.distance_slope >= 0.0,
+            "blur.distance_slope must be a finite number >= 0",
+        )
 
 
 @dataclass(frozen=True)
@@ -230,6 +237,9 @@ class Preset:
 
 PRESETS: dict[str, Preset] = {
     "paper": Preset(name="paper"),
+    #: The first version's setting (3x3 view for detection and camera, p_d 0.9, errors
+    #: drawn afresh per view): the paper study runs at a ceiling there.
+    "wide-view": Preset(name="wide-view"),
     "quick": Preset(
         name="quick",
         world=WorldConfig(width=12, height=12, n_candidates=6),

@@ -66,3 +66,48 @@ def calibrate_stop(
         f"{episodes} calibration episodes stop there, {at['n_wrong']} wrong (p = {at['p']:.3g}); "
         f"wrote {out} — use --stop {res.spec}"
     )
+
+
+@app.command("stop-study")
+def stop_study(
+    preset: str = typer.Option("paper", help="Preset name."),
+    sets: list[str] | None = SET_OPTION,
+    conditions: str = typer.Option(
+        "eig:alpha=1:beta=0,eig:alpha=0.75:beta=0.25,eig:alpha=0.5:beta=0.5,"
+        "eig:alpha=0.25:beta=0.75,eig:alpha=0:beta=1",
+        help="Planner specs (comma list); default the five EIG weightings.",
+    ),
+    trials: int = typer.Option(40, min=1, help="Held-out trials per condition and rule."),
+    episodes: int = typer.Option(200, min=1, help="Calibration episodes per condition."),
+    eps: str = typer.Option("0.05,0.1", help="Comma list of target error rates for risk:EPS."),
+    delta: float = typer.Option(0.1, help="Probability that a bound may fail, in (0, 1)."),
+    calibration: Path | None = typer.Option(None, help="Calibration JSON (observation model)."),
+    out: Path = typer.Option(Path("results/stop-study"), "--out", help="Output folder."),
+    workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
+    progress: bool = typer.Option(True, help="Show a progress bar."),
+) -> None:
+    """threshold:η against certified risk:EPS on held-out seeds, per planner condition."""
+    from vlmsearch.belief.calibration_format import load_observation_model
+    from vlmsearch.errors import ConfigError
+    from vlmsearch.study.conditions import parse_conditions
+    from vlmsearch.study.stop_study import run_stop_study
+
+    p = effective_preset(preset, sets)
+    conds = parse_conditions(conditions)
+    try:
+        eps_values = tuple(float(e) for e in eps.split(",") if e.strip())
+    except ValueError:
+        raise ConfigError(f"--eps {eps!r}: a comma list of numbers in (0, 1)") from None
+    if not eps_values or not all(0 < e < 1 for e in eps_values) or not 0 < delta < 1:
+        raise ConfigError("--eps values and --delta must be in (0, 1)")
+    model = (
+        None
+        if calibration is None
+        else load_observation_model(calibration, p.search.interface, p.world.vocabulary).to_dict()
+    )
+    say = lambda line: typer.echo(line, err=True)  # noqa: E731
+    table = run_stop_study(p, conds, out, trials=trials, episodes=episodes, eps_values=eps_values,
+                           delta=delta, observation_model=model, workers=workers,
+                           progress=progress, on_stage=say)  # fmt: skip
+    typer.echo((out / "stop_report.md").read_text())
+    typer.echo(f"wrote {out}/stop_summary.csv and stop_report.md ({len(table)} rows)")

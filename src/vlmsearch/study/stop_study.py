@@ -1,0 +1,169 @@
+"""The stopping-rule study (`vlmsearch stop-study`): threshold:0.95 against risk:EPS.
+
+For each planner condition: `run_stop_calibration` on calibration seeds (disjoint from the
+study's), one certified λ̂ per ε; then the search study on held-out seeds 0..T−1 with
+``threshold:ETA`` and every certified ``risk:eps=ε:lam=λ̂``. `stop_summary.csv` has, per
+condition and rule: the threshold in force, n, declared (converged) rate, error among
+declared trials, correct rate — each with its 95 % Wilson interval — and the mean time to
+resolution (non-declared trials counted at T_max). `stop_report.md` renders it. A rule
+whose λ̂ cannot be certified with the given calibration episodes is reported as such.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from vlmsearch.config import Preset
+from vlmsearch.errors import ConfigError
+from vlmsearch.study.conditions import Condition
+from vlmsearch.study.metrics import wilson_interval
+from vlmsearch.study.search_study import BackendSpec, run_search_study
+from vlmsearch.study.stop_calibration import (
+    load_stop_calibration,
+    run_stop_calibration,
+    setting_of,
+)
+from vlmsearch.study.store import atomic_write, atomic_write_text
+
+__all__ = ["run_stop_study", "stop_report_lines"]
+
+
+def _rules(
+    out: Path,
+    preset: Preset,
+    cond: Condition,
+    eps_values: Sequence[float],
+    delta: float,
+    episodes: int,
+    model: dict[str, Any] | None,
+    backend: BackendSpec,
+    workers: int | None,
+    say: Callable[[str], None],
+) -> list[tuple[str, str | None, str]]:
+    """(rule label, stop spec or None when not certified, note) for one condition."""
+    rules: list[tuple[str, str | None, str]] = [
+        (f"threshold:{preset.search.eta:g}", f"threshold:{preset.search.eta:g}", "the paper's")
+    ]
+    for eps in eps_values:
+        path = out / "stop" / f"{cond.key}_eps{eps:g}.json"
+        label = f"risk:{eps:g}"
+        if path.exists():  # resume: it must have been calibrated for this very setting
+            cal = load_stop_calibration(
+                path, expect=setting_of(preset, cond, preset.search.interface, backend, model)
+            )
+        else:
+            say(f"calibrating {label} for {cond.label} on {episodes} episodes")
+            try:
+                cal = run_stop_calibration(preset, cond, episodes=episodes, eps=eps, delta=delta,
+                                           backend=backend, observation_model=model,
+                                           workers=workers)  # fmt: skip
+            except ConfigError as exc:
+                rules.append((label, None, str(exc)))
+                continue
+            cal.save(path)
+        at = cal.evidence.get("at_lam", {})
+        note = f"λ̂ = {cal.lam:.4g} ({at.get('n_wrong')} wrong of {at.get('n_stop')} stopped)"
+        rules.append((label, cal.spec, note))
+    return rules
+
+
+def run_stop_study(
+    preset: Preset,
+    conditions: Sequence[Condition],
+    out_dir: Path,
+    *,
+    trials: int = 40,
+    episodes: int = 200,
+    eps_values: Sequence[float] = (0.05, 0.1),
+    delta: float = 0.1,
+    observation_model: dict[str, Any] | None = None,
+    backend: BackendSpec | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    on_stage: Callable[[str], None] | None = None,
+) -> pd.DataFrame:
+    """Run the study (module docstring); write stop_summary.csv and stop_report.md."""
+    t0 = time.perf_counter()
+    say = on_stage or (lambda _line: None)
+    out = Path(out_dir)
+    backend = (backend or BackendSpec()).for_preset(preset)
+    rows = []
+    for cond in conditions:
+        for label, spec, note in _rules(out, preset, cond, eps_values, delta, episodes,
+                                        observation_model, backend, workers, say):  # fmt: skip
+            row: dict[str, Any] = {"condition": cond.key, "label": cond.label, "rule": label,
+                                   "stop": spec, "note": note}  # fmt: skip
+            if spec is None:
+                rows.append(row)
+                continue
+            p = dataclasses.replace(preset, search=dataclasses.replace(preset.search, stop=spec))
+            folder = out / "runs" / f"{cond.key}_{label.replace(':', '')}"
+            res = run_search_study(p, [cond], folder, trials=trials, backend=backend,
+                                   calibration=observation_model, workers=workers,
+                                   progress=progress, plot=False)  # fmt: skip
+            d = res.trials
+            n = len(d)
+            conv = d["converged"].astype(bool)
+            wrong = conv & ~d["correct"].astype(bool)
+            for name, k, m in (
+                ("declared", int(conv.sum()), n),
+                ("error_among_declared", int(wrong.sum()), int(conv.sum())),
+                ("correct", int(d["correct"].astype(bool).sum()), n),
+            ):
+                lo, hi = wilson_interval(k, m)
+                row.update({name: k / m if m else float("nan"), f"{name}_ci_low": lo,
+                            f"{name}_ci_high": hi})  # fmt: skip
+            row["n"] = n
+            row["mean_time"] = float(np.where(conv, d["steps"], p.search.t_max).mean())
+            rows.append(row)
+    table = pd.DataFrame(rows)
+    atomic_write(out / "stop_summary.csv", lambda path: table.to_csv(path, index=False))
+    text = "\n".join(stop_report_lines(table, preset, trials, episodes, delta))
+    atomic_write_text(out / "stop_report.md", text + "\n")
+    say(f"stop study in {time.perf_counter() - t0:.0f} s")
+    return table
+
+
+def _pct(x: Any) -> str:
+    return "—" if x is None or not np.isfinite(x) else f"{100 * x:.1f} %"
+
+
+def stop_report_lines(
+    table: pd.DataFrame, preset: Preset, trials: int, episodes: int, delta: float
+) -> list[str]:
+    """Markdown of the study: one row per condition and rule."""
+    lines = [
+        "# Stopping rules: the paper's threshold against a certified risk bound",
+        "",
+        f"Preset `{preset.name}`; {trials} held-out trials (seeds 0–{trials - 1}) per condition "
+        f"and rule; risk thresholds certified on {episodes} calibration episodes (seeds "
+        f"1 000 000+) with δ = {delta:g}. Intervals are 95 % Wilson.",
+        "",
+        "| condition | rule | threshold | declared | error among declared | correct | mean time |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for _, r in table.iterrows():
+        if r.get("stop") is None or (isinstance(r.get("stop"), float) and np.isnan(r["stop"])):
+            lines.append(f"| {r['label']} | {r['rule']} | not certified | — | — | — | — |")
+            continue
+
+        def ci(name: str, r: Any = r) -> str:
+            return (f"{_pct(r[name])} [{_pct(r[f'{name}_ci_low'])}, "
+                    f"{_pct(r[f'{name}_ci_high'])}]")  # fmt: skip
+
+        lines.append(
+            f"| {r['label']} | {r['rule']} | {r['note']} | {ci('declared')} "
+            f"| {ci('error_among_declared')} | {ci('correct')} | {r['mean_time']:.0f} |"
+        )
+    uncertified = [r for _, r in table.iterrows() if not isinstance(r.get("stop"), str)]
+    if uncertified:
+        lines += ["", "Not certified: " + "; ".join(
+            f"{r['label']} {r['rule']}: {r['note']}" for r in uncertified)]  # fmt: skip
+    return lines
