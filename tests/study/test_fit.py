@@ -1,0 +1,45 @@
+"""The preset fit: objective, grid, and a tiny end-to-end run of fit.csv."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from vlmsearch.config import apply_overrides, get_preset
+from vlmsearch.study.conditions import parse_conditions
+from vlmsearch.study.fit import FIT_FIXED, FIT_GRID, fit_objective, run_fit
+from vlmsearch.study.stop_study import run_stop_study
+from vlmsearch.study.sweep import parse_grid
+
+
+def test_objective() -> None:
+    assert fit_objective(20.0, 72.7, 91.0) == 0.0
+    assert fit_objective(30.0, 72.7, 91.0) == 100.0
+    assert fit_objective(20.0, 62.7, 95.0) == 100.0 + 4.0
+    assert fit_objective(20.0, 72.7, 88.0) == 1.0
+
+
+def test_fit_grid_is_valid_and_has_at_most_three_free_parameters() -> None:
+    axes = parse_grid(list(FIT_GRID))
+    assert len(axes) <= 3
+    apply_overrides(get_preset("wide-view"), list(FIT_FIXED))
+
+
+def test_run_fit_ranks_cells(tmp_path: Path) -> None:
+    base = get_preset("quick").with_overrides(search={"t_max": 60})
+    table = run_fit(tmp_path, base=base, grid=["sensor.p_detect=0.5,0.9"], trials=2,
+                    interface_targets=50, progress=False)  # fmt: skip
+    assert list(table["objective_pp2"]) == sorted(table["objective_pp2"])
+    on_disk = pd.read_csv(tmp_path / "fit.csv")
+    assert len(on_disk) == 2 and {"random_converged_pp", "interface_accuracy_pp"} <= set(on_disk)
+
+
+def test_stop_study_writes_its_table(tmp_path: Path) -> None:
+    base = get_preset("quick").with_overrides(search={"t_max": 60})
+    table = run_stop_study(base, parse_conditions("coverage"), tmp_path, trials=2, episodes=30,
+                           eps_values=(0.2, 0.001), delta=0.2, progress=False)  # fmt: skip
+    assert list(table["rule"]) == ["threshold:0.95", "risk:0.2", "risk:0.001"]
+    assert pd.isna(table["stop"].iloc[2])  # far too few episodes for eps = 0.001
+    text = (tmp_path / "stop_report.md").read_text()
+    assert "not certified" in text and "risk:0.2" in text
