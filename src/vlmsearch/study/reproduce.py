@@ -220,6 +220,7 @@ def reproduce(
         report_path,
         interface_metrics=istudy.metrics,
         search_summary=res.summary,
+        search_trials=res.trials,
         figures={"interfaces": "interface/interfaces.png", "outcomes": "search/outcomes.png"},
         settings=_settings(
             p,
