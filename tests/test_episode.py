@@ -275,10 +275,11 @@ def test_requery_policy_follows_the_preset(radius: int, image_radius: int | None
     assert len(pairs) == len(in_range) > 0
 
 
+@pytest.mark.parametrize("slope", [0.0, 0.6])
 @pytest.mark.parametrize("requery", [False, True])
 @pytest.mark.parametrize(("radius", "image_radius"), TWO_RANGES)
 def test_planned_query_opportunities_are_the_views_delivered(
-    radius: int, image_radius: int | None, requery: bool
+    radius: int, image_radius: int | None, requery: bool, slope: float
 ) -> None:
     """The planner's opportunity counts for a path equal the views the env delivers along it.
 
@@ -286,7 +287,9 @@ def test_planned_query_opportunities_are_the_views_delivered(
     episode, the EIG planner's `PathScores.opportunities` of a random feasible 5-step path
     is compared, per real object, with the views the env then delivers walking that path.
     Objects whose only answers failed to parse are skipped: the planner treats their cell
-    as a possible discovery with no used viewpoints, a documented simplification.
+    as a possible discovery with no used viewpoints, a documented simplification. With blur
+    that grows with distance the (near, far) split (`opportunities_by_distance`) is compared
+    with the delivered views' distances (0, or >= 1) too.
     """
     preset = PAPER.with_overrides(
         world={"n_candidates": 25},
@@ -297,6 +300,7 @@ def test_planned_query_opportunities_are_the_views_delivered(
             "p_false_alarm": 0.0,
         },
         search={"requery_same_cell": requery},
+        blur={"distance_slope": slope},
     )
     reach, h = preset.sensor.imaging_radius, 5
     checked = 0
@@ -314,6 +318,7 @@ def test_planned_query_opportunities_are_the_views_delivered(
                 get_interface("direct-score"),
                 attribute_queries(env.task.vocabulary),
             ),
+            blur=preset.blur,
         )
         rng = np.random.default_rng(seed)
         w, hh = preset.world.shape
@@ -327,9 +332,14 @@ def test_planned_query_opportunities_are_the_views_delivered(
         agent.observe(obs)
         view = agent.view()
         scores = EIGPlanner(alpha=0.0, beta=1.0, horizon=h).score_paths(view, rng)
+        assert scores.by_distance == (slope > 0 and reach > 0)
         offsets, _ = move_sequences(h)
         for index in rng.choice(np.nonzero(scores.feasible)[0], 4, replace=False):
             known, new = scores.opportunities(int(index))
+            split_known, split_new = (
+                scores.opportunities_by_distance(int(index)) if scores.by_distance else ({}, {})
+            )
+            near: dict[tuple[int, int], int] = {}
             env_copy = SearchEnv(preset)  # replay the history, then walk this path
             env_copy.reset(seed=seed)
             for move in history:
@@ -343,6 +353,9 @@ def test_planned_query_opportunities_are_the_views_delivered(
                 for v in obs2["views"]:
                     c = (int(v["cell"][0]), int(v["cell"][1]))
                     delivered[c] = delivered.get(c, 0) + 1
+                for log in env_copy.last_views:
+                    assert log.distance == _chebyshev(log.cell, cell)
+                    near[log.cell] = near.get(log.cell, 0) + (log.distance == 0)
             for cand in env.world.scenario.candidates:
                 c = cand.cell
                 if c in agent.semantic:
@@ -354,4 +367,8 @@ def test_planned_query_opportunities_are_the_views_delivered(
                     predicted = new.get(c, 0)
                 assert predicted == delivered.get(c, 0), (seed, int(index), c)
                 checked += predicted
+                if scores.by_distance and predicted:
+                    got = split_known[c] if c in agent.semantic else split_new[c]
+                    n = near.get(c, 0)
+                    assert got == (n, delivered[c] - n), (seed, int(index), c)
     assert checked > 0

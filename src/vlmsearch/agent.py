@@ -26,7 +26,7 @@ import numpy as np
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.belief.semantic import SemanticBelief
 from vlmsearch.belief.spatial import SpatialBelief
-from vlmsearch.config import SearchConfig, SensorConfig
+from vlmsearch.config import BlurConfig, SearchConfig, SensorConfig
 from vlmsearch.planning.base import AgentView, Cell, Planner, PlanResult
 from vlmsearch.planning.stopping import make_stop_rule
 from vlmsearch.world.actions import Action, Declare, Move
@@ -107,6 +107,8 @@ class Agent:
     perception:       the VLM pipeline used on camera images (None: distributions must be
                       handed in with `observe_semantic`).
     rng:              the planner's random stream used by `act` (default: seed 0).
+    blur:             the agent's model of its camera's blur (range and distance slope), for
+                      the planner (None: `BlurConfig()`, no distance blur).
     """
 
     def __init__(
@@ -119,8 +121,10 @@ class Agent:
         observation_model: SemanticObservationModel,
         perception: Perception | None = None,
         rng: np.random.Generator | None = None,
+        blur: BlurConfig | None = None,
     ) -> None:
         self.task = task
+        self.blur = blur if blur is not None else BlurConfig()
         self.planner = planner
         self.sensor = sensor
         self.search = search
@@ -240,6 +244,7 @@ class Agent:
             observation_model=self.observation_model,
             horizon=self.search.horizon,
             requery_same_cell=self.search.requery_same_cell,
+            blur=self.blur,
         )
 
     def plan(self, rng: np.random.Generator) -> PlanResult:

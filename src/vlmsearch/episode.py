@@ -135,7 +135,8 @@ class Recorder:
     """Writes one typed `StepRecord` per step from the env (camera details) and the agent.
 
     It sits on the evaluation side: it reads the view log of the environment (blur, view
-    index) and the agent's state after each `act` (answers, beliefs, the chosen plan).
+    index, viewing distance) and the agent's state after each `act` (answers, beliefs, the
+    chosen plan).
     """
 
     def __init__(self, model: SemanticObservationModel) -> None:
@@ -162,6 +163,7 @@ class Recorder:
             if dists is None
             else {a: round(self.model.weight(a, answer.quality), 4) for a in dists},
             fused=_rounded(agent.semantic.fused(cell)) if cell in agent.semantic else None,
+            distance=int(log.distance),
         )
 
     def record(self, env: SearchEnv, agent: Agent, obs: Mapping[str, Any]) -> StepRecord:
@@ -246,6 +248,7 @@ def run_episode(
         observation_model=model,
         perception=perception,
         rng=env.world.planner_rng(),
+        blur=preset.blur,
     )
     recorder = Recorder(model) if record_trace else None
     while True:

@@ -7,9 +7,11 @@ validates and raises a one-line `TraceError`). Version history of the JSON layou
 
 - 1: positions, detections, queries (cell, distributions), entropies, posterior, plan;
 - 2: + the occupancy map (`OCCUPANCY_ENCODING`), image digests, reliability weights,
-  fused beliefs and the ``task`` header (what the agent was told).
+  fused beliefs and the ``task`` header (what the agent was told); a query's ``distance``
+  (robot to object, for distance blur) was added within version 2 and reads as 0 when absent.
 
-Both versions load; fields a version lacks are None. `TRACE_VERSION` is what we write.
+Both versions load; fields a version lacks are None (a missing query distance is 0).
+`TRACE_VERSION` is what we write.
 """
 
 from __future__ import annotations
@@ -126,6 +128,8 @@ class QueryRecord:
     image_sha256: str | None = None
     weights: dict[str, float] | None = None
     fused: dict[str, tuple[float, ...]] | None = None
+    #: Chebyshev distance from the robot to the object at the view (0 in older traces).
+    distance: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         def lists(d: dict[str, tuple[float, ...]] | None) -> dict[str, list[float]] | None:
@@ -142,6 +146,7 @@ class QueryRecord:
             "image_sha256": self.image_sha256,
             "weights": None if self.weights is None else dict(self.weights),
             "fused": lists(self.fused),
+            "distance": self.distance,
         }
 
     @classmethod
@@ -154,6 +159,9 @@ class QueryRecord:
         qi = d.get("query_index", 0)
         if not isinstance(qi, int) or isinstance(qi, bool) or qi < 0:
             raise TraceError(f"query_index {qi!r} is not a non-negative integer")
+        dist = d.get("distance", 0)
+        if not isinstance(dist, int) or isinstance(dist, bool) or dist < 0:
+            raise TraceError(f"query distance {dist!r} is not a non-negative integer")
         return cls(
             cell=_cell(d.get("cell"), shape, "queries: cell"),
             query_index=qi,
@@ -167,6 +175,7 @@ class QueryRecord:
             if weights is None
             else {str(k): _num(v, "query weight") for k, v in weights.items()},
             fused=_dist_map(d.get("fused"), "query fused belief"),
+            distance=dist,
         )
 
 

@@ -125,6 +125,32 @@ def test_the_default_imaging_range_is_the_detection_radius() -> None:
             assert _walk(SearchEnv(short), 4, moves) != a
 
 
+def test_views_are_blurred_by_their_distance_from_the_robot() -> None:
+    """The view log carries each view's Chebyshev distance; the camera blurs by it."""
+    preset = _sure_sensor(2, None, False).with_overrides(blur={"distance_slope": 0.3})
+    env = SearchEnv(preset)
+    obs, _ = env.reset(seed=2)
+    ref = SearchEnv(preset)
+    ref.reset(seed=2)
+    w, h = preset.world.shape
+    rng = np.random.default_rng(0)
+    seen: dict[int, int] = {}
+    for _ in range(60):
+        x, y = (int(v) for v in obs["position"])
+        images = {(int(v["cell"][0]), int(v["cell"][1])): v["image"] for v in obs["views"]}
+        for log in env.last_views:
+            d = max(abs(log.cell[0] - x), abs(log.cell[1] - y))
+            assert log.distance == d
+            image, blur, _ = ref.world.view(log.cell, log.index, d)
+            assert blur == log.blur and np.array_equal(image, images[log.cell])
+            base = ref.world.view(log.cell, log.index)[1]
+            assert blur == min(1.0, base + 0.3 * d)
+            seen[d] = seen.get(d, 0) + 1
+        ok = [i for i, (dx, dy) in enumerate(MOVES) if 0 <= x + dx < w and 0 <= y + dy < h]
+        obs, *_ = env.step(ok[int(rng.integers(len(ok)))])
+    assert set(seen) == {0, 1, 2}  # every distance of a radius-2 camera occurs
+
+
 def test_declaration_terminates_and_says_if_correct() -> None:
     env = SearchEnv(QUICK)
     env.reset(seed=5)

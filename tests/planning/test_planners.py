@@ -69,6 +69,7 @@ def test_agent_view_holds_no_world_types() -> None:
         "observation_model",
         "horizon",
         "requery_same_cell",
+        "blur",  # the agent's camera model (blur range, distance slope), not the world's
     }
     text = " ".join(str(f.type) for f in dataclasses.fields(AgentView))
     assert "Scenario" not in text and "Candidate" not in text

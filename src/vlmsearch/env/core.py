@@ -18,8 +18,9 @@ was correct.
   detection ``radius`` unless ``sensor.image_radius`` is shorter) and that the camera has
   not imaged from this robot cell before (unless ``search.requery_same_cell``):
   ``{"cell": int64 (2,), "image": uint8 (S, S, 3), "seed": int64 ()}``. A false alarm
-  yields no view. ``seed`` seeds the agent's VLM sampling for that view, so paired runs ask
-  identical questions.
+  yields no view. The image is blurred at min(1, b + ``blur.distance_slope`` · d), b the
+  view's Uniform[low, high] draw and d its Chebyshev distance from the robot. ``seed``
+  seeds the agent's VLM sampling for that view, so paired runs ask identical questions.
 
 **Actions**: `Move(dx, dy)` (an 8-connected step that stays on the grid; ``Move(0, 0)``
 only where no step is feasible, a 1×1 grid), or `Declare(cell)` naming a cell the agent
@@ -63,6 +64,8 @@ class ViewLog:
     index: int
     blur: float
     seed: int
+    #: Chebyshev distance from the robot to the object when the view was taken.
+    distance: int = 0
 
 
 class SearchEnv:
@@ -222,13 +225,14 @@ class SearchEnv:
         reach = self.preset.sensor.imaging_radius
         x0, y0 = self.position
         for cell in occ.object_cells:
-            if max(abs(cell[0] - x0), abs(cell[1] - y0)) > reach:
+            distance = int(max(abs(cell[0] - x0), abs(cell[1] - y0)))
+            if distance > reach:
                 continue  # detected, but beyond the camera's range: no view
             seen_from = self._imaged_from.setdefault(cell, set())
             if not requery and self.position in seen_from:
                 continue
             seen_from.add(self.position)
-            image, blur, vlm_seed, index = world.camera(cell)
+            image, blur, vlm_seed, index = world.camera(cell, distance)
             self.target_seen |= cell == world.scenario.target.cell
             views.append(
                 {
@@ -237,7 +241,7 @@ class SearchEnv:
                     "seed": np.asarray(vlm_seed, dtype=np.int64),
                 }
             )
-            logs.append(ViewLog(cell, index, blur, vlm_seed))
+            logs.append(ViewLog(cell, index, blur, vlm_seed, distance))
         self._last_views = tuple(logs)
         self._last_objects = occ.object_cells
         return {

@@ -17,7 +17,7 @@ import numpy as np
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.belief.semantic import SemanticBelief
 from vlmsearch.belief.spatial import SpatialBelief
-from vlmsearch.config import SensorConfig
+from vlmsearch.config import BlurConfig, SensorConfig
 from vlmsearch.registry import Registry, signature_params
 
 __all__ = [
@@ -48,6 +48,9 @@ class AgentView:
     observation_model:   the semantic observation model (VLM answers given truth and quality).
     horizon:             default planning horizon H (a planner parameter may override it).
     requery_same_cell:   the query policy (False: no re-query from a cell already used).
+    blur:                the agent's model of the camera blur: U[low, high] per view, plus
+                         ``distance_slope`` per cell of viewing distance (the planner values
+                         far looks by it; default: no distance blur).
     """
 
     position: Cell
@@ -60,6 +63,7 @@ class AgentView:
     observation_model: SemanticObservationModel
     horizon: int = 5
     requery_same_cell: bool = False
+    blur: BlurConfig = field(default_factory=BlurConfig)
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,12 @@ Two sensor ranges (`config.SensorConfig`): spatial gains count looks over the de
 footprint (radius R), semantic gains count query opportunities over the camera's range
 R_img = ``sensor.imaging_radius`` <= R, exactly as `env.SearchEnv` images and the agent
 queries (a possible discovery outside R_img of every path position is worth nothing).
+
+Distance blur (``AgentView.blur.distance_slope`` > 0, R_img >= 1, β > 0): opportunities are
+counted as (near, far) — from the candidate's own cell, or from 1 <= d <= R_img — in the
+tree's gain table and in 6-bit fields (`planning.path_scores`; at most 10 known candidates
+tracked), and valued by the 2-D tables of `planning.semantic_gain`. With slope 0 the plan is
+the one above, bit for bit.
 """
 
 from __future__ import annotations
@@ -33,7 +39,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
@@ -43,18 +48,23 @@ from numpy.typing import NDArray
 from vlmsearch.belief.spatial import bernoulli_update, binary_entropy
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning.base import AgentView, Cell, PlanResult, register_planner
+from vlmsearch.planning.distance_blur import DistanceBlur
+from vlmsearch.planning.path_scores import (
+    CHUNK_BITS,
+    PathScores,
+    PlanTables,
+    chunk_tables,
+    field_bits,
+    max_tracked,
+)
 from vlmsearch.planning.paths import MAX_HORIZON, MOVES, feasible_sequences, move_sequences
 from vlmsearch.planning.semantic_eig import SemanticGainModel, SemanticState
 from vlmsearch.planning.spatial_eig import spatial_marginal_table
-from vlmsearch.planning.tree import PathTree, path_tree
+from vlmsearch.planning.tree import path_tree
 
 __all__ = ["EIGPlanner", "PathScores", "expected_entropy_table_mc"]
 
 FloatArray = NDArray[np.float64]
-
-_FIELD_BITS = 3  # one packed field per known candidate: counts 0..7 >= H
-_CHUNK = 4  # candidates per lookup table (8^4 = 4096 entries)
-_MAX_PACKED = 64 // _FIELD_BITS  # nearby known candidates tracked per plan (21)
 
 
 def expected_entropy_table_mc(
@@ -97,105 +107,6 @@ def _feasible(position: tuple[int, int], shape: tuple[int, int], h: int) -> NDAr
     w, hh = shape
     clearance = (min(x, h), min(y, h), min(w - 1 - x, h), min(hh - 1 - y, h))
     return _feasible_cached(clearance, h)
-
-
-@dataclass(frozen=True)
-class _PlanTables:
-    tree: PathTree
-    t_sp: FloatArray  # flat (H, H, 2, L*L) spatial marginal gains (unweighted)
-    t_sem: FloatArray  # flat discovery marginal gains (unweighted)
-    packed: NDArray[np.uint64]  # (L*L + 1,) packed valid-viewpoint fields of near candidates
-    g_known: FloatArray  # (n_k, H + 1) their gains per number of query opportunities
-    tracked: tuple[Cell, ...]  # the cells of those n_k candidates (field i is tracked[i])
-    candidates: tuple[Cell, ...]  # every known candidate cell (not a possible discovery)
-    origin: Cell  # grid cell of window cell (0, 0)
-    shape: tuple[int, int]  # the grid
-
-
-def _chunk_tables(g_known: FloatArray) -> list[FloatArray]:
-    """Lookup tables summing G_j over packed 3-bit fields, four candidates per table."""
-    n_k, width = g_known.shape
-    padded = np.empty((n_k, 1 << _FIELD_BITS))
-    padded[:, :width] = g_known
-    padded[:, width:] = g_known[:, -1:]
-    out = []
-    for c in range(0, n_k, _CHUNK):
-        block = padded[c : c + _CHUNK]
-        table = np.zeros(1)
-        for j in range(len(block)):  # field j is the j-th least significant 3 bits
-            table = (block[j][:, None] + table[None, :]).ravel()
-        out.append(table)
-    return out
-
-
-class PathScores:
-    """All move sequences' scores from one plan (for inspection, tests and benchmarks).
-
-    `score[s]` is α·I_sp + β·I_sem of sequence s (base-8 order of `paths.MOVES`);
-    `feasible[s]` says whether it stays on the grid.
-    """
-
-    def __init__(
-        self,
-        score: FloatArray,
-        feasible: NDArray[np.bool_],
-        horizon: int,
-        tables: _PlanTables,
-    ) -> None:
-        self.score = score
-        self.feasible = feasible
-        self.horizon = horizon
-        self._tables = tables
-
-    def best(self) -> int:
-        """Index of the best feasible sequence; ties go to the lowest index."""
-        return int(np.argmax(np.where(self.feasible, self.score, -np.inf)))
-
-    def components(self, index: int) -> tuple[float, float]:
-        """(I_sp, I_sem) of one sequence, unweighted, in bits."""
-        tabs = self._tables
-        h = self.horizon
-        i_sp = i_sem = 0.0
-        m = 0
-        for t, level in enumerate(tabs.tree.levels, start=1):
-            node = index // 8 ** (h - t)
-            code = level.code[:, node]
-            i_sp += float(tabs.t_sp[code].sum())
-            i_sem += float(tabs.t_sem[code].sum())
-            m += int(tabs.packed[level.pos_new[node]])
-        for j in range(tabs.g_known.shape[0]):
-            i_sem += float(tabs.g_known[j, (m >> (_FIELD_BITS * j)) & 7])
-        return i_sp, i_sem
-
-    def opportunities(self, index: int) -> tuple[dict[Cell, int], dict[Cell, int]]:
-        """Query opportunities sequence `index` is scored with (the episode's query policy).
-
-        Returns (per tracked known candidate cell: m_j; per grid cell without a known
-        candidate that some step could image as a discovery: m_c). Known candidates are
-        tracked only with β > 0 (and at most 21, the nearest valuable ones).
-        """
-        tabs = self._tables
-        tree = tabs.tree
-        side = tree.side
-        n_cells = side * side
-        m = 0
-        counts = np.zeros(n_cells, dtype=np.int64)
-        for t, level in enumerate(tree.levels, start=1):
-            node = index // 8 ** (self.horizon - t)
-            code = level.code[:, node].astype(np.int64)
-            chance = (code // n_cells) % 2 == 1
-            np.add.at(counts, code[chance] % n_cells, 1)
-            m += int(tabs.packed[level.pos_new[node]])
-        known = {c: (m >> (_FIELD_BITS * i)) & 7 for i, c in enumerate(tabs.tracked)}
-        skip = set(tabs.candidates)
-        x0, y0 = tabs.origin
-        new: dict[Cell, int] = {}
-        for w in np.nonzero(counts)[0]:
-            cell = (x0 + int(w) // side, y0 + int(w) % side)
-            on_grid = 0 <= cell[0] < tabs.shape[0] and 0 <= cell[1] < tabs.shape[1]
-            if on_grid and cell not in skip:
-                new[cell] = int(counts[w])
-        return known, new
 
 
 @register_planner("eig")
@@ -288,10 +199,18 @@ class EIGPlanner:
     # -- cached pieces ------------------------------------------------------------------------
 
     def _semantic_gain(
-        self, view: AgentView, h: int, rng: np.random.Generator
+        self, view: AgentView, h: int, rng: np.random.Generator, distance: DistanceBlur | None
     ) -> SemanticGainModel:
         sem = view.semantic
-        key = (id(view.observation_model), sem.described_attributes, sem.described_targets, h)
+        key: tuple[object, ...] = (
+            id(view.observation_model),
+            sem.described_attributes,
+            sem.described_targets,
+            h,
+        )
+        near_max = h if view.requery_same_cell else 1  # distinct positions: one own-cell look
+        if distance is not None:
+            key = (*key, distance.key, near_max)
         if self._gain is None or self._gain_key != key:
             self._gain = SemanticGainModel.create(
                 view.observation_model,
@@ -300,6 +219,8 @@ class EIGPlanner:
                 k_max=h,
                 rng=rng,
                 n_samples=self.semantic_samples,
+                distance=distance,
+                near_max=None if distance is None else near_max,
             )
             self._gain_key = key
         return self._gain
@@ -328,10 +249,12 @@ class EIGPlanner:
 
     # -- scoring ------------------------------------------------------------------------------
 
-    def _tables(self, view: AgentView, h: int, rng: np.random.Generator) -> _PlanTables:
+    def _tables(self, view: AgentView, h: int, rng: np.random.Generator) -> PlanTables:
         r = int(view.sensor.radius)
         ri = int(view.sensor.imaging_radius)
-        tree = path_tree(h, r, bool(view.requery_same_cell), ri)
+        dist = DistanceBlur.from_config(view.blur, ri) if self.beta > 0 else None
+        split = dist is not None
+        tree = path_tree(h, r, bool(view.requery_same_cell), ri, by_distance=split)
         side, c0 = tree.side, tree.centre
         n_cells = side * side
         x0, y0 = view.position
@@ -346,12 +269,12 @@ class EIGPlanner:
                 win = win[x0 : x0 + side, y0 : y0 + side]
                 e = expected_entropy_table_mc(win, h, p_d, p_fa, self.mc_samples, rng)
                 d_sp = e[:-1] - e[1:]
-            t_sp += d_sp.reshape(h, 1, 1, n_cells)
+            t_sp += d_sp.reshape(h, *(1,) * (t_sp.ndim - 2), n_cells)
         packed = np.zeros(n_cells + 1, dtype=np.uint64)
-        g_rows = np.zeros((0, h + 1))
+        g_rows = np.zeros((0, h + 1, h + 1) if split else (0, h + 1))
         tracked: tuple[Cell, ...] = ()
         if self.beta > 0:
-            gain = self._semantic_gain(view, h, rng)
+            gain = self._semantic_gain(view, h, rng, dist)
             state = SemanticState.from_belief(view.semantic, view.queried_from)
             g_known, g_new = gain.tables(state, p_d)
             disc = np.pad(np.asarray(view.spatial.p, dtype=np.float64), c0)
@@ -363,26 +286,24 @@ class EIGPlanner:
                     disc[wx, wy] = 0.0  # a known candidate is not a discovery
                 if max(abs(cx - x0), abs(cy - y0)) <= h + ri and np.abs(g_known[j]).max() > 0:
                     rows.append(j)
-            d_new = np.diff(g_new)  # (h,) marginal value of the (m+1)-th opportunity
-            t_sem[:, :, 1, :] += d_new[None, :, None] * disc.reshape(1, 1, -1)
-            if len(rows) > _MAX_PACKED:  # keep the most valuable ones (3 bits each in 64)
+            if split:  # marginal value of one more near / far opportunity after (m_n, m_f)
+                nn = tree.near_slots
+                d_near = (g_new[1:, :-1] - g_new[:-1, :-1])[None, :nn, :, None]
+                d_far = (g_new[:-1, 1:] - g_new[:-1, :-1])[None, :nn, :, None]
+                t_sem[:, :, :, 1, :] += d_near * disc.reshape(1, 1, 1, -1)
+                t_sem[:, :, :, 2, :] += d_far * disc.reshape(1, 1, 1, -1)
+            else:
+                d_new = np.diff(g_new)  # (h,) marginal value of the (m+1)-th opportunity
+                t_sem[:, :, 1, :] += d_new[None, :, None] * disc.reshape(1, 1, -1)
+            cap = max_tracked(split)
+            if len(rows) > cap:  # keep the most valuable ones (as many fields as fit in 64 bits)
                 rows = sorted(rows, key=lambda j: -float(np.abs(g_known[j]).max()))
-                rows = sorted(rows[:_MAX_PACKED])
+                rows = sorted(rows[:cap])
             if rows:
                 g_rows = g_known[rows]
                 tracked = tuple(state.cells[j] for j in rows)
-                wx_ = np.arange(side)[:, None] - c0 + x0
-                wy_ = np.arange(side)[None, :] - c0 + y0
-                for i, j in enumerate(rows):
-                    cx, cy = state.cells[j]
-                    v = (np.abs(wx_ - cx) <= ri) & (np.abs(wy_ - cy) <= ri)
-                    if not view.requery_same_cell:
-                        for qx, qy in state.queried_from[j]:
-                            ix, iy = qx - x0 + c0, qy - y0 + c0
-                            if 0 <= ix < side and 0 <= iy < side:
-                                v[ix, iy] = False
-                    packed[:n_cells] += v.ravel().astype(np.uint64) << np.uint64(_FIELD_BITS * i)
-        return _PlanTables(
+                packed[:n_cells] = self._packed_fields(view, state, rows, side, c0, ri, split)
+        return PlanTables(
             tree,
             t_sp.ravel(),
             t_sem.ravel(),
@@ -393,6 +314,43 @@ class EIGPlanner:
             (x0 - c0, y0 - c0),
             view.shape,
         )
+
+    @staticmethod
+    def _packed_fields(
+        view: AgentView,
+        state: SemanticState,
+        rows: list[int],
+        side: int,
+        c0: int,
+        ri: int,
+        split: bool,
+    ) -> NDArray[np.uint64]:
+        """(L*L,) packed viewpoint fields: window cells a tracked candidate is queried from.
+
+        Field i of candidate rows[i] gets 1 at every window cell within R_img of it that it
+        was not queried from (unless re-query) — by distance, in its near bits at its own cell
+        and in its far bits (shifted by 3) elsewhere.
+        """
+        x0, y0 = view.position
+        bits = field_bits(split)
+        packed = np.zeros(side * side, dtype=np.uint64)
+        wx_ = np.arange(side)[:, None] - c0 + x0
+        wy_ = np.arange(side)[None, :] - c0 + y0
+        for i, j in enumerate(rows):
+            cx, cy = state.cells[j]
+            cheb = np.maximum(np.abs(wx_ - cx), np.abs(wy_ - cy))
+            v = cheb <= ri
+            if not view.requery_same_cell:
+                for qx, qy in state.queried_from[j]:
+                    ix, iy = qx - x0 + c0, qy - y0 + c0
+                    if 0 <= ix < side and 0 <= iy < side:
+                        v[ix, iy] = False
+            field = v.ravel().astype(np.uint64)
+            if split:  # far viewpoints count in the high 3 bits of the field
+                far = (cheb > 0).ravel()
+                field = np.where(far, field << np.uint64(3), field)
+            packed += field << np.uint64(bits * i)
+        return packed
 
     def score_paths(self, view: AgentView, rng: np.random.Generator) -> PathScores:
         """Score every move sequence from the robot's cell (eq. 15); infeasible ones are masked."""
@@ -413,9 +371,10 @@ class EIGPlanner:
             if n_k:
                 m = (m[:, None] + tabs.packed.take(level.pos_new).reshape(-1, 8)).ravel()
         if n_k:
-            for c, table in enumerate(_chunk_tables(self.beta * tabs.g_known)):
-                shift = np.uint64(_FIELD_BITS * _CHUNK * c)
-                score += table.take((m >> shift) & np.uint64((1 << (_FIELD_BITS * _CHUNK)) - 1))
+            mask = np.uint64((1 << CHUNK_BITS) - 1)
+            tables = chunk_tables(self.beta * tabs.g_known, tabs.tree.by_distance)
+            for c, table in enumerate(tables):
+                score += table.take((m >> np.uint64(CHUNK_BITS * c)) & mask)
         return PathScores(score, _feasible(view.position, view.shape, h), h, tabs)
 
     def plan(self, view: AgentView, rng: np.random.Generator) -> PlanResult:

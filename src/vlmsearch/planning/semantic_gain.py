@@ -43,6 +43,28 @@ evidence state, so a plan evaluates eq. 12 once per bin. Every path and step see
 answer draws and the tables vary smoothly with the belief. How close this is to the joint
 expectation is measured against `semantic_eig.semantic_eig_reference`.
 
+**Blur that grows with the viewing distance** (``blur.distance_slope`` s > 0, imaging radius
+R_img >= 1; `planning.distance_blur`). The camera blurs a view from Chebyshev distance d at
+min(1, b + s·d), b ~ U[low, high]. Each look's common-random-number quality quantile u picks
+its bin through the cumulative ``bin_probs``; a look at distance d takes the quantile of
+its blur instead, u' = clip(1 − (min(1, b(u) + s·d) − low)/(high − low), 0, 1) with b(u) =
+low + (1 − u)(high − low) (U[0, 1]: u' = max(0, u − s·d)), so a far look lands in blurrier
+bins (smaller reliability weights, worse answers), as the agent's quality-binned weights
+will judge it. Looks are then counted in two classes per candidate, *near* (d = 0, from the
+candidate's own cell) and *far* (1 <= d <= R_img), and the tables become 2-D:
+
+    G_j(m_n, m_f) = Σ Bin(k_n; m_n, p_d) Bin(k_f; m_f, p_d) g_j(k_n, k_f),
+
+g_j(k_n, k_f) the expected drop after k_n near answers (CRN looks 0..k_n − 1 at quantile u)
+and k_f far ones (the next k_f looks at u'(u, R_img)); G_new(m_n, m_f) likewise for
+discoveries, whose looks the path tree counts by distance too (`planning.tree`). Without
+re-query a path gives a candidate at most one near look, so only k_n <= 1 is computed.
+This is exact (to the approximations above) for R_img = 1, where every far look is at d = 1;
+for R_img >= 2 a far look is valued at d = R_img, the worst case of the ring, so the planner
+is pessimistic about looks at 1 <= d < R_img. It assumes ``bin_probs`` describe looks at d
+= 0, i.e. a calibration split imaged at the base blur U[low, high] (as `study.targets`
+renders it). With s = 0 (or R_img = 0) the 1-D tables above are used, bit for bit.
+
 Entropy bookkeeping is `belief.identity`'s odds-sum form of eq. 12: one candidate's (or one
 discovery's) hypothetical odds change the sums Z and Y in O(1) (`replace_odds`, `add_odds`).
 """
@@ -50,15 +72,13 @@ discovery's) hypothetical odds change the sums Z and Y in O(1) (`replace_odds`, 
 from __future__ import annotations
 
 import itertools
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from vlmsearch.belief.identity import (
-    EPS_MU,
     add_odds,
     entropy_from_odds,
     log_fused_distribution,
@@ -71,6 +91,16 @@ from vlmsearch.belief.identity import (
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.belief.semantic import EPS_Q, SemanticBelief
 from vlmsearch.errors import ConfigError
+from vlmsearch.planning.distance_blur import DistanceBlur, look_pairs, pair_grid, pair_sums
+from vlmsearch.planning.gain_sampling import (
+    N_ODDS_BINS,
+    CommonRandomNumbers,
+    OddsHistogram,
+    binomial_thinning,
+    binomial_thinning_2d,
+    histogram_odds,
+    increments,
+)
 from vlmsearch.world.grid import Cell, as_cell
 
 __all__ = [
@@ -80,6 +110,7 @@ __all__ = [
     "SemanticGainModel",
     "SemanticState",
     "binomial_thinning",
+    "binomial_thinning_2d",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -135,92 +166,9 @@ class SemanticState:
         return odds_from_log_evidence(self.log_evidence, self.targets)
 
 
-def binomial_thinning(g: ArrayLike, p_detect: float) -> FloatArray:
-    """G[..., m] = Σ_k Bin(k; m, p_d) g[..., k] for m = 0..K: gains per query *opportunity*."""
-    g_arr = np.asarray(g, dtype=np.float64)
-    k_max = g_arr.shape[-1] - 1
-    m = np.arange(k_max + 1)[:, None]
-    k = np.arange(k_max + 1)[None, :]
-    comb = np.array(
-        [[math.comb(int(a), int(b)) for b in range(k_max + 1)] for a in range(k_max + 1)]
-    )
-    with np.errstate(invalid="ignore"):
-        w = comb * p_detect**k * (1.0 - p_detect) ** np.maximum(m - k, 0)
-    w = np.where(k <= m, w, 0.0)
-    return g_arr @ w.T
-
-
-#: Log-odds grid the hypothetical odds samples are histogrammed on: [ln EPS_MU, −ln EPS_MU]
-#: in `_N_BINS` bins (width ≈ 0.29 nats). Each bin keeps its total weight and the weighted
-#: means of o and o ln o, so the expected entropy costs one evaluation per bin per step,
-#: whatever the number of samples.
-_N_BINS = 96
-_LO_MIN = math.log(EPS_MU / (1.0 - EPS_MU))
-_LO_WIDTH = -2.0 * _LO_MIN / _N_BINS
-
 #: Truth combinations of the described attributes are enumerated exactly (weighted by the
 #: belief) up to this many; beyond it they are sampled by inverse CDF.
 MAX_ENUMERATED_COMBOS = 64
-
-
-@dataclass(frozen=True)
-class CommonRandomNumbers:
-    """Latin-hypercube uniforms shared by every candidate, path and step of one planner.
-
-    quality (S, K): the quality quantile of each of K future looks (shared by the attributes
-    of one view); answer (S, K, A): which representative answer each look returns per
-    attribute; truth (S, A) and combo (S,): true values when they are sampled, not enumerated.
-    """
-
-    truth: FloatArray
-    quality: FloatArray
-    answer: FloatArray
-    combo: FloatArray
-
-    @classmethod
-    def draw(
-        cls, rng: np.random.Generator, n_samples: int, k_max: int, n_attributes: int
-    ) -> CommonRandomNumbers:
-        def lhs(*shape: int) -> FloatArray:
-            u = rng.random((n_samples, *shape))
-            ranks = np.argsort(rng.random((n_samples, *shape)), axis=0)
-            return (ranks + u) / n_samples
-
-        return cls(lhs(n_attributes), lhs(k_max), lhs(k_max, n_attributes), lhs())
-
-
-@dataclass(frozen=True)
-class OddsHistogram:
-    """Weighted hypothetical odds after 0..k_max answers, binned on a log-odds grid.
-
-    weight, odds, olo: (J, k_max + 1, bins) — bin probability, and the weighted mean of o and
-    of o ln o within the bin (1 and 0 where the bin is empty).
-    """
-
-    weight: FloatArray
-    odds: FloatArray
-    olo: FloatArray
-
-
-def _histogram(odds: FloatArray, weights: FloatArray) -> OddsHistogram:
-    """Compress odds samples (J, M, K1) with weights (J, M) (rows summing to 1)."""
-    j, _, k1 = odds.shape
-    lo = np.log(odds)
-    idx = np.clip(((lo - _LO_MIN) / _LO_WIDTH).astype(np.int64), 0, _N_BINS - 1)
-    flat = (np.arange(j)[:, None, None] * k1 + np.arange(k1)[None, None, :]) * _N_BINS + idx
-    w = np.broadcast_to(weights[:, :, None], odds.shape)
-    size = j * k1 * _N_BINS
-    tot = np.bincount(flat.ravel(), w.ravel(), size)
-    so = np.bincount(flat.ravel(), (w * odds).ravel(), size)
-    sy = np.bincount(flat.ravel(), (w * odds * lo).ravel(), size)
-    full = tot > 0
-    safe = np.where(full, tot, 1.0)
-    shape = (j, k1, _N_BINS)
-    # empty bins hold odds 1 (o ln o = 0): any finite stand-in, their weight is 0
-    odds_mean = np.where(full, so / safe, 1.0)
-    return OddsHistogram(
-        tot.astype(np.float64).reshape(shape), odds_mean.reshape(shape), (sy / safe).reshape(shape)
-    )
 
 
 @dataclass
@@ -230,7 +178,10 @@ class SemanticGainModel:
     Holds the observation-model arrays of the described attributes, the common random
     numbers, and a cache of hypothetical-odds histograms per candidate evidence state, so a
     plan step only resamples candidates whose evidence changed; the per-step cost is one
-    entropy evaluation per (candidate, k, occupied histogram bin).
+    entropy evaluation per (candidate, look count, occupied histogram bin).
+
+    With `distance` (a `DistanceBlur`), looks are counted as (near, far) pairs, at most
+    `near_max` near ones, and the tables are 2-D (see the module docstring).
     """
 
     model: SemanticObservationModel
@@ -238,8 +189,12 @@ class SemanticGainModel:
     targets: tuple[int, ...]
     k_max: int
     crn: CommonRandomNumbers
+    distance: DistanceBlur | None = None
+    near_max: int | None = None
     _cum_inc: tuple[FloatArray, ...] = field(init=False, repr=False)
     _combos: NDArray[np.int64] = field(init=False, repr=False)
+    _pairs: NDArray[np.int64] | None = field(init=False, repr=False, default=None)
+    _grid: NDArray[np.int64] | None = field(init=False, repr=False, default=None)
     _new: OddsHistogram = field(init=False, repr=False)
     _cache: dict[bytes, OddsHistogram] = field(init=False, repr=False, default_factory=dict)
     _stacked: tuple[tuple[bytes, ...], OddsHistogram] | None = field(
@@ -255,27 +210,47 @@ class SemanticGainModel:
         k_max: int,
         rng: np.random.Generator,
         n_samples: int = 2048,
+        distance: DistanceBlur | None = None,
+        near_max: int | None = None,
     ) -> SemanticGainModel:
-        """Draw the common random numbers (`n_samples` answer sequences) and build the model."""
+        """Draw the common random numbers (`n_samples` answer sequences) and build the model.
+
+        `distance` counts looks by viewing distance (near, far); `near_max` caps the near
+        looks a path can give one candidate (1 without re-query from a cell; None: k_max).
+        """
         if n_samples < 2 or k_max < 1:
             raise ConfigError("semantic EIG needs n_samples >= 2 and k_max >= 1")
         crn = CommonRandomNumbers.draw(rng, n_samples, k_max, len(attributes))
-        return cls(model, tuple(attributes), tuple(int(t) for t in targets), int(k_max), crn)
+        return cls(
+            model,
+            tuple(attributes),
+            tuple(int(t) for t in targets),
+            int(k_max),
+            crn,
+            distance,
+            None if near_max is None else int(near_max),
+        )
 
     def __post_init__(self) -> None:
+        near_max = self.k_max if self.near_max is None else min(self.near_max, self.k_max)
+        self._pairs = None if self.distance is None else look_pairs(self.k_max, near_max)
+        self._grid = None if self.distance is None else pair_grid(self.k_max, near_max)
         cum = []
         for i, name in enumerate(self.attributes):
             am = self.model[name]
             cum_bins = np.cumsum(am.bin_probs)
-            b = np.minimum(np.searchsorted(cum_bins, self.crn.quality, side="right"), am.n_bins - 1)
             s = np.minimum(
                 (self.crn.answer[:, :, i] * am.n_samples).astype(np.int64), am.n_samples - 1
             )
             wlogq = am.weights[:, None, None, None] * np.log(np.maximum(am.answers, EPS_Q))
-            # increments for every possible true value v: (S, K looks, K_true, K_values)
-            inc = wlogq[b[:, :, None], np.arange(len(am.values))[None, None, :], s[:, :, None]]
-            # stored value-major, (K_values, K_true, S, K looks), for contiguous per-value gathers
-            cum.append(np.ascontiguousarray(np.cumsum(inc, axis=1).transpose(3, 2, 0, 1)))
+            inc = increments(wlogq, cum_bins, s, self.crn.quality)
+            if self.distance is None or self._pairs is None:
+                summed = np.cumsum(inc, axis=1)
+            else:  # looks 0..k_n-1 near (quantile u), the next k_f far (u'(u, R_img))
+                far_q = self.distance.quantile(self.crn.quality, self.distance.far)
+                summed = pair_sums(inc, increments(wlogq, cum_bins, s, far_q), self._pairs)
+            # stored value-major, (K_values, K_true, S, columns), for contiguous per-value gathers
+            cum.append(np.ascontiguousarray(summed.transpose(3, 2, 0, 1)))
         self._cum_inc = tuple(cum)
         ks = [len(self.model[a].values) for a in self.attributes]
         self._combos = np.array(list(itertools.product(*(range(k) for k in ks))), dtype=np.int64)
@@ -287,6 +262,11 @@ class SemanticGainModel:
     def n_samples(self) -> int:
         return int(self.crn.quality.shape[0])
 
+    @property
+    def n_columns(self) -> int:
+        """Hypothetical look counts per candidate: k = 1..k_max, or the (near, far) pairs."""
+        return self.k_max if self._pairs is None else len(self._pairs)
+
     # -- hypothetical odds after k looks ------------------------------------------------
 
     def _odds(
@@ -297,7 +277,7 @@ class SemanticGainModel:
     ) -> FloatArray:
         """Odds after 0..k_max answers: lam[i] (J, K_a), truth (J, M, A), answer (M,) CRN rows.
 
-        Returns (J, M, k_max + 1); column 0 is the current odds.
+        Returns (J, M, n_columns + 1); column 0 is the current odds.
         """
         log_mu: FloatArray | float = 0.0
         for i, d in enumerate(self.targets):
@@ -342,7 +322,7 @@ class SemanticGainModel:
         return truth, np.arange(m), np.full((j, m), 1.0 / m)
 
     def known_histograms(self, lam_rows: Sequence[FloatArray]) -> OddsHistogram:
-        """Odds histograms (J, k_max + 1, bins) for candidates with Λ rows `lam_rows[i]` (J, K_a).
+        """Odds histograms (J, n_columns + 1, bins) for Λ rows `lam_rows[i]`, (J, K_a).
 
         True values follow each candidate's own fused belief (eq. 8). Cached per evidence state.
         """
@@ -355,7 +335,7 @@ class SemanticGainModel:
             sub = [a[rows] for a in lam]
             probs = [np.exp(log_fused_distribution(a)) for a in sub]  # eq. 8
             truth, answer, weights = self._design(probs)
-            hist = _histogram(self._odds(sub, truth, answer), weights)
+            hist = histogram_odds(self._odds(sub, truth, answer), weights)
             if len(self._cache) > 4096:
                 self._cache.clear()
             for n, r in enumerate(missing):
@@ -364,7 +344,7 @@ class SemanticGainModel:
         if self._stacked is not None and self._stacked[0] == stacked_key:
             return self._stacked[1]
         parts = [self._cache[k] for k in keys]
-        shape = (0, self.k_max + 1, _N_BINS)
+        shape = (0, self.n_columns + 1, N_ODDS_BINS)
         out = OddsHistogram(
             np.stack([h.weight for h in parts]) if parts else np.zeros(shape),
             np.stack([h.odds for h in parts]) if parts else np.zeros(shape),
@@ -374,7 +354,7 @@ class SemanticGainModel:
         return out
 
     def _new_candidate(self) -> OddsHistogram:
-        """Histograms (2, k_max + 1, bins) of a just-discovered candidate: [target, distractor].
+        """Histograms (2, n_columns + 1, bins) of a just-discovered candidate: [target, distractor].
 
         Its evidence starts at Λ = 0; as the target its described values are d_a, as a
         distractor uniform over the combinations that differ from the description somewhere.
@@ -383,7 +363,7 @@ class SemanticGainModel:
         zeros = [np.zeros((1, k)) for k in ks]
         m = self.n_samples
         target = np.broadcast_to(np.asarray(self.targets)[None, None, :], (1, m, len(ks)))
-        t_hist = _histogram(self._odds(zeros, target, np.arange(m)), np.full((1, m), 1.0 / m))
+        t_hist = histogram_odds(self._odds(zeros, target, np.arange(m)), np.full((1, m), 1.0 / m))
         others = self._combos[~(self._combos == np.asarray(self.targets)).all(axis=1)]
         if len(others) == 0:  # every combination matches: a new candidate always matches
             d_hist = t_hist
@@ -392,10 +372,10 @@ class SemanticGainModel:
             truth = np.repeat(others, per, axis=0)[None]
             answer = np.tile(np.arange(per), len(others))
             w = np.full((1, len(answer)), 1.0 / len(answer))
-            d_hist = _histogram(self._odds(zeros, truth, answer), w)
+            d_hist = histogram_odds(self._odds(zeros, truth, answer), w)
         else:
             pick = np.minimum((self.crn.combo * len(others)).astype(np.int64), len(others) - 1)
-            d_hist = _histogram(
+            d_hist = histogram_odds(
                 self._odds(zeros, others[pick][None], np.arange(m)), np.full((1, m), 1.0 / m)
             )
         return OddsHistogram(
@@ -411,7 +391,9 @@ class SemanticGainModel:
 
         g_known[j, k]: candidate j alone gets k more answers (others fixed); g_new[k]: one
         undiscovered candidate is discovered and gets k answers (prior predictive mixture of
-        target, probability ρ = π(∅)/(N − N_t) = 1/Z, and distractor).
+        target, probability ρ = π(∅)/(N − N_t) = 1/Z, and distractor). With a distance
+        model both are indexed by (k_near, k_far) instead: (N_t, k_max+1, k_max+1) and
+        (k_max+1, k_max+1), the impossible counts holding clipped ones.
         """
         o = state.odds()
         z, y = odds_sums(o, state.n_total)
@@ -423,18 +405,27 @@ class SemanticGainModel:
             g_known = h_now - (hist.weight * h_after).sum(axis=2)
             g_known[:, 0] = 0.0
         else:
-            g_known = np.zeros((0, self.k_max + 1))
+            g_known = np.zeros((0, self.n_columns + 1))
         if state.n_total - state.n_discovered <= 0:
-            return g_known, np.zeros(self.k_max + 1)
-        rho = 1.0 / z
-        new = self._new
-        h_after = entropy_from_odds(*add_odds(z, y, new.odds, new.olo))
-        e = (new.weight * h_after).sum(axis=2)  # (2, K+1)
-        g_new = h_now - (rho * e[0] + (1.0 - rho) * e[1])
-        g_new[0] = 0.0
+            g_new = np.zeros(self.n_columns + 1)
+        else:
+            rho = 1.0 / z
+            new = self._new
+            h_after = entropy_from_odds(*add_odds(z, y, new.odds, new.olo))
+            e = (new.weight * h_after).sum(axis=2)  # (2, columns + 1)
+            g_new = h_now - (rho * e[0] + (1.0 - rho) * e[1])
+            g_new[0] = 0.0
+        if self._grid is not None:  # columns -> (k_near, k_far)
+            return g_known[:, self._grid], g_new[self._grid]
         return g_known, g_new
 
     def tables(self, state: SemanticState, p_detect: float) -> tuple[FloatArray, FloatArray]:
-        """(G_known (N_t, k_max+1), G_new (k_max+1,)) per query opportunity m (thinned)."""
+        """(G_known (N_t, k_max+1), G_new (k_max+1,)) per query opportunity m (thinned).
+
+        With a distance model: (N_t, k_max+1, k_max+1) and (k_max+1, k_max+1) over (m_near,
+        m_far) opportunities, each thinned by p_d independently.
+        """
         g_known, g_new = self.gains_by_answers(state)
+        if self._grid is not None:
+            return binomial_thinning_2d(g_known, p_detect), binomial_thinning_2d(g_new, p_detect)
         return binomial_thinning(g_known, p_detect), binomial_thinning(g_new, p_detect)

@@ -12,6 +12,11 @@ side L = 2(H + R) + 1 centred on the robot. Scoring all paths is then one gather
 Two sensor ranges (`config.SensorConfig`): looks (n_prev) count over the detection footprint
 of radius R; query opportunities (m_prev and the new-opportunity flag) only where the cell is
 within the camera's range R_img <= R of the position, as the episode images and queries.
+
+By viewing distance (``by_distance``, for blur that grows with distance): query opportunities
+are split into *near* ones (from the cell itself, d = 0) and *far* ones (1 <= d <= R_img),
+counted separately before step t, and step t's opportunity says which kind it is — the
+counts the distance-aware semantic gain tables (`planning.distance_blur`) are indexed by.
 """
 
 from __future__ import annotations
@@ -43,6 +48,9 @@ class PathLevel:
             R), m_prev the earlier *query opportunities* for it (distinct earlier positions
             within R_img of it, or all earlier steps within R_img under re-query), and
             opportunity says whether step t is one (`new` and the cell within R_img).
+            By distance the table is (H, N_near, H, 3, L*L): (n_prev, near m_prev, far
+            m_prev, opportunity 0 none / 1 near / 2 far, window cell), N_near = H under
+            re-query, else 2 (a path's distinct positions include the cell at most once).
     """
 
     pos: NDArray[np.int32]
@@ -60,6 +68,7 @@ class PathTree:
     requery_same_cell: bool
     levels: tuple[PathLevel, ...]
     image_radius: int  # R_img <= R: the camera's range, over which opportunities count
+    by_distance: bool = False  # opportunities split into near (d = 0) and far (d >= 1)
 
     @property
     def side(self) -> int:
@@ -71,31 +80,48 @@ class PathTree:
         return self.horizon + self.radius
 
     @property
-    def table_shape(self) -> tuple[int, int, int, int]:
-        """(n_prev, m_prev, opportunity, window cell) layout the `code` indices point into."""
-        return (self.horizon, self.horizon, 2, self.side * self.side)
+    def near_slots(self) -> int:
+        """Values the near m_prev takes by distance: 0..H−1 under re-query, else 0..1."""
+        return _near_slots(self.horizon, self.requery_same_cell)
+
+    @property
+    def table_shape(self) -> tuple[int, ...]:
+        """(n_prev, m_prev, opportunity, window cell) layout the `code` indices point into
+        (by distance: (n_prev, near m_prev, far m_prev, opportunity kind, window cell))."""
+        h, n = self.horizon, self.side * self.side
+        return (h, self.near_slots, h, 3, n) if self.by_distance else (h, h, 2, n)
+
+
+def _near_slots(h: int, requery_same_cell: bool) -> int:
+    return h if requery_same_cell else min(h, 2)
 
 
 def path_tree(
-    horizon: int, radius: int, requery_same_cell: bool = False, image_radius: int | None = None
+    horizon: int,
+    radius: int,
+    requery_same_cell: bool = False,
+    image_radius: int | None = None,
+    by_distance: bool = False,
 ) -> PathTree:
     """The (cached) prefix tree for horizon H, sensor radius R, the query policy and the
-    imaging radius R_img (None: R; `SensorConfig.imaging_radius`)."""
+    imaging radius R_img (None: R; `SensorConfig.imaging_radius`); `by_distance` splits
+    query opportunities into near (d = 0) and far (d >= 1) ones."""
     if radius < 0:
         raise ConfigError("sensor radius must be >= 0")
     ri = int(radius) if image_radius is None else int(image_radius)
     if not 0 <= ri <= radius:
         raise ConfigError(f"image radius must be in [0, {radius}], got {image_radius!r}")
-    return _path_tree(int(horizon), int(radius), bool(requery_same_cell), ri)
+    return _path_tree(int(horizon), int(radius), bool(requery_same_cell), ri, bool(by_distance))
 
 
 @lru_cache(maxsize=16)
-def _path_tree(h: int, radius: int, requery_same_cell: bool, ri: int) -> PathTree:
+def _path_tree(h: int, radius: int, requery_same_cell: bool, ri: int, split: bool) -> PathTree:
     move_sequences(h)  # validates the horizon
     side = 2 * (h + radius) + 1
     c0 = h + radius
     fov = footprint_offsets(radius).astype(np.int16)  # (F, 2)
     imaged = np.abs(fov).max(axis=1) <= ri  # (F,) footprint cells the camera covers
+    at_cell = np.abs(fov).max(axis=1) == 0  # (F,) the robot's own cell: a near look
     n_cells = side * side
     full = move_sequences(h)[0].astype(np.int16)  # (S, H, 2)
     key = (full[..., 0] + h) * (2 * h + 1) + (full[..., 1] + h)  # one int per position
@@ -117,14 +143,24 @@ def _path_tree(h: int, radius: int, requery_same_cell: bool, ri: int) -> PathTre
         n_prev = sees.sum(axis=1)  # (P, F)
         images = sees if ri == radius else (dx <= ri) & (dy <= ri)  # earlier camera views
         if requery_same_cell:  # every step within R_img queries
-            m_prev = images.sum(axis=1)
+            queries = images
             new_flag = np.ones(len(pos), dtype=bool)
         else:  # only first visits query
-            m_prev = (images & first_visit[rows, : t - 1, None]).sum(axis=1)
+            queries = images & first_visit[rows, : t - 1, None]
             new_flag = new
         opportunity = new_flag[:, None] & imaged[None, :]  # (P, F)
         win = (cells[..., 0].astype(np.int64) + c0) * side + (cells[..., 1] + c0)
-        code = ((n_prev.astype(np.int64) * h + m_prev) * 2 + opportunity) * n_cells + win
+        if split:  # near (the cell itself) and far earlier opportunities, and this one's kind
+            near = queries & (dx == 0) & (dy == 0)
+            mn_prev = near.sum(axis=1).astype(np.int64)
+            mf_prev = queries.sum(axis=1) - mn_prev
+            kind = np.where(opportunity, np.where(at_cell[None, :], 1, 2), 0)
+            nn = _near_slots(h, requery_same_cell)
+            slot = ((n_prev.astype(np.int64) * nn + mn_prev) * h + mf_prev) * 3 + kind
+        else:
+            m_prev = queries.sum(axis=1)
+            slot = (n_prev.astype(np.int64) * h + m_prev) * 2 + opportunity
+        code = slot * n_cells + win
         pos_w = (pos[:, 0].astype(np.int64) + c0) * side + (pos[:, 1] + c0)
         pos_new = np.where(new_flag, pos_w, n_cells)
         arrays = [
@@ -136,4 +172,4 @@ def _path_tree(h: int, radius: int, requery_same_cell: bool, ri: int) -> PathTre
         for arr in arrays:
             arr.flags.writeable = False
         levels.append(PathLevel(*arrays))
-    return PathTree(h, radius, requery_same_cell, tuple(levels), ri)
+    return PathTree(h, radius, requery_same_cell, tuple(levels), ri, split)

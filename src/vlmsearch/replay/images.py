@@ -1,11 +1,12 @@
 """Re-render the camera images of a trace's VLM queries, deterministically, from its header.
 
 Traces do not store images: an image is a pure function of (episode seed, candidate
-cell, that candidate's query index) (`episode.World.view`), so the replay rebuilds the
-world from the header's preset and seed and renders each query again. Each image is
-checked against the digest the trace recorded (`episode.image_digest`, version 2) — or,
-for version-1 traces, against the recorded blur draw — and left out, with a note, when
-it does not match (e.g. the rendering code changed since the trace was written).
+cell, that candidate's query index, the viewing distance) (`episode.World.view`), so the
+replay rebuilds the world from the header's preset and seed and renders each query again
+(at the recorded distance; 0 where a trace has none). Each image is checked against the
+digest the trace recorded (`episode.image_digest`, version 2) — or, for version-1 traces,
+against the recorded blur draw — and left out, with a note, when it does not match (e.g.
+the rendering code changed since the trace was written).
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ def query_images(replay: Replay) -> QueryImages:
     mismatched = 0
     for t, k, q in wanted:
         try:
-            image, blur, _ = world.view(q.cell, q.query_index)
+            image, blur, _ = world.view(q.cell, q.query_index, q.distance)
         except (KeyError, TypeError, ValueError):
             mismatched += 1
             continue

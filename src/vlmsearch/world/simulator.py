@@ -79,23 +79,31 @@ class World:
         base = self.streams[which]
         return np.random.SeedSequence(base.entropy, spawn_key=(*base.spawn_key, *cell, index))
 
-    def camera(self, cell: Cell) -> tuple[np.ndarray, float, int, int]:
-        """(degraded image, blur, VLM seed, view index) of the next view of the object at `cell`."""
+    def camera(self, cell: Cell, distance: int = 0) -> tuple[np.ndarray, float, int, int]:
+        """(degraded image, blur, VLM seed, view index) of the next view of the object at `cell`,
+        taken from Chebyshev `distance` (robot to object)."""
         index = self._queries.get(cell, 0)
         self._queries[cell] = index + 1
-        image, blur, vlm_seed = self.view(cell, index)
+        image, blur, vlm_seed = self.view(cell, index, distance)
         return image, blur, vlm_seed, index
 
-    def view(self, cell: Cell, index: int) -> tuple[np.ndarray, float, int]:
+    def view(self, cell: Cell, index: int, distance: int = 0) -> tuple[np.ndarray, float, int]:
         """(degraded image, blur, VLM seed) of view `index` of the object at `cell`.
 
-        A pure function of (seed, cell, index): no counter moves, so a replay can
+        The blur is min(1, b + ``blur.distance_slope`` · `distance`), b ~ U[low, high] drawn
+        first from the view's camera stream (so distance 0, or slope 0, gives today's views).
+        A pure function of (seed, cell, index, distance): no counter moves, so a replay can
         re-render what the camera showed at any query.
         """
+        if isinstance(distance, bool) or not isinstance(distance, int | np.integer) or distance < 0:
+            raise ConfigError(f"view distance must be a non-negative integer, got {distance!r}")
         cand = self._by_cell[cell]
         rng = np.random.default_rng(self._stream(STREAMS["camera"], cell, index))
         lo, hi = self.preset.blur.low, self.preset.blur.high
         blur = float(rng.uniform(lo, hi)) if hi > lo else float(lo)
+        slope = self.preset.blur.distance_slope
+        if slope > 0.0 and distance > 0:  # slope 0 or distance 0: the base draw, bit for bit
+            blur = min(1.0, blur + slope * int(distance))
         image = render(
             cand.attribute_dict(), rng, size=self.preset.world.image_size, style=cand.style
         )
