@@ -85,8 +85,10 @@ def test_same_seed_same_episode_and_trace() -> None:
 
 
 def test_conditions_share_environment_and_blur_draws() -> None:
+    # without distance blur a view's blur depends on (seed, cell, view index) only
+    wide = get_preset("wide-view")
     runs = [
-        run_episode(PAPER, name, params, 3, record_trace=True)
+        run_episode(wide, name, params, 3, record_trace=True)
         for name, params in (("random", {}), ("eig", {"alpha": 1.0, "beta": 0.0}))
     ]
     assert runs[0].header and runs[1].header

@@ -12,7 +12,7 @@ import pytest
 from vlmsearch.config import get_preset
 from vlmsearch.episode import run_episode
 
-PAPER = get_preset("paper")
+PAPER = get_preset("wide-view")
 SEEDS = range(20)
 
 

@@ -235,13 +235,39 @@ class Preset:
         return dataclasses.replace(self, **kwargs)
 
 
+#: The fitted regime (docs/fit.md, `vlmsearch fit-preset`): three free parameters —
+#: p_detect 0.6, blur growing with the viewing distance (slope 0.6) and 5 % of object-
+#: attribute pairs persistently misread — fit to the paper's Random (20 %) and Coverage
+#: (72.7 %) convergence and its interface accuracy (0.89–0.93), on top of fixed choices:
+#: each object keeps its own appearance (jitter 1), a persistent misreading shows in 85 %
+#: of the views, independent lapses lowered to 0.5–3 %. Every EIG number is a prediction.
+_FITTED = {
+    "world": {"appearance_jitter": 1.0},
+    "sensor": {"p_detect": 0.6},
+    "blur": {"distance_slope": 0.6},
+    "vlm": {
+        "persistent_rate": 0.05,
+        "persistence": 0.85,
+        "lapse_sharp": 0.005,
+        "lapse_degraded": 0.03,
+    },
+}
+
 PRESETS: dict[str, Preset] = {
-    "paper": Preset(name="paper"),
-    #: The first version's setting (3x3 view for detection and camera, p_d 0.9, errors
-    #: drawn afresh per view): the paper study runs at a ceiling there.
+    "paper": Preset(name="paper").with_overrides(**_FITTED),
+    #: The first version's `paper` setting (3x3 view for detection and camera, p_d 0.9,
+    #: no distance blur, VLM errors drawn afresh per view): the study runs at a ceiling.
     "wide-view": Preset(name="wide-view"),
+    #: The fitted regime on a small grid, for smoke runs (`reproduce --quick`).
     "quick": Preset(
         name="quick",
+        world=WorldConfig(width=12, height=12, n_candidates=6),
+        search=SearchConfig(horizon=4, t_max=200),
+        trials=6,
+    ).with_overrides(**_FITTED),
+    #: The first version's `quick` setting.
+    "quick-wide-view": Preset(
+        name="quick-wide-view",
         world=WorldConfig(width=12, height=12, n_candidates=6),
         search=SearchConfig(horizon=4, t_max=200),
         trials=6,

@@ -375,7 +375,17 @@ def test_cli_openai_backend_over_http_matches_embedded(
     from vlmsearch.vlm.server import ServerThread, create_app
 
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
-    common = ["--n-targets", "8", "--interfaces", "direct-score,token-logprob", "--no-progress"]
+    # the served embedded VLM has the default profile: compare against a preset without a
+    # vlm section (the fitted `paper` preset changes its failure constants)
+    common = [
+        "--preset",
+        "wide-view",
+        "--n-targets",
+        "8",
+        "--interfaces",
+        "direct-score,token-logprob",
+    ]
+    common += ["--no-progress"]
     common += ["--no-sharp-twin", "--n-boot", "20", "--seed", "2"]
     with ServerThread(create_app()) as srv:
         remote = tmp_path / "remote"

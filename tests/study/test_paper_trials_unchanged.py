@@ -1,8 +1,9 @@
-"""Restructuring keeps results: the paper study's trials.csv rows match the recorded file.
+"""Restructuring keeps results: the first version's paper study, row for row.
 
 `tests/fixtures/paper_trials_v0.1.csv` is `vlmsearch search-study --preset paper` (seven
 conditions x 40 trials, seed 0, default observation model) as written by vlmsearch 0.1.0
-before the architecture step (environment API, registries, typed traces). Trial i depends
+before the architecture step (environment API, registries, typed traces). That setting is
+the `wide-view` preset now (`paper` is the fitted regime). Trial i depends
 only on (condition, seed 0 + i), so the first trials of a fresh run must reproduce the
 recorded rows byte for byte.
 """
@@ -21,7 +22,7 @@ N = 3
 
 def test_paper_trials_are_byte_identical_to_the_recorded_study(tmp_path: Path) -> None:
     run_search_study(
-        get_preset("paper"),
+        get_preset("wide-view"),
         PAPER_CONDITIONS,
         tmp_path,
         trials=N,

@@ -18,7 +18,7 @@ from vlmsearch.study.stop_calibration import (
     run_stop_calibration,
 )
 
-QUICK = get_preset("quick").with_overrides(search={"t_max": 80})
+QUICK = get_preset("quick-wide-view").with_overrides(search={"t_max": 80})
 
 
 @pytest.fixture(scope="module")
@@ -42,8 +42,8 @@ def test_file_holds_threshold_evidence_and_setting(stop_file: Path) -> None:
 
 def test_study_uses_the_certified_threshold(stop_file: Path, tmp_path: Path) -> None:
     out = tmp_path / "s"
-    args = ["search-study", "--preset", "quick", "--set", "search.t_max=80", "--conditions",
-            "coverage", "--trials", "3", "--stop", "risk:0.2", "--stop-calibration",
+    args = ["search-study", "--preset", "quick-wide-view", "--set", "search.t_max=80",
+            "--conditions", "coverage", "--trials", "3", "--stop", "risk:0.2", "--stop-calibration",
             str(stop_file), "--out", str(out), "--no-progress", "--executor", "serial"]  # fmt: skip
     assert main(args) == 0
     stop = json.loads((out / "config.json").read_text())["preset"]["search"]["stop"]
@@ -63,8 +63,9 @@ def test_a_mismatched_stop_file_is_refused(
     stop_file: Path, tmp_path: Path, extra: list[str], capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "s"
-    args = ["search-study", "--preset", "quick", "--set", "search.t_max=80", "--out", str(out),
-            "--trials", "1", "--stop-calibration", str(stop_file), "--no-progress"]  # fmt: skip
+    args = ["search-study", "--preset", "quick-wide-view", "--set", "search.t_max=80",
+            "--out", str(out), "--trials", "1", "--stop-calibration", str(stop_file),
+            "--no-progress"]  # fmt: skip
     args += extra
     assert main(args) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1 and not out.exists()
@@ -85,7 +86,7 @@ def test_calibrate_stop_bad_input(
     args: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "stop.json"
-    assert main(["calibrate-stop", "--preset", "quick", "--out", str(out), *args]) == 2
+    assert main(["calibrate-stop", "--preset", "quick-wide-view", "--out", str(out), *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and not out.exists()
     if "--episodes" in args:

@@ -45,8 +45,9 @@ def test_sweep_cells_match_search_studies_and_resume(tmp_path: Path) -> None:
     cells = pd.read_csv(out / "cells.csv")
     assert len(cells) == 4 and set(cells["sensor.p_detect"]) == {0.6, 0.9}
     for col in ("converged", "correct", "accuracy_among_converged"):
-        assert (cells[f"{col}_ci_low"] <= cells[col]).all()
-        assert (cells[col] <= cells[f"{col}_ci_high"]).all()
+        defined = cells[col].notna()  # accuracy among converged is undefined with none converged
+        assert (cells.loc[defined, f"{col}_ci_low"] <= cells.loc[defined, col]).all()
+        assert (cells.loc[defined, col] <= cells.loc[defined, f"{col}_ci_high"]).all()
     assert (out / "heatmap_converged.png").stat().st_size > 1000
     # a cell equals the search study run with that override: the same paired seeds
     single = run_search_study(QUICK.with_overrides(sensor={"p_detect": 0.6}), CONDS,

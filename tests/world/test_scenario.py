@@ -136,7 +136,7 @@ def _world_digest(world: World) -> str:
 
 
 def test_jitter_zero_world_is_bit_identical_to_before_styles() -> None:
-    world = World(get_preset("paper"), 3)
+    world = World(get_preset("wide-view"), 3)
     assert all(c.style == DEFAULT_STYLE for c in world.scenario.candidates)
     assert all("style" not in c for c in world.scenario.to_dict()["candidates"])
     assert _world_digest(world) == UNSTYLED_WORLD_DIGEST

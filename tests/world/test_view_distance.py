@@ -10,7 +10,7 @@ from vlmsearch.errors import ConfigError
 from vlmsearch.world.render import degrade, render
 from vlmsearch.world.simulator import World
 
-PAPER = get_preset("paper")
+PAPER = get_preset("wide-view")
 SLOPED = PAPER.with_overrides(blur={"distance_slope": 0.35})
 
 
