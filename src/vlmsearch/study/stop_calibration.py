@@ -40,6 +40,7 @@ __all__ = [
     "StopCalibrationError",
     "load_stop_calibration",
     "run_stop_calibration",
+    "stop_trajectories",
 ]
 
 STOP_FORMAT = "vlmsearch.stop-calibration"
@@ -141,32 +142,18 @@ def setting_of(
     }
 
 
-def run_stop_calibration(
+def stop_trajectories(
     preset: Preset,
     condition: Condition,
     *,
     episodes: int,
-    eps: float,
-    delta: float,
     interface: str | None = None,
     backend: BackendSpec | None = None,
     observation_model: dict[str, Any] | None = None,
     executor: str = "local",
     workers: int | None = None,
-) -> StopCalibration:
-    """Run the calibration episodes and select λ̂ (raises a one-line error if none is certified)."""
-    for name, v in (("eps", eps), ("delta", delta)):
-        if isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v < 1:
-            raise ConfigError(f"--{name} must be in (0, 1), got {v!r}")
-        if not math.isfinite(v):
-            raise ConfigError(f"--{name} must be a finite number")
-    need = min_episodes_to_certify(eps, delta)
-    if episodes < need:
-        raise ConfigError(
-            f"{episodes} calibration episodes cannot certify any threshold for eps={eps:g} at "
-            f"delta={delta:g}: at least {need} must stop (all correct); use --episodes {4 * need} "
-            "or more"
-        )
+) -> tuple[list[list[float]], list[list[bool]]]:
+    """Run the calibration episodes: per episode, max π and correctness after every step."""
     interface = interface or preset.search.interface
     backend = backend or BackendSpec()
     run = dataclasses.replace(
@@ -183,12 +170,54 @@ def run_stop_calibration(
         )
         for i in range(episodes)
     ]
-    t0 = time.perf_counter()
     results: list[Any] = [None] * len(tasks)
     for idx, traj in make_executor(executor, workers=workers).run(_trajectory, tasks):
         results[idx] = traj
-    pis = [r[0] for r in results]
-    oks = [r[1] for r in results]
+    return [r[0] for r in results], [r[1] for r in results]
+
+
+def run_stop_calibration(
+    preset: Preset,
+    condition: Condition,
+    *,
+    episodes: int,
+    eps: float,
+    delta: float,
+    interface: str | None = None,
+    backend: BackendSpec | None = None,
+    observation_model: dict[str, Any] | None = None,
+    executor: str = "local",
+    workers: int | None = None,
+    trajectories: tuple[list[list[float]], list[list[bool]]] | None = None,
+) -> StopCalibration:
+    """Run the calibration episodes and select λ̂ (raises a one-line error if none is certified).
+
+    `trajectories` (from `stop_trajectories` with the same arguments) skips the episodes,
+    so one set of calibration episodes serves several ε.
+    """
+    for name, v in (("eps", eps), ("delta", delta)):
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v < 1:
+            raise ConfigError(f"--{name} must be in (0, 1), got {v!r}")
+        if not math.isfinite(v):
+            raise ConfigError(f"--{name} must be a finite number")
+    need = min_episodes_to_certify(eps, delta)
+    if episodes < need:
+        raise ConfigError(
+            f"{episodes} calibration episodes cannot certify any threshold for eps={eps:g} at "
+            f"delta={delta:g}: at least {need} must stop (all correct); use --episodes {4 * need} "
+            "or more"
+        )
+    interface = interface or preset.search.interface
+    backend = backend or BackendSpec()
+    t0 = time.perf_counter()
+    if trajectories is None:
+        trajectories = stop_trajectories(
+            preset, condition, episodes=episodes, interface=interface, backend=backend,
+            observation_model=observation_model, executor=executor, workers=workers,
+        )  # fmt: skip
+    pis, oks = trajectories
+    if len(pis) != episodes:
+        raise ConfigError(f"expected {episodes} calibration trajectories, got {len(pis)}")
     sel = select_threshold(pis, oks, eps, delta, DEFAULT_LAMBDAS)
     if sel.lam is None:
         top = max(sel.n_stop) if sel.n_stop else 0

@@ -29,6 +29,7 @@ from vlmsearch.study.stop_calibration import (
     load_stop_calibration,
     run_stop_calibration,
     setting_of,
+    stop_trajectories,
 )
 from vlmsearch.study.store import atomic_write, atomic_write_text
 
@@ -51,6 +52,7 @@ def _rules(
     rules: list[tuple[str, str | None, str]] = [
         (f"threshold:{preset.search.eta:g}", f"threshold:{preset.search.eta:g}", "the paper's")
     ]
+    trajectories = None  # one set of calibration episodes serves every eps
     for eps in eps_values:
         path = out / "stop" / f"{cond.key}_eps{eps:g}.json"
         label = f"risk:{eps:g}"
@@ -60,10 +62,19 @@ def _rules(
             )
         else:
             say(f"calibrating {label} for {cond.label} on {episodes} episodes")
+            if trajectories is None:
+                trajectories = stop_trajectories(
+                    preset,
+                    cond,
+                    episodes=episodes,
+                    backend=backend,
+                    observation_model=model,
+                    workers=workers,
+                )
             try:
                 cal = run_stop_calibration(preset, cond, episodes=episodes, eps=eps, delta=delta,
                                            backend=backend, observation_model=model,
-                                           workers=workers)  # fmt: skip
+                                           trajectories=trajectories)  # fmt: skip
             except ConfigError as exc:
                 rules.append((label, None, str(exc)))
                 continue
