@@ -138,6 +138,9 @@ class SearchConfig:
     #: Stopping rule spec (`vlmsearch.planning.stopping`): None is the paper's eq. 18 at
     #: `eta`; e.g. "threshold:0.9" or "risk:eps=0.05:lam=0.993" (from `calibrate-stop`).
     stop: str | None = None
+    #: Which camera views the agent sends to its VLM (`vlmsearch.planning.query_policy`):
+    #: "every" (each view, the paper's), "selective:tau=T", "budget:k=K", ...
+    query_policy: str = "every"
 
     def __post_init__(self) -> None:
         # 8^7 paths is the planner's limit (planning.paths.MAX_HORIZON; H = 7 needs ~2 GB
