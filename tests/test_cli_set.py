@@ -106,7 +106,15 @@ def test_episode_runs_the_effective_preset(
 
 
 def _search(out: Path, *sets: str) -> list[str]:
-    argv = ["search-study", "--preset", "quick", "--trials", "1", "--conditions", "random"]
+    argv = [
+        "search-study",
+        "--preset",
+        "quick-wide-view",
+        "--trials",
+        "1",
+        "--conditions",
+        "random",
+    ]
     return [*argv, "--executor", "serial", "--no-progress", "--out", str(out), *sets]
 
 
@@ -154,8 +162,8 @@ def test_search_study_folder_from_before_the_vlm_section_resumes(
 def test_vlm_section_changes_the_backend_model(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    argv = ["interface-study", "--n-targets", "4", "--interfaces", "direct-score"]
-    argv += ["--n-boot", "10", "--no-sharp-twin", "--no-progress"]
+    argv = ["interface-study", "--preset", "wide-view", "--n-targets", "4", "--interfaces"]
+    argv += ["direct-score", "--n-boot", "10", "--no-sharp-twin", "--no-progress"]
     models = {}
     for name, sets in (("default", []), ("persistent", ["--set", "vlm.persistent_rate=0.1"])):
         out = tmp_path / name

@@ -12,6 +12,9 @@ import pytest
 from vlmsearch.config import get_preset
 from vlmsearch.episode import run_episode
 
+#: Statistical checks over 20 paired episodes per planner: the slowest module of the suite.
+pytestmark = pytest.mark.slow
+
 PAPER = get_preset("wide-view")
 SEEDS = range(20)
 

@@ -375,7 +375,7 @@ def apply_overrides(preset: Preset, items: Sequence[str]) -> Preset:
         if section == "trials":
             if value < 1:
                 raise ConfigError("--set trials must be >= 1")
-            sections["trials"] = value  # type: ignore[assignment]
+            sections["trials"] = value
         else:
             sections.setdefault(section, {})[name] = value
     return preset.with_overrides(**sections) if sections else preset

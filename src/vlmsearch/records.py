@@ -430,6 +430,8 @@ def _parse_lines(lines: Sequence[str], source: str) -> list[Any]:
             out.append(json.loads(line, parse_constant=lambda c: math.nan))
         except json.JSONDecodeError as exc:
             raise TraceError(f"{source}: line {i} is not valid JSON ({exc.msg})") from None
+        except (ValueError, RecursionError) as exc:  # huge integers, absurd nesting
+            raise TraceError(f"{source}: line {i} cannot be read ({type(exc).__name__})") from None
     return out
 
 

@@ -246,7 +246,7 @@ class Registry(Mapping[str, T], Generic[T]):
                 f"{where} has no parameter {', '.join(map(repr, unknown))}; known: {known}"
             )
         try:
-            hints = typing.get_type_hints(self[name])  # type: ignore[arg-type]
+            hints = typing.get_type_hints(self[name])
         except Exception:
             hints = {}
         if inspect.isclass(self[name]):

@@ -18,12 +18,19 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "JSON_ERRORS",
     "atomic_write",
     "atomic_write_json",
     "atomic_write_text",
+    "current_umask",
     "image_digest",
     "package_version",
 ]
+
+#: What `json.loads` raises on hostile input: bad syntax (`JSONDecodeError` is a
+#: `ValueError`), an integer beyond Python's digit limit (`ValueError`) or nesting deeper
+#: than the recursion limit (`RecursionError`). Every loader of user files catches these.
+JSON_ERRORS = (ValueError, RecursionError)
 
 
 def image_digest(image: np.ndarray, length: int | None = None) -> str:
@@ -46,8 +53,23 @@ def package_version() -> str:
     return __version__
 
 
-def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    """Call `write(tmp_path)` and move the result onto `path` atomically (fsync'ed)."""
+def current_umask() -> int:
+    """The process umask (read from /proc on Linux; elsewhere set and restored at once)."""
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def atomic_write(path: Path, write: Callable[[Path], object]) -> None:
+    """Call `write(tmp_path)` and move the result onto `path` atomically (fsync'ed).
+
+    The file ends up with the mode a plain `open` would give it (0666 less the umask), not
+    the 0600 of the temporary file.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
@@ -55,6 +77,7 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     tmp_path = Path(tmp)
     try:
         write(tmp_path)
+        os.chmod(tmp_path, 0o666 & ~current_umask())
         with open(tmp_path, "rb") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp_path, path)

@@ -68,12 +68,12 @@ def test_mp4_without_pyav_is_a_clear_error(
     episode: EpisodeResult, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setitem(sys.modules, "av", None)  # makes `import av` raise ImportError
-    with pytest.raises(ReplayError, match="PyAV"):
+    with pytest.raises(ReplayError, match=r"PyAV.*vlmsearch\[video\]"):
         write_animation(replay_from_result(episode), tmp_path / "a.mp4", stride=20)
     assert not (tmp_path / "a.mp4").exists()
 
 
-@pytest.mark.skipif(not HAS_AV, reason="MP4 needs the optional PyAV package (pip install av)")
+@pytest.mark.skipif(not HAS_AV, reason="MP4 needs the optional PyAV package (the video extra)")
 def test_mp4_with_pyav(episode: EpisodeResult, tmp_path: Path) -> None:
     out = write_animation(replay_from_result(episode), tmp_path / "a.mp4", stride=10)
     assert out.stat().st_size > 1000

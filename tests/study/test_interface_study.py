@@ -259,7 +259,8 @@ def test_answers_fall_back_to_csv_without_pyarrow(
         FlakyBackend(), ["direct-score"], make_target_set(12), progress=False, n_boot=20
     )
     monkeypatch.setitem(__import__("sys").modules, "pyarrow", None)  # import now fails
-    paths = res.save(tmp_path, figure=False)
+    with pytest.warns(RuntimeWarning, match="answers go to answers.csv"):  # said, not silent
+        paths = res.save(tmp_path, figure=False)
     assert paths["answers"].name == "answers.csv" and not (tmp_path / "answers.parquet").exists()
     monkeypatch.undo()  # pandas itself may use pyarrow to read
     back = load_answers(tmp_path)
@@ -390,6 +391,7 @@ def test_cli_openai_backend_over_http_matches_embedded(
     with ServerThread(create_app()) as srv:
         remote = tmp_path / "remote"
         args = ["interface-study", "--backend", "openai", "--base-url", srv.base_url, "--yes"]
+        args += ["--model", "embedded-pixel-v2"]  # the served model (another name is a 404)
         assert main([*args, "--out", str(remote), *common]) == 0
     local = tmp_path / "local"
     assert main(["interface-study", "--out", str(local), *common]) == 0

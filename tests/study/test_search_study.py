@@ -234,7 +234,8 @@ def test_search_study_through_openai_client_then_replay_from_cache(tmp_path: Pat
     from vlmsearch.vlm.server import ServerThread, create_app
 
     cache = tmp_path / "responses.sqlite"
-    common = ["search-study", "--preset", "quick", "--trials", "1", "--conditions",
+    # the served embedded VLM has the default profile: a preset without a vlm section
+    common = ["search-study", "--preset", "quick-wide-view", "--trials", "1", "--conditions",
               "eig:0.5:0.5", "--executor", "serial", "--no-progress", "--backend", "openai",
               "--model", "embedded-pixel-v2", "--cache", str(cache), "--yes"]  # fmt: skip
     with ServerThread(create_app()) as srv:
@@ -246,8 +247,8 @@ def test_search_study_through_openai_client_then_replay_from_cache(tmp_path: Pat
     live = (tmp_path / "live" / "trials.csv").read_bytes()
     assert live == (tmp_path / "replay" / "trials.csv").read_bytes()
     embedded = tmp_path / "embedded"
-    run_search_study(QUICK, parse_conditions("eig:0.5:0.5"), embedded, trials=1,
-                     executor="serial", progress=False, plot=False)  # fmt: skip
+    run_search_study(get_preset("quick-wide-view"), parse_conditions("eig:0.5:0.5"), embedded,
+                     trials=1, executor="serial", progress=False, plot=False)  # fmt: skip
     # the embedded VLM behind HTTP answers exactly as in-process
     assert live == (embedded / "trials.csv").read_bytes()
 

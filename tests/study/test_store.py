@@ -16,6 +16,7 @@ from vlmsearch.study.store import (
     TrialLog,
     atomic_write_text,
     check_or_write_config,
+    check_study_kind,
 )
 
 
@@ -112,3 +113,43 @@ def test_executors_agree() -> None:
     assert serial == local == {i: i * i for i in tasks}
     with pytest.raises(Exception, match="unknown executor"):
         make_executor("slurm")
+
+
+@pytest.mark.parametrize(
+    "line",
+    [
+        '{"condition": "random", "steps": 3}',  # no "trial"
+        "[1, 2, 3]",  # not an object
+        '{"condition": ["a"], "trial": 0, "x": 1}',  # an unhashable key
+        '{"condition": "random", "trial": ' + "9" * 5000 + "}",  # beyond the digit limit
+        "[" * 100_000 + "]" * 100_000,  # nested past the recursion limit
+    ],
+)
+def test_trial_log_refuses_a_line_that_is_not_a_trial(tmp_path: Path, line: str) -> None:
+    path = tmp_path / "t.jsonl"
+    path.write_text('{"condition": "c", "trial": 1, "x": 1}\n' + line + "\n")
+    with pytest.raises(StudyError) as info:
+        TrialLog(path, ("condition", "trial"), required=("x",))
+    assert ":2 " in str(info.value) and "\n" not in str(info.value)
+
+
+def test_trial_log_requires_the_study_fields(tmp_path: Path) -> None:
+    path = tmp_path / "t.jsonl"
+    path.write_text('{"condition": "c", "trial": 1}\n')
+    with pytest.raises(StudyError, match="no converged"):
+        TrialLog(path, ("condition", "trial"), required=("converged",))
+
+
+def test_config_of_another_study_kind_is_refused(tmp_path: Path) -> None:
+    check_or_write_config(tmp_path, {"study": "search", "a": 1}, key_fields=("study", "a"))
+    before = (tmp_path / "config.json").read_bytes()
+    with pytest.raises(StudyError, match="holds a search study, not a sweep study"):
+        check_or_write_config(tmp_path, {"study": "sweep", "a": 1}, key_fields=("study", "a"))
+    with pytest.raises(StudyError, match="holds a search study"):
+        check_study_kind(tmp_path, "interface")
+    check_study_kind(tmp_path, "search")
+    check_study_kind(tmp_path / "empty", "interface")
+    assert (tmp_path / "config.json").read_bytes() == before
+    (tmp_path / "config.json").write_text("[" * 100_000)
+    with pytest.raises(StudyError, match="unreadable"):
+        check_study_kind(tmp_path, "search")

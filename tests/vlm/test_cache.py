@@ -5,7 +5,6 @@ from __future__ import annotations
 import multiprocessing as mp
 import sqlite3
 import sys
-import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -29,6 +28,7 @@ from vlmsearch.vlm import (
     query_vlm,
     request_key,
 )
+from vlmsearch.vlm.cache import check_cache_file
 from vlmsearch.world import degrade, render
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -154,34 +154,60 @@ def test_concurrent_processes_share_one_file(tmp_path: Path) -> None:
         assert cache.get_by_key("shared-0") is not None
 
 
-def test_corrupt_file_is_recreated_with_a_warning(tmp_path: Path, image: np.ndarray) -> None:
-    path = tmp_path / "c.sqlite"
-    path.write_bytes(b"this is not a database\x00" * 200)
-    with pytest.warns(RuntimeWarning, match="unreadable"):
-        cache = ResponseCache(path)
-    assert len(cache) == 0 and (tmp_path / "c.sqlite.corrupt").exists()
-    backend = CachedBackend(CountingBackend(), cache)
-    assert query_vlm(backend, "direct-probability", image, ATTRS, seed=0).ok
-    assert len(cache) == 1
-    cache.close()
+def test_a_file_that_is_not_ours_is_refused_and_left_alone(tmp_path: Path) -> None:
+    text = tmp_path / "notes.txt"
+    text.write_bytes(b"this is not a database\x00" * 200)
+    foreign = tmp_path / "app.sqlite"
+    with sqlite3.connect(foreign) as conn:
+        conn.execute("CREATE TABLE people (name TEXT)")
+    before = {p: p.read_bytes() for p in (text, foreign)}
+    for path in (text, foreign):
+        with pytest.raises(VlmsearchError, match="not a vlmsearch response cache") as info:
+            ResponseCache(path)
+        assert "\n" not in str(info.value)
+        with pytest.raises(VlmsearchError, match="not a vlmsearch response cache"):
+            check_cache_file(path)
+    assert {p: p.read_bytes() for p in before} == before  # untouched, nothing renamed
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["app.sqlite", "notes.txt"]
+    with sqlite3.connect(foreign) as conn:  # and no tables of ours were added
+        tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master")}
+    assert tables == {"people"}
 
 
-def test_file_corrupted_while_open_is_recovered(tmp_path: Path) -> None:
+def test_damaged_cache_of_ours_is_moved_aside_and_recovered(
+    tmp_path: Path, image: np.ndarray
+) -> None:
     path = tmp_path / "c.sqlite"
-    cache = ResponseCache(path)
-    cache.put_by_key("a", VLMResponse((Choice("x"),), "m"))
-    cache.close()
-    path.write_bytes(b"\x13garbage" * 4096)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    for round_ in range(2):
         cache = ResponseCache(path)
-        assert cache.get_by_key("a") is None  # lost, but no crash
-        cache.put_by_key("b", VLMResponse((Choice("y"),), "m"))
-        assert cache.get_by_key("b") is not None
-    assert any(issubclass(w.category, RuntimeWarning) for w in caught)
-    # and the new file is a real SQLite database
-    with sqlite3.connect(path) as conn:
+        cache.put_by_key("a", VLMResponse((Choice("x"),), "m"))
+        cache.close()
+        for suffix in ("-wal", "-shm"):
+            (tmp_path / f"c.sqlite{suffix}").unlink(missing_ok=True)
+        data = bytearray(path.read_bytes())
+        data[100:] = (b"\x13garbage" * len(data))[: len(data) - 100]  # SQLite header, bad pages
+        path.write_bytes(bytes(data))
+        with pytest.warns(RuntimeWarning, match="unreadable"):
+            cache = ResponseCache(path)
+            assert cache.get_by_key("a") is None  # lost, but no crash
+        backend = CachedBackend(CountingBackend(), cache)
+        assert query_vlm(backend, "direct-probability", image, ATTRS, seed=0).ok
+        assert len(cache) == 1
+        cache.close()
+        aside = "c.sqlite.corrupt" if round_ == 0 else "c.sqlite.corrupt.1"
+        assert (tmp_path / aside).exists()  # a second recovery keeps the first copy
+    with sqlite3.connect(path) as conn:  # the new file is a real SQLite database
         assert conn.execute("SELECT count(*) FROM responses").fetchone()[0] == 1
+
+
+def test_unwritable_place_is_one_config_error(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")  # a regular file where a folder should be: nothing can go there
+    for path in (blocker / "c.sqlite", blocker / "sub" / "c.sqlite"):
+        with pytest.raises(VlmsearchError, match="cannot open response cache") as info:
+            ResponseCache(path)
+        assert "\n" not in str(info.value)
+    assert blocker.read_text() == "x"
 
 
 def test_missing_folders_are_created(tmp_path: Path) -> None:

@@ -411,7 +411,8 @@ def test_retry_after_headers() -> None:
 
     assert _retry_after(Exc({"retry-after-ms": "250"})) == pytest.approx(0.25)
     assert _retry_after(Exc({"retry-after": "2"})) == 2.0
-    assert _retry_after(Exc({"retry-after": "Wed, 21 Oct 2015 07:28:00 GMT"})) is None
+    assert _retry_after(Exc({"retry-after": "Wed, 21 Oct 2015 07:28:00 GMT"})) == 0.0  # past
+    assert _retry_after(Exc({"retry-after": "soon"})) is None
     assert _retry_after(Exc({})) is None
 
 
@@ -489,7 +490,7 @@ def test_api_key_never_leaks(
 
     # ... and nowhere else: a cached study query writes its SQLite file too.
     cached = CachedBackend(
-        OpenAIBackend("embedded-pixel-v1", base_url=embedded_server.base_url),
+        OpenAIBackend("embedded-pixel-v2", base_url=embedded_server.base_url),
         tmp_path / "cache.sqlite",
     )
     result = query_vlm(cached, "verbal-topk", IMAGES[0], ATTRS, seed=0)
@@ -565,7 +566,7 @@ def fault_server(fault_switch: FaultSwitch) -> Iterator[ServerThread]:
 @pytest.mark.parametrize("interface", interface_names())
 def test_six_interfaces_match_in_process(embedded_server: ServerThread, interface: str) -> None:
     """Same image, attributes and seed: HTTP + openai client == in-process EmbeddedVLM."""
-    remote = OpenAIBackend("embedded-pixel-v1", base_url=embedded_server.base_url)
+    remote = OpenAIBackend("embedded-pixel-v2", base_url=embedded_server.base_url)
     local = EmbeddedVLM()
     for i, image in enumerate(IMAGES):
         a = query_vlm(local, interface, image, ATTRS, seed=100 + i)
@@ -586,7 +587,7 @@ def test_ollama_like_capabilities(embedded_server: ServerThread) -> None:
     """Without n and logprobs: sampling by repeated calls, token-logprob refused up front."""
     caps = Capabilities(json_schema=True)
     remote = OpenAIBackend(
-        "embedded-pixel-v1", base_url=embedded_server.base_url, capabilities=caps
+        "embedded-pixel-v2", base_url=embedded_server.base_url, capabilities=caps
     )
     local = WithCapabilities(EmbeddedVLM(), caps)
     a = query_vlm(local, "sampling", IMAGES[1], ATTRS, seed=5)
@@ -600,7 +601,7 @@ def test_ollama_like_capabilities(embedded_server: ServerThread) -> None:
 
 
 def test_make_backend_openai_against_local_server(embedded_server: ServerThread) -> None:
-    backend = make_backend("openai", model="embedded-pixel-v1", base_url=embedded_server.base_url)
+    backend = make_backend("openai", model="embedded-pixel-v2", base_url=embedded_server.base_url)
     assert isinstance(backend, OpenAIBackend)
     assert query_vlm(backend, "direct-probability", IMAGES[0], ATTRS, seed=0).ok
 
@@ -681,7 +682,7 @@ def test_malformed_answers_become_typed_errors(
     fault: Fault | str,
     error: type[MalformedAnswerError],
 ) -> None:
-    backend = OpenAIBackend("embedded-pixel-v1", base_url=fault_server.base_url, max_retries=0)
+    backend = OpenAIBackend("embedded-pixel-v2", base_url=fault_server.base_url, max_retries=0)
     fault_switch.current = fault
     try:
         result = query_vlm(backend, interface, IMAGES[0], ATTRS, seed=1)

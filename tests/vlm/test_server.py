@@ -145,7 +145,14 @@ def test_model_name_override() -> None:
     app = create_app(RecordingBackend(), model_name="my-vlm")
     with ServerThread(app) as srv, httpx.Client(base_url=srv.base_url) as c:
         assert c.get("/models").json()["data"][0]["id"] == "my-vlm"
-        assert c.post("/chat/completions", json=chat_body()).json()["model"] == "my-vlm"
+        assert c.post("/chat/completions", json=chat_body(model="my-vlm")).json()["model"] == (
+            "my-vlm"
+        )
+        # another model name is not served, on POST as on GET (the backend is not called)
+        for path in ("/models/recording-vlm", "/chat/completions"):
+            resp = c.post(path, json=chat_body()) if "chat" in path else c.get(path)
+            assert_openai_error(resp, 404)
+            assert "recording-vlm" in resp.json()["error"]["message"]
 
 
 def test_completion_shape(http: httpx.Client) -> None:

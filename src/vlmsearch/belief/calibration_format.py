@@ -17,7 +17,7 @@ from typing import Any
 
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.errors import CalibrationError
-from vlmsearch.util import atomic_write_json
+from vlmsearch.util import JSON_ERRORS, atomic_write_json
 from vlmsearch.world.attributes import Vocabulary, get_vocabulary
 
 __all__ = [
@@ -56,6 +56,13 @@ def _nan_to_none(x: float) -> float | None:
 
 def _none_to_nan(x: Any) -> float:
     return float("nan") if x is None else float(x)
+
+
+def _bin_report(row: Mapping[str, Any]) -> BinReport:
+    """A `BinReport` from its JSON object (None for a float that was NaN or infinite)."""
+    counts = ("bin", "n_fit", "n_holdout")
+    fields: dict[str, Any] = {k: v if k in counts else _none_to_nan(v) for k, v in row.items()}
+    return BinReport(**fields)
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,16 +129,7 @@ class Calibration:
             vocab = Vocabulary.from_dict(data["vocabulary"])
             model = SemanticObservationModel.from_dict(data["observation_model"])
             reports = {
-                str(a): tuple(
-                    BinReport(
-                        **{
-                            k: (_none_to_nan(v) if k not in ("bin", "n_fit", "n_holdout") else v)
-                            for k, v in r.items()
-                        }
-                    )
-                    for r in reps
-                )
-                for a, reps in data["bins"].items()
+                str(a): tuple(_bin_report(r) for r in reps) for a, reps in data["bins"].items()
             }
             holdout = {
                 str(a): {k: _none_to_nan(v) for k, v in d.items()}
@@ -140,7 +138,15 @@ class Calibration:
             interface = str(data["interface"])
         except CalibrationError:
             raise
-        except (KeyError, TypeError, ValueError, AttributeError, AssertionError) as exc:
+        except (
+            KeyError,
+            TypeError,
+            ValueError,
+            AttributeError,
+            AssertionError,
+            OverflowError,
+            RecursionError,
+        ) as exc:
             raise CalibrationError(
                 f"corrupt calibration data ({type(exc).__name__}: {exc})"
             ) from None
@@ -181,8 +187,9 @@ def load_calibration(
         raise CalibrationError(f"cannot read calibration file {p}: {exc}") from None
     try:
         data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise CalibrationError(f"calibration file {p} is not valid JSON ({exc.msg})") from None
+    except JSON_ERRORS as exc:  # bad syntax, a 5000-digit number, nesting 100 000 deep
+        why = getattr(exc, "msg", None) or type(exc).__name__
+        raise CalibrationError(f"calibration file {p} is not valid JSON ({why})") from None
     try:
         cal = Calibration.from_dict(data)
     except CalibrationError as exc:
@@ -214,8 +221,9 @@ def load_observation_model(
         data = json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise CalibrationError(f"calibration file {p} does not exist") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CalibrationError(f"cannot read calibration file {p}: {exc}") from None
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        why = getattr(exc, "msg", None) or getattr(exc, "strerror", None) or type(exc).__name__
+        raise CalibrationError(f"cannot read calibration file {p}: {why}") from None
     if isinstance(data, dict) and data.get("format") == CALIBRATION_FORMAT:
         return load_calibration(p, vocabulary=vocabulary, interface=interface).observation_model
     return SemanticObservationModel.from_dict(data)

@@ -366,8 +366,8 @@ def replace_odds(
     o_old_arr = np.asarray(o_old, dtype=np.float64)
     o_new_arr = np.asarray(o_new, dtype=np.float64)
     lift = (slice(None),) * o_old_arr.ndim + (None,) * (o_new_arr.ndim - o_old_arr.ndim)
-    z_rest = np.asarray(z - o_old_arr)[lift]
-    y_rest = np.asarray(y - o_old_arr * np.log(o_old_arr))[lift]
+    z_rest = (np.asarray(z, dtype=np.float64) - o_old_arr)[lift]
+    y_rest = (np.asarray(y, dtype=np.float64) - o_old_arr * np.log(o_old_arr))[lift]
     if olo_new is None:
         olo_new = o_new_arr * np.log(o_new_arr)
     return z_rest + o_new_arr, y_rest + np.asarray(olo_new, dtype=np.float64)

@@ -96,13 +96,18 @@ class AttributeObservationModel:
             raise CalibrationError(f"{what}: needs at least two values")
         if edges.ndim != 1 or np.any(np.diff(edges) <= 0) or not np.all(np.isfinite(edges)):
             raise CalibrationError(f"{what}: quality edges must be finite and increasing")
-        if probs.shape != (b,) or np.any(probs < 0) or abs(probs.sum() - 1.0) > 1e-6:
+        if (
+            probs.shape != (b,)
+            or not np.all(np.isfinite(probs))  # NaN passes every comparison below
+            or np.any(probs < 0)
+            or abs(probs.sum() - 1.0) > 1e-6
+        ):
             raise CalibrationError(f"{what}: bin_probs must be {b} probabilities summing to 1")
         if weights.shape != (b,) or np.any(~(weights >= 0) | (weights > 1)):
             raise CalibrationError(f"{what}: weights must be {b} numbers in [0, 1]")
         if answers.ndim != 4 or answers.shape[:2] != (b, k) or answers.shape[3] != k:
             raise CalibrationError(f"{what}: answers must have shape ({b}, {k}, S, {k})")
-        if answers.shape[2] < 1 or np.any(~(answers >= 0)):
+        if answers.shape[2] < 1 or not np.all(np.isfinite(answers)) or np.any(answers < 0):
             raise CalibrationError(f"{what}: answers must hold S >= 1 non-negative distributions")
         if np.any(np.abs(answers.sum(axis=-1) - 1.0) > 1e-3):
             raise CalibrationError(f"{what}: every answer distribution must sum to 1")
@@ -171,8 +176,9 @@ class AttributeObservationModel:
                 weights=np.asarray(data["weights"], dtype=np.float64),
                 answers=np.asarray(data["answers"], dtype=np.float64),
             )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise CalibrationError(f"malformed attribute observation model: {exc}") from None
+        except (KeyError, TypeError, ValueError, OverflowError, RecursionError) as exc:
+            msg = " ".join(str(exc).split())[:200]
+            raise CalibrationError(f"malformed attribute observation model: {msg}") from None
 
 
 @dataclass(frozen=True, eq=False)

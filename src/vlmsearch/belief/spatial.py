@@ -107,11 +107,13 @@ def expected_entropy_after_looks(p: ArrayLike, k: ArrayLike, p_d: float, p_fa: f
         # Many counts per probability (e.g. (P, W, H) path counts against one (W, H) map):
         # tabulate E[h] for k = 0..k_max once per cell, then look the counts up.
         ks = np.arange(k_max + 1).reshape((-1,) + (1,) * p.ndim)
-        table = _expected_entropy_direct(*np.broadcast_arrays(p[None, ...], ks), k_max, p_d, p_fa)
+        pb, kb = np.broadcast_arrays(p[None, ...], ks)
+        table = _expected_entropy_direct(pb, kb, k_max, p_d, p_fa)
         table = table.reshape((k_max + 1,) + (1,) * (len(shape) - p.ndim) + p.shape)
         idx = np.broadcast_to(k_arr, shape)[None, ...]
         return np.take_along_axis(table, idx, axis=0)[0]
-    return _expected_entropy_direct(*np.broadcast_arrays(p, k_arr), k_max, p_d, p_fa)
+    pb, kb = np.broadcast_arrays(p, k_arr)
+    return _expected_entropy_direct(pb, kb, k_max, p_d, p_fa)
 
 
 def _expected_entropy_direct(

@@ -11,6 +11,8 @@ from __future__ import annotations
 import importlib
 import pkgutil
 import sys
+import warnings
+from typing import NoReturn
 
 import typer
 
@@ -80,9 +82,38 @@ def _load_commands() -> None:
     app.registered_commands.sort(key=lambda c: rank.get(_command_name(c), len(rank)))
 
 
-def fail(message: str) -> None:
+def fail(message: str) -> NoReturn:
     """Raise the one-line user error the CLI reports with exit code 2."""
     raise _cx.UsageError(message)
+
+
+def confirm(question: str, yes: bool) -> None:
+    """Ask `question` unless `yes`; anything but y/yes aborts (exit 130).
+
+    On a terminal this is the usual prompt. Without one, an answer piped on stdin counts;
+    with none there is nobody to ask, and that is a usage error (exit 2) telling the user
+    to pass --yes.
+    """
+    if yes:
+        return
+    try:
+        interactive = sys.stdin is not None and sys.stdin.isatty()
+    except (AttributeError, ValueError, OSError):
+        interactive = False
+    if interactive:
+        if not typer.confirm(question, default=False, err=True):
+            raise typer.Abort()
+        return
+    try:
+        line = sys.stdin.readline() if sys.stdin is not None else ""
+    except (OSError, ValueError):
+        line = ""
+    if not line:
+        fail(f"{question.rstrip('?')}: there is no terminal to ask; pass --yes to go ahead")
+    answer = line.strip().lower()
+    typer.echo(f"{question} [y/N]: {answer}", err=True)
+    if answer not in ("y", "yes"):
+        raise typer.Abort()
 
 
 def _one_line(text: str) -> str:
@@ -92,6 +123,16 @@ def _one_line(text: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Console-script entry point; returns the process exit code."""
     _load_commands()
+    format_warning = warnings.formatwarning
+    # a library warning (pyarrow missing, a cache moved aside) is one line, like errors
+    warnings.formatwarning = lambda msg, *_a, **_k: f"vlmsearch: warning: {_one_line(str(msg))}\n"
+    try:
+        return _run(argv)
+    finally:
+        warnings.formatwarning = format_warning
+
+
+def _run(argv: list[str] | None) -> int:
     try:
         rv = app(args=argv, prog_name="vlmsearch", standalone_mode=False)
     except _cx.NoArgsIsHelpError as exc:
@@ -107,6 +148,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except VlmsearchError as exc:
         print(f"vlmsearch: error: {_one_line(str(exc))}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        # The checks before any work name the flag; this is the net for what happens later
+        # (a disk filling up, a folder removed under a running study).
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"vlmsearch: error: {where}{_one_line(exc.strerror or str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("vlmsearch: interrupted", file=sys.stderr)

@@ -9,6 +9,7 @@ from typing import Any
 import typer
 
 from vlmsearch.cli import app, fail
+from vlmsearch.cli.checks import check_out_file, number, seed_option
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.cli.replay import (
     FPS_HELP,
@@ -43,23 +44,29 @@ def episode(
         help="Planner spec NAME or NAME:key=value:... (eig, random, coverage, plugins: "
         "see `vlmsearch list planners`).",
     ),
-    alpha: float | None = typer.Option(None, min=0.0, help="EIG spatial weight (default 0.5)."),
-    beta: float | None = typer.Option(None, min=0.0, help="EIG semantic weight (default 0.5)."),
+    alpha: float | None = typer.Option(
+        None, callback=number(0.0), help="EIG spatial weight >= 0 (default 0.5)."
+    ),
+    beta: float | None = typer.Option(
+        None, callback=number(0.0), help="EIG semantic weight >= 0 (default 0.5)."
+    ),
     horizon: int | None = typer.Option(None, min=1, max=7, help="EIG horizon (default: preset)."),
-    seed: int = typer.Option(0, min=0, help="Episode seed (environment, sensor, images)."),
+    seed: int = seed_option(0, "Episode seed (environment, sensor, images)."),
     interface: str | None = typer.Option(None, help="Elicitation interface (default: preset)."),
     calibration: Path | None = typer.Option(
         None, help="Calibration JSON (or a saved observation model); default: parametric model."
     ),
-    trace: Path | None = typer.Option(None, help="Write a JSON-lines replay trace here."),
+    trace: Path | None = typer.Option(
+        None, help="Write a JSON-lines replay trace here (.jsonl, what `replay` reads)."
+    ),
     replay: Path | None = typer.Option(
         None, help="Write a self-contained HTML replay viewer here (.html)."
     ),
     gif: Path | None = typer.Option(None, help="Write the replay as an animated GIF (.gif)."),
     mp4: Path | None = typer.Option(None, help="Write the replay as MP4 (.mp4; needs PyAV)."),
-    frame_stride: int | None = typer.Option(None, min=1, help=STRIDE_HELP),
+    frame_stride: int | None = typer.Option(None, "--frame-stride", min=1, help=STRIDE_HELP),
     max_frames: int = typer.Option(150, min=2, max=2000, help=MAX_FRAMES_HELP),
-    fps: float = typer.Option(5.0, min=0.1, max=60.0, help=FPS_HELP),
+    fps: float = typer.Option(5.0, callback=number(0.1, 60.0), help=FPS_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
     sets: list[str] | None = SET_OPTION,
 ) -> None:
@@ -101,6 +108,11 @@ def episode(
         else load_observation_model(calibration, iface, p.world.vocabulary)
     )
     check_outputs(replay, gif, mp4)
+    # before the episode runs: `replay` reads .jsonl only, and a folder or an unwritable
+    # place would fail only after all the work
+    from vlmsearch.records import TRACE_SUFFIXES
+
+    check_out_file(trace, "--trace", TRACE_SUFFIXES)
     wants_replay = replay is not None or gif is not None or mp4 is not None
     result = run_episode(
         p,

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli import app
+from vlmsearch.cli.checks import check_out_dir, check_workers, seed_option
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["fit_preset"]
@@ -14,14 +15,14 @@ __all__ = ["fit_preset"]
 
 @app.command("fit-preset")
 def fit_preset(
-    out: Path = typer.Option(Path("results/fit"), "--out", help="Output folder (resumable)."),
+    out: Path = typer.Option(Path("results/fit"), "--out", "-o", help="Output folder (resumable)."),
     preset: str = typer.Option(
         "wide-view", help="Base preset the fixed choices and the grid are applied to."
     ),
     sets: list[str] | None = SET_OPTION,
     trials: int = typer.Option(40, min=1, help="Paired trials per cell and baseline."),
     interface_targets: int = typer.Option(500, min=50, help="Interface-study targets per cell."),
-    seed: int = typer.Option(0, min=0, help="Base seed."),
+    seed: int = seed_option(0, "Base seed."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
 ) -> None:
@@ -34,6 +35,8 @@ def fit_preset(
     from vlmsearch.study.fit import run_fit
 
     base = effective_preset(preset, sets)
+    check_workers(workers)
+    check_out_dir(out)
     table = run_fit(out, base=base, trials=trials, interface_targets=interface_targets,
                     seed=seed, workers=workers, progress=progress,
                     on_stage=lambda line: typer.echo(line, err=True))  # fmt: skip

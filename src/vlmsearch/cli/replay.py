@@ -8,6 +8,8 @@ from typing import Any
 import typer
 
 from vlmsearch.cli import app, fail
+from vlmsearch.cli.checks import check_out_file, number
+from vlmsearch.errors import VlmsearchError
 
 #: Frame thinning options shared with `vlmsearch episode`.
 STRIDE_HELP = "Draw every N-th step in the animation (default: fit --max-frames)."
@@ -16,7 +18,8 @@ FPS_HELP = "Animation frames per second."
 
 
 def check_outputs(html: Path | None, gif: Path | None, mp4: Path | None) -> None:
-    """One-line errors for output paths with the wrong suffix (before any work is done)."""
+    """One-line errors for output paths with the wrong suffix, a folder or an unwritable
+    place, and for --mp4 without PyAV (before any work is done)."""
     from vlmsearch.replay import HTML_SUFFIXES
 
     for path, suffixes, flag in (
@@ -24,13 +27,15 @@ def check_outputs(html: Path | None, gif: Path | None, mp4: Path | None) -> None
         (gif, (".gif",), "--gif"),
         (mp4, (".mp4",), "--mp4"),
     ):
-        if path is not None and path.suffix.lower() not in suffixes:
-            fail(f"{flag} {path}: the file must end in {' or '.join(suffixes)}")
+        check_out_file(path, flag, suffixes)
     if mp4 is not None:
         try:
             import av  # noqa: F401
         except ImportError:
-            fail("--mp4 needs the optional PyAV package (pip install av); --gif works without it")
+            fail(
+                "--mp4 needs the optional video extra: pip install 'vlmsearch[video]' "
+                "(--gif works without it)"
+            )
 
 
 def write_outputs(
@@ -67,9 +72,10 @@ def replay(
     html: Path | None = typer.Option(None, help="Write the interactive replay page (.html)."),
     gif: Path | None = typer.Option(None, help="Write an animated GIF (.gif)."),
     mp4: Path | None = typer.Option(None, help="Write an MP4 video (.mp4; needs PyAV)."),
-    stride: int | None = typer.Option(None, min=1, help=STRIDE_HELP),
+    frame_stride: int | None = typer.Option(None, "--frame-stride", min=1, help=STRIDE_HELP),
+    stride: int | None = typer.Option(None, "--stride", min=1, hidden=True),  # the old spelling
     max_frames: int = typer.Option(150, min=2, max=2000, help=MAX_FRAMES_HELP),
-    fps: float = typer.Option(5.0, min=0.1, max=60.0, help=FPS_HELP),
+    fps: float = typer.Option(5.0, callback=number(0.1, 60.0), help=FPS_HELP),
     images: bool = typer.Option(
         True, "--images/--no-images", help="Embed the re-rendered VLM images."
     ),
@@ -79,14 +85,21 @@ def replay(
 
     if html is None and gif is None and mp4 is None:
         fail("nothing to write: give --html FILE, --gif FILE and/or --mp4 FILE")
+    if frame_stride is not None and stride is not None and frame_stride != stride:
+        fail("give the stride once, with --frame-stride")
     check_outputs(html, gif, mp4)
-    rep = load_trace(trace)
+    try:
+        rep = load_trace(trace)
+    except (ValueError, RecursionError) as exc:  # a hostile file: huge integers, deep nesting
+        if isinstance(exc, VlmsearchError):
+            raise
+        fail(f"{trace}: not a readable trace ({type(exc).__name__})")
     for path in write_outputs(
         rep,
         html=html,
         gif=gif,
         mp4=mp4,
-        stride=stride,
+        stride=frame_stride if frame_stride is not None else stride,
         max_frames=max_frames,
         fps=fps,
         images=images,

@@ -8,6 +8,7 @@ from typing import Any
 import typer
 
 from vlmsearch.cli import app
+from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
 from vlmsearch.cli.options import SET_OPTION, effective_preset, sets_field
 
 
@@ -17,7 +18,7 @@ def reproduce(
     quick: bool = typer.Option(False, "--quick", help="Small version (well under a minute)."),
     preset: str = typer.Option("paper", help="Preset of all three stages (paper, quick)."),
     interface: str = typer.Option("direct-score", help="Interface the search uses (paper: DS)."),
-    seed: int = typer.Option(0, help="Seed of every stage."),
+    seed: int = seed_option(0, "Seed of every stage."),
     trials: int | None = typer.Option(None, min=1, help="Override trials per condition."),
     workers: int | None = typer.Option(None, min=1, help="Search worker processes."),
     executor: str = typer.Option("local", help="local, serial or ray."),
@@ -36,11 +37,20 @@ def reproduce(
     VLM and search; `--set trials=N` is --trials N.
     """
     from vlmsearch.cli.search import confirm_cost, print_summary
+    from vlmsearch.study.executors import make_executor
+    from vlmsearch.study.reproduce import FULL, QUICK
     from vlmsearch.study.reproduce import reproduce as run_reproduce
+    from vlmsearch.vlm.interfaces import get_interface
 
     p = effective_preset(preset, sets)
     if trials is None and sets_field(sets, "trials"):
         trials = p.trials
+    # every argument of every stage is checked before the first stage spends a query
+    get_interface(interface)
+    check_seed_range(seed, trials or (QUICK if quick else FULL).trials)
+    make_executor(executor, workers=workers)
+    check_workers(workers)
+    check_out_dir(out)
 
     def confirm(plan: Any) -> None:
         typer.echo(f"interface study: {plan.interface_plan.describe()}", err=True)

@@ -2,14 +2,28 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import typer
 
-from vlmsearch.cli import app, fail
+from vlmsearch.cli import app, confirm, fail
+from vlmsearch.cli.checks import (
+    check_cache,
+    check_out_dir,
+    check_seed_range,
+    check_workers,
+    seed_option,
+)
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.config import Preset
-from vlmsearch.study.conditions import parse_conditions
+from vlmsearch.study.conditions import Condition, parse_conditions
+
+if TYPE_CHECKING:  # pragma: no cover - typing only; imported on use to keep --help fast
+    import pandas as pd
+
+    from vlmsearch.study.search_study import BackendSpec
 
 #: Rough VLM queries per trial for the pre-flight cost estimate of a real VLM
 #: (the paper reports 13-16 per trial for the EIG planners; Random/Coverage query more).
@@ -23,7 +37,7 @@ def backend_spec(
     cache: Path | None,
     replay: bool,
     preset: Preset | None = None,
-):  # type: ignore[no-untyped-def]
+) -> BackendSpec:
     """The study's `BackendSpec`, with `preset`'s `vlm` section when given."""
     from vlmsearch.study.search_study import BackendSpec
     from vlmsearch.vlm.query import BACKENDS
@@ -32,6 +46,7 @@ def backend_spec(
         fail(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
     if replay and cache is None:
         fail("--replay needs --cache PATH")
+    check_cache(cache)
     spec = BackendSpec(
         kind=backend,
         model=model,
@@ -42,7 +57,7 @@ def backend_spec(
     return spec if preset is None else spec.for_preset(preset)
 
 
-def confirm_cost(spec, interface: str, n_trials: int, yes: bool) -> None:  # type: ignore[no-untyped-def]
+def confirm_cost(spec: BackendSpec, interface: str, n_trials: int, yes: bool) -> None:
     """Print the expected number of VLM queries and their estimated cost; ask unless `yes`."""
     from vlmsearch.study.interface_study import plan_study
     from vlmsearch.study.search_study import build_backend
@@ -58,21 +73,22 @@ def confirm_cost(spec, interface: str, n_trials: int, yes: bool) -> None:  # typ
         "(cached answers are free)",
         err=True,
     )
-    if not yes and not typer.confirm("Send these requests?", default=False, err=True):
-        raise typer.Abort()
+    confirm("Send these requests?", yes)
 
 
 @app.command("search-study")
 def search_study(
     preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
     trials: int | None = typer.Option(None, min=1, help="Trials per condition (default: preset)."),
-    out: Path = typer.Option(Path("results/search"), help="Output folder (resumable)."),
+    out: Path = typer.Option(
+        Path("results/search"), "--out", "-o", help="Output folder (resumable)."
+    ),
     conditions: str = typer.Option(
         "paper",
         help="Comma list of planner specs NAME or NAME:key=value:... (random, coverage, "
         "eig:alpha=0.5:beta=0.5; see `vlmsearch list planners`); 'paper' = the seven.",
     ),
-    seed: int = typer.Option(0, help="Base seed; trial i uses seed + i in every condition."),
+    seed: int = seed_option(0, "Base seed; trial i uses seed + i in every condition."),
     interface: str | None = typer.Option(None, help="Elicitation interface (default: preset)."),
     calibration: Path | None = typer.Option(None, help="Calibration JSON from `calibrate`."),
     executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
@@ -104,8 +120,10 @@ def search_study(
     different one is refused.
     """
     from vlmsearch.belief.calibration_format import load_observation_model
+    from vlmsearch.study.executors import make_executor
     from vlmsearch.study.report import usage_line
     from vlmsearch.study.search_study import build_backend, run_search_study
+    from vlmsearch.study.store import check_study_kind
     from vlmsearch.vlm.base import is_local
     from vlmsearch.vlm.interfaces import get_interface
 
@@ -113,6 +131,11 @@ def search_study(
     conds = parse_conditions(conditions)
     iface = interface or p.search.interface
     get_interface(iface)
+    check_seed_range(seed, trials or p.trials)
+    make_executor(executor, workers=workers, address=address)  # before any file or query
+    check_workers(workers)
+    check_out_dir(out)
+    check_study_kind(out, "search")
     spec = backend_spec(backend, model, base_url, cache, replay, p)
     model_dict = (
         None
@@ -147,9 +170,15 @@ def search_study(
     )
 
 
-def resolve_stop(  # type: ignore[no-untyped-def]
-    p, stop: str | None, stop_file: Path | None, conds, interface: str, spec, model
-):
+def resolve_stop(
+    p: Preset,
+    stop: str | None,
+    stop_file: Path | None,
+    conds: Sequence[Condition],
+    interface: str,
+    spec: BackendSpec,
+    model: dict[str, Any] | None,
+) -> Preset:
     """The preset with `--stop` in force; ``risk:EPS`` becomes ``risk:eps=EPS:lam=λ̂``.
 
     The threshold file must have been calibrated for this preset, the (single) planner of
@@ -182,7 +211,7 @@ def resolve_stop(  # type: ignore[no-untyped-def]
     return dataclasses.replace(p, search=dataclasses.replace(p.search, stop=stop))
 
 
-def print_summary(summary) -> None:  # type: ignore[no-untyped-def]
+def print_summary(summary: pd.DataFrame) -> None:
     from rich.console import Console
     from rich.table import Table
 

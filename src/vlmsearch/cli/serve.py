@@ -8,6 +8,7 @@ import socket
 import typer
 
 from vlmsearch.cli import app, fail
+from vlmsearch.cli.checks import number
 
 
 def is_loopback(host: str) -> bool:
@@ -25,7 +26,9 @@ def serve(
     host: str = typer.Option("127.0.0.1", help="Address to bind (loopback unless --allow-remote)."),
     port: int = typer.Option(8000, min=1, max=65535, help="TCP port."),
     max_body_mb: float = typer.Option(
-        8.0, min=0.001, max=1024.0, help="Largest request body accepted, in MiB (else HTTP 413)."
+        8.0,
+        callback=number(0.001, 1024.0),
+        help="Largest request body accepted, in MiB, in [0.001, 1024] (else HTTP 413).",
     ),
     allow_remote: bool = typer.Option(
         False, "--allow-remote", help="Allow binding a non-loopback address (no authentication!)."

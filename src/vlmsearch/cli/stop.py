@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli import app
+from vlmsearch.cli.checks import check_out_dir, check_out_file, check_workers, number
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["calibrate_stop"]
@@ -20,12 +21,22 @@ def calibrate_stop(
         "eig:alpha=0.5:beta=0.5", help="Planner spec the threshold is certified for."
     ),
     episodes: int = typer.Option(200, min=1, help="Calibration episodes (seeds 1 000 000 + i)."),
-    eps: float = typer.Option(0.05, help="Target error rate among declared episodes, in (0, 1)."),
-    delta: float = typer.Option(0.1, help="Allowed probability that the bound fails, in (0, 1)."),
+    eps: float = typer.Option(
+        0.05,
+        callback=number(0.0, 1.0, lo_open=True, hi_open=True),
+        help="Target error rate among declared episodes, in (0, 1).",
+    ),
+    delta: float = typer.Option(
+        0.1,
+        callback=number(0.0, 1.0, lo_open=True, hi_open=True),
+        help="Allowed probability that the bound fails, in (0, 1).",
+    ),
     calibration: Path | None = typer.Option(
         None, help="Calibration JSON (observation model) the study will use; default: parametric."
     ),
-    out: Path = typer.Option(Path("stop.json"), "--out", help="Where to write the threshold."),
+    out: Path = typer.Option(
+        Path("stop.json"), "--out", "-o", help="Where to write the threshold."
+    ),
     executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
 ) -> None:
@@ -44,6 +55,8 @@ def calibrate_stop(
     p = effective_preset(preset, sets)
     cond = parse_condition(planner)
     make_executor(executor, workers=workers)
+    check_workers(workers)
+    check_out_file(out, "--out")
     model = (
         None
         if calibration is None
@@ -80,9 +93,13 @@ def stop_study(
     trials: int = typer.Option(40, min=1, help="Held-out trials per condition and rule."),
     episodes: int = typer.Option(200, min=1, help="Calibration episodes per condition."),
     eps: str = typer.Option("0.05,0.1", help="Comma list of target error rates for risk:EPS."),
-    delta: float = typer.Option(0.1, help="Probability that a bound may fail, in (0, 1)."),
+    delta: float = typer.Option(
+        0.1,
+        callback=number(0.0, 1.0, lo_open=True, hi_open=True),
+        help="Probability that a bound may fail, in (0, 1).",
+    ),
     calibration: Path | None = typer.Option(None, help="Calibration JSON (observation model)."),
-    out: Path = typer.Option(Path("results/stop-study"), "--out", help="Output folder."),
+    out: Path = typer.Option(Path("results/stop-study"), "--out", "-o", help="Output folder."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
 ) -> None:
@@ -100,6 +117,8 @@ def stop_study(
         raise ConfigError(f"--eps {eps!r}: a comma list of numbers in (0, 1)") from None
     if not eps_values or not all(0 < e < 1 for e in eps_values) or not 0 < delta < 1:
         raise ConfigError("--eps values and --delta must be in (0, 1)")
+    check_workers(workers)
+    check_out_dir(out)
     model = (
         None
         if calibration is None

@@ -4,17 +4,26 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
-import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 
-from vlmsearch.cli import app, fail
+from vlmsearch.cli import app, confirm, fail
+from vlmsearch.cli.checks import (
+    check_cache,
+    check_out_dir,
+    check_out_file,
+    check_workers,
+    number,
+    seed_option,
+)
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from vlmsearch.study.targets import BlurSpec
 
 _BACKEND_HELP = (
     "VLM backend: embedded (offline, default; models a chat VLM's confident mistakes), "
@@ -49,7 +58,7 @@ def _study_preset(
     return effective_preset(name, [*items, *(sets or [])], world=False)
 
 
-def _blur(text: str, preset: Preset) -> str | float:
+def _blur(text: str, preset: Preset) -> BlurSpec:
     """--blur: 'uniform' is the preset's blur range (U[0, 1] in the paper), or sharp, or a level."""
     from vlmsearch.study.interface_answers import preset_blur
 
@@ -57,7 +66,7 @@ def _blur(text: str, preset: Preset) -> str | float:
     if t == "uniform":
         return preset_blur(preset.blur)
     if t == "sharp":
-        return t
+        return "sharp"
     try:
         level = float(t)
     except ValueError:
@@ -65,25 +74,6 @@ def _blur(text: str, preset: Preset) -> str | float:
     if not (math.isfinite(level) and 0.0 <= level <= 1.0):
         fail(f"--blur level must be in [0, 1], got {text!r}")
     return level
-
-
-def _check_writable_dir(path: Path) -> None:
-    """Fail (exit 2) now, not after the study, if `path` cannot hold our files."""
-    if path.exists() and not path.is_dir():
-        fail(f"--out {str(path)!r} exists and is not a folder")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".write-test-", dir=path)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        fail(f"cannot write to {str(path)!r}: {exc.strerror or exc}")
-
-
-def _check_writable_file(path: Path) -> None:
-    if path.exists() and path.is_dir():
-        fail(f"--out {str(path)!r} is a folder; give a .json file name")
-    _check_writable_dir(path.parent if str(path.parent) else Path("."))
 
 
 def _backend(
@@ -97,6 +87,7 @@ def _backend(
         fail(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
     if workers is not None and workers < 1:
         fail(f"--workers must be >= 1, got {workers}")
+    check_workers(workers)
     spec = BackendSpec(kind=backend, model=model, base_url=base_url)
     return build_backend(spec.for_preset(preset))
 
@@ -106,10 +97,8 @@ def _confirm(backend: Any, plan: Any, yes: bool) -> None:
     from vlmsearch.vlm.base import is_local
 
     typer.echo(f"{backend!r}: {plan.describe()}", err=True)
-    if is_local(backend) or yes:
-        return
-    if not typer.confirm("Send these requests?", default=False, err=True):
-        raise typer.Abort()
+    if not is_local(backend):
+        confirm("Send these requests?", yes)
 
 
 def _default_workers(backend: Any, workers: int | None) -> int:
@@ -144,7 +133,7 @@ def interface_study(
         "--sharp-twin/--no-sharp-twin",
         help="Also run the 'sharp' condition: the same targets unblurred (paired design).",
     ),
-    seed: int = typer.Option(0, min=0, help="Seed of targets, queries and bootstrap."),
+    seed: int = seed_option(0, "Seed of targets, queries and bootstrap."),
     preset: str = typer.Option("paper", help=_PRESET_HELP),
     vocabulary: str | None = typer.Option(None, help=_VOCABULARY_HELP),
     image_size: int | None = typer.Option(None, min=16, max=512, help=_IMAGE_SIZE_HELP),
@@ -172,14 +161,17 @@ def interface_study(
         plan_study,
         run_interface_study,
     )
+    from vlmsearch.study.store import check_study_kind
 
     p = _study_preset(preset, vocabulary, image_size, sets)
     names = parse_interfaces(interfaces)
     blur_spec = _blur(blur, p)
     be = _backend(backend, model, base_url, workers, p)
-    _check_writable_dir(out)
+    check_out_dir(out)
     if cache is None and backend == "openai":
         cache = out / "responses.sqlite"
+    check_cache(cache)
+    check_study_kind(out, "interface")
     targets = make_study_targets(
         n_targets,
         p.world.vocabulary,
@@ -225,7 +217,7 @@ def calibrate(
     model: str | None = typer.Option(None, help=_MODEL_HELP),
     base_url: str | None = typer.Option(None, help=_BASE_URL_HELP),
     n_targets: int = typer.Option(500, min=1, help="Calibration-split targets."),
-    seed: int = typer.Option(0, min=0, help="Seed of the calibration targets and the fit."),
+    seed: int = seed_option(0, "Seed of the calibration targets and the fit."),
     preset: str = typer.Option("paper", help=_PRESET_HELP),
     vocabulary: str | None = typer.Option(None, help=_VOCABULARY_HELP),
     blur: str = typer.Option(
@@ -238,7 +230,9 @@ def calibrate(
         32, min=1, help="Representative answers kept per (bin, true value) for the planner."
     ),
     holdout: float = typer.Option(
-        0.25, min=0.0, max=0.9, help="Share of targets held out to report NLL before/after."
+        0.25,
+        callback=number(0.0, 0.9),
+        help="Share of targets held out to report NLL before/after, in [0, 0.9].",
     ),
     image_size: int | None = typer.Option(None, min=16, max=512, help=_IMAGE_SIZE_HELP),
     cache: Path | None = typer.Option(None, help=_CACHE_HELP),
@@ -257,7 +251,7 @@ def calibrate(
     Targets and the embedded VLM come from the preset and --set; the file records the
     effective preset.
     """
-    from vlmsearch.study.calibration_study import run_calibration
+    from vlmsearch.study.calibration_study import min_calibration_targets, run_calibration
     from vlmsearch.study.interface_study import parse_interfaces, plan_study
     from vlmsearch.study.targets import make_target_set
 
@@ -266,11 +260,18 @@ def calibrate(
     if len(names) != 1:
         fail(f"--interface takes exactly one interface name, got {interface!r}")
     name = names[0]
+    need = min_calibration_targets(n_bins)
+    if n_targets < need:
+        fail(
+            f"--n-targets {n_targets} is too few to calibrate with --n-bins {n_bins}: give at "
+            f"least {need}, so that every quality bin has answers to fit and to hold out"
+        )
     blur_spec = _blur(blur, p)
     be = _backend(backend, model, base_url, workers, p)
-    _check_writable_file(out)
+    check_out_file(out, "--out")
     if cache is None and backend == "openai":
         cache = out.with_name(out.stem + ".responses.sqlite")
+    check_cache(cache)
     preview = make_target_set(
         n_targets,
         p.world.vocabulary,

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli import app
+from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["sweep"]
@@ -24,8 +25,10 @@ def sweep(
         help="Comma list of planner specs (see `vlmsearch list planners`); 'paper' = the seven.",
     ),
     trials: int | None = typer.Option(None, min=1, help="Trials per cell and condition."),
-    seed: int = typer.Option(0, min=0, help="Base seed; trial i uses seed + i everywhere."),
-    out: Path = typer.Option(Path("results/sweep"), "--out", help="Output folder (resumable)."),
+    seed: int = seed_option(0, "Base seed; trial i uses seed + i everywhere."),
+    out: Path = typer.Option(
+        Path("results/sweep"), "--out", "-o", help="Output folder (resumable)."
+    ),
     interface: str | None = typer.Option(None, help="Elicitation interface (default: preset)."),
     calibrate: bool = typer.Option(
         True, help="Calibrate each cell on its own setting first (as reproduce does)."
@@ -39,6 +42,8 @@ def sweep(
 ) -> None:
     """Run (or resume) a sweep; write trials.csv, cells.csv and one heatmap per metric."""
     from vlmsearch.study.conditions import parse_conditions
+    from vlmsearch.study.executors import make_executor
+    from vlmsearch.study.store import check_study_kind
     from vlmsearch.study.sweep import parse_grid, run_sweep
     from vlmsearch.vlm.interfaces import get_interface
 
@@ -47,6 +52,11 @@ def sweep(
     conds = parse_conditions(conditions)
     iface = interface or base.search.interface
     get_interface(iface)
+    check_seed_range(seed, trials or base.trials)
+    make_executor(executor, workers=workers, address=address)
+    check_workers(workers)
+    check_out_dir(out)
+    check_study_kind(out, "sweep")
     res = run_sweep(
         base,
         axes,

@@ -10,6 +10,7 @@ import numpy as np
 import typer
 
 from vlmsearch.cli import app, fail
+from vlmsearch.cli.checks import check_cache, seed_option
 from vlmsearch.vlm.base import AttributeQuery
 from vlmsearch.vlm.cache import CachedBackend, ResponseCache
 from vlmsearch.vlm.interfaces import INTERFACES, get_interface
@@ -18,16 +19,37 @@ from vlmsearch.world.attributes import get_vocabulary
 
 
 def _read_image(path: Path) -> np.ndarray:
+    """The image as RGB, refusing (before decoding) anything larger than the server takes."""
+    import warnings
+
     from PIL import Image, UnidentifiedImageError
 
+    from vlmsearch.vlm.server_requests import MAX_IMAGE_PIXELS
+
+    if path.is_dir():
+        fail(f"image {str(path)!r} is a folder")
     try:
-        with Image.open(path) as im:
-            return np.asarray(im.convert("RGB"), dtype=np.uint8)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            with Image.open(path) as im:  # reads the header only
+                w, h = im.size
+                if w * h > MAX_IMAGE_PIXELS or w < 1 or h < 1:
+                    fail(
+                        f"image {str(path)!r} is {w}x{h}; at most {MAX_IMAGE_PIXELS} pixels "
+                        "(4096x4096) are accepted"
+                    )
+                return np.asarray(im.convert("RGB"), dtype=np.uint8)
     except FileNotFoundError:
         fail(f"image {str(path)!r} not found")
-    except (UnidentifiedImageError, OSError, ValueError) as exc:
-        fail(f"cannot read image {str(path)!r}: {exc}")
-    raise AssertionError("unreachable")  # pragma: no cover
+    except (
+        UnidentifiedImageError,
+        OSError,
+        ValueError,
+        SyntaxError,
+        Image.DecompressionBombError,
+        Image.DecompressionBombWarning,
+    ) as exc:
+        fail(f"cannot read image {str(path)!r}: {' '.join(str(exc).split())[:200]}")
 
 
 def _result_dict(
@@ -79,7 +101,7 @@ def ask(
         None, help="OpenAI-compatible server URL ending in /v1 (openai backend)."
     ),
     vocabulary: str = typer.Option("default", help="Vocabulary (default, paper)."),
-    seed: int = typer.Option(0, help="Seed sent with the request (sampling)."),
+    seed: int = seed_option(0, "Seed sent with the request (sampling)."),
     cache: Path | None = typer.Option(None, help="SQLite response cache file."),
     replay: bool = typer.Option(
         False, "--replay", help="Answer only from --cache; a miss is an error."
@@ -99,13 +121,15 @@ def ask(
         fail("--replay needs --cache PATH")
     if backend not in BACKENDS:
         fail(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
+    check_cache(cache)
     img = _read_image(image)
     if replay:
+        assert cache is not None  # checked above
         # the embedded backends are cheap to build: replay under their own name and model
         ref = None if backend == "openai" else make_backend(backend)
         be: Any = CachedBackend(
             None,
-            ResponseCache(cache),  # type: ignore[arg-type]
+            ResponseCache(cache),
             replay=True,
             name=backend if ref is None else ref.name,
             model=model or ("gpt-4o-mini" if ref is None else ref.model),

@@ -1,4 +1,8 @@
-"""World commands: `scenario`, `render`, `demo`."""
+"""World commands: `scenario`, `render`, `demo`.
+
+`scenario --seed S` and `demo --seed S` show the world `episode --seed S` runs in: all three
+take it from `World(preset, S)`, so one seed means one environment everywhere.
+"""
 
 from __future__ import annotations
 
@@ -9,19 +13,32 @@ import numpy as np
 import typer
 
 from vlmsearch.cli import app, fail
-from vlmsearch.config import get_preset
-from vlmsearch.world import degrade, generate_scenario, get_vocabulary, parse_description, render
+from vlmsearch.cli.checks import check_out_dir, check_out_file, number, seed_option
+from vlmsearch.config import Preset, get_preset
+from vlmsearch.util import atomic_write, atomic_write_text
+from vlmsearch.world import degrade, get_vocabulary, parse_description, render
+from vlmsearch.world.scenario import Scenario
+
+_SEED_HELP = "Environment seed (the same world as `episode --seed`)."
+
+
+def _scenario(preset: Preset, seed: int) -> Scenario:
+    from vlmsearch.world.simulator import World
+
+    return World(preset, seed).scenario
 
 
 @app.command()
 def scenario(
     preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
-    seed: int = typer.Option(0, help="Environment seed."),
+    seed: int = seed_option(0, _SEED_HELP),
     description: str | None = typer.Option(
         None, help='Target description, e.g. "red striped triangle"; default: sampled.'
     ),
     hard_fraction: float | None = typer.Option(
-        None, min=0.0, max=1.0, help="Fraction of hard distractors (default: preset's)."
+        None,
+        callback=number(0.0, 1.0),
+        help="Fraction of hard distractors in [0, 1] (default: preset's).",
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the scenario as JSON."),
 ) -> None:
@@ -32,8 +49,7 @@ def scenario(
         overrides["description"] = description
     if hard_fraction is not None:
         overrides["hard_fraction"] = hard_fraction
-    world = p.with_overrides(world=overrides).world if overrides else p.world
-    scen = generate_scenario(world, np.random.default_rng(seed))
+    scen = _scenario(p.with_overrides(world=overrides) if overrides else p, seed)
     if as_json:
         typer.echo(scen.to_json())
         return
@@ -50,17 +66,26 @@ def scenario(
 @app.command("render")
 def render_cmd(
     description: str = typer.Argument(..., help='Object to draw, e.g. "red striped triangle".'),
-    output: Path = typer.Option(..., "-o", "--output", help="PNG file to write."),
-    blur: float = typer.Option(0.0, min=0.0, max=1.0, help="Blur level in [0, 1]."),
-    seed: int = typer.Option(0, help="Seed of the view jitter and noise."),
+    out: Path | None = typer.Option(None, "--out", "-o", help="PNG file to write (required)."),
+    output: Path | None = typer.Option(None, "--output", hidden=True),  # the old spelling
+    blur: float = typer.Option(0.0, callback=number(0.0, 1.0), help="Blur level in [0, 1]."),
+    seed: int = seed_option(0, "Seed of the view jitter and noise."),
     size: int = typer.Option(64, min=16, max=512, help="Image side in pixels."),
     vocabulary: str = typer.Option("default", help="Vocabulary (default, paper)."),
 ) -> None:
     """Render a described object (missing attributes drawn at random) and write a PNG."""
     from PIL import Image
 
+    if out is not None and output is not None and out != output:
+        fail("give the PNG file once, with --out")
+    path = out or output
+    if path is None:
+        fail("missing option --out FILE.png")
     vocab = get_vocabulary(vocabulary)
     desc = parse_description(description, vocab).as_dict()
+    if path.suffix.lower() != ".png":
+        fail(f"output must be a .png file, got {path.name!r}")
+    check_out_file(path, "--out", (".png",))
     rng = np.random.default_rng(seed)
     attrs = {f.name: desc.get(f.name, f.values[int(rng.integers(f.k))]) for f in vocab}
     img = (
@@ -68,27 +93,28 @@ def render_cmd(
         if blur > 0
         else render(attrs, rng, size=size)
     )
-    if output.suffix.lower() != ".png":
-        fail(f"output must be a .png file, got {output.name!r}")
-    output.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(img).save(output)
-    typer.echo(f"wrote {output} ({' '.join(attrs.values())}, blur {blur:g})")
+    atomic_write(path, lambda p: Image.fromarray(img).save(p, format="PNG"))
+    typer.echo(f"wrote {path} ({' '.join(attrs.values())}, blur {blur:g})")
 
 
 @app.command()
 def demo(
     preset: str = typer.Option("paper", help="Preset name."),
-    seed: int = typer.Option(0, help="Environment seed."),
-    out: Path = typer.Option(Path("results/demo"), help="Output folder."),
+    seed: int = seed_option(0, _SEED_HELP),
+    out: Path = typer.Option(Path("results/demo"), "--out", "-o", help="Output folder."),
 ) -> None:
     """World demo: generate a scenario, render every candidate, write a contact sheet."""
     from PIL import Image
 
     p = get_preset(preset)
+    check_out_dir(out)
+    scen = _scenario(p, seed)
     rng = np.random.default_rng(seed)
-    scen = generate_scenario(p.world, rng)
-    tiles = [render(c.attribute_dict(), rng, size=p.world.image_size) for c in scen.candidates]
-    out.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(np.concatenate(tiles, axis=1)).save(out / "candidates.png")
-    (out / "scenario.json").write_text(json.dumps(scen.to_dict(), indent=2))
+    tiles = [
+        render(c.attribute_dict(), rng, size=p.world.image_size, style=c.style)
+        for c in scen.candidates
+    ]
+    sheet = np.concatenate(tiles, axis=1)
+    atomic_write(out / "candidates.png", lambda f: Image.fromarray(sheet).save(f, format="PNG"))
+    atomic_write_text(out / "scenario.json", json.dumps(scen.to_dict(), indent=2))
     typer.echo(f"target: {scen.description.text()} (id {scen.target_id}); wrote {out}/")

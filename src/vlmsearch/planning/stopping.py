@@ -215,7 +215,7 @@ def select_threshold(
         if lambdas is not None
         else DEFAULT_LAMBDAS
     )
-    n_stop, n_wrong, _ = episode_outcomes(max_pi, correct_if_declared, grid)
+    n_stop, n_wrong, _ = episode_outcomes(max_pi, correct_if_declared, grid.tolist())
     pvals = np.array(
         [binomial_tail_pvalue(k, n, eps) for k, n in zip(n_wrong, n_stop, strict=True)]
     )

@@ -101,7 +101,7 @@ class _Painter:
             return artist
 
         fig = Figure(figsize=_FIGSIZE, dpi=_DPI, facecolor="white")
-        FigureCanvasAgg(fig)  # Agg only: no GUI backend, no global pyplot state
+        self.canvas = FigureCanvasAgg(fig)  # Agg only: no GUI backend, no global pyplot state
         self.fig = fig
         planner = replay.header.planner
         cond = (
@@ -241,8 +241,8 @@ class _Painter:
         self.cursor = animated(ax_e.axvline(0, color="#111827", lw=1))
 
         self.anim = anim
-        fig.canvas.draw()
-        self.background = fig.canvas.copy_from_bbox(fig.bbox)
+        self.canvas.draw()
+        self.background = self.canvas.copy_from_bbox(fig.bbox)
 
     def draw(self, t: int) -> np.ndarray:
         r, rec = self.r, self.r.steps[t]
@@ -262,9 +262,9 @@ class _Painter:
         self.robot.set_data([pos[0]], [pos[1]])
         rad = r.sensor_radius
         self.fov.set_xy((pos[0] - rad - 0.5, pos[1] - rad - 0.5))
-        path = rec.path or []
+        path: tuple[tuple[int, int], ...] = rec.path or ()
         self.path.set_data([pos[0]] + [c[0] for c in path], [pos[1]] + [c[1] for c in path])
-        dets = rec.detections or []
+        dets: tuple[tuple[int, int], ...] = rec.detections or ()
         for i, sq in enumerate(self.det):
             sq.set_visible(i < len(dets))
             if i < len(dets):
@@ -292,7 +292,7 @@ class _Painter:
         self._plan_panel(rec, top)
         self.cursor.set_xdata([t, t])
 
-        canvas = self.fig.canvas
+        canvas = self.canvas
         canvas.restore_region(self.background)
         for a in self.anim:
             (a.axes or self.fig).draw_artist(a)
@@ -353,7 +353,9 @@ class _Painter:
             else:
                 txt = "STOPPED at T_max without reaching η"
         elif rec.I_sp is not None and self.alpha is not None:
-            a, b, sp, se = self.alpha, self.beta, rec.I_sp, rec.I_sem
+            a, sp = self.alpha, rec.I_sp
+            b = self.beta if self.beta is not None else 0.0
+            se = rec.I_sem if rec.I_sem is not None else 0.0
             share = a * sp / max(a * sp + b * se, 1e-12)
             why = "exploring" if share >= 0.5 else "identifying"
             txt = (
@@ -417,7 +419,8 @@ def _write_mp4(frames: Iterator[np.ndarray], path: Path, fps: float) -> None:
         import av
     except ImportError:
         raise ReplayError(
-            "MP4 output needs the optional PyAV package (pip install av); use --gif instead"
+            "MP4 output needs the optional PyAV package, the video extra "
+            "(pip install 'vlmsearch[video]'); use --gif instead"
         ) from None
     from fractions import Fraction
 

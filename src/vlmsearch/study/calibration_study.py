@@ -20,11 +20,27 @@ from vlmsearch.belief.calibration import (
     fit_calibration,
 )
 from vlmsearch.config import Preset
+from vlmsearch.errors import ConfigError
 from vlmsearch.study.interface_answers import collect_answers
-from vlmsearch.study.targets import make_target_set
+from vlmsearch.study.targets import BlurSpec, make_target_set
 from vlmsearch.world.attributes import Vocabulary, get_vocabulary
 
-__all__ = ["run_calibration"]
+__all__ = [
+    "MIN_CALIBRATION_TARGETS",
+    "MIN_TARGETS_PER_BIN",
+    "min_calibration_targets",
+    "run_calibration",
+]
+
+#: Fewest calibration targets, and fewest per quality bin: below that some bins have no
+#: answers to fit or hold out, and the fit degenerates (every w = 1, nothing held out).
+MIN_CALIBRATION_TARGETS = 20
+MIN_TARGETS_PER_BIN = 5
+
+
+def min_calibration_targets(n_bins: int) -> int:
+    """The fewest targets a calibration with `n_bins` quality bins takes."""
+    return max(MIN_CALIBRATION_TARGETS, MIN_TARGETS_PER_BIN * int(n_bins))
 
 
 def run_calibration(
@@ -34,7 +50,7 @@ def run_calibration(
     n_targets: int = 500,
     vocabulary: Vocabulary | str = "paper",
     seed: int = 0,
-    blur: str | float = "uniform",
+    blur: BlurSpec = "uniform",
     image_size: int = 64,
     appearance_jitter: float = 0.0,
     n_bins: int = DEFAULT_N_BINS,
@@ -52,6 +68,11 @@ def run_calibration(
     ``metadata["failures"]``. `preset` (the effective preset the targets and the backend
     were built from) is recorded in the metadata.
     """
+    if n_targets < min_calibration_targets(n_bins):
+        raise ConfigError(
+            f"{n_targets} calibration targets are too few for {n_bins} quality bins: give at "
+            f"least {min_calibration_targets(n_bins)}"
+        )
     vocab = get_vocabulary(vocabulary) if isinstance(vocabulary, str) else vocabulary
     targets = make_target_set(
         n_targets,

@@ -3,13 +3,27 @@
 Both yield `(index, result)` pairs as tasks finish (completion order), so the
 caller can log each result durably at once; results do not depend on the
 executor because every task carries its own seed.
+
+Local pool workers die with the process that started them (`die_with_parent`: the
+kernel's parent-death signal on Linux, and a watchdog thread everywhere), so a `kill -9`
+of a study leaves no orphan behind holding CPU or the folder's lock. A Ray `address` is
+probed with a short TCP connect first, so an unreachable cluster is a one-line error
+instead of `ray.init` retrying for minutes.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import os
+import signal
+import socket
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
 from typing import Any, Protocol
 
 from vlmsearch.errors import ConfigError
@@ -21,8 +35,54 @@ __all__ = [
     "LocalExecutor",
     "RayExecutor",
     "SerialExecutor",
+    "die_with_parent",
     "make_executor",
+    "probe_ray_address",
 ]
+
+#: Seconds to wait for a TCP connection to a Ray cluster's address before giving up.
+RAY_CONNECT_TIMEOUT_S = 5.0
+#: How often a pool worker's watchdog checks that the parent is still there (seconds).
+WATCHDOG_INTERVAL_S = 0.5
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _alive(pid: int) -> bool:
+    """Whether `pid` is a live process (a zombie, killed but not yet reaped, is not)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    with contextlib.suppress(OSError, IndexError):
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        return stat.rsplit(")", 1)[1].split()[0] != "Z"
+    return True
+
+
+def die_with_parent(parent: int) -> None:
+    """Pool initializer: end this worker process when the process `parent` dies.
+
+    On Linux the kernel sends SIGKILL when the parent goes (``prctl(PR_SET_PDEATHSIG)``);
+    everywhere a daemon thread checks every `WATCHDOG_INTERVAL_S` whether this process was
+    reparented or `parent` is gone, and exits at once if so.
+    """
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    ppid = os.getppid()
+
+    def watch() -> None:
+        while True:
+            if os.getppid() != ppid or not _alive(parent):
+                os._exit(1)
+            time.sleep(WATCHDOG_INTERVAL_S)
+
+    if not _alive(parent):  # it died before the signal was armed
+        os._exit(1)
+    threading.Thread(target=watch, name="vlmsearch-parent-watchdog", daemon=True).start()
 
 
 class Executor(Protocol):
@@ -46,15 +106,18 @@ class LocalExecutor:
             raise ConfigError("--workers must be >= 1")
 
     def run(self, fn: Callable[[Any], Any], tasks: Sequence[Any]) -> Iterator[tuple[int, Any]]:
-        if self.workers == 1 or len(tasks) <= 1:
+        workers = min(self.workers, len(tasks))  # never more processes than tasks
+        if workers <= 1:
             yield from SerialExecutor().run(fn, tasks)
             return
-        with ProcessPoolExecutor(max_workers=self.workers) as pool:
+        with ProcessPoolExecutor(
+            max_workers=workers, initializer=die_with_parent, initargs=(os.getpid(),)
+        ) as pool:
             pending: dict[Any, int] = {}
             it = iter(enumerate(tasks))
             for i, t in it:
                 pending[pool.submit(fn, t)] = i
-                if len(pending) >= 2 * self.workers:
+                if len(pending) >= 2 * workers:
                     break
             while pending:
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -66,16 +129,57 @@ class LocalExecutor:
                         pending[pool.submit(fn, nxt[1])] = nxt[0]
 
 
-class RayExecutor:
-    """Ray tasks: connect to `address` ("auto", "ray://host:10001") or start a local Ray."""
+def probe_ray_address(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """`ConfigError` unless a TCP connection to `address` opens within `timeout` seconds.
 
-    def __init__(self, workers: int | None = None, address: str | None = None) -> None:
+    ``host:port`` (a cluster's GCS) and ``ray://host:port`` (Ray Client) are probed; None
+    (start a local Ray), "auto" and "local" are left to Ray, which fails fast on them.
+    """
+    if address is None or address.strip().lower() in ("auto", "local", ""):
+        return
+    where = address.strip().removeprefix("ray://").rstrip("/")
+    host, sep, port_text = where.rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port_text.isdigit() or not 0 < int(port_text) < 65536:
+        raise ConfigError(
+            f"--address {address!r}: give host:port, ray://host:port or auto"
+        ) from None
+    try:
+        with socket.create_connection((host, int(port_text)), timeout=timeout):
+            pass
+    except TimeoutError:
+        raise ConfigError(
+            f"cannot reach the Ray cluster at {address} (no answer within {timeout:g} s); "
+            "check --address or start it with `ray start --head`"
+        ) from None
+    except OSError as exc:
+        raise ConfigError(
+            f"cannot reach the Ray cluster at {address} ({exc.strerror or exc}); "
+            "check --address or start it with `ray start --head`"
+        ) from None
+
+
+class RayExecutor:
+    """Ray tasks: connect to `address` ("auto", "ray://host:10001") or start a local Ray.
+
+    An `address` of a host and port is probed at construction (`probe_ray_address`), so
+    an unreachable cluster fails before any work, within `connect_timeout` seconds.
+    """
+
+    def __init__(
+        self,
+        workers: int | None = None,
+        address: str | None = None,
+        *,
+        connect_timeout: float = RAY_CONNECT_TIMEOUT_S,
+    ) -> None:
         try:
             import ray  # noqa: F401
         except ImportError:
             raise ConfigError(
                 "the ray executor needs the optional extra: pip install 'vlmsearch[ray]'"
             ) from None
+        probe_ray_address(address, connect_timeout)
         self.workers = workers
         self.address = address
 
@@ -93,7 +197,13 @@ class RayExecutor:
                 kwargs["address"] = self.address
             elif self.workers:
                 kwargs["num_cpus"] = self.workers
-            ray.init(**kwargs)
+            try:
+                ray.init(**kwargs)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                raise ConfigError(
+                    f"ray could not start or connect ({type(exc).__name__}: "
+                    f"{' '.join(str(exc).split())[:200]})"
+                ) from None
             started_here = True
         try:
             remote = ray.remote(fn)

@@ -54,15 +54,15 @@ FIT_GRID: tuple[str, ...] = (
 )
 
 #: The baseline numbers fitted, in percent.
-FIT_TARGETS_PP = {"random": 20.0, "coverage": 72.7, "interface_band": (89.0, 93.0)}
+FIT_TARGETS_PP: dict[str, Any] = {"random": 20.0, "coverage": 72.7, "interface_band": (89.0, 93.0)}
 
 
 def fit_objective(random_pp: float, coverage_pp: float, accuracy_pp: float) -> float:
     """Sum of squared residuals (pp²) against `FIT_TARGETS_PP` (see the module docstring)."""
-    lo, hi = FIT_TARGETS_PP["interface_band"]  # type: ignore[misc]
+    lo, hi = FIT_TARGETS_PP["interface_band"]
     band = 0.0 if lo <= accuracy_pp <= hi else min(abs(accuracy_pp - lo), abs(accuracy_pp - hi))
-    r = random_pp - FIT_TARGETS_PP["random"]  # type: ignore[operator]
-    c = coverage_pp - FIT_TARGETS_PP["coverage"]  # type: ignore[operator]
+    r = random_pp - FIT_TARGETS_PP["random"]
+    c = coverage_pp - FIT_TARGETS_PP["coverage"]
     return float(r * r + c * c + band * band)
 
 
@@ -116,8 +116,8 @@ def run_fit(
         key = cell_key(cell)
         say(f"interface study for {key}")
         acc = 100 * _interface_accuracy(cell_preset(start, cell), interface_targets, seed)
-        rnd = 100 * float(cells.loc[(key, "random"), "converged"])
-        cov = 100 * float(cells.loc[(key, "coverage"), "converged"])
+        rnd = 100 * float(cells["converged"].loc[(key, "random")])
+        cov = 100 * float(cells["converged"].loc[(key, "coverage")])
         row: dict[str, Any] = dict(cell)
         row.update(
             {
@@ -125,8 +125,8 @@ def run_fit(
                 "random_converged_pp": rnd,
                 "coverage_converged_pp": cov,
                 "interface_accuracy_pp": acc,
-                "residual_random_pp": rnd - FIT_TARGETS_PP["random"],  # type: ignore[operator]
-                "residual_coverage_pp": cov - FIT_TARGETS_PP["coverage"],  # type: ignore[operator]
+                "residual_random_pp": rnd - FIT_TARGETS_PP["random"],
+                "residual_coverage_pp": cov - FIT_TARGETS_PP["coverage"],
                 "objective_pp2": fit_objective(rnd, cov, acc),
             }
         )

@@ -19,7 +19,7 @@ import pandas as pd
 
 from vlmsearch.config import BlurConfig
 from vlmsearch.errors import ConfigError
-from vlmsearch.study.store import atomic_write
+from vlmsearch.study.store import atomic_write, have_pyarrow
 from vlmsearch.study.targets import BlurSpec, TargetRecord, TargetSet, make_target_set
 from vlmsearch.vlm.base import Backend, Usage, attribute_queries
 from vlmsearch.vlm.interfaces import ElicitationInterface, get_interface, interface_names
@@ -279,9 +279,7 @@ def collect_answers(
 
 def write_answers(answers: pd.DataFrame, out: Path) -> Path:
     """Write the answer table to `out`/answers.parquet (answers.csv without pyarrow)."""
-    try:
-        import pyarrow  # noqa: F401
-    except ImportError:
+    if not have_pyarrow("the answers go to answers.csv instead of answers.parquet"):
         path = out / "answers.csv"
         csv = answers.copy()
         csv["distribution"] = [None if d is None else json.dumps(d) for d in csv["distribution"]]
@@ -297,9 +295,11 @@ def load_answers(out_dir: Path | str) -> pd.DataFrame:
     out = Path(out_dir)
     if (out / "answers.parquet").exists():
         df = pd.read_parquet(out / "answers.parquet")
-        df["distribution"] = [
-            None if d is None else [float(x) for x in d] for d in df["distribution"]
-        ]
+        df["distribution"] = pd.Series(
+            [None if d is None else [float(x) for x in d] for d in df["distribution"]],
+            index=df.index,
+            dtype=object,
+        )
         return df
     df = pd.read_csv(out / "answers.csv", keep_default_na=False, na_values={"confidence": [""]})
     df["distribution"] = [json.loads(d) if d else None for d in df["distribution"]]

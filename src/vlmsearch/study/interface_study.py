@@ -37,6 +37,7 @@ re-exports the names of the others so that their old import paths keep working.
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields, is_dataclass
@@ -66,7 +67,12 @@ from vlmsearch.study.interface_metrics import (
     summarize_answers,
 )
 from vlmsearch.study.interface_plan import IMAGE_PROMPT_TOKENS, StudyPlan, plan_study
-from vlmsearch.study.store import atomic_write, atomic_write_json
+from vlmsearch.study.store import (
+    atomic_write,
+    atomic_write_json,
+    check_study_kind,
+    study_lock,
+)
 from vlmsearch.study.targets import TargetSet
 from vlmsearch.util import package_version
 from vlmsearch.vlm.base import Backend, Usage
@@ -226,7 +232,49 @@ def run_interface_study(
     `interfaces` is a sequence of names/instances, "all" or a comma list. See the module
     docstring for conditions, failures and pooling. `preset` (the effective preset the
     targets and the backend were built from) is recorded in config.json.
+
+    With `out`, the folder is locked for the run (`study_lock`) and must not hold another
+    kind of study (a search study's config.json is never overwritten).
     """
+    run = functools.partial(
+        _run_interface_study,
+        backend,
+        interfaces,
+        targets,
+        seed=seed,
+        n_boot=n_boot,
+        cache=cache,
+        workers=workers,
+        progress=progress,
+        figure=figure,
+        extra_config=extra_config,
+        on_condition=on_condition,
+        preset=preset,
+    )
+    if out is None:
+        return run(out=None)
+    check_study_kind(out, "interface")  # before any query
+    with study_lock(out):
+        check_study_kind(out, "interface")
+        return run(out=out)
+
+
+def _run_interface_study(
+    backend: Backend,
+    interfaces: Sequence[str | ElicitationInterface] | str,
+    targets: TargetSet | Mapping[str, TargetSet],
+    *,
+    seed: int = 0,
+    n_boot: int = N_BOOT,
+    cache: Any = None,
+    workers: int = 1,
+    progress: bool = True,
+    out: Path | str | None = None,
+    figure: bool = True,
+    extra_config: Mapping[str, Any] | None = None,
+    on_condition: Callable[[str], None] | None = None,
+    preset: Preset | None = None,
+) -> InterfaceStudyResult:
     if isinstance(interfaces, str):
         interfaces = parse_interfaces(interfaces)
     itfs = [get_interface(i) for i in interfaces]

@@ -72,7 +72,7 @@ def plot_interface_study(
     conds = list(conditions) if conditions is not None else list(dict.fromkeys(pooled["condition"]))
     n_if = len(ifaces)
     fig = Figure(figsize=(max(17.0, 2.9 * n_if), 9.5), dpi=dpi, layout="constrained")
-    top, bottom = fig.subfigures(2, 1, height_ratios=(1.1, 1.0))
+    top, bottom = np.asarray(fig.subfigures(2, 1, height_ratios=(1.1, 1.0)), dtype=object)
     x = np.arange(n_if)
     width = 0.8 / max(len(conds), 1)
     labels = [_short(i) for i in ifaces]

@@ -83,7 +83,7 @@ def findings(
     by = summary.set_index("condition")
     eig = _eig_rows(summary, conditions)
     if "random" in by.index and len(eig):
-        r = float(by.loc["random", "converged_rate"])
+        r = float(by["converged_rate"].loc["random"])
         lo = float(eig["converged_rate"].min())
         out.append(
             (

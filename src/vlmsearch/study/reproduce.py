@@ -19,6 +19,7 @@ from vlmsearch.config import Preset, get_preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.calibration_study import run_calibration
 from vlmsearch.study.conditions import PAPER_CONDITIONS
+from vlmsearch.study.executors import make_executor
 from vlmsearch.study.interface_answers import preset_blur
 from vlmsearch.study.interface_study import (
     InterfaceStudyResult,
@@ -33,8 +34,10 @@ from vlmsearch.study.search_study import (
     BackendSpec,
     SearchStudyResult,
     build_backend,
+    check_seeds,
     run_search_study,
 )
+from vlmsearch.study.store import study_lock
 from vlmsearch.util import package_version
 from vlmsearch.vlm.base import is_local
 from vlmsearch.vlm.interfaces import get_interface
@@ -140,117 +143,120 @@ def reproduce(
     out = Path(out)
     spec = BackendSpec(kind=backend, model=model, base_url=base_url).for_preset(p)
     be = build_backend(spec)  # a bad model or URL fails before the folder exists
-    out.mkdir(parents=True, exist_ok=True)
-    if not is_local(be):  # remote answers cost money: keep every one in a response cache
-        spec = dataclasses.replace(spec, cache_path=str(out / "responses.sqlite"))
-        be = build_backend(spec)
-    names = parse_interfaces("all")
-    targets = make_study_targets(
-        size.interface_targets,
-        p.world.vocabulary,
-        seed=seed,
-        blur=blur,
-        image_size=p.world.image_size,
-        appearance_jitter=p.world.appearance_jitter,
-    )
-    if confirm is not None:
-        confirm(
-            ReproducePlan(
-                backend=be,
-                spec=spec,
-                interface=interface,
-                interface_plan=plan_study(be, names, targets),
-                search_trials=n_trials * len(PAPER_CONDITIONS),
-            )
-        )
-
-    t0 = time.perf_counter()
-    say(f"[1/3] calibration ({interface}, {size.calibration_targets} targets)")
-    cal = run_calibration(
-        be,
-        interface,
-        n_targets=size.calibration_targets,
-        vocabulary=p.world.vocabulary,
-        seed=seed,
-        blur=blur,
-        image_size=p.world.image_size,
-        appearance_jitter=p.world.appearance_jitter,
-        progress=progress,
-        preset=p,
-    )
-    cal_path = out / "calibration.json"
-    cal.save(cal_path)
-    t_cal = time.perf_counter() - t0
-
-    say(f"[2/3] interface study ({len(names)} interfaces, {size.interface_targets} targets)")
-    t1 = time.perf_counter()
-    istudy = run_interface_study(
-        be,
-        names,
-        targets,
-        seed=seed,
-        n_boot=size.n_boot,
-        progress=progress,
-        out=out / "interface",
-        preset=p,
-    )
-    t_if = time.perf_counter() - t1
-
-    say(f"[3/3] search study ({len(PAPER_CONDITIONS)} conditions x {n_trials} trials)")
-    t2 = time.perf_counter()
-    res = run_search_study(
-        p,
-        PAPER_CONDITIONS,
-        out / "search",
-        trials=n_trials,
-        seed=seed,
-        interface=interface,
-        backend=spec,
-        calibration=cal.observation_model.to_dict(),
-        calibration_path=str(cal_path),
-        executor=executor,
-        workers=workers,
-        progress=progress,
-    )
-    t_search = time.perf_counter() - t2
-    usage = usage_line(res.summary, getattr(be, "capabilities", None))
-
-    report_path = out / "report.md"
-    write_report(
-        report_path,
-        interface_metrics=istudy.metrics,
-        search_summary=res.summary,
-        search_trials=res.trials,
-        figures={"interfaces": "interface/interfaces.png", "outcomes": "search/outcomes.png"},
-        settings=_settings(
-            p,
-            backend=f"{getattr(be, 'name', backend)} ({getattr(be, 'model', model)})",
-            size=size,
-            interface=interface,
-            n_trials=n_trials,
+    # every argument of the last stage too, before the first stage spends a query
+    make_executor(executor, workers=workers)
+    check_seeds(seed, n_trials)
+    with study_lock(out):  # also makes the folder
+        if not is_local(be):  # remote answers cost money: keep every one in a response cache
+            spec = dataclasses.replace(spec, cache_path=str(out / "responses.sqlite"))
+            be = build_backend(spec)
+        names = parse_interfaces("all")
+        targets = make_study_targets(
+            size.interface_targets,
+            p.world.vocabulary,
             seed=seed,
+            blur=blur,
+            image_size=p.world.image_size,
+            appearance_jitter=p.world.appearance_jitter,
+        )
+        if confirm is not None:
+            confirm(
+                ReproducePlan(
+                    backend=be,
+                    spec=spec,
+                    interface=interface,
+                    interface_plan=plan_study(be, names, targets),
+                    search_trials=n_trials * len(PAPER_CONDITIONS),
+                )
+            )
+
+        t0 = time.perf_counter()
+        say(f"[1/3] calibration ({interface}, {size.calibration_targets} targets)")
+        cal = run_calibration(
+            be,
+            interface,
+            n_targets=size.calibration_targets,
+            vocabulary=p.world.vocabulary,
+            seed=seed,
+            blur=blur,
+            image_size=p.world.image_size,
+            appearance_jitter=p.world.appearance_jitter,
+            progress=progress,
+            preset=p,
+        )
+        cal_path = out / "calibration.json"
+        cal.save(cal_path)
+        t_cal = time.perf_counter() - t0
+
+        say(f"[2/3] interface study ({len(names)} interfaces, {size.interface_targets} targets)")
+        t1 = time.perf_counter()
+        istudy = run_interface_study(
+            be,
+            names,
+            targets,
+            seed=seed,
+            n_boot=size.n_boot,
+            progress=progress,
+            out=out / "interface",
+            preset=p,
+        )
+        t_if = time.perf_counter() - t1
+
+        say(f"[3/3] search study ({len(PAPER_CONDITIONS)} conditions x {n_trials} trials)")
+        t2 = time.perf_counter()
+        res = run_search_study(
+            p,
+            PAPER_CONDITIONS,
+            out / "search",
+            trials=n_trials,
+            seed=seed,
+            interface=interface,
+            backend=spec,
+            calibration=cal.observation_model.to_dict(),
+            calibration_path=str(cal_path),
+            executor=executor,
+            workers=workers,
+            progress=progress,
+        )
+        t_search = time.perf_counter() - t2
+        usage = usage_line(res.summary, getattr(be, "capabilities", None))
+
+        report_path = out / "report.md"
+        write_report(
+            report_path,
+            interface_metrics=istudy.metrics,
+            search_summary=res.summary,
+            search_trials=res.trials,
+            figures={"interfaces": "interface/interfaces.png", "outcomes": "search/outcomes.png"},
+            settings=_settings(
+                p,
+                backend=f"{getattr(be, 'name', backend)} ({getattr(be, 'model', model)})",
+                size=size,
+                interface=interface,
+                n_trials=n_trials,
+                seed=seed,
+                usage=usage,
+                wall=(t_cal, t_if, t_search),
+            ),
+            calibration_summary=calibration_summary(
+                cal, n_targets=size.calibration_targets, interface=interface
+            ),
+        )
+        return ReproduceResult(
+            out=out,
+            report_path=report_path,
+            calibration_path=cal_path,
+            calibration=cal,
+            interface_study=istudy,
+            search_study=res,
             usage=usage,
-            wall=(t_cal, t_if, t_search),
-        ),
-        calibration_summary=calibration_summary(
-            cal, n_targets=size.calibration_targets, interface=interface
-        ),
-    )
-    return ReproduceResult(
-        out=out,
-        report_path=report_path,
-        calibration_path=cal_path,
-        calibration=cal,
-        interface_study=istudy,
-        search_study=res,
-        usage=usage,
-        timings={
-            "calibration": t_cal,
-            "interface_study": t_if,
-            "search_study": t_search,
-            "total": time.perf_counter() - t0,
-        },
-    )
+            timings={
+                "calibration": t_cal,
+                "interface_study": t_if,
+                "search_study": t_search,
+                "total": time.perf_counter() - t0,
+            },
+        )
 
 
 def preset_overrides(p: Preset) -> list[str]:

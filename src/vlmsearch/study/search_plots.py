@@ -31,16 +31,15 @@ _LABELS = {
 
 
 def plot_search_outcomes(summary: pd.DataFrame, path: Path, *, t_max: int) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # a bare Figure on the Agg canvas: the user's pyplot backend and state stay untouched
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     labels = list(summary["label"])
     x = range(len(labels))
-    fig, (top, bottom) = plt.subplots(
-        2, 1, figsize=(max(7.0, 1.15 * len(labels)), 7.5), sharex=True
-    )
+    fig = Figure(figsize=(max(7.0, 1.15 * len(labels)), 7.5))
+    FigureCanvasAgg(fig)
+    top, bottom = fig.subplots(2, 1, sharex=True)
     bottom_acc = [0.0] * len(labels)
     for fc, color in _COLORS.items():
         vals = list(100 * summary[f"rate_{fc}"])
@@ -74,4 +73,3 @@ def plot_search_outcomes(summary: pd.DataFrame, path: Path, *, t_max: int) -> No
     bottom.set_ylim(0, t_max * 1.12)
     fig.tight_layout()
     atomic_write(Path(path), lambda p: fig.savefig(p, dpi=130, format="png"))
-    plt.close(fig)

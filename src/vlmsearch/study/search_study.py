@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +32,7 @@ import pandas as pd
 
 from vlmsearch import __version__
 from vlmsearch.config import Preset, VLMConfig
+from vlmsearch.errors import ConfigError
 from vlmsearch.study.conditions import Condition
 from vlmsearch.study.executors import make_executor
 from vlmsearch.study.metrics import bootstrap_mean_ci
@@ -39,19 +40,24 @@ from vlmsearch.study.store import (
     TrialLog,
     atomic_write,
     check_or_write_config,
+    have_pyarrow,
     normalise_preset,
+    study_lock,
 )
 
 __all__ = [
     "FAILURE_CLASSES",
+    "SEED_MAX",
     "TIMING_FIELDS",
     "TRIAL_FIELDS",
     "BackendSpec",
     "SearchStudyResult",
     "TrialTask",
+    "check_seeds",
     "failure_class",
     "run_search_study",
     "run_trial",
+    "run_trial_tasks",
     "summarize",
 ]
 
@@ -293,12 +299,8 @@ def _write_tables(
     timing = full[list(TIMING_FIELDS)]
     atomic_write(out / "trials.csv", lambda p: df.to_csv(p, index=False))
     atomic_write(out / "timing.csv", lambda p: timing.to_csv(p, index=False))
-    try:
-        import pyarrow  # noqa: F401
-
+    if have_pyarrow("the trials go to trials.csv only, without trials.parquet"):
         atomic_write(out / "trials.parquet", lambda p: df.to_parquet(p, index=False))
-    except ImportError:
-        pass
     summary = summarize(full, conditions, t_max)
     atomic_write(out / "summary.csv", lambda p: summary.to_csv(p, index=False))
     return full, summary
@@ -315,6 +317,50 @@ def _normalise_config(old: dict[str, Any]) -> dict[str, Any]:
     if isinstance(spec, dict) and "vlm" not in spec and isinstance(stored, dict):
         new = {**new, "backend": {**spec, "vlm": stored.get("vlm")}}
     return new
+
+
+#: Largest trial seed: the seed columns of trials.parquet are int64.
+SEED_MAX = 2**63 - 1
+
+
+def check_seeds(seed: int, n_trials: int) -> None:
+    """`ConfigError` unless trial seeds ``seed .. seed + n_trials - 1`` are in [0, `SEED_MAX`]."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ConfigError(f"the seed must be a non-negative integer, got {seed!r}")
+    if int(seed) + max(int(n_trials), 1) - 1 > SEED_MAX:
+        raise ConfigError(f"seed {seed} + {n_trials} trials exceeds the largest seed {SEED_MAX}")
+
+
+def run_trial_tasks(
+    ex: Any,
+    tasks: Sequence[Any],
+    log: TrialLog,
+    desc: str,
+    progress: bool,
+    flush: Callable[[], object],
+    record: Callable[[int, dict[str, Any]], dict[str, Any]] = lambda _i, r: r,
+) -> int:
+    """Run `tasks` on `ex`, append each finished record to `log`; `flush` every 10 s."""
+    bar = None
+    if progress and tasks:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(tasks), desc=desc, unit="trial", dynamic_ncols=True)
+    n_new = 0
+    last_flush = time.monotonic()
+    try:
+        for idx, rec in ex.run(run_trial, tasks):
+            log.append(record(idx, rec))
+            n_new += 1
+            if bar is not None:
+                bar.update(1)
+            if time.monotonic() - last_flush > 10.0:  # keep the tables fresh on long runs
+                flush()
+                last_flush = time.monotonic()
+    finally:
+        if bar is not None:
+            bar.close()
+    return n_new
 
 
 def run_search_study(
@@ -344,8 +390,11 @@ def run_search_study(
     """
     t0 = time.perf_counter()
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     n_trials = trials if trials is not None else preset.trials
+    check_seeds(seed, n_trials)
+    # every argument is checked before the folder is touched: a bad executor must not
+    # leave a config.json that makes the next run claim it resumed
+    ex = make_executor(executor, workers=workers, address=address)
     backend = (backend or BackendSpec()).for_preset(preset)
     interface = interface or preset.search.interface
     config = {
@@ -361,61 +410,47 @@ def run_search_study(
         "package_version": __version__,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    resumed = check_or_write_config(
-        out,
-        config,
-        key_fields=(
-            "study",
-            "preset",
-            "conditions",
-            "trials",
-            "seed",
-            "interface",
-            "backend",
-            "calibration",
-        ),
-        normalise=_normalise_config,
-    )
-    log = TrialLog(out / "trials.jsonl", ("condition", "trial"))
-    trace_dir = str(out / "traces") if save_traces else None
-    tasks = [
-        TrialTask(
-            preset=preset.to_dict(),
-            condition=c,
-            trial=i,
-            seed=seed + i,
-            interface=interface,
-            backend=backend,
-            observation_model=calibration,
-            trace_dir=trace_dir,
+    with study_lock(out):
+        resumed = check_or_write_config(
+            out,
+            config,
+            key_fields=(
+                "study",
+                "preset",
+                "conditions",
+                "trials",
+                "seed",
+                "interface",
+                "backend",
+                "calibration",
+            ),
+            normalise=_normalise_config,
         )
-        for i in range(n_trials)
-        for c in conditions
-        if (c.key, i) not in log
-    ]
-    bar = None
-    if progress and tasks:
-        from tqdm.auto import tqdm
+        log = TrialLog(out / "trials.jsonl", ("condition", "trial"), required=TRIAL_FIELDS)
+        trace_dir = str(out / "traces") if save_traces else None
+        tasks = [
+            TrialTask(
+                preset=preset.to_dict(),
+                condition=c,
+                trial=i,
+                seed=seed + i,
+                interface=interface,
+                backend=backend,
+                observation_model=calibration,
+                trace_dir=trace_dir,
+            )
+            for i in range(n_trials)
+            for c in conditions
+            if (c.key, i) not in log
+        ]
 
-        bar = tqdm(total=len(tasks), desc="search study", unit="trial", dynamic_ncols=True)
-    ex = make_executor(executor, workers=workers, address=address)
-    n_new = 0
-    last_flush = time.monotonic()
-    try:
-        for _, record in ex.run(run_trial, tasks):
-            log.append(record)
-            n_new += 1
-            if bar is not None:
-                bar.update(1)
-            if time.monotonic() - last_flush > 10.0:  # keep the tables fresh on long runs
-                _write_tables(out, log, conditions, preset.search.t_max)
-                last_flush = time.monotonic()
-    finally:
-        if bar is not None:
-            bar.close()
-    df, summary = _write_tables(out, log, conditions, preset.search.t_max)
-    if plot and len(df):
-        from vlmsearch.study.search_plots import plot_search_outcomes
+        def flush() -> None:
+            _write_tables(out, log, conditions, preset.search.t_max)
 
-        plot_search_outcomes(summary, out / "outcomes.png", t_max=preset.search.t_max)
+        n_new = run_trial_tasks(ex, tasks, log, "search study", progress, flush)
+        df, summary = _write_tables(out, log, conditions, preset.search.t_max)
+        if plot and len(df):
+            from vlmsearch.study.search_plots import plot_search_outcomes
+
+            plot_search_outcomes(summary, out / "outcomes.png", t_max=preset.search.t_max)
     return SearchStudyResult(out, df, summary, resumed, n_new, time.perf_counter() - t0)

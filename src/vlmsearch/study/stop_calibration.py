@@ -218,7 +218,7 @@ def run_stop_calibration(
     pis, oks = trajectories
     if len(pis) != episodes:
         raise ConfigError(f"expected {episodes} calibration trajectories, got {len(pis)}")
-    sel = select_threshold(pis, oks, eps, delta, DEFAULT_LAMBDAS)
+    sel = select_threshold(pis, oks, eps, delta, DEFAULT_LAMBDAS.tolist())
     if sel.lam is None:
         top = max(sel.n_stop) if sel.n_stop else 0
         raise ConfigError(
@@ -245,7 +245,11 @@ def run_stop_calibration(
 
 
 def _finite(x: Any, what: str, where: str) -> float:
-    if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+    try:
+        ok = not isinstance(x, bool) and isinstance(x, int | float) and math.isfinite(x)
+    except OverflowError:  # an integer too large for a float
+        ok = False
+    if not ok:
         raise StopCalibrationError(f"{where}: {what} is not a finite number")
     return float(x)
 
@@ -259,8 +263,9 @@ def load_stop_calibration(
         data = json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise StopCalibrationError(f"stop-calibration file {p} does not exist") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-        raise StopCalibrationError(f"cannot read stop-calibration file {p}: {exc}") from None
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        why = getattr(exc, "msg", None) or getattr(exc, "strerror", None) or type(exc).__name__
+        raise StopCalibrationError(f"cannot read stop-calibration file {p}: {why}") from None
     if not isinstance(data, dict) or data.get("format") != STOP_FORMAT:
         raise StopCalibrationError(f"{p} is not a vlmsearch stop-calibration file")
     if data.get("format_version") != STOP_FORMAT_VERSION:

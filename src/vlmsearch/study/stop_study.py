@@ -36,6 +36,35 @@ from vlmsearch.study.store import atomic_write, atomic_write_text
 __all__ = ["run_stop_study", "stop_report_lines"]
 
 
+def _trajectories(
+    out: Path,
+    preset: Preset,
+    cond: Condition,
+    episodes: int,
+    backend: BackendSpec,
+    model: dict[str, Any] | None,
+    workers: int | None,
+) -> tuple[list[list[float]], list[list[bool]]]:
+    """The condition's calibration trajectories, cached beside the threshold files.
+
+    The cache is keyed by the setting (`setting_of`) and the episode count, so a rerun
+    after a crash or for another ε does not repeat the episodes.
+    """
+    import json
+
+    setting = setting_of(preset, cond, preset.search.interface, backend, model)
+    path = out / "stop" / f"{cond.key}_trajectories.json"
+    if path.exists():
+        data = json.loads(path.read_text())
+        if data.get("setting") == json.loads(json.dumps(setting)) and data.get("n") == episodes:
+            return data["max_pi"], data["correct"]
+    pis, oks = stop_trajectories(preset, cond, episodes=episodes, backend=backend,
+                                 observation_model=model, workers=workers)  # fmt: skip
+    atomic_write_text(path, json.dumps({"setting": setting, "n": episodes, "max_pi": pis,
+                                        "correct": oks}))  # fmt: skip
+    return pis, oks
+
+
 def _rules(
     out: Path,
     preset: Preset,
@@ -63,14 +92,7 @@ def _rules(
         else:
             say(f"calibrating {label} for {cond.label} on {episodes} episodes")
             if trajectories is None:
-                trajectories = stop_trajectories(
-                    preset,
-                    cond,
-                    episodes=episodes,
-                    backend=backend,
-                    observation_model=model,
-                    workers=workers,
-                )
+                trajectories = _trajectories(out, preset, cond, episodes, backend, model, workers)
             try:
                 cal = run_stop_calibration(preset, cond, episodes=episodes, eps=eps, delta=delta,
                                            backend=backend, observation_model=model,

@@ -1,4 +1,4 @@
-"""Crash-safe study results: atomic file writes and an append-only trial log.
+"""Crash-safe study results: atomic file writes, an append-only trial log, a folder lock.
 
 A study directory holds `config.json` (what was asked), `trials.jsonl` (one
 JSON object per finished trial, appended and fsync'ed), and tables derived
@@ -6,30 +6,49 @@ from it (`trials.csv`, `summary.csv`, ...), each written atomically (temp
 file + `os.replace`). A run killed at any point — even by SIGKILL mid-line —
 resumes from the log: a torn last line is cut off on open, finished trials are
 skipped, none is duplicated.
+
+A folder holds one study kind (config.json's ``study``: search, sweep, interface), and
+one run at a time: `study_lock` holds an exclusive `flock` on ``<folder>/.lock`` for the
+run, so a second run into the same folder stops at once instead of repeating every trial.
+The kernel drops the lock when the process dies, however it dies.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import warnings
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 from vlmsearch.config import Preset
 from vlmsearch.errors import VlmsearchError
-from vlmsearch.util import atomic_write, atomic_write_json, atomic_write_text
+from vlmsearch.util import JSON_ERRORS, atomic_write, atomic_write_json, atomic_write_text
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX (Windows): studies run unlocked
+    fcntl = None  # type: ignore[assignment]
 
 __all__ = [
+    "LOCK_NAME",
     "StudyError",
     "TrialLog",
     "atomic_write",
     "atomic_write_json",
     "atomic_write_text",
     "check_or_write_config",
+    "check_study_kind",
+    "have_pyarrow",
     "normalise_preset",
+    "read_config",
+    "study_lock",
 ]
+
+#: The lock file `study_lock` holds in a study folder.
+LOCK_NAME = ".lock"
 
 
 class StudyError(VlmsearchError, ValueError):
@@ -53,6 +72,77 @@ def normalise_preset(config: dict[str, Any]) -> dict[str, Any]:
     return config
 
 
+@contextlib.contextmanager
+def study_lock(out_dir: Path | str) -> Iterator[Path]:
+    """Hold an exclusive lock on `out_dir` for the body; `StudyError` if another run has it.
+
+    Non-blocking: the second of two runs into one folder fails at once (one line, exit 2
+    on the command line) rather than waiting or repeating the first one's trials.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / LOCK_NAME
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        if fcntl is not None:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise StudyError(
+                    f"another vlmsearch run is using {out} (it holds {path}); wait for it to "
+                    "finish or choose another --out"
+                ) from None
+        try:  # nothing is written: a refused run leaves the folder exactly as it was
+            yield path
+        finally:
+            if fcntl is not None:  # explicit: forked workers share the open file
+                fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
+
+
+def have_pyarrow(instead: str | None = None) -> bool:
+    """Whether pyarrow is importable; if not and `instead` says what happens, warn once."""
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        if instead is not None:
+            warnings.warn(
+                f"pyarrow is not installed: {instead} (pip install 'vlmsearch[parquet]')",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        return False
+    return True
+
+
+def read_config(out_dir: Path | str) -> dict[str, Any] | None:
+    """The folder's config.json as a dict, None when there is none; `StudyError` if unreadable."""
+    path = Path(out_dir) / "config.json"
+    if not path.exists():
+        return None
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise StudyError(
+            f"{path} is unreadable ({type(exc).__name__}); remove it or choose another --out"
+        ) from None
+    if not isinstance(old, dict):
+        raise StudyError(f"{path} is not a study configuration; remove it or choose another --out")
+    return old
+
+
+def check_study_kind(out_dir: Path | str, study: str) -> None:
+    """`StudyError` when `out_dir` already holds a study of another kind than `study`."""
+    old = read_config(out_dir)
+    kind = None if old is None else old.get("study")
+    if kind is not None and kind != study:
+        raise StudyError(
+            f"{out_dir} holds a {kind} study, not a {study} study (a folder holds one study "
+            "kind); use another --out"
+        )
+
+
 def check_or_write_config(
     out_dir: Path,
     config: Mapping[str, Any],
@@ -68,14 +158,12 @@ def check_or_write_config(
     fields added to the package since it was written take their defaults.
     """
     path = Path(out_dir) / "config.json"
-    if path.exists():
-        try:
-            old = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise StudyError(
-                f"{path} is unreadable ({exc}); remove it or choose another --out"
-            ) from None
-        if normalise is not None and isinstance(old, dict):
+    old = read_config(out_dir)
+    if old is not None:
+        study = config.get("study")
+        if study is not None:
+            check_study_kind(out_dir, str(study))
+        if normalise is not None:
             old = normalise(old)
         fields = list(key_fields)
         norm = json.loads(json.dumps(dict(config), default=str))
@@ -112,9 +200,13 @@ def _differs(key: str, old: Any, new: Any, limit: int = 3) -> str:
 class TrialLog:
     """Append-only JSON-lines log of finished trials, keyed by `key_fields`."""
 
-    def __init__(self, path: Path, key_fields: tuple[str, ...]) -> None:
+    def __init__(
+        self, path: Path, key_fields: tuple[str, ...], required: Iterable[str] = ()
+    ) -> None:
         self.path = Path(path)
         self.key_fields = key_fields
+        #: Fields every record must have (the keys too); a line without one is refused.
+        self.required = tuple(dict.fromkeys([*key_fields, *required]))
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._records: dict[tuple[Any, ...], dict[str, Any]] = {}
         self._load()
@@ -139,11 +231,26 @@ class TrialLog:
                 continue
             try:
                 rec = json.loads(line)
-            except json.JSONDecodeError:
+            except JSON_ERRORS:
                 raise StudyError(
                     f"{self.path}:{n} is corrupt; remove the line or the file"
                 ) from None
-            self._records.setdefault(self._key(rec), rec)
+            missing = (
+                list(self.required)
+                if not isinstance(rec, dict)
+                else [k for k in self.required if k not in rec]
+            )
+            if missing:
+                raise StudyError(
+                    f"{self.path}:{n} is not a trial record of this study (no "
+                    f"{', '.join(missing[:4])}); remove the line or the file"
+                )
+            try:
+                self._records.setdefault(self._key(rec), rec)
+            except TypeError:  # an unhashable key value (a list, an object)
+                raise StudyError(
+                    f"{self.path}:{n} has a malformed key; remove the line or the file"
+                ) from None
 
     def __contains__(self, key: tuple[Any, ...]) -> bool:
         return key in self._records

@@ -41,9 +41,10 @@ from vlmsearch.study.search_study import (
     TRIAL_FIELDS,
     BackendSpec,
     TrialTask,
-    run_trial,
+    check_seeds,
+    run_trial_tasks,
 )
-from vlmsearch.study.store import TrialLog, atomic_write, check_or_write_config
+from vlmsearch.study.store import TrialLog, atomic_write, check_or_write_config, study_lock
 from vlmsearch.util import package_version
 
 __all__ = [
@@ -242,7 +243,8 @@ def run_sweep(
             f"this sweep runs {n_runs} trials (> {MAX_RUNS_WITHOUT_CONFIRMATION}); "
             "pass --yes to run it anyway"
         )
-    make_executor(executor, workers=workers, address=None)  # a bad name fails before any work
+    check_seeds(seed, n_trials)
+    ex = make_executor(executor, workers=workers, address=address)  # fails before any work
     interface = interface or base.search.interface
     backend = backend or BackendSpec()
     out = Path(out_dir)
@@ -261,60 +263,50 @@ def run_sweep(
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     keys = ("study", "preset", "grid", "conditions", "trials", "seed", "interface", "backend")
-    resumed = check_or_write_config(out, config, key_fields=(*keys, "calibrate"))
-    models: dict[str, dict[str, Any] | None] = dict.fromkeys(presets)
-    if calibrate:
-        models.update(
-            _calibrations(out, presets, backend, interface, calibration_targets, seed, say)
-        )
-    log = TrialLog(out / "trials.jsonl", ("cell", "condition", "trial"))
-    tasks = []
-    for key, preset in presets.items():
-        spec = backend.for_preset(preset)
-        for i in range(n_trials):
-            for cond in conditions:
-                if (key, cond.key, i) in log:
-                    continue
-                tasks.append(
-                    (
-                        key,
-                        TrialTask(
-                            preset=preset.to_dict(),
-                            condition=cond,
-                            trial=i,
-                            seed=seed + i,
-                            interface=interface,
-                            backend=spec,
-                            observation_model=models[key],
-                        ),
+    with study_lock(out):
+        resumed = check_or_write_config(out, config, key_fields=(*keys, "calibrate"))
+        models: dict[str, dict[str, Any] | None] = dict.fromkeys(presets)
+        if calibrate:
+            models.update(
+                _calibrations(out, presets, backend, interface, calibration_targets, seed, say)
+            )
+        log = TrialLog(out / "trials.jsonl", ("cell", "condition", "trial"), required=TRIAL_FIELDS)
+        tasks = []
+        for key, preset in presets.items():
+            spec = backend.for_preset(preset)
+            for i in range(n_trials):
+                for cond in conditions:
+                    if (key, cond.key, i) in log:
+                        continue
+                    task = TrialTask(
+                        preset=preset.to_dict(),
+                        condition=cond,
+                        trial=i,
+                        seed=seed + i,
+                        interface=interface,
+                        backend=spec,
+                        observation_model=models[key],
                     )
-                )
-    t_max = {k: p.search.t_max for k, p in presets.items()}
-    bar = None
-    if progress and tasks:
-        from tqdm.auto import tqdm
+                    tasks.append((key, task))
+        t_max = {k: p.search.t_max for k, p in presets.items()}
 
-        bar = tqdm(total=len(tasks), desc="sweep", unit="trial", dynamic_ncols=True)
-    ex = make_executor(executor, workers=workers, address=address)
-    n_new = 0
-    last_flush = time.monotonic()
-    try:
-        for idx, record in ex.run(run_trial, [t for _, t in tasks]):
-            log.append({"cell": tasks[idx][0], **record})
-            n_new += 1
-            if bar is not None:
-                bar.update(1)
-            if time.monotonic() - last_flush > 10.0:
-                _write_tables(out, log, axes, conditions, t_max)
-                last_flush = time.monotonic()
-    finally:
-        if bar is not None:
-            bar.close()
-    full, cell_table = _write_tables(out, log, axes, conditions, t_max)
-    if plot and len(cell_table):
-        from vlmsearch.study.sweep_plots import plot_sweep
+        def flush() -> None:
+            _write_tables(out, log, axes, conditions, t_max)
 
-        plot_sweep(cell_table, axes, out)
+        n_new = run_trial_tasks(
+            ex,
+            [t for _, t in tasks],
+            log,
+            "sweep",
+            progress,
+            flush,
+            record=lambda idx, rec: {"cell": tasks[idx][0], **rec},
+        )
+        full, cell_table = _write_tables(out, log, axes, conditions, t_max)
+        if plot and len(cell_table):
+            from vlmsearch.study.sweep_plots import plot_sweep
+
+            plot_sweep(cell_table, axes, out)
     return SweepResult(out, full, cell_table, resumed, n_new, time.perf_counter() - t0)
 
 

@@ -7,6 +7,7 @@ only (side effects at the edges).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -71,6 +72,6 @@ def plot_sweep(cells: pd.DataFrame, axes: Sequence[object], out: Path) -> list[P
         fig.colorbar(im, ax=ax, fraction=0.04, pad=0.02)
         fig.tight_layout()
         path = Path(out) / f"heatmap_{col}.png"
-        atomic_write(path, lambda p, f=fig: f.savefig(p, format="png"))
+        atomic_write(path, functools.partial(fig.savefig, format="png"))
         written.append(path)
     return written

@@ -9,8 +9,10 @@ or the file). `CachedBackend` wraps any backend; with `replay=True` a miss raise
 `CacheMissError` without calling the inner backend.
 
 Safe under concurrent processes (WAL journal, busy timeout, one connection per
-process). A corrupt file is moved aside to `<path>.corrupt` and a fresh cache
-started, with a `RuntimeWarning`; a write that still fails (disk full, lock
+process). A file that is not ours — not SQLite at all, or a SQLite database with other
+tables — is refused with a one-line `ConfigError` and left untouched (`check_cache_file`).
+Our own file found damaged is moved aside to `<path>.corrupt` (then `.corrupt.1`, ...) and
+a fresh cache started, with a `RuntimeWarning`; a write that still fails (disk full, lock
 held too long) warns and is skipped, so the cache never stops a study.
 """
 
@@ -18,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import hashlib
 import json
 import logging
 import os
@@ -30,18 +31,15 @@ from pathlib import Path
 from typing import Any
 
 from vlmsearch.errors import ConfigError
-from vlmsearch.util import image_digest
-from vlmsearch.vlm.base import (
-    Backend,
-    Capabilities,
-    Choice,
-    TokenLogprob,
-    Usage,
-    VLMRequest,
-    VLMResponse,
+from vlmsearch.vlm.base import Backend, Capabilities, VLMRequest, VLMResponse
+from vlmsearch.vlm.cache_codec import (
+    capabilities_from_dict,
+    capabilities_to_dict,
+    request_key,
+    response_from_dict,
+    response_to_dict,
 )
 from vlmsearch.vlm.errors import CacheMissError
-from vlmsearch.vlm.pricing import Pricing
 
 __all__ = [
     "CACHE_SCHEMA_VERSION",
@@ -49,6 +47,7 @@ __all__ = [
     "ResponseCache",
     "capabilities_from_dict",
     "capabilities_to_dict",
+    "check_cache_file",
     "request_key",
     "response_from_dict",
     "response_to_dict",
@@ -78,86 +77,61 @@ CREATE TABLE IF NOT EXISTS backends (
 CREATE TABLE IF NOT EXISTS meta (k TEXT PRIMARY KEY, v TEXT NOT NULL);
 """
 
+#: The tables a response cache holds; a database with any other table is not ours.
+_OUR_TABLES = frozenset({"responses", "backends", "meta"})
+_SQLITE_MAGIC = b"SQLite format 3\x00"
 
-def request_key(backend: str, model: str, request: VLMRequest) -> str:
-    """Hex SHA-256 of what determines an answer (never credentials).
 
-    The image enters as its `util.image_digest` (SHA-256 of shape, dtype and bytes, the
-    digest this key has always used), so caches written before keep hitting.
+def _refuse(path: Path, why: str) -> ConfigError:
+    return ConfigError(
+        f"{path} is not a vlmsearch response cache ({why}); it was left untouched — "
+        "give --cache a new file name"
+    )
+
+
+def _check_tables(conn: sqlite3.Connection, path: Path) -> None:
+    """Raise `ConfigError` unless the database behind `conn` is empty or one of our caches."""
+    tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    if not tables:
+        return
+    foreign = sorted(tables - _OUR_TABLES)
+    if foreign:
+        raise _refuse(path, f"a SQLite database with table(s) {', '.join(foreign[:3])}")
+    keys = set() if "meta" not in tables else {r[0] for r in conn.execute("SELECT k FROM meta")}
+    if "schema_version" not in keys:
+        raise _refuse(path, "a SQLite database without our schema marker")
+
+
+def check_cache_file(path: str | os.PathLike[str]) -> None:
+    """Raise a one-line `ConfigError` unless `path` is missing, empty or a response cache.
+
+    Reads only: a file that is not ours is never renamed, changed or given our tables.
+    A SQLite file too damaged to read passes (it may be ours; `ResponseCache` recovers it).
     """
-    payload = {
-        "backend": backend,
-        "model": model,
-        "interface": request.interface,
-        "system": request.system_prompt,
-        "prompt": request.prompt,
-        "schema": request.json_schema,
-        "image": image_digest(request.image),
-        "sampling": dataclasses.asdict(request.sampling),
-    }
-    text = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()
-
-
-def capabilities_to_dict(capabilities: Capabilities) -> dict[str, Any]:
-    """JSON-ready fields of `capabilities` (pricing as a nested object or None)."""
-    return dataclasses.asdict(capabilities)
-
-
-def capabilities_from_dict(data: dict[str, Any]) -> Capabilities:
-    """`Capabilities` from `capabilities_to_dict` output; fields it does not know are ignored,
-    missing ones (caches written before `local` and `pricing`) take their defaults."""
-    known = {f.name for f in dataclasses.fields(Capabilities)}
-    fields = {k: v for k, v in data.items() if k in known}
-    if isinstance(fields.get("pricing"), dict):
-        fields["pricing"] = Pricing(**fields["pricing"])
-    return Capabilities(**fields)
-
-
-def response_to_dict(response: VLMResponse) -> dict[str, Any]:
-    return {
-        "model": response.model,
-        "usage": dataclasses.asdict(response.usage),
-        "latency_s": response.latency_s,
-        "choices": [
-            {
-                "text": c.text,
-                "finish_reason": c.finish_reason,
-                "logprobs": None
-                if c.logprobs is None
-                else [
-                    {"token": t.token, "logprob": t.logprob, "top": [list(x) for x in t.top]}
-                    for t in c.logprobs
-                ],
-            }
-            for c in response.choices
-        ],
-    }
-
-
-def response_from_dict(data: dict[str, Any], *, cached: bool = False) -> VLMResponse:
-    choices = tuple(
-        Choice(
-            text=c["text"],
-            finish_reason=c["finish_reason"],
-            logprobs=None
-            if c["logprobs"] is None
-            else tuple(
-                TokenLogprob(
-                    t["token"], float(t["logprob"]), tuple((str(a), float(b)) for a, b in t["top"])
-                )
-                for t in c["logprobs"]
-            ),
-        )
-        for c in data["choices"]
-    )
-    return VLMResponse(
-        choices=choices,
-        model=data["model"],
-        usage=Usage(**data["usage"]),
-        latency_s=float(data["latency_s"]),
-        cached=cached,
-    )
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"cache path {p} is a folder, not a file")
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(len(_SQLITE_MAGIC))
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise ConfigError(f"cannot read response cache {p}: {exc.strerror or exc}") from None
+    if not head:
+        return  # an empty file: SQLite makes a new database of it
+    if head != _SQLITE_MAGIC:
+        raise _refuse(p, "not a SQLite file")
+    try:
+        conn = sqlite3.connect(p.resolve().as_uri() + "?mode=ro", uri=True, timeout=5.0)
+    except sqlite3.Error:
+        return
+    try:
+        _check_tables(conn, p)
+    except sqlite3.Error:
+        return
+    finally:
+        conn.close()
 
 
 def _is_corruption(exc: sqlite3.DatabaseError) -> bool:
@@ -182,20 +156,32 @@ class ResponseCache:
         self._lock = threading.RLock()
         self._conn: sqlite3.Connection | None = None
         self._pid = -1
-        self._connection()
+        try:
+            self._connection()
+        except (sqlite3.OperationalError, OSError) as exc:  # an unwritable folder or file
+            msg = getattr(exc, "strerror", None) or str(exc)
+            raise ConfigError(f"cannot open response cache {self.path}: {msg}") from None
 
     def __repr__(self) -> str:
         return f"ResponseCache({str(self.path)!r}, hits={self.hits}, misses={self.misses})"
 
     # connection management ---------------------------------------------------------------
 
-    def _open(self, *, verify: bool = False) -> sqlite3.Connection:
+    def _open(self, *, verify: bool = False, ours: bool = False) -> sqlite3.Connection:
+        """Connect (creating the file and our tables); `ours`: the file was ours before."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
         if not self.path.exists():
             logger.info("creating response cache %s", self.path)
+        elif not ours:
+            with open(self.path, "rb") as fh:
+                head = fh.read(len(_SQLITE_MAGIC))
+            if head and head != _SQLITE_MAGIC:
+                raise _refuse(self.path, "not a SQLite file")
         conn = sqlite3.connect(self.path, timeout=self.timeout, check_same_thread=False)
         try:
             conn.execute(f"PRAGMA busy_timeout = {int(self.timeout * 1000)}")
+            if not ours:
+                _check_tables(conn, self.path)
             conn.execute("PRAGMA journal_mode = WAL")
             conn.execute("PRAGMA synchronous = NORMAL")
             with conn:
@@ -234,13 +220,17 @@ class ResponseCache:
                 self._conn.close()
         self._conn = None
         try:  # another process may have replaced the file already
-            self._conn = self._open(verify=True)
+            self._conn = self._open(verify=True, ours=True)
             self._pid = os.getpid()
             return
         except sqlite3.DatabaseError as again:
             if not _is_corruption(again):
                 raise
         aside = self.path.with_name(self.path.name + ".corrupt")
+        n = 0
+        while aside.exists():  # never overwrite an earlier one
+            n += 1
+            aside = self.path.with_name(f"{self.path.name}.corrupt.{n}")
         warnings.warn(
             f"response cache {self.path} is unreadable ({exc}); moved it to {aside.name} "
             "and started an empty cache",
@@ -252,7 +242,7 @@ class ResponseCache:
                 self.path.with_name(self.path.name + suffix).unlink()
         with contextlib.suppress(FileNotFoundError):  # another process moved it first
             os.replace(self.path, aside)
-        self._conn = self._open()
+        self._conn = self._open(ours=True)
         self._pid = os.getpid()
 
     def _run(self, fn: Any) -> Any:

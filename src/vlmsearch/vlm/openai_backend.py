@@ -32,6 +32,7 @@ from vlmsearch.vlm.openai_wire import (
     convert_completion,
     one_line,
     retry_after,
+    should_retry,
     status_message,
 )
 from vlmsearch.vlm.pricing import DEFAULT_PRICES, Pricing, price_for
@@ -42,6 +43,7 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
 
 __all__ = [
     "DEFAULT_PRICES",
+    "MAX_RETRY_AFTER_S",
     "NO_KEY_PLACEHOLDER",
     "OPENAI_API_BASE",
     "OPENAI_CAPABILITIES",
@@ -70,8 +72,10 @@ OPENAI_CAPABILITIES = Capabilities(logprobs=True, max_top_logprobs=20, n=True, j
 
 #: Status codes worth another attempt: request timeout, rate limit, server errors.
 _RETRY_STATUS = frozenset({408, 429})
-#: Longest single backoff sleep (seconds), also the cap on an honoured Retry-After.
+#: Longest single sleep of our own exponential backoff (seconds).
 _MAX_BACKOFF_S = 30.0
+#: Default longest Retry-After we wait out (seconds); a server asking for more fails at once.
+MAX_RETRY_AFTER_S = 300.0
 
 
 def _import_openai() -> Any:
@@ -98,8 +102,13 @@ class OpenAIBackend:
     max_retries:
         Extra attempts after the first on 408/429/5xx, timeouts and connection
         errors, with exponential backoff `backoff_base * 2**k` (capped at 30 s)
-        times a jitter factor in [0.5, 1]; a server's Retry-After is honoured up
-        to the cap. Other 4xx fail at once.
+        times a jitter factor in [0.5, 1]. Other 4xx fail at once. A server's
+        ``x-should-retry: true/false`` overrides that choice, and its Retry-After
+        (``retry-after-ms``, or ``retry-after`` in seconds or as an HTTP date) is
+        waited out exactly, never shortened.
+    max_retry_after:
+        Longest Retry-After (seconds) worth waiting; a server asking for longer fails
+        the request at once with a `BackendError` saying how long it asked for.
     capabilities:
         What the server supports. Default: `OPENAI_CAPABILITIES` (logprobs with
         top 20, n, strict JSON schema), right for api.openai.com and vLLM. Other
@@ -143,6 +152,7 @@ class OpenAIBackend:
         *,
         image_detail: str | None = None,
         api_key_env: str = "OPENAI_API_KEY",
+        max_retry_after: float = MAX_RETRY_AFTER_S,
     ) -> None:
         if not model:
             raise BackendError("model name must not be empty")
@@ -152,6 +162,8 @@ class OpenAIBackend:
             raise BackendError(f"max_retries must be >= 0, got {max_retries!r}")
         if not (backoff_base >= 0 and math.isfinite(backoff_base)):
             raise BackendError(f"backoff_base must be >= 0, got {backoff_base!r}")
+        if not (max_retry_after >= 0 and math.isfinite(max_retry_after)):
+            raise BackendError(f"max_retry_after must be >= 0 s, got {max_retry_after!r}")
         if image_detail not in (None, "auto", "low", "high"):
             raise BackendError(f"image_detail must be auto, low or high, got {image_detail!r}")
         self.model = model
@@ -159,6 +171,7 @@ class OpenAIBackend:
         self.timeout = float(timeout)
         self.max_retries = int(max_retries)
         self.backoff_base = float(backoff_base)
+        self.max_retry_after = float(max_retry_after)
         caps = capabilities if capabilities is not None else OPENAI_CAPABILITIES
         self.image_detail = image_detail
         self.api_key_env = api_key_env
@@ -314,10 +327,20 @@ class OpenAIBackend:
             except openai.APIStatusError as exc:
                 status = exc.status_code
                 problem = f"HTTP {status}: {status_message(exc)}"
-                if status not in _RETRY_STATUS and status < 500:
+                verdict = should_retry(exc)  # the server's word beats our status table
+                retryable = status in _RETRY_STATUS or status >= 500
+                if not (retryable if verdict is None else verdict):
                     self.meter.record_failure()
                     raise BackendError(self._scrub(f"{self._where()} refused: {problem}")) from None
                 wait_s = retry_after(exc)
+                if wait_s is not None and wait_s > self.max_retry_after and attempt + 1 < attempts:
+                    self.meter.record_failure()
+                    raise BackendError(
+                        self._scrub(
+                            f"{self._where()} asks to retry after {wait_s:.0f} s, longer than "
+                            f"max_retry_after={self.max_retry_after:g} s: {problem}"
+                        )
+                    ) from None
             except openai.OpenAIError as exc:
                 self.meter.record_failure()
                 raise BackendError(
@@ -341,7 +364,9 @@ class OpenAIBackend:
         )
 
     def _backoff(self, attempt: int, retry_after: float | None) -> float:
-        if retry_after is not None and 0 <= retry_after <= _MAX_BACKOFF_S:
+        """Seconds before the next attempt: the server's Retry-After as given (the caller
+        has refused one above `max_retry_after`), else jittered exponential backoff."""
+        if retry_after is not None and retry_after >= 0:
             return retry_after
         delay = min(self.backoff_base * 2.0**attempt, _MAX_BACKOFF_S)
         return delay * (0.5 + 0.5 * self._jitter.random())

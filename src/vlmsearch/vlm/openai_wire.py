@@ -10,7 +10,9 @@ messages. No network and no secrets here: transport, retries and the key live in
 from __future__ import annotations
 
 import base64
+import email.utils
 import math
+import time
 from typing import Any
 
 from vlmsearch.vlm.base import Choice, TokenLogprob, Usage, VLMRequest
@@ -22,6 +24,7 @@ __all__ = [
     "one_line",
     "retry_after",
     "schema_name",
+    "should_retry",
     "status_message",
 ]
 
@@ -102,20 +105,52 @@ def status_message(exc: Any) -> str:
     return one_line(str(getattr(exc, "message", "")))[:300]
 
 
-def retry_after(exc: Any) -> float | None:
-    """Seconds a server asked us to wait (`retry-after-ms` or numeric `retry-after`), or None."""
+def _header(exc: Any, name: str) -> str | None:
     response = getattr(exc, "response", None)
-    if response is None:
+    headers = getattr(response, "headers", None)
+    if headers is None:
         return None
-    for header, scale in (("retry-after-ms", 1e-3), ("retry-after", 1.0)):
-        value = response.headers.get(header)
+    value = headers.get(name)
+    return None if value is None else str(value).strip()
+
+
+def retry_after(exc: Any, now: float | None = None) -> float | None:
+    """Seconds a server asked us to wait, or None when it did not say.
+
+    Read from `retry-after-ms`, else `retry-after` as seconds or as an HTTP date (RFC 9110
+    §10.2.3; a date in the past is 0 s). `now` is the clock for a date (default: now).
+    """
+    value = _header(exc, "retry-after-ms")
+    if value is not None:
         try:
-            seconds = float(value) * scale if value is not None else math.nan
+            seconds = float(value) / 1000.0
         except ValueError:
-            continue  # an HTTP date: fall back on our own backoff
-        if math.isfinite(seconds):
+            seconds = math.nan
+        if math.isfinite(seconds) and seconds >= 0:
             return seconds
-    return None
+    value = _header(exc, "retry-after")
+    if value is None:
+        return None
+    try:
+        seconds = float(value)
+    except ValueError:
+        try:
+            when = email.utils.parsedate_to_datetime(value)
+        except (TypeError, ValueError, IndexError):
+            return None  # unreadable: fall back on our own backoff
+        if when.tzinfo is None:  # HTTP dates are GMT
+            return None
+        seconds = max(0.0, when.timestamp() - (time.time() if now is None else now))
+    return seconds if math.isfinite(seconds) and seconds >= 0 else None
+
+
+def should_retry(exc: Any) -> bool | None:
+    """The server's `x-should-retry` verdict (True / False), or None when it gave none."""
+    value = _header(exc, "x-should-retry")
+    if value is None:
+        return None
+    v = value.lower()
+    return True if v == "true" else False if v == "false" else None
 
 
 def convert_completion(completion: Any, fallback_model: str) -> tuple[list[Choice], Usage, str]:

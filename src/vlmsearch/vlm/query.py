@@ -129,7 +129,9 @@ def _embedded(
         raise ConfigError("the embedded backend runs in-process; --base-url is for openai")
     if vlm is not None:
         kw = {"profile": vlm.profile, "overrides": vlm.overrides(), **kw}
-    return EmbeddedVLM(**({"model": model} if model else {}), **kw)
+    if model:
+        kw["model"] = model
+    return EmbeddedVLM(**kw)
 
 
 @BACKENDS.register("embedded-ideal")

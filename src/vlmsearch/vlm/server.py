@@ -78,7 +78,8 @@ class Fault:
     logprobs), `refusal` answers as an OpenAI refusal (content null), and
     `finish_reason` overrides the finish reason (e.g. "length" for a truncated
     answer). `delay_s` sleeps before answering (timeout tests); `retry_after`
-    adds that Retry-After header to a status answer.
+    adds that Retry-After header (seconds) to a status answer, and `headers` any others
+    as (name, value) pairs (a Retry-After HTTP date, x-should-retry).
     """
 
     text: str | None = None
@@ -87,6 +88,7 @@ class Fault:
     status: int | None = None
     delay_s: float = 0.0
     retry_after: float | None = None
+    headers: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         if self.status is not None and not 400 <= self.status <= 599:
@@ -223,9 +225,10 @@ def create_app(
 ) -> FastAPI:
     """FastAPI app serving `backend` (default `EmbeddedVLM()`) as OpenAI chat completions.
 
-    Any model name in a request is accepted; answers carry `model_name`
-    (default `backend.model`). Requests carry no credentials this server needs:
-    an Authorization header is ignored and never logged.
+    One model is served, named `model_name` (default `backend.model`): a request for
+    any other model is answered 404 ``model_not_found``, as ``GET /v1/models/{id}`` is.
+    Requests carry no credentials this server needs: an Authorization header is ignored
+    and never logged.
     """
     if not _HAVE_FASTAPI:  # pragma: no cover - depends on the environment
         raise ConfigError("the server needs FastAPI and uvicorn: pip install 'vlmsearch[server]'")
@@ -308,6 +311,10 @@ def create_app(
                 vlm_request = await run_in_threadpool(parse_chat_request, body)
             except RequestError as exc:
                 return error(400, exc.message, exc.param, exc.code)
+            requested = body.get("model")
+            if requested != name:  # as GET /v1/models/{id} answers: one model is served here
+                shown = str(requested)[:80]
+                return error(404, f"model {shown!r} not found", "model", "model_not_found")
             injected: Fault | None = None
             if fault is not None:
                 out = fault(body)
@@ -315,9 +322,9 @@ def create_app(
             if injected is not None and injected.delay_s > 0:
                 await asyncio.sleep(injected.delay_s)
             if injected is not None and injected.status is not None:
-                headers = None
+                headers = dict(injected.headers)
                 if injected.retry_after is not None:
-                    headers = {"Retry-After": f"{injected.retry_after:g}"}
+                    headers["Retry-After"] = f"{injected.retry_after:g}"
                 return error(
                     injected.status, f"injected fault: HTTP {injected.status}", headers=headers
                 )

@@ -11,6 +11,7 @@ import threading
 import time
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -66,7 +67,7 @@ def _with_overrides(config: PerceptionConfig, overrides: Mapping[str, float]) ->
         raise ConfigError(
             f"unknown embedded VLM constant(s) {', '.join(bad)}; known: {', '.join(OVERRIDABLE)}"
         )
-    values: dict[str, float] = {}
+    values: dict[str, Any] = {}
     for key, value in overrides.items():
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"embedded VLM constant {key} must be a number, got {value!r}")

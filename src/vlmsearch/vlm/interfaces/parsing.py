@@ -82,20 +82,21 @@ def load_json_answer(choice: Choice) -> dict[str, Any]:
         text = fence.group(1).strip()
     try:
         data = json.loads(text)
-    except json.JSONDecodeError as exc:
+    except (ValueError, RecursionError) as exc:  # also a 5000-digit number, deep nesting
         start, end = text.find("{"), text.rfind("}")
         data = None
         if 0 < start < end:  # prose around one JSON object
             try:
                 data = json.loads(text[start : end + 1])
-            except json.JSONDecodeError:
+            except (ValueError, RecursionError):
                 data = None
         if data is None:
             if REFUSAL_RE.match(text):
                 raise RefusalError("the model refused", raw) from None
             if text[0] in "{[" and _cut_off(text):
                 raise TruncatedError("the JSON answer stops mid-way", raw) from None
-            raise NotJSONError(f"the answer is not JSON ({exc.msg})", raw) from None
+            why = getattr(exc, "msg", None) or type(exc).__name__
+            raise NotJSONError(f"the answer is not JSON ({why})", raw) from None
     if not isinstance(data, dict):
         raise SchemaError(f"expected a JSON object, got {type(data).__name__}", raw)
     if data.get("refusal"):

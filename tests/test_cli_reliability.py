@@ -1,0 +1,468 @@
+"""User mistakes and hostile files through the real entry point: one stderr line, exit 2.
+
+Every case runs `vlmsearch.cli.main`, checks the exit code, that stderr is exactly one
+``vlmsearch: error:`` line (no traceback) and that every file already in the folder is
+byte-for-byte and mode-for-mode untouched, with nothing added.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import struct
+import zlib
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vlmsearch.belief.observation_model import default_observation_model
+from vlmsearch.cli import main
+from vlmsearch.world.attributes import get_vocabulary
+
+SEARCH = ["search-study", "--preset", "quick", "--trials", "1", "--conditions", "random"]
+SEARCH += ["--executor", "serial", "--no-progress"]
+
+
+def snapshot(root: Path) -> dict[str, tuple[bytes | None, int]]:
+    """Every path under `root` with its bytes (None for a folder) and mode."""
+    return {
+        str(p.relative_to(root)): (None if p.is_dir() else p.read_bytes(), p.stat().st_mode)
+        for p in sorted(root.rglob("*"))
+    }
+
+
+def one_error(capsys: pytest.CaptureFixture[str]) -> str:
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("vlmsearch: error: "), lines
+    return lines[0]
+
+
+def png_header(width: int, height: int) -> bytes:
+    """A PNG that declares `width` x `height` (no pixel data: readers stop at the header)."""
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        body = kind + data
+        return struct.pack(">I", len(data)) + body + struct.pack(">I", zlib.crc32(body))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IEND", b"")
+
+
+def _blocker(tmp: Path) -> Path:
+    """A regular file where a folder should be: nothing can be written below it (even by
+    root, unlike a chmod'ed folder)."""
+    f = tmp / "blocker"
+    f.write_text("a file, not a folder\n")
+    return f
+
+
+def _observation_model_file(tmp: Path, mutate: Callable[[dict], None]) -> Path:
+    data = default_observation_model(get_vocabulary("paper")).to_dict()
+    mutate(data)
+    path = tmp / "model.json"
+    path.write_text(json.dumps(data))  # allow_nan: writes NaN literally
+    return path
+
+
+def _nan_bin_probs(data: dict) -> None:
+    data["attributes"][0]["bin_probs"] = [float("nan")] * len(data["attributes"][0]["bin_probs"])
+
+
+def _huge_int(tmp: Path) -> Path:
+    path = tmp / "huge.json"
+    path.write_text('{"format": "vlmsearch.calibration", "n": ' + "9" * 5000 + "}")
+    return path
+
+
+def _deep(tmp: Path) -> Path:
+    path = tmp / "deep.json"
+    path.write_text("[" * 100_000 + "]" * 100_000)
+    return path
+
+
+def _not_sqlite(tmp: Path) -> Path:
+    path = tmp / "notes.sqlite"
+    path.write_text("my notes, not a cache\n")
+    return path
+
+
+def _foreign_sqlite(tmp: Path) -> Path:
+    path = tmp / "app.sqlite"
+    with sqlite3.connect(path) as conn:
+        conn.execute("CREATE TABLE people (name TEXT)")
+    return path
+
+
+def _image(tmp: Path, width: int, height: int) -> Path:
+    path = tmp / f"big{width}.png"
+    path.write_bytes(png_header(width, height))
+    return path
+
+
+def _finished_search_study(tmp: Path) -> Path:
+    out = tmp / "search"
+    assert main([*SEARCH, "--out", str(out)]) == 0
+    return out
+
+
+def _bad_trial_log(tmp: Path) -> Path:
+    out = _finished_search_study(tmp)
+    with open(out / "trials.jsonl", "a") as fh:
+        fh.write(json.dumps({"condition": "random", "steps": 3}) + "\n")  # no "trial" key
+    return out
+
+
+def _folder(tmp: Path, name: str) -> Path:
+    (tmp / name).mkdir()
+    return tmp / name
+
+
+def _out_file(tmp: Path) -> Path:
+    f = tmp / "results.txt"
+    f.write_text("not a folder\n")
+    return f
+
+
+#: name -> (setup(tmp) -> argv, a phrase the error line must contain).
+CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
+    # negative and huge seeds
+    "render negative seed": (
+        lambda t: ["render", "red triangle", "--seed", "-1", "-o", str(t / "x.png")],
+        "--seed",
+    ),
+    "scenario negative seed": (lambda t: ["scenario", "--seed", "-1"], "--seed"),
+    "demo negative seed": (lambda t: ["demo", "--seed", "-3", "--out", str(t / "d")], "--seed"),
+    "search-study huge seed": (
+        lambda t: [*SEARCH, "--seed", "9" * 23, "--out", str(t / "s")],
+        "--seed",
+    ),
+    # --out that is a regular file, or below one (unwritable)
+    "render out below a file": (
+        lambda t: ["render", "red triangle", "-o", str(_blocker(t) / "x.png")],
+        "--out",
+    ),
+    "render out is a folder": (
+        lambda t: ["render", "red triangle", "-o", str(_folder(t, "dir.png"))],
+        "folder",
+    ),
+    "demo out is a file": (lambda t: ["demo", "--out", str(_out_file(t))], "not a folder"),
+    "demo out below a file": (lambda t: ["demo", "--out", str(_blocker(t) / "d")], "--out"),
+    "search-study out is a file": (
+        lambda t: [*SEARCH, "--out", str(_out_file(t))],
+        "not a folder",
+    ),
+    "search-study out below a file": (
+        lambda t: [*SEARCH, "--out", str(_blocker(t) / "s")],
+        "--out",
+    ),
+    "reproduce out is a file": (
+        lambda t: ["reproduce", "--quick", "--out", str(_out_file(t))],
+        "not a folder",
+    ),
+    "sweep out is a file": (
+        lambda t: ["sweep", "--grid", "sensor.p_detect=0.5,0.9", "--out", str(_out_file(t))],
+        "not a folder",
+    ),
+    "fit-preset out is a file": (
+        lambda t: ["fit-preset", "--out", str(_out_file(t))],
+        "not a folder",
+    ),
+    "stop-study out is a file": (
+        lambda t: ["stop-study", "--out", str(_out_file(t))],
+        "not a folder",
+    ),
+    "calibrate-stop out below a file": (
+        lambda t: ["calibrate-stop", "--out", str(_blocker(t) / "stop.json")],
+        "--out",
+    ),
+    "calibrate-stop out is a folder": (
+        lambda t: ["calibrate-stop", "--out", str(t)],
+        "folder",
+    ),
+    # --cache
+    "search-study cache below a file": (
+        lambda t: [*SEARCH, "--cache", str(_blocker(t) / "c.sqlite"), "--out", str(t / "s")],
+        "--cache",
+    ),
+    "ask cache below a file": (
+        lambda t: ["ask", str(_image(t, 16, 16)), "--cache", str(_blocker(t) / "c.sqlite")],
+        "--cache",
+    ),
+    "ask cache is not sqlite": (
+        lambda t: ["ask", str(_image(t, 16, 16)), "--cache", str(_not_sqlite(t))],
+        "not a vlmsearch response cache",
+    ),
+    "search-study cache is a foreign database": (
+        lambda t: [*SEARCH, "--cache", str(_foreign_sqlite(t)), "--out", str(t / "s")],
+        "not a vlmsearch response cache",
+    ),
+    # episode --trace
+    "episode trace is a folder": (
+        lambda t: ["episode", "--preset", "quick", "--trace", str(_folder(t, "t.jsonl"))],
+        "--trace",
+    ),
+    "episode trace below a file": (
+        lambda t: ["episode", "--preset", "quick", "--trace", str(_blocker(t) / "t.jsonl")],
+        "--trace",
+    ),
+    "episode trace not jsonl": (
+        lambda t: ["episode", "--preset", "quick", "--trace", str(t / "t.json")],
+        ".jsonl",
+    ),
+    # hostile calibration and trace files
+    "calibration with a 5000-digit integer": (
+        lambda t: ["episode", "--preset", "quick", "--calibration", str(_huge_int(t))],
+        "calibration file",
+    ),
+    "calibration nested 100 000 deep": (
+        lambda t: ["episode", "--preset", "quick", "--calibration", str(_deep(t))],
+        "calibration file",
+    ),
+    "search-study calibration nested deep": (
+        lambda t: [*SEARCH, "--calibration", str(_deep(t)), "--out", str(t / "s")],
+        "calibration file",
+    ),
+    "NaN bin_probs in an observation model": (
+        lambda t: [
+            "episode",
+            "--preset",
+            "quick",
+            "--calibration",
+            str(_observation_model_file(t, _nan_bin_probs)),
+        ],
+        "bin_probs",
+    ),
+    "stop calibration with a 5000-digit integer": (
+        lambda t: [
+            *SEARCH[:-5],
+            "--stop",
+            "risk:0.05",
+            "--stop-calibration",
+            str(_huge_int(t)),
+            "--conditions",
+            "random",
+            "--out",
+            str(t / "s"),
+        ],
+        "stop-calibration file",
+    ),
+    "replay a trace with a 5000-digit integer": (
+        lambda t: ["replay", str(_huge_int(t).rename(t / "h.jsonl")), "--html", str(t / "r.html")],
+        "h.jsonl",
+    ),
+    # ask: images over the limits
+    "ask image over the bomb limit": (
+        lambda t: ["ask", str(_image(t, 50_000, 50_000))],
+        "image",
+    ),
+    "ask image over the server's cap": (
+        lambda t: ["ask", str(_image(t, 6_000, 6_000))],
+        "at most",
+    ),
+    # a study folder with a broken log, or of another kind
+    "trials.jsonl line without the key fields": (
+        lambda t: [*SEARCH, "--out", str(_bad_trial_log(t))],
+        "not a trial record",
+    ),
+    "interface-study into a search-study folder": (
+        lambda t: [
+            "interface-study",
+            "--n-targets",
+            "4",
+            "--interfaces",
+            "direct-score",
+            "--no-progress",
+            "--out",
+            str(_finished_search_study(t)),
+        ],
+        "holds a search study",
+    ),
+    "sweep into a search-study folder": (
+        lambda t: [
+            "sweep",
+            "--grid",
+            "sensor.p_detect=0.5,0.9",
+            "--preset",
+            "quick",
+            "--trials",
+            "1",
+            "--out",
+            str(_finished_search_study(t)),
+        ],
+        "holds a search study",
+    ),
+    # arguments checked before any work
+    "reproduce bogus executor": (
+        lambda t: ["reproduce", "--quick", "--executor", "bogus", "--out", str(t / "r")],
+        "bogus",
+    ),
+    "search-study bogus executor": (
+        lambda t: [*SEARCH, "--executor", "bogus", "--out", str(t / "s")],
+        "bogus",
+    ),
+    "calibrate too few targets": (
+        lambda t: ["calibrate", "--n-targets", "2", "--out", str(t / "c.json")],
+        "too few",
+    ),
+    "blur nan": (
+        lambda t: ["render", "red triangle", "--blur", "nan", "-o", str(t / "x.png")],
+        "not a number in [0, 1]",
+    ),
+    "fps nan": (
+        lambda t: ["episode", "--preset", "quick", "--fps", "nan", "--gif", str(t / "a.gif")],
+        "not a number",
+    ),
+    "cost prompt without a terminal": (
+        lambda t: [
+            "interface-study",
+            "--backend",
+            "openai",
+            "--base-url",
+            "http://127.0.0.1:9/v1",
+            "--n-targets",
+            "3",
+            "--no-progress",
+            "--out",
+            str(t / "i"),
+        ],
+        "pass --yes",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_mistake_is_one_line_exit_2_and_touches_nothing(
+    case: str,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    setup, phrase = CASES[case]
+    argv = setup(tmp_path)
+    capsys.readouterr()
+    before = snapshot(tmp_path)
+    code = main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    if case == "cost prompt without a terminal":
+        err = err[1:]  # the first line says what the study would send, and its cost
+    assert code == 2, err
+    assert len(err) == 1 and err[0].startswith("vlmsearch: error: "), err
+    assert phrase in err[0], err[0]
+    assert "Traceback" not in err[0]
+    assert snapshot(tmp_path) == before  # nothing changed, renamed, added or left behind
+
+
+def test_should_be_le_1_is_not_the_message_for_nan(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["render", "red triangle", "--blur", "nan", "-o", "x.png"]) == 2
+    assert "less than or equal" not in one_error(capsys)
+
+
+def test_mp4_without_pyav_names_the_video_extra(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(__import__("sys").modules, "av", None)  # import av now fails
+    assert main(["episode", "--preset", "quick", "--mp4", str(tmp_path / "a.mp4")]) == 2
+    line = one_error(capsys)
+    assert "vlmsearch[video]" in line and "pip install av" not in line
+    assert not list(tmp_path.iterdir())
+
+
+def test_workers_past_the_cores_warn_and_still_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = [*SEARCH[:-3], "--workers", "4096", "--no-progress", "--out", str(tmp_path / "s")]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "vlmsearch: warning: --workers 4096 is more than the" in err
+
+
+def test_old_flag_spellings_still_work(tmp_path: Path) -> None:
+    png = tmp_path / "old.png"
+    assert main(["render", "red triangle", "--output", str(png)]) == 0 and png.exists()
+    trace = tmp_path / "t.jsonl"
+    assert main(["episode", "--preset", "quick", "--seed", "1", "--trace", str(trace)]) == 0
+    gif = tmp_path / "a.gif"
+    argv = ["replay", str(trace), "--gif", str(gif), "--max-frames", "3", "--no-images"]
+    assert main([*argv, "--stride", "5"]) == 0 and gif.exists()
+    assert main([*argv, "--frame-stride", "5"]) == 0
+
+
+def test_out_and_frame_stride_are_the_spellings_everywhere(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from vlmsearch.cli import app
+
+    main(["--help"])
+    for cmd in app.registered_commands:
+        name = cmd.name or (cmd.callback.__name__ if cmd.callback else "")
+        capsys.readouterr()
+        assert main([name, "--help"]) == 0
+        text = capsys.readouterr().out
+        assert "--output" not in text and "--stride " not in text, name
+        if "--out" in text.replace("--out-", ""):
+            assert "-o" in text, name
+
+
+def test_one_seed_is_one_world_everywhere(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from vlmsearch.config import get_preset
+    from vlmsearch.world.simulator import World
+
+    seed = 5
+    truth = World(get_preset("paper"), seed).scenario.to_dict()
+    assert main(["scenario", "--seed", str(seed), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == truth
+    assert main(["demo", "--seed", str(seed), "--out", str(tmp_path / "d")]) == 0
+    assert json.loads((tmp_path / "d" / "scenario.json").read_text()) == truth
+    capsys.readouterr()
+    trace = tmp_path / "t.jsonl"
+    args = ["episode", "--seed", str(seed), "--planner", "random", "--json", "--trace"]
+    assert main([*args, str(trace)]) == 0
+    out = capsys.readouterr().out.strip().splitlines()[0]
+    assert json.loads(out)["target_id"] == truth["target_id"]
+    header = json.loads(trace.read_text().splitlines()[0])
+    assert header["scenario"]["candidates"] == truth["candidates"]
+
+
+def test_piped_answer_to_the_cost_prompt_still_counts(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import io
+
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    monkeypatch.setattr("sys.stdin", io.StringIO("no\n"))
+    args = ["interface-study", "--backend", "openai", "--base-url", "http://127.0.0.1:9/v1"]
+    assert main([*args, "--n-targets", "3", "--no-progress", "--out", str(tmp_path / "i")]) == 130
+    assert "aborted" in capsys.readouterr().err
+
+
+def test_python_dash_m_vlmsearch() -> None:
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-m", "vlmsearch", "--version"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 0 and done.stdout.startswith("vlmsearch ")
+
+
+def test_image_within_the_cap_is_still_read(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from PIL import Image
+
+    from vlmsearch.world import render
+
+    img = render({"color": "red", "shape": "circle", "pattern": "solid"}, np.random.default_rng(0))
+    Image.fromarray(img).save(tmp_path / "ok.png")
+    assert main(["ask", str(tmp_path / "ok.png"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["argmax"]["color"] == "red"
