@@ -277,11 +277,12 @@ def test_requery_policy_follows_the_preset(radius: int, image_radius: int | None
     assert len(pairs) == len(in_range) > 0
 
 
+@pytest.mark.parametrize("policy", ["every", "selective:tau=0.03", "budget:k=1"])
 @pytest.mark.parametrize("slope", [0.0, 0.6])
 @pytest.mark.parametrize("requery", [False, True])
 @pytest.mark.parametrize(("radius", "image_radius"), TWO_RANGES)
 def test_planned_query_opportunities_are_the_views_delivered(
-    radius: int, image_radius: int | None, requery: bool, slope: float
+    radius: int, image_radius: int | None, requery: bool, slope: float, policy: str
 ) -> None:
     """The planner's opportunity counts for a path equal the views the env delivers along it.
 
@@ -291,7 +292,9 @@ def test_planned_query_opportunities_are_the_views_delivered(
     Objects whose only answers failed to parse are skipped: the planner treats their cell
     as a possible discovery with no used viewpoints, a documented simplification. With blur
     that grows with distance the (near, far) split (`opportunities_by_distance`) is compared
-    with the delivered views' distances (0, or >= 1) too.
+    with the delivered views' distances (0, or >= 1) too. Under every query policy: a view
+    the policy skipped still uses its viewpoint (the camera will not repeat it), and the
+    agent's record of used viewpoints, which the planner reads, must say so.
     """
     preset = PAPER.with_overrides(
         world={"n_candidates": 25},
@@ -301,7 +304,7 @@ def test_planned_query_opportunities_are_the_views_delivered(
             "p_detect": 1.0,
             "p_false_alarm": 0.0,
         },
-        search={"requery_same_cell": requery},
+        search={"requery_same_cell": requery, "query_policy": policy},
         blur={"distance_slope": slope},
     )
     reach, h = preset.sensor.imaging_radius, 5
@@ -333,6 +336,7 @@ def test_planned_query_opportunities_are_the_views_delivered(
             obs, *_ = env.step(history[-1])
         agent.observe(obs)
         view = agent.view()
+        assert view.query_policy.spec == policy
         scores = EIGPlanner(alpha=0.0, beta=1.0, horizon=h).score_paths(view, rng)
         assert scores.by_distance == (slope > 0 and reach > 0)
         offsets, _ = move_sequences(h)
@@ -362,6 +366,11 @@ def test_planned_query_opportunities_are_the_views_delivered(
                 c = cand.cell
                 if c in agent.semantic:
                     far = _chebyshev(c, view.position) > h + reach
+                    if not far and c not in known:  # the policy spends no look on it
+                        assert policy.startswith("selective"), (seed, c)
+                        looks = [(c, 0), (c, 1)]
+                        assert np.all(agent.look_gains(looks) < 0.03 + 0.01), (seed, c)
+                        continue
                     predicted = 0 if far else known[c]
                 elif c in agent.queried_from:
                     continue  # only failed answers so far (see the docstring)

@@ -6,12 +6,20 @@ N) and then receives observation objects only: occupancy detections
 turns into attribute distributions with its own VLM (`perceive`). It names candidates by
 their cell, never by a world id.
 
-**Query policy** (the one semantic EIG assumes, `planning.semantic_eig`): after each
-occupancy measurement, every *real object detected in view* within the camera's range
-(``sensor.imaging_radius``) is queried once — except from a robot cell it was already
-queried from (unless ``requery_same_cell``). A query whose answer cannot be parsed
-(`QueryResult.error`) is counted as failed and fuses nothing (a candidate is discovered
-with its first successful answer), but its viewpoint counts as used.
+**Views and queries.** After each occupancy measurement the camera delivers a view of every
+*real object detected in view* within its range (``sensor.imaging_radius``) — except from a
+robot cell it already imaged that object from (unless ``requery_same_cell``). Which views
+go to the VLM is the query policy's choice (``search.query_policy``,
+`planning.query_policy`): ``every`` view (the paper's), or those whose next answer is worth
+it (``selective``, ``budget``, ``cost``), judged by the expected drop of eq. 12 that one
+more answer brings, on the beliefs before the step's answers; the planner's semantic EIG
+counts the same looks (`AgentView.query_policy`). A skipped view fuses nothing; like a
+query whose answer cannot be parsed (`QueryResult.error`, counted as failed, fusing nothing:
+a candidate is discovered with its first successful answer), its viewpoint counts as used.
+A view a threshold policy (``selective``, ``cost``) skips is kept (`KeptView`; not under
+``requery_same_cell``, where the camera images it again) and judged again at every later
+step with the new views: a candidate ruled out early may become worth asking about once
+the others are ruled out too. ``budget`` drops the views it does not take.
 """
 
 from __future__ import annotations
@@ -28,13 +36,20 @@ from vlmsearch.belief.semantic import SemanticBelief
 from vlmsearch.belief.spatial import SpatialBelief
 from vlmsearch.config import BlurConfig, SearchConfig, SensorConfig
 from vlmsearch.planning.base import AgentView, Cell, Planner, PlanResult
+from vlmsearch.planning.query_policy import (
+    QueryPolicy,
+    look_gain_model,
+    make_query_policy,
+    next_look_gains,
+)
+from vlmsearch.planning.semantic_gain import SemanticGainModel, SemanticState
 from vlmsearch.planning.stopping import make_stop_rule
 from vlmsearch.world.actions import Action, Declare, Move
 from vlmsearch.world.grid import as_cell
 from vlmsearch.world.sensor import OccupancyObservation, footprint_cells
 from vlmsearch.world.simulator import Task
 
-__all__ = ["Agent", "Perception", "SemanticObservation", "Task"]
+__all__ = ["Agent", "KeptView", "Perception", "SemanticObservation", "Task"]
 
 
 @dataclass(frozen=True)
@@ -87,10 +102,24 @@ class Perception:
         return float(image_quality(image))
 
 
+@dataclass(frozen=True)
+class KeptView:
+    """A camera view the agent holds: offered to the query policy now, or skipped by a
+    threshold policy and kept to be offered again at later steps."""
+
+    cell: Cell
+    position: Cell  # the robot cell it was taken from
+    distance: int  # Chebyshev distance from there to the object
+    image: np.ndarray
+    seed: int
+
+
 @dataclass
 class _Stats:
     vlm_queries: int = 0
     failed_queries: int = 0
+    #: Views the query policy did not send to the VLM.
+    skipped_views: int = 0
     plan_ms: list[float] = field(default_factory=list)
 
 
@@ -102,7 +131,8 @@ class Agent:
     task:             the task statement (grid, start, description, N).
     planner:          a registered planner (`planning.make_planner`).
     sensor:           the agent's model of its occupancy sensor.
-    search:           horizon, η and the query policy.
+    search:           horizon, η and the query policy (``query_policy``: a bad spec raises
+                      `ConfigError` here).
     observation_model: the semantic observation model (reliability weights and EIG).
     perception:       the VLM pipeline used on camera images (None: distributions must be
                       handed in with `observe_semantic`).
@@ -129,6 +159,7 @@ class Agent:
         self.sensor = sensor
         self.search = search
         self.stop_rule = make_stop_rule(search.stop, search.eta)
+        self.query_policy: QueryPolicy = make_query_policy(search.query_policy)
         self.observation_model = observation_model
         self.perception = perception
         self.spatial = SpatialBelief(
@@ -146,15 +177,19 @@ class Agent:
         self.last_plan: PlanResult | None = None
         self._posterior: tuple[tuple[Cell, ...], np.ndarray, float] | None = None
         self._rng = rng if rng is not None else np.random.default_rng(0)
+        self._look_gain: SemanticGainModel | None = None
+        #: Views skipped by a threshold policy, asked about once their gain passes it.
+        self.kept_views: list[KeptView] = []
         planner.reset()
 
     # -- the environment API -------------------------------------------------------------------
 
     def observe(self, obs: Mapping[str, Any]) -> tuple[SemanticObservation, ...]:
-        """Fuse one `SearchEnv` observation: the occupancy detections, then every view.
+        """Fuse one `SearchEnv` observation: the occupancy detections, then the views.
 
-        Each camera view is sent to the agent's VLM (`perceive`) and fused (eq. 7); the
-        answers are returned (and kept in `last_queries`).
+        Each camera view the query policy chooses is sent to the agent's VLM (`perceive`)
+        and fused (eq. 7), the others are skipped (`skip_view`); the answers are returned
+        (and kept in `last_queries`).
         """
         position = (int(obs["position"][0]), int(obs["position"][1]))
         det = np.asarray(obs["detections"])
@@ -170,11 +205,26 @@ class Agent:
             object_cells=tuple((int(v["cell"][0]), int(v["cell"][1])) for v in views),
         )
         wanted = set(self.observe_occupancy(occ))
-        answers = []
-        for v in views:
-            cell = (int(v["cell"][0]), int(v["cell"][1]))
-            if cell in wanted:
-                answers.append(self.perceive(cell, np.asarray(v["image"]), seed=int(v["seed"])))
+        x, y = position
+        new = [
+            KeptView(c, position, max(abs(c[0] - x), abs(c[1] - y)), np.asarray(v["image"]), s)
+            for c, v, s in ((as_cell(v["cell"]), v, int(v["seed"])) for v in views)
+            if c in wanted
+        ]
+        policy = self.policy_now()
+        offered = new + self.kept_views
+        chosen = self.choose_views([(k.cell, k.distance) for k in offered], policy)
+        answers, kept = [], []
+        for i, (k, ask) in enumerate(zip(offered, chosen, strict=True)):
+            if ask:
+                answers.append(self.perceive(k.cell, k.image, seed=k.seed, position=k.position))
+            elif i >= len(new):
+                kept.append(k)  # a kept view still waiting
+            else:
+                self.skip_view(k.cell)
+                if policy.keeps_skipped and not self.search.requery_same_cell:
+                    kept.append(k)
+        self.kept_views = kept
         self.last_queries = tuple(answers)
         return self.last_queries
 
@@ -206,13 +256,69 @@ class Agent:
                 wanted.append(cell)
         return wanted
 
-    def perceive(self, cell: Cell, image: np.ndarray, *, seed: int) -> SemanticObservation:
-        """Ask the agent's VLM about the camera image of the object at `cell`, then fuse it."""
+    def policy_now(self) -> QueryPolicy:
+        """The query policy in force (``cost`` reads the backend's tokens per query so far)."""
+        p = self.perception
+        tokens = None
+        if p is not None and self.stats.vlm_queries > 0:
+            tokens = (p.prompt_tokens + p.completion_tokens) / self.stats.vlm_queries
+        return self.query_policy.resolved(tokens)
+
+    def look_gains(self, looks: list[tuple[Cell, int]]) -> np.ndarray:
+        """Expected eq. 12 drop (bits) of one more answer per look (object cell, viewing
+        distance) on the current beliefs (`planning.query_policy.next_look_gains`)."""
+        if self._look_gain is None:
+            sem = self.semantic
+            self._look_gain = look_gain_model(
+                self.observation_model,
+                sem.described_attributes,
+                sem.described_targets,
+                self.blur,
+                self.sensor.imaging_radius,
+                _child_stream(self._rng),
+            )
+        state = SemanticState.from_belief(self.semantic, self.queried_from)
+        return next_look_gains(self._look_gain, state, looks)
+
+    def choose_views(
+        self, looks: list[tuple[Cell, int]], policy: QueryPolicy | None = None
+    ) -> list[bool]:
+        """Which of the offered looks (object cell, viewing distance) to query: the policy's
+        choice (default: the one in force now), at most one per object (a kept view and a
+        new one may show the same object)."""
+        policy = policy if policy is not None else self.policy_now()
+        room = self.semantic.n_discovered < self.task.n_total
+        discovery = np.array([room and c not in self.semantic for c, _ in looks], dtype=bool)
+        if not policy.wants_gains(len(looks)):
+            return [bool(x) for x in policy.select(np.zeros(len(looks)), discovery)]
+        gains = self.look_gains(looks)
+        best: dict[Cell, int] = {}  # one question per object and step: its most valuable look
+        for i in np.flatnonzero(policy.select(gains, discovery)):
+            cell = looks[int(i)][0]
+            if cell not in best or gains[i] > gains[best[cell]]:
+                best[cell] = int(i)
+        asked = set(best.values())
+        return [i in asked for i in range(len(looks))]
+
+    def skip_view(self, cell: Cell) -> None:
+        """Leave a view unasked: nothing is fused, but the viewpoint is used (no re-image)."""
+        cell = (int(cell[0]), int(cell[1]))
+        self.stats.skipped_views += 1
+        self.queried_from[cell] = self.queried_from.get(cell, frozenset()) | {self.position}
+
+    def perceive(
+        self, cell: Cell, image: np.ndarray, *, seed: int, position: Cell | None = None
+    ) -> SemanticObservation:
+        """Ask the agent's VLM about the camera image of the object at `cell`, then fuse it.
+
+        `position`: the robot cell the image was taken from (default: the current one; a
+        kept view was taken earlier)."""
         if self.perception is None:
             raise RuntimeError("this agent has no perception pipeline")
         quality = self.perception.quality(image)
         dists, err, raw = self.perception.query(image, seed)
-        obs = SemanticObservation(cell, self.position, dists, quality, err, raw)
+        at = self.position if position is None else as_cell(position)
+        obs = SemanticObservation(cell, at, dists, quality, err, raw)
         self.observe_semantic(obs)
         return obs
 
@@ -245,6 +351,7 @@ class Agent:
             horizon=self.search.horizon,
             requery_same_cell=self.search.requery_same_cell,
             blur=self.blur,
+            query_policy=self.policy_now(),
         )
 
     def plan(self, rng: np.random.Generator) -> PlanResult:
@@ -272,3 +379,11 @@ class Agent:
     def confident(self) -> bool:
         """The stopping rule (eq. 18 by default: max_j π(c_j) >= η; `search.stop`)."""
         return bool(self.stop_rule.should_stop(self.declaration()[1]))
+
+
+def _child_stream(rng: np.random.Generator) -> np.random.Generator:
+    """An independent stream spawned from `rng` without drawing from it (its draws unchanged)."""
+    try:
+        return rng.spawn(1)[0]
+    except (TypeError, ValueError):  # a generator without a seed sequence
+        return np.random.default_rng(0)

@@ -11,8 +11,10 @@ Only here, on the evaluation side, is the declared cell mapped to a true candida
 
 **Query policy**: the camera images every real object detected in view, except from a
 robot cell it already imaged that object from (``SearchConfig.requery_same_cell`` = False,
-the paper preset); the agent queries its VLM about every view it gets. A false alarm
-yields no view. Failed answers are counted in `failed_queries` and fuse nothing.
+the paper preset); the agent queries its VLM about the views its query policy chooses
+(``search.query_policy``: every view by default; `vlmsearch.planning.query_policy`). A
+false alarm yields no view. Failed answers are counted in `failed_queries` and fuse
+nothing; `vlm_queries` counts the queries made, not the views delivered.
 
 **Random streams** are those of `vlmsearch.world.simulator` (one seed spawns the
 scenario, sensor, camera, VLM and planner streams), so every condition run with the same
@@ -51,6 +53,7 @@ from vlmsearch.vlm.base import attribute_queries
 from vlmsearch.vlm.interfaces import get_interface
 from vlmsearch.world.actions import Declare
 from vlmsearch.world.attributes import get_vocabulary
+from vlmsearch.world.grid import Cell
 from vlmsearch.world.sensor import footprint_cells
 from vlmsearch.world.simulator import Task, World
 
@@ -142,6 +145,9 @@ class Recorder:
     def __init__(self, model: SemanticObservationModel) -> None:
         self.model = model
         self.steps: list[StepRecord] = []
+        #: The views an answer may still be about, with their camera logs, by (object cell,
+        #: robot cell): this step's, and those the agent keeps for later (a threshold policy).
+        self._views: dict[tuple[Cell, Cell], tuple[Mapping[str, Any], Any]] = {}
 
     def _query(
         self, agent: Agent, answer: SemanticObservation, view: Mapping[str, Any], log: Any
@@ -171,8 +177,10 @@ class Recorder:
         position = (int(obs["position"][0]), int(obs["position"][1]))
         cells = footprint_cells(position, agent.task.shape, agent.sensor.radius)
         det = np.asarray(obs["detections"])[cells[:, 0], cells[:, 1]] == 1
-        views = {(int(v["cell"][0]), int(v["cell"][1])): v for v in obs["views"]}
         logs = {lg.cell: lg for lg in env.last_views}
+        for v in obs["views"]:
+            cell = (int(v["cell"][0]), int(v["cell"][1]))
+            self._views[(cell, position)] = (v, logs[cell])
         ids, pi, pi0 = agent.posterior()
         plan = agent.last_plan
         rec = StepRecord(
@@ -181,7 +189,8 @@ class Recorder:
             detections=tuple((int(x), int(y)) for x, y in cells[det]),
             object_cells=env.last_object_cells,
             queries=tuple(
-                self._query(agent, a, views[a.cell], logs[a.cell]) for a in agent.last_queries
+                self._query(agent, a, *self._views[(a.cell, a.position)])
+                for a in agent.last_queries
             ),
             occupancy=encode_occupancy(agent.spatial.probabilities),
             H_sp=agent.spatial.entropy(),
@@ -198,6 +207,8 @@ class Recorder:
             plan_ms=None if plan is None else agent.stats.plan_ms[-1],
         )
         self.steps.append(rec)
+        waiting = {(k.cell, k.position) for k in agent.kept_views}
+        self._views = {key: v for key, v in self._views.items() if key in waiting}
         return rec
 
 

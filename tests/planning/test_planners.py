@@ -70,6 +70,7 @@ def test_agent_view_holds_no_world_types() -> None:
         "horizon",
         "requery_same_cell",
         "blur",  # the agent's camera model (blur range, distance slope), not the world's
+        "query_policy",  # which views the agent asks its VLM about (its own choice)
     }
     text = " ".join(str(f.type) for f in dataclasses.fields(AgentView))
     assert "Scenario" not in text and "Candidate" not in text

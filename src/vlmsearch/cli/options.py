@@ -63,6 +63,9 @@ def _check(preset: Preset, *, world: bool) -> None:
         from vlmsearch.planning.stopping import make_stop_rule
 
         make_stop_rule(preset.search.stop, preset.search.eta)
+    from vlmsearch.planning.query_policy import make_query_policy
+
+    make_query_policy(preset.search.query_policy)
     if world:  # the grid, the candidates and the description must make an environment
         from vlmsearch.world.scenario import generate_scenario
 

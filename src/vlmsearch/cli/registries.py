@@ -16,12 +16,17 @@ REGISTRIES = {
     "backends": ("vlmsearch.vlm.query", "BACKENDS"),
     "interfaces": ("vlmsearch.vlm.interfaces", "INTERFACES"),
     "executors": ("vlmsearch.study.executors", "EXECUTORS"),
+    "stopping-rules": ("vlmsearch.planning.stopping", "STOPPING_RULES"),
+    "query-policies": ("vlmsearch.planning.query_policy", "QUERY_POLICIES"),
 }
 
 
 @app.command("list")
 def list_registered(
-    kind: str = typer.Argument("planners", help="planners, backends, interfaces or executors."),
+    kind: str = typer.Argument(
+        "planners",
+        help="planners, backends, interfaces, executors, stopping-rules or query-policies.",
+    ),
 ) -> None:
     """List registered planners, backends, interfaces or executors (entry-point plugins too).
 

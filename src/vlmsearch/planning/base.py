@@ -18,6 +18,7 @@ from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.belief.semantic import SemanticBelief
 from vlmsearch.belief.spatial import SpatialBelief
 from vlmsearch.config import BlurConfig, SensorConfig
+from vlmsearch.planning.query_policy import EveryView, QueryPolicy
 from vlmsearch.registry import Registry, signature_params
 
 __all__ = [
@@ -43,7 +44,9 @@ class AgentView:
     shape:               grid (W, H) — known map bounds, not its content.
     step:                moves made so far.
     spatial, semantic:   the agent's beliefs (read-only use; semantic ids are cells).
-    queried_from:        per discovered candidate cell, robot cells it was already queried from.
+    queried_from:        per candidate cell, robot cells it was already imaged from (queried,
+                         or skipped by the query policy: the camera does not image it again
+                         from there).
     sensor:              the agent's model of its occupancy sensor (radius, p_d, p_fa).
     observation_model:   the semantic observation model (VLM answers given truth and quality).
     horizon:             default planning horizon H (a planner parameter may override it).
@@ -51,6 +54,8 @@ class AgentView:
     blur:                the agent's model of the camera blur: U[low, high] per view, plus
                          ``distance_slope`` per cell of viewing distance (the planner values
                          far looks by it; default: no distance blur).
+    query_policy:        which views the agent queries (`planning.query_policy`, resolved for
+                         this step); the semantic EIG counts only the looks it would spend.
     """
 
     position: Cell
@@ -64,6 +69,7 @@ class AgentView:
     horizon: int = 5
     requery_same_cell: bool = False
     blur: BlurConfig = field(default_factory=BlurConfig)
+    query_policy: QueryPolicy = field(default_factory=EveryView)
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,12 @@ counted as (near, far) — from the candidate's own cell, or from 1 <= d <= R_im
 tree's gain table and in 6-bit fields (`planning.path_scores`; at most 10 known candidates
 tracked), and valued by the 2-D tables of `planning.semantic_gain`. With slope 0 the plan is
 the one above, bit for bit.
+
+Query policy (``AgentView.query_policy``, `planning.query_policy`): the per-answer semantic
+tables count only the answers the policy would spend (``selective`` truncates them where the
+marginal gain falls below τ) before they are thinned, and a per-step cap (``budget``) adds,
+at every new position, minus the expected value of the looks it would drop there. Under
+``every`` both are the identity: the plan is bit for bit the one above.
 """
 
 from __future__ import annotations
@@ -58,6 +64,7 @@ from vlmsearch.planning.path_scores import (
     max_tracked,
 )
 from vlmsearch.planning.paths import MAX_HORIZON, MOVES, feasible_sequences, move_sequences
+from vlmsearch.planning.query_policy import budget_window_losses, first_look
 from vlmsearch.planning.semantic_eig import SemanticGainModel, SemanticState
 from vlmsearch.planning.spatial_eig import spatial_marginal_table
 from vlmsearch.planning.tree import path_tree
@@ -273,10 +280,16 @@ class EIGPlanner:
         packed = np.zeros(n_cells + 1, dtype=np.uint64)
         g_rows = np.zeros((0, h + 1, h + 1) if split else (0, h + 1))
         tracked: tuple[Cell, ...] = ()
+        policy = view.query_policy
+        t_step: FloatArray | None = None
         if self.beta > 0:
             gain = self._semantic_gain(view, h, rng, dist)
             state = SemanticState.from_belief(view.semantic, view.queried_from)
-            g_known, g_new = gain.tables(state, p_d)
+            # the looks the query policy would spend (identity for `every`), then thinned
+            a_known, a_new = gain.gains_by_answers(state)
+            a_known = policy.truncate(a_known, split)
+            a_new = policy.truncate(a_new, split, discovery=True)
+            g_known, g_new = gain.thin(a_known, a_new, p_d)
             disc = np.pad(np.asarray(view.spatial.p, dtype=np.float64), c0)
             disc = disc[x0 : x0 + side, y0 : y0 + side].copy()
             rows = []
@@ -303,6 +316,19 @@ class EIGPlanner:
                 g_rows = g_known[rows]
                 tracked = tuple(state.cells[j] for j in rows)
                 packed[:n_cells] = self._packed_fields(view, state, rows, side, c0, ri, split)
+            if policy.per_step is not None:  # a per-step cap: the looks it drops, per position
+                lost = budget_window_losses(
+                    int(policy.per_step),
+                    first_look(a_known, split),
+                    first_look(a_new, split),
+                    state,
+                    disc,
+                    (x0 - c0, y0 - c0),
+                    ri,
+                    p_d,
+                    bool(view.requery_same_cell),
+                )
+                t_step = np.append(-lost, 0.0)  # the sentinel slot (a revisit) loses nothing
         return PlanTables(
             tree,
             t_sp.ravel(),
@@ -313,6 +339,7 @@ class EIGPlanner:
             tuple(view.semantic.candidate_ids),
             (x0 - c0, y0 - c0),
             view.shape,
+            t_step,
         )
 
     @staticmethod
@@ -362,11 +389,14 @@ class EIGPlanner:
         n_k = tabs.g_known.shape[0]
         score = np.zeros(1)
         m = np.zeros(1, dtype=np.uint64)
+        step = None if tabs.t_step is None else self.beta * tabs.t_step
         for level in tabs.tree.levels:
             code = level.code
             contrib = flat.take(code[0])
             for f in range(1, code.shape[0]):
                 contrib += flat.take(code[f])
+            if step is not None:
+                contrib += step.take(level.pos_new)
             score = (score[:, None] + contrib.reshape(-1, 8)).ravel()
             if n_k:
                 m = (m[:, None] + tabs.packed.take(level.pos_new).reshape(-1, 8)).ravel()

@@ -56,6 +56,9 @@ class PlanTables:
     candidates: tuple[Cell, ...]  # every known candidate cell (not a possible discovery)
     origin: Cell  # grid cell of window cell (0, 0)
     shape: tuple[int, int]  # the grid
+    #: (L*L + 1,) semantic gain added at each new position of a path (unweighted; the last
+    #: slot, a revisit, 0): minus what a per-step query cap drops there; None without a cap
+    t_step: FloatArray | None = None
 
     @property
     def bits(self) -> int:
@@ -135,6 +138,8 @@ class PathScores:
             i_sp += float(tabs.t_sp[code].sum())
             i_sem += float(tabs.t_sem[code].sum())
             m += int(tabs.packed[level.pos_new[node]])
+            if tabs.t_step is not None:
+                i_sem += float(tabs.t_step[level.pos_new[node]])
         bits = tabs.bits
         for j in range(tabs.g_known.shape[0]):
             i_sem += tabs.field_gain(j, (m >> (bits * j)) & ((1 << bits) - 1))

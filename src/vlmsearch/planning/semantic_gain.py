@@ -13,6 +13,8 @@ queried once — except from a cell it was already queried from (unless
 ``requery_same_cell``). So the number of answers a path yields about a candidate is
 Binomial(m, p_d), m = its *query opportunities*: the distinct path positions within the
 imaging radius of it from which it was not queried before (every such step, under re-query).
+That is the ``every`` policy; under another (``search.query_policy``) the per-answer tables
+g count only the answers it would spend (`planning.query_policy`) before they are thinned.
 
 **Approximation (per-candidate decomposition).** Exact marginalization is exponential in the
 number of candidates a path sees. We use
@@ -74,6 +76,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -102,6 +105,9 @@ from vlmsearch.planning.gain_sampling import (
     increments,
 )
 from vlmsearch.world.grid import Cell, as_cell
+
+if TYPE_CHECKING:  # the policy module builds on this one
+    from vlmsearch.planning.query_policy import QueryPolicy
 
 __all__ = [
     "MAX_ENUMERATED_COMBOS",
@@ -419,13 +425,26 @@ class SemanticGainModel:
             return g_known[:, self._grid], g_new[self._grid]
         return g_known, g_new
 
-    def tables(self, state: SemanticState, p_detect: float) -> tuple[FloatArray, FloatArray]:
+    def tables(
+        self, state: SemanticState, p_detect: float, policy: QueryPolicy | None = None
+    ) -> tuple[FloatArray, FloatArray]:
         """(G_known (N_t, k_max+1), G_new (k_max+1,)) per query opportunity m (thinned).
 
         With a distance model: (N_t, k_max+1, k_max+1) and (k_max+1, k_max+1) over (m_near,
-        m_far) opportunities, each thinned by p_d independently.
+        m_far) opportunities, each thinned by p_d independently. With a query `policy`, the
+        per-answer tables count only the answers it would spend (`QueryPolicy.truncate`).
         """
         g_known, g_new = self.gains_by_answers(state)
+        if policy is not None:
+            split = self._grid is not None
+            g_known = policy.truncate(g_known, split)
+            g_new = policy.truncate(g_new, split, discovery=True)
+        return self.thin(g_known, g_new, p_detect)
+
+    def thin(
+        self, g_known: FloatArray, g_new: FloatArray, p_detect: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """Per-answer tables (`gains_by_answers`) → per query opportunity (binomial thinning)."""
         if self._grid is not None:
             return binomial_thinning_2d(g_known, p_detect), binomial_thinning_2d(g_new, p_detect)
         return binomial_thinning(g_known, p_detect), binomial_thinning(g_new, p_detect)

@@ -32,6 +32,8 @@ import pandas as pd
 
 from vlmsearch.config import Preset, apply_overrides, parse_override
 from vlmsearch.errors import ConfigError
+from vlmsearch.planning.query_policy import make_query_policy
+from vlmsearch.planning.stopping import make_stop_rule
 from vlmsearch.study.conditions import Condition
 from vlmsearch.study.executors import make_executor
 from vlmsearch.study.metrics import wilson_interval
@@ -236,6 +238,9 @@ def run_sweep(
     say = on_stage or (lambda _line: None)
     cells = grid_cells(axes)
     presets = {cell_key(c): cell_preset(base, c) for c in cells}  # validates every cell
+    for p in presets.values():  # rule and policy specs too, before any file is written
+        make_stop_rule(p.search.stop, p.search.eta)
+        make_query_policy(p.search.query_policy)
     n_trials = trials if trials is not None else base.trials
     n_runs = len(cells) * len(conditions) * n_trials
     if n_runs > MAX_RUNS_WITHOUT_CONFIRMATION and not yes:

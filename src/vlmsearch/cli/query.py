@@ -1,0 +1,88 @@
+"""`vlmsearch query-study`: query policies (every, selective, budget) x EIG weightings."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from vlmsearch.cli import app
+from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
+from vlmsearch.cli.options import SET_OPTION, effective_preset
+
+#: The study's default policies (kept in step with `study.query_study.QUERY_POLICIES_STUDIED`,
+#: which is not imported here to keep `--help` fast).
+QUERY_POLICIES_STUDIED = (
+    "every",
+    "selective:tau=0.01",
+    "selective:tau=0.03",
+    "selective:tau=0.1",
+    "budget:k=1",
+    "selective:tau=0.003",
+    "selective:tau=0.003:discover=true",
+    "selective:tau=0.01:discover=true",
+    "selective:tau=0.03:discover=true",
+    "selective:tau=0.1:discover=true",
+)
+
+__all__ = ["query_study"]
+
+
+@app.command("query-study")
+def query_study(
+    preset: str = typer.Option("paper", help="Preset name."),
+    sets: list[str] | None = SET_OPTION,
+    trials: int = typer.Option(40, min=1, help="Paired trials per weighting and policy."),
+    out: Path = typer.Option(
+        Path("results/query-study"), "--out", "-o", help="Output folder (resumable)."
+    ),
+    policies: str = typer.Option(
+        ",".join(QUERY_POLICIES_STUDIED),
+        help="Comma list of query policy specs (every, selective:tau=T[:discover=true], "
+        "budget:k=K, cost:bits_per_1k_tokens=C); the first is the reference.",
+    ),
+    conditions: str = typer.Option(
+        "eig:alpha=1:beta=0,eig:alpha=0.75:beta=0.25,eig:alpha=0.5:beta=0.5,"
+        "eig:alpha=0.25:beta=0.75,eig:alpha=0:beta=1",
+        help="Planner specs (comma list); default the five EIG weightings.",
+    ),
+    seed: int = seed_option(0, "Base seed; trial i uses seed + i in every arm."),
+    executor: str = typer.Option("local", help="local (process pool) or serial."),
+    workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
+    progress: bool = typer.Option(True, help="Show a progress bar."),
+) -> None:
+    """Compare query policies on paired seeds: queries, tokens, cost, convergence, accuracy.
+
+    Each policy runs the search study in OUT/policies/<policy> (resumable); the comparison
+    goes to OUT/query_summary.csv, query_report.md and query_frontier.png.
+    """
+    from vlmsearch.planning.query_policy import make_query_policy
+    from vlmsearch.study.conditions import parse_conditions
+    from vlmsearch.study.executors import make_executor
+    from vlmsearch.study.query_study import run_query_study
+
+    p = effective_preset(preset, sets)
+    specs = [s.strip() for s in policies.split(",") if s.strip()]
+    for s in specs:
+        make_query_policy(s)  # a bad spec fails here, before any file
+    conds = parse_conditions(conditions)
+    check_seed_range(seed, trials)
+    make_executor(executor, workers=workers)
+    check_workers(workers)
+    check_out_dir(out)
+    res = run_query_study(
+        p,
+        out,
+        trials=trials,
+        seed=seed,
+        policies=specs,
+        conditions=conds,
+        executor=executor,
+        workers=workers,
+        progress=progress,
+    )
+    typer.echo((out / "query_report.md").read_text(encoding="utf-8"))
+    typer.echo(
+        f"{len(res.trials)} trials in {res.elapsed_s:.1f} s; wrote {out}/query_summary.csv, "
+        "query_report.md, query_frontier.png"
+    )
