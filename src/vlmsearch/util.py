@@ -25,6 +25,7 @@ __all__ = [
     "current_umask",
     "image_digest",
     "package_version",
+    "read_json_file",
 ]
 
 #: What `json.loads` raises on hostile input: bad syntax (`JSONDecodeError` is a
@@ -44,6 +45,21 @@ def image_digest(image: np.ndarray, length: int | None = None) -> str:
     h.update(img.tobytes())
     out = h.hexdigest()
     return out if length is None else out[:length]
+
+
+def read_json_file(path: Path | str, what: str, error: type[Exception]) -> Any:
+    """The JSON in `path`, or one-line `error`: "<what> <path> does not exist" / "cannot read".
+
+    Huge integers and absurd nesting (ValueError, RecursionError) count as unreadable.
+    """
+    p = Path(path)
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise error(f"{what} {p} does not exist") from None
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        why = getattr(exc, "msg", None) or getattr(exc, "strerror", None) or type(exc).__name__
+        raise error(f"cannot read {what} {p}: {why}") from None
 
 
 def package_version() -> str:

@@ -70,9 +70,14 @@ def test_bad_policies_fail_before_anything_is_written(tmp_path: Path, policies: 
 
 
 def test_the_cli_default_policies_are_the_studys() -> None:
+    # one list: the CLI's default (None) is the study's own constant, not a copy of it
+    import inspect
+
     from vlmsearch.cli import query
 
-    assert query.QUERY_POLICIES_STUDIED == qs.QUERY_POLICIES_STUDIED
+    assert not hasattr(query, "QUERY_POLICIES_STUDIED")
+    assert inspect.signature(query.query_study).parameters["policies"].default.default is None
+    assert "QUERY_POLICIES_STUDIED" in inspect.getsource(query.query_study)
 
 
 def test_target_check_picks_selective_rows_within_the_bounds() -> None:

@@ -17,7 +17,7 @@ from typing import Any
 
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.errors import CalibrationError
-from vlmsearch.util import JSON_ERRORS, atomic_write_json
+from vlmsearch.util import JSON_ERRORS, atomic_write_json, read_json_file
 from vlmsearch.world.attributes import Vocabulary, get_vocabulary
 
 __all__ = [
@@ -217,13 +217,7 @@ def load_observation_model(
     every problem raises `CalibrationError` (one line).
     """
     p = Path(path)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CalibrationError(f"calibration file {p} does not exist") from None
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
-        why = getattr(exc, "msg", None) or getattr(exc, "strerror", None) or type(exc).__name__
-        raise CalibrationError(f"cannot read calibration file {p}: {why}") from None
+    data = read_json_file(p, "calibration file", CalibrationError)
     if isinstance(data, dict) and data.get("format") == CALIBRATION_FORMAT:
         return load_calibration(p, vocabulary=vocabulary, interface=interface).observation_model
     return SemanticObservationModel.from_dict(data)

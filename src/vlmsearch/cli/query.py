@@ -10,21 +10,6 @@ from vlmsearch.cli import app
 from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 
-#: The study's default policies (kept in step with `study.query_study.QUERY_POLICIES_STUDIED`,
-#: which is not imported here to keep `--help` fast).
-QUERY_POLICIES_STUDIED = (
-    "every",
-    "selective:tau=0.01",
-    "selective:tau=0.03",
-    "selective:tau=0.1",
-    "budget:k=1",
-    "selective:tau=0.003",
-    "selective:tau=0.003:discover=true",
-    "selective:tau=0.01:discover=true",
-    "selective:tau=0.03:discover=true",
-    "selective:tau=0.1:discover=true",
-)
-
 __all__ = ["query_study"]
 
 
@@ -36,10 +21,12 @@ def query_study(
     out: Path = typer.Option(
         Path("results/query-study"), "--out", "-o", help="Output folder (resumable)."
     ),
-    policies: str = typer.Option(
-        ",".join(QUERY_POLICIES_STUDIED),
+    policies: str | None = typer.Option(
+        None,
         help="Comma list of query policy specs (every, selective:tau=T[:discover=true], "
-        "budget:k=K, cost:bits_per_1k_tokens=C); the first is the reference.",
+        "budget:k=K, cost:bits_per_1k_tokens=C); the first is the reference. Default: "
+        "study.query_study.QUERY_POLICIES_STUDIED (every, the issue's thresholds and cap, "
+        "then the discover variants).",
     ),
     conditions: str = typer.Option(
         "eig:alpha=1:beta=0,eig:alpha=0.75:beta=0.25,eig:alpha=0.5:beta=0.5,"
@@ -59,10 +46,14 @@ def query_study(
     from vlmsearch.planning.query_policy import make_query_policy
     from vlmsearch.study.conditions import parse_conditions
     from vlmsearch.study.executors import make_executor
-    from vlmsearch.study.query_study import run_query_study
+    from vlmsearch.study.query_study import QUERY_POLICIES_STUDIED, run_query_study
 
     p = effective_preset(preset, sets)
-    specs = [s.strip() for s in policies.split(",") if s.strip()]
+    specs = (
+        list(QUERY_POLICIES_STUDIED)
+        if policies is None
+        else [s.strip() for s in policies.split(",") if s.strip()]
+    )
     for s in specs:
         make_query_policy(s)  # a bad spec fails here, before any file
     conds = parse_conditions(conditions)

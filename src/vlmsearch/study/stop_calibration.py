@@ -31,7 +31,7 @@ from vlmsearch.planning.stopping import (
 from vlmsearch.study.conditions import Condition
 from vlmsearch.study.executors import make_executor
 from vlmsearch.study.search_study import BackendSpec, _observation_model, build_backend
-from vlmsearch.util import atomic_write_json, package_version
+from vlmsearch.util import atomic_write_json, package_version, read_json_file
 
 __all__ = [
     "CALIBRATION_SEED_BASE",
@@ -259,13 +259,7 @@ def load_stop_calibration(
 ) -> StopCalibration:
     """Read and validate a stop-calibration file; with `expect`, its setting must match."""
     p = Path(path)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise StopCalibrationError(f"stop-calibration file {p} does not exist") from None
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
-        why = getattr(exc, "msg", None) or getattr(exc, "strerror", None) or type(exc).__name__
-        raise StopCalibrationError(f"cannot read stop-calibration file {p}: {why}") from None
+    data = read_json_file(p, "stop-calibration file", StopCalibrationError)
     if not isinstance(data, dict) or data.get("format") != STOP_FORMAT:
         raise StopCalibrationError(f"{p} is not a vlmsearch stop-calibration file")
     if data.get("format_version") != STOP_FORMAT_VERSION:
