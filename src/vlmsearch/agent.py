@@ -31,10 +31,20 @@ from typing import Any
 
 import numpy as np
 
+from vlmsearch.belief.count import (
+    CountPrior,
+    count_posterior,
+    count_weights,
+    make_count_prior,
+    poisson_binomial,
+    undiscovered_mass,
+)
+from vlmsearch.belief.errors import BeliefError
+from vlmsearch.belief.identity import odds
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.belief.semantic import SemanticBelief
 from vlmsearch.belief.spatial import SpatialBelief
-from vlmsearch.config import BlurConfig, SearchConfig, SensorConfig
+from vlmsearch.config import BlurConfig, SearchConfig, SensorConfig, parse_candidate_count
 from vlmsearch.planning.base import AgentView, Cell, Planner, PlanResult
 from vlmsearch.planning.query_policy import (
     QueryPolicy,
@@ -128,7 +138,10 @@ class Agent:
 
     Parameters
     ----------
-    task:             the task statement (grid, start, description, N).
+    task:             the task statement (grid, start, description, N); what the agent
+                      believes about N is ``search.candidate_count`` (``known``: task.n_total;
+                      ``assumed:K``: K, raised to N_t past it; ``unknown``: inferred from
+                      ``search.count_prior`` and the occupancy belief, `belief.count`).
     planner:          a registered planner (`planning.make_planner`).
     sensor:           the agent's model of its occupancy sensor.
     search:           horizon, η and the query policy (``query_policy``: a bad spec raises
@@ -162,12 +175,29 @@ class Agent:
         self.query_policy: QueryPolicy = make_query_policy(search.query_policy)
         self.observation_model = observation_model
         self.perception = perception
+        mode, k = parse_candidate_count(search.candidate_count)
+        self.count_mode = mode
+        n_cells = task.shape[0] * task.shape[1]
+        #: The count prior under ``unknown`` (docs/unknown_count.md), else None.
+        self.count_prior: CountPrior | None = None
+        told = task.n_total if k is None else k
+        prior_map = None
+        if mode == "unknown":
+            self.count_prior = make_count_prior(search.count_prior, n_cells)
+            told = self.count_prior.n_max
+            prior_map = np.full(task.shape, self.count_prior.mean / n_cells)
         self.spatial = SpatialBelief(
-            task.shape, task.n_total, sensor.p_detect, sensor.p_false_alarm
+            task.shape, told, sensor.p_detect, sensor.p_false_alarm, prior=prior_map
         )
+        self._rho0 = float(self.spatial.p[0, 0])
         self.semantic = SemanticBelief(
-            task.vocabulary, task.description, task.n_total, observation_model.weight
+            task.vocabulary,
+            task.description,
+            told,
+            observation_model.weight,
+            grow=mode == "assumed",
         )
+        self._update_count()
         self.position: Cell = task.start
         self.steps = 0
         self.queried_from: dict[Cell, frozenset[Cell]] = {}
@@ -244,6 +274,7 @@ class Agent:
         """Fuse one occupancy measurement (eq. 3–5); return the cells to query now (policy)."""
         self.position = (int(obs.position[0]), int(obs.position[1]))
         self.spatial.update(obs.cells, obs.detected)
+        self._update_count()
         wanted = []
         reach = self.sensor.imaging_radius
         for c in obs.object_cells:
@@ -287,7 +318,7 @@ class Agent:
         choice (default: the one in force now), at most one per object (a kept view and a
         new one may show the same object)."""
         policy = policy if policy is not None else self.policy_now()
-        room = self.semantic.n_discovered < self.task.n_total
+        room = self.semantic.can_discover()
         discovery = np.array([room and c not in self.semantic for c, _ in looks], dtype=bool)
         if not policy.wants_gains(len(looks)):
             return [bool(x) for x in policy.select(np.zeros(len(looks)), discovery)]
@@ -330,11 +361,45 @@ class Agent:
         if obs.error is not None or obs.distributions is None:
             self.stats.failed_queries += 1
             return
-        if cell not in self.semantic and self.semantic.n_discovered >= self.task.n_total:
+        new = cell not in self.semantic
+        if new and not self.semantic.can_discover():
+            if self.count_prior is not None:
+                raise BeliefError(
+                    f"{self.semantic.n_discovered + 1} candidates exceed the count prior's "
+                    f"support (N <= {self.count_prior.n_max}, {self.count_prior.spec})"
+                )
             self.stats.failed_queries += 1  # more objects than N: cannot be a candidate
             return
         self.semantic.update(cell, obs.distributions, obs.quality)
+        if new:
+            self._update_count()
         self._posterior = None
+
+    def _update_count(self) -> None:
+        """Under ``unknown``: the undiscovered block (m, c) of `belief.count` from the
+        occupancy of the cells without a discovered candidate and the count prior."""
+        if self.count_prior is None:
+            return
+        p = np.array(self.spatial.p, dtype=np.float64)
+        for c in self.semantic.candidate_ids:
+            p[c[0], c[1]] = 0.0  # occupied for certain, counted in N_t
+        self.semantic.undiscovered = undiscovered_mass(
+            self.count_prior, p, self.semantic.n_discovered, self._rho0, p.size
+        )
+        self._posterior = None
+
+    def count_belief(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(N values, p(N | data)) of eq. C2 (`belief.count`) under ``unknown``, else None."""
+        if self.count_prior is None:
+            return None
+        p = np.array(self.spatial.p, dtype=np.float64)
+        for c in self.semantic.candidate_ids:
+            p[c[0], c[1]] = 0.0
+        n_t = self.semantic.n_discovered
+        pb = poisson_binomial(p, max(self.count_prior.n_max - n_t, 0))
+        n, p_sp = count_posterior(self.count_prior, pb, n_t, self._rho0, p.size)
+        o = odds(self.semantic.compatibilities())
+        return n, count_weights(o, n, p_sp)
 
     # -- decisions ------------------------------------------------------------------------------
 

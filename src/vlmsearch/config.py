@@ -25,8 +25,12 @@ __all__ = [
     "VLMConfig",
     "WorldConfig",
     "apply_overrides",
+    "check_count_specs",
+    "count_support_max",
     "get_preset",
     "override_keys",
+    "parse_candidate_count",
+    "parse_count_prior",
     "parse_override",
 ]
 
@@ -34,6 +38,57 @@ __all__ = [
 def _check(cond: bool, msg: str) -> None:
     if not cond:
         raise ConfigError(msg)
+
+
+def parse_candidate_count(spec: str) -> tuple[str, int | None]:
+    """``known`` | ``assumed:K`` (K >= 1) | ``unknown`` → (mode, K or None); else ConfigError."""
+    s = str(spec).strip()
+    if s in ("known", "unknown"):
+        return s, None
+    mode, _, k = s.partition(":")
+    if mode == "assumed":
+        try:
+            n = int(k)
+        except ValueError:
+            n = 0
+            _check(False, f"candidate_count {s!r}: assumed:K needs an integer K >= 1")
+        _check(n >= 1, f"candidate_count {s!r}: assumed:K needs K >= 1")
+        return "assumed", n
+    raise ConfigError(f"candidate_count {s!r}: use known, assumed:K or unknown")
+
+
+def parse_count_prior(spec: str) -> tuple[str, float, float]:
+    """``uniform:LO,HI`` (1 <= LO <= HI) or ``poisson:MEAN`` (MEAN > 0) → (kind, a, b)."""
+    s = str(spec).strip()
+    kind, _, rest = s.partition(":")
+    vals = [v.strip().partition("=")[2] or v.strip() for v in rest.replace(":", ",").split(",")]
+    try:
+        nums = [float(v) for v in vals if v]
+    except ValueError:
+        nums = []
+    if kind == "uniform" and len(nums) == 2 and all(float(x).is_integer() for x in nums):
+        lo, hi = int(nums[0]), int(nums[1])
+        _check(lo >= 1, f"count_prior {s!r}: needs LO >= 1")
+        _check(lo <= hi, f"count_prior {s!r}: needs LO <= HI")
+        return "uniform", float(lo), float(hi)
+    if kind == "poisson" and len(nums) == 1:
+        _check(math.isfinite(nums[0]) and nums[0] > 0, f"count_prior {s!r}: the mean must be > 0")
+        return "poisson", nums[0], 0.0
+    raise ConfigError(f"count_prior {s!r}: use uniform:LO,HI or poisson:MEAN")
+
+
+def count_support_max(count_prior: str, n_cells: int) -> int:
+    """The largest N of a count prior on a grid of `n_cells` (a Poisson is truncated at
+    ⌈mean + 12·√mean + 20⌉, where its tail is below 1e-12)."""
+    kind, a, b = parse_count_prior(count_prior)
+    top = int(b) if kind == "uniform" else math.ceil(a + 12.0 * math.sqrt(a) + 20.0)
+    return min(top, int(n_cells))
+
+
+def check_count_specs(candidate_count: str, count_prior: str) -> None:
+    """Validate ``search.candidate_count`` and ``search.count_prior`` (ConfigError)."""
+    parse_candidate_count(candidate_count)
+    parse_count_prior(count_prior)
 
 
 @dataclass(frozen=True)
@@ -57,9 +112,16 @@ class WorldConfig:
     #: up to the per-view jitter): each candidate keeps its own small hue offset and size
     #: factor in every view, scaled by this amount in [0, 1] (`world.render`).
     appearance_jitter: float = 0.0
+    #: Candidate count drawn per seed uniformly from LO..HI (inclusive); None: `n_candidates`
+    #: for every seed (docs/unknown_count.md).
+    n_candidates_range: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         _check(self.width >= 1 and self.height >= 1, "grid width and height must be >= 1")
+        if self.n_candidates_range is not None:
+            lo, hi = self.n_candidates_range
+            _check(lo >= 1, f"n_candidates_range needs LO >= 1, got {lo}")
+            _check(lo <= hi, f"n_candidates_range needs LO <= HI, got {lo},{hi}")
         _check(0.0 <= self.appearance_jitter <= 1.0, "appearance_jitter must be in [0, 1]")
         _check(self.n_candidates >= 1, "n_candidates must be >= 1")
         _check(0.0 <= self.hard_fraction <= 1.0, "hard_fraction must be in [0, 1]")
@@ -141,8 +203,14 @@ class SearchConfig:
     #: Which camera views the agent sends to its VLM (`vlmsearch.planning.query_policy`):
     #: "every" (each view, the paper's), "selective:tau=T", "budget:k=K", ...
     query_policy: str = "every"
+    #: What the agent is told about N (docs/unknown_count.md): "known" (the true N, the
+    #: paper's), "assumed:K" (K whatever the truth) or "unknown" (inferred, `count_prior`).
+    candidate_count: str = "known"
+    #: Prior over N under ``unknown``: "uniform:LO,HI" or "poisson:MEAN" (`belief.count`).
+    count_prior: str = "uniform:1,20"
 
     def __post_init__(self) -> None:
+        check_count_specs(self.candidate_count, self.count_prior)
         # 8^7 paths is the planner's limit (planning.paths.MAX_HORIZON; H = 7 needs ~2 GB
         # and ~75 ms per plan, H = 5 ~1.5 ms).
         _check(1 <= self.horizon <= 7, "horizon must be in [1, 7]")
@@ -200,6 +268,21 @@ class Preset:
     #: Trials per condition in the search study.
     trials: int = 40
 
+    def __post_init__(self) -> None:
+        mode, k = parse_candidate_count(self.search.candidate_count)
+        n_cells = self.world.width * self.world.height
+        rng_ = self.world.n_candidates_range
+        n_hi = self.world.n_candidates if rng_ is None else rng_[1]
+        if mode == "assumed" and k is not None:
+            _check(k <= n_cells, f"candidate_count assumed:{k} exceeds the {n_cells} grid cells")
+        if mode == "unknown":
+            top = count_support_max(self.search.count_prior, n_cells)
+            _check(
+                top >= n_hi,
+                f"count_prior {self.search.count_prior!r} cannot hold the world's N up to "
+                f"{n_hi} (its support ends at N = {top})",
+            )
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
@@ -209,6 +292,8 @@ class Preset:
             world = dict(data.get("world", {}))
             if world.get("start") is not None:
                 world["start"] = tuple(world["start"])
+            if world.get("n_candidates_range") is not None:
+                world["n_candidates_range"] = tuple(world["n_candidates_range"])
             return cls(
                 name=str(data["name"]),
                 world=WorldConfig(**world),

@@ -31,6 +31,11 @@ from collections.abc import Callable, Mapping
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vlmsearch.belief.count import (
+    Undiscovered,
+    identity_posterior_mixture,
+    semantic_entropy_mixture,
+)
 from vlmsearch.belief.errors import BeliefError
 from vlmsearch.belief.identity import (
     EPS_MU,
@@ -39,6 +44,7 @@ from vlmsearch.belief.identity import (
     fused_distribution,
     identity_posterior,
     identity_posterior_batch,
+    odds,
     semantic_entropy,
     semantic_entropy_batch,
 )
@@ -115,6 +121,12 @@ class SemanticBelief:
     reliability:
         w_t^a: a constant in [0, 1], a per-attribute mapping, or a callable
         ``(attribute, quality) -> w`` (see `as_reliability`).
+    grow:
+        Allow discoveries beyond `n_total` (``assumed:K``): N is then max(K, N_t).
+
+    With `undiscovered` set (an `belief.count.Undiscovered` block, the agent's ``unknown``
+    count), eq. 10–12 use its mass m and correction c instead of N − N_t
+    (`belief.count`); `n_total` is then the count prior's largest N.
     """
 
     def __init__(
@@ -123,6 +135,7 @@ class SemanticBelief:
         description: Description,
         n_total: int,
         reliability: float | Mapping[str, float] | Callable[[str, float], float] = 1.0,
+        grow: bool = False,
     ) -> None:
         vocabulary.validate(description.as_dict(), complete=False)
         if int(n_total) != n_total or int(n_total) < 1:
@@ -145,6 +158,8 @@ class SemanticBelief:
         self._n_obs = np.zeros(self.n_total, dtype=np.int64)
         self._ids: list[Cell] = []
         self._index: dict[Cell, int] = {}
+        self.grow = bool(grow)
+        self.undiscovered: Undiscovered | None = None
 
     # -- candidates ------------------------------------------------------------------------
 
@@ -152,6 +167,22 @@ class SemanticBelief:
     def n_discovered(self) -> int:
         """N_t, the number of discovered candidates."""
         return len(self._ids)
+
+    @property
+    def n_effective(self) -> int:
+        """The N of eq. 10–12: `n_total`, or max(n_total, N_t) with `grow` (assumed:K)."""
+        return max(self.n_total, len(self._ids)) if self.grow else self.n_total
+
+    def can_discover(self) -> bool:
+        """Whether one more candidate may join (always with `grow`)."""
+        return self.grow or len(self._ids) < self.n_total
+
+    def _grow_rows(self) -> None:
+        rows = len(self._n_obs)
+        if len(self._ids) < rows:
+            return
+        self._lam = {a: np.concatenate([lam, np.zeros_like(lam)]) for a, lam in self._lam.items()}
+        self._n_obs = np.concatenate([self._n_obs, np.zeros_like(self._n_obs)])
 
     @property
     def candidate_ids(self) -> tuple[Cell, ...]:
@@ -179,7 +210,9 @@ class SemanticBelief:
             raise BeliefError(f"candidate id must be hashable, got {candidate_id!r}") from None
         if row is not None:
             return row
-        if len(self._ids) >= self.n_total:
+        if self.grow:
+            self._grow_rows()
+        elif len(self._ids) >= self.n_total:
             raise BeliefError(
                 f"cannot discover candidate {candidate_id!r}: all N = {self.n_total} are known"
             )
@@ -222,7 +255,7 @@ class SemanticBelief:
         """
         checked = {a: self._check_distribution(a, q) for a, q in distributions.items()}
         weights = {a: self.reliability(a, quality) for a in checked}
-        if candidate_id not in self and len(self._ids) >= self.n_total:
+        if candidate_id not in self and not self.can_discover():
             raise BeliefError(
                 f"cannot discover candidate {candidate_id!r}: all N = {self.n_total} are known"
             )
@@ -268,14 +301,21 @@ class SemanticBelief:
         ).reshape(self.n_discovered)
 
     def posterior(self) -> tuple[tuple[Cell, ...], FloatArray, float]:
-        """Eq. 10–11: (candidate ids, π over them (N_t,), π∅); π∅ = 1.0 before any discovery."""
-        pi, pi0 = identity_posterior(self.compatibilities(), self.n_total)
+        """Eq. 10–11: (candidate ids, π over them (N_t,), π∅); π∅ = 1.0 before any discovery.
+
+        With an `undiscovered` block: its mixture form (C3) of `belief.count`."""
+        if self.undiscovered is not None:
+            pi, pi0 = identity_posterior_mixture(odds(self.compatibilities()), self.undiscovered)
+            return self.candidate_ids, pi, pi0
+        pi, pi0 = identity_posterior(self.compatibilities(), self.n_effective)
         return self.candidate_ids, pi, pi0
 
     def entropy(self) -> float:
-        """Eq. 12 semantic entropy H^sem in bits."""
+        """Eq. 12 semantic entropy H^sem in bits ((C4) of `belief.count` with a block)."""
         _, pi, pi0 = self.posterior()
-        return semantic_entropy(pi, pi0, self.n_total)
+        if self.undiscovered is not None:
+            return semantic_entropy_mixture(pi, pi0, self.undiscovered)
+        return semantic_entropy(pi, pi0, self.n_effective)
 
     def map_estimate(self) -> tuple[Cell | None, float]:
         """(argmax_j π_j, its probability) — eq. 19; (None, 0.0) before any discovery.
@@ -366,6 +406,8 @@ class SemanticBelief:
         new._n_obs = self._n_obs.copy()
         new._ids = list(self._ids)
         new._index = dict(self._index)
+        new.grow = self.grow
+        new.undiscovered = self.undiscovered
         return new
 
     def __repr__(self) -> str:

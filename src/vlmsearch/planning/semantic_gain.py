@@ -81,6 +81,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from vlmsearch.belief.count import Undiscovered
 from vlmsearch.belief.identity import (
     add_odds,
     entropy_from_odds,
@@ -130,6 +131,9 @@ class SemanticState:
     log_evidence:   per described attribute, (N_t, K_a) Λ arrays (eq. 7).
     attributes:     the described attributes A_D; `targets` the index of d_a in V_a.
     queried_from:   per candidate, the robot cells it was already queried from.
+    undiscovered:   the undiscovered block of an uncertain count (`belief.count`): eq. 10–12
+                    then use its mass m and correction c, and a discovery moves them to
+                    (m_next, c_next); None: the point mass n_total − N_t (the paper's).
     """
 
     cells: tuple[Cell, ...]
@@ -138,6 +142,7 @@ class SemanticState:
     targets: tuple[int, ...]
     n_total: int
     queried_from: tuple[frozenset[Cell], ...] = ()
+    undiscovered: Undiscovered | None = None
 
     def __post_init__(self) -> None:
         if not self.queried_from:
@@ -157,8 +162,9 @@ class SemanticState:
             log_evidence=tuple(np.asarray(a) for a in belief.described_log_evidence()),
             attributes=belief.described_attributes,
             targets=belief.described_targets,
-            n_total=belief.n_total,
+            n_total=belief.n_effective,
             queried_from=tuple(frozenset(q.get(c, frozenset())) for c in cells),
+            undiscovered=belief.undiscovered,
         )
 
     @property
@@ -397,12 +403,17 @@ class SemanticGainModel:
 
         g_known[j, k]: candidate j alone gets k more answers (others fixed); g_new[k]: one
         undiscovered candidate is discovered and gets k answers (prior predictive mixture of
-        target, probability ρ = π(∅)/(N − N_t) = 1/Z, and distractor). With a distance
+        target, probability ρ = π(∅)/(N − N_t) = 1/Z, and distractor; with an uncertain
+        count ρ = 1/(Z − m + m_next + 1), the posterior of a neutral discovery). With a distance
         model both are indexed by (k_near, k_far) instead: (N_t, k_max+1, k_max+1) and
         (k_max+1, k_max+1), the impossible counts holding clipped ones.
         """
         o = state.odds()
         z, y = odds_sums(o, state.n_total)
+        block = state.undiscovered
+        if block is not None:  # (C3)-(C4): the mass m and correction c replace N − N_t and 0
+            z = float(o.sum()) + block.m
+            y = y + block.c
         h_now = float(entropy_from_odds(z, y))
         if state.n_discovered:
             hist = self.known_histograms(state.log_evidence)
@@ -412,7 +423,17 @@ class SemanticGainModel:
             g_known[:, 0] = 0.0
         else:
             g_known = np.zeros((0, self.n_columns + 1))
-        if state.n_total - state.n_discovered <= 0:
+        if block is not None:
+            g_new = np.zeros(self.n_columns + 1)
+            if block.possible:  # a discovery moves (m, c) to (m_next, c_next)
+                z1, y1 = z - block.m + block.m_next, y - block.c + block.c_next
+                rho = 1.0 / (z1 + 1.0)
+                new = self._new
+                h_after = entropy_from_odds(z1 + new.odds, y1 + new.olo)
+                e = (new.weight * h_after).sum(axis=2)
+                g_new = h_now - (rho * e[0] + (1.0 - rho) * e[1])
+                g_new[0] = 0.0
+        elif state.n_total - state.n_discovered <= 0:
             g_new = np.zeros(self.n_columns + 1)
         else:
             rho = 1.0 / z

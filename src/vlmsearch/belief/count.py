@@ -1,0 +1,278 @@
+"""An unknown candidate count: eq. 10–12 as a mixture over the undiscovered count M.
+
+The paper's eq. 10–12 put N − N_t undiscovered hypotheses at odds 1, with N known. Here N is
+uncertain, with a prior P₀(N) (`CountPrior`: bounded uniform or a Poisson truncated to
+N >= 1) and M = N − N_t undiscovered candidates. Derivation (docs/unknown_count.md):
+
+**Count from occupancy.** The occupancy belief (eq. 3–5) starts every cell at ρ₀ and fuses
+detections cell by cell; under that i.i.d. Bernoulli(ρ₀) prior the cell posteriors p_c are
+independent, so the number of objects in the cells *without a discovered candidate* has the
+Poisson-binomial law PB(k; {p_c}). A discovered candidate's cell is occupied for certain.
+The i.i.d. prior puts Bin(N; N_g, ρ₀) on the total, and given the total every placement of
+N objects in distinct cells is equally likely — the scenario model. So the likelihood of
+the spatial data given N is PB(N − N_t) / Bin(N; N_g, ρ₀) up to a constant, and with the
+count prior
+
+    P_sp(N | Z^sp) ∝ P₀(N) · PB(N − N_t; {p_c}) / Bin(N; N_g, ρ₀),    N >= N_t   (C1)
+
+(no data: PB = Bin and P_sp = P₀).
+
+**Identity.** Exactly one of the N candidates is the target, uniformly a priori (1/N). With
+o_k the odds of discovered candidate k (eq. 10) and the undiscovered ones at odds 1,
+p(target = j, N | Z) ∝ P_sp(N) o_j / N and p(target undiscovered, N | Z) ∝ P_sp(N) M / N.
+Summing over the N_t + 1 outcomes, semantic evidence reweights the count:
+
+    p(N | Z) ∝ P_sp(N) · Z_N / N,   Z_N = Σ_k o_k + (N − N_t)                     (C2)
+
+and summing over N, with q(M) ∝ P_sp(N_t + M) / (N_t + M) normalized,
+
+    π_j = o_j / (Σ_k o_k + m),   π∅ = m / (Σ_k o_k + m),   m = E_q[M]              (C3)
+
+— eq. 10–11 with the undiscovered mass N − N_t replaced by m. Eq. 12 splits π∅ evenly over
+the M undiscovered candidates given N; averaged over p(N | ∅, Z) ∝ q(M)·M,
+
+    H^sem = −Σ_j π_j log π_j − π∅ log π∅ + π∅ E[log M | ∅]                         (C4)
+          = ln Z − (Y + c) / Z  nats,   Z = Σ_k o_k + m,  Y = Σ_k o_k ln o_k,
+            c = m ln m − E_q[M ln M]  (<= 0, Jensen)
+
+so the undiscovered block enters the odds sums as (m, c) instead of (N − N_t, 0). H^sem is
+the entropy of the target's identity; the count itself is a nuisance and its own entropy is
+not added. A point-mass prior δ_N gives q = δ_{N − N_t}, m = N − N_t, c = 0: eq. 10–12
+exactly (tested to 1e-12).
+
+**After a discovery** (the planner's G_new) N_t grows by one and the discovery's cell leaves
+PB; the planner keeps PB of the other cells as it is (`undiscovered_mass(..., extra=1)`):
+P_after(N) ∝ P₀(N) PB(N − N_t − 1) / Bin(N), exact for a point mass (m − 1) and, with PB
+close to binomial, off by a factor (1 − ρ₀)N_g / (N_g − N + 1) in the size bias.
+
+`assumed:K` (a point mass at K) is defined for N_t > K by taking N = max(K, N_t): a
+discovery beyond K raises the assumed total, leaving no undiscovered mass.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import entr, gammaln
+
+from vlmsearch.belief.errors import BeliefError
+from vlmsearch.config import count_support_max, parse_count_prior
+from vlmsearch.errors import ConfigError
+
+__all__ = [
+    "CountPrior",
+    "Undiscovered",
+    "count_posterior",
+    "count_weights",
+    "identity_posterior_mixture",
+    "make_count_prior",
+    "poisson_binomial",
+    "semantic_entropy_mixture",
+    "undiscovered_mass",
+]
+
+FloatArray = NDArray[np.float64]
+_LN2 = math.log(2.0)
+
+
+@dataclass(frozen=True)
+class CountPrior:
+    """P₀(N) on the integers `support` (ascending, >= 1), as normalized log-probabilities."""
+
+    support: NDArray[np.int64]
+    log_prob: FloatArray
+    spec: str = ""
+
+    @property
+    def n_max(self) -> int:
+        return int(self.support[-1])
+
+    @property
+    def mean(self) -> float:
+        return float((np.exp(self.log_prob) * self.support).sum())
+
+    @classmethod
+    def point(cls, n: int) -> CountPrior:
+        """δ_n: the paper's known N."""
+        if int(n) < 1:
+            raise ConfigError(f"a point-mass count needs N >= 1, got {n}")
+        return cls(np.array([int(n)], dtype=np.int64), np.zeros(1), f"point:{int(n)}")
+
+
+def make_count_prior(spec: str, n_cells: int) -> CountPrior:
+    """``uniform:LO,HI`` or ``poisson:MEAN`` (truncated to 1 <= N <= `config.count_support_max`)."""
+    kind, a, b = parse_count_prior(spec)
+    if kind == "uniform":
+        lo, hi = int(a), min(int(b), int(n_cells))
+        if lo > hi:
+            raise ConfigError(f"count_prior {spec!r}: no N in LO..HI fits {n_cells} cells")
+        support = np.arange(lo, hi + 1, dtype=np.int64)
+        return CountPrior(support, np.full(support.size, -math.log(support.size)), spec)
+    lam = a
+    n = np.arange(1, count_support_max(spec, n_cells) + 1, dtype=np.int64)
+    logp = n * math.log(lam) - lam - gammaln(n + 1.0)
+    top = logp.max()
+    logp = logp - (top + math.log(np.exp(logp - top).sum()))
+    return CountPrior(n, logp, spec)
+
+
+def poisson_binomial(p: ArrayLike, k_max: int) -> FloatArray:
+    """P(Σ_c B_c = k), k = 0..k_max, for independent Bernoulli(p_c) (mass above k_max dropped).
+
+    Cells sharing a probability (most of a grid: every unseen cell is at ρ₀) form one
+    binomial, so the cost is one convolution per distinct value.
+    """
+    arr = np.asarray(p, dtype=np.float64).ravel()
+    k_max = int(k_max)
+    if k_max < 0:
+        return np.zeros(0)
+    arr = arr[arr > 0.0]
+    out = np.zeros(k_max + 1)
+    out[0] = 1.0
+    if arr.size == 0:
+        return out
+    vals, counts = np.unique(arr, return_counts=True)
+    ones = int(counts[vals >= 1.0].sum())
+    vals, counts = vals[vals < 1.0], counts[vals < 1.0]
+    k = np.arange(k_max + 1, dtype=np.float64)[None, :]
+    n = counts.astype(np.float64)[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        logpmf = (
+            gammaln(n + 1.0)
+            - gammaln(k + 1.0)
+            - gammaln(np.maximum(n - k, 0.0) + 1.0)
+            + k * np.log(vals)[:, None]
+            + (n - k) * np.log1p(-vals)[:, None]
+        )
+    pmf = np.where(k <= n, np.exp(logpmf), 0.0)
+    for row in pmf:
+        out = np.convolve(out, row)[: k_max + 1]
+    if ones:
+        out = np.concatenate([np.zeros(ones), out])[: k_max + 1]
+    return out
+
+
+def count_posterior(
+    prior: CountPrior,
+    pb: ArrayLike,
+    n_discovered: int,
+    rho0: float,
+    n_cells: int,
+) -> tuple[NDArray[np.int64], FloatArray]:
+    """(C1): (N values, P_sp(N | Z^sp)) over the prior's support with N >= N_t.
+
+    `pb[k]` = PB(k) of the cells without a discovered candidate (`poisson_binomial`, at
+    least up to n_max − N_t); `rho0` in (0, 1) is the occupancy belief's prior. A support
+    that cannot hold N_t, or spatial data impossible under every N, raises `BeliefError`.
+    """
+    n_t = int(n_discovered)
+    keep = prior.support >= n_t
+    if not keep.any():
+        raise BeliefError(
+            f"{n_t} discovered candidates exceed the count prior's support "
+            f"(N <= {prior.n_max}, {prior.spec})"
+        )
+    n = prior.support[keep]
+    if len(n) == 1:  # a point mass: no spatial data can move it
+        return n, np.ones(1)
+    pb_arr = np.asarray(pb, dtype=np.float64)
+    if not 0.0 < rho0 < 1.0:
+        raise BeliefError(f"the occupancy prior must lie in (0, 1), got {rho0}")
+    k = n - n_t
+    pk = np.where(k < pb_arr.size, pb_arr[np.minimum(k, pb_arr.size - 1)], 0.0)
+    nf = n.astype(np.float64)
+    log_bin = (
+        gammaln(n_cells + 1.0)
+        - gammaln(nf + 1.0)
+        - gammaln(n_cells - nf + 1.0)
+        + nf * math.log(rho0)
+        + (n_cells - nf) * math.log1p(-rho0)
+    )
+    with np.errstate(divide="ignore"):
+        logw = prior.log_prob[keep] + np.log(pk) - log_bin
+    if not np.isfinite(logw).any():
+        raise BeliefError("the spatial data are impossible under every N of the count prior")
+    w = np.exp(logw - logw.max())
+    return n, w / w.sum()
+
+
+@dataclass(frozen=True)
+class Undiscovered:
+    """The undiscovered block (m, c) of (C3)–(C4) now and after one more discovery.
+
+    A point mass has m = N − N_t and c = 0 (eq. 10–12); `possible` is m > 0.
+    """
+
+    m: float
+    c: float
+    m_next: float
+    c_next: float
+
+    @property
+    def possible(self) -> bool:
+        return self.m > 0.0
+
+    @classmethod
+    def point(cls, n_undiscovered: int) -> Undiscovered:
+        m = float(max(int(n_undiscovered), 0))
+        return cls(m, 0.0, max(m - 1.0, 0.0), 0.0)
+
+
+def _block(n: NDArray[np.int64], prob: FloatArray, n_t: int) -> tuple[float, float]:
+    """(m, c) = (E_q[M], m ln m − E_q[M ln M]), q(M) ∝ P(N_t + M) / (N_t + M)."""
+    q = prob / n
+    q = q / q.sum()
+    mm = (n - n_t).astype(np.float64)
+    m = float((q * mm).sum())
+    return m, float(-entr(m) + (q * entr(mm)).sum())  # entr(x) = −x ln x
+
+
+def undiscovered_mass(
+    prior: CountPrior, p_open: ArrayLike, n_discovered: int, rho0: float, n_cells: int
+) -> Undiscovered:
+    """(C1) → (C3)–(C4): the block for the occupancy `p_open` of the cells without a
+    discovered candidate, now and after one more discovery (`extra` discovery, PB kept)."""
+    n_t = int(n_discovered)
+    if prior.support.size == 1:  # the paper's eq. 10-12 (and assumed:K below N_t)
+        return Undiscovered.point(prior.n_max - n_t)
+    pb = poisson_binomial(p_open, max(prior.n_max - n_t, 0))
+    n, prob = count_posterior(prior, pb, n_t, rho0, n_cells)
+    m, c = _block(n, prob, n_t)
+    if prior.n_max <= n_t:
+        return Undiscovered(m, c, 0.0, 0.0)
+    n1, prob1 = count_posterior(prior, pb, n_t + 1, rho0, n_cells)
+    m1, c1 = _block(n1, prob1, n_t + 1)
+    return Undiscovered(m, c, m1, c1)
+
+
+def count_weights(
+    o: ArrayLike, n: NDArray[np.int64], p_sp: ArrayLike
+) -> FloatArray:
+    """(C2): p(N | Z) ∝ P_sp(N) · (Σ_k o_k + N − N_t) / N for the odds o (N_t,)."""
+    o_arr = np.asarray(o, dtype=np.float64)
+    w = np.asarray(p_sp, dtype=np.float64) * (o_arr.sum() + (n - o_arr.size)) / n
+    return w / w.sum()
+
+
+def identity_posterior_mixture(o: ArrayLike, block: Undiscovered) -> tuple[FloatArray, float]:
+    """(C3): π_j = o_j / (Σ o + m), π∅ = m / (Σ o + m) — eq. 10–11 for a point mass."""
+    o_arr = np.asarray(o, dtype=np.float64)
+    if o_arr.ndim != 1:
+        raise BeliefError(f"odds must be a 1-D array, got shape {o_arr.shape}")
+    if o_arr.size == 0:
+        return np.zeros(0, dtype=np.float64), 1.0
+    den = o_arr.sum() + block.m
+    return o_arr / den, float(block.m / den)
+
+
+def semantic_entropy_mixture(pi: ArrayLike, pi0: float, block: Undiscovered) -> float:
+    """(C4) in bits: −Σ π log2 π − π∅ log2 π∅ + π∅ (log2 m − c / (m ln 2)); eq. 12 at c = 0."""
+    p = np.asarray(pi, dtype=np.float64)
+    h = float(entr(p).sum()) / _LN2
+    if block.m > 0.0:
+        p0 = float(pi0)
+        h += float(entr(p0)) / _LN2 + p0 * (math.log2(block.m) - block.c / (block.m * _LN2))
+    return h
