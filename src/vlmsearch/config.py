@@ -207,7 +207,7 @@ class SearchConfig:
     #: paper's), "assumed:K" (K whatever the truth) or "unknown" (inferred, `count_prior`).
     candidate_count: str = "known"
     #: Prior over N under ``unknown``: "uniform:LO,HI" or "poisson:MEAN" (`belief.count`).
-    count_prior: str = "uniform:1,20"
+    count_prior: str = "poisson:10"
 
     def __post_init__(self) -> None:
         check_count_specs(self.candidate_count, self.count_prior)

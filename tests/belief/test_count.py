@@ -52,17 +52,15 @@ def _direct(o: np.ndarray, n: np.ndarray, p_sp: np.ndarray) -> tuple[np.ndarray,
     w = count_weights(o, n, p_sp)
     pi = np.zeros(n_t)
     pi0 = 0.0
-    within = 0.0  # Σ_N p(N, ∅) log2 M
+    h_empty = 0.0  # −Σ_N Σ_slot p(∅, N, slot) log2 p(∅, N, slot)
     for nn, wn in zip(n, w, strict=True):
         z = o.sum() + (nn - n_t)
         pi += wn * o / z
         p_empty = wn * (nn - n_t) / z
         pi0 += p_empty
-        if nn > n_t:
-            within += p_empty * math.log2(nn - n_t)
-    h = -sum(p * math.log2(p) for p in pi if p > 0)
-    if pi0 > 0:
-        h += -pi0 * math.log2(pi0) + within
+        if nn > n_t and p_empty > 0:
+            h_empty -= p_empty * math.log2(p_empty / (nn - n_t))
+    h = -sum(p * math.log2(p) for p in pi if p > 0) + h_empty
     return pi, pi0, h
 
 
@@ -77,14 +75,14 @@ def test_mixture_equals_enumeration_over_n(seed: int) -> None:
     q /= q.sum()
     mm = (n - n_t).astype(float)
     m = float((q * mm).sum())
-    c = m * math.log(m) - float((q * np.where(mm > 0, mm * np.log(np.maximum(mm, 1)), 0)).sum())
+    c = float((q * mm * np.log(q)).sum())
     block = Undiscovered(m, c, 0.0, 0.0)
     pi, pi0 = identity_posterior_mixture(o, block)
     ref_pi, ref_pi0, ref_h = _direct(o, n, p_sp)
     np.testing.assert_allclose(pi, ref_pi, rtol=1e-12, atol=1e-14)
     assert pi0 == pytest.approx(ref_pi0, rel=1e-12)
     assert semantic_entropy_mixture(pi, pi0, block) == pytest.approx(ref_h, rel=1e-12)
-    assert c <= 1e-12  # Jensen: E[M ln M] >= m ln m
+    assert c <= 0.0
 
 
 def test_poisson_binomial_matches_dp() -> None:

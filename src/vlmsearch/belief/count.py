@@ -28,22 +28,24 @@ and summing over N, with q(M) ∝ P_sp(N_t + M) / (N_t + M) normalized,
 
     π_j = o_j / (Σ_k o_k + m),   π∅ = m / (Σ_k o_k + m),   m = E_q[M]              (C3)
 
-— eq. 10–11 with the undiscovered mass N − N_t replaced by m. Eq. 12 splits π∅ evenly over
-the M undiscovered candidates given N; averaged over p(N | ∅, Z) ∝ q(M)·M,
+— eq. 10–11 with the undiscovered mass N − N_t replaced by m. Eq. 12 is the entropy of
+the target's identity with the undiscovered ones as N − N_t equal slots; here an
+undiscovered target is named by (N, its slot), p(∅, N, slot) = p(∅, N) / M, so
 
-    H^sem = −Σ_j π_j log π_j − π∅ log π∅ + π∅ E[log M | ∅]                         (C4)
+    H^sem = −Σ_j π_j log π_j − π∅ log π∅ + π∅ (H(N | ∅) + E[log M | ∅])           (C4)
           = ln Z − (Y + c) / Z  nats,   Z = Σ_k o_k + m,  Y = Σ_k o_k ln o_k,
-            c = m ln m − E_q[M ln M]  (<= 0, Jensen)
+            c = Σ_M q(M) · M · ln q(M)  (<= 0),   p(N | ∅, Z) = q(M) M / m,
 
-so the undiscovered block enters the odds sums as (m, c) instead of (N − N_t, 0). H^sem is
-the entropy of the target's identity; the count itself is a nuisance and its own entropy is
-not added. A point-mass prior δ_N gives q = δ_{N − N_t}, m = N − N_t, c = 0: eq. 10–12
-exactly (tested to 1e-12).
+so the undiscovered block enters the odds sums as (m, c) instead of (N − N_t, 0), and the
+entropy of a proper variable: no observation raises it in expectation, and learning how many
+remain is worth information. A point-mass prior δ_N gives q = δ_{N − N_t}, m = N − N_t,
+c = 0: eq. 10–12 exactly (tested to 1e-12).
 
-**After a discovery** (the planner's G_new) N_t grows by one and the discovery's cell leaves
-PB; the planner keeps PB of the other cells as it is (`undiscovered_mass(..., extra=1)`):
-P_after(N) ∝ P₀(N) PB(N − N_t − 1) / Bin(N), exact for a point mass (m − 1) and, with PB
-close to binomial, off by a factor (1 − ρ₀)N_g / (N_g − N + 1) in the size bias.
+**After a discovery** (the planner's G_new) N_t grows by one and the discovery's cell c
+leaves PB: P_after(N) ∝ P₀(N) PB_{−c}(N − N_t − 1) / Bin(N). The planner has one table for
+every cell, so c is given the occupancy p̄ = Σ p² / Σ p a discovery is expected in
+(`remove_cell`); exact for a point mass (m − 1). The EIG planner and `semantic_eig_path`
+use the blocks tabulated on a grid of p_c (`P_GRID`) instead, interpolated per cell.
 
 `assumed:K` (a point mass at K) is defined for N_t > K by taking N = max(K, N_t): a
 discovery beyond K raises the assumed total, leaving no undiscovered mass.
@@ -67,11 +69,14 @@ __all__ = [
     "Undiscovered",
     "count_posterior",
     "count_weights",
+    "grid_weights",
     "identity_posterior_mixture",
     "make_count_prior",
     "poisson_binomial",
+    "remove_cell",
     "semantic_entropy_mixture",
     "undiscovered_mass",
+    "undiscovered_mass_batch",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -203,13 +208,19 @@ def count_posterior(
 class Undiscovered:
     """The undiscovered block (m, c) of (C3)–(C4) now and after one more discovery.
 
-    A point mass has m = N − N_t and c = 0 (eq. 10–12); `possible` is m > 0.
+    m = E_q[M] and c = Σ q(M) M ln q(M) (nats); a point mass has m = N − N_t and c = 0
+    (eq. 10–12); `possible` is m > 0.
     """
 
     m: float
     c: float
     m_next: float
     c_next: float
+    #: The block after a discovery in a cell of occupancy p_grid[i]: (m_grid[i], c_grid[i])
+    #: (empty for a point mass, where every cell gives (m − 1, 0)).
+    p_grid: tuple[float, ...] = ()
+    m_grid: tuple[float, ...] = ()
+    c_grid: tuple[float, ...] = ()
 
     @property
     def possible(self) -> bool:
@@ -222,35 +233,87 @@ class Undiscovered:
 
 
 def _block(n: NDArray[np.int64], prob: FloatArray, n_t: int) -> tuple[float, float]:
-    """(m, c) = (E_q[M], m ln m − E_q[M ln M]), q(M) ∝ P(N_t + M) / (N_t + M)."""
+    """(m, c) = (E_q[M], Σ_M q(M) M ln q(M)), q(M) ∝ P(N_t + M) / (N_t + M)."""
     q = prob / n
     q = q / q.sum()
     mm = (n - n_t).astype(np.float64)
     m = float((q * mm).sum())
-    return m, float(-entr(m) + (q * entr(mm)).sum())  # entr(x) = −x ln x
+    return m, float(-(mm * entr(q)).sum())  # entr(x) = −x ln x
+
+
+#: Cell occupancies at which the after-discovery block is tabulated (interpolated between;
+#: `remove_cell` caps p_c at 1/2).
+P_GRID: tuple[float, ...] = (0.0, 0.025, 0.05, 0.1, 0.2, 0.35, 0.5)
+#: Open cells above 1/2 (false alarms, mostly) join the grid with their own value, at most
+#: this many (spread over their range), each removed from PB exactly.
+MAX_HIGH = 6
+
+
+def grid_weights(p: ArrayLike, grid: tuple[float, ...]) -> FloatArray:
+    """(…, G) linear-interpolation weights of the occupancies `p` on `grid` (clipped)."""
+    arr = np.asarray(p, dtype=np.float64)
+    g = np.asarray(grid, dtype=np.float64)
+    eye = np.eye(g.size)
+    return np.stack([np.interp(arr, g, eye[i]) for i in range(g.size)], axis=-1)
+
+
+def remove_cell(pb: ArrayLike, p_c: float) -> FloatArray:
+    """PB of the other cells once a cell of occupancy p_c leaves: deconvolve Bernoulli(p_c).
+
+    PB_{−c}(k) = (PB(k) − p_c PB_{−c}(k − 1)) / (1 − p_c), forward, stable for p_c <= 1/2
+    (each step damps earlier errors by p_c / (1 − p_c)); p_c is capped there.
+    """
+    src = np.asarray(pb, dtype=np.float64)
+    pc = min(max(float(p_c), 0.0), 0.5)
+    out = np.empty_like(src)
+    prev = 0.0
+    for k in range(src.size):
+        prev = max((src[k] - pc * prev) / (1.0 - pc), 0.0)
+        out[k] = prev
+    return out
 
 
 def undiscovered_mass(
     prior: CountPrior, p_open: ArrayLike, n_discovered: int, rho0: float, n_cells: int
 ) -> Undiscovered:
     """(C1) → (C3)–(C4): the block for the occupancy `p_open` of the cells without a
-    discovered candidate, now and after one more discovery (`extra` discovery, PB kept)."""
+    discovered candidate, now and after one more discovery.
+
+    A discovery in a cell of occupancy p_c removes that cell from PB (`remove_cell`) and
+    adds one to N_t; `m_next`, `c_next` take p_c = p̄ = Σ p² / Σ p (where a discovery is
+    expected), the grid `P_GRID` plus the open cells above 1/2 the rest (the planner
+    interpolates per cell).
+    """
     n_t = int(n_discovered)
     if prior.support.size == 1:  # the paper's eq. 10-12 (and assumed:K below N_t)
         return Undiscovered.point(prior.n_max - n_t)
-    pb = poisson_binomial(p_open, max(prior.n_max - n_t, 0))
+    arr = np.asarray(p_open, dtype=np.float64)
+    pb = poisson_binomial(arr, max(prior.n_max - n_t, 0))
     n, prob = count_posterior(prior, pb, n_t, rho0, n_cells)
     m, c = _block(n, prob, n_t)
     if prior.n_max <= n_t:
         return Undiscovered(m, c, 0.0, 0.0)
-    n1, prob1 = count_posterior(prior, pb, n_t + 1, rho0, n_cells)
-    m1, c1 = _block(n1, prob1, n_t + 1)
-    return Undiscovered(m, c, m1, c1)
+    total = float(arr.sum())
+    p_bar = float((arr * arr).sum()) / total if total > 0 else 0.0
+    high = np.unique(arr[arr > P_GRID[-1]])  # cells above 1/2: removed exactly, one by one
+    if high.size > MAX_HIGH:
+        high = high[np.linspace(0, high.size - 1, MAX_HIGH).round().astype(np.int64)]
+    grid = (*P_GRID, *(float(v) for v in high))
+    after = []
+    for pc in (p_bar, *grid):
+        if pc <= P_GRID[-1]:
+            pb_c = remove_cell(pb, pc)
+        else:
+            rest = arr.ravel().copy()
+            rest[int(np.flatnonzero(rest == pc)[0])] = 0.0
+            pb_c = poisson_binomial(rest, pb.size - 1)
+        n1, prob1 = count_posterior(prior, pb_c, n_t + 1, rho0, n_cells)
+        after.append(_block(n1, prob1, n_t + 1))
+    (m1, c1), tab = after[0], after[1:]
+    return Undiscovered(m, c, m1, c1, grid, tuple(g[0] for g in tab), tuple(g[1] for g in tab))
 
 
-def count_weights(
-    o: ArrayLike, n: NDArray[np.int64], p_sp: ArrayLike
-) -> FloatArray:
+def count_weights(o: ArrayLike, n: NDArray[np.int64], p_sp: ArrayLike) -> FloatArray:
     """(C2): p(N | Z) ∝ P_sp(N) · (Σ_k o_k + N − N_t) / N for the odds o (N_t,)."""
     o_arr = np.asarray(o, dtype=np.float64)
     w = np.asarray(p_sp, dtype=np.float64) * (o_arr.sum() + (n - o_arr.size)) / n
@@ -269,10 +332,54 @@ def identity_posterior_mixture(o: ArrayLike, block: Undiscovered) -> tuple[Float
 
 
 def semantic_entropy_mixture(pi: ArrayLike, pi0: float, block: Undiscovered) -> float:
-    """(C4) in bits: −Σ π log2 π − π∅ log2 π∅ + π∅ (log2 m − c / (m ln 2)); eq. 12 at c = 0."""
+    """(C4) in bits: −Σ π log2 π − π∅ log2 π∅ + π∅ (log2 m − c / (m ln 2)); eq. 12 at c = 0.
+
+    (π∅ (ln m − c/m) = π∅ (H(N | ∅) + E[ln M | ∅]) in nats.)"""
     p = np.asarray(pi, dtype=np.float64)
     h = float(entr(p).sum()) / _LN2
     if block.m > 0.0:
         p0 = float(pi0)
         h += float(entr(p0)) / _LN2 + p0 * (math.log2(block.m) - block.c / (block.m * _LN2))
     return h
+
+
+def undiscovered_mass_batch(
+    prior: CountPrior, pb: ArrayLike, n_discovered: ArrayLike, rho0: float, n_cells: int
+) -> tuple[FloatArray, FloatArray]:
+    """(m, c) of (C3)–(C4) per row: `pb` (S, K+1) Poisson-binomial rows, `n_discovered` (S,).
+
+    Row s equals ``_block(*count_posterior(prior, pb[s], n_discovered[s], ...))`` — what a
+    brute-force reference needs after sampling different discoveries per outcome.
+    """
+    pb_arr = np.asarray(pb, dtype=np.float64)
+    n_t = np.asarray(n_discovered, dtype=np.int64)
+    m = np.zeros(n_t.shape)
+    c = np.zeros(n_t.shape)
+    for d in np.unique(n_t):
+        rows = np.flatnonzero(n_t == d)
+        if prior.support.size == 1:
+            m[rows] = max(prior.n_max - int(d), 0)
+            continue
+        keep = prior.support >= d
+        if not keep.any():
+            raise BeliefError(f"{d} discovered candidates exceed the count prior's support")
+        n = prior.support[keep]
+        nf = n.astype(np.float64)
+        log_bin = (
+            gammaln(n_cells + 1.0)
+            - gammaln(nf + 1.0)
+            - gammaln(n_cells - nf + 1.0)
+            + nf * math.log(rho0)
+            + (n_cells - nf) * math.log1p(-rho0)
+        )
+        k = n - int(d)
+        pk = np.where(k < pb_arr.shape[1], pb_arr[rows][:, np.minimum(k, pb_arr.shape[1] - 1)], 0.0)
+        with np.errstate(divide="ignore"):
+            logw = prior.log_prob[keep][None, :] + np.log(pk) - log_bin[None, :]
+        w = np.exp(logw - logw.max(axis=1, keepdims=True))
+        q = w / nf[None, :]
+        q = q / q.sum(axis=1, keepdims=True)
+        mm = k.astype(np.float64)[None, :]
+        m[rows] = (q * mm).sum(axis=1)
+        c[rows] = -(mm * entr(q)).sum(axis=1)
+    return m, c

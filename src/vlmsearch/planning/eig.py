@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vlmsearch.belief.count import grid_weights
 from vlmsearch.belief.spatial import bernoulli_update, binary_entropy
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning.base import AgentView, Cell, PlanResult, register_planner
@@ -299,15 +300,27 @@ class EIGPlanner:
                     disc[wx, wy] = 0.0  # a known candidate is not a discovery
                 if max(abs(cx - x0), abs(cy - y0)) <= h + ri and np.abs(g_known[j]).max() > 0:
                     rows.append(j)
+            # an uncertain count: G_new depends on the cell's occupancy (`belief.count`), so
+            # tables on a grid of it are interpolated per window cell; else one for all
+            g_cells, weights = self._new_by_cell(gain, state, policy, split, p_d, disc)
             if split:  # marginal value of one more near / far opportunity after (m_n, m_f)
                 nn = tree.near_slots
-                d_near = (g_new[1:, :-1] - g_new[:-1, :-1])[None, :nn, :, None]
-                d_far = (g_new[:-1, 1:] - g_new[:-1, :-1])[None, :nn, :, None]
+                if g_cells is None:
+                    d_near = (g_new[1:, :-1] - g_new[:-1, :-1])[None, :nn, :, None]
+                    d_far = (g_new[:-1, 1:] - g_new[:-1, :-1])[None, :nn, :, None]
+                else:
+                    mix = "cg,gab->abc"
+                    d_near = np.einsum(mix, weights, g_cells[:, 1:, :-1] - g_cells[:, :-1, :-1])
+                    d_far = np.einsum(mix, weights, g_cells[:, :-1, 1:] - g_cells[:, :-1, :-1])
+                    d_near, d_far = d_near[None, :nn], d_far[None, :nn]
                 t_sem[:, :, :, 1, :] += d_near * disc.reshape(1, 1, 1, -1)
                 t_sem[:, :, :, 2, :] += d_far * disc.reshape(1, 1, 1, -1)
             else:
-                d_new = np.diff(g_new)  # (h,) marginal value of the (m+1)-th opportunity
-                t_sem[:, :, 1, :] += d_new[None, :, None] * disc.reshape(1, 1, -1)
+                if g_cells is None:
+                    d_new = np.diff(g_new)[None, :, None]  # marginal value of the (m+1)-th
+                else:
+                    d_new = (weights @ np.diff(g_cells, axis=1)).T[None]
+                t_sem[:, :, 1, :] += d_new * disc.reshape(1, 1, -1)
             cap = max_tracked(split)
             if len(rows) > cap:  # keep the most valuable ones (as many fields as fit in 64 bits)
                 rows = sorted(rows, key=lambda j: -float(np.abs(g_known[j]).max()))
@@ -341,6 +354,25 @@ class EIGPlanner:
             view.shape,
             t_step,
         )
+
+    @staticmethod
+    def _new_by_cell(
+        gain: SemanticGainModel,
+        state: SemanticState,
+        policy: Any,
+        split: bool,
+        p_d: float,
+        disc: FloatArray,
+    ) -> tuple[FloatArray | None, FloatArray]:
+        """(thinned G_new per grid occupancy (G, ...), per-cell weights (L*L, G)) under an
+        uncertain count; (None, empty) for a point mass."""
+        rows = gain.new_gains_by_cell_p(state)
+        block = state.undiscovered
+        if rows is None or block is None:
+            return None, np.zeros(0)
+        rows = np.stack([policy.truncate(r, split, discovery=True) for r in rows])
+        thinned = gain.thin(rows, rows, p_d)[0]
+        return thinned, grid_weights(disc.ravel(), block.p_grid)
 
     @staticmethod
     def _packed_fields(

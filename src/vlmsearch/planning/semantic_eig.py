@@ -24,6 +24,12 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
+from vlmsearch.belief.count import (
+    CountPrior,
+    grid_weights,
+    poisson_binomial,
+    undiscovered_mass_batch,
+)
 from vlmsearch.belief.identity import (
     entropy_from_odds,
     log_fused_distribution,
@@ -105,9 +111,16 @@ def semantic_eig_path(
         for x, y in (pts[:, None, :] + footprint_offsets(radius)[None]).reshape(-1, 2)
         if 0 <= x < p.shape[0] and 0 <= y < p.shape[1]
     } - known
+    rows = gain.new_gains_by_cell_p(state)  # an uncertain count: G_new by cell occupancy
+    block = state.undiscovered
+    if rows is not None and block is not None:
+        g_rows = gain.thin(rows, rows, p_detect)[0]
     for cell in cand:
         m = _opportunities(pts, cell, radius, frozenset(), requery_same_cell)
-        total += float(p[cell]) * float(g_new[min(m, gain.k_max)])
+        g_cell = g_new
+        if rows is not None and block is not None:
+            g_cell = grid_weights(float(p[cell]), block.p_grid) @ g_rows
+        total += float(p[cell]) * float(g_cell[min(m, gain.k_max)])
     return total
 
 
@@ -121,6 +134,7 @@ def semantic_eig_reference(
     n_samples: int,
     rng: np.random.Generator,
     requery_same_cell: bool = False,
+    count: tuple[CountPrior, float] | None = None,
 ) -> tuple[float, float]:
     """Brute-force joint Monte Carlo of eq. 17 for one path: (I_sem, standard error), bits.
 
@@ -132,6 +146,14 @@ def semantic_eig_reference(
     (a revisit after a missed detection may query), a quality quantile shared by a view's
     attributes, one representative answer per attribute — fusing answers into Λ exactly as
     eq. 7 does, discovering new candidates jointly, and evaluates eq. 12 at the end.
+
+    With `count` = (count prior, occupancy prior ρ₀) — the ``unknown`` count, `state` holding
+    its `undiscovered` block — the end entropy is (C4) of `belief.count` with the block of
+    each outcome's own discoveries, recomputed exactly: its discovered cells leave the
+    Poisson-binomial of the open cells (`occupancy`, known candidates' cells excluded) and
+    N_t grows by their number; at most n_max − N_t objects are sampled, and a new object is
+    the target with probability 1/(Z − m + m_next + 1). The occupancy the path's empty looks
+    would teach is not fed back (the decomposition leaves it to the spatial term too).
     """
     p = np.asarray(occupancy, dtype=np.float64)
     pts = np.asarray(path, dtype=np.int64).reshape(-1, 2)
@@ -156,8 +178,13 @@ def semantic_eig_reference(
         dtype=np.int64,
     ).reshape(-1, len(ks))
     z_now, y_now = odds_sums(state.odds(), state.n_total)
+    block = state.undiscovered if count is not None else None
+    if block is not None:
+        z_now, y_now = float(state.odds().sum()) + block.m, y_now + block.c
     h_now = float(entropy_from_odds(z_now, y_now))
     rho = 1.0 / z_now if state.n_total > state.n_discovered else 0.0
+    if block is not None:
+        rho = 1.0 / (z_now - block.m + block.m_next + 1.0) if block.possible else 0.0
 
     exists = np.ones((ns, n_slots), dtype=bool)
     if seen_cells:
@@ -223,5 +250,34 @@ def semantic_eig_reference(
         queried[:, :, t] = det
         discovered |= det
     z, y = odds_sums_batch(odds_from_log_evidence(lam, state.targets), state.n_total, discovered)
+    if count is not None:
+        m, c = _end_blocks(count, p, known_cells, seen_cells, discovered[:, n_known:])
+        z = z - (state.n_total - discovered.sum(axis=1)) + m
+        y = y + c
     gain = h_now - entropy_from_odds(z, y)
     return float(gain.mean()), float(gain.std(ddof=1) / math.sqrt(ns))
+
+
+def _end_blocks(
+    count: tuple[CountPrior, float],
+    p: np.ndarray,
+    known: list[Cell],
+    seen: list[Cell],
+    found: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per outcome (m, c) after its discoveries `found` (S, len(seen)): exact (C1)–(C4)."""
+    prior, rho0 = count
+    open_p = p.astype(np.float64).copy()
+    for cx, cy in known:
+        open_p[cx, cy] = 0.0
+    k_max = max(prior.n_max - len(known), 0)
+    rest = open_p.copy()
+    for cx, cy in seen:
+        rest[cx, cy] = 0.0
+    pb = np.broadcast_to(poisson_binomial(rest, k_max), (found.shape[0], k_max + 1)).copy()
+    for i, (cx, cy) in enumerate(seen):  # each outcome's seen cells that stayed open
+        pc = np.where(found[:, i], 0.0, open_p[cx, cy])[:, None]
+        shifted = np.concatenate([np.zeros((pb.shape[0], 1)), pb[:, :-1]], axis=1)
+        pb = pb * (1.0 - pc) + shifted * pc
+    n_t = len(known) + found.sum(axis=1)
+    return undiscovered_mass_batch(prior, pb, n_t, rho0, p.size)

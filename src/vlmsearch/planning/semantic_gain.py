@@ -423,16 +423,8 @@ class SemanticGainModel:
             g_known[:, 0] = 0.0
         else:
             g_known = np.zeros((0, self.n_columns + 1))
-        if block is not None:
-            g_new = np.zeros(self.n_columns + 1)
-            if block.possible:  # a discovery moves (m, c) to (m_next, c_next)
-                z1, y1 = z - block.m + block.m_next, y - block.c + block.c_next
-                rho = 1.0 / (z1 + 1.0)
-                new = self._new
-                h_after = entropy_from_odds(z1 + new.odds, y1 + new.olo)
-                e = (new.weight * h_after).sum(axis=2)
-                g_new = h_now - (rho * e[0] + (1.0 - rho) * e[1])
-                g_new[0] = 0.0
+        if block is not None:  # a discovery moves (m, c) to (m_next, c_next)
+            g_new = self._count_new_gain(h_now, z, y, block, block.m_next, block.c_next)
         elif state.n_total - state.n_discovered <= 0:
             g_new = np.zeros(self.n_columns + 1)
         else:
@@ -445,6 +437,40 @@ class SemanticGainModel:
         if self._grid is not None:  # columns -> (k_near, k_far)
             return g_known[:, self._grid], g_new[self._grid]
         return g_known, g_new
+
+    def _count_new_gain(
+        self, h_now: float, z: float, y: float, block: Undiscovered, m1: float, c1: float
+    ) -> FloatArray:
+        """G_new per answer count under an uncertain count: the block becomes (m1, c1)."""
+        g_new = np.zeros(self.n_columns + 1)
+        if block.possible:
+            z1, y1 = z - block.m + m1, y - block.c + c1
+            rho = 1.0 / (z1 + 1.0)  # a neutral discovery's posterior of being the target
+            new = self._new
+            h_after = entropy_from_odds(z1 + new.odds, y1 + new.olo)
+            e = (new.weight * h_after).sum(axis=2)
+            g_new = h_now - (rho * e[0] + (1.0 - rho) * e[1])
+            g_new[0] = 0.0
+        return g_new
+
+    def new_gains_by_cell_p(self, state: SemanticState) -> FloatArray | None:
+        """Under an uncertain count, g_new per answer count for a discovery in a cell of
+        occupancy `state.undiscovered.p_grid[i]`: (G, k_max+1) (or (G, k_max+1, k_max+1)
+        with a distance model); None when the count is a point mass (no dependence)."""
+        block = state.undiscovered
+        if block is None or not block.p_grid:
+            return None
+        o = state.odds()
+        z = float(o.sum()) + block.m
+        y = odds_sums(o, state.n_total)[1] + block.c
+        h_now = float(entropy_from_odds(z, y))
+        rows = np.stack(
+            [
+                self._count_new_gain(h_now, z, y, block, m1, c1)
+                for m1, c1 in zip(block.m_grid, block.c_grid, strict=True)
+            ]
+        )
+        return rows if self._grid is None else rows[:, self._grid]
 
     def tables(
         self, state: SemanticState, p_detect: float, policy: QueryPolicy | None = None

@@ -167,8 +167,8 @@ def generate_scenario(config: WorldConfig, rng: np.random.Generator) -> Scenario
 
     With `config.n_candidates_range` = (LO, HI) the count N is drawn uniformly from LO..HI
     first (one draw of `rng`); otherwise N = `config.n_candidates` and no draw is added, so
-    fixed-N scenarios are unchanged. When `config.description` is None a full description (every attribute) is
-    sampled uniformly. Attributes the description leaves free are sampled for
+    fixed-N scenarios are unchanged. When `config.description` is None a full description
+    (every attribute) is sampled uniformly. Attributes the description leaves free are sampled for
     the target too. With `config.appearance_jitter` > 0 each candidate gets a style
     (`style_rng`, `render.draw_style`) that leaves every other draw unchanged. Raises
     `ScenarioError` for impossible requests.
@@ -177,7 +177,8 @@ def generate_scenario(config: WorldConfig, rng: np.random.Generator) -> Scenario
     n_cells = config.width * config.height
     if config.n_candidates_range is not None:  # N drawn first, from the scenario stream
         lo, hi = config.n_candidates_range
-        config = replace(config, n_candidates=int(rng.integers(lo, hi + 1)), n_candidates_range=None)
+        n_drawn = int(rng.integers(lo, hi + 1))
+        config = replace(config, n_candidates=n_drawn, n_candidates_range=None)
     if config.n_candidates > n_cells:
         raise ScenarioError(
             f"{config.n_candidates} candidates do not fit on a {config.width}x{config.height} grid"
