@@ -300,8 +300,8 @@ def undiscovered_mass(
         high = high[np.linspace(0, high.size - 1, MAX_HIGH).round().astype(np.int64)]
     grid = (*P_GRID, *(float(v) for v in high))
     after = []
-    for pc in (p_bar, *grid):
-        if pc <= P_GRID[-1]:
+    for i, pc in enumerate((p_bar, *grid)):
+        if i <= len(P_GRID):  # p̄ and the fixed grid: deconvolved (p capped at 1/2)
             pb_c = remove_cell(pb, pc)
         else:
             rest = arr.ravel().copy()
