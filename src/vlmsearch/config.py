@@ -79,9 +79,9 @@ def parse_count_prior(spec: str) -> tuple[str, float, float]:
 
 def count_support_max(count_prior: str, n_cells: int) -> int:
     """The largest N of a count prior on a grid of `n_cells` (a Poisson is truncated at
-    ⌈mean + 12·√mean + 20⌉, where its tail is below 1e-12)."""
+    ⌈mean + 8·√mean + 10⌉, where its tail is below 1e-15)."""
     kind, a, b = parse_count_prior(count_prior)
-    top = int(b) if kind == "uniform" else math.ceil(a + 12.0 * math.sqrt(a) + 20.0)
+    top = int(b) if kind == "uniform" else math.ceil(a + 8.0 * math.sqrt(a) + 10.0)
     return min(top, int(n_cells))
 
 

@@ -54,10 +54,11 @@ discovery beyond K raises the assumed total, leaving no undiscovered mass.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.signal import lfilter
 from scipy.special import entr, gammaln
 
 from vlmsearch.belief.errors import BeliefError
@@ -90,6 +91,9 @@ class CountPrior:
     support: NDArray[np.int64]
     log_prob: FloatArray
     spec: str = ""
+    _log_bin: dict[tuple[float, int], FloatArray] = field(
+        default_factory=dict, repr=False, compare=False
+    )
 
     @property
     def n_max(self) -> int:
@@ -160,6 +164,22 @@ def poisson_binomial(p: ArrayLike, k_max: int) -> FloatArray:
     return out
 
 
+def _log_binomial(prior: CountPrior, rho0: float, n_cells: int) -> FloatArray:
+    """ln Bin(N; N_g, ρ₀) on the prior's support (cached on the prior)."""
+    key = (float(rho0), int(n_cells))
+    cache = prior._log_bin
+    if key not in cache:
+        nf = prior.support.astype(np.float64)
+        cache[key] = (
+            gammaln(n_cells + 1.0)
+            - gammaln(nf + 1.0)
+            - gammaln(n_cells - nf + 1.0)
+            + nf * math.log(rho0)
+            + (n_cells - nf) * math.log1p(-rho0)
+        )
+    return cache[key]
+
+
 def count_posterior(
     prior: CountPrior,
     pb: ArrayLike,
@@ -188,16 +208,8 @@ def count_posterior(
         raise BeliefError(f"the occupancy prior must lie in (0, 1), got {rho0}")
     k = n - n_t
     pk = np.where(k < pb_arr.size, pb_arr[np.minimum(k, pb_arr.size - 1)], 0.0)
-    nf = n.astype(np.float64)
-    log_bin = (
-        gammaln(n_cells + 1.0)
-        - gammaln(nf + 1.0)
-        - gammaln(n_cells - nf + 1.0)
-        + nf * math.log(rho0)
-        + (n_cells - nf) * math.log1p(-rho0)
-    )
     with np.errstate(divide="ignore"):
-        logw = prior.log_prob[keep] + np.log(pk) - log_bin
+        logw = (prior.log_prob - _log_binomial(prior, rho0, n_cells))[keep] + np.log(pk)
     if not np.isfinite(logw).any():
         raise BeliefError("the spatial data are impossible under every N of the count prior")
     w = np.exp(logw - logw.max())
@@ -260,17 +272,13 @@ def grid_weights(p: ArrayLike, grid: tuple[float, ...]) -> FloatArray:
 def remove_cell(pb: ArrayLike, p_c: float) -> FloatArray:
     """PB of the other cells once a cell of occupancy p_c leaves: deconvolve Bernoulli(p_c).
 
-    PB_{−c}(k) = (PB(k) − p_c PB_{−c}(k − 1)) / (1 − p_c), forward, stable for p_c <= 1/2
-    (each step damps earlier errors by p_c / (1 − p_c)); p_c is capped there.
+    PB_{−c}(k) = (PB(k) − p_c PB_{−c}(k − 1)) / (1 − p_c), forward (a first-order recursive
+    filter), stable for p_c <= 1/2 (each step damps earlier errors by p_c / (1 − p_c));
+    p_c is capped there.
     """
     src = np.asarray(pb, dtype=np.float64)
     pc = min(max(float(p_c), 0.0), 0.5)
-    out = np.empty_like(src)
-    prev = 0.0
-    for k in range(src.size):
-        prev = max((src[k] - pc * prev) / (1.0 - pc), 0.0)
-        out[k] = prev
-    return out
+    return np.maximum(lfilter([1.0 / (1.0 - pc)], [1.0, pc / (1.0 - pc)], src), 0.0)
 
 
 def undiscovered_mass(
@@ -365,13 +373,7 @@ def undiscovered_mass_batch(
             raise BeliefError(f"{d} discovered candidates exceed the count prior's support")
         n = prior.support[keep]
         nf = n.astype(np.float64)
-        log_bin = (
-            gammaln(n_cells + 1.0)
-            - gammaln(nf + 1.0)
-            - gammaln(n_cells - nf + 1.0)
-            + nf * math.log(rho0)
-            + (n_cells - nf) * math.log1p(-rho0)
-        )
+        log_bin = _log_binomial(prior, rho0, n_cells)[keep]
         k = n - int(d)
         pk = np.where(k < pb_arr.shape[1], pb_arr[rows][:, np.minimum(k, pb_arr.shape[1] - 1)], 0.0)
         with np.errstate(divide="ignore"):

@@ -371,7 +371,7 @@ class EIGPlanner:
         if rows is None or block is None:
             return None, np.zeros(0)
         rows = np.stack([policy.truncate(r, split, discovery=True) for r in rows])
-        thinned = gain.thin(rows, rows, p_d)[0]
+        thinned = gain.thin(rows[:0], rows, p_d)[1]
         return thinned, grid_weights(disc.ravel(), block.p_grid)
 
     @staticmethod

@@ -114,7 +114,7 @@ def semantic_eig_path(
     rows = gain.new_gains_by_cell_p(state)  # an uncertain count: G_new by cell occupancy
     block = state.undiscovered
     if rows is not None and block is not None:
-        g_rows = gain.thin(rows, rows, p_detect)[0]
+        g_rows = gain.thin(rows[:0], rows, p_detect)[1]
     for cell in cand:
         m = _opportunities(pts, cell, radius, frozenset(), requery_same_cell)
         g_cell = g_new

@@ -464,12 +464,19 @@ class SemanticGainModel:
         z = float(o.sum()) + block.m
         y = odds_sums(o, state.n_total)[1] + block.c
         h_now = float(entropy_from_odds(z, y))
-        rows = np.stack(
-            [
-                self._count_new_gain(h_now, z, y, block, m1, c1)
-                for m1, c1 in zip(block.m_grid, block.c_grid, strict=True)
-            ]
-        )
+        if not block.possible:
+            rows = np.zeros((len(block.p_grid), self.n_columns + 1))
+        else:  # every grid occupancy at once: (G, 2, columns + 1, bins)
+            z1 = z - block.m + np.asarray(block.m_grid)
+            y1 = y - block.c + np.asarray(block.c_grid)
+            new = self._new
+            h_after = entropy_from_odds(
+                z1[:, None, None, None] + new.odds, y1[:, None, None, None] + new.olo
+            )
+            e = (new.weight * h_after).sum(axis=3)
+            rho = (1.0 / (z1 + 1.0))[:, None]
+            rows = h_now - (rho * e[:, 0] + (1.0 - rho) * e[:, 1])
+            rows[:, 0] = 0.0
         return rows if self._grid is None else rows[:, self._grid]
 
     def tables(

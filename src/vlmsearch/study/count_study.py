@@ -156,9 +156,7 @@ def _wrong_split(trials: pd.DataFrame) -> pd.DataFrame:
     )
 
 
-def count_report(
-    cells: pd.DataFrame, trials: pd.DataFrame, base: Preset, cond: Condition
-) -> str:
+def count_report(cells: pd.DataFrame, trials: pd.DataFrame, base: Preset, cond: Condition) -> str:
     """report.md: one row per true N × mode (rates with 95 % Wilson intervals)."""
     split = _wrong_split(trials)
     n = int(cells["n"].max())
@@ -181,7 +179,9 @@ def count_report(
 
     for _, r in cells.iterrows():
         s = split.loc[r["cell"]]
-        acc = "—" if np.isnan(r["accuracy_among_converged"]) else rate(r, "accuracy_among_converged")
+        acc = (
+            "—" if np.isnan(r["accuracy_among_converged"]) else rate(r, "accuracy_among_converged")
+        )
         lines.append(
             f"| {r['world.n_candidates']} | {r['search.candidate_count']} | "
             f"{rate(r, 'converged')} | {rate(r, 'correct')} | {acc} | {r['mean_time']:.0f} | "
@@ -221,8 +221,14 @@ def plot_count_study(cells: pd.DataFrame, path: Path) -> Path:
                 lo = v - sub[f"{col}_ci_low"].to_numpy(dtype=float)
                 hi = sub[f"{col}_ci_high"].to_numpy(dtype=float) - v
                 err = np.nan_to_num(np.vstack([lo, hi]))
-            ax.bar(x + (j - (len(modes) - 1) / 2) * width, np.nan_to_num(v), width, yerr=err,
-                   capsize=2, label=mode)
+            ax.bar(
+                x + (j - (len(modes) - 1) / 2) * width,
+                np.nan_to_num(v),
+                width,
+                yerr=err,
+                capsize=2,
+                label=mode,
+            )
         ax.set_xticks(x, [f"N={t}" for t in truths])
         ax.set_title(title, fontsize=9)
         if is_rate:
