@@ -79,7 +79,7 @@ def main() -> None:
         view, planner = agent.view(), agent.planner
         rng = np.random.default_rng(0)
         planner.plan(view, rng)  # warm caches
-        plan = timed(lambda v=view, p=planner: p.plan(v, rng), args.n)
+        plan = timed(lambda v=view, p=planner, r=rng: p.plan(v, r), args.n)
         count = timed(agent._update_count, args.n)
         total = float(np.median(plan) + np.median(count))
         base = total if base is None else base
