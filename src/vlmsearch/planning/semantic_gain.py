@@ -35,9 +35,8 @@ number of candidates a path sees. We use
   discovery its value: every discovery thins π(∅), and may be the target;
 * p_c is the occupancy belief of the cell (eq. 3).
 
-Interactions between candidates seen on the same path are ignored (each gain is computed
-against the current posterior of the others), and a revisit after a missed detection is
-not counted as a new opportunity. Expectations over answers use S = 2048 Monte Carlo
+Interactions between candidates seen on the same path are ignored (each gain against the
+current posterior of the others); a revisit after a missed detection is no new opportunity. Expectations over answers use S = 2048 Monte Carlo
 answer sequences with common random numbers (Latin-hypercube uniforms drawn once per
 planner), true-value combinations enumerated exactly (weighted by the belief) when there
 are at most 64; the resulting odds samples are histogrammed on a log-odds grid once per
@@ -67,8 +66,8 @@ is pessimistic about looks at 1 <= d < R_img. It assumes ``bin_probs`` describe 
 = 0, i.e. a calibration split imaged at the base blur U[low, high] (as `study.targets`
 renders it). With s = 0 (or R_img = 0) the 1-D tables above are used, bit for bit.
 
-Entropy bookkeeping is `belief.identity`'s odds-sum form of eq. 12: one candidate's (or one
-discovery's) hypothetical odds change the sums Z and Y in O(1) (`replace_odds`, `add_odds`).
+Entropy bookkeeping is `belief.identity`'s odds-sum form of eq. 12 (O(1) per changed odds,
+`replace_odds`, `add_odds`); an uncertain count (`belief.count`) adds its block (m, c).
 """
 
 from __future__ import annotations
@@ -403,17 +402,15 @@ class SemanticGainModel:
 
         g_known[j, k]: candidate j alone gets k more answers (others fixed); g_new[k]: one
         undiscovered candidate is discovered and gets k answers (prior predictive mixture of
-        target, probability ρ = π(∅)/(N − N_t) = 1/Z, and distractor; with an uncertain
-        count ρ = 1/(Z − m + m_next + 1), the posterior of a neutral discovery). With a distance
-        model both are indexed by (k_near, k_far) instead: (N_t, k_max+1, k_max+1) and
-        (k_max+1, k_max+1), the impossible counts holding clipped ones.
+        target, probability ρ = π(∅)/(N − N_t) = 1/Z — uncertain count: 1/(Z − m + m_next
+        + 1) — and distractor). With a distance model both are indexed by (k_near, k_far):
+        (N_t, k_max+1, k_max+1) and (k_max+1, k_max+1), impossible counts holding clipped ones.
         """
         o = state.odds()
         z, y = odds_sums(o, state.n_total)
         block = state.undiscovered
         if block is not None:  # (C3)-(C4): the mass m and correction c replace N − N_t and 0
-            z = float(o.sum()) + block.m
-            y = y + block.c
+            z, y = float(o.sum()) + block.m, y + block.c
         h_now = float(entropy_from_odds(z, y))
         if state.n_discovered:
             hist = self.known_histograms(state.log_evidence)
@@ -442,7 +439,7 @@ class SemanticGainModel:
         self, h_now: float, z: float, y: float, block: Undiscovered, m1: float, c1: float
     ) -> FloatArray:
         """G_new per answer count under an uncertain count: the block becomes (m1, c1)."""
-        g_new = np.zeros(self.n_columns + 1)
+        g_new = np.zeros(self.n_columns + 1)  # (`new_gains_by_cell_p`: the rows on a grid)
         if block.possible:
             z1, y1 = z - block.m + m1, y - block.c + c1
             rho = 1.0 / (z1 + 1.0)  # a neutral discovery's posterior of being the target
@@ -454,9 +451,7 @@ class SemanticGainModel:
         return g_new
 
     def new_gains_by_cell_p(self, state: SemanticState) -> FloatArray | None:
-        """Under an uncertain count, g_new per answer count for a discovery in a cell of
-        occupancy `state.undiscovered.p_grid[i]`: (G, k_max+1) (or (G, k_max+1, k_max+1)
-        with a distance model); None when the count is a point mass (no dependence)."""
+        """Uncertain count: g_new rows (G, ...) for a discovery at occupancy p_grid[i]."""
         block = state.undiscovered
         if block is None or not block.p_grid:
             return None
