@@ -36,12 +36,13 @@ number of candidates a path sees. We use
 * p_c is the occupancy belief of the cell (eq. 3).
 
 Interactions between candidates seen on the same path are ignored (each gain against the
-current posterior of the others); a revisit after a missed detection is no new opportunity. Expectations over answers use S = 2048 Monte Carlo
-answer sequences with common random numbers (Latin-hypercube uniforms drawn once per
-planner), true-value combinations enumerated exactly (weighted by the belief) when there
-are at most 64; the resulting odds samples are histogrammed on a log-odds grid once per
-evidence state, so a plan evaluates eq. 12 once per bin. Every path and step sees the same
-answer draws and the tables vary smoothly with the belief. How close this is to the joint
+current posterior of the others); a revisit after a missed detection is no new opportunity.
+Expectations over answers use S = 2048 Monte Carlo answer sequences with common random
+numbers (Latin-hypercube uniforms drawn once per planner), true-value combinations
+enumerated exactly (weighted by the belief) when there are at most 64; the odds samples are
+histogrammed on a log-odds grid once per evidence state, so a plan evaluates eq. 12 once
+per bin. Every path and step sees the same answer draws and the tables vary smoothly with
+the belief. How close this is to the joint
 expectation is measured against `semantic_eig.semantic_eig_reference`.
 
 **Blur that grows with the viewing distance** (``blur.distance_slope`` s > 0, imaging radius
