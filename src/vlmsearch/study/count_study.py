@@ -234,7 +234,7 @@ def plot_count_study(cells: pd.DataFrame, path: Path) -> Path:
         if is_rate:
             ax.set_ylim(0, 1.05)
         if k == 0:
-            ax.legend(fontsize=7, title="told", title_fontsize=7)
+            ax.legend(fontsize=7, title="told", title_fontsize=7, loc="lower left")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(path, lambda p: fig.savefig(p, format="png"))
