@@ -113,7 +113,10 @@ class InterfaceStudyResult:
         return m if condition is None else m[m["condition"] == condition]
 
     def save(self, out_dir: Path | str, *, figure: bool = True) -> dict[str, Path]:
-        """Write metrics.csv, answers.parquet (or .csv), config.json and interfaces.png."""
+        """Write metrics.csv, answers.parquet (or .csv), config.json and the figures.
+
+        Figures: interfaces.png and reliability.png, each with a .pdf and .svg beside it.
+        """
         out = Path(out_dir)
         paths: dict[str, Path] = {}
         paths["metrics"] = out / "metrics.csv"
@@ -131,6 +134,7 @@ class InterfaceStudyResult:
                 interfaces=list(self.config.get("interfaces", [])) or None,
                 title=_figure_title(self.config),
             )
+            paths["reliability"] = out / "reliability.png"
         return paths
 
     def table(

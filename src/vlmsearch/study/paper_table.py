@@ -1,7 +1,7 @@
 """Every number the paper states in §V-B beside ours, with 95 % intervals and inside/outside.
 
 A row is *inside* when the paper's number (or range) overlaps our 95 % interval: Wilson
-intervals for rates, percentile bootstrap (paired by seed where two conditions are
+intervals for rates, BCa bootstrap (paired by seed where two conditions are
 compared) for means and differences. Each row says whether the number was a *fit target*
 of the preset (`FIT_TARGETS`: what the `paper` preset's free parameters were chosen to
 match) or a *prediction* (everything else, never used in the fit).
@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from vlmsearch.study.metrics import wilson_interval
+from vlmsearch.study.stats import bca_mean_interval
 
 __all__ = ["FIT_TARGETS", "PaperRow", "paper_rows", "paper_table_lines"]
 
@@ -57,11 +58,8 @@ class PaperRow:
 
 
 def _boot_mean(x: np.ndarray, rng: np.random.Generator, n_boot: int = 4000) -> tuple[float, float]:
-    if len(x) == 0:
-        return float("nan"), float("nan")
-    idx = rng.integers(0, len(x), size=(n_boot, len(x)))
-    means = x[idx].mean(axis=1)
-    return float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
+    """BCa bootstrap 95 % interval of the mean (`study.stats.bca_mean_interval`)."""
+    return bca_mean_interval(x, rng, n_resamples=n_boot)
 
 
 def _rate_row(name: str, lo: float, hi: float, d: pd.DataFrame, col: str) -> PaperRow:

@@ -16,6 +16,15 @@ import numpy as np
 import pandas as pd
 
 from vlmsearch.study.conditions import PAPER_CONDITIONS, Condition
+from vlmsearch.study.report_tables import (
+    MIN_TRIALS_TO_JUDGE,
+    READABLE,
+    fmt_range,
+    interface_table_lines,
+    paired_table_lines,
+    search_table_lines,
+    small_sample_note,
+)
 
 __all__ = [
     "PAPER_INTERFACE",
@@ -33,6 +42,9 @@ PAPER_INTERFACE: dict[str, dict[str, float]] = {
     "direct-probability": {"brier": 0.120, "ece": 0.047},
 }
 PAPER_INTERFACE_ACCURACY_RANGE = (0.89, 0.93)
+#: The interface-study condition the paper's numbers sit beside (its one benchmark; ours
+#: blurs as the paper's search does). A study with a single condition shows them there.
+PAPER_INTERFACE_CONDITION = "blur-uniform"
 
 #: Search-study numbers the paper states (per condition key).
 PAPER_SEARCH: dict[str, dict[str, float]] = {
@@ -77,8 +89,20 @@ def findings(
 ) -> list[tuple[str, str, str]]:
     """(finding, verdict, evidence) for each of the paper's qualitative claims.
 
-    Verdicts: "holds", "weak" (right direction, not a clear trend), "does not hold".
+    Verdicts: "holds", "weak" (right direction, not a clear trend), "does not hold", and
+    "not enough trials to judge" for every claim when a condition has fewer than
+    `MIN_TRIALS_TO_JUDGE` trials (the evidence is still given).
     """
+    out = _findings(summary, conditions)
+    small = "n_trials" in summary.columns and len(summary) > 0
+    if small and int(summary["n_trials"].min()) < MIN_TRIALS_TO_JUDGE:
+        return [(c, "not enough trials to judge", e) for c, _v, e in out]
+    return out
+
+
+def _findings(
+    summary: pd.DataFrame, conditions: Sequence[Condition] | None
+) -> list[tuple[str, str, str]]:
     out: list[tuple[str, str, str]] = []
     by = summary.set_index("condition")
     eig = _eig_rows(summary, conditions)
@@ -89,7 +113,8 @@ def findings(
             (
                 "EIG weightings converge far more often than Random",
                 "holds" if lo >= r + 0.25 else ("weak" if lo > r else "does not hold"),
-                f"EIG converged {100 * lo:.0f}–{100 * eig['converged_rate'].max():.0f} %, "
+                f"EIG converged "
+                f"{fmt_range(lo, float(eig['converged_rate'].max()), pct=True, digits=0)}, "
                 f"Random {100 * r:.0f} %",
             )
         )
@@ -106,7 +131,7 @@ def findings(
                     "holds"
                     if rho <= TREND_RHO and vals[-1] < vals[0]
                     else ("weak" if vals[-1] < vals[0] else "does not hold"),
-                    f"{col} from β-share 0 to 1: "
+                    f"{READABLE.get(col, col)} from β-share 0 to 1: "
                     + " → ".join(f"{v:.1f}" for v in vals)
                     + f" (Spearman ρ = {rho:+.2f})",
                 )
@@ -177,11 +202,13 @@ def write_report(
     settings: Mapping[str, Any],
     calibration_summary: str = "",
     search_trials: pd.DataFrame | None = None,
+    paired_tests: pd.DataFrame | None = None,
 ) -> str:
     """Render the report as Markdown, write it atomically, and return it.
 
     With `search_trials` (the search study's trials), the report also lists every number
-    the paper states in §V-B beside ours with its 95 % interval (`study.paper_table`).
+    the paper states in §V-B beside ours with its 95 % interval (`study.paper_table`); with
+    `paired_tests` (`search_summary.paired_tests`) the Holm-corrected paired tests.
     """
     from vlmsearch.study.store import atomic_write_text
 
@@ -199,40 +226,33 @@ def write_report(
         lines += ["## VLM uncertainty-interface study (§V-A)", ""]
         pooled = interface_metrics[interface_metrics["attribute"] == "all"]
         if "condition" in pooled.columns:
-            for cond, part in pooled.groupby("condition", sort=False):
+            groups = list(pooled.groupby("condition", sort=False))
+            for cond, part in groups:
                 lines += [f"### Images: {cond}", ""]
-                lines += _interface_table(part)
+                here = len(groups) == 1 or cond == PAPER_INTERFACE_CONDITION
+                lines += interface_table_lines(part, PAPER_INTERFACE if here else None)
         else:
-            lines += _interface_table(pooled)
+            lines += interface_table_lines(pooled, PAPER_INTERFACE)
+        lines += [
+            "Values: pooled over attributes, [95 % bootstrap interval]. The paper states its "
+            "numbers for one benchmark; they sit beside the blurred condition (the paper's "
+            "search setting) only.",
+            "",
+        ]
         lo, hi = PAPER_INTERFACE_ACCURACY_RANGE
         lines += [
             f"Paper: accuracy across interfaces {lo:.2f}–{hi:.2f}; Direct-Score best accuracy, "
             "NLL and FCR; Direct-Probability best Brier and ECE.",
             "",
         ]
-        if "interfaces" in figures:
-            lines += [f"![interface metrics]({figures['interfaces']})", ""]
+        for key, alt in (("interfaces", "interface metrics"), ("reliability", "reliability")):
+            if key in figures:
+                lines += [f"![{alt}]({figures[key]})", ""]
     lines += ["## Search-and-identify study (§V-B)", ""]
-    lines += [
-        "| condition | converged | correct | accuracy among converged | mean time [95 % CI] "
-        "| candidates discovered | VLM queries |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for _, r in search_summary.iterrows():
-        paper = PAPER_SEARCH.get(r["condition"], {})
-
-        def cell(col: str, value: float, pct: bool, paper: dict[str, float] = paper) -> str:
-            ours = _fmt(value, pct=pct, digits=1)
-            return f"{ours} (paper {_fmt(paper[col], pct=pct, digits=1)})" if col in paper else ours
-
-        lines.append(
-            f"| {r['label']} | {cell('converged_rate', r['converged_rate'], True)} "
-            f"| {cell('correct_rate', r['correct_rate'], True)} "
-            f"| {_fmt(r['accuracy_among_converged'], pct=True)} "
-            f"| {r['mean_time']:.1f} [{r['time_ci_low']:.1f}, {r['time_ci_high']:.1f}] "
-            f"| {cell('mean_candidates_discovered', r['mean_candidates_discovered'], False)} "
-            f"| {cell('mean_vlm_queries', r['mean_vlm_queries'], False)} |"
-        )
+    note = small_sample_note(search_summary)
+    if note:
+        lines += [note, ""]
+    lines += search_table_lines(search_summary, PAPER_SEARCH)
     lo, hi = PAPER_EIG_CONVERGED_RANGE
     alo, ahi = PAPER_EIG_ACCURACY_RANGE
     lines += [
@@ -241,8 +261,13 @@ def write_report(
         f"among converged EIG trials {100 * alo:.1f}–{100 * ahi:.1f} %.",
         "",
     ]
-    if "outcomes" in figures:
-        lines += [f"![search outcomes]({figures['outcomes']})", ""]
+    for key, alt in (("outcomes", "search outcomes"), ("beta_trend", "trend with β")):
+        if key in figures:
+            lines += [f"![{alt}]({figures[key]})", ""]
+    if paired_tests is not None and len(paired_tests):
+        labels = dict(zip(search_summary["condition"], search_summary["label"], strict=True))
+        lines += ["## Paired tests between conditions", ""]
+        lines += paired_table_lines(paired_tests, labels)
     if search_trials is not None and len(search_trials):
         from vlmsearch.study.paper_table import paper_rows, paper_table_lines
 
@@ -261,22 +286,6 @@ def write_report(
     text = "\n".join(lines)
     atomic_write_text(Path(path), text)
     return text
-
-
-def _interface_table(pooled: pd.DataFrame) -> list[str]:
-    out = [
-        "| interface | accuracy | NLL | Brier | ECE (15 bins) | FCR@0.9 (coverage) | paper |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for _, r in pooled.iterrows():
-        paper = PAPER_INTERFACE.get(str(r["interface"]), {})
-        ptxt = ", ".join(f"{k} {v:.3f}" for k, v in paper.items()) or "—"
-        out.append(
-            f"| {r['interface']} | {_fmt(r['accuracy'])} | {_fmt(r['nll'])} | {_fmt(r['brier'])} "
-            f"| {_fmt(r['ece'])} | {_fmt(r['fcr'])} ({_fmt(r['coverage'], pct=True)}) | {ptxt} |"
-        )
-    out.append("")
-    return out
 
 
 def calibration_summary(calibration: Any, *, n_targets: int, interface: str) -> str:

@@ -37,6 +37,7 @@ from vlmsearch.study.search_study import (
     check_seeds,
     run_search_study,
 )
+from vlmsearch.study.search_summary import paired_tests
 from vlmsearch.study.store import study_lock
 from vlmsearch.util import package_version
 from vlmsearch.vlm.base import is_local
@@ -120,7 +121,8 @@ def reproduce(
     """Run calibration, the interface study and the search study; write `out`/report.md.
 
     Files: ``calibration.json``, ``interface/`` (metrics.csv, answers.parquet, config.json,
-    interfaces.png), ``search/`` (trials.csv, summary.csv, config.json, outcomes.png) and
+    interfaces, reliability), ``search/`` (trials.csv, summary.csv, survival.csv,
+    paired_tests.csv, config.json, outcomes, beta_trend; each figure as .png, .pdf, .svg) and
     ``report.md``; with ``backend="openai"`` also the response cache ``responses.sqlite``.
     `size` overrides the `QUICK`/`FULL` sizes `quick` picks; `trials` overrides its trials
     per condition. `confirm` (if given) sees the plan before the first query and may raise
@@ -227,7 +229,13 @@ def reproduce(
             interface_metrics=istudy.metrics,
             search_summary=res.summary,
             search_trials=res.trials,
-            figures={"interfaces": "interface/interfaces.png", "outcomes": "search/outcomes.png"},
+            paired_tests=paired_tests(res.trials, PAPER_CONDITIONS, p.search.t_max),
+            figures={
+                "interfaces": "interface/interfaces.png",
+                "reliability": "interface/reliability.png",
+                "outcomes": "search/outcomes.png",
+                "beta_trend": "search/beta_trend.png",
+            },
             settings=_settings(
                 p,
                 backend=f"{getattr(be, 'name', backend)} ({getattr(be, 'model', model)})",

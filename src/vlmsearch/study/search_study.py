@@ -35,7 +35,12 @@ from vlmsearch.config import Preset, VLMConfig
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.conditions import Condition
 from vlmsearch.study.executors import make_executor
-from vlmsearch.study.metrics import bootstrap_mean_ci
+from vlmsearch.study.search_summary import (
+    FAILURE_CLASSES,
+    paired_tests,
+    summarize,
+    survival_table,
+)
 from vlmsearch.study.store import (
     TrialLog,
     atomic_write,
@@ -60,8 +65,6 @@ __all__ = [
     "run_trial_tasks",
     "summarize",
 ]
-
-FAILURE_CLASSES = ("correct", "declared_distractor", "timeout_target_seen", "timeout_target_unseen")
 
 TRIAL_FIELDS = (
     "condition",
@@ -236,46 +239,6 @@ def run_trial(task: TrialTask) -> dict[str, Any]:
     }
 
 
-def summarize(
-    trials: pd.DataFrame, conditions: Sequence[Condition], t_max: int, *, seed: int = 0
-) -> pd.DataFrame:
-    """Per-condition summary: rates, accuracy among converged, mean time with 95 % bootstrap CI."""
-    rows = []
-    rng = np.random.default_rng(seed)
-    for cond in conditions:
-        d = trials[trials["condition"] == cond.key]
-        n = len(d)
-        if n == 0:
-            continue
-        steps = np.where(d["converged"], d["steps"], t_max).astype(float)
-        lo, hi = bootstrap_mean_ci(steps, rng)
-        conv = d["converged"].astype(bool)
-        row: dict[str, Any] = {
-            "condition": cond.key,
-            "label": cond.label,
-            "n_trials": n,
-            "converged_rate": conv.mean(),
-            "correct_rate": d["correct"].astype(bool).mean(),
-            "accuracy_among_converged": (
-                d.loc[conv, "correct"].astype(bool).mean() if conv.any() else float("nan")
-            ),
-            "mean_time": steps.mean(),
-            "time_ci_low": lo,
-            "time_ci_high": hi,
-            "mean_candidates_discovered": d["candidates_discovered"].mean(),
-            "mean_vlm_queries": d["vlm_queries"].mean(),
-            "mean_failed_queries": d["failed_queries"].mean(),
-            "plan_ms_median": d["plan_ms_median"].median(),
-            "total_vlm_requests": int(d["vlm_requests"].sum()),
-            "total_prompt_tokens": int(d["prompt_tokens"].sum()),
-            "total_completion_tokens": int(d["completion_tokens"].sum()),
-        }
-        for fc in FAILURE_CLASSES:
-            row[f"rate_{fc}"] = (d["failure_class"] == fc).mean()
-        rows.append(row)
-    return pd.DataFrame(rows)
-
-
 @dataclass
 class SearchStudyResult:
     out_dir: Path
@@ -303,6 +266,10 @@ def _write_tables(
         atomic_write(out / "trials.parquet", lambda p: df.to_parquet(p, index=False))
     summary = summarize(full, conditions, t_max)
     atomic_write(out / "summary.csv", lambda p: summary.to_csv(p, index=False))
+    survival = survival_table(full, conditions, t_max)
+    atomic_write(out / "survival.csv", lambda p: survival.to_csv(p, index=False))
+    tests = paired_tests(full, conditions, t_max)
+    atomic_write(out / "paired_tests.csv", lambda p: tests.to_csv(p, index=False))
     return full, summary
 
 
@@ -450,7 +417,11 @@ def run_search_study(
         n_new = run_trial_tasks(ex, tasks, log, "search study", progress, flush)
         df, summary = _write_tables(out, log, conditions, preset.search.t_max)
         if plot and len(df):
-            from vlmsearch.study.search_plots import plot_search_outcomes
+            from vlmsearch.study.search_plots import plot_beta_trend, plot_search_outcomes
 
-            plot_search_outcomes(summary, out / "outcomes.png", t_max=preset.search.t_max)
+            t_max = preset.search.t_max
+            survival = survival_table(df, conditions, t_max)
+            plot_search_outcomes(summary, survival, out / "outcomes.png", t_max=t_max)
+            if summary["beta_share"].notna().sum() >= 2:
+                plot_beta_trend(summary, out / "beta_trend.png", t_max=t_max)
     return SearchStudyResult(out, df, summary, resumed, n_new, time.perf_counter() - t0)
