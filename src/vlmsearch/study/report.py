@@ -85,15 +85,19 @@ TREND_RHO = -0.7
 
 
 def findings(
-    summary: pd.DataFrame, conditions: Sequence[Condition] | None = None
+    summary: pd.DataFrame,
+    conditions: Sequence[Condition] | None = None,
+    *,
+    paired: pd.DataFrame | None = None,
 ) -> list[tuple[str, str, str]]:
     """(finding, verdict, evidence) for each of the paper's qualitative claims.
 
     Verdicts: "holds", "weak" (right direction, not a clear trend), "does not hold", and
     "not enough trials to judge" for every claim when a condition has fewer than
-    `MIN_TRIALS_TO_JUDGE` trials (the evidence is still given).
+    `MIN_TRIALS_TO_JUDGE` trials (the evidence is still given). With `paired`
+    (`search_summary.paired_tests`) the evidence cites the paired tests too.
     """
-    out = _findings(summary, conditions)
+    out = _findings(summary, conditions, paired)
     small = "n_trials" in summary.columns and len(summary) > 0
     if small and int(summary["n_trials"].min()) < MIN_TRIALS_TO_JUDGE:
         return [(c, "not enough trials to judge", e) for c, _v, e in out]
@@ -101,7 +105,7 @@ def findings(
 
 
 def _findings(
-    summary: pd.DataFrame, conditions: Sequence[Condition] | None
+    summary: pd.DataFrame, conditions: Sequence[Condition] | None, paired: pd.DataFrame | None
 ) -> list[tuple[str, str, str]]:
     out: list[tuple[str, str, str]] = []
     by = summary.set_index("condition")
@@ -115,7 +119,7 @@ def _findings(
                 "holds" if lo >= r + 0.25 else ("weak" if lo > r else "does not hold"),
                 f"EIG converged "
                 f"{fmt_range(lo, float(eig['converged_rate'].max()), pct=True, digits=0)}, "
-                f"Random {100 * r:.0f} %",
+                f"Random {100 * r:.0f} %" + _vs_random(paired),
             )
         )
     if len(eig) >= 3:
@@ -124,7 +128,7 @@ def _findings(
             ("mean_vlm_queries", "fewer VLM queries"),
         ):
             vals = eig[col].to_numpy(float)
-            rho = _spearman(eig["beta_share"].to_numpy(float), vals)
+            rho, p_rho = _spearman(eig["beta_share"].to_numpy(float), vals)
             out.append(
                 (
                     f"More semantic weight → {what}",
@@ -133,7 +137,7 @@ def _findings(
                     else ("weak" if vals[-1] < vals[0] else "does not hold"),
                     f"{READABLE.get(col, col)} from β-share 0 to 1: "
                     + " → ".join(f"{v:.1f}" for v in vals)
-                    + f" (Spearman ρ = {rho:+.2f})",
+                    + f" (Spearman ρ = {rho:+.2f}, p = {p_rho:.2f} over {len(vals)} weightings)",
                 )
             )
         acc = eig["accuracy_among_converged"].to_numpy(float)
@@ -185,12 +189,26 @@ def differences(summary: pd.DataFrame) -> list[str]:
     return out
 
 
-def _spearman(x: np.ndarray, y: np.ndarray) -> float:
+def _spearman(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """(ρ, two-sided p); (0, 1) for fewer than two points or constant values."""
     from scipy.stats import spearmanr
 
     if len(x) < 2 or np.all(y == y[0]):
-        return 0.0
-    return float(spearmanr(x, y).statistic)
+        return 0.0, 1.0
+    res = spearmanr(x, y)
+    return float(res.statistic), float(res.pvalue)
+
+
+def _vs_random(paired: pd.DataFrame | None) -> str:
+    """ "; paired McNemar vs Random: Holm p ≤ x for every weighting" (or "")."""
+    if paired is None or paired.empty:
+        return ""
+    rows = paired[(paired["outcome"] == "converged") & (paired["condition_a"] == "random")]
+    if rows.empty:
+        return ""
+    worst = float(rows["p_holm"].max())
+    bound = "< 0.001" if worst < 0.001 else f"≤ {worst:.3f}"
+    return f"; paired McNemar vs Random, Holm-adjusted p {bound} for every weighting"
 
 
 def write_report(
@@ -217,7 +235,7 @@ def write_report(
     lines += [
         "",
         "The paper used GPT-4o-mini; these numbers come from the backend named above. "
-        "Where the paper gives no number the cell shows —.",
+        "The paper's number follows ours in parentheses only where the paper states it.",
         "",
     ]
     if calibration_summary:
@@ -280,7 +298,7 @@ def write_report(
         lines += [f"- {n}" for n in notes]
         lines.append("")
     lines += ["## The paper's qualitative findings, checked on this run", ""]
-    for claim, verdict, evidence in findings(search_summary):
+    for claim, verdict, evidence in findings(search_summary, paired=paired_tests):
         lines.append(f"- **{claim}** — {verdict}: {evidence}.")
     lines.append("")
     text = "\n".join(lines)

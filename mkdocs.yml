@@ -1,0 +1,71 @@
+# The documentation site: `mkdocs build --strict` (run by .ci/run) or `mkdocs serve`.
+# Every page lives in docs/; a page that is not in the nav below still builds (it is
+# listed at INFO level, which --strict does not fail on), so new pages can be added to
+# the nav at merge time by one line each.
+site_name: vlmsearch
+site_description: Robot target search with vision-language models under spatial-semantic uncertainty
+docs_dir: docs
+site_dir: site
+strict: true
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.top
+    - content.code.copy
+    - search.highlight
+markdown_extensions:
+  - admonition
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+  - pymdownx.highlight
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [src]
+          options:
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            show_signature_annotations: true
+            separate_signature: true
+            members_order: source
+            filters: ["!^_"]
+            show_if_no_docstring: false
+            heading_level: 2
+validation:
+  nav:
+    omitted_files: info
+    not_found: warn
+  links:
+    not_found: warn
+    anchors: info
+    unrecognized_links: info
+nav:
+  - Home: index.md
+  - Quick start: quickstart.md
+  - Concepts: concepts.md
+  - Studies:
+      - reproduce (all three): studies/reproduce.md
+      - Calibration: studies/calibration.md
+      - Interface study: studies/interface.md
+      - Search study: studies/search.md
+      - Sweep: studies/sweep.md
+      - Query-policy study: studies/query.md
+      - Stop study: studies/stop.md
+      - Preset fit: studies/fit_columns.md
+  - Guides:
+      - The embedded VLM: embedded_vlm.md
+      - A real VLM: real_vlm_setup.md
+      - Replay: replay.md
+      - Environment API: environment.md
+      - Extending: extending.md
+      - The fit of the paper preset: fit.md
+      - Selective querying: querying.md
+      - Stopping with a guarantee: stopping.md
+  - API reference: api.md
