@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,9 @@ def _check(fig, path: Path, width: float) -> None:  # type: ignore[no-untyped-de
     assert small_texts(fig, MIN_FONT_PT) == []
     for ext in ("png", "pdf", "svg"):
         assert path.with_suffix(f".{ext}").stat().st_size > 1000
+    # the PDF page is the printed size: 72 pt per inch
+    box = re.search(rb"MediaBox \[ *0 0 ([0-9.]+) ", path.with_suffix(".pdf").read_bytes())
+    assert box is not None and float(box.group(1)) == pytest.approx(72 * width)
 
 
 def test_search_figures(tmp_path: Path, synthetic_trials: pd.DataFrame) -> None:

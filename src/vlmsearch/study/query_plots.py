@@ -2,16 +2,17 @@
 
 One point per (EIG weighting, query policy) — x the mean VLM queries per trial (95 %
 bootstrap bars), y the correct-declaration rate (95 % Wilson bars) — the points of one
-weighting joined in order of queries. Drawn with matplotlib's object API (no global backend).
+weighting joined in order of queries. 7.16 in wide, as PNG, PDF and SVG (`study.figures`).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
-from vlmsearch.study.store import atomic_write
+from vlmsearch.study.figures import DOUBLE_COLUMN_IN, new_figure, save_figure, style
 
 __all__ = ["plot_query_frontier"]
 
@@ -21,11 +22,13 @@ _COLORS = ("#1565c0", "#2e7d32", "#f9a825", "#c62828", "#6a1b9a", "#00838f", "#5
 
 def plot_query_frontier(summary: pd.DataFrame, path: Path) -> None:
     """Write the frontier figure of a `study.query_study.summarize_query_study` table."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    with style():
+        fig = new_figure(DOUBLE_COLUMN_IN, 3.6)
+        _draw(fig, summary)
+        save_figure(fig, path)
 
-    fig = Figure(figsize=(10.0, 5.5))
-    FigureCanvasAgg(fig)
+
+def _draw(fig: Any, summary: pd.DataFrame) -> None:
     ax = fig.add_subplot(1, 1, 1)
     policies = list(dict.fromkeys(summary["policy_spec"]))
     marker = {p: _MARKERS[i % len(_MARKERS)] for i, p in enumerate(policies)}
@@ -44,7 +47,7 @@ def plot_query_frontier(summary: pd.DataFrame, path: Path) -> None:
                 ],
                 fmt=marker[r["policy_spec"]],
                 color=color,
-                ms=6,
+                ms=4,
                 capsize=2,
                 elinewidth=0.6,
             )
@@ -59,5 +62,3 @@ def plot_query_frontier(summary: pd.DataFrame, path: Path) -> None:
     ax.set_xlim(left=0)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
-    fig.tight_layout()
-    atomic_write(Path(path), lambda p: fig.savefig(p, dpi=130, format="png"))
