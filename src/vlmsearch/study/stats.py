@@ -209,9 +209,10 @@ def wilcoxon_signed_rank(
     """Wilcoxon signed-rank test of paired values (here times to resolution, b − a).
 
     Zero differences (e.g. both censored at T_max) are dropped (Wilcoxon's convention);
-    scipy picks the exact null distribution for small samples without ties and the normal
-    approximation otherwise. Censored times enter at T_max: since every censoring is at
-    T_max, the sign of each difference is right and only some magnitudes are lower bounds.
+    the p-value is exact for up to 50 pairs without tied magnitudes and otherwise from the
+    normal approximation with the tie correction (scipy's "exact" is not exact with ties).
+    Censored times enter at T_max: since every censoring is at T_max, the sign of each
+    difference is right and only some magnitudes are lower bounds.
     All differences zero give p = 1.
     """
     x = np.asarray(a, dtype=float)
@@ -226,7 +227,10 @@ def wilcoxon_signed_rank(
         return PairedTest("Wilcoxon signed-rank", int(x.size), a_better, b_better, effect, 0.0, 1.0)
     from scipy.stats import wilcoxon
 
-    res = wilcoxon(nz, zero_method="wilcox")
+    # exact null distribution only where it is exact (no tied magnitudes, n <= 50); else the
+    # normal approximation with scipy's tie correction
+    exact = nz.size <= 50 and np.unique(np.abs(nz)).size == nz.size
+    res = wilcoxon(nz, zero_method="wilcox", method="exact" if exact else "asymptotic")
     return PairedTest(
         "Wilcoxon signed-rank",
         int(x.size),
