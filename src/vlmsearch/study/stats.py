@@ -13,6 +13,7 @@ import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -230,7 +231,8 @@ def wilcoxon_signed_rank(
     # exact null distribution only where it is exact (no tied magnitudes, n <= 50); else the
     # normal approximation with scipy's tie correction
     exact = nz.size <= 50 and np.unique(np.abs(nz)).size == nz.size
-    res = wilcoxon(nz, zero_method="wilcox", method="exact" if exact else "asymptotic")
+    method: Any = "exact" if exact else "asymptotic"  # the stubs know only the old "approx"
+    res = wilcoxon(nz, zero_method="wilcox", method=method)
     return PairedTest(
         "Wilcoxon signed-rank",
         int(x.size),
