@@ -87,7 +87,7 @@ def plot_interface_study(
     y = np.arange(len(ifaces))
     off = 0.32 / max(len(conds) - 1, 1)
     with style():
-        fig = new_figure(DOUBLE_COLUMN_IN, 1.2 + 0.32 * len(ifaces) * 2)
+        fig = new_figure(DOUBLE_COLUMN_IN, max(3.4, 1.2 + 0.64 * len(ifaces)))
         axes = fig.subplots(2, 3, sharey=True).ravel()
         for ax, (col, name, better) in zip(axes, INTERFACE_METRICS, strict=True):
             for c, cond in enumerate(conds):
