@@ -47,7 +47,7 @@ def test_parse_partial_and_case_and_fillers() -> None:
         ("red blue triangle", "contradictory"),
         ("", "names no attribute"),
         ("the a an", "names no attribute"),
-        ("yellow star", "unknown word 'yellow'"),  # not in the paper vocabulary
+        ("yellow star", "outside vocabulary 'paper'"),  # a colour, not in the paper's
     ],
 )
 def test_parse_errors_list_vocabulary(text: str, fragment: str) -> None:

@@ -41,6 +41,7 @@ __all__ = [
     "check_n_total",
     "compatibility",
     "compatibility_from_log_evidence",
+    "description_compatibility",
     "entropy_from_odds",
     "fused_distribution",
     "identity_posterior",
@@ -98,13 +99,22 @@ def fused_distribution(log_evidence: ArrayLike) -> FloatArray:
     return e / e.sum(axis=-1, keepdims=True)
 
 
-def log_fused_value(values: Sequence[FloatArray], d: int) -> FloatArray:
+#: One described attribute's desired value: its index d_a (crisp) or weights D_a(v) over V_a.
+Target = int | Sequence[float]
+
+
+def _is_index(d: Target) -> bool:
+    return isinstance(d, (int, np.integer))
+
+
+def log_fused_value(values: Sequence[FloatArray], d: Target) -> FloatArray:
     """Eq. 8 in log space for one value, Λ given value-major: ln p(d) from Λ(v) = values[v].
 
     `values[v]` are same-shape arrays (any shape), one per value of the attribute — the
     layout of the planner's hypothetical answers, which would otherwise need a stacking copy.
     Equals ``log_fused_distribution(stack(values, -1))[..., d]`` up to rounding (the max is
-    subtracted first here).
+    subtracted first here). With weights `d` = D_a (eq. 9 over a weighted description) it is
+    ln Σ_v D_a(v) p(v).
     """
     top = values[0]
     for v in values[1:]:
@@ -112,7 +122,14 @@ def log_fused_value(values: Sequence[FloatArray], d: int) -> FloatArray:
     total = np.exp(values[0] - top)
     for v in values[1:]:
         total += np.exp(v - top)
-    return values[d] - top - np.log(total)
+    if _is_index(d):
+        return values[int(d)] - top - np.log(total)  # type: ignore[arg-type]
+    mass = np.zeros_like(total)
+    for v, w in zip(values, d, strict=True):  # type: ignore[arg-type]
+        if w > 0.0:
+            mass += w * np.exp(v - top)
+    with np.errstate(divide="ignore"):
+        return np.log(mass) - np.log(total)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -129,25 +146,56 @@ def compatibility(p_described: ArrayLike) -> FloatArray:
     return np.clip(np.prod(p, axis=-1), EPS_MU, 1.0 - EPS_MU)
 
 
+def description_compatibility(
+    p_described: Sequence[ArrayLike], weights: Sequence[ArrayLike]
+) -> FloatArray:
+    """Eq. 9 for a weighted description: μ = Π_{a∈A_D} Σ_v D_a(v) p^a(v), clipped like eq. 9.
+
+    `p_described[i]` is the (..., K_a) fused distribution of described attribute i and
+    `weights[i]` its weights D_a (K_a,) in [0, 1]. With every D_a one value (a one-hot
+    vector) this is `compatibility` of the desired values' probabilities.
+    """
+    if len(p_described) != len(weights):
+        raise BeliefError("need one weight vector per described attribute")
+    mu: FloatArray | float = 1.0
+    for p, w in zip(p_described, weights, strict=True):
+        mu = mu * (np.asarray(p, dtype=np.float64) @ np.asarray(w, dtype=np.float64))
+    return np.clip(np.asarray(mu, dtype=np.float64), EPS_MU, 1.0 - EPS_MU)
+
+
+def _log_mass(lam: FloatArray, d: Target) -> FloatArray:
+    """ln Σ_v D(v) exp Λ(v) over the last axis (Λ[..., d] for an index)."""
+    if _is_index(d):
+        return lam[..., int(d)]  # type: ignore[arg-type,index]
+    w = np.asarray(d, dtype=np.float64)
+    if w.shape != lam.shape[-1:]:
+        raise BeliefError(f"weights of shape {w.shape} for {lam.shape[-1]} values")
+    keep = w > 0.0
+    sub = lam[..., keep] + np.log(w[keep])
+    top = sub.max(axis=-1)
+    return top + np.log(np.exp(sub - top[..., None]).sum(axis=-1))
+
+
 def log_compatibility(
-    log_evidence: Sequence[ArrayLike], targets: Sequence[int]
+    log_evidence: Sequence[ArrayLike], targets: Sequence[Target]
 ) -> FloatArray | float:
-    """Eq. 8–9 in log space, unclipped: ln μ = Σ_a (Λ_a[d_a] − ln Σ_v exp Λ_a(v)).
+    """Eq. 8–9 in log space, unclipped: ln μ = Σ_a (ln Σ_v D_a(v) exp Λ_a(v) − ln Σ_v exp Λ_a(v)).
 
     `log_evidence[i]` is a (..., K_a) Λ array of described attribute i and `targets[i]` the
-    index of its desired value d_a; leading axes broadcast (no attributes: 0.0).
+    index of its desired value d_a (then the first term is Λ_a[d_a], the paper's eq. 9) or
+    its weights D_a over V_a; leading axes broadcast (no attributes: 0.0).
     """
     if len(log_evidence) != len(targets):
         raise BeliefError("need one target index per described attribute")
     log_mu: FloatArray | float = 0.0
     for lam, d in zip(log_evidence, targets, strict=True):
         lam_arr = np.asarray(lam, dtype=np.float64)
-        log_mu = log_mu + (lam_arr[..., d] - log_partition(lam_arr))
+        log_mu = log_mu + (_log_mass(lam_arr, d) - log_partition(lam_arr))
     return log_mu
 
 
 def compatibility_from_log_evidence(
-    log_evidence: Sequence[ArrayLike], targets: Sequence[int]
+    log_evidence: Sequence[ArrayLike], targets: Sequence[Target]
 ) -> FloatArray:
     """Eq. 8–9 in one step: μ = Π_a softmax(Λ_a)[d_a], clipped like `compatibility`.
 
@@ -187,7 +235,7 @@ def odds_from_log_compatibility(log_mu: ArrayLike) -> FloatArray:
     return mu / (1.0 - mu)
 
 
-def odds_from_log_evidence(lam: Sequence[ArrayLike], targets: Sequence[int]) -> FloatArray:
+def odds_from_log_evidence(lam: Sequence[ArrayLike], targets: Sequence[Target]) -> FloatArray:
     """Eq. 8–10 odds μ/(1 − μ) from Λ arrays (..., K_a), μ clipped to [EPS_MU, 1 − EPS_MU].
 
     Bit for bit ``odds(compatibility_from_log_evidence(lam, targets))``.

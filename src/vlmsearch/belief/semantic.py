@@ -44,7 +44,7 @@ from vlmsearch.belief.identity import (
 )
 from vlmsearch.belief.reliability import ReliabilityFn, as_reliability, check_covers
 from vlmsearch.errors import ConfigError
-from vlmsearch.world.attributes import Description, Vocabulary
+from vlmsearch.world.attributes import Description, Target, Vocabulary
 from vlmsearch.world.grid import Cell
 
 __all__ = [
@@ -124,7 +124,7 @@ class SemanticBelief:
         n_total: int,
         reliability: float | Mapping[str, float] | Callable[[str, float], float] = 1.0,
     ) -> None:
-        vocabulary.validate(description.as_dict(), complete=False)
+        by_attr = dict(zip(description.described, description.targets(vocabulary), strict=True))
         if int(n_total) != n_total or int(n_total) < 1:
             raise ConfigError(f"n_total must be a positive integer, got {n_total!r}")
         self.vocabulary = vocabulary
@@ -134,10 +134,10 @@ class SemanticBelief:
         check_covers(self.reliability, vocabulary.attribute_names)
         self._k = {f.name: f.k for f in vocabulary}
         names = vocabulary.attribute_names
-        wanted = description.as_dict()
-        self.described_attributes: tuple[str, ...] = tuple(a for a in names if a in wanted)
-        self.described_targets: tuple[int, ...] = tuple(
-            vocabulary[a].index(wanted[a]) for a in self.described_attributes
+        self.described_attributes: tuple[str, ...] = tuple(a for a in names if a in by_attr)
+        #: per described attribute, the index of d_a (crisp) or the weights D_a over V_a
+        self.described_targets: tuple[Target, ...] = tuple(
+            by_attr[a] for a in self.described_attributes
         )
         self._lam: dict[str, FloatArray] = {
             f.name: np.zeros((self.n_total, f.k), dtype=np.float64) for f in vocabulary

@@ -85,6 +85,7 @@ from vlmsearch.errors import ConfigError
 from vlmsearch.planning.distance_blur import DistanceBlur
 from vlmsearch.planning.semantic_gain import SemanticGainModel, SemanticState
 from vlmsearch.registry import Registry, format_spec, parse_spec
+from vlmsearch.world.attributes import Target
 from vlmsearch.world.grid import Cell
 from vlmsearch.world.sensor import footprint_offsets
 
@@ -445,7 +446,7 @@ def budget_window_losses(
 def look_gain_model(
     model: SemanticObservationModel,
     attributes: Sequence[str],
-    targets: Sequence[int],
+    targets: Sequence[Target],
     blur: BlurConfig,
     image_radius: int,
     rng: np.random.Generator,

@@ -40,6 +40,7 @@ from vlmsearch.planning.semantic_gain import (
     SemanticGainModel,
     SemanticState,
     binomial_thinning,
+    target_weights,
 )
 from vlmsearch.world.grid import Cell
 from vlmsearch.world.sensor import footprint_offsets
@@ -137,7 +138,6 @@ def semantic_eig_reference(
     pts = np.asarray(path, dtype=np.int64).reshape(-1, 2)
     attrs = [model[a] for a in state.attributes]
     ks = [len(a.values) for a in attrs]
-    targets = np.asarray(state.targets)
     known_cells = list(state.cells)
     offsets = footprint_offsets(radius)
     seen_cells = sorted(
@@ -151,10 +151,12 @@ def semantic_eig_reference(
     slots = known_cells + seen_cells
     n_known, n_slots = len(known_cells), len(known_cells) + len(seen_cells)
     ns = n_samples
-    combos = np.array(
-        [c for c in itertools.product(*(range(k) for k in ks)) if c != tuple(state.targets)],
-        dtype=np.int64,
-    ).reshape(-1, len(ks))
+    every = np.array(list(itertools.product(*(range(k) for k in ks))), dtype=np.int64).reshape(
+        -1, len(ks)
+    )
+    match = target_weights(every, state.targets)  # Π_a D_a(c_a); crisp: the target alone
+    combos = every[match <= 0.0]
+    fits, fit_p = every[match > 0.0], match[match > 0.0] / match.sum()
     z_now, y_now = odds_sums(state.odds(), state.n_total)
     h_now = float(entropy_from_odds(z_now, y_now))
     rho = 1.0 / z_now if state.n_total > state.n_discovered else 0.0
@@ -182,10 +184,13 @@ def semantic_eig_reference(
     if seen_cells:
         is_target = rng.random((ns, len(seen_cells))) < rho
         pick = rng.integers(0, max(len(combos), 1), size=(ns, len(seen_cells)))
-        distractor = (
-            combos[pick] if len(combos) else np.broadcast_to(targets, (*pick.shape, len(ks)))
+        target = (
+            fits[rng.choice(len(fits), size=pick.shape, p=fit_p)]
+            if len(fits) > 1
+            else (np.broadcast_to(fits[0], (*pick.shape, len(ks))))
         )
-        truth[:, n_known:] = np.where(is_target[..., None], targets[None, None, :], distractor)
+        distractor = combos[pick] if len(combos) else target
+        truth[:, n_known:] = np.where(is_target[..., None], target, distractor)
     discovered = np.zeros((ns, n_slots), dtype=bool)
     discovered[:, :n_known] = True
     queried = np.zeros((ns, n_slots, len(pts)), dtype=bool)

@@ -104,6 +104,7 @@ from vlmsearch.planning.gain_sampling import (
     histogram_odds,
     increments,
 )
+from vlmsearch.world.attributes import Target
 from vlmsearch.world.grid import Cell, as_cell
 
 if TYPE_CHECKING:  # the policy module builds on this one
@@ -128,14 +129,15 @@ class SemanticState:
 
     cells:          (N_t,) discovered candidates' cells, in belief row order (ids are cells).
     log_evidence:   per described attribute, (N_t, K_a) Λ arrays (eq. 7).
-    attributes:     the described attributes A_D; `targets` the index of d_a in V_a.
+    attributes:     the described attributes A_D; `targets` the index of d_a in V_a, or the
+                    weights D_a over V_a of a weighted description.
     queried_from:   per candidate, the robot cells it was already queried from.
     """
 
     cells: tuple[Cell, ...]
     log_evidence: tuple[FloatArray, ...]
     attributes: tuple[str, ...]
-    targets: tuple[int, ...]
+    targets: tuple[Target, ...]
     n_total: int
     queried_from: tuple[frozenset[Cell], ...] = ()
 
@@ -172,6 +174,24 @@ class SemanticState:
         return odds_from_log_evidence(self.log_evidence, self.targets)
 
 
+def normalize_targets(targets: Sequence[Target]) -> tuple[Target, ...]:
+    """Indices as ints, weight vectors as float tuples (hashable, for the cache keys)."""
+    return tuple(
+        int(t) if isinstance(t, (int, np.integer)) else tuple(float(x) for x in t) for t in targets
+    )
+
+
+def target_weights(combos: NDArray[np.int64], targets: Sequence[Target]) -> FloatArray:
+    """Π_a D_a(c_a) for every combination row of the described attributes (crisp: 0 or 1)."""
+    w = np.ones(len(combos))
+    for i, t in enumerate(targets):
+        if isinstance(t, (int, np.integer)):
+            w = w * (combos[:, i] == int(t))
+        else:
+            w = w * np.asarray(t, dtype=np.float64)[combos[:, i]]
+    return w
+
+
 #: Truth combinations of the described attributes are enumerated exactly (weighted by the
 #: belief) up to this many; beyond it they are sampled by inverse CDF.
 MAX_ENUMERATED_COMBOS = 64
@@ -192,7 +212,7 @@ class SemanticGainModel:
 
     model: SemanticObservationModel
     attributes: tuple[str, ...]
-    targets: tuple[int, ...]
+    targets: tuple[Target, ...]
     k_max: int
     crn: CommonRandomNumbers
     distance: DistanceBlur | None = None
@@ -212,7 +232,7 @@ class SemanticGainModel:
         cls,
         model: SemanticObservationModel,
         attributes: Sequence[str],
-        targets: Sequence[int],
+        targets: Sequence[Target],
         k_max: int,
         rng: np.random.Generator,
         n_samples: int = 2048,
@@ -230,7 +250,7 @@ class SemanticGainModel:
         return cls(
             model,
             tuple(attributes),
-            tuple(int(t) for t in targets),
+            normalize_targets(targets),
             int(k_max),
             crn,
             distance,
@@ -368,9 +388,25 @@ class SemanticGainModel:
         ks = [len(self.model[a].values) for a in self.attributes]
         zeros = [np.zeros((1, k)) for k in ks]
         m = self.n_samples
-        target = np.broadcast_to(np.asarray(self.targets)[None, None, :], (1, m, len(ks)))
-        t_hist = histogram_odds(self._odds(zeros, target, np.arange(m)), np.full((1, m), 1.0 / m))
-        others = self._combos[~(self._combos == np.asarray(self.targets)).all(axis=1)]
+        match = target_weights(self._combos, self.targets)
+        if all(isinstance(t, int) for t in self.targets):  # crisp: the one target combination
+            target = np.broadcast_to(np.asarray(self.targets)[None, None, :], (1, m, len(ks)))
+            t_hist = histogram_odds(
+                self._odds(zeros, target, np.arange(m)), np.full((1, m), 1.0 / m)
+            )
+        else:  # weighted: every acceptable combination, drawn as scenarios draw it (∝ Π D_a)
+            ok = np.flatnonzero(match > 0.0)
+            per = max(m // len(ok), 1)
+            t_w = np.repeat(match[ok] / match[ok].sum(), per) / per
+            t_hist = histogram_odds(
+                self._odds(
+                    zeros,
+                    np.repeat(self._combos[ok], per, axis=0)[None],
+                    np.tile(np.arange(per), len(ok)),
+                ),
+                t_w[None],
+            )
+        others = self._combos[match <= 0.0]
         if len(others) == 0:  # every combination matches: a new candidate always matches
             d_hist = t_hist
         elif len(others) <= MAX_ENUMERATED_COMBOS:

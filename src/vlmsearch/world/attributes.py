@@ -1,18 +1,29 @@
-"""Attribute vocabulary (families of categorical values) and target descriptions.
+"""Target descriptions: per described attribute, the acceptable values and their weights.
 
-A `Vocabulary` is data: an ordered tuple of `AttributeFamily` (name + values).
-A `Description` is the partial assignment a phrase such as "red striped
-triangle" makes; attributes it does not mention are left free (paper §III-C,
-the described attribute set A_D).
+A `Description` D gives, per mentioned attribute a (the described set A_D, paper §III-C),
+weights D_a(v) in [0, 1] over the vocabulary's values: how acceptable value v is (the best
+value has weight 1; 0 is excluded). "red striped triangle" is *crisp* (one value of weight
+1 per attribute); "red or orange" (both 1), "not blue" (every other value 1) and
+"reddish" (red 1, its hue neighbours `HEDGE_WEIGHT`) are not. Attributes it does not
+mention are free. Eq. 9 over such a description is `belief.identity.description_compatibility`.
+The vocabularies themselves are TOML files (`world.vocabulary_file`).
 """
 
 from __future__ import annotations
 
-import re
-from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
 
 from vlmsearch.errors import DescriptionError
+from vlmsearch.world.colors import COLOR_RGB
+from vlmsearch.world.vocabulary import AttributeFamily, Vocabulary
+from vlmsearch.world.vocabulary_file import (
+    BUILTIN_VOCABULARIES,
+    builtin_vocabulary,
+    load_vocabulary_file,
+)
 
 __all__ = [
     "COLOR_RGB",
@@ -20,165 +31,128 @@ __all__ = [
     "PAPER_VOCABULARY",
     "AttributeFamily",
     "Description",
+    "Target",
     "Vocabulary",
     "get_vocabulary",
     "parse_description",
 ]
 
-#: Reference sRGB of every colour name the renderer knows (the embedded VLM's
-#: prior knowledge of colour words, like a real VLM's; never the scene truth).
-COLOR_RGB: dict[str, tuple[int, int, int]] = {
-    "red": (215, 38, 38),
-    "blue": (36, 82, 214),
-    "green": (34, 160, 64),
-    "yellow": (236, 206, 38),
-    "purple": (136, 58, 176),
-    "orange": (242, 132, 26),
-}
+#: One described attribute's desired value(s) for the maths: the value's index in V_a
+#: (crisp), or the weights D_a(v) over all of V_a.
+Target = int | tuple[float, ...]
+#: One described attribute in a `Description`: a value word (crisp) or (value, weight) pairs.
+Wanted = str | tuple[tuple[str, float], ...]
 
-#: Words a description may contain that carry no attribute.
-FILLER_WORDS = frozenset({"a", "an", "the", "object", "one"})
-
-
-@dataclass(frozen=True)
-class AttributeFamily:
-    """One categorical attribute: a name and its ordered value set V_a."""
-
-    name: str
-    values: tuple[str, ...]
-
-    def __post_init__(self) -> None:
-        if len(self.values) < 2:
-            raise DescriptionError(f"attribute {self.name!r} needs at least two values")
-        if len(set(self.values)) != len(self.values):
-            raise DescriptionError(f"attribute {self.name!r} has repeated values")
-
-    @property
-    def k(self) -> int:
-        """Number of values K = |V_a|."""
-        return len(self.values)
-
-    def index(self, value: str) -> int:
-        try:
-            return self.values.index(value)
-        except ValueError:
-            raise DescriptionError(
-                f"{value!r} is not a {self.name}; known: {', '.join(self.values)}"
-            ) from None
-
-
-@dataclass(frozen=True)
-class Vocabulary:
-    """Ordered attribute families; the order fixes array layouts everywhere."""
-
-    name: str
-    families: tuple[AttributeFamily, ...]
-    _word_index: dict[str, str] = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        index: dict[str, str] = {}
-        for fam in self.families:
-            for v in fam.values:
-                if v in index:
-                    raise DescriptionError(f"word {v!r} belongs to two attribute families")
-                index[v] = fam.name
-        object.__setattr__(self, "_word_index", index)
-
-    def __iter__(self) -> Iterator[AttributeFamily]:
-        return iter(self.families)
-
-    def __getitem__(self, name: str) -> AttributeFamily:
-        for fam in self.families:
-            if fam.name == name:
-                return fam
-        raise DescriptionError(
-            f"unknown attribute {name!r}; known: {', '.join(self.attribute_names)}"
-        )
-
-    @property
-    def attribute_names(self) -> tuple[str, ...]:
-        return tuple(f.name for f in self.families)
-
-    def family_of(self, word: str) -> str | None:
-        """The attribute a value word belongs to, or None."""
-        return self._word_index.get(word)
-
-    def describe(self) -> str:
-        """Human-readable listing used in error messages."""
-        return "; ".join(f"{f.name}: {', '.join(f.values)}" for f in self.families)
-
-    def n_combinations(self) -> int:
-        n = 1
-        for f in self.families:
-            n *= f.k
-        return n
-
-    def validate(self, attributes: Mapping[str, str], *, complete: bool = True) -> None:
-        """Check that every attribute value is known (and, if `complete`, all are present)."""
-        for name, value in attributes.items():
-            self[name].index(value)
-        if complete:
-            missing = [n for n in self.attribute_names if n not in attributes]
-            if missing:
-                raise DescriptionError(f"missing attributes: {', '.join(missing)}")
-
-    def to_dict(self) -> dict[str, object]:
-        return {"name": self.name, "families": {f.name: list(f.values) for f in self.families}}
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, object]) -> Vocabulary:
-        fams = data["families"]
-        assert isinstance(fams, Mapping)
-        return cls(
-            name=str(data["name"]),
-            families=tuple(AttributeFamily(str(k), tuple(v)) for k, v in fams.items()),
-        )
-
-
-DEFAULT_VOCABULARY = Vocabulary(
-    "default",
-    (
-        AttributeFamily("color", ("red", "blue", "green", "yellow", "purple", "orange")),
-        AttributeFamily("shape", ("triangle", "circle", "square", "diamond", "hexagon", "star")),
-        AttributeFamily("pattern", ("solid", "striped", "checkerboard", "dotted")),
-    ),
-)
-
+DEFAULT_VOCABULARY = builtin_vocabulary("default")
 #: The paper's 3x3x3 vocabulary: the first three values of each default family.
-PAPER_VOCABULARY = Vocabulary(
-    "paper",
-    tuple(AttributeFamily(f.name, f.values[:3]) for f in DEFAULT_VOCABULARY.families),
-)
+PAPER_VOCABULARY = builtin_vocabulary("paper")
 
 _VOCABULARIES = {"default": DEFAULT_VOCABULARY, "paper": PAPER_VOCABULARY}
+assert tuple(_VOCABULARIES) == BUILTIN_VOCABULARIES
+
+
+@lru_cache(maxsize=32)
+def _file_vocabulary(path: str, mtime: float) -> Vocabulary:
+    return load_vocabulary_file(path)
 
 
 def get_vocabulary(name: str) -> Vocabulary:
-    """Look a named vocabulary up (`default` or `paper`)."""
-    try:
+    """A named vocabulary (`default`, `paper`) or a vocabulary file (a path ending .toml)."""
+    if name in _VOCABULARIES:
         return _VOCABULARIES[name]
-    except KeyError:
-        raise DescriptionError(
-            f"unknown vocabulary {name!r}; known: {', '.join(_VOCABULARIES)}"
-        ) from None
+    if name.endswith(".toml"):
+        p = Path(name)
+        try:
+            mtime = p.stat().st_mtime
+        except OSError:
+            raise DescriptionError(f"vocabulary file {name!r} does not exist") from None
+        return _file_vocabulary(name, mtime)
+    raise DescriptionError(
+        f"unknown vocabulary {name!r}; known: {', '.join(_VOCABULARIES)} (or a .toml file)"
+    )
+
+
+def _canonical(
+    fam: AttributeFamily, wanted: str | Mapping[str, float] | tuple[tuple[str, float], ...]
+) -> Wanted:
+    """A checked entry: a word (crisp) or (value, weight) pairs, scaled to max 1, zeros dropped."""
+    if isinstance(wanted, str):
+        fam.index(wanted)
+        return wanted
+    pairs = dict(wanted)
+    for v, w in pairs.items():
+        fam.index(v)
+        if not (0.0 <= float(w) <= 1.0):
+            raise DescriptionError(f"weight of {fam.name} {v!r} must be in [0, 1], got {w}")
+    top = max((float(w) for w in pairs.values()), default=0.0)
+    if top <= 0.0:
+        raise DescriptionError(f"no {fam.name} is acceptable: every weight is 0")
+    kept = tuple((v, float(pairs[v]) / top) for v in fam.values if float(pairs.get(v, 0.0)) > 0)
+    if len(kept) == 1:
+        return kept[0][0]
+    return kept
 
 
 @dataclass(frozen=True)
 class Description:
-    """A (possibly partial) target description: attribute -> desired value d_a."""
+    """A (possibly partial) target description: attribute -> desired value d_a or weights D_a.
 
-    attributes: tuple[tuple[str, str], ...]
+    `attributes` pairs each described attribute (vocabulary order) with a value word (crisp)
+    or with (value, weight) pairs over its acceptable values (weights in (0, 1], max 1).
+    """
+
+    attributes: tuple[tuple[str, Wanted], ...]
 
     @classmethod
-    def from_mapping(cls, mapping: Mapping[str, str], vocabulary: Vocabulary) -> Description:
-        vocabulary.validate(mapping, complete=False)
+    def from_mapping(
+        cls,
+        mapping: Mapping[str, str | Mapping[str, float] | tuple[tuple[str, float], ...]],
+        vocabulary: Vocabulary,
+    ) -> Description:
+        """From attribute -> value word, or attribute -> {value: weight} (checked, canonical)."""
         if not mapping:
             raise DescriptionError("a description must name at least one attribute value")
         order = vocabulary.attribute_names
-        return cls(tuple(sorted(mapping.items(), key=lambda kv: order.index(kv[0]))))
+        entries = {a: _canonical(vocabulary[a], w) for a, w in mapping.items()}
+        return cls(tuple(sorted(entries.items(), key=lambda kv: order.index(kv[0]))))
+
+    @property
+    def is_crisp(self) -> bool:
+        """True when every described attribute has exactly one acceptable value."""
+        return all(isinstance(w, str) for _, w in self.attributes)
 
     def as_dict(self) -> dict[str, str]:
-        return dict(self.attributes)
+        """attribute -> value of a crisp description (`DescriptionError` for a weighted one)."""
+        if not self.is_crisp:
+            raise DescriptionError(
+                f"description {self.text()!r} has weighted values; read weights() instead"
+            )
+        return {a: str(w) for a, w in self.attributes}
+
+    def weights(self) -> dict[str, dict[str, float]]:
+        """attribute -> {value: D_a(value)} over the acceptable values (crisp: weight 1)."""
+        return {a: ({w: 1.0} if isinstance(w, str) else dict(w)) for a, w in self.attributes}
+
+    def weight(self, attribute: str, value: str) -> float:
+        """D_a(value): 0 for an excluded value, 1 for a free attribute."""
+        for a, w in self.attributes:
+            if a == attribute:
+                return (
+                    (1.0 if w == value else 0.0) if isinstance(w, str) else dict(w).get(value, 0.0)
+                )
+        return 1.0
+
+    def targets(self, vocabulary: Vocabulary) -> tuple[Target, ...]:
+        """Per described attribute (vocabulary order): index of d_a if crisp, else D_a over V_a."""
+        out: list[Target] = []
+        for a, w in self.attributes:
+            fam = vocabulary[a]
+            if isinstance(w, str):
+                out.append(fam.index(w))
+            else:
+                d = dict(w)
+                out.append(tuple(float(d.get(v, 0.0)) for v in fam.values))
+        return tuple(out)
 
     @property
     def described(self) -> tuple[str, ...]:
@@ -186,46 +160,37 @@ class Description:
         return tuple(a for a, _ in self.attributes)
 
     def matches(self, attributes: Mapping[str, str]) -> bool:
-        """True when a full attribute assignment agrees with every described value."""
-        return all(attributes.get(a) == v for a, v in self.attributes)
+        """True when a full attribute assignment has an acceptable value of every described one."""
+        return all(self.weight(a, attributes.get(a, "")) > 0.0 for a, _ in self.attributes)
 
     def text(self, vocabulary: Vocabulary | None = None) -> str:
-        """Canonical phrase in colour-pattern-shape order ("red striped triangle")."""
-        d = self.as_dict()
+        """Canonical phrase in colour-pattern-shape order ("red striped triangle").
+
+        A weighted attribute reads "red or orange"; values of weight below 1 carry it in
+        brackets ("red or orange (0.25)").
+        """
+        d = dict(self.attributes)
         natural = ("color", "pattern", "shape")
-        words = [d[a] for a in natural if a in d]
-        words += [v for a, v in self.attributes if a not in natural]
-        return " ".join(words)
+        order = [a for a in natural if a in d] + [a for a, _ in self.attributes if a not in natural]
+        return " ".join(_phrase(d[a]) for a in order)
 
     def __str__(self) -> str:
         return self.text()
 
 
-def parse_description(text: str, vocabulary: Vocabulary) -> Description:
-    """Parse "red striped triangle" into {color: red, pattern: striped, shape: triangle}.
+def _phrase(w: Wanted) -> str:
+    if isinstance(w, str):
+        return w
+    return " or ".join(v if x == 1.0 else f"{v} ({x:.2g})" for v, x in w)
 
-    Words are case-insensitive and may be separated by spaces, commas or
-    hyphens; the articles "a", "an", "the" and the words "object"/"one" are
-    ignored. An unknown word, or two values of the same attribute, raises
-    `DescriptionError` listing the vocabulary.
+
+def parse_description(text: str, vocabulary: Vocabulary, *, lenient: bool = False) -> Description:
+    """Parse a free-form description with the embedded parser (`world.parser.parse`).
+
+    "red striped triangle", "the crimson stripy three-sided thing", "a red triangle that is
+    not striped", "red or orange, with dots". Bad input raises `DescriptionError`; with
+    `lenient` unknown words are dropped (`world.parser.parse` returns the warnings).
     """
-    words = [w for w in re.split(r"[\s,;-]+", text.strip().lower()) if w]
-    found: dict[str, str] = {}
-    for w in words:
-        if w in FILLER_WORDS:
-            continue
-        fam = vocabulary.family_of(w)
-        if fam is None:
-            raise DescriptionError(
-                f"unknown word {w!r} in description {text!r}; vocabulary: {vocabulary.describe()}"
-            )
-        if fam in found and found[fam] != w:
-            raise DescriptionError(
-                f"contradictory description {text!r}: {found[fam]!r} and {w!r} are both {fam}s"
-            )
-        found[fam] = w
-    if not found:
-        raise DescriptionError(
-            f"description {text!r} names no attribute; vocabulary: {vocabulary.describe()}"
-        )
-    return Description.from_mapping(found, vocabulary)
+    from vlmsearch.world.parser import parse
+
+    return parse(text, vocabulary, lenient=lenient).description

@@ -29,7 +29,7 @@ import numpy as np
 from scipy import ndimage
 
 from vlmsearch.errors import ConfigError
-from vlmsearch.world.attributes import COLOR_RGB
+from vlmsearch.world.colors import COLOR_RGB, color_rgb
 
 __all__ = [
     "BACKGROUND_RGB",
@@ -231,7 +231,10 @@ def render(
     pixels identical to an unstyled render). The style draws nothing from `rng`.
     """
     try:
-        rgb = np.asarray(COLOR_RGB[attributes["color"]], dtype=np.float32)
+        known = color_rgb(attributes["color"])
+        if known is None:
+            raise KeyError(attributes["color"])
+        rgb = np.asarray(known, dtype=np.float32)
         shape_fn = SHAPES[attributes["shape"]]
         pattern_fn = PATTERNS[attributes["pattern"]]
     except KeyError as exc:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -166,8 +167,11 @@ def generate_scenario(config: WorldConfig, rng: np.random.Generator) -> Scenario
     """Draw one environment: distinct cells, one target matching the description, distractors.
 
     When `config.description` is None a full description (every attribute) is
-    sampled uniformly. Attributes the description leaves free are sampled for
-    the target too. With `config.appearance_jitter` > 0 each candidate gets a style
+    sampled uniformly. A free-form description is parsed (`world.parser`); the target is
+    drawn among the objects it accepts, with probability proportional to Π_a D_a(value)
+    (uniform for a crisp or an or/not description), attributes it leaves free uniformly.
+    Distractors are objects it does not accept; a hard one shares >= 1 described attribute
+    value with the target. With `config.appearance_jitter` > 0 each candidate gets a style
     (`style_rng`, `render.draw_style`) that leaves every other draw unchanged. Raises
     `ScenarioError` for impossible requests.
     """
@@ -184,7 +188,11 @@ def generate_scenario(config: WorldConfig, rng: np.random.Generator) -> Scenario
     else:
         description = parse_description(config.description, vocab)
         matching = [c for c in combos if description.matches(c)]
-        target = matching[int(rng.integers(len(matching)))]
+        w = np.array([math.prod(description.weight(a, c[a]) for a in c) for c in matching])
+        if np.all(w == w[0]):  # every acceptable object equally likely (crisp: as before)
+            target = matching[int(rng.integers(len(matching)))]
+        else:  # a hedged description: the target drawn with probability ∝ Π_a D_a(value)
+            target = matching[int(rng.choice(len(matching), p=w / w.sum()))]
 
     n_distractors = config.n_candidates - 1
     n_hard = round(config.hard_fraction * n_distractors)

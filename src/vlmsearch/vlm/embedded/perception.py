@@ -19,7 +19,7 @@ from scipy import ndimage
 from vlmsearch.vlm.base import AttributeQuery
 from vlmsearch.vlm.embedded.config import PerceptionConfig
 from vlmsearch.vlm.quality import CHROMA_MIN, _quantile, sample_rays, segment_object
-from vlmsearch.world.attributes import COLOR_RGB
+from vlmsearch.world.colors import COLOR_RGB, extra_colors
 from vlmsearch.world.render import (
     BLUR_SIGMA_FRACTION,
     PATTERN_PERIOD_FRACTION,
@@ -35,6 +35,7 @@ __all__ = [
     "KNOWN_VALUES",
     "N_SHAPE_RAYS",
     "Percept",
+    "color_hue",
     "distribution_from_percept",
     "family_of",
     "percept_of",
@@ -76,6 +77,21 @@ def _hue_deg(v: np.ndarray) -> float:
 COLOR_HUE_DEG: dict[str, float] = {
     name: _hue_deg(np.asarray(c, float) - np.mean(c)) for name, c in COLOR_RGB.items()
 }
+
+
+def color_hue(name: str) -> float:
+    """The reference hue (degrees) of a colour word: built in, or taught by a vocabulary file."""
+    if name in COLOR_HUE_DEG:
+        return COLOR_HUE_DEG[name]
+    c = extra_colors()[name]
+    return _hue_deg(np.asarray(c, float) - np.mean(c))
+
+
+def _known_words(family: str) -> tuple[str, ...]:
+    """The words the model knows for a family (colours: the built-in ones, then any taught)."""
+    if family == "color":
+        return (*KNOWN_VALUES["color"], *extra_colors())
+    return KNOWN_VALUES[family]
 
 
 @lru_cache(maxsize=8)
@@ -225,6 +241,14 @@ def percept_of(image: np.ndarray, cfg: PerceptionConfig) -> Percept:
     fg_chroma = float(seg.chroma[seg.chroma > CHROMA_MIN].sum())
     agreement = min(float(np.linalg.norm(seg.hue)) / max(fg_chroma, 1e-9), 1.0)
     colour = cfg.color_kappa * agreement * (_COLOR_DIRS @ _hue_direction(seg.hue))
+    colour_table = dict(zip(COLOR_RGB, map(float, colour), strict=True))
+    taught = extra_colors()  # colour words a vocabulary file taught the model
+    if taught:
+        dirs = np.array(
+            [_hue_direction(np.asarray(c, float) - np.mean(c)) for c in taught.values()]
+        )
+        more = cfg.color_kappa * agreement * (dirs @ _hue_direction(seg.hue))
+        colour_table.update(zip(taught, map(float, more), strict=True))
 
     # shape: radial profile against the model's own prototypes
     protos = _shape_prototypes(size, cfg.shape_rotations, cfg.shape_blurs)
@@ -283,7 +307,7 @@ def percept_of(image: np.ndarray, cfg: PerceptionConfig) -> Percept:
         )
     return Percept(
         {
-            "color": dict(zip(COLOR_RGB, map(float, colour), strict=True)),
+            "color": colour_table,
             "shape": dict(zip(SHAPES, map(float, shape), strict=True)),
             "pattern": dict(zip(PATTERNS, map(float, pattern), strict=True)),
         },
@@ -294,7 +318,8 @@ def percept_of(image: np.ndarray, cfg: PerceptionConfig) -> Percept:
 def family_of(values: Sequence[str]) -> str | None:
     """Which family of words the values belong to (most of them known), else None."""
     best, hits = None, 0
-    for fam, words in KNOWN_VALUES.items():
+    for fam in KNOWN_VALUES:
+        words = _known_words(fam)
         n = sum(v.strip().lower() in words for v in values)
         if n > hits:
             best, hits = fam, n

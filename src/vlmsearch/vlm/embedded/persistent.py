@@ -17,7 +17,7 @@ import math
 
 from vlmsearch.vlm.base import AttributeQuery
 from vlmsearch.vlm.embedded.config import PerceptionConfig
-from vlmsearch.vlm.embedded.perception import COLOR_HUE_DEG, Percept, family_of
+from vlmsearch.vlm.embedded.perception import Percept, color_hue, family_of
 
 __all__ = ["fingerprint", "persistent_rate_of", "persistent_shift"]
 
@@ -55,7 +55,7 @@ def fingerprint(percept: Percept, cfg: PerceptionConfig) -> str | None:
     shape = _top(dict(percept.logits.get("shape", {})))
     if not percept.found or colour is None or hue is None or not math.isfinite(float(hue)):
         return None
-    offset = (float(hue) - COLOR_HUE_DEG[colour] + 180.0) % 360.0 - 180.0
+    offset = (float(hue) - color_hue(colour) + 180.0) % 360.0 - 180.0
     step = cfg.fingerprint_hue_step
     fine = f"{math.floor(offset / step + 0.5):+d}" if step > 0.0 else ""
     return f"{colour}/{shape}/{fine}"

@@ -1,0 +1,268 @@
+"""The embedded description parser: free-form text -> per-attribute value weights.
+
+Deterministic, no network. Tokens are matched longest-phrase-first against the
+vocabulary's lexicon (`world.lexicon`); the grammar is a sequence of *terms*, each an
+optional negation, then one or more values of one attribute joined by "or" (each value
+optionally hedged: "reddish", "sort of red", "red-ish"). A term's weights are the union
+(max) of its values' weights, complemented (1 - w) when negated; terms of one attribute
+combine by intersection (min) and are scaled so the best value weighs 1. Word order is
+free and filler is ignored. An unknown word within one edit (Damerau) of known words that
+all mean the same is read as them; otherwise it is an error naming the nearest known words
+(`lenient` drops it with a warning). See docs/descriptions.md.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+from vlmsearch.errors import DescriptionError
+from vlmsearch.world.attributes import DEFAULT_VOCABULARY, Description, Vocabulary
+from vlmsearch.world.lexicon import Lexicon, Meaning, build_lexicon, tokenize
+
+__all__ = [
+    "HEDGE_WEIGHT",
+    "ParsedDescription",
+    "edit_distance",
+    "parse",
+]
+
+#: Weight of a hedged colour's hue neighbours ("reddish": red 1, orange and purple 0.25).
+HEDGE_WEIGHT = 0.25
+#: Typos are corrected only in words at least this long (shorter ones are too ambiguous).
+MIN_TYPO_LENGTH = 3
+
+
+@dataclass(frozen=True)
+class ParsedDescription:
+    """A parse: the description, what was read (corrections) and what was dropped."""
+
+    text: str
+    description: Description
+    vocabulary: str
+    parser: str = "embedded"
+    warnings: tuple[str, ...] = field(default=())
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "text": self.text,
+            "parser": self.parser,
+            "vocabulary": self.vocabulary,
+            "crisp": self.description.is_crisp,
+            "canonical": self.description.text(),
+            "weights": self.description.weights(),
+            "warnings": list(self.warnings),
+        }
+
+    def to_json(self, **kwargs: Any) -> str:
+        return json.dumps(self.to_dict(), **kwargs)
+
+
+def edit_distance(a: str, b: str) -> int:
+    """Optimal-string-alignment (Damerau-Levenshtein) distance: insert, delete, swap, transpose."""
+    prev2: list[int] = []
+    prev = list(range(len(b) + 1))
+    for i, ca in enumerate(a, 1):
+        cur = [i] + [0] * len(b)
+        for j, cb in enumerate(b, 1):
+            cost = 0 if ca == cb else 1
+            cur[j] = min(prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + cost)
+            if i > 1 and j > 1 and ca == b[j - 2] and a[i - 2] == cb:
+                cur[j] = min(cur[j], prev2[j - 2] + 1)
+        prev2, prev = prev, cur
+    return prev[len(b)]
+
+
+def _nearest(word: str, lex: Lexicon, n: int = 3) -> list[str]:
+    ranked = sorted(lex.content_words, key=lambda w: (edit_distance(word, w), w))
+    return ranked[:n]
+
+
+def _split_affix(token: str, lex: Lexicon) -> list[str] | None:
+    """Split "unstriped" -> un striped, "nonsolid" -> non solid, "stripeless" -> without stripe."""
+    for pre in ("non", "un"):
+        rest = token[len(pre) :]
+        if token.startswith(pre) and (m := lex.meaning_of_token(rest)) and m.kind == "value":
+            return [pre, rest]
+    if token.endswith("less"):
+        rest = token[:-4]
+        for cand in (rest, rest + "s", rest + "e"):
+            if (m := lex.meaning_of_token(cand)) and m.kind == "value":
+                return ["without", cand]
+    return None
+
+
+def _correct(
+    tokens: list[str], lex: Lexicon, text: str, vocab: Vocabulary, lenient: bool
+) -> tuple[list[str], list[str]]:
+    """Tokens with unknown ones split (affixes), corrected (one edit) or, if lenient, dropped."""
+    out: list[str] = []
+    notes: list[str] = []
+    for tok in tokens:
+        if tok in lex.tokens:
+            out.append(tok)
+            continue
+        split = _split_affix(tok, lex)
+        if split is not None:
+            out.extend(split)
+            continue
+        near = (
+            [t for t in lex.tokens if abs(len(t) - len(tok)) <= 1 and edit_distance(tok, t) == 1]
+            if len(tok) >= MIN_TYPO_LENGTH
+            else []
+        )
+        meanings = {lex.meaning_of_token(t) for t in near}
+        if len(near) == 1 or (near and len(meanings) == 1 and None not in meanings):
+            fix = sorted(near)[0]
+            notes.append(f"read {tok!r} as {fix!r}")
+            out.append(fix)
+            continue
+        nearest = ", ".join(repr(w) for w in _nearest(tok, lex))
+        if lenient:
+            notes.append(f"dropped unknown word {tok!r} (nearest known words: {nearest})")
+            continue
+        raise DescriptionError(
+            f"unknown word {tok!r} in description {text!r}; nearest known words: {nearest} "
+            f"(--lenient drops it); vocabulary: {vocab.describe()}"
+        )
+    return out, notes
+
+
+def _match(tokens: list[str], lex: Lexicon) -> list[tuple[Meaning, str]]:
+    """Longest-phrase-first segmentation into (meaning, words) items."""
+    items: list[tuple[Meaning, str]] = []
+    i = 0
+    while i < len(tokens):
+        for key in lex.by_first.get(tokens[i], ()):
+            if tuple(tokens[i : i + len(key)]) == key:
+                items.append((lex.phrases[key], " ".join(key)))
+                i += len(key)
+                break
+        else:  # unreachable after _correct, kept as a guard
+            raise DescriptionError(f"unknown word {tokens[i]!r}")
+    return items
+
+
+@dataclass
+class _Group:
+    """Values joined by "or", possibly negated: one term of the grammar."""
+
+    negated: bool
+    atoms: list[tuple[Meaning, bool, str]] = field(default_factory=list)  # meaning, hedged, words
+
+    def words(self) -> str:
+        body = " or ".join(w for _, _, w in self.atoms)
+        return f"not {body}" if self.negated else body
+
+
+def _terms(items: list[tuple[Meaning, str]], text: str) -> list[_Group]:
+    groups: list[_Group] = []
+    group: _Group | None = None
+    negate = False
+    hedge = False
+    joined = False  # the last item was "or": the next value joins the open group
+    for meaning, words in items:
+        kind = meaning.kind
+        if kind == "not":
+            group, negate, joined = None, not negate, False
+        elif kind == "hedge":
+            hedge = True
+        elif kind == "postfix_hedge":
+            if group is not None and group.atoms:
+                m, _, w = group.atoms[-1]
+                group.atoms[-1] = (m, True, w + "ish")
+        elif kind == "or":
+            if group is None:
+                raise DescriptionError(f"'or' without a value before it in {text!r}")
+            joined = True
+        elif kind == "and":
+            group, joined = None, False
+        elif kind in ("value", "hedged"):
+            atom = (meaning, hedge or kind == "hedged", words)
+            hedge = False
+            if group is not None and joined:
+                group.atoms.append(atom)
+            else:
+                group = _Group(negate, [atom])
+                groups.append(group)
+                negate = False
+            joined = False
+    if joined:
+        raise DescriptionError(f"'or' without a value after it in {text!r}")
+    if negate:
+        raise DescriptionError(f"a negation without a value in {text!r}")
+    return groups
+
+
+def _group_weights(
+    g: _Group, vocab: Vocabulary, lex: Lexicon, text: str
+) -> tuple[str, dict[str, float]] | None:
+    attrs = {m.attribute for m, _, _ in g.atoms}
+    if len(attrs) > 1:
+        raise DescriptionError(
+            f"{g.words()!r} in {text!r} offers alternatives of different attributes "
+            f"({', '.join(sorted(attrs))}); 'or' may only join values of one attribute"
+        )
+    (attr,) = attrs
+    fam = vocab[attr]
+    w = dict.fromkeys(fam.values, 0.0)
+    for m, hedged, words in g.atoms:
+        if m.outside:
+            if g.negated:  # excluding a value the vocabulary cannot have excludes nothing
+                continue
+            raise DescriptionError(
+                f"{words!r} in {text!r} is a {attr} outside vocabulary {vocab.name!r} "
+                f"({attr}: {', '.join(fam.values)})"
+            )
+        for v in m.values:
+            w[v] = 1.0
+            if hedged and attr == "color":
+                for o in lex.neighbours.get(v, ()):
+                    w[o] = max(w[o], HEDGE_WEIGHT)
+    if g.negated:
+        if all(m.outside for m, _, _ in g.atoms):
+            return None
+        w = {v: 1.0 - x for v, x in w.items()}
+    return attr, w
+
+
+def parse(
+    text: str,
+    vocabulary: Vocabulary,
+    *,
+    lenient: bool = False,
+    background: Vocabulary | None = DEFAULT_VOCABULARY,
+) -> ParsedDescription:
+    """Parse `text` against `vocabulary` into a `ParsedDescription` (module docstring).
+
+    `background`'s value words that `vocabulary` lacks are recognized as values outside
+    it (an error in a positive slot, nothing when negated). Raises `DescriptionError` for
+    a description naming no attribute, a contradiction, a value outside the vocabulary, an
+    unknown word (unless `lenient`), "or" across attributes, or a dangling "or"/"not".
+    """
+    lex = build_lexicon(vocabulary, background if background is not vocabulary else None)
+    tokens, notes = _correct(tokenize(text), lex, text, vocabulary, lenient)
+    groups = _terms(_match(tokens, lex), text)
+    combined: dict[str, dict[str, float]] = {}
+    sources: dict[str, list[str]] = {}
+    for g in groups:
+        got = _group_weights(g, vocabulary, lex, text)
+        if got is None:
+            continue
+        attr, w = got
+        sources.setdefault(attr, []).append(g.words())
+        old = combined.get(attr)
+        combined[attr] = w if old is None else {v: min(old[v], w[v]) for v in w}
+    if not combined:
+        raise DescriptionError(
+            f"description {text!r} names no attribute; vocabulary: {vocabulary.describe()}"
+        )
+    for attr, w in combined.items():
+        if max(w.values()) <= 0.0:
+            raise DescriptionError(
+                f"contradictory description {text!r}: no {attr} is "
+                f"{' and '.join(repr(s) for s in sources[attr])}"
+            )
+    description = Description.from_mapping(combined, vocabulary)
+    return ParsedDescription(text, description, vocabulary.name, "embedded", tuple(notes))
