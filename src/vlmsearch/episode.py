@@ -213,14 +213,21 @@ class Recorder:
 
 
 def _task_entry(task: Task) -> dict[str, Any]:
-    return {
+    d = task.description
+    entry = {
         "shape": [int(task.shape[0]), int(task.shape[1])],
         "start": [int(task.start[0]), int(task.start[1])],
-        "description": task.description.as_dict(),
-        "description_text": task.description.text(),
+        # attribute -> value; a weighted description: its acceptable values joined by "|"
+        "description": d.as_dict()
+        if d.is_crisp
+        else {a: "|".join(w) for a, w in d.weights().items()},
+        "description_text": d.text(),
         "vocabulary": task.vocabulary.to_dict(),
         "n_total": int(task.n_total),
     }
+    if not d.is_crisp:
+        entry["description_weights"] = d.weights()
+    return entry
 
 
 def run_episode(

@@ -63,6 +63,7 @@ HELP_ORDER = (
     "ask",
     "serve",
     "scenario",
+    "parse",
     "render",
     "demo",
     "list",

@@ -10,6 +10,7 @@ import typer
 
 from vlmsearch.cli import app, fail
 from vlmsearch.cli.checks import check_out_file, number, seed_option
+from vlmsearch.cli.describe import LENIENT_HELP, VOCABULARY_HELP, read_description
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.cli.replay import (
     FPS_HELP,
@@ -68,6 +69,11 @@ def episode(
     max_frames: int = typer.Option(150, min=2, max=2000, help=MAX_FRAMES_HELP),
     fps: float = typer.Option(5.0, callback=number(0.1, 60.0), help=FPS_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
+    description: str | None = typer.Option(
+        None, help='Target description, free-form ("the crimson stripy three-sided thing").'
+    ),
+    vocabulary: str | None = typer.Option(None, help=VOCABULARY_HELP + " Default: preset's."),
+    lenient: bool = typer.Option(False, help=LENIENT_HELP),
     sets: list[str] | None = SET_OPTION,
 ) -> None:
     """Run one episode: move, sense, query the VLM, fuse, until max π >= η or T_max.
@@ -80,7 +86,11 @@ def episode(
     from vlmsearch.registry import parse_spec
     from vlmsearch.study.search_study import BackendSpec, build_backend
 
-    p = effective_preset(preset, sets)
+    extra = [] if vocabulary is None else [f"world.vocabulary={vocabulary}"]
+    if description is not None:
+        vocab = vocabulary or effective_preset(preset, sets, world=False).world.vocabulary
+        extra.append(f"world.description={read_description(description, vocab, lenient)}")
+    p = effective_preset(preset, [*extra, *(sets or [])])
     name = planner.split(":", 1)[0].strip().lower()
     cls = PLANNERS[name]  # unknown: one line listing the registered planners
     spec = parse_spec(planner, positional=tuple(getattr(cls, "spec_positional", ())))

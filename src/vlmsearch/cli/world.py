@@ -14,9 +14,11 @@ import typer
 
 from vlmsearch.cli import app, fail
 from vlmsearch.cli.checks import check_out_dir, check_out_file, number, seed_option
+from vlmsearch.cli.describe import LENIENT_HELP, VOCABULARY_HELP, read_description
 from vlmsearch.config import Preset, get_preset
 from vlmsearch.util import atomic_write, atomic_write_text
 from vlmsearch.world import degrade, get_vocabulary, parse_description, render
+from vlmsearch.world.attributes import AttributeFamily, Description
 from vlmsearch.world.scenario import Scenario
 
 _SEED_HELP = "Environment seed (the same world as `episode --seed`)."
@@ -33,8 +35,12 @@ def scenario(
     preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
     seed: int = seed_option(0, _SEED_HELP),
     description: str | None = typer.Option(
-        None, help='Target description, e.g. "red striped triangle"; default: sampled.'
+        None,
+        help='Target description, free-form: "red striped triangle", "a reddish star that is '
+        'not dotted"; default: sampled.',
     ),
+    vocabulary: str | None = typer.Option(None, help=VOCABULARY_HELP + " Default: preset's."),
+    lenient: bool = typer.Option(False, help=LENIENT_HELP),
     hard_fraction: float | None = typer.Option(
         None,
         callback=number(0.0, 1.0),
@@ -45,8 +51,12 @@ def scenario(
     """Generate one seeded environment and print it."""
     p = get_preset(preset)
     overrides: dict[str, object] = {}
+    if vocabulary is not None:
+        get_vocabulary(vocabulary)
+        overrides["vocabulary"] = vocabulary
     if description is not None:
-        overrides["description"] = description
+        vocab = vocabulary or p.world.vocabulary
+        overrides["description"] = read_description(description, vocab, lenient)
     if hard_fraction is not None:
         overrides["hard_fraction"] = hard_fraction
     scen = _scenario(p.with_overrides(world=overrides) if overrides else p, seed)
@@ -71,7 +81,8 @@ def render_cmd(
     blur: float = typer.Option(0.0, callback=number(0.0, 1.0), help="Blur level in [0, 1]."),
     seed: int = seed_option(0, "Seed of the view jitter and noise."),
     size: int = typer.Option(64, min=16, max=512, help="Image side in pixels."),
-    vocabulary: str = typer.Option("default", help="Vocabulary (default, paper)."),
+    vocabulary: str = typer.Option("default", help=VOCABULARY_HELP),
+    lenient: bool = typer.Option(False, help=LENIENT_HELP),
 ) -> None:
     """Render a described object (missing attributes drawn at random) and write a PNG."""
     from PIL import Image
@@ -82,12 +93,12 @@ def render_cmd(
     if path is None:
         fail("missing option --out FILE.png")
     vocab = get_vocabulary(vocabulary)
-    desc = parse_description(description, vocab).as_dict()
+    desc = parse_description(read_description(description, vocabulary, lenient), vocab)
     if path.suffix.lower() != ".png":
         fail(f"output must be a .png file, got {path.name!r}")
     check_out_file(path, "--out", (".png",))
     rng = np.random.default_rng(seed)
-    attrs = {f.name: desc.get(f.name, f.values[int(rng.integers(f.k))]) for f in vocab}
+    attrs = {f.name: _pick(desc, f, rng) for f in vocab}
     img = (
         degrade(render(attrs, rng, size=size), blur, rng)
         if blur > 0
@@ -95,6 +106,17 @@ def render_cmd(
     )
     atomic_write(path, lambda p: Image.fromarray(img).save(p, format="PNG"))
     typer.echo(f"wrote {path} ({' '.join(attrs.values())}, blur {blur:g})")
+
+
+def _pick(desc: Description, fam: AttributeFamily, rng: np.random.Generator) -> str:
+    """The value to draw: the described one, else one drawn ∝ D_a (uniform when free)."""
+    free = fam.values[int(rng.integers(fam.k))]  # drawn always: renders keep their pixels
+    if fam.name not in desc.described:
+        return free
+    w = np.array([desc.weight(fam.name, v) for v in fam.values])
+    if np.count_nonzero(w) == 1:
+        return fam.values[int(np.argmax(w))]
+    return fam.values[int(rng.choice(fam.k, p=w / w.sum()))]
 
 
 @app.command()

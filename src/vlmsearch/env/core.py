@@ -42,6 +42,7 @@ import numpy as np
 from vlmsearch.config import Preset, get_preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.world.actions import MOVES, Action, Cell, Declare, Move, decode_action, encode_action
+from vlmsearch.world.attributes import get_vocabulary, parse_description
 from vlmsearch.world.simulator import Task, World
 
 __all__ = [
@@ -68,6 +69,22 @@ class ViewLog:
     distance: int = 0
 
 
+def with_description(preset: Preset, description: str | None, vocabulary: str | None) -> Preset:
+    """`preset` with a free-form target description and/or vocabulary, checked now."""
+    world: dict[str, Any] = {}
+    if vocabulary is not None:
+        world["vocabulary"] = vocabulary
+    if description is not None:
+        world["description"] = description
+    if not world:
+        return preset
+    p = preset.with_overrides(world=world)
+    vocab = get_vocabulary(p.world.vocabulary)
+    if p.world.description is not None:
+        parse_description(p.world.description, vocab)  # a bad description fails here
+    return p
+
+
 class SearchEnv:
     """One search-and-identify episode over a preset (see the module docstring).
 
@@ -76,6 +93,9 @@ class SearchEnv:
     preset:  the experiment setting (a `Preset` or a preset name); its world, sensor, blur
              and search sections fix the task; ``search.t_max`` truncates.
     seed:    default seed for `reset` (None: `reset` must be given one, or 0 is used).
+    description, vocabulary: a free-form target description ("a reddish star that is not
+             dotted") and a vocabulary (name or .toml file) replacing the preset's; checked
+             here, so a bad one fails at construction.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -86,8 +106,11 @@ class SearchEnv:
         *,
         seed: int | None = None,
         render_mode: str | None = None,
+        description: str | None = None,
+        vocabulary: str | None = None,
     ) -> None:
         self.preset = get_preset(preset) if isinstance(preset, str) else preset
+        self.preset = with_description(self.preset, description, vocabulary)
         if render_mode not in (None, "rgb_array"):
             raise ConfigError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode

@@ -33,8 +33,16 @@ class TargetSearchEnv(gymnasium.Env):  # type: ignore[misc]
 
     metadata = SearchEnv.metadata
 
-    def __init__(self, preset: Preset | str = "quick", render_mode: str | None = None) -> None:
-        self.core = SearchEnv(preset, render_mode=render_mode)
+    def __init__(
+        self,
+        preset: Preset | str = "quick",
+        render_mode: str | None = None,
+        description: str | None = None,
+        vocabulary: str | None = None,
+    ) -> None:
+        self.core = SearchEnv(
+            preset, render_mode=render_mode, description=description, vocabulary=vocabulary
+        )
         self.render_mode = render_mode
         p = self.core.preset
         w, h = p.world.shape

@@ -336,7 +336,7 @@ class _Painter:
             if p is None:
                 continue
             j = int(np.argmax(p))
-            mark = "✓" if want.get(a) == vals[j] else ("✗" if a in want else " ")
+            mark = "✓" if vals[j] in want.get(a, "").split("|") else ("✗" if a in want else " ")
             w = (q.weights or {}).get(a)
             ws = f" w={w:.2f}" if w is not None else ""
             lines.append(f"{a:<8}{vals[j]:<13}{p[j]:.2f}{ws} {mark}")

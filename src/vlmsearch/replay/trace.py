@@ -101,7 +101,10 @@ class Replay:
             return dict(task["description"])
         name = self.preset.get("world", {}).get("vocabulary", "paper")
         text = str((self.header.scenario or {}).get("description", ""))
-        return parse_description(text, get_vocabulary(name)).as_dict() if text else {}
+        if not text:
+            return {}
+        d = parse_description(text, get_vocabulary(name))
+        return {a: "|".join(w) for a, w in d.weights().items()}
 
     @property
     def description_text(self) -> str:

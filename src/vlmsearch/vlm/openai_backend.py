@@ -308,11 +308,33 @@ class OpenAIBackend:
             max_tokens_key="max_completion_tokens" if self.base_url is None else "max_tokens",
         )
 
+    def complete_json(
+        self, messages: list[dict[str, Any]], schema_name: str, schema: dict[str, Any]
+    ) -> str:
+        """One text-only chat completion with JSON-schema output (retries as `complete`).
+
+        For requests without an image (the LLM description parser): returns the first
+        choice's text, or raises `BackendError`.
+        """
+        params: dict[str, Any] = {"model": self.model, "messages": messages, "temperature": 0.0}
+        params["max_tokens" if self.base_url else "max_completion_tokens"] = 800
+        if self.capabilities.json_schema:
+            params["response_format"] = {
+                "type": "json_schema",
+                "json_schema": {"name": schema_name, "schema": schema, "strict": True},
+            }
+        choices, _, _ = self._send(params)
+        if not choices:
+            raise BackendError(f"{self._where()} sent no choice")
+        return choices[0].text
+
     def _call(
         self, request: VLMRequest, *, n: int, seed: int | None
     ) -> tuple[list[Choice], Usage, str]:
+        return self._send(self.build_params(request, n=n, seed=seed))
+
+    def _send(self, params: dict[str, Any]) -> tuple[list[Choice], Usage, str]:
         openai = _import_openai()
-        params = self.build_params(request, n=n, seed=seed)
         attempts = self.max_retries + 1
         for attempt in range(attempts):
             self.meter.record_attempt()

@@ -23,8 +23,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from vlmsearch.errors import ConfigError, VlmsearchError
-from vlmsearch.vlm.base import Backend, VLMRequest, VLMResponse
+from vlmsearch.vlm.base import Backend, Choice, VLMRequest, VLMResponse
+from vlmsearch.vlm.description_llm import answer_parser_request, is_parser_request
 from vlmsearch.vlm.server_requests import (
     MAX_COMPLETION_TOKENS,
     MAX_IMAGE_PIXELS,
@@ -297,6 +300,23 @@ def create_app(
             chunks.append(chunk)
         return b"".join(chunks)
 
+    def parser_reply(body: dict[str, Any]) -> JSONResponse:
+        if body.get("model") != name:
+            shown = str(body.get("model"))[:80]
+            return error(404, f"model {shown!r} not found", "model", "model_not_found")
+        try:
+            text = answer_parser_request(body)
+        except VlmsearchError as exc:
+            return error(400, " ".join(str(exc).split())[:500], None, type(exc).__name__)
+        injected = fault(body) if fault is not None else None
+        if isinstance(injected, str):
+            text = injected
+        elif injected is not None and injected.text is not None:
+            text = injected.text
+        request = VLMRequest(np.zeros((1, 1, 3), np.uint8), (), "parser", "")
+        response = VLMResponse(choices=(Choice(text),), model=name)
+        return JSONResponse(completion_body(response, request, model=name))
+
     @app.post("/v1/chat/completions", response_model=None)
     async def chat_completions(request: Request) -> JSONResponse:
         try:
@@ -307,6 +327,8 @@ def create_app(
                 body = json.loads(raw)
             except (ValueError, RecursionError):  # UnicodeDecodeError is a ValueError
                 return error(400, "the request body is not valid JSON", None, "invalid_json")
+            if is_parser_request(body):  # a description-parser request: text in, JSON out
+                return await run_in_threadpool(parser_reply, body)
             try:
                 vlm_request = await run_in_threadpool(parse_chat_request, body)
             except RequestError as exc:

@@ -167,12 +167,12 @@ class Description:
         """Canonical phrase in colour-pattern-shape order ("red striped triangle").
 
         A weighted attribute reads "red or orange"; values of weight below 1 carry it in
-        brackets ("red or orange (0.25)").
+        brackets ("red or orange (0.25)"), and attributes are then separated by commas.
         """
         d = dict(self.attributes)
         natural = ("color", "pattern", "shape")
         order = [a for a in natural if a in d] + [a for a, _ in self.attributes if a not in natural]
-        return " ".join(_phrase(d[a]) for a in order)
+        return (" " if self.is_crisp else ", ").join(_phrase(d[a]) for a in order)
 
     def __str__(self) -> str:
         return self.text()

@@ -43,6 +43,9 @@ class ParsedDescription:
     vocabulary: str
     parser: str = "embedded"
     warnings: tuple[str, ...] = field(default=())
+    #: The words the parser kept (typos read as known words, dropped words left out): a
+    #: text that parses to the same description without notes.
+    kept: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -265,4 +268,6 @@ def parse(
                 f"{' and '.join(repr(s) for s in sources[attr])}"
             )
     description = Description.from_mapping(combined, vocabulary)
-    return ParsedDescription(text, description, vocabulary.name, "embedded", tuple(notes))
+    return ParsedDescription(
+        text, description, vocabulary.name, "embedded", tuple(notes), " ".join(tokens)
+    )
