@@ -1,7 +1,8 @@
 """The embedded description parser's lexicon: phrases (token tuples) -> meanings.
 
 Built from a vocabulary (values, their synonyms and plural forms, colour hedges such as
-"reddish") plus the grammar's operator words (negation, disjunction, conjunction, hedges)
+"reddish"; a value it shares with the built-in default vocabulary keeps the default's words
+too) plus the grammar's operator words (negation, disjunction, conjunction, hedges)
 and filler. Value words of the built-in default vocabulary that the given vocabulary lacks
 are kept as *outside* meanings, so "orange" in the paper vocabulary is reported as a colour
 outside the vocabulary rather than as an unknown word.
@@ -301,9 +302,8 @@ def _build(vocabulary: Vocabulary, background: Vocabulary | None) -> Lexicon:
                 continue
             mine = set(vocabulary[fam.name].values)
             for v in fam.values:
+                # a value both share keeps the built-in words too (a file adds synonyms)
                 out = outside and v not in mine
-                if outside and not out:
-                    continue
                 words = (v, *fam.words(v))
                 for w in words:
                     for form in (w, *(_plurals(w) if fam.name == "shape" else ())):
