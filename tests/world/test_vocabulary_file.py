@@ -113,5 +113,5 @@ def test_bad_vocabulary_files(tmp_path: Path, text: str, fragment: str) -> None:
 def test_missing_file_and_unknown_name() -> None:
     with pytest.raises(DescriptionError, match="does not exist"):
         get_vocabulary("nowhere/none.toml")
-    with pytest.raises(DescriptionError, match="or a .toml file"):
+    with pytest.raises(DescriptionError, match=r"or a \.toml file"):
         get_vocabulary("huge")
