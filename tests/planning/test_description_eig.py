@@ -73,7 +73,8 @@ def test_weighted_approximation_as_close_to_brute_force_as_crisp(obs_model) -> N
         gap = float(np.mean(np.abs(np.subtract(a, r)) / r))
         corr = float(np.corrcoef(a, r)[0, 1])
         print(
-            f"\n{text!r}: mean rel gap {gap:.1%}, corr {corr:.3f} (crisp {crisp_gap:.1%}, {crisp_corr:.3f})"
+            f"\n{text!r}: mean rel gap {gap:.1%}, corr {corr:.3f} "
+            f"(crisp {crisp_gap:.1%}, {crisp_corr:.3f})"
         )
         assert gap < crisp_gap + 0.05
         assert corr > crisp_corr - 0.05
