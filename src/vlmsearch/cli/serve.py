@@ -37,13 +37,23 @@ def serve(
         None, help="Model id reported by /v1/models and in answers (default: the backend's)."
     ),
     log_level: str = typer.Option("info", help="uvicorn log level (debug, info, warning, error)."),
+    vocabulary: list[str] | None = typer.Option(
+        None, help="Vocabulary file (.toml) whose colours the served VLM should know; repeatable."
+    ),
 ) -> None:
-    """Serve the embedded VLM at http://HOST:PORT/v1 (POST /chat/completions, GET /models)."""
+    """Serve the embedded VLM at http://HOST:PORT/v1 (POST /chat/completions, GET /models).
+
+    It also answers description-parser requests (`vlmsearch parse --parser llm`).
+    """
     if not is_loopback(host) and not allow_remote:
         fail(
             f"refusing to bind non-loopback host {host!r}: the server has no authentication; "
             "pass --allow-remote to do it anyway"
         )
+    from vlmsearch.world.attributes import get_vocabulary
+
+    for v in vocabulary or ():
+        get_vocabulary(v)  # teaches the embedded VLM the file's colours (bad file: exit 2)
     if log_level not in ("critical", "error", "warning", "info", "debug", "trace"):
         fail(f"unknown log level {log_level!r}")
     try:
