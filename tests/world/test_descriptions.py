@@ -208,3 +208,23 @@ def test_hedged_target_is_drawn_in_proportion_to_the_weights() -> None:
 def test_one_attribute_description_has_no_hard_distractor() -> None:
     with pytest.raises(ScenarioError, match="no hard distractor"):
         generate_scenario(WorldConfig(description="not blue"), np.random.default_rng(0))
+
+
+def test_json_weights_are_a_description_too() -> None:
+    got = parse('{"color": {"red": 1, "orange": 0.25}, "shape": {"star": 1}}', D)
+    assert got.parser == "weights"
+    assert got.description.weights() == {
+        "color": {"red": 1.0, "orange": 0.25},
+        "shape": {"star": 1.0},
+    }
+    whole = parse("reddish star", D).to_json()  # a whole `parse --json` answer reads back
+    assert parse(whole, D).description == parse("reddish star", D).description
+    for bad, fragment in [
+        ("{bad", "not JSON"),
+        ('{"color": [1]}', "JSON weights must look like"),
+        ('{"color": {"teal": 1}}', "'teal' is not a color"),
+        ('{"size": {"big": 1}}', "unknown attribute 'size'"),
+        ('{"color": {"red": 0}}', "every weight is 0"),
+    ]:
+        with pytest.raises(DescriptionError, match=fragment):
+            parse(bad, D)

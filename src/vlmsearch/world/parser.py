@@ -230,6 +230,26 @@ def _group_weights(
     return attr, w
 
 
+def _from_json(text: str, vocabulary: Vocabulary) -> ParsedDescription:
+    """Weights given directly, as `parse --json` prints them: {"color": {"red": 1, ...}}."""
+    try:
+        data = json.loads(text)
+    except (ValueError, RecursionError):
+        raise DescriptionError(
+            f"description {text[:60]!r} starts with '{{' but is not JSON"
+        ) from None
+    if isinstance(data, dict) and isinstance(data.get("weights"), dict):
+        data = data["weights"]  # a whole `parse --json` answer
+    if not isinstance(data, dict) or not all(
+        isinstance(w, dict) and all(isinstance(x, (int, float)) for x in w.values())
+        for w in data.values()
+    ):
+        raise DescriptionError('JSON weights must look like {"color": {"red": 1.0, ...}, ...}')
+    return ParsedDescription(
+        text, Description.from_mapping(data, vocabulary), vocabulary.name, "weights", (), text
+    )
+
+
 def parse(
     text: str,
     vocabulary: Vocabulary,
@@ -239,11 +259,16 @@ def parse(
 ) -> ParsedDescription:
     """Parse `text` against `vocabulary` into a `ParsedDescription` (module docstring).
 
+    Text starting with "{" is taken as weights in JSON, as `vlmsearch parse --json` prints
+    them (the whole answer or its "weights"), e.g. an LLM parser's reading.
+
     `background`'s value words that `vocabulary` lacks are recognized as values outside
     it (an error in a positive slot, nothing when negated). Raises `DescriptionError` for
     a description naming no attribute, a contradiction, a value outside the vocabulary, an
     unknown word (unless `lenient`), "or" across attributes, or a dangling "or"/"not".
     """
+    if text.lstrip().startswith("{"):
+        return _from_json(text, vocabulary)
     lex = build_lexicon(vocabulary, background if background is not vocabulary else None)
     tokens, notes = _correct(tokenize(text), lex, text, vocabulary, lenient)
     groups = _terms(_match(tokens, lex), text)
