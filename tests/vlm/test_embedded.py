@@ -215,7 +215,11 @@ def test_never_receives_ground_truth() -> None:
             elif isinstance(node, ast.ImportFrom) and node.module:
                 assert not node.module.startswith("vlmsearch.config"), mod.__name__
                 if node.module.startswith("vlmsearch.world"):
-                    assert node.module in ("vlmsearch.world.attributes", "vlmsearch.world.render")
+                    assert node.module in (
+                        "vlmsearch.world.attributes",
+                        "vlmsearch.world.colors",  # colour words (and those a file taught)
+                        "vlmsearch.world.render",
+                    )
                     world_names |= {a.name for a in node.names}
     assert not world_names & {"DEFAULT_STYLE", "HUE_STYLE_FRACTION", "SIZE_STYLE", "draw_style"}
     assert not any("style" in n.lower() or "Candidate" in n for n in world_names), world_names

@@ -228,3 +228,18 @@ def test_json_weights_are_a_description_too() -> None:
     ]:
         with pytest.raises(DescriptionError, match=fragment):
             parse(bad, D)
+
+
+def test_weighted_scenarios_are_deterministic() -> None:
+    cfg = WorldConfig(vocabulary="default", description="a reddish star that is not dotted")
+    a = generate_scenario(cfg, np.random.default_rng(11))
+    b = generate_scenario(cfg, np.random.default_rng(11))
+    assert a == b and a.to_json() == b.to_json()
+
+
+def test_embedded_parser_object_is_the_function() -> None:
+    from vlmsearch.world.parser import EmbeddedParser
+
+    p = EmbeddedParser(lenient=True)
+    assert p.name == "embedded"
+    assert p.parse("red wobbly star", D).description == parse("red star", D).description

@@ -11,7 +11,7 @@ import typer
 
 from vlmsearch.cli import app, confirm, fail
 from vlmsearch.world.attributes import get_vocabulary
-from vlmsearch.world.parser import ParsedDescription, parse
+from vlmsearch.world.parser import DescriptionParser, EmbeddedParser, ParsedDescription, parse
 
 LENIENT_HELP = "Drop unknown words from the description (with a warning) instead of failing."
 VOCABULARY_HELP = "Vocabulary: default, paper, or a vocabulary file (.toml)."
@@ -48,8 +48,9 @@ def parse_cmd(
 ) -> None:
     """Parse a description and print the acceptable values of every attribute it names."""
     vocab = get_vocabulary(vocabulary)
+    chosen: DescriptionParser
     if parser == "embedded":
-        result = parse(description, vocab, lenient=lenient)
+        chosen = EmbeddedParser(lenient=lenient)
     elif parser == "llm":
         if lenient:
             fail("--lenient applies to the embedded parser only")
@@ -58,11 +59,10 @@ def parse_cmd(
 
         if base_url is None:
             confirm(f"send the description to api.openai.com ({model}, paid)?", yes)
-        result = LLMDescriptionParser(make_backend("openai", model=model, base_url=base_url)).parse(
-            description, vocab
-        )
+        chosen = LLMDescriptionParser(make_backend("openai", model=model, base_url=base_url))
     else:
         fail(f"unknown parser {parser!r}; known: embedded, llm")
+    result = chosen.parse(description, vocab)
     _warn(result)
     if as_json:
         typer.echo(result.to_json())

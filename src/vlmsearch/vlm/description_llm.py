@@ -158,8 +158,11 @@ def read_parser_answer(raw: str, vocabulary: Vocabulary, text: str) -> Descripti
 class LLMDescriptionParser:
     """Parse descriptions by asking `backend` (an `OpenAIBackend`: any compatible server).
 
-    `failures` counts answers that failed validation (each raised `LLMParseError`).
+    `failures` counts answers that failed validation (each raised `LLMParseError`). It
+    implements `world.parser.DescriptionParser`, like `world.parser.EmbeddedParser`.
     """
+
+    name = "llm"
 
     def __init__(self, backend: Any) -> None:
         if not hasattr(backend, "complete_json"):

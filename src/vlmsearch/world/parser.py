@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 from vlmsearch.errors import DescriptionError
 from vlmsearch.world.attributes import DEFAULT_VOCABULARY, Description, Vocabulary
@@ -23,6 +23,8 @@ from vlmsearch.world.lexicon import Lexicon, Meaning, build_lexicon, tokenize
 
 __all__ = [
     "HEDGE_WEIGHT",
+    "DescriptionParser",
+    "EmbeddedParser",
     "ParsedDescription",
     "edit_distance",
     "parse",
@@ -296,3 +298,23 @@ def parse(
     return ParsedDescription(
         text, description, vocabulary.name, "embedded", tuple(notes), " ".join(tokens)
     )
+
+
+class DescriptionParser(Protocol):
+    """What both parsers offer: text and a vocabulary in, a `ParsedDescription` out."""
+
+    @property
+    def name(self) -> str: ...
+
+    def parse(self, text: str, vocabulary: Vocabulary) -> ParsedDescription: ...
+
+
+@dataclass(frozen=True)
+class EmbeddedParser:
+    """The embedded parser behind the `DescriptionParser` interface (`parse` above)."""
+
+    lenient: bool = False
+    name: str = "embedded"
+
+    def parse(self, text: str, vocabulary: Vocabulary) -> ParsedDescription:
+        return parse(text, vocabulary, lenient=self.lenient)
