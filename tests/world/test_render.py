@@ -145,7 +145,8 @@ def test_degrade_rejects_bad_input() -> None:
     with pytest.raises(ConfigError):
         degrade(render(_attrs(), rng), 2.0, rng)
     with pytest.raises(ConfigError):
-        render({"color": "teal", "shape": "circle", "pattern": "solid"}, rng)
+        # a colour no vocabulary file has taught this process ("teal" may be: garden.toml)
+        render({"color": "ultraviolet", "shape": "circle", "pattern": "solid"}, rng)
 
 
 # -- persistent per-object appearance (styles) -------------------------------------------------

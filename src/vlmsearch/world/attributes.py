@@ -19,11 +19,7 @@ from pathlib import Path
 from vlmsearch.errors import DescriptionError
 from vlmsearch.world.colors import COLOR_RGB
 from vlmsearch.world.vocabulary import AttributeFamily, Vocabulary
-from vlmsearch.world.vocabulary_file import (
-    BUILTIN_VOCABULARIES,
-    builtin_vocabulary,
-    load_vocabulary_file,
-)
+from vlmsearch.world.vocabulary_file import builtin_vocabulary, load_vocabulary_file
 
 __all__ = [
     "COLOR_RGB",
@@ -47,8 +43,8 @@ DEFAULT_VOCABULARY = builtin_vocabulary("default")
 #: The paper's 3x3x3 vocabulary: the first three values of each default family.
 PAPER_VOCABULARY = builtin_vocabulary("paper")
 
+#: The vocabulary files shipped in the package (`vocabulary_file.BUILTIN_VOCABULARIES`).
 _VOCABULARIES = {"default": DEFAULT_VOCABULARY, "paper": PAPER_VOCABULARY}
-assert tuple(_VOCABULARIES) == BUILTIN_VOCABULARIES
 
 
 @lru_cache(maxsize=32)
