@@ -115,3 +115,31 @@ def test_missing_file_and_unknown_name() -> None:
         get_vocabulary("nowhere/none.toml")
     with pytest.raises(DescriptionError, match=r"or a \.toml file"):
         get_vocabulary("huge")
+
+
+def test_taught_colours_leave_built_in_answers_and_fingerprints_alone() -> None:
+    from vlmsearch.vlm.embedded.persistent import fingerprint
+    from vlmsearch.world.colors import register_colors
+
+    cfg = PerceptionConfig()
+    q = AttributeQuery("color", PAPER_VOCABULARY["color"].values)
+    rng = np.random.default_rng(4)
+    images = [render({"color": c, "shape": "star", "pattern": "dotted"}, rng) for c in COLOR_RGB]
+    before = [
+        (
+            distribution_from_percept(percept_of(i, cfg), q, cfg),
+            fingerprint(percept_of(i, cfg), cfg),
+        )
+        for i in images
+    ]
+    register_colors({"test-rose": (230, 60, 110)})  # between red and purple in hue
+    after = [
+        (
+            distribution_from_percept(percept_of(i, cfg), q, cfg),
+            fingerprint(percept_of(i, cfg), cfg),
+        )
+        for i in images
+    ]
+    for (qa, fa), (qb, fb) in zip(before, after, strict=True):
+        np.testing.assert_array_equal(qa, qb)
+        assert fa == fb

@@ -35,7 +35,6 @@ __all__ = [
     "KNOWN_VALUES",
     "N_SHAPE_RAYS",
     "Percept",
-    "color_hue",
     "distribution_from_percept",
     "family_of",
     "percept_of",
@@ -77,14 +76,6 @@ def _hue_deg(v: np.ndarray) -> float:
 COLOR_HUE_DEG: dict[str, float] = {
     name: _hue_deg(np.asarray(c, float) - np.mean(c)) for name, c in COLOR_RGB.items()
 }
-
-
-def color_hue(name: str) -> float:
-    """The reference hue (degrees) of a colour word: built in, or taught by a vocabulary file."""
-    if name in COLOR_HUE_DEG:
-        return COLOR_HUE_DEG[name]
-    c = extra_colors()[name]
-    return _hue_deg(np.asarray(c, float) - np.mean(c))
 
 
 def _known_words(family: str) -> tuple[str, ...]:

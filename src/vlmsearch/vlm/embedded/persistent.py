@@ -17,7 +17,7 @@ import math
 
 from vlmsearch.vlm.base import AttributeQuery
 from vlmsearch.vlm.embedded.config import PerceptionConfig
-from vlmsearch.vlm.embedded.perception import Percept, color_hue, family_of
+from vlmsearch.vlm.embedded.perception import COLOR_HUE_DEG, Percept, family_of
 
 __all__ = ["fingerprint", "persistent_rate_of", "persistent_shift"]
 
@@ -42,7 +42,8 @@ def fingerprint(percept: Percept, cfg: PerceptionConfig) -> str | None:
     """The object's fingerprint, e.g. ``"red/circle/+3"``, or None when no object was seen.
 
     The coarse percept - the colour word and the shape word with the largest
-    log-likelihoods (over every word the model knows, whatever a request asks) - and the
+    log-likelihoods (over every built-in word the model knows, whatever a request asks or a
+    vocabulary file taught) - and the
     fine one: the measured hue (`Percept.evidence["hue_deg"]`, the summed chroma's
     direction) minus the colour word's reference hue (`COLOR_HUE_DEG`), wrapped to
     [-180, 180) and rounded to a multiple of `cfg.fingerprint_hue_step` (bin 0 centred on
@@ -51,11 +52,14 @@ def fingerprint(percept: Percept, cfg: PerceptionConfig) -> str | None:
     which blur wipes out first, is left out.
     """
     hue = percept.evidence.get("hue_deg")
-    colour = _top(dict(percept.logits.get("color", {})))
+    # the built-in colour words only: a fingerprint must not depend on which vocabulary
+    # files this process has loaded (it is a stable key of the object, not a colour answer)
+    colours = percept.logits.get("color", {})
+    colour = _top({c: colours[c] for c in COLOR_HUE_DEG if c in colours})
     shape = _top(dict(percept.logits.get("shape", {})))
     if not percept.found or colour is None or hue is None or not math.isfinite(float(hue)):
         return None
-    offset = (float(hue) - color_hue(colour) + 180.0) % 360.0 - 180.0
+    offset = (float(hue) - COLOR_HUE_DEG[colour] + 180.0) % 360.0 - 180.0
     step = cfg.fingerprint_hue_step
     fine = f"{math.floor(offset / step + 0.5):+d}" if step > 0.0 else ""
     return f"{colour}/{shape}/{fine}"
