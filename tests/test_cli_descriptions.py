@@ -170,3 +170,14 @@ def test_gym_environment_takes_a_description() -> None:
         "color": {"red": 1.0, "blue": 1.0},
         "shape": {"circle": 1.0},
     }
+
+
+def test_search_study_bad_description_fails_before_any_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "study"
+    assert main(["search-study", "--preset", "quick", "--trials", "1", "--conditions", "random",
+                 "--executor", "serial", "--no-progress", "--out", str(out),
+                 "--set", "world.description=a red and blue thing"]) == 2  # fmt: skip
+    _one_error_line(capsys, "contradictory")
+    assert not out.exists()
