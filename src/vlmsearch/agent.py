@@ -69,6 +69,8 @@ class Perception:
     """The agent's camera-to-evidence pipeline: VLM backend, elicitation interface, quality.
 
     `query(image, seed)` returns (distributions or None, error text or None, raw answer);
+    `query_many` asks about several images, concurrently on `pool` (a
+    `concurrent.futures.Executor`) when one is set, with the answers in the order asked;
     `quality(image)` is the sharpness score the reliability weights are binned on.
     """
 
@@ -79,21 +81,44 @@ class Perception:
     requests: int = 0
     prompt_tokens: int = 0
     completion_tokens: int = 0
+    #: HTTP attempts beyond the first, and seconds waited on rate limits and backoff.
+    retries: int = 0
+    wait_s: float = 0.0
+    #: Where the queries of one step go concurrently (None: one after another).
+    pool: Any = None
 
-    def query(
-        self, image: np.ndarray, seed: int
-    ) -> tuple[dict[str, np.ndarray] | None, str | None, str]:
+    def ask(self, image: np.ndarray, seed: int) -> Any:
+        """The backend's `QueryResult` for `image` (no bookkeeping: safe in any thread)."""
         from vlmsearch.vlm.query import query_vlm
 
-        res = query_vlm(self.backend, self.interface, image, self.attributes, seed=seed)
+        return query_vlm(self.backend, self.interface, image, self.attributes, seed=seed)
+
+    def account(self, res: Any) -> tuple[dict[str, np.ndarray] | None, str | None, str]:
+        """Count `res` in the episode's usage and return what `query` returns."""
         self.requests += int(res.n_requests)
         self.prompt_tokens += int(res.usage.prompt_tokens)
         self.completion_tokens += int(res.usage.completion_tokens)
+        self.retries += int(getattr(res, "retries", 0))
+        self.wait_s += float(getattr(res, "wait_s", 0.0))
         err = getattr(res, "error", None)
         raw = getattr(res, "raw", "") or ""
         if err is not None or res.distributions is None:
             return None, str(err) if err is not None else "no distributions", str(raw)
         return {k: np.asarray(v, dtype=np.float64) for k, v in res.distributions.items()}, None, ""
+
+    def query(
+        self, image: np.ndarray, seed: int
+    ) -> tuple[dict[str, np.ndarray] | None, str | None, str]:
+        return self.account(self.ask(image, seed))
+
+    def query_many(
+        self, items: list[tuple[np.ndarray, int]]
+    ) -> list[tuple[dict[str, np.ndarray] | None, str | None, str]]:
+        """`query` of each (image, seed), sent concurrently on `pool` if set; in order."""
+        if self.pool is None or len(items) < 2:
+            return [self.query(image, seed) for image, seed in items]
+        futures = [self.pool.submit(self.ask, image, seed) for image, seed in items]
+        return [self.account(f.result()) for f in futures]
 
     @staticmethod
     def quality(image: np.ndarray) -> float:
@@ -214,16 +239,23 @@ class Agent:
         policy = self.policy_now()
         offered = new + self.kept_views
         chosen = self.choose_views([(k.cell, k.distance) for k in offered], policy)
-        answers, kept = [], []
+        asked, kept = [], []
         for i, (k, ask) in enumerate(zip(offered, chosen, strict=True)):
             if ask:
-                answers.append(self.perceive(k.cell, k.image, seed=k.seed, position=k.position))
+                asked.append(k)
             elif i >= len(new):
                 kept.append(k)  # a kept view still waiting
             else:
                 self.skip_view(k.cell)
                 if policy.keeps_skipped and not self.search.requery_same_cell:
                     kept.append(k)
+        # the step's questions go out together (concurrently where the perception has a
+        # pool); their answers are fused in the order asked, as `perceive` one by one would
+        replies = self._replies([(k.image, k.seed) for k in asked])
+        answers = [
+            self._fuse_reply(k.cell, k.image, k.position, reply)
+            for k, reply in zip(asked, replies, strict=True)
+        ]
         self.kept_views = kept
         self.last_queries = tuple(answers)
         return self.last_queries
@@ -313,12 +345,29 @@ class Agent:
 
         `position`: the robot cell the image was taken from (default: the current one; a
         kept view was taken earlier)."""
+        (reply,) = self._replies([(image, seed)])
+        return self._fuse_reply(cell, image, position, reply)
+
+    def _replies(
+        self, items: list[tuple[np.ndarray, int]]
+    ) -> list[tuple[dict[str, np.ndarray] | None, str | None, str]]:
+        if not items:
+            return []
         if self.perception is None:
             raise RuntimeError("this agent has no perception pipeline")
-        quality = self.perception.quality(image)
-        dists, err, raw = self.perception.query(image, seed)
+        return self.perception.query_many(items)
+
+    def _fuse_reply(
+        self,
+        cell: Cell,
+        image: np.ndarray,
+        position: Cell | None,
+        reply: tuple[dict[str, np.ndarray] | None, str | None, str],
+    ) -> SemanticObservation:
+        assert self.perception is not None
+        dists, err, raw = reply
         at = self.position if position is None else as_cell(position)
-        obs = SemanticObservation(cell, at, dists, quality, err, raw)
+        obs = SemanticObservation(cell, at, dists, self.perception.quality(image), err, raw)
         self.observe_semantic(obs)
         return obs
 

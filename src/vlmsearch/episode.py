@@ -100,6 +100,8 @@ class EpisodeResult:
     vlm_requests: int = 0
     prompt_tokens: int = 0
     completion_tokens: int = 0
+    vlm_retries: int = 0
+    vlm_wait_s: float = 0.0
     declared_cell: tuple[int, int] | None = None
     declared_probability: float = 0.0
     seed: int = 0
@@ -233,8 +235,12 @@ def run_episode(
     interface: Any = None,
     observation_model: SemanticObservationModel | None = None,
     record_trace: bool = False,
+    query_pool: Any = None,
 ) -> EpisodeResult:
     """Run one seeded episode; see the module docstring for the loop, policy and streams.
+
+    `query_pool` (a `concurrent.futures.Executor`) sends the queries of one step
+    concurrently (remote backends); the answers are fused in the same order either way.
 
     `backend` defaults to the embedded VLM, `interface` to the preset's (Direct-Score),
     `observation_model` to `default_observation_model` of the preset's vocabulary. With
@@ -250,7 +256,7 @@ def run_episode(
     model.check_vocabulary(task.vocabulary)
     iface = get_interface(interface if interface is not None else preset.search.interface)
     backend = backend if backend is not None else _default_backend()
-    perception = Perception(backend, iface, attribute_queries(task.vocabulary))
+    perception = Perception(backend, iface, attribute_queries(task.vocabulary), pool=query_pool)
     agent = Agent(
         task,
         make_planner(planner_name, **params),
@@ -324,6 +330,8 @@ def _result(
         vlm_requests=perception.requests if perception else 0,
         prompt_tokens=perception.prompt_tokens if perception else 0,
         completion_tokens=perception.completion_tokens if perception else 0,
+        vlm_retries=perception.retries if perception else 0,
+        vlm_wait_s=perception.wait_s if perception else 0.0,
         declared_cell=declared_cell,
         declared_probability=float(prob),
         seed=int(seed),

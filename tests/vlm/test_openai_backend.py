@@ -191,10 +191,19 @@ def test_key_comes_from_environment_only(monkeypatch: pytest.MonkeyPatch) -> Non
     assert local._client.api_key == NO_KEY_PLACEHOLDER
     monkeypatch.setenv("OPENAI_API_KEY", SECRET)
     assert OpenAIBackend("m", base_url="http://127.0.0.1:1/v1")._client.api_key == SECRET
-    # an OPENAI_BASE_URL in the environment does not redirect the official API
-    monkeypatch.setenv("OPENAI_BASE_URL", "http://attacker.invalid/v1")
+    # OPENAI_BASE_URL is honoured as the openai client honours it: base_url=None goes
+    # there (with the key: the user pointed it there), an explicit base_url wins
+    monkeypatch.setenv("OPENAI_BASE_URL", "http://127.0.0.2:9/v1/")
+    redirected = OpenAIBackend("gpt-4o-mini")
+    assert redirected.base_url == "http://127.0.0.2:9/v1"
+    assert str(redirected._client.base_url).startswith("http://127.0.0.2:9/v1")
+    assert redirected._client.api_key == SECRET
+    explicit = OpenAIBackend("m", base_url="http://127.0.0.1:1/v1")
+    assert str(explicit._client.base_url).startswith("http://127.0.0.1:1/v1")
+    monkeypatch.setenv("OPENAI_BASE_URL", "  ")  # empty: unset, the official API
     official = OpenAIBackend("gpt-4o-mini")
     assert str(official._client.base_url).startswith("https://api.openai.com/v1")
+    assert official.build_params(simple_request(), n=1, seed=None).get("max_completion_tokens")
     # a local server that wants its own key reads it from another variable
     monkeypatch.setenv("VLLM_API_KEY", "local-key")
     own = OpenAIBackend("m", base_url="http://127.0.0.1:1/v1", api_key_env="VLLM_API_KEY")
@@ -568,6 +577,8 @@ def test_six_interfaces_match_in_process(embedded_server: ServerThread, interfac
     """Same image, attributes and seed: HTTP + openai client == in-process EmbeddedVLM."""
     remote = OpenAIBackend("embedded-pixel-v2", base_url=embedded_server.base_url)
     local = EmbeddedVLM()
+    if interface == "token-logprob":  # the same letters both ways (permuted: test_client_*)
+        interface = "token-logprob:permute=false"
     for i, image in enumerate(IMAGES):
         a = query_vlm(local, interface, image, ATTRS, seed=100 + i)
         b = query_vlm(remote, interface, image, ATTRS, seed=100 + i)

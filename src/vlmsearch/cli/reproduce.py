@@ -9,6 +9,13 @@ import typer
 
 from vlmsearch.cli import app
 from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
+from vlmsearch.cli.client import (
+    CAPABILITIES_OPTION,
+    CONCURRENCY_OPTION,
+    RPM_OPTION,
+    TPM_OPTION,
+    client_limits,
+)
 from vlmsearch.cli.options import SET_OPTION, effective_preset, sets_field
 
 
@@ -29,6 +36,10 @@ def reproduce(
     base_url: str | None = typer.Option(None, help="OpenAI-compatible server URL."),
     yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before paid requests."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bars."),
+    concurrency: int = CONCURRENCY_OPTION,
+    rpm: float | None = RPM_OPTION,
+    tpm: float | None = TPM_OPTION,
+    capabilities: str | None = CAPABILITIES_OPTION,
     sets: list[str] | None = SET_OPTION,
 ) -> None:
     """Run calibration, the interface study and the search study; write DIR/report.md.
@@ -48,7 +59,8 @@ def reproduce(
     # every argument of every stage is checked before the first stage spends a query
     get_interface(interface)
     check_seed_range(seed, trials or (QUICK if quick else FULL).trials)
-    make_executor(executor, workers=workers)
+    limits = client_limits(backend, concurrency, rpm, tpm, capabilities)
+    make_executor(executor, workers=workers, concurrency=concurrency)
     check_workers(workers)
     check_out_dir(out)
 
@@ -71,6 +83,10 @@ def reproduce(
         progress=progress,
         confirm=confirm if backend == "openai" else None,
         on_stage=typer.echo,
+        concurrency=limits.concurrency,
+        rpm=limits.rpm,
+        tpm=limits.tpm,
+        capabilities=capabilities.strip() if capabilities else None,
     )
     print_summary(result.summary)
     typer.echo(result.usage)

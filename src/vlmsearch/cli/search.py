@@ -16,6 +16,13 @@ from vlmsearch.cli.checks import (
     check_workers,
     seed_option,
 )
+from vlmsearch.cli.client import (
+    CAPABILITIES_OPTION,
+    CONCURRENCY_OPTION,
+    RPM_OPTION,
+    TPM_OPTION,
+    client_limits,
+)
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.config import Preset
 from vlmsearch.study.conditions import Condition, parse_conditions
@@ -37,8 +44,13 @@ def backend_spec(
     cache: Path | None,
     replay: bool,
     preset: Preset | None = None,
+    capabilities: str | None = None,
 ) -> BackendSpec:
-    """The study's `BackendSpec`, with `preset`'s `vlm` section when given."""
+    """The study's `BackendSpec`, with `preset`'s `vlm` section when given.
+
+    For ``openai`` without --base-url, $OPENAI_BASE_URL is resolved here (as the openai
+    client resolves it), so config.json records the server the study talked to.
+    """
     from vlmsearch.study.search_study import BackendSpec
     from vlmsearch.vlm.query import BACKENDS
 
@@ -47,12 +59,17 @@ def backend_spec(
     if replay and cache is None:
         fail("--replay needs --cache PATH")
     check_cache(cache)
+    if backend == "openai":
+        from vlmsearch.vlm.openai_backend import resolve_base_url
+
+        base_url = resolve_base_url(base_url)
     spec = BackendSpec(
         kind=backend,
         model=model,
         base_url=base_url,
         cache_path=str(cache) if cache else None,
         replay=replay,
+        capabilities=capabilities.strip() if capabilities else None,
     )
     return spec if preset is None else spec.for_preset(preset)
 
@@ -104,6 +121,10 @@ def search_study(
     replay: bool = typer.Option(False, help="Answer only from --cache; no backend call."),
     yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before paid queries."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
+    concurrency: int = CONCURRENCY_OPTION,
+    rpm: float | None = RPM_OPTION,
+    tpm: float | None = TPM_OPTION,
+    capabilities: str | None = CAPABILITIES_OPTION,
     sets: list[str] | None = SET_OPTION,
     stop: str | None = typer.Option(
         None,
@@ -132,11 +153,13 @@ def search_study(
     iface = interface or p.search.interface
     get_interface(iface)
     check_seed_range(seed, trials or p.trials)
-    make_executor(executor, workers=workers, address=address)  # before any file or query
+    # before any file or query
+    limits = client_limits(backend, concurrency, rpm, tpm, capabilities)
+    make_executor(executor, workers=workers, address=address, concurrency=concurrency)
     check_workers(workers)
     check_out_dir(out)
     check_study_kind(out, "search")
-    spec = backend_spec(backend, model, base_url, cache, replay, p)
+    spec = backend_spec(backend, model, base_url, cache, replay, p, capabilities)
     model_dict = (
         None
         if calibration is None
@@ -161,6 +184,9 @@ def search_study(
         address=address,
         save_traces=save_traces,
         progress=progress,
+        concurrency=limits.concurrency,
+        rpm=limits.rpm,
+        tpm=limits.tpm,
     )
     print_summary(res.summary)
     typer.echo(usage_line(res.summary, getattr(build_backend(spec), "capabilities", None)))

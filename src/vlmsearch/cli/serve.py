@@ -37,8 +37,29 @@ def serve(
         None, help="Model id reported by /v1/models and in answers (default: the backend's)."
     ),
     log_level: str = typer.Option("info", help="uvicorn log level (debug, info, warning, error)."),
+    latency_ms: float = typer.Option(
+        0.0,
+        callback=number(0.0, 600_000.0),
+        help="Hold every answer this many ms, as a hosted VLM takes (e.g. 500).",
+    ),
+    jitter_ms: float = typer.Option(
+        0.0,
+        callback=number(0.0, 600_000.0),
+        help="Add a uniform draw in [-J, +J] ms to each answer's latency (seeded).",
+    ),
+    rpm: float | None = typer.Option(
+        None,
+        callback=number(0.0, None, lo_open=True),
+        help="Answer 429 with Retry-After past this many requests per minute.",
+    ),
+    seed: int = typer.Option(0, min=0, help="Seed of the latency jitter."),
 ) -> None:
-    """Serve the embedded VLM at http://HOST:PORT/v1 (POST /chat/completions, GET /models)."""
+    """Serve the embedded VLM at http://HOST:PORT/v1 (POST /chat/completions, GET /models).
+
+    With --latency-ms, --jitter-ms and --rpm it behaves like a hosted provider: slow
+    answers and 429 ``rate_limit_exceeded`` with Retry-After past the rate (benchmarks,
+    tests of a client's concurrency and rate limiting).
+    """
     if not is_loopback(host) and not allow_remote:
         fail(
             f"refusing to bind non-loopback host {host!r}: the server has no authentication; "
@@ -64,7 +85,14 @@ def serve(
         sock.close()
         fail(f"cannot bind {host}:{port}: {getattr(exc, 'strerror', None) or exc}")
         return
-    application = create_app(max_body_bytes=int(max_body_mb * 1024 * 1024), model_name=model_name)
+    from vlmsearch.vlm.provider_sim import ProviderSim
+
+    provider = None
+    if latency_ms > 0 or jitter_ms > 0 or rpm is not None:
+        provider = ProviderSim(latency_ms / 1000.0, jitter_ms / 1000.0, rpm, seed=seed)
+    application = create_app(
+        max_body_bytes=int(max_body_mb * 1024 * 1024), model_name=model_name, provider=provider
+    )
     shown = f"[{host}]" if family == socket.AF_INET6 else host
     typer.echo(f"serving {model_name or 'the embedded VLM'} at http://{shown}:{port}/v1", err=True)
     config = uvicorn.Config(application, log_level=log_level, lifespan="off")

@@ -18,6 +18,7 @@ from vlmsearch.cli.checks import (
     number,
     seed_option,
 )
+from vlmsearch.cli.client import CAPABILITIES_OPTION, CONCURRENCY_OPTION, RPM_OPTION, TPM_OPTION
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
@@ -77,19 +78,27 @@ def _blur(text: str, preset: Preset) -> BlurSpec:
 
 
 def _backend(
-    backend: str, model: str | None, base_url: str | None, workers: int | None, preset: Preset
+    backend: str,
+    model: str | None,
+    base_url: str | None,
+    workers: int | None,
+    preset: Preset,
+    client: tuple[int, float | None, float | None, str | None] = (1, None, None, None),
 ) -> Any:
-    """The VLM backend, the embedded one with `preset`'s `vlm` section."""
-    from vlmsearch.study.search_study import BackendSpec, build_backend
-    from vlmsearch.vlm.query import BACKENDS
+    """The VLM backend, the embedded one with `preset`'s `vlm` section; `client` is
+    (--concurrency, --rpm, --tpm, --capabilities)."""
+    from vlmsearch.cli.client import client_limits
+    from vlmsearch.cli.search import backend_spec
+    from vlmsearch.study.search_study import build_backend
 
-    if backend not in BACKENDS:
-        fail(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
     if workers is not None and workers < 1:
         fail(f"--workers must be >= 1, got {workers}")
     check_workers(workers)
-    spec = BackendSpec(kind=backend, model=model, base_url=base_url)
-    return build_backend(spec.for_preset(preset))
+    limits = client_limits(backend, *client)
+    if limits.concurrency > 1 and workers is not None and workers != limits.concurrency:
+        fail("--workers and --concurrency both set the requests in flight here: give one")
+    spec = backend_spec(backend, model, base_url, None, False, preset, client[3])
+    return build_backend(spec, limits)
 
 
 def _confirm(backend: Any, plan: Any, yes: bool) -> None:
@@ -101,9 +110,11 @@ def _confirm(backend: Any, plan: Any, yes: bool) -> None:
         confirm("Send these requests?", yes)
 
 
-def _default_workers(backend: Any, workers: int | None) -> int:
+def _default_workers(backend: Any, workers: int | None, concurrency: int = 1) -> int:
     from vlmsearch.vlm.base import is_local
 
+    if concurrency > 1:
+        return concurrency
     if workers is not None:
         return workers
     # a local backend (the embedded VLM) is CPU-bound, threads would not help; remote
@@ -141,6 +152,10 @@ def interface_study(
     workers: int | None = typer.Option(
         None, help="Concurrent requests (default: 1 embedded, 8 openai)."
     ),
+    concurrency: int = CONCURRENCY_OPTION,
+    rpm: float | None = RPM_OPTION,
+    tpm: float | None = TPM_OPTION,
+    capabilities: str | None = CAPABILITIES_OPTION,
     n_boot: int = typer.Option(1000, min=10, help="Bootstrap resamples per CI."),
     yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before paid requests."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
@@ -166,7 +181,7 @@ def interface_study(
     p = _study_preset(preset, vocabulary, image_size, sets)
     names = parse_interfaces(interfaces)
     blur_spec = _blur(blur, p)
-    be = _backend(backend, model, base_url, workers, p)
+    be = _backend(backend, model, base_url, workers, p, (concurrency, rpm, tpm, capabilities))
     check_out_dir(out)
     if cache is None and backend == "openai":
         cache = out / "responses.sqlite"
@@ -189,7 +204,7 @@ def interface_study(
         seed=seed,
         n_boot=n_boot,
         cache=cache,
-        workers=_default_workers(be, workers),
+        workers=_default_workers(be, workers, concurrency),
         progress=progress,
         out=out,
         extra_config={"cache": None if cache is None else str(cache), "base_url": base_url},
@@ -239,6 +254,10 @@ def calibrate(
     workers: int | None = typer.Option(
         None, help="Concurrent requests (default: 1 embedded, 8 openai)."
     ),
+    concurrency: int = CONCURRENCY_OPTION,
+    rpm: float | None = RPM_OPTION,
+    tpm: float | None = TPM_OPTION,
+    capabilities: str | None = CAPABILITIES_OPTION,
     yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before paid requests."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
     sets: list[str] | None = SET_OPTION,
@@ -267,7 +286,7 @@ def calibrate(
             f"least {need}, so that every quality bin has answers to fit and to hold out"
         )
     blur_spec = _blur(blur, p)
-    be = _backend(backend, model, base_url, workers, p)
+    be = _backend(backend, model, base_url, workers, p, (concurrency, rpm, tpm, capabilities))
     check_out_file(out, "--out")
     if cache is None and backend == "openai":
         cache = out.with_name(out.stem + ".responses.sqlite")
@@ -297,7 +316,7 @@ def calibrate(
             n_samples=n_samples,
             holdout=holdout,
             cache=cache,
-            workers=_default_workers(be, workers),
+            workers=_default_workers(be, workers, concurrency),
             progress=progress,
         )
     except ConfigError as exc:

@@ -1,4 +1,7 @@
-"""Executors that run independent study tasks: local processes (default) or Ray.
+"""Executors that run independent study tasks: local processes (default), threads, or Ray.
+
+`ThreadExecutor` keeps N tasks in flight in threads of this process: the executor for a
+remote VLM (`--concurrency N`), where an episode waits on round trips, not on the CPU.
 
 Both yield `(index, result)` pairs as tasks finish (completion order), so the
 caller can log each result durably at once; results do not depend on the
@@ -22,7 +25,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -35,6 +38,7 @@ __all__ = [
     "LocalExecutor",
     "RayExecutor",
     "SerialExecutor",
+    "ThreadExecutor",
     "die_with_parent",
     "make_executor",
     "probe_ray_address",
@@ -127,6 +131,41 @@ class LocalExecutor:
                     nxt = next(it, None)
                     if nxt is not None:
                         pending[pool.submit(fn, nxt[1])] = nxt[0]
+
+
+class ThreadExecutor:
+    """Run tasks in `concurrency` threads of this process, at most that many in flight
+    (so memory holds `concurrency` episodes, not all); yields in completion order."""
+
+    def __init__(self, concurrency: int) -> None:
+        from vlmsearch.study.concurrency import check_concurrency
+
+        self.concurrency = check_concurrency(concurrency)
+
+    def run(self, fn: Callable[[Any], Any], tasks: Sequence[Any]) -> Iterator[tuple[int, Any]]:
+        n = min(self.concurrency, len(tasks))
+        if n <= 1:
+            yield from SerialExecutor().run(fn, tasks)
+            return
+        with ThreadPoolExecutor(max_workers=n, thread_name_prefix="vlmsearch-episode") as pool:
+            pending: dict[Any, int] = {}
+            it = iter(enumerate(tasks))
+            for i, t in it:
+                pending[pool.submit(fn, t)] = i
+                if len(pending) >= n:
+                    break
+            try:
+                while pending:
+                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        i = pending.pop(fut)
+                        yield i, fut.result()
+                        nxt = next(it, None)
+                        if nxt is not None:
+                            pending[pool.submit(fn, nxt[1])] = nxt[0]
+            finally:  # an error or a closed generator: start nothing new
+                for fut in pending:
+                    fut.cancel()
 
 
 def probe_ray_address(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT_S) -> None:
@@ -237,6 +276,33 @@ EXECUTORS.register("serial", _serial)
 EXECUTORS.register("ray", _ray)
 
 
-def make_executor(name: str, *, workers: int | None = None, address: str | None = None) -> Executor:
-    """Build a registered executor; an unknown name raises `ConfigError` listing the known."""
-    return EXECUTORS[name](workers=workers, address=address)
+def make_executor(
+    name: str,
+    *,
+    workers: int | None = None,
+    address: str | None = None,
+    concurrency: int = 1,
+) -> Executor:
+    """Build a registered executor; an unknown name raises `ConfigError` listing the known.
+
+    `concurrency` > 1 (episodes in flight in one process, for remote VLMs) makes the
+    ``local`` executor a `ThreadExecutor`; it cannot be combined with ``--workers`` > 1 or
+    with the ``serial`` and ``ray`` executors (`ConfigError`).
+    """
+    from vlmsearch.study.concurrency import check_concurrency
+
+    concurrency = check_concurrency(concurrency)
+    factory = EXECUTORS[name]
+    if concurrency == 1:
+        return factory(workers=workers, address=address)
+    if name != "local":
+        raise ConfigError(
+            f"--concurrency runs episodes in threads of one process; the {name} executor "
+            "runs one at a time per worker (use --executor local, or --workers for Ray)"
+        )
+    if workers is not None and workers > 1:
+        raise ConfigError(
+            "--concurrency runs episodes in threads of one process; leave --workers out "
+            "(or 1) with it (processes help a CPU-bound embedded VLM, threads a remote one)"
+        )
+    return ThreadExecutor(concurrency)

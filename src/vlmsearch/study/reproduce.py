@@ -18,6 +18,7 @@ from vlmsearch.belief.calibration import Calibration
 from vlmsearch.config import Preset, get_preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.calibration_study import run_calibration
+from vlmsearch.study.concurrency import ClientLimits
 from vlmsearch.study.conditions import PAPER_CONDITIONS
 from vlmsearch.study.executors import make_executor
 from vlmsearch.study.interface_answers import preset_blur
@@ -116,6 +117,10 @@ def reproduce(
     progress: bool = True,
     confirm: Callable[[ReproducePlan], None] | None = None,
     on_stage: Callable[[str], None] | None = None,
+    concurrency: int = 1,
+    rpm: float | None = None,
+    tpm: float | None = None,
+    capabilities: str | None = None,
 ) -> ReproduceResult:
     """Run calibration, the interface study and the search study; write `out`/report.md.
 
@@ -129,6 +134,8 @@ def reproduce(
     `preset` (a name, or the effective `Preset` after overrides) drives all three stages:
     the calibration and interface-study targets take its vocabulary, image size, appearance
     jitter and blur range, the embedded VLM its `vlm` section, the search all of it.
+    `concurrency` (targets or episodes in flight), `rpm`/`tpm` (rate limits) and
+    `capabilities` (what a remote server lacks) are as in `study.concurrency`.
     """
     size = size or (QUICK if quick else FULL)
     p = get_preset(preset) if isinstance(preset, str) else preset
@@ -141,15 +148,18 @@ def reproduce(
     say = on_stage or (lambda _line: None)
     n_trials = trials or size.trials
     out = Path(out)
-    spec = BackendSpec(kind=backend, model=model, base_url=base_url).for_preset(p)
-    be = build_backend(spec)  # a bad model or URL fails before the folder exists
+    limits = ClientLimits(concurrency, rpm, tpm)
+    spec = BackendSpec(
+        kind=backend, model=model, base_url=base_url, capabilities=capabilities
+    ).for_preset(p)
+    be = build_backend(spec, limits)  # a bad model or URL fails before the folder exists
     # every argument of the last stage too, before the first stage spends a query
-    make_executor(executor, workers=workers)
+    make_executor(executor, workers=workers, concurrency=concurrency)
     check_seeds(seed, n_trials)
     with study_lock(out):  # also makes the folder
         if not is_local(be):  # remote answers cost money: keep every one in a response cache
             spec = dataclasses.replace(spec, cache_path=str(out / "responses.sqlite"))
-            be = build_backend(spec)
+            be = build_backend(spec, limits)
         names = parse_interfaces("all")
         targets = make_study_targets(
             size.interface_targets,
@@ -183,6 +193,7 @@ def reproduce(
             appearance_jitter=p.world.appearance_jitter,
             progress=progress,
             preset=p,
+            workers=concurrency,
         )
         cal_path = out / "calibration.json"
         cal.save(cal_path)
@@ -199,6 +210,7 @@ def reproduce(
             progress=progress,
             out=out / "interface",
             preset=p,
+            workers=concurrency,
         )
         t_if = time.perf_counter() - t1
 
@@ -217,6 +229,9 @@ def reproduce(
             executor=executor,
             workers=workers,
             progress=progress,
+            concurrency=concurrency,
+            rpm=rpm,
+            tpm=tpm,
         )
         t_search = time.perf_counter() - t2
         usage = usage_line(res.summary, getattr(be, "capabilities", None))

@@ -21,6 +21,7 @@ discovered), `timeout_target_unseen` (T_max reached without ever seeing it).
 from __future__ import annotations
 
 import dataclasses
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -33,6 +34,7 @@ import pandas as pd
 from vlmsearch import __version__
 from vlmsearch.config import Preset, VLMConfig
 from vlmsearch.errors import ConfigError
+from vlmsearch.study.concurrency import ClientLimits, backend_options, process_share, query_pool
 from vlmsearch.study.conditions import Condition
 from vlmsearch.study.executors import make_executor
 from vlmsearch.study.metrics import bootstrap_mean_ci
@@ -92,6 +94,8 @@ TIMING_FIELDS = (
     "vlm_requests",
     "prompt_tokens",
     "completion_tokens",
+    "vlm_retries",
+    "vlm_wait_s",
 )
 
 
@@ -101,6 +105,8 @@ class BackendSpec:
 
     `vlm` is the preset's `vlm` section as a dict (`VLMConfig`: the embedded VLM's profile
     and failure constants; real VLMs ignore it), None for the backend's own defaults.
+    `capabilities` is ``--capabilities`` (what a remote server lacks: no-n, no-logprobs,
+    no-json-schema; it changes the requests, so it is part of the study's identity).
     """
 
     kind: str = "embedded"  # embedded | openai
@@ -109,6 +115,7 @@ class BackendSpec:
     cache_path: str | None = None
     replay: bool = False
     vlm: dict[str, Any] | None = None
+    capabilities: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -120,18 +127,25 @@ class BackendSpec:
 
 #: Built backends by spec (as sorted JSON: the `vlm` dict makes a spec unhashable).
 _BACKENDS: dict[str, Any] = {}
+_BACKENDS_LOCK = threading.Lock()
 
 
-def build_backend(spec: BackendSpec) -> Any:
+def build_backend(spec: BackendSpec, limits: ClientLimits | None = None) -> Any:
     """The backend for `spec`, built once per process (the embedded VLM precomputes prototypes).
 
     `spec.kind` is a name of the VLM backend registry (`vlmsearch.vlm.query.BACKENDS`:
     embedded, embedded-ideal, openai); the OpenAI backend reads its key from the worker's
-    environment.
+    environment. `limits` gives a remote backend this process's rate limits.
     """
     import json
 
-    key = json.dumps(spec.to_dict(), sort_keys=True)
+    opts = backend_options(spec.kind, spec.capabilities, limits)
+    key = json.dumps([spec.to_dict(), opts], sort_keys=True)
+    with _BACKENDS_LOCK:  # concurrent episodes share one backend (and its limiter)
+        return _BACKENDS[key] if key in _BACKENDS else _build(spec, opts, key)
+
+
+def _build(spec: BackendSpec, opts: dict[str, Any], key: str) -> Any:
     if key not in _BACKENDS:
         from vlmsearch.vlm.query import make_backend
 
@@ -143,6 +157,7 @@ def build_backend(spec: BackendSpec) -> Any:
                 model=spec.model,
                 base_url=spec.base_url,
                 vlm=None if spec.vlm is None else VLMConfig(**spec.vlm),
+                **opts,
             )
         )
         if spec.cache_path:
@@ -163,6 +178,7 @@ class TrialTask:
     backend: BackendSpec
     observation_model: dict[str, Any] | None = None
     trace_dir: str | None = None
+    client: ClientLimits = dataclasses.field(default_factory=ClientLimits)
 
 
 def failure_class(converged: bool, correct: bool, target_seen: bool) -> str:
@@ -201,10 +217,11 @@ def run_trial(task: TrialTask) -> dict[str, Any]:
         task.condition.planner,
         task.condition.params_dict(),
         task.seed,
-        backend=build_backend(task.backend.for_preset(preset)),
+        backend=build_backend(task.backend.for_preset(preset), task.client),
         interface=task.interface,
         observation_model=_observation_model(task.observation_model),
         record_trace=record_trace,
+        query_pool=query_pool(task.client.concurrency),
     )
     if record_trace and task.trace_dir:
         from vlmsearch.episode import write_trace
@@ -233,6 +250,8 @@ def run_trial(task: TrialTask) -> dict[str, Any]:
         "vlm_requests": int(res.vlm_requests),
         "prompt_tokens": int(res.prompt_tokens),
         "completion_tokens": int(res.completion_tokens),
+        "vlm_retries": int(res.vlm_retries),
+        "vlm_wait_s": float(res.vlm_wait_s),
     }
 
 
@@ -315,8 +334,10 @@ def _normalise_config(old: dict[str, Any]) -> dict[str, Any]:
     new = normalise_preset(old)
     spec, stored = new.get("backend"), new.get("preset")
     if isinstance(spec, dict) and "vlm" not in spec and isinstance(stored, dict):
-        new = {**new, "backend": {**spec, "vlm": stored.get("vlm")}}
-    return new
+        spec = {**spec, "vlm": stored.get("vlm")}
+    if isinstance(spec, dict) and "capabilities" not in spec:  # before --capabilities
+        spec = {**spec, "capabilities": None}
+    return {**new, "backend": spec} if isinstance(spec, dict) else new
 
 
 #: Largest trial seed: the seed columns of trials.parquet are int64.
@@ -363,6 +384,17 @@ def run_trial_tasks(
     return n_new
 
 
+def _client_share(limits: ClientLimits, executor: str, workers: int | None) -> ClientLimits:
+    """Each worker process's share of the rate limits (threads share one limiter)."""
+    if not limits.limited or limits.concurrency > 1 or executor == "serial":
+        return limits
+    if executor == "ray" and workers is None:
+        raise ConfigError("--rpm/--tpm with --executor ray need --workers (each gets a share)")
+    import os
+
+    return process_share(limits, workers or os.cpu_count() or 1)
+
+
 def run_search_study(
     preset: Preset,
     conditions: Sequence[Condition],
@@ -380,13 +412,18 @@ def run_search_study(
     save_traces: bool = False,
     progress: bool = True,
     plot: bool = True,
+    concurrency: int = 1,
+    rpm: float | None = None,
+    tpm: float | None = None,
 ) -> SearchStudyResult:
     """Run (or resume) the study and write trials.csv, summary.csv, config.json, outcomes.png.
 
     `calibration` is a fitted observation model as a dict (`SemanticObservationModel.to_dict`),
     or None for the documented default model. The backend takes the preset's `vlm`
     section (`BackendSpec.for_preset`); config.json records the whole preset, and a
-    resume with any other preset is refused.
+    resume with any other preset is refused. `concurrency` episodes run in threads of this
+    process (remote VLMs) and `rpm`/`tpm` limit what is sent (`study.concurrency`); neither
+    changes a result, so neither is part of the study's identity.
     """
     t0 = time.perf_counter()
     out = Path(out_dir)
@@ -394,8 +431,10 @@ def run_search_study(
     check_seeds(seed, n_trials)
     # every argument is checked before the folder is touched: a bad executor must not
     # leave a config.json that makes the next run claim it resumed
-    ex = make_executor(executor, workers=workers, address=address)
+    ex = make_executor(executor, workers=workers, address=address, concurrency=concurrency)
+    client = _client_share(ClientLimits(concurrency, rpm, tpm), executor, workers)
     backend = (backend or BackendSpec()).for_preset(preset)
+    backend_options(backend.kind, backend.capabilities, client)
     interface = interface or preset.search.interface
     config = {
         "study": "search",
@@ -438,6 +477,7 @@ def run_search_study(
                 backend=backend,
                 observation_model=calibration,
                 trace_dir=trace_dir,
+                client=client,
             )
             for i in range(n_trials)
             for c in conditions

@@ -14,7 +14,7 @@ the attribute truth ever is.
 from __future__ import annotations
 
 import io
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -23,6 +23,7 @@ from vlmsearch.errors import VlmsearchError
 from vlmsearch.vlm.pricing import Pricing
 
 __all__ = [
+    "CAPABILITY_FLAGS",
     "AttributeQuery",
     "Backend",
     "BackendError",
@@ -38,6 +39,7 @@ __all__ = [
     "decode_png",
     "encode_png",
     "is_local",
+    "parse_capabilities",
 ]
 
 
@@ -123,11 +125,17 @@ class Usage:
 
 @dataclass(frozen=True)
 class VLMResponse:
+    """A backend's answer. `retries` counts the HTTP attempts beyond the first that it
+    took and `wait_s` the seconds spent waiting on rate limits and backoff (remote
+    backends; 0 for the embedded VLM and for answers replayed from a cache)."""
+
     choices: tuple[Choice, ...]
     model: str
     usage: Usage = field(default_factory=Usage)
     latency_s: float = 0.0
     cached: bool = False
+    retries: int = 0
+    wait_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -153,6 +161,37 @@ class Capabilities:
     json_schema: bool = False
     local: bool = False
     pricing: Pricing | None = None
+
+
+#: What ``--capabilities`` may declare a server lacks, and the `Capabilities` it turns off.
+CAPABILITY_FLAGS: dict[str, str] = {
+    "no-n": "n",
+    "no-logprobs": "logprobs",
+    "no-json-schema": "json_schema",
+}
+
+
+def parse_capabilities(text: str | None, base: Capabilities) -> Capabilities:
+    """`base` without what a comma list of `CAPABILITY_FLAGS` says the server lacks.
+
+    ``"no-n,no-logprobs"`` (Ollama, llama.cpp): samples by repeated calls, no
+    Token-Logprob. Empty or None: `base`. An unknown flag raises `VlmsearchError`-family
+    `CapabilityError` naming the known ones.
+    """
+    if text is None or not text.strip():
+        return base
+    changes: dict[str, Any] = {}
+    for item in text.split(","):
+        flag = item.strip().lower()
+        if flag not in CAPABILITY_FLAGS:
+            raise CapabilityError(
+                f"unknown capability {item.strip()!r} in --capabilities {text!r}; "
+                f"known: {', '.join(CAPABILITY_FLAGS)}"
+            )
+        changes[CAPABILITY_FLAGS[flag]] = False
+        if flag == "no-logprobs":
+            changes["max_top_logprobs"] = 0
+    return replace(base, **changes)
 
 
 @runtime_checkable

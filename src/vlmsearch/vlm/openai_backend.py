@@ -36,12 +36,14 @@ from vlmsearch.vlm.openai_wire import (
     status_message,
 )
 from vlmsearch.vlm.pricing import DEFAULT_PRICES, Pricing, price_for
+from vlmsearch.vlm.ratelimit import RateLimiter, shared_limiter
 from vlmsearch.vlm.usage import UsageMeter, UsageSnapshot
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from openai import OpenAI
 
 __all__ = [
+    "BASE_URL_ENV",
     "DEFAULT_PRICES",
     "MAX_RETRY_AFTER_S",
     "NO_KEY_PLACEHOLDER",
@@ -52,6 +54,7 @@ __all__ = [
     "UsageMeter",
     "UsageSnapshot",
     "price_for",
+    "resolve_base_url",
 ]
 
 # Kept importable from here (older code and tests): the wire helpers' former private names.
@@ -63,9 +66,28 @@ _convert = convert_completion
 #: refuses to run without one.
 NO_KEY_PLACEHOLDER = "not-needed"
 
-#: Where `base_url=None` goes. Passed explicitly so that an OPENAI_BASE_URL in the
-#: environment cannot silently send requests (and the key) somewhere else.
+#: Where `base_url=None` goes when OPENAI_BASE_URL is unset (as the openai client does).
 OPENAI_API_BASE = "https://api.openai.com/v1"
+#: The environment variable the openai client reads its base URL from.
+BASE_URL_ENV = "OPENAI_BASE_URL"
+
+
+def resolve_base_url(base_url: str | None) -> str | None:
+    """The server a backend talks to: `base_url`, else $OPENAI_BASE_URL, else None
+    (api.openai.com), as the openai client resolves it; an empty variable counts as unset."""
+    if base_url:
+        return base_url.rstrip("/")
+    env = os.environ.get(BASE_URL_ENV, "").strip()
+    return env.rstrip("/") or None
+
+
+def _is_openai(base_url: str | None) -> bool:
+    if base_url is None:
+        return True
+    from urllib.parse import urlsplit
+
+    return (urlsplit(base_url).hostname or "").lower() == "api.openai.com"
+
 
 #: What api.openai.com's vision chat models (gpt-4o, gpt-4o-mini) support.
 OPENAI_CAPABILITIES = Capabilities(logprobs=True, max_top_logprobs=20, n=True, json_schema=True)
@@ -96,7 +118,9 @@ class OpenAIBackend:
     model:
         Model name as the server knows it ("gpt-4o-mini", "Qwen/Qwen2-VL-7B-Instruct", "llava").
     base_url:
-        None for api.openai.com, else an OpenAI-compatible server's `/v1` URL.
+        An OpenAI-compatible server's `/v1` URL; None: $OPENAI_BASE_URL if set (as the
+        openai client reads it), else api.openai.com (`resolve_base_url`). The API key
+        goes to that server, whichever it is.
     timeout:
         Seconds per HTTP attempt.
     max_retries:
@@ -130,6 +154,12 @@ class OpenAIBackend:
         that wants a key, use e.g. `api_key_env="VLLM_API_KEY"` so your OpenAI key
         stays home.
 
+    rpm, tpm:
+        Requests and tokens per minute this process may send (`vlm.ratelimit`): every
+        HTTP attempt takes its turn in the process's one shared limiter for (rpm, tpm),
+        so all backends and concurrent episodes of a process share the allowance. None:
+        unlimited. A retry after a Retry-After waits that long, then its turn.
+
     The key is read from the environment at construction (and again in a
     worker process after unpickling) and handed to the client only: it is not
     an attribute of the backend, in its repr, its errors or the meter. Without
@@ -153,6 +183,8 @@ class OpenAIBackend:
         image_detail: str | None = None,
         api_key_env: str = "OPENAI_API_KEY",
         max_retry_after: float = MAX_RETRY_AFTER_S,
+        rpm: float | None = None,
+        tpm: float | None = None,
     ) -> None:
         if not model:
             raise BackendError("model name must not be empty")
@@ -167,7 +199,9 @@ class OpenAIBackend:
         if image_detail not in (None, "auto", "low", "high"):
             raise BackendError(f"image_detail must be auto, low or high, got {image_detail!r}")
         self.model = model
-        self.base_url = base_url.rstrip("/") if base_url else None
+        self.base_url = resolve_base_url(base_url)
+        self.rpm, self.tpm = rpm, tpm
+        self._limiter: RateLimiter | None = shared_limiter(rpm, tpm)
         self.timeout = float(timeout)
         self.max_retries = int(max_retries)
         self.backoff_base = float(backoff_base)
@@ -196,7 +230,7 @@ class OpenAIBackend:
         openai = _import_openai()
         key = os.environ.get(self.api_key_env) or None
         if key is None:
-            if self.base_url is None:
+            if _is_openai(self.base_url):
                 raise BackendError(
                     f"{self.api_key_env} is not set; export it to use api.openai.com "
                     "(or pass base_url for a local server)"
@@ -220,10 +254,12 @@ class OpenAIBackend:
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         del state["_client"]
+        del state["_limiter"]  # each process draws from its own shared limiter
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
+        self._limiter = shared_limiter(self.rpm, self.tpm)
         self._client = self._make_client()
 
     def __repr__(self) -> str:
@@ -275,13 +311,16 @@ class OpenAIBackend:
         if sp.n < 1:
             raise BackendError(f"n must be >= 1, got {sp.n}")
         start = time.perf_counter()
+        retries, waited = [0], [0.0]  # this call's extra attempts and seconds spent waiting
         if sp.n == 1 or caps.n:
-            choices, usage, model = self._call(request, n=sp.n, seed=sp.seed)
+            choices, usage, model = self._call(
+                request, n=sp.n, seed=sp.seed, tally=(retries, waited)
+            )
         else:
             choices, usage, model = [], Usage(), self.model
             for i in range(sp.n):
                 seed = None if sp.seed is None else sp.seed + i
-                c, u, model = self._call(request, n=1, seed=seed)
+                c, u, model = self._call(request, n=1, seed=seed, tally=(retries, waited))
                 choices += c
                 usage = usage + u
         return VLMResponse(
@@ -289,6 +328,8 @@ class OpenAIBackend:
             model=model,
             usage=usage,
             latency_s=time.perf_counter() - start,
+            retries=retries[0],
+            wait_s=waited[0],
         )
 
     def _where(self) -> str:
@@ -305,16 +346,27 @@ class OpenAIBackend:
             json_schema=self.capabilities.json_schema,
             # api.openai.com deprecates max_tokens (newer models reject it); most local
             # servers only know max_tokens.
-            max_tokens_key="max_completion_tokens" if self.base_url is None else "max_tokens",
+            max_tokens_key="max_completion_tokens" if _is_openai(self.base_url) else "max_tokens",
         )
 
     def _call(
-        self, request: VLMRequest, *, n: int, seed: int | None
+        self,
+        request: VLMRequest,
+        *,
+        n: int,
+        seed: int | None,
+        tally: tuple[list[int], list[float]] | None = None,
     ) -> tuple[list[Choice], Usage, str]:
+        """One request with its retries; `tally` adds (retries, seconds waited) to its lists."""
         openai = _import_openai()
         params = self.build_params(request, n=n, seed=seed)
         attempts = self.max_retries + 1
+        retries, waited = tally if tally is not None else ([0], [0.0])
         for attempt in range(attempts):
+            if attempt > 0:
+                retries[0] += 1
+            if self._limiter is not None:
+                waited[0] += self._limiter.acquire()
             self.meter.record_attempt()
             wait_s: float | None = None
             problem = ""
@@ -333,6 +385,8 @@ class OpenAIBackend:
                     self.meter.record_failure()
                     raise BackendError(self._scrub(f"{self._where()} refused: {problem}")) from None
                 wait_s = retry_after(exc)
+                if status == 429 and wait_s is not None and self._limiter is not None:
+                    self._limiter.hold(wait_s)  # the process's other requests wait it out too
                 if wait_s is not None and wait_s > self.max_retry_after and attempt + 1 < attempts:
                     self.meter.record_failure()
                     raise BackendError(
@@ -355,13 +409,22 @@ class OpenAIBackend:
                         f"{self._where()} sent an unreadable completion ({type(exc).__name__})"
                     ) from None
                 self.meter.record(result[1])
+                if self._limiter is not None:
+                    self._limiter.charge(result[1].prompt_tokens + result[1].completion_tokens)
                 return result
             if attempt + 1 < attempts:
-                time.sleep(self._backoff(attempt, wait_s))
+                pause = self._backoff(attempt, wait_s)
+                waited[0] += pause
+                self._sleep(pause)
         self.meter.record_failure()
         raise BackendError(
             self._scrub(f"{self._where()} failed after {attempts} attempt(s): {problem}")
         )
+
+    @staticmethod
+    def _sleep(seconds: float) -> None:
+        """Wait before a retry (a method so tests can record the waits)."""
+        time.sleep(seconds)
 
     def _backoff(self, attempt: int, retry_after: float | None) -> float:
         """Seconds before the next attempt: the server's Retry-After as given (the caller

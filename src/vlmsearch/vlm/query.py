@@ -43,7 +43,8 @@ class QueryResult:
     was malformed, then `error` says why); `raw` holds every answer text in order;
     `latency_s` sums the backends' reported latencies (kept from the original call
     when replayed from the cache), `wall_s` is this call's own time; `cached` is
-    True when every response came from the cache.
+    True when every response came from the cache; `retries` and `wait_s` sum the
+    responses' extra HTTP attempts and seconds waited on rate limits and backoff.
     """
 
     distributions: dict[str, np.ndarray] | None
@@ -56,6 +57,8 @@ class QueryResult:
     interface: str = ""
     wall_s: float = 0.0
     responses: tuple[VLMResponse, ...] = field(default=(), repr=False, compare=False)
+    retries: int = 0
+    wait_s: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -89,7 +92,7 @@ def query_vlm(
     dists: dict[str, np.ndarray] | None
     error: MalformedAnswerError | None = None
     try:
-        dists = itf.parse(responses, attrs)
+        dists = itf.parse_answers(requests, responses, attrs)
     except MalformedAnswerError as exc:
         dists, error = None, exc
     if dists is not None:
@@ -107,10 +110,14 @@ def query_vlm(
         interface=itf.name,
         wall_s=time.perf_counter() - t0,
         responses=responses,
+        retries=int(sum(r.retries for r in responses)),
+        wait_s=float(sum(r.wait_s for r in responses)),
     )
 
 
 #: Backend name -> factory(model=None, base_url=None, **options) returning a `Backend`.
+#: ``openai`` takes `OpenAIBackend`'s options; its `capabilities` may also be the text of
+#: ``--capabilities`` (`vlm.base.parse_capabilities`: no-n, no-logprobs, no-json-schema).
 BACKENDS: Registry[Callable[..., Backend]] = Registry("backend", "vlmsearch.backends")
 
 
@@ -157,6 +164,13 @@ def _openai(model: str | None = None, base_url: str | None = None, **kw: Any) ->
             f"the OpenAI-compatible backend is unavailable ({exc}); "
             "install it with: pip install 'vlmsearch[openai]'"
         ) from None
+    caps = kw.get("capabilities")
+    if isinstance(caps, str):
+        # a ``--capabilities no-n,no-logprobs`` text: what the server lacks
+        from vlmsearch.vlm.base import parse_capabilities
+        from vlmsearch.vlm.openai_backend import OPENAI_CAPABILITIES
+
+        kw["capabilities"] = parse_capabilities(caps, OPENAI_CAPABILITIES)
     backend: Backend = OpenAIBackend(model=model or "gpt-4o-mini", base_url=base_url, **kw)
     return backend
 

@@ -25,6 +25,7 @@ from typing import Any
 
 from vlmsearch.errors import ConfigError, VlmsearchError
 from vlmsearch.vlm.base import Backend, VLMRequest, VLMResponse
+from vlmsearch.vlm.provider_sim import ProviderSim
 from vlmsearch.vlm.server_requests import (
     MAX_COMPLETION_TOKENS,
     MAX_IMAGE_PIXELS,
@@ -222,13 +223,16 @@ def create_app(
     max_body_bytes: int = DEFAULT_MAX_BODY_BYTES,
     model_name: str | None = None,
     fault: FaultHook | None = None,
+    provider: ProviderSim | None = None,
 ) -> FastAPI:
     """FastAPI app serving `backend` (default `EmbeddedVLM()`) as OpenAI chat completions.
 
     One model is served, named `model_name` (default `backend.model`): a request for
     any other model is answered 404 ``model_not_found``, as ``GET /v1/models/{id}`` is.
     Requests carry no credentials this server needs: an Authorization header is ignored
-    and never logged.
+    and never logged. `provider` (`vlm.provider_sim.ProviderSim`) adds a hosted provider's
+    latency and rate limit (429 with Retry-After) in front of `fault` and the backend;
+    GET /health reports its counts.
     """
     if not _HAVE_FASTAPI:  # pragma: no cover - depends on the environment
         raise ConfigError("the server needs FastAPI and uvicorn: pip install 'vlmsearch[server]'")
@@ -265,8 +269,12 @@ def create_app(
         return error(500, f"internal server error ({type(exc).__name__})")
 
     @app.get("/health")
-    async def health() -> dict[str, str]:
-        return {"status": "ok", "model": name}
+    async def health() -> dict[str, Any]:
+        out: dict[str, Any] = {"status": "ok", "model": name}
+        if provider is not None:
+            st = provider.stats()
+            out.update(admitted=st.admitted, rate_limited=st.rate_limited)
+        return out
 
     @app.get("/v1/models")
     async def list_models() -> dict[str, Any]:
@@ -315,6 +323,17 @@ def create_app(
             if requested != name:  # as GET /v1/models/{id} answers: one model is served here
                 shown = str(requested)[:80]
                 return error(404, f"model {shown!r} not found", "model", "model_not_found")
+            if provider is not None:
+                wait = provider.admit()
+                if wait is not None:
+                    return error(
+                        429,
+                        "rate limit reached for requests per minute; retry later",
+                        None,
+                        "rate_limit_exceeded",
+                        headers=provider.retry_headers(wait),
+                    )
+                await asyncio.sleep(provider.delay())
             injected: Fault | None = None
             if fault is not None:
                 out = fault(body)

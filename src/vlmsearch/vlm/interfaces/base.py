@@ -192,6 +192,19 @@ class ElicitationInterface(ABC):
 
     # -- answers -------------------------------------------------------------------------------
 
+    def parse_answers(
+        self,
+        requests: Sequence[VLMRequest],
+        responses: Sequence[VLMResponse],
+        attributes: Sequence[AttributeQuery],
+    ) -> dict[str, np.ndarray]:
+        """`parse`, given the requests the answers reply to (`query_vlm` calls this).
+
+        Default: the requests are not needed. An interface whose requests vary per seed
+        (Token-Logprob's permuted option letters) reads them back here.
+        """
+        return self.parse(responses, attributes)
+
     def parse(
         self, responses: Sequence[VLMResponse], attributes: Sequence[AttributeQuery]
     ) -> dict[str, np.ndarray]:

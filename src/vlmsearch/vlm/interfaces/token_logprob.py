@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, ClassVar
@@ -32,7 +33,7 @@ from vlmsearch.vlm.interfaces.parsing import REFUSAL_RE
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from vlmsearch.vlm.embedded.answers import AnswerWriter
 
-__all__ = ["TOKEN_LOGPROB_EPS", "TokenLogprobInterface", "option_labels"]
+__all__ = ["TOKEN_LOGPROB_EPS", "TokenLogprobInterface", "option_labels", "option_order"]
 
 #: Token-Logprob: a label whose probability is below this (including a label absent
 #: from `top_logprobs`) is raised to it before renormalizing over the K labels. It is
@@ -51,6 +52,14 @@ def option_labels(k: int) -> tuple[str, ...]:
     return tuple(chr(ord("A") + i) for i in range(k))
 
 
+def option_order(attribute: AttributeQuery, seed: int) -> tuple[int, ...]:
+    """The order (indices into V_a) in which a permuting Token-Logprob request lists the
+    values of `attribute`: a permutation drawn from `seed` and the attribute's name."""
+    entropy = [int(seed) % 2**64, zlib.crc32(attribute.name.encode("utf-8"))]
+    rng = np.random.default_rng(np.random.SeedSequence(entropy))
+    return tuple(int(i) for i in rng.permutation(len(attribute.values)))
+
+
 @INTERFACES.register("token-logprob")
 @dataclass(frozen=True)
 class TokenLogprobInterface(ElicitationInterface):
@@ -64,6 +73,16 @@ class TokenLogprobInterface(ElicitationInterface):
     `TOKEN_LOGPROB_EPS` before renormalizing. finish_reason "length" is expected
     (max_tokens is 1) and ignored. Needs a backend with logprobs.
 
+    **Permuted letters.** A chat model prefers some letters (often "A") whatever the
+    options; with `permute` the values are listed in a per-request order drawn from the
+    request's seed and the attribute's name (`option_order`), so such a bias spreads over
+    all values instead of always favouring the first, and `parse_answers` maps each letter
+    back to the value it labelled before the distribution (in V_a's order) is fused.
+    `permute=None` (default) permutes for remote backends and not for a local one
+    (`Capabilities.local`: the embedded VLM, whose studies stay as they were) nor when
+    `build_requests` is given no capabilities; set it with ``token-logprob:permute=true``
+    or ``false``.
+
     The embedded VLM reads the asked attribute and the option lines back from the prompt
     and answers with `AnswerWriter.letter_choices`.
     """
@@ -74,6 +93,32 @@ class TokenLogprobInterface(ElicitationInterface):
         r"answer with the letter of the correct option", re.I
     )
     top_logprobs: int = 20
+    permute: bool | None = None
+
+    def permutes(self, capabilities: Capabilities | None) -> bool:
+        """Whether requests to a backend with `capabilities` list the options permuted
+        (by default: for a remote backend; not when no backend is named)."""
+        if self.permute is not None:
+            return bool(self.permute)
+        return capabilities is not None and not capabilities.local
+
+    def build_requests(
+        self,
+        image: np.ndarray,
+        attributes: Sequence[AttributeQuery],
+        seed: int,
+        *,
+        capabilities: Capabilities | None = None,
+    ) -> list[VLMRequest]:
+        reqs = super().build_requests(image, attributes, seed, capabilities=capabilities)
+        if not self.permutes(capabilities):
+            return reqs
+        out = []
+        for req in reqs:
+            (a,) = req.attributes
+            shown = AttributeQuery(a.name, tuple(a.values[i] for i in option_order(a, seed)))
+            out.append(replace(req, attributes=(shown,), prompt=self._prompt((shown,))))
+        return out
 
     def check(self, capabilities: Capabilities) -> None:
         if not capabilities.logprobs or capabilities.max_top_logprobs < 1:
@@ -102,6 +147,32 @@ class TokenLogprobInterface(ElicitationInterface):
         req = super()._request(image, attrs, seed, caps)
         top = max(1, min(self.top_logprobs, caps.max_top_logprobs))
         return replace(req, sampling=replace(req.sampling, top_logprobs=top))
+
+    def parse_answers(
+        self,
+        requests: Sequence[VLMRequest],
+        responses: Sequence[VLMResponse],
+        attributes: Sequence[AttributeQuery],
+    ) -> dict[str, np.ndarray]:
+        """`parse`, reading each letter as the value its request listed under it (the
+        order may be permuted) and returning q in V_a's order."""
+        attrs = check_attributes(attributes)
+        if len(requests) != len(attrs) or len(responses) != len(attrs):
+            raise ConfigError(
+                f"token-logprob parses one request and response per attribute: got "
+                f"{len(requests)} requests, {len(responses)} responses, {len(attrs)} attributes"
+            )
+        out = {}
+        for req, resp, a in zip(requests, responses, attrs, strict=True):
+            shown = req.attributes[0] if len(req.attributes) == 1 else a
+            if shown.name != a.name or sorted(shown.values) != sorted(a.values):
+                raise ConfigError(f"token-logprob: the request does not ask about {a.name!r}")
+            q_shown = self._parse_one(resp, shown)
+            q = np.empty(len(a.values))
+            for i, v in enumerate(shown.values):
+                q[a.values.index(v)] = q_shown[i]
+            out[a.name] = q
+        return out
 
     def _prompt(self, attributes: Sequence[AttributeQuery]) -> str:
         (a,) = attributes

@@ -1,0 +1,167 @@
+"""Concurrent episodes against a real server over HTTP with the real openai client.
+
+`trials.csv` must be byte-identical to a serial run (and to the in-process embedded VLM)
+whatever the concurrency and the order answers come back in; retries after 429s must be
+counted in timing.csv; a rate limit must hold. Servers: uvicorn on 127.0.0.1 only.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pytest
+
+from vlmsearch.config import get_preset
+from vlmsearch.errors import ConfigError
+from vlmsearch.study.concurrency import MAX_CONCURRENCY, ClientLimits
+from vlmsearch.study.conditions import parse_conditions
+from vlmsearch.study.executors import ThreadExecutor, make_executor
+from vlmsearch.study.search_study import BackendSpec, run_search_study
+from vlmsearch.vlm import make_backend
+from vlmsearch.vlm.provider_sim import ProviderSim
+from vlmsearch.vlm.server import Fault, ServerThread, create_app
+
+QUICK = get_preset("quick")
+CONDS = parse_conditions("random,eig:0.5:0.5")
+#: The server answers as the study's in-process VLM would (the preset's `vlm` section).
+SERVED = make_backend("embedded", vlm=QUICK.vlm)
+MODEL = SERVED.model
+TRIALS = 3
+
+
+def _study(out: Path, backend: BackendSpec | None = None, **kw: Any) -> pd.DataFrame:
+    kw.setdefault("executor", "serial")
+    run_search_study(
+        QUICK, CONDS, out, trials=TRIALS, backend=backend, progress=False, plot=False, **kw
+    )
+    return pd.read_csv(out / "timing.csv")
+
+
+@pytest.fixture(scope="module")
+def jittery() -> Iterator[ServerThread]:
+    """Answers held 0-20 ms at random, so concurrent answers come back out of order."""
+    app = create_app(SERVED, provider=ProviderSim(0.01, 0.01, seed=5))
+    with ServerThread(app) as srv:
+        yield srv
+
+
+@pytest.fixture(scope="module")
+def serial_http(jittery: ServerThread, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("serial")
+    _study(out, BackendSpec(kind="openai", model=MODEL, base_url=jittery.base_url))
+    return out
+
+
+def test_concurrent_trials_are_byte_identical_to_serial(
+    jittery: ServerThread, serial_http: Path, tmp_path: Path
+) -> None:
+    spec = BackendSpec(kind="openai", model=MODEL, base_url=jittery.base_url)
+    timing = _study(tmp_path / "c6", spec, executor="local", concurrency=6)
+    serial = (serial_http / "trials.csv").read_bytes()
+    assert (tmp_path / "c6" / "trials.csv").read_bytes() == serial
+    # ... and to the embedded VLM in this process: HTTP changes nothing but the clock
+    _study(tmp_path / "local")
+    assert (tmp_path / "local" / "trials.csv").read_bytes() == serial
+    assert len(timing) == TRIALS * len(CONDS)
+    assert (timing["vlm_requests"] > 0).all() and (timing["vlm_retries"] == 0).all()
+    cfg = json.loads((tmp_path / "c6" / "config.json").read_text())
+    assert "concurrency" not in json.dumps(cfg["backend"])  # not part of the identity
+
+
+class FirstTimeRateLimited:
+    """Answer 429 (Retry-After 20 ms) the first time every third distinct request arrives."""
+
+    def __init__(self) -> None:
+        self.seen: set[str] = set()
+        self.refused = 0
+        self._lock = threading.Lock()
+
+    def __call__(self, body: dict[str, Any]) -> Fault | None:
+        key = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+        with self._lock:
+            if key in self.seen or int(key[:4], 16) % 3:
+                self.seen.add(key)
+                return None
+            self.seen.add(key)
+            self.refused += 1
+        return Fault(status=429, headers=(("retry-after-ms", "20"),))
+
+
+def test_retries_after_429_are_counted_in_timing(serial_http: Path, tmp_path: Path) -> None:
+    hook = FirstTimeRateLimited()
+    with ServerThread(create_app(SERVED, fault=hook)) as srv:
+        spec = BackendSpec(kind="openai", model=MODEL, base_url=srv.base_url)
+        timing = _study(tmp_path / "r", spec, executor="local", concurrency=4)
+    assert hook.refused > 0
+    assert int(timing["vlm_retries"].sum()) == hook.refused  # every retry, in its trial
+    assert (timing.loc[timing["vlm_retries"] > 0, "vlm_wait_s"] >= 0.02 - 1e-6).all()
+    assert (tmp_path / "r" / "trials.csv").read_bytes() == (serial_http / "trials.csv").read_bytes()
+
+
+def test_rate_limit_holds_against_a_limiting_server(serial_http: Path, tmp_path: Path) -> None:
+    """Client --rpm at the server's --rpm: the server's limit is never hit hard, the
+    requests arrive no faster than the rate, and the trials are the serial ones."""
+    sim = ProviderSim(rpm=1200.0)  # 20 requests/s
+    with ServerThread(create_app(SERVED, provider=sim)) as srv:
+        spec = BackendSpec(kind="openai", model=MODEL, base_url=srv.base_url)
+        t0 = time.monotonic()
+        timing = _study(tmp_path / "rl", spec, executor="local", concurrency=6, rpm=1200.0)
+        wall = time.monotonic() - t0
+    st = sim.stats()
+    sent = int(timing["vlm_requests"].sum() + timing["vlm_retries"].sum())
+    assert st.admitted == int(timing["vlm_requests"].sum())
+    assert st.rate_limited == int(timing["vlm_retries"].sum()) <= sent // 20
+    # a burst of one second (20), then at most 20 a second
+    assert st.admitted <= 20 + 20 * wall
+    assert (tmp_path / "rl" / "trials.csv").read_bytes() == (
+        serial_http / "trials.csv"
+    ).read_bytes()
+
+
+def test_thread_executor_bounds_the_tasks_in_flight() -> None:
+    running, peak = [0], [0]
+    lock = threading.Lock()
+
+    def task(i: int) -> int:
+        with lock:
+            running[0] += 1
+            peak[0] = max(peak[0], running[0])
+        time.sleep(0.002)
+        with lock:
+            running[0] -= 1
+        return i * i
+
+    out = dict(ThreadExecutor(5).run(task, list(range(40))))
+    assert out == {i: i * i for i in range(40)} and peak[0] <= 5
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"name": "local", "concurrency": 0}, "--concurrency must be an integer in"),
+        ({"name": "local", "concurrency": MAX_CONCURRENCY + 1}, "--concurrency must be"),
+        ({"name": "local", "concurrency": 4, "workers": 2}, "leave --workers out"),
+        ({"name": "serial", "concurrency": 4}, "threads of one process"),
+    ],
+)
+def test_bad_concurrency(kwargs: dict[str, Any], match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        make_executor(**kwargs)
+
+
+def test_rates_are_checked_and_shared_over_processes(tmp_path: Path) -> None:
+    for bad in (0.0, -5.0, float("nan"), float("inf")):
+        with pytest.raises(ConfigError, match="--rpm"):
+            ClientLimits(rpm=bad)
+        with pytest.raises(ConfigError, match="--tpm"):
+            ClientLimits(tpm=bad)
+    with pytest.raises(ConfigError, match="remote backends"):
+        _study(tmp_path / "x", rpm=60.0)  # the embedded VLM runs in-process
+    assert not (tmp_path / "x").exists()
