@@ -165,3 +165,36 @@ def test_rates_are_checked_and_shared_over_processes(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="remote backends"):
         _study(tmp_path / "x", rpm=60.0)  # the embedded VLM runs in-process
     assert not (tmp_path / "x").exists()
+
+
+def test_serve_rate_limit_answers_429_with_retry_after_and_is_waited_out_exactly() -> None:
+    """Against `ProviderSim(rpm=120)` with no client limit: the burst past the bucket is
+    refused 429 with retry-after-ms; the client waits exactly that, retries and succeeds;
+    every refusal is one retry in the meter."""
+    import numpy as np
+
+    from vlmsearch.vlm import query_vlm
+    from vlmsearch.vlm.base import AttributeQuery
+    from vlmsearch.vlm.openai_backend import OpenAIBackend
+
+    sim = ProviderSim(rpm=120.0, burst_s=1.0)  # 2 a second, a burst of 2
+    attrs = [AttributeQuery("color", ("red", "green", "blue"))]
+    image = np.zeros((16, 16, 3), np.uint8)
+    with ServerThread(create_app(SERVED, provider=sim)) as srv:
+        be = OpenAIBackend(MODEL, base_url=srv.base_url, max_retries=30)
+        waits: list[float] = []
+        be._sleep = waits.append  # type: ignore[method-assign]  # record, do not sleep ...
+        # ... so the retries arrive at once and are refused again: each says how long
+        results = [query_vlm(be, "direct-score", image, attrs, seed=i) for i in range(2)]
+        assert all(r.ok and r.retries == 0 for r in results)  # the burst
+        with pytest.raises(Exception, match="failed after 31 attempt"):
+            query_vlm(be, "direct-score", image, attrs, seed=9)
+        assert len(waits) == 30 and all(0 < w <= 0.5 + 1e-3 for w in waits)
+        del be._sleep  # now wait for real: the Retry-After is exact, so one retry suffices
+        time.sleep(0.6)
+        sim_before = sim.stats().rate_limited
+        r = query_vlm(be, "direct-score", image, attrs, seed=10)
+        assert r.ok
+    snap = be.meter.snapshot()
+    assert snap.attempts - snap.requests == sim.stats().rate_limited and snap.failures == 1
+    assert sim.stats().rate_limited - sim_before == r.retries <= 1

@@ -53,6 +53,11 @@ def serve(
         help="Answer 429 with Retry-After past this many requests per minute.",
     ),
     seed: int = typer.Option(0, min=0, help="Seed of the latency jitter."),
+    preset: str | None = typer.Option(
+        None,
+        help="Serve this preset's embedded VLM (its vlm section), the one a study with "
+        "--preset asks in-process (default: the embedded VLM's own defaults).",
+    ),
 ) -> None:
     """Serve the embedded VLM at http://HOST:PORT/v1 (POST /chat/completions, GET /models).
 
@@ -74,6 +79,12 @@ def serve(
     except ImportError:
         fail("serve needs FastAPI and uvicorn: pip install 'vlmsearch[server]'")
         return
+    backend = None
+    if preset is not None:
+        from vlmsearch.config import get_preset
+        from vlmsearch.vlm.query import make_backend
+
+        backend = make_backend("embedded", vlm=get_preset(preset).vlm)
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -91,7 +102,10 @@ def serve(
     if latency_ms > 0 or jitter_ms > 0 or rpm is not None:
         provider = ProviderSim(latency_ms / 1000.0, jitter_ms / 1000.0, rpm, seed=seed)
     application = create_app(
-        max_body_bytes=int(max_body_mb * 1024 * 1024), model_name=model_name, provider=provider
+        backend,
+        max_body_bytes=int(max_body_mb * 1024 * 1024),
+        model_name=model_name,
+        provider=provider,
     )
     shown = f"[{host}]" if family == socket.AF_INET6 else host
     typer.echo(f"serving {model_name or 'the embedded VLM'} at http://{shown}:{port}/v1", err=True)

@@ -357,7 +357,14 @@ class OpenAIBackend:
         seed: int | None,
         tally: tuple[list[int], list[float]] | None = None,
     ) -> tuple[list[Choice], Usage, str]:
-        """One request with its retries; `tally` adds (retries, seconds waited) to its lists."""
+        """One request with its retries; `tally` adds (retries, seconds waited) to its lists.
+
+        Sent with the client's documented `post` (its errors, auth and parsing; our own
+        retries): `chat.completions.create` would re-walk every parameter against its
+        typed schema first, ~9 ms of CPU per request with an image in it, which is most of
+        what a process spends per request at high concurrency. The body is plain JSON
+        (`build_params`), so that walk changes nothing in it.
+        """
         openai = _import_openai()
         params = self.build_params(request, n=n, seed=seed)
         attempts = self.max_retries + 1
@@ -371,7 +378,9 @@ class OpenAIBackend:
             wait_s: float | None = None
             problem = ""
             try:
-                completion = self._client.chat.completions.create(**params)
+                completion = self._client.post(
+                    "/chat/completions", body=params, cast_to=openai.types.chat.ChatCompletion
+                )
             except openai.APITimeoutError:
                 problem = f"timed out after {self.timeout:g} s"
             except openai.APIConnectionError as exc:
