@@ -11,7 +11,9 @@ memory = that process's max RSS):
    its request count (seconds per request x requests of run 2); today's 2 worker
    processes would take half of that;
 2. concurrency 64, the full paper study (7 conditions x 40 trials);
-3. concurrency 64 with ``--rpm 600`` against ``serve --rpm 600`` (429 + Retry-After past
+3. 2 worker processes x 32 episodes each (``--workers 2 --concurrency 32``), the full
+   study again: both cores plan and talk;
+4. concurrency 64 with ``--rpm 600`` against ``serve --rpm 600`` (429 + Retry-After past
    it) on a subset (7 conditions x `--rpm-trials`): achieved requests per second against
    the allowed 10/s, and failed trials (none allowed).
 
@@ -132,6 +134,9 @@ def main(argv: list[str] | None = None) -> int:
         conc = ["--concurrency", str(args.concurrency)]
         rows[f"c{args.concurrency}"] = study(srv, base / "c64", *conc, *trials)
         print(json.dumps({"run": f"c{args.concurrency}", **rows[f"c{args.concurrency}"]}))
+        half = ["--workers", "2", "--concurrency", str(max(1, args.concurrency // 2))]
+        rows["w2"] = study(srv, base / "w2", *half, *trials)
+        print(json.dumps({"run": "w2", **rows["w2"]}), flush=True)
     with Server(*lat, "--rpm", f"{args.rpm:g}") as srv:
         conc = ["--concurrency", str(args.concurrency), "--rpm", f"{args.rpm:g}"]
         r = study(srv, base / "rpm", *conc, *rpm_trials)
@@ -151,6 +156,11 @@ def main(argv: list[str] | None = None) -> int:
         f"concurrency {args.concurrency}: {full['wall_s']} s, {full['requests_per_s']} req/s, "
         f"peak {full['peak_rss_mb']} MB, {full['trials']} trials "
         f"({c1_full / full['wall_s']:.0f}x serial, {c1_full / 2 / full['wall_s']:.0f}x 2 workers)"
+    )
+    w = rows["w2"]
+    print(
+        f"2 processes x {args.concurrency // 2}: {w['wall_s']} s, {w['requests_per_s']} req/s, "
+        f"peak {w['peak_rss_mb']} MB per process"
     )
     r = rows["rpm"]
     print(

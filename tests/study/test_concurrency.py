@@ -66,6 +66,9 @@ def test_concurrent_trials_are_byte_identical_to_serial(
     timing = _study(tmp_path / "c6", spec, executor="local", concurrency=6)
     serial = (serial_http / "trials.csv").read_bytes()
     assert (tmp_path / "c6" / "trials.csv").read_bytes() == serial
+    # 2 processes x 3 threads each
+    _study(tmp_path / "w2c3", spec, executor="local", workers=2, concurrency=3)
+    assert (tmp_path / "w2c3" / "trials.csv").read_bytes() == serial
     # ... and to the embedded VLM in this process: HTTP changes nothing but the clock
     _study(tmp_path / "local")
     assert (tmp_path / "local" / "trials.csv").read_bytes() == serial
@@ -142,12 +145,25 @@ def test_thread_executor_bounds_the_tasks_in_flight() -> None:
     assert out == {i: i * i for i in range(40)} and peak[0] <= 5
 
 
+def _square_or_fail(i: int) -> int:
+    if i == 7:
+        raise ConfigError("task 7 is bad")
+    return i * i
+
+
+def test_processes_of_threads_run_every_task_once_and_pass_errors_on() -> None:
+    ex = make_executor("local", workers=2, concurrency=3)
+    out = dict(ex.run(_square_or_fail, [i if i != 7 else 0 for i in range(20)]))
+    assert out == {i: (i if i != 7 else 0) ** 2 for i in range(20)}
+    with pytest.raises(ConfigError, match="task 7 is bad"):
+        list(ex.run(_square_or_fail, list(range(20))))
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
         ({"name": "local", "concurrency": 0}, "--concurrency must be an integer in"),
         ({"name": "local", "concurrency": MAX_CONCURRENCY + 1}, "--concurrency must be"),
-        ({"name": "local", "concurrency": 4, "workers": 2}, "leave --workers out"),
         ({"name": "serial", "concurrency": 4}, "threads of one process"),
     ],
 )

@@ -63,7 +63,7 @@ def test_bad_client_option_is_one_line_exit_2(
     [
         (["--rpm", "60"], "remote backends"),
         (["--capabilities", "no-n"], "remote backends"),
-        (["--concurrency", "4", "--workers", "2"], "leave --workers out"),
+        (["--concurrency", "4", "--executor", "ray"], "threads of one process"),
         (["--concurrency", "4", "--executor", "serial"], "threads of one process"),
     ],
 )

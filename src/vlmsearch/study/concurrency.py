@@ -12,6 +12,7 @@ not. `rpm`/`tpm` are this process's share of the provider's limits (`vlm.ratelim
 
 from __future__ import annotations
 
+import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -94,6 +95,17 @@ def backend_options(kind: str, capabilities: str | None, limits: ClientLimits | 
 
 _POOLS: dict[int, ThreadPoolExecutor] = {}
 _POOLS_LOCK = threading.Lock()
+
+
+def _forget_after_fork() -> None:
+    """A forked worker has none of its parent's threads: it makes its own pools."""
+    global _POOLS_LOCK
+    _POOLS.clear()
+    _POOLS_LOCK = threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_after_fork)
 
 
 def query_pool(concurrency: int) -> ThreadPoolExecutor | None:

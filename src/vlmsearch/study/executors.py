@@ -102,17 +102,27 @@ class SerialExecutor:
 
 
 class LocalExecutor:
-    """A process pool; keeps at most 2 x workers tasks in flight to bound memory."""
+    """A process pool; keeps at most 2 x workers tasks in flight to bound memory.
 
-    def __init__(self, workers: int | None = None) -> None:
+    With `concurrency` > 1 each of the `workers` processes runs that many tasks at once in
+    threads (`--workers W --concurrency N`: W x N episodes in flight, for a remote VLM on a
+    machine whose one core cannot plan and talk fast enough), drawing the next task from a
+    shared queue as one finishes.
+    """
+
+    def __init__(self, workers: int | None = None, concurrency: int = 1) -> None:
         self.workers = workers or os.cpu_count() or 1
         if self.workers < 1:
             raise ConfigError("--workers must be >= 1")
+        self.concurrency = concurrency
 
     def run(self, fn: Callable[[Any], Any], tasks: Sequence[Any]) -> Iterator[tuple[int, Any]]:
         workers = min(self.workers, len(tasks))  # never more processes than tasks
+        if self.concurrency > 1 and workers > 1:
+            yield from _threaded_processes(fn, tasks, workers, self.concurrency)
+            return
         if workers <= 1:
-            yield from SerialExecutor().run(fn, tasks)
+            yield from ThreadExecutor(self.concurrency).run(fn, tasks)
             return
         with ProcessPoolExecutor(
             max_workers=workers, initializer=die_with_parent, initargs=(os.getpid(),)
@@ -166,6 +176,82 @@ class ThreadExecutor:
             finally:  # an error or a closed generator: start nothing new
                 for fut in pending:
                     fut.cancel()
+
+
+def _picklable(exc: BaseException) -> BaseException:
+    import pickle
+
+    try:
+        pickle.dumps(exc)
+    except Exception:
+        return RuntimeError(f"{type(exc).__name__}: {exc}")
+    return exc
+
+
+def _threaded_worker(
+    parent: int,
+    fn: Callable[[Any], Any],
+    tasks: Sequence[Any],
+    concurrency: int,
+    todo: Any,
+    results: Any,
+) -> None:
+    """One worker process of `_threaded_processes`: `concurrency` threads pull task indices
+    from `todo` (None: stop) and put ("ok", i, result) or ("error", i, exc) on `results`."""
+    die_with_parent(parent)
+
+    def loop() -> None:
+        while (i := todo.get()) is not None:
+            try:
+                results.put(("ok", i, fn(tasks[i])))
+            except BaseException as exc:
+                results.put(("error", i, _picklable(exc)))
+                return
+
+    threads = [threading.Thread(target=loop, daemon=True) for _ in range(concurrency)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    results.put(("done", -1, None))
+
+
+def _threaded_processes(
+    fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int, concurrency: int
+) -> Iterator[tuple[int, Any]]:
+    import multiprocessing
+    import queue
+
+    ctx = multiprocessing.get_context()
+    todo, results = ctx.Queue(), ctx.Queue()
+    for i in range(len(tasks)):
+        todo.put(i)
+    for _ in range(workers * concurrency):
+        todo.put(None)
+    args = (os.getpid(), fn, tasks, concurrency, todo, results)
+    procs = [ctx.Process(target=_threaded_worker, args=args, daemon=True) for _ in range(workers)]
+    for p in procs:
+        p.start()
+    finished = 0
+    try:
+        while finished < workers:
+            try:
+                kind, i, value = results.get(timeout=1.0)
+            except queue.Empty:
+                if any(p.exitcode not in (None, 0) for p in procs):
+                    raise RuntimeError("a worker process died before its tasks were done") from None
+                continue
+            if kind == "ok":
+                yield i, value
+            elif kind == "error":
+                raise value
+            else:
+                finished += 1
+    finally:
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+            p.join(5)
 
 
 def probe_ray_address(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT_S) -> None:
@@ -285,9 +371,10 @@ def make_executor(
 ) -> Executor:
     """Build a registered executor; an unknown name raises `ConfigError` listing the known.
 
-    `concurrency` > 1 (episodes in flight in one process, for remote VLMs) makes the
-    ``local`` executor a `ThreadExecutor`; it cannot be combined with ``--workers`` > 1 or
-    with the ``serial`` and ``ray`` executors (`ConfigError`).
+    `concurrency` > 1 (episodes in flight per process, for remote VLMs) makes the
+    ``local`` executor a `ThreadExecutor` in this process, or with ``workers`` > 1 that many
+    processes of `concurrency` threads each; it cannot be combined with the ``serial`` and
+    ``ray`` executors (`ConfigError`).
     """
     from vlmsearch.study.concurrency import check_concurrency
 
@@ -301,8 +388,5 @@ def make_executor(
             "runs one at a time per worker (use --executor local, or --workers for Ray)"
         )
     if workers is not None and workers > 1:
-        raise ConfigError(
-            "--concurrency runs episodes in threads of one process; leave --workers out "
-            "(or 1) with it (processes help a CPU-bound embedded VLM, threads a remote one)"
-        )
+        return LocalExecutor(workers, concurrency)  # W processes x N threads
     return ThreadExecutor(concurrency)

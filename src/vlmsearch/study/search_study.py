@@ -386,7 +386,8 @@ def run_trial_tasks(
 
 def _client_share(limits: ClientLimits, executor: str, workers: int | None) -> ClientLimits:
     """Each worker process's share of the rate limits (threads share one limiter)."""
-    if not limits.limited or limits.concurrency > 1 or executor == "serial":
+    threads_only = limits.concurrency > 1 and (workers or 1) <= 1
+    if not limits.limited or threads_only or executor == "serial":
         return limits
     if executor == "ray" and workers is None:
         raise ConfigError("--rpm/--tpm with --executor ray need --workers (each gets a share)")

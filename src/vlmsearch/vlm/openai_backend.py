@@ -10,10 +10,12 @@ only and never stored on the backend, logged, or put in an error.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import random
 import time
+import weakref
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
@@ -98,6 +100,20 @@ _RETRY_STATUS = frozenset({408, 429})
 _MAX_BACKOFF_S = 30.0
 #: Default longest Retry-After we wait out (seconds); a server asking for more fails at once.
 MAX_RETRY_AFTER_S = 300.0
+
+
+#: Every live backend of this process, so a forked worker can give each a fresh client.
+_LIVE: weakref.WeakSet[OpenAIBackend] = weakref.WeakSet()
+
+
+def _renew_after_fork() -> None:
+    for backend in list(_LIVE):
+        backend._after_fork()
+
+
+if hasattr(os, "register_at_fork"):
+    # registered after vlm.ratelimit's own handler (imported above), so limiters are fresh
+    os.register_at_fork(after_in_child=_renew_after_fork)
 
 
 def _import_openai() -> Any:
@@ -223,6 +239,7 @@ class OpenAIBackend:
         # unseeded private generator is right here (not the study's RNG).
         self._jitter = random.Random()
         self._client = self._make_client()
+        _LIVE.add(self)
 
     # -- client -------------------------------------------------------------------------
 
@@ -261,6 +278,14 @@ class OpenAIBackend:
         self.__dict__.update(state)
         self._limiter = shared_limiter(self.rpm, self.tpm)
         self._client = self._make_client()
+        _LIVE.add(self)
+
+    def _after_fork(self) -> None:
+        """In a forked worker: a client of its own (the parent's open connections must
+        not be shared by two processes) and this process's limiter."""
+        self._limiter = shared_limiter(self.rpm, self.tpm)
+        with contextlib.suppress(BackendError):
+            self._client = self._make_client()
 
     def __repr__(self) -> str:
         where = self.base_url or "api.openai.com"

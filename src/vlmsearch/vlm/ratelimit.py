@@ -18,6 +18,7 @@ the provider's limit (`per_worker_share`).
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -167,6 +168,17 @@ class RateLimiter:
 
 _SHARED: dict[tuple[float | None, float | None, float], RateLimiter] = {}
 _SHARED_LOCK = threading.Lock()
+
+
+def _forget_after_fork() -> None:
+    """A forked worker process is a new process: its own limiters, a fresh lock."""
+    global _SHARED_LOCK
+    _SHARED.clear()
+    _SHARED_LOCK = threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_after_fork)
 
 
 def shared_limiter(
