@@ -355,7 +355,10 @@ class Agent:
             return []
         if self.perception is None:
             raise RuntimeError("this agent has no perception pipeline")
-        return self.perception.query_many(items)
+        many = getattr(self.perception, "query_many", None)
+        if many is None:  # a perception of one's own with `query` only
+            return [self.perception.query(image, seed) for image, seed in items]
+        return list(many(items))
 
     def _fuse_reply(
         self,

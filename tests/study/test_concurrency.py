@@ -214,3 +214,52 @@ def test_serve_rate_limit_answers_429_with_retry_after_and_is_waited_out_exactly
     snap = be.meter.snapshot()
     assert snap.attempts - snap.requests == sim.stats().rate_limited and snap.failures == 1
     assert sim.stats().rate_limited - sim_before == r.retries <= 1
+
+
+class SlowDirect:
+    """A remote-looking backend answering Direct-Score after 50 ms, recording overlap."""
+
+    name = "slow"
+    model = "slow"
+
+    def __init__(self) -> None:
+        from vlmsearch.vlm.base import Capabilities
+
+        self.capabilities = Capabilities(json_schema=True)
+        self.in_flight = self.peak = 0
+        self._lock = threading.Lock()
+
+    def complete(self, request: Any) -> Any:
+        from vlmsearch.vlm.base import Choice, VLMResponse
+
+        with self._lock:
+            self.in_flight += 1
+            self.peak = max(self.peak, self.in_flight)
+        time.sleep(0.05)
+        with self._lock:
+            self.in_flight -= 1
+        (a,) = request.attributes
+        first = int(request.image[0, 0, 0]) % len(a.values)
+        scores = {v: (10 if i == first else 1) for i, v in enumerate(a.values)}
+        return VLMResponse((Choice(json.dumps({a.name: scores})),), "slow")
+
+
+def test_a_steps_queries_go_out_together_and_come_back_in_order() -> None:
+    import numpy as np
+
+    from vlmsearch.agent import Perception
+    from vlmsearch.study.concurrency import query_pool
+    from vlmsearch.vlm.base import AttributeQuery
+
+    be = SlowDirect()
+    attrs = (AttributeQuery("color", ("red", "green", "blue")),)
+    images = [np.full((8, 8, 3), i, np.uint8) for i in range(6)]
+    together = Perception(be, "direct-score", attrs, pool=query_pool(6))
+    replies = together.query_many([(im, i) for i, im in enumerate(images)])
+    assert be.peak == 6  # all six in flight at once
+    assert [int(np.argmax(d["color"])) for d, _, _ in replies] == [i % 3 for i in range(6)]
+    assert together.requests == 6
+    be.peak = 0
+    alone = Perception(be, "direct-score", attrs)
+    assert [r[0] is not None for r in alone.query_many([(im, 0) for im in images])] == [True] * 6
+    assert be.peak == 1
