@@ -1,4 +1,7 @@
-"""Executors that run independent study tasks: local processes (default) or Ray.
+"""Executors that run independent study tasks: local processes (default), threads, or Ray.
+
+`ThreadExecutor` keeps N tasks in flight in threads of this process: the executor for a
+remote VLM (`--concurrency N`), where an episode waits on round trips, not on the CPU.
 
 Both yield `(index, result)` pairs as tasks finish (completion order), so the
 caller can log each result durably at once; results do not depend on the
@@ -22,7 +25,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -35,6 +38,7 @@ __all__ = [
     "LocalExecutor",
     "RayExecutor",
     "SerialExecutor",
+    "ThreadExecutor",
     "die_with_parent",
     "make_executor",
     "probe_ray_address",
@@ -98,17 +102,27 @@ class SerialExecutor:
 
 
 class LocalExecutor:
-    """A process pool; keeps at most 2 x workers tasks in flight to bound memory."""
+    """A process pool; keeps at most 2 x workers tasks in flight to bound memory.
 
-    def __init__(self, workers: int | None = None) -> None:
+    With `concurrency` > 1 each of the `workers` processes runs that many tasks at once in
+    threads (`--workers W --concurrency N`: W x N episodes in flight, for a remote VLM on a
+    machine whose one core cannot plan and talk fast enough), drawing the next task from a
+    shared queue as one finishes.
+    """
+
+    def __init__(self, workers: int | None = None, concurrency: int = 1) -> None:
         self.workers = workers or os.cpu_count() or 1
         if self.workers < 1:
             raise ConfigError("--workers must be >= 1")
+        self.concurrency = concurrency
 
     def run(self, fn: Callable[[Any], Any], tasks: Sequence[Any]) -> Iterator[tuple[int, Any]]:
         workers = min(self.workers, len(tasks))  # never more processes than tasks
+        if self.concurrency > 1 and workers > 1:
+            yield from _threaded_processes(fn, tasks, workers, self.concurrency)
+            return
         if workers <= 1:
-            yield from SerialExecutor().run(fn, tasks)
+            yield from ThreadExecutor(self.concurrency).run(fn, tasks)
             return
         with ProcessPoolExecutor(
             max_workers=workers, initializer=die_with_parent, initargs=(os.getpid(),)
@@ -127,6 +141,117 @@ class LocalExecutor:
                     nxt = next(it, None)
                     if nxt is not None:
                         pending[pool.submit(fn, nxt[1])] = nxt[0]
+
+
+class ThreadExecutor:
+    """Run tasks in `concurrency` threads of this process, at most that many in flight
+    (so memory holds `concurrency` episodes, not all); yields in completion order."""
+
+    def __init__(self, concurrency: int) -> None:
+        from vlmsearch.study.concurrency import check_concurrency
+
+        self.concurrency = check_concurrency(concurrency)
+
+    def run(self, fn: Callable[[Any], Any], tasks: Sequence[Any]) -> Iterator[tuple[int, Any]]:
+        n = min(self.concurrency, len(tasks))
+        if n <= 1:
+            yield from SerialExecutor().run(fn, tasks)
+            return
+        with ThreadPoolExecutor(max_workers=n, thread_name_prefix="vlmsearch-episode") as pool:
+            pending: dict[Any, int] = {}
+            it = iter(enumerate(tasks))
+            for i, t in it:
+                pending[pool.submit(fn, t)] = i
+                if len(pending) >= n:
+                    break
+            try:
+                while pending:
+                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        i = pending.pop(fut)
+                        yield i, fut.result()
+                        nxt = next(it, None)
+                        if nxt is not None:
+                            pending[pool.submit(fn, nxt[1])] = nxt[0]
+            finally:  # an error or a closed generator: start nothing new
+                for fut in pending:
+                    fut.cancel()
+
+
+def _picklable(exc: BaseException) -> BaseException:
+    import pickle
+
+    try:
+        pickle.dumps(exc)
+    except Exception:
+        return RuntimeError(f"{type(exc).__name__}: {exc}")
+    return exc
+
+
+def _threaded_worker(
+    parent: int,
+    fn: Callable[[Any], Any],
+    tasks: Sequence[Any],
+    concurrency: int,
+    todo: Any,
+    results: Any,
+) -> None:
+    """One worker process of `_threaded_processes`: `concurrency` threads pull task indices
+    from `todo` (None: stop) and put ("ok", i, result) or ("error", i, exc) on `results`."""
+    die_with_parent(parent)
+
+    def loop() -> None:
+        while (i := todo.get()) is not None:
+            try:
+                results.put(("ok", i, fn(tasks[i])))
+            except BaseException as exc:
+                results.put(("error", i, _picklable(exc)))
+                return
+
+    threads = [threading.Thread(target=loop, daemon=True) for _ in range(concurrency)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    results.put(("done", -1, None))
+
+
+def _threaded_processes(
+    fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int, concurrency: int
+) -> Iterator[tuple[int, Any]]:
+    import multiprocessing
+    import queue
+
+    ctx = multiprocessing.get_context()
+    todo, results = ctx.Queue(), ctx.Queue()
+    for i in range(len(tasks)):
+        todo.put(i)
+    for _ in range(workers * concurrency):
+        todo.put(None)
+    args = (os.getpid(), fn, tasks, concurrency, todo, results)
+    procs = [ctx.Process(target=_threaded_worker, args=args, daemon=True) for _ in range(workers)]
+    for p in procs:
+        p.start()
+    finished = 0
+    try:
+        while finished < workers:
+            try:
+                kind, i, value = results.get(timeout=1.0)
+            except queue.Empty:
+                if any(p.exitcode not in (None, 0) for p in procs):
+                    raise RuntimeError("a worker process died before its tasks were done") from None
+                continue
+            if kind == "ok":
+                yield i, value
+            elif kind == "error":
+                raise value
+            else:
+                finished += 1
+    finally:
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+            p.join(5)
 
 
 def probe_ray_address(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT_S) -> None:
@@ -237,6 +362,31 @@ EXECUTORS.register("serial", _serial)
 EXECUTORS.register("ray", _ray)
 
 
-def make_executor(name: str, *, workers: int | None = None, address: str | None = None) -> Executor:
-    """Build a registered executor; an unknown name raises `ConfigError` listing the known."""
-    return EXECUTORS[name](workers=workers, address=address)
+def make_executor(
+    name: str,
+    *,
+    workers: int | None = None,
+    address: str | None = None,
+    concurrency: int = 1,
+) -> Executor:
+    """Build a registered executor; an unknown name raises `ConfigError` listing the known.
+
+    `concurrency` > 1 (episodes in flight per process, for remote VLMs) makes the
+    ``local`` executor a `ThreadExecutor` in this process, or with ``workers`` > 1 that many
+    processes of `concurrency` threads each; it cannot be combined with the ``serial`` and
+    ``ray`` executors (`ConfigError`).
+    """
+    from vlmsearch.study.concurrency import check_concurrency
+
+    concurrency = check_concurrency(concurrency)
+    factory = EXECUTORS[name]
+    if concurrency == 1:
+        return factory(workers=workers, address=address)
+    if name != "local":
+        raise ConfigError(
+            f"--concurrency runs episodes in threads of one process; the {name} executor "
+            "runs one at a time per worker (use --executor local, or --workers for Ray)"
+        )
+    if workers is not None and workers > 1:
+        return LocalExecutor(workers, concurrency)  # W processes x N threads
+    return ThreadExecutor(concurrency)
