@@ -54,87 +54,13 @@ from vlmsearch.planning.query_policy import (
 )
 from vlmsearch.planning.semantic_gain import SemanticGainModel, SemanticState
 from vlmsearch.planning.stopping import make_stop_rule
+from vlmsearch.vlm.perception_pipeline import Perception, SemanticObservation
 from vlmsearch.world.actions import Action, Declare, Move
 from vlmsearch.world.grid import as_cell
 from vlmsearch.world.sensor import OccupancyObservation, footprint_cells
 from vlmsearch.world.simulator import Task
 
 __all__ = ["Agent", "KeptView", "Perception", "SemanticObservation", "Task"]
-
-
-@dataclass(frozen=True)
-class SemanticObservation:
-    """One VLM answer about the object seen at `cell`, taken from robot cell `position`."""
-
-    cell: Cell
-    position: Cell
-    distributions: Mapping[str, np.ndarray] | None
-    quality: float
-    error: str | None = None
-    raw: str = ""
-
-
-@dataclass
-class Perception:
-    """The agent's camera-to-evidence pipeline: VLM backend, elicitation interface, quality.
-
-    `query(image, seed)` returns (distributions or None, error text or None, raw answer);
-    `query_many` asks about several images, concurrently on `pool` (a
-    `concurrent.futures.Executor`) when one is set, with the answers in the order asked;
-    `quality(image)` is the sharpness score the reliability weights are binned on.
-    """
-
-    backend: Any
-    interface: Any
-    attributes: tuple[Any, ...]
-    #: Token and request accounting over the episode (as reported by the backend).
-    requests: int = 0
-    prompt_tokens: int = 0
-    completion_tokens: int = 0
-    #: HTTP attempts beyond the first, and seconds waited on rate limits and backoff.
-    retries: int = 0
-    wait_s: float = 0.0
-    #: Where the queries of one step go concurrently (None: one after another).
-    pool: Any = None
-
-    def ask(self, image: np.ndarray, seed: int) -> Any:
-        """The backend's `QueryResult` for `image` (no bookkeeping: safe in any thread)."""
-        from vlmsearch.vlm.query import query_vlm
-
-        return query_vlm(self.backend, self.interface, image, self.attributes, seed=seed)
-
-    def account(self, res: Any) -> tuple[dict[str, np.ndarray] | None, str | None, str]:
-        """Count `res` in the episode's usage and return what `query` returns."""
-        self.requests += int(res.n_requests)
-        self.prompt_tokens += int(res.usage.prompt_tokens)
-        self.completion_tokens += int(res.usage.completion_tokens)
-        self.retries += int(getattr(res, "retries", 0))
-        self.wait_s += float(getattr(res, "wait_s", 0.0))
-        err = getattr(res, "error", None)
-        raw = getattr(res, "raw", "") or ""
-        if err is not None or res.distributions is None:
-            return None, str(err) if err is not None else "no distributions", str(raw)
-        return {k: np.asarray(v, dtype=np.float64) for k, v in res.distributions.items()}, None, ""
-
-    def query(
-        self, image: np.ndarray, seed: int
-    ) -> tuple[dict[str, np.ndarray] | None, str | None, str]:
-        return self.account(self.ask(image, seed))
-
-    def query_many(
-        self, items: list[tuple[np.ndarray, int]]
-    ) -> list[tuple[dict[str, np.ndarray] | None, str | None, str]]:
-        """`query` of each (image, seed), sent concurrently on `pool` if set; in order."""
-        if self.pool is None or len(items) < 2:
-            return [self.query(image, seed) for image, seed in items]
-        futures = [self.pool.submit(self.ask, image, seed) for image, seed in items]
-        return [self.account(f.result()) for f in futures]
-
-    @staticmethod
-    def quality(image: np.ndarray) -> float:
-        from vlmsearch.vlm.quality import image_quality
-
-        return float(image_quality(image))
 
 
 @dataclass(frozen=True)

@@ -28,11 +28,15 @@ from vlmsearch.vlm.base import (
     VLMRequest,
     VLMResponse,
 )
-from vlmsearch.vlm.openai_wire import (
+from vlmsearch.vlm.openai_wire import (  # the base URL rules live with the wire format
+    BASE_URL_ENV,
+    OPENAI_API_BASE,
     cause,
     chat_params,
     convert_completion,
+    is_openai_api,
     one_line,
+    resolve_base_url,
     retry_after,
     should_retry,
     status_message,
@@ -67,29 +71,6 @@ _convert = convert_completion
 #: local servers (vLLM, Ollama, our `vlmsearch serve`) ignore it, but the client
 #: refuses to run without one.
 NO_KEY_PLACEHOLDER = "not-needed"
-
-#: Where `base_url=None` goes when OPENAI_BASE_URL is unset (as the openai client does).
-OPENAI_API_BASE = "https://api.openai.com/v1"
-#: The environment variable the openai client reads its base URL from.
-BASE_URL_ENV = "OPENAI_BASE_URL"
-
-
-def resolve_base_url(base_url: str | None) -> str | None:
-    """The server a backend talks to: `base_url`, else $OPENAI_BASE_URL, else None
-    (api.openai.com), as the openai client resolves it; an empty variable counts as unset."""
-    if base_url:
-        return base_url.rstrip("/")
-    env = os.environ.get(BASE_URL_ENV, "").strip()
-    return env.rstrip("/") or None
-
-
-def _is_openai(base_url: str | None) -> bool:
-    if base_url is None:
-        return True
-    from urllib.parse import urlsplit
-
-    return (urlsplit(base_url).hostname or "").lower() == "api.openai.com"
-
 
 #: What api.openai.com's vision chat models (gpt-4o, gpt-4o-mini) support.
 OPENAI_CAPABILITIES = Capabilities(logprobs=True, max_top_logprobs=20, n=True, json_schema=True)
@@ -247,7 +228,7 @@ class OpenAIBackend:
         openai = _import_openai()
         key = os.environ.get(self.api_key_env) or None
         if key is None:
-            if _is_openai(self.base_url):
+            if is_openai_api(self.base_url):
                 raise BackendError(
                     f"{self.api_key_env} is not set; export it to use api.openai.com "
                     "(or pass base_url for a local server)"
@@ -371,7 +352,9 @@ class OpenAIBackend:
             json_schema=self.capabilities.json_schema,
             # api.openai.com deprecates max_tokens (newer models reject it); most local
             # servers only know max_tokens.
-            max_tokens_key="max_completion_tokens" if _is_openai(self.base_url) else "max_tokens",
+            max_tokens_key="max_completion_tokens"
+            if is_openai_api(self.base_url)
+            else "max_tokens",
         )
 
     def complete_json(
@@ -383,7 +366,7 @@ class OpenAIBackend:
         choice's text, or raises `BackendError`.
         """
         params: dict[str, Any] = {"model": self.model, "messages": messages, "temperature": 0.0}
-        params["max_completion_tokens" if _is_openai(self.base_url) else "max_tokens"] = 800
+        params["max_completion_tokens" if is_openai_api(self.base_url) else "max_tokens"] = 800
         if self.capabilities.json_schema:
             params["response_format"] = {
                 "type": "json_schema",

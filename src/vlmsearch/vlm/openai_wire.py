@@ -12,21 +12,49 @@ from __future__ import annotations
 import base64
 import email.utils
 import math
+import os
 import time
 from typing import Any
 
 from vlmsearch.vlm.base import Choice, TokenLogprob, Usage, VLMRequest
 
 __all__ = [
+    "BASE_URL_ENV",
+    "OPENAI_API_BASE",
     "cause",
     "chat_params",
     "convert_completion",
+    "is_openai_api",
     "one_line",
+    "resolve_base_url",
     "retry_after",
     "schema_name",
     "should_retry",
     "status_message",
 ]
+
+#: Where `base_url=None` goes when OPENAI_BASE_URL is unset (as the openai client does).
+OPENAI_API_BASE = "https://api.openai.com/v1"
+#: The environment variable the openai client reads its base URL from.
+BASE_URL_ENV = "OPENAI_BASE_URL"
+
+
+def resolve_base_url(base_url: str | None) -> str | None:
+    """The server a backend talks to: `base_url`, else $OPENAI_BASE_URL, else None
+    (api.openai.com), as the openai client resolves it; an empty variable counts as unset."""
+    if base_url:
+        return base_url.rstrip("/")
+    env = os.environ.get(BASE_URL_ENV, "").strip()
+    return env.rstrip("/") or None
+
+
+def is_openai_api(base_url: str | None) -> bool:
+    """Whether `base_url` (after `resolve_base_url`) is api.openai.com itself."""
+    if base_url is None:
+        return True
+    from urllib.parse import urlsplit
+
+    return (urlsplit(base_url).hostname or "").lower() == "api.openai.com"
 
 
 def chat_params(
