@@ -2,7 +2,8 @@
 
 `enumerate_paths` lists every H-step 8-connected path (eq. 1–2); `spatial_eig` and
 `semantic_eig` compute eq. 13/16 and eq. 14/17; `make_planner("eig", alpha=, beta=)`,
-`"random"` and `"coverage"` build the study's planners.
+`"random"` and `"coverage"` build the study's planners; `"frontier"`, `"greedy"` and
+`"pouct"` (optional extra ``pomdp``) are baselines from the field (docs/baselines.md).
 """
 
 from __future__ import annotations
@@ -19,7 +20,9 @@ from vlmsearch.planning.base import (
 )
 from vlmsearch.planning.baselines import CoveragePlanner, RandomPlanner, lawnmower_waypoints
 from vlmsearch.planning.eig import EIGPlanner, PathScores
+from vlmsearch.planning.frontier import FrontierPlanner, GreedyPlanner
 from vlmsearch.planning.paths import MOVES, enumerate_paths, feasible_moves
+from vlmsearch.planning.pouct import POUCTPlanner
 from vlmsearch.planning.semantic_eig import (
     SemanticGainModel,
     SemanticState,
@@ -34,6 +37,9 @@ __all__ = [
     "AgentView",
     "CoveragePlanner",
     "EIGPlanner",
+    "FrontierPlanner",
+    "GreedyPlanner",
+    "POUCTPlanner",
     "PathScores",
     "PlanResult",
     "Planner",

@@ -1,0 +1,416 @@
+"""The search task as a pomdp-py POMDP, for the `pouct` planner (optional extra ``pomdp``).
+
+Imported only by `planning.pouct` when it plans (it needs ``pomdp_py`` at import time).
+
+**State.** A sampled truth — the N object cells, which one is the target and the true value
+of every described attribute of each object — together with the robot cell and the agent's
+belief along the simulated history: the occupancy map (an overlay of the cells changed since
+the root on the real map), the log-evidence Λ of every object it has answers about, and the
+odds sums (Z, Y) of eq. 10–12, so the eq. 12 entropy after each step costs O(1). Carrying
+the belief in the state makes an information reward a state reward (a belief-MDP state);
+the POUCT tree itself branches on actions and observations only.
+
+**Root sampling** (`BeliefSampler`, from our beliefs, one truth per simulation): the target
+is a discovered candidate j with probability π_j, else (π∅) an undiscovered object; the
+N − N_t undiscovered objects lie on distinct non-candidate cells drawn in proportion to the
+occupancy belief p (eq. 3–5); a non-target candidate's values are drawn from its fused
+distributions (eq. 8) conditioned on not matching the whole description, an undiscovered
+non-target's uniformly (same condition); the target has the described values.
+
+**Actions**: the 8 moves of eq. 2 that stay on the grid (the declaration is the shared
+stopping rule: the planner never declares). **Transition + observation** (one
+`pomdp_py.BlackboxModel` draw): the robot moves; every cell of the occupancy footprint
+fires with p_d if it holds an object, p_fa if not (eq. 3–5 update of the overlay); every
+object detected within the camera's range, from a robot cell it was not imaged from (unless
+``requery_same_cell``), gets one VLM answer from the semantic observation model of the
+calibration — one quality quantile per view, shifted by distance blur exactly as the EIG
+planner models it (`planning.distance_blur`), its bin, the bin's weight w, and per described
+attribute an answer q drawn from the bin's answers for the true value — fused by eq. 7. The
+observation that keys the tree is coarse: the footprint's detection bits, and per answer
+the object cell and which described attributes it reads as the target's value.
+
+**Reward**: α·(drop of the spatial entropy H^sp) + β·(drop of the eq. 12 entropy H^sem)
+realized by the step, in bits. Its expectation over the model is the α·I_sp + β·I_sem of
+eq. 15 for that step, so a depth-H search optimizes the EIG objective closed-loop (the
+planner reacts to each simulated observation) where `eig` scores open-loop paths.
+
+Randomness: one `np.random.Generator` per plan draws every truth, detection, answer and
+rollout move; UCB1 and the final argmax break ties by the fixed move order. With a fixed
+number of simulations a plan is a pure function of (view, generator state).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pomdp_py
+
+from vlmsearch.belief.identity import EPS_MU
+from vlmsearch.belief.semantic import EPS_Q
+from vlmsearch.planning.base import AgentView, Cell
+from vlmsearch.planning.distance_blur import DistanceBlur
+from vlmsearch.planning.paths import MOVES
+
+__all__ = ["Move", "SearchDomain", "plan_pouct"]
+
+_LN2 = math.log(2.0)
+
+
+def _h(p: float) -> float:
+    """Binary entropy in bits (scalar, §III-A)."""
+    if p <= 0.0 or p >= 1.0:
+        return 0.0
+    return -(p * math.log(p) + (1.0 - p) * math.log(1.0 - p)) / _LN2
+
+
+def _olo(o: float) -> float:
+    return o * math.log(o)
+
+
+class Move(pomdp_py.Action):  # type: ignore[misc]
+    """One 8-connected move (dx, dy)."""
+
+    def __init__(self, dx: int, dy: int) -> None:
+        self.delta = (int(dx), int(dy))
+
+    def __hash__(self) -> int:
+        return hash(self.delta)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Move) and other.delta == self.delta
+
+    def __repr__(self) -> str:
+        return f"Move{self.delta}"
+
+
+ALL_MOVES: tuple[Move, ...] = tuple(Move(int(a), int(b)) for a, b in MOVES)
+
+
+class Obs(pomdp_py.Observation):  # type: ignore[misc]
+    """The coarse observation keying the tree (see the module docstring)."""
+
+    def __init__(self, key: tuple[Any, ...]) -> None:
+        self.key = key
+
+    def __hash__(self) -> int:
+        return hash(self.key)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Obs) and other.key == self.key
+
+
+class Truth:
+    """One sampled truth: object cells (flat index → object), target, true values."""
+
+    __slots__ = ("objects", "target", "values")
+
+    def __init__(self, objects: dict[int, int], target: int, values: list[tuple[int, ...]]):
+        self.objects = objects
+        self.target = target
+        self.values = values
+
+
+class SearchState(pomdp_py.State):  # type: ignore[misc]
+    """Truth + robot cell + the belief along the simulated history (compared by identity)."""
+
+    def __init__(
+        self,
+        truth: Truth,
+        pos: Cell,
+        sp: dict[int, float],
+        lam: dict[int, tuple[np.ndarray, ...]],
+        odds: dict[int, float],
+        zy: tuple[float, float, float],
+        used: frozenset[tuple[int, Cell]],
+        obs: Obs | None = None,
+        reward: float = 0.0,
+    ) -> None:
+        self.truth, self.pos, self.sp, self.lam, self.odds = truth, pos, sp, lam, odds
+        self.zy, self.used, self.obs, self.reward = zy, used, obs, reward
+
+    def __hash__(self) -> int:
+        return id(self)
+
+    def __eq__(self, other: object) -> bool:
+        return self is other
+
+
+class SearchDomain:
+    """Everything fixed during one plan: the root beliefs, the models, the generator."""
+
+    def __init__(
+        self, view: AgentView, rng: np.random.Generator, alpha: float, beta: float
+    ) -> None:
+        self.rng = rng
+        self.alpha, self.beta = float(alpha), float(beta)
+        self.shape = view.shape
+        w, h = view.shape
+        sp = view.spatial
+        self.p_d, self.p_fa = float(sp.p_detect), float(sp.p_false_alarm)
+        self.p0: list[float] = np.asarray(sp.probabilities, dtype=np.float64).ravel().tolist()
+        r = view.sensor.radius
+        self.offsets = [(dx, dy) for dx in range(-r, r + 1) for dy in range(-r, r + 1)]
+        self.r_img = view.sensor.imaging_radius
+        self.requery = bool(view.requery_same_cell)
+        sem = view.semantic
+        self.n_total = sem.n_total
+        self.ids: list[Cell] = [(int(c[0]), int(c[1])) for c in sem.candidate_ids]
+        self.n_known = len(self.ids)
+        self.targets = sem.described_targets
+        lam = sem.described_log_evidence()
+        self.root_lam = {j: tuple(np.array(a[j]) for a in lam) for j in range(self.n_known)}
+        mu = np.clip(sem.compatibilities(), EPS_MU, 1.0 - EPS_MU)
+        odds = mu / (1.0 - mu)
+        self.root_odds = {j: float(o) for j, o in enumerate(odds)}
+        z = float(odds.sum()) + (self.n_total - self.n_known)
+        y = float((odds * np.log(odds)).sum())
+        self.root_zy = (z, y, (math.log(z) - y / z) / _LN2)
+        _, pi, pi0 = sem.posterior()
+        self.target_p = np.append(np.asarray(pi, dtype=np.float64), max(float(pi0), 0.0))
+        self.target_p /= self.target_p.sum()
+        fused = [[np.exp(a[j] - a[j].max()) for a in lam] for j in range(self.n_known)]
+        self.fused = [[f / f.sum() for f in row] for row in fused]
+        self.k = [int(a.shape[1]) for a in lam] if lam else []
+        model = view.observation_model
+        names = sem.described_attributes
+        self.att = [model[n] for n in names]
+        self.log_answers = [np.log(np.maximum(a.answers, EPS_Q)) for a in self.att]
+        self.answers = [np.asarray(a.answers) for a in self.att]
+        self.cum_bins = [np.cumsum(a.bin_probs) for a in self.att]
+        self.weights = [np.asarray(a.weights, dtype=np.float64) for a in self.att]
+        self.blur = DistanceBlur.from_config(view.blur, self.r_img)
+        used = {
+            (self.ids.index(c), v)
+            for c, vs in view.queried_from.items()
+            if c in self.ids
+            for v in vs
+        }
+        self.root_used = frozenset(used)
+        self.candidate_flat = {c[0] * h + c[1] for c in self.ids}
+        free = np.ones(w * h, dtype=bool)
+        free[list(self.candidate_flat)] = False
+        self.free_cells = np.flatnonzero(free)
+        weights = np.asarray(self.p0)[self.free_cells]
+        total = float(weights.sum())
+        self.free_p = (
+            weights / total if total > 0 else np.full(weights.size, 1 / max(1, weights.size))
+        )
+        self._moves: dict[Cell, tuple[Move, ...]] = {}
+
+    # -- actions ---------------------------------------------------------------------------
+
+    def moves(self, pos: Cell) -> tuple[Move, ...]:
+        """The feasible moves from `pos`, in `MOVES` order (cached)."""
+        got = self._moves.get(pos)
+        if got is None:
+            w, h = self.shape
+            got = tuple(
+                m
+                for m in ALL_MOVES
+                if 0 <= pos[0] + m.delta[0] < w and 0 <= pos[1] + m.delta[1] < h
+            )
+            self._moves[pos] = got
+        return got
+
+    # -- root sampling ---------------------------------------------------------------------
+
+    def _values(self, j: int | None, is_target: bool) -> tuple[int, ...]:
+        """True described values of object j (None: undiscovered), see the module doc."""
+        if is_target:
+            return tuple(self.targets)
+        rng = self.rng
+        for _ in range(20):
+            if j is None:
+                vals = tuple(int(rng.integers(k)) for k in self.k)
+            else:
+                vals = tuple(
+                    int(rng.choice(k, p=f)) for k, f in zip(self.k, self.fused[j], strict=True)
+                )
+            if vals != tuple(self.targets):
+                return vals
+        first = (self.targets[0] + 1 + int(rng.integers(self.k[0] - 1))) % self.k[0]
+        return (first, *self.targets[1:])
+
+    def sample_root(self) -> SearchState:
+        """One root state drawn from our beliefs (see the module docstring)."""
+        rng = self.rng
+        t = int(rng.choice(self.target_p.size, p=self.target_p))
+        n_new = self.n_total - self.n_known
+        h = self.shape[1]
+        objects = {c[0] * h + c[1]: j for j, c in enumerate(self.ids)}
+        values = [self._values(j, j == t) for j in range(self.n_known)]
+        n_new = min(n_new, self.free_cells.size)
+        if n_new > 0:
+            cells = rng.choice(self.free_cells, size=n_new, replace=False, p=self.free_p)
+            target_new = int(rng.integers(n_new)) if t == self.n_known else -1
+            for i, flat in enumerate(cells.tolist()):
+                objects[int(flat)] = self.n_known + i
+                values.append(self._values(None, i == target_new))
+        target = t if t < self.n_known else self.n_known + max(0, int(rng.integers(max(n_new, 1))))
+        truth = Truth(objects, target, values)
+        return SearchState(
+            truth,
+            self.root_pos,
+            {},
+            dict(self.root_lam),
+            dict(self.root_odds),
+            self.root_zy,
+            self.root_used,
+        )
+
+    root_pos: Cell = (0, 0)
+
+    # -- one step of the generative model --------------------------------------------------
+
+    def step(self, s: SearchState, action: Move) -> SearchState:
+        """(s', o, r) ~ G(s, a): move, sense, answer, fuse; o and r are stored in s'."""
+        rng = self.rng
+        w, h = self.shape
+        x, y = s.pos[0] + action.delta[0], s.pos[1] + action.delta[1]
+        truth = s.truth
+        sp = dict(s.sp)
+        p0 = self.p0
+        p_d, p_fa = self.p_d, self.p_fa
+        u = rng.random(len(self.offsets))
+        bits = 0
+        r_sp = 0.0
+        views: list[tuple[int, int, int]] = []
+        for b, (dx, dy) in enumerate(self.offsets):
+            cx, cy = x + dx, y + dy
+            if not (0 <= cx < w and 0 <= cy < h):
+                continue
+            i = cx * h + cy
+            obj = truth.objects.get(i)
+            fired = bool(u[b] < (p_d if obj is not None else p_fa))
+            p = sp.get(i, p0[i])
+            if fired:
+                bits |= 1 << b
+                num, den = p * p_d, p * p_d + (1.0 - p) * p_fa
+            else:
+                num, den = p * (1.0 - p_d), p * (1.0 - p_d) + (1.0 - p) * (1.0 - p_fa)
+            q = num / den if den > 0.0 else p
+            r_sp += _h(p) - _h(q)
+            sp[i] = q
+            if fired and obj is not None and max(abs(dx), abs(dy)) <= self.r_img:
+                views.append((obj, i, max(abs(dx), abs(dy))))
+        used = s.used
+        lam, odds = s.lam, s.odds
+        z, yy, ent = s.zy
+        answers: list[tuple[int, int]] = []
+        pos = (x, y)
+        for obj, flat, dist in views:
+            if not self.requery and (obj, pos) in used:
+                continue
+            used = used | {(obj, pos)}
+            if lam is s.lam:
+                lam, odds = dict(s.lam), dict(s.odds)
+            new_lam, read = self._answer(truth.values[obj], lam.get(obj), dist)
+            lam[obj] = new_lam
+            mu = 1.0
+            for a, t in zip(new_lam, self.targets, strict=True):
+                e = np.exp(a - a.max())
+                mu *= float(e[t] / e.sum())
+            mu = min(max(mu, EPS_MU), 1.0 - EPS_MU)
+            o_new = mu / (1.0 - mu)
+            o_old = odds.get(obj, 1.0)
+            odds[obj] = o_new
+            z = z - o_old + o_new
+            yy = yy - _olo(o_old) + _olo(o_new)
+            answers.append((flat, read))
+        new_ent = (math.log(z) - yy / z) / _LN2 if answers else ent
+        reward = self.alpha * r_sp + self.beta * (ent - new_ent)
+        obs = Obs((bits, tuple(answers)))
+        return SearchState(truth, pos, sp, lam, odds, (z, yy, new_ent), used, obs, reward)
+
+    def _answer(
+        self, true_values: tuple[int, ...], lam: tuple[np.ndarray, ...] | None, dist: int
+    ) -> tuple[tuple[np.ndarray, ...], int]:
+        """One simulated VLM answer fused into Λ (eq. 7); also which attributes read as the
+        target's value (a bit per described attribute)."""
+        rng = self.rng
+        qu = float(rng.random())
+        if self.blur is not None and dist > 0:
+            qu = float(self.blur.quantile(qu, dist))
+        out = []
+        read = 0
+        for a, v in enumerate(true_values):
+            cum = self.cum_bins[a]
+            b = min(int(np.searchsorted(cum, qu, side="right")), cum.size - 1)
+            table = self.log_answers[a]
+            s_idx = int(rng.integers(table.shape[2]))
+            base = lam[a] if lam is not None else np.zeros(self.k[a])
+            out.append(base + self.weights[a][b] * table[b, v, s_idx])
+            if int(np.argmax(self.answers[a][b, v, s_idx])) == self.targets[a]:
+                read |= 1 << a
+        return tuple(out), read
+
+
+class _Belief(pomdp_py.GenerativeDistribution):  # type: ignore[misc]
+    def __init__(self, domain: SearchDomain) -> None:
+        self.domain = domain
+
+    def random(self, **kwargs: Any) -> SearchState:
+        return self.domain.sample_root()
+
+
+class _Model(pomdp_py.BlackboxModel):  # type: ignore[misc]
+    def __init__(self, domain: SearchDomain) -> None:
+        self.domain = domain
+
+    def sample(
+        self, state: SearchState, action: Move, **kwargs: Any
+    ) -> tuple[Any, Any, float, int]:
+        nxt = self.domain.step(state, action)
+        return nxt, nxt.obs, nxt.reward, 1  # pomdp-py 1.3.5 wants (s', o, r, n_steps)
+
+
+class _Policy(pomdp_py.RolloutPolicy):  # type: ignore[misc]
+    """Feasible moves; rollouts pick one uniformly with the plan's generator."""
+
+    def __init__(self, domain: SearchDomain) -> None:
+        self.domain = domain
+
+    def get_all_actions(self, state: Any = None, history: Any = None) -> tuple[Move, ...]:
+        pos = self.domain.root_pos if state is None else state.pos
+        return self.domain.moves(pos)
+
+    def rollout(self, state: Any, history: Any = None) -> Move:
+        moves = self.domain.moves(state.pos)
+        return moves[int(self.domain.rng.integers(len(moves)))]
+
+
+def plan_pouct(
+    view: AgentView,
+    rng: np.random.Generator,
+    *,
+    budget_ms: float,
+    num_sims: int | None,
+    max_depth: int,
+    exploration_const: float,
+    discount: float,
+    alpha: float,
+    beta: float,
+) -> tuple[Cell, dict[str, float]]:
+    """One POUCT search from the view's beliefs: the move and diagnostics (sims, value)."""
+    domain = SearchDomain(view, rng, alpha, beta)
+    domain.root_pos = (int(view.position[0]), int(view.position[1]))
+    policy = _Policy(domain)
+    agent = pomdp_py.Agent(_Belief(domain), policy, blackbox_model=_Model(domain))
+    planner = pomdp_py.POUCT(
+        max_depth=int(max_depth),
+        planning_time=-1.0 if num_sims is not None else float(budget_ms) / 1e3,
+        num_sims=int(num_sims) if num_sims is not None else -1,
+        discount_factor=float(discount),
+        exploration_const=float(exploration_const),
+        num_visits_init=0,
+        value_init=0,
+        rollout_policy=policy,
+        show_progress=False,
+    )
+    action = planner.plan(agent)
+    root = agent.tree
+    value = float(root[action].value) if root is not None and root[action] is not None else 0.0
+    info = {"sims": float(planner.last_num_sims), "value": value}
+    return action.delta, info
