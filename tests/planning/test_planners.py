@@ -24,7 +24,18 @@ from vlmsearch.world import PAPER_VOCABULARY, parse_description
 from vlmsearch.world.sensor import footprint_cells
 
 DESC = parse_description("red striped triangle", PAPER_VOCABULARY)
-DEFAULT_PARAMS = {"eig": {"alpha": 0.5, "beta": 0.5, "horizon": 3}}
+DEFAULT_PARAMS = {
+    "eig": {"alpha": 0.5, "beta": 0.5, "horizon": 3},
+    "pouct": {"num_sims": 30},  # a fixed number of simulations: reproducible and quick
+}
+#: Planners that need an optional extra: the contract is checked where it is installed.
+EXTRAS = {"pouct": "pomdp_py"}
+
+
+def build(name: str):  # type: ignore[no-untyped-def]
+    if name in EXTRAS:
+        pytest.importorskip(EXTRAS[name])
+    return make_planner(name, **DEFAULT_PARAMS.get(name, {}))
 
 
 def fresh_view(model, shape, position, *, n_total=3, requery=False):  # type: ignore[no-untyped-def]
@@ -82,7 +93,7 @@ def test_agent_view_holds_no_world_types() -> None:
 )
 def test_contract_feasible_moves(obs_model, name, shape, start) -> None:  # type: ignore[no-untyped-def]
     """Every planner returns an 8-connected move that stays on the grid, step after step."""
-    planner = make_planner(name, **DEFAULT_PARAMS.get(name, {}))
+    planner = build(name)
     planner.reset()
     view = fresh_view(obs_model, shape, start)
     rng = np.random.default_rng(0)
@@ -103,7 +114,7 @@ def test_contract_feasible_moves(obs_model, name, shape, start) -> None:  # type
 
 @pytest.mark.parametrize("name", sorted(PLANNERS))
 def test_contract_no_move_on_single_cell(obs_model, name) -> None:  # type: ignore[no-untyped-def]
-    planner = make_planner(name, **DEFAULT_PARAMS.get(name, {}))
+    planner = build(name)
     view = fresh_view(obs_model, (1, 1), (0, 0), n_total=1)
     assert planner.plan(view, np.random.default_rng(0)).move == (0, 0)
 

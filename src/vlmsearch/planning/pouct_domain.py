@@ -69,7 +69,7 @@ def _olo(o: float) -> float:
     return o * math.log(o)
 
 
-class Move(pomdp_py.Action):  # type: ignore[misc]
+class Move(pomdp_py.Action):
     """One 8-connected move (dx, dy)."""
 
     def __init__(self, dx: int, dy: int) -> None:
@@ -88,7 +88,7 @@ class Move(pomdp_py.Action):  # type: ignore[misc]
 ALL_MOVES: tuple[Move, ...] = tuple(Move(int(a), int(b)) for a, b in MOVES)
 
 
-class Obs(pomdp_py.Observation):  # type: ignore[misc]
+class Obs(pomdp_py.Observation):
     """The coarse observation keying the tree (see the module docstring)."""
 
     def __init__(self, key: tuple[Any, ...]) -> None:
@@ -112,7 +112,7 @@ class Truth:
         self.values = values
 
 
-class SearchState(pomdp_py.State):  # type: ignore[misc]
+class SearchState(pomdp_py.State):
     """Truth + robot cell + the belief along the simulated history (compared by identity)."""
 
     def __init__(
@@ -144,6 +144,7 @@ class SearchDomain:
         self, view: AgentView, rng: np.random.Generator, alpha: float, beta: float
     ) -> None:
         self.rng = rng
+        self.root_pos: Cell = (int(view.position[0]), int(view.position[1]))
         self.alpha, self.beta = float(alpha), float(beta)
         self.shape = view.shape
         w, h = view.shape
@@ -192,11 +193,10 @@ class SearchDomain:
         free = np.ones(w * h, dtype=bool)
         free[list(self.candidate_flat)] = False
         self.free_cells = np.flatnonzero(free)
-        weights = np.asarray(self.p0)[self.free_cells]
-        total = float(weights.sum())
-        self.free_p = (
-            weights / total if total > 0 else np.full(weights.size, 1 / max(1, weights.size))
-        )
+        # undiscovered objects lie on distinct cells drawn ∝ p (a floor keeps every cell
+        # possible, so enough cells are left to draw without replacement)
+        weights = np.asarray(self.p0)[self.free_cells] + 1e-12
+        self.free_p = weights / weights.sum()
         self._moves: dict[Cell, tuple[Move, ...]] = {}
 
     # -- actions ---------------------------------------------------------------------------
@@ -242,25 +242,19 @@ class SearchDomain:
         objects = {c[0] * h + c[1]: j for j, c in enumerate(self.ids)}
         values = [self._values(j, j == t) for j in range(self.n_known)]
         n_new = min(n_new, self.free_cells.size)
+        target = t
         if n_new > 0:
             cells = rng.choice(self.free_cells, size=n_new, replace=False, p=self.free_p)
-            target_new = int(rng.integers(n_new)) if t == self.n_known else -1
+            if t == self.n_known:  # the target is not discovered yet: one of the new objects
+                target = self.n_known + int(rng.integers(n_new))
             for i, flat in enumerate(cells.tolist()):
                 objects[int(flat)] = self.n_known + i
-                values.append(self._values(None, i == target_new))
-        target = t if t < self.n_known else self.n_known + max(0, int(rng.integers(max(n_new, 1))))
+                values.append(self._values(None, self.n_known + i == target))
         truth = Truth(objects, target, values)
+        # the root belief is shared: `step` copies what it changes
         return SearchState(
-            truth,
-            self.root_pos,
-            {},
-            dict(self.root_lam),
-            dict(self.root_odds),
-            self.root_zy,
-            self.root_used,
+            truth, self.root_pos, {}, self.root_lam, self.root_odds, self.root_zy, self.root_used
         )
-
-    root_pos: Cell = (0, 0)
 
     # -- one step of the generative model --------------------------------------------------
 
@@ -347,7 +341,7 @@ class SearchDomain:
         return tuple(out), read
 
 
-class _Belief(pomdp_py.GenerativeDistribution):  # type: ignore[misc]
+class _Belief(pomdp_py.GenerativeDistribution):
     def __init__(self, domain: SearchDomain) -> None:
         self.domain = domain
 
@@ -355,7 +349,7 @@ class _Belief(pomdp_py.GenerativeDistribution):  # type: ignore[misc]
         return self.domain.sample_root()
 
 
-class _Model(pomdp_py.BlackboxModel):  # type: ignore[misc]
+class _Model(pomdp_py.BlackboxModel):
     def __init__(self, domain: SearchDomain) -> None:
         self.domain = domain
 
@@ -366,7 +360,7 @@ class _Model(pomdp_py.BlackboxModel):  # type: ignore[misc]
         return nxt, nxt.obs, nxt.reward, 1  # pomdp-py 1.3.5 wants (s', o, r, n_steps)
 
 
-class _Policy(pomdp_py.RolloutPolicy):  # type: ignore[misc]
+class _Policy(pomdp_py.RolloutPolicy):
     """Feasible moves; rollouts pick one uniformly with the plan's generator."""
 
     def __init__(self, domain: SearchDomain) -> None:
@@ -395,7 +389,6 @@ def plan_pouct(
 ) -> tuple[Cell, dict[str, float]]:
     """One POUCT search from the view's beliefs: the move and diagnostics (sims, value)."""
     domain = SearchDomain(view, rng, alpha, beta)
-    domain.root_pos = (int(view.position[0]), int(view.position[1]))
     policy = _Policy(domain)
     agent = pomdp_py.Agent(_Belief(domain), policy, blackbox_model=_Model(domain))
     planner = pomdp_py.POUCT(
