@@ -258,6 +258,9 @@ def write_report(
     for claim, verdict, evidence in findings(search_summary):
         lines.append(f"- **{claim}** — {verdict}: {evidence}.")
     lines.append("")
+    from vlmsearch.study.baselines import report_section  # optional: OUT/baselines, pomdp extra
+
+    lines += report_section(Path(path).parent)
     text = "\n".join(lines)
     atomic_write_text(Path(path), text)
     return text

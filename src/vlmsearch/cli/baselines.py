@@ -1,0 +1,62 @@
+"""`vlmsearch baseline-study`: the field's baselines beside EIG on paired seeds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from vlmsearch.cli import app
+from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
+from vlmsearch.cli.options import SET_OPTION, effective_preset
+
+__all__ = ["baseline_study"]
+
+
+@app.command("baseline-study")
+def baseline_study(
+    preset: str = typer.Option("paper", help="Preset name (paper, quick, ...)."),
+    trials: int = typer.Option(
+        40, min=1, help="Trials of Random, Coverage, Frontier, Greedy, EIG."
+    ),
+    pouct_trials: int = typer.Option(20, min=1, help="Trials of POUCT at 10 and 100 ms."),
+    pouct_slow_trials: int = typer.Option(8, min=1, help="Trials of POUCT at 1000 ms."),
+    pouct: bool = typer.Option(
+        True, help="Include POUCT (needs the optional extra 'pomdp'; skipped with a note if not)."
+    ),
+    seed: int = seed_option(0, "Base seed; trial i uses seed + i in every condition."),
+    out: Path = typer.Option(
+        Path("results/baselines"), "--out", "-o", help="Output folder (resumable)."
+    ),
+    executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
+    workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
+    progress: bool = typer.Option(True, help="Show a progress bar."),
+    sets: list[str] | None = SET_OPTION,
+) -> None:
+    """Run (or resume) the side-by-side study of docs/baselines.md; write baselines.csv/.png.
+
+    Each group (field, pouct, pouct-1s) is a search study in its own sub-folder of OUT.
+    """
+    from vlmsearch.cli.search import backend_spec
+    from vlmsearch.planning.pouct import MISSING, pomdp_available
+    from vlmsearch.study.baselines import default_groups, run_baseline_study, table_lines
+    from vlmsearch.study.executors import make_executor
+
+    p = effective_preset(preset, sets)
+    with_pouct = pouct and pomdp_available()
+    if pouct and not with_pouct:
+        typer.echo(f"POUCT skipped: {MISSING}", err=True)
+    groups = default_groups(trials, pouct_trials, pouct_slow_trials, pouct=with_pouct)
+    for g in groups:
+        g.conditions()  # every spec checked before any file is written
+    check_seed_range(seed, max(g.trials for g in groups))
+    make_executor(executor, workers=workers)
+    check_workers(workers)
+    check_out_dir(out)
+    spec = backend_spec("embedded", None, None, None, False, p)
+    res = run_baseline_study(
+        p, out, groups, seed=seed, backend=spec, executor=executor, workers=workers,
+        progress=progress,
+    )  # fmt: skip
+    typer.echo("\n".join(table_lines(res.table)))
+    typer.echo(f"wrote {out}/baselines.csv, baselines.png")
