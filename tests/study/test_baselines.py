@@ -46,7 +46,7 @@ def test_table_pairs_each_condition_with_the_reference_on_shared_seeds() -> None
 
 
 def test_groups_are_checked() -> None:
-    assert [g.name for g in default_groups()] == ["field", "pouct", "pouct-1s"]
+    assert [g.name for g in default_groups()] == ["field", "pouct", "pouct-1s", "pouct-sims"]
     assert [g.name for g in default_groups(pouct=False)] == ["field"]
     with pytest.raises(ConfigError):
         default_groups(0)
@@ -72,7 +72,7 @@ def test_baseline_study_cli(tmp_path: Path, capsys) -> None:  # type: ignore[no-
             str(out), "--set", "search.t_max=3"]  # fmt: skip
     assert main(argv) == 0
     table = pd.read_csv(out / "baselines.csv")
-    assert len(table) == 12 and (out / "baselines.png").is_file()
+    assert len(table) == 13 and (out / "baselines.png").is_file()
     n = dict(zip(table["condition"], table["n"], strict=True))
     assert n["frontier"] == 2 and n["pouct-budget_ms=100"] == 1 and n["pouct-budget_ms=1000"] == 1
     assert "Frontier" in capsys.readouterr().out

@@ -151,6 +151,7 @@ class SearchDomain:
         sp = view.spatial
         self.p_d, self.p_fa = float(sp.p_detect), float(sp.p_false_alarm)
         self.p0: list[float] = np.asarray(sp.probabilities, dtype=np.float64).ravel().tolist()
+        self.h0: list[float] = [_h(p) for p in self.p0]
         r = view.sensor.radius
         self.offsets = [(dx, dy) for dx in range(-r, r + 1) for dy in range(-r, r + 1)]
         self.r_img = view.sensor.imaging_radius
@@ -169,11 +170,17 @@ class SearchDomain:
         y = float((odds * np.log(odds)).sum())
         self.root_zy = (z, y, (math.log(z) - y / z) / _LN2)
         _, pi, pi0 = sem.posterior()
-        self.target_p = np.append(np.asarray(pi, dtype=np.float64), max(float(pi0), 0.0))
-        self.target_p /= self.target_p.sum()
-        fused = [[np.exp(a[j] - a[j].max()) for a in lam] for j in range(self.n_known)]
-        self.fused = [[f / f.sum() for f in row] for row in fused]
+        target_p = np.append(np.asarray(pi, dtype=np.float64), max(float(pi0), 0.0))
+        self.target_cum = np.cumsum(target_p / target_p.sum())
         self.k = [int(a.shape[1]) for a in lam] if lam else []
+        self.target_row = np.asarray(self.targets, dtype=np.int64)
+        # cumulative fused distributions (eq. 8), (N_t, A, K_max), padded past K_a with 2.0
+        k_max = max(self.k, default=1)
+        self.cum_fused = np.full((self.n_known, len(self.k), k_max), 2.0)
+        for a, arr in enumerate(lam):
+            e = np.exp(arr - arr.max(axis=1, keepdims=True))
+            self.cum_fused[:, a, : self.k[a]] = np.cumsum(e / e.sum(axis=1, keepdims=True), axis=1)
+        self.k_arr = np.asarray(self.k, dtype=np.int64)
         model = view.observation_model
         names = sem.described_attributes
         self.att = [model[n] for n in names]
@@ -193,10 +200,9 @@ class SearchDomain:
         free = np.ones(w * h, dtype=bool)
         free[list(self.candidate_flat)] = False
         self.free_cells = np.flatnonzero(free)
-        # undiscovered objects lie on distinct cells drawn ∝ p (a floor keeps every cell
-        # possible, so enough cells are left to draw without replacement)
-        weights = np.asarray(self.p0)[self.free_cells] + 1e-12
-        self.free_p = weights / weights.sum()
+        # undiscovered objects lie on distinct cells drawn ∝ p without replacement (Gumbel
+        # top-k; a floor keeps every cell possible, so enough cells are left)
+        self.free_logp = np.log(np.asarray(self.p0)[self.free_cells] + 1e-12)
         self._moves: dict[Cell, tuple[Move, ...]] = {}
 
     # -- actions ---------------------------------------------------------------------------
@@ -216,41 +222,50 @@ class SearchDomain:
 
     # -- root sampling ---------------------------------------------------------------------
 
-    def _values(self, j: int | None, is_target: bool) -> tuple[int, ...]:
-        """True described values of object j (None: undiscovered), see the module doc."""
-        if is_target:
-            return tuple(self.targets)
+    def _values(self, target: int, n_new: int) -> list[tuple[int, ...]]:
+        """True described values of the N_t known and `n_new` new objects (module doc)."""
         rng = self.rng
-        for _ in range(20):
-            if j is None:
-                vals = tuple(int(rng.integers(k)) for k in self.k)
-            else:
-                vals = tuple(
-                    int(rng.choice(k, p=f)) for k, f in zip(self.k, self.fused[j], strict=True)
-                )
-            if vals != tuple(self.targets):
-                return vals
-        first = (self.targets[0] + 1 + int(rng.integers(self.k[0] - 1))) % self.k[0]
-        return (first, *self.targets[1:])
+        n_attr = len(self.k)
+        n = self.n_known + n_new
+        vals = np.empty((n, n_attr), dtype=np.int64)
+        redo = np.ones(n, dtype=bool)
+        redo[target] = False
+        vals[target] = self.target_row
+        for _ in range(20):  # non-targets: redraw any that match the whole description
+            rows = np.flatnonzero(redo)
+            if rows.size == 0:
+                break
+            u = rng.random((rows.size, n_attr))
+            known = rows < self.n_known
+            if known.any():
+                cum = self.cum_fused[rows[known]]
+                vals[rows[known]] = (u[known][:, :, None] >= cum).sum(axis=2)
+            vals[rows[~known]] = np.floor(u[~known] * self.k_arr).astype(np.int64)
+            np.minimum(vals, self.k_arr - 1, out=vals)
+            redo[rows] = (vals[rows] == self.target_row).all(axis=1)
+        for r in np.flatnonzero(redo):  # still matching after 20 draws: change one value
+            vals[r, 0] = (self.targets[0] + 1 + int(rng.integers(self.k[0] - 1))) % self.k[0]
+        return [tuple(row) for row in vals.tolist()]
 
     def sample_root(self) -> SearchState:
         """One root state drawn from our beliefs (see the module docstring)."""
         rng = self.rng
-        t = int(rng.choice(self.target_p.size, p=self.target_p))
-        n_new = self.n_total - self.n_known
+        t = min(int(np.searchsorted(self.target_cum, rng.random(), side="right")), self.n_known)
         h = self.shape[1]
         objects = {c[0] * h + c[1]: j for j, c in enumerate(self.ids)}
-        values = [self._values(j, j == t) for j in range(self.n_known)]
-        n_new = min(n_new, self.free_cells.size)
+        n_new = min(self.n_total - self.n_known, self.free_cells.size)
         target = t
         if n_new > 0:
-            cells = rng.choice(self.free_cells, size=n_new, replace=False, p=self.free_p)
+            keys = self.free_logp + rng.gumbel(size=self.free_logp.size)
+            top = np.argpartition(-keys, n_new - 1)[:n_new]
+            cells = self.free_cells[np.sort(top)]
             if t == self.n_known:  # the target is not discovered yet: one of the new objects
                 target = self.n_known + int(rng.integers(n_new))
             for i, flat in enumerate(cells.tolist()):
                 objects[int(flat)] = self.n_known + i
-                values.append(self._values(None, self.n_known + i == target))
-        truth = Truth(objects, target, values)
+        elif t == self.n_known:  # no room for an undiscovered target (π∅ = 0 up to rounding)
+            target = self.n_known - 1
+        truth = Truth(objects, target, self._values(target, n_new))
         # the root belief is shared: `step` copies what it changes
         return SearchState(
             truth, self.root_pos, {}, self.root_lam, self.root_odds, self.root_zy, self.root_used
@@ -265,7 +280,7 @@ class SearchDomain:
         x, y = s.pos[0] + action.delta[0], s.pos[1] + action.delta[1]
         truth = s.truth
         sp = dict(s.sp)
-        p0 = self.p0
+        p0, h0 = self.p0, self.h0
         p_d, p_fa = self.p_d, self.p_fa
         u = rng.random(len(self.offsets))
         bits = 0
@@ -278,14 +293,18 @@ class SearchDomain:
             i = cx * h + cy
             obj = truth.objects.get(i)
             fired = bool(u[b] < (p_d if obj is not None else p_fa))
-            p = sp.get(i, p0[i])
+            p = sp.get(i)
+            if p is None:
+                p, h_old = p0[i], h0[i]
+            else:
+                h_old = _h(p)
             if fired:
                 bits |= 1 << b
                 num, den = p * p_d, p * p_d + (1.0 - p) * p_fa
             else:
                 num, den = p * (1.0 - p_d), p * (1.0 - p_d) + (1.0 - p) * (1.0 - p_fa)
             q = num / den if den > 0.0 else p
-            r_sp += _h(p) - _h(q)
+            r_sp += h_old - _h(q)
             sp[i] = q
             if fired and obj is not None and max(abs(dx), abs(dy)) <= self.r_img:
                 views.append((obj, i, max(abs(dx), abs(dy))))

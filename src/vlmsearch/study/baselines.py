@@ -1,8 +1,8 @@
 """The side-by-side study: baselines from the field beside the five EIG weightings.
 
 Conditions (docs/baselines.md): the paper's Random and Coverage, the VLFM-style `frontier`,
-`greedy`, pomdp-py `pouct` at wall-clock budgets of 10, 100 and 1000 ms per step (optional
-extra ``pomdp``) and the five EIG weightings — all on the same preset and paired seeds:
+`greedy`, pomdp-py `pouct` at wall-clock budgets of 10, 100 and 1000 ms per step and at a
+fixed 300 simulations per step (optional extra ``pomdp``) and the five EIG weightings — all on the same preset and paired seeds:
 trial i uses seed + i in every condition, so the first n trials of every group share their
 worlds. The study runs in groups (`BaselineGroup`), each a resumable search study in its own
 sub-folder, so the costly POUCT budgets can run on fewer seeds than the rest (stated in the
@@ -36,6 +36,7 @@ from vlmsearch.study.store import atomic_write, atomic_write_text
 
 __all__ = [
     "FIELD_SPECS",
+    "POUCT_SIMS_SPECS",
     "POUCT_SLOW_SPECS",
     "POUCT_SPECS",
     "REFERENCE",
@@ -61,6 +62,9 @@ FIELD_SPECS: tuple[str, ...] = (
 )
 POUCT_SPECS: tuple[str, ...] = ("pouct:budget_ms=10", "pouct:budget_ms=100")
 POUCT_SLOW_SPECS: tuple[str, ...] = ("pouct:budget_ms=1000",)
+#: The reproducible companion: a fixed number of simulations (≈ what 100 ms buys on an idle
+#: core, benchmarks/README.md), independent of the machine's load.
+POUCT_SIMS_SPECS: tuple[str, ...] = ("pouct:num_sims=300",)
 #: The condition every other is paired with.
 REFERENCE = "eig-0.5-0.5"
 
@@ -81,7 +85,8 @@ def default_groups(
     trials: int = 40, pouct_trials: int = 20, slow_trials: int = 8, *, pouct: bool = True
 ) -> tuple[BaselineGroup, ...]:
     """The study of docs/baselines.md: every cheap planner on `trials` seeds, POUCT at 10 and
-    100 ms on `pouct_trials`, POUCT at 1 s on `slow_trials` (`pouct=False`: no POUCT)."""
+    100 ms and at 300 simulations on `pouct_trials`, POUCT at 1 s on `slow_trials`
+    (`pouct=False`: no POUCT)."""
     for n, what in ((trials, "trials"), (pouct_trials, "POUCT trials"), (slow_trials, "trials")):
         if int(n) != n or n < 1:
             raise ConfigError(f"baseline study {what} must be >= 1, got {n!r}")
@@ -89,6 +94,7 @@ def default_groups(
     if pouct:
         groups.append(BaselineGroup("pouct", POUCT_SPECS, int(pouct_trials)))
         groups.append(BaselineGroup("pouct-1s", POUCT_SLOW_SPECS, int(slow_trials)))
+        groups.append(BaselineGroup("pouct-sims", POUCT_SIMS_SPECS, int(pouct_trials)))
     return tuple(groups)
 
 
