@@ -25,6 +25,9 @@ def baseline_study(
         True, help="Include POUCT (needs the optional extra 'pomdp'; skipped with a note if not)."
     ),
     seed: int = seed_option(0, "Base seed; trial i uses seed + i in every condition."),
+    calibration: Path | None = typer.Option(
+        None, help="Calibration JSON (e.g. reproduce's calibration.json; default: none)."
+    ),
     out: Path = typer.Option(
         Path("results/baselines"), "--out", "-o", help="Output folder (resumable)."
     ),
@@ -37,6 +40,7 @@ def baseline_study(
 
     Each group (field, pouct, pouct-1s) is a search study in its own sub-folder of OUT.
     """
+    from vlmsearch.belief.calibration_format import load_observation_model
     from vlmsearch.cli.search import backend_spec
     from vlmsearch.planning.pouct import MISSING, pomdp_available
     from vlmsearch.study.baselines import default_groups, run_baseline_study, table_lines
@@ -54,9 +58,15 @@ def baseline_study(
     check_workers(workers)
     check_out_dir(out)
     spec = backend_spec("embedded", None, None, None, False, p)
+    model = (
+        None
+        if calibration is None
+        else load_observation_model(calibration, p.search.interface, p.world.vocabulary).to_dict()
+    )
     res = run_baseline_study(
-        p, out, groups, seed=seed, backend=spec, executor=executor, workers=workers,
-        progress=progress,
+        p, out, groups, seed=seed, backend=spec, calibration=model,
+        calibration_path=None if calibration is None else str(calibration), executor=executor,
+        workers=workers, progress=progress,
     )  # fmt: skip
     typer.echo("\n".join(table_lines(res.table)))
     typer.echo(f"wrote {out}/baselines.csv, baselines.png")

@@ -2,11 +2,11 @@
 
 Conditions (docs/baselines.md): the paper's Random and Coverage, the VLFM-style `frontier`,
 `greedy`, pomdp-py `pouct` at wall-clock budgets of 10, 100 and 1000 ms per step and at a
-fixed 300 simulations per step (optional extra ``pomdp``) and the five EIG weightings — all on the same preset and paired seeds:
-trial i uses seed + i in every condition, so the first n trials of every group share their
-worlds. The study runs in groups (`BaselineGroup`), each a resumable search study in its own
-sub-folder, so the costly POUCT budgets can run on fewer seeds than the rest (stated in the
-table: ``n``). `baseline_table` then reads all the trials together:
+fixed 300 simulations per step (optional extra ``pomdp``) and the five EIG weightings — all
+on the same preset and paired seeds: trial i uses seed + i in every condition, so the first
+n trials of every group share their worlds. The study runs in groups (`BaselineGroup`), each
+a resumable search study in its own sub-folder, so the costly POUCT budgets can run on fewer
+seeds than the rest (stated in the table: ``n``). `baseline_table` reads all trials together:
 
 * outcomes — converged and correct rates (eq. 18 fired; the declared cell is the target);
 * time to resolution — mean steps with non-converged trials at T_max, 95 % bootstrap CI;
@@ -112,6 +112,8 @@ def run_baseline_study(
     *,
     seed: int = 0,
     backend: Any = None,
+    calibration: dict[str, Any] | None = None,
+    calibration_path: str | None = None,
     executor: str = "local",
     workers: int | None = None,
     progress: bool = True,
@@ -119,7 +121,8 @@ def run_baseline_study(
     """Run (or resume) every group, then write baselines.csv and baselines.png in `out_dir`.
 
     Every condition is parsed (a bad spec or a missing extra raises) before any file is
-    written.
+    written. `calibration` is the observation model as a dict (`run_search_study`): the
+    paper's study (`vlmsearch reproduce`) uses its own calibration.json.
     """
     from vlmsearch.study.search_study import run_search_study
 
@@ -134,6 +137,8 @@ def run_baseline_study(
             trials=group.trials,
             seed=seed,
             backend=backend,
+            calibration=calibration,
+            calibration_path=calibration_path,
             executor=executor,
             workers=workers,
             progress=progress,
