@@ -20,7 +20,9 @@ def baseline_study(
         40, min=1, help="Trials of Random, Coverage, Frontier, Greedy, EIG."
     ),
     pouct_trials: int = typer.Option(20, min=1, help="Trials of POUCT at 10 and 100 ms."),
-    pouct_slow_trials: int = typer.Option(8, min=1, help="Trials of POUCT at 1000 ms."),
+    pouct_slow_trials: int = typer.Option(
+        8, min=1, help="Trials of POUCT at 1000 ms and at 300 simulations per step."
+    ),
     pouct: bool = typer.Option(
         True, help="Include POUCT (needs the optional extra 'pomdp'; skipped with a note if not)."
     ),

@@ -85,7 +85,7 @@ def default_groups(
     trials: int = 40, pouct_trials: int = 20, slow_trials: int = 8, *, pouct: bool = True
 ) -> tuple[BaselineGroup, ...]:
     """The study of docs/baselines.md: every cheap planner on `trials` seeds, POUCT at 10 and
-    100 ms and at 300 simulations on `pouct_trials`, POUCT at 1 s on `slow_trials`
+    100 ms on `pouct_trials`, POUCT at 1 s and at 300 simulations per step on `slow_trials`
     (`pouct=False`: no POUCT)."""
     for n, what in ((trials, "trials"), (pouct_trials, "POUCT trials"), (slow_trials, "trials")):
         if int(n) != n or n < 1:
@@ -94,7 +94,7 @@ def default_groups(
     if pouct:
         groups.append(BaselineGroup("pouct", POUCT_SPECS, int(pouct_trials)))
         groups.append(BaselineGroup("pouct-1s", POUCT_SLOW_SPECS, int(slow_trials)))
-        groups.append(BaselineGroup("pouct-sims", POUCT_SIMS_SPECS, int(pouct_trials)))
+        groups.append(BaselineGroup("pouct-sims", POUCT_SIMS_SPECS, int(slow_trials)))
     return tuple(groups)
 
 
