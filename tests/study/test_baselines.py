@@ -41,8 +41,9 @@ def test_table_pairs_each_condition_with_the_reference_on_shared_seeds() -> None
     assert slow["d_correct_vs_ref"] == pytest.approx(-1.0)  # reference correct on both
     assert slow["d_time_vs_ref"] == pytest.approx(300.0)
     assert slow["plan_ms_per_step"] == 1000.0
+    assert slow["p_correct_vs_ref"] == pytest.approx(0.5)  # 2 discordant pairs, both one way
     lines = table_lines(baseline_table(_trials(), labels, t_max=400))
-    assert "reference" in lines[2] and "-100 pts (2)" in lines[3] and "+300" in lines[3]
+    assert "reference" in lines[2] and "-100 pts (2; p = 0.50)" in lines[3] and "+300" in lines[3]
 
 
 def test_groups_are_checked() -> None:

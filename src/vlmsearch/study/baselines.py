@@ -12,7 +12,8 @@ seeds than the rest (stated in the table: ``n``). `baseline_table` reads all tri
 * time to resolution — mean steps with non-converged trials at T_max, 95 % bootstrap CI;
 * VLM queries per trial, and plan time per step (median over trials of each trial's median);
 * paired with the reference (Balanced EIG, α = β = 0.5) on the seeds both ran: the
-  difference in correct rate and in mean time (condition − reference).
+  difference in correct rate (with the exact McNemar p-value) and in mean time
+  (condition − reference).
 
 A wall-clock budget depends on the machine and its load: the plan-time column says what a
 budget actually cost, and ``pouct:num_sims=N`` is the reproducible alternative.
@@ -43,6 +44,7 @@ __all__ = [
     "BaselineGroup",
     "baseline_table",
     "default_groups",
+    "mcnemar_exact",
     "plot_baselines",
     "report_section",
     "run_baseline_study",
@@ -190,8 +192,23 @@ def baseline_table(
                 mine["correct"].astype(bool).mean() - theirs["correct"].astype(bool).mean()
             )
             row["d_time_vs_ref"] = float(np.mean(_time(mine, t_max) - _time(theirs, t_max)))
+            row["p_correct_vs_ref"] = mcnemar_exact(
+                mine["correct"].astype(bool).to_numpy(), theirs["correct"].astype(bool).to_numpy()
+            )
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def mcnemar_exact(a: np.ndarray, b: np.ndarray) -> float:
+    """Two-sided exact McNemar p-value for paired binary outcomes (binomial test on the
+    discordant pairs; 1.0 when there are none)."""
+    from scipy.stats import binomtest
+
+    only_a = int(np.sum(a & ~b))
+    only_b = int(np.sum(~a & b))
+    if only_a + only_b == 0:
+        return 1.0
+    return float(binomtest(only_a, only_a + only_b, 0.5).pvalue)
 
 
 def _pct(x: float) -> str:
@@ -202,7 +219,7 @@ def table_lines(table: pd.DataFrame) -> list[str]:
     """The Markdown table of docs/baselines.md and report.md."""
     lines = [
         "| condition | n | converged | correct | time to resolution [95 % CI] | VLM queries "
-        "| plan ms / step | Δ correct vs Balanced (paired n) | Δ time vs Balanced |",
+        "| plan ms / step | Δ correct vs Balanced (paired n; McNemar p) | Δ time vs Balanced |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for _, r in table.iterrows():
@@ -210,7 +227,8 @@ def table_lines(table: pd.DataFrame) -> list[str]:
         if paired is None or pd.isna(paired):
             dc = dt = "reference" if r["condition"] == REFERENCE else "—"
         else:
-            dc = f"{100 * r['d_correct_vs_ref']:+.0f} pts ({int(paired)})"
+            p = r["p_correct_vs_ref"]
+            dc = f"{100 * r['d_correct_vs_ref']:+.0f} pts ({int(paired)}; p = {p:.2f})"
             dt = f"{r['d_time_vs_ref']:+.0f}"
         lines.append(
             f"| {r['label']} | {int(r['n'])} | {_pct(r['converged_rate'])} "
