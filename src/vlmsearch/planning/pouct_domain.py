@@ -29,6 +29,8 @@ attribute an answer q drawn from the bin's answers for the true value — fused 
 observation that keys the tree is coarse: the footprint's detection bits, and per answer
 the object cell and which described attributes it reads as the target's value.
 
+The query policy modelled is the paper's ``every`` (a view is always asked about).
+
 **Reward**: α·(drop of the spatial entropy H^sp) + β·(drop of the eq. 12 entropy H^sem)
 realized by the step, in bits. Its expectation over the model is the α·I_sp + β·I_sem of
 eq. 15 for that step, so a depth-H search optimizes the EIG objective closed-loop (the
