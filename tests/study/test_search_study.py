@@ -45,7 +45,15 @@ def test_paper_conditions() -> None:
     assert c.planner == "eig" and c.params_dict() == {"alpha": 0.25, "beta": 0.75}
     assert parse_condition("eig:alpha=0.25:beta=0.75") == c  # generic spec, same condition
     assert parse_condition("eig:beta=0.75:alpha=0.25") == c  # keys in any order
-    bad_specs = ("eig:1:2:3", "eig:a:b", "eig:0:0", "eig:-1:1", "eig:gamma=1", "no-such-planner", "")
+    bad_specs = (
+        "eig:1:2:3",
+        "eig:a:b",
+        "eig:0:0",
+        "eig:-1:1",
+        "eig:gamma=1",
+        "no-such-planner",
+        "",
+    )
     for bad in bad_specs:
         with pytest.raises(ConfigError):
             parse_conditions(bad)
