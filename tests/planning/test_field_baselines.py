@@ -235,3 +235,24 @@ def test_field_baselines_run_in_search_study_and_sweep(tmp_path: Path) -> None:
     cells = pd.read_csv(sweep / "trials.csv")
     assert set(cells["condition"]) == {"pouct-num_sims=20", "frontier"}
     assert len(cells) == 4
+
+
+def weighted_view(model):  # type: ignore[no-untyped-def]
+    """A view whose description accepts several colours (a weighted description, issue 15)."""
+    desc = parse_description("red or blue striped triangle", PAPER_VOCABULARY)
+    return dataclasses.replace(
+        view_at(model, (10, 10)),
+        semantic=SemanticBelief(PAPER_VOCABULARY, desc, 10, model.weight),
+    )
+
+
+def test_pouct_refuses_a_weighted_description(obs_model) -> None:  # type: ignore[no-untyped-def]
+    pytest.importorskip("pomdp_py")
+    with pytest.raises(ConfigError, match="crisp descriptions only"):
+        make_planner("pouct", num_sims=10).plan(weighted_view(obs_model), np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("name", ["frontier", "greedy"])
+def test_value_planners_take_a_weighted_description(obs_model, name) -> None:  # type: ignore[no-untyped-def]
+    res = make_planner(name).plan(weighted_view(obs_model), np.random.default_rng(0))
+    assert res.move in {(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)} - {(0, 0)}

@@ -51,6 +51,7 @@ import pomdp_py
 
 from vlmsearch.belief.identity import EPS_MU
 from vlmsearch.belief.semantic import EPS_Q
+from vlmsearch.errors import ConfigError
 from vlmsearch.planning.base import AgentView, Cell
 from vlmsearch.planning.distance_blur import DistanceBlur
 from vlmsearch.planning.paths import MOVES
@@ -162,7 +163,14 @@ class SearchDomain:
         self.n_total = sem.n_total
         self.ids: list[Cell] = [(int(c[0]), int(c[1])) for c in sem.candidate_ids]
         self.n_known = len(self.ids)
-        self.targets = sem.described_targets
+        if any(not isinstance(t, (int, np.integer)) for t in sem.described_targets):
+            # A weighted description (several acceptable values) would need the target's
+            # true values drawn from D_a and eq. 9's Σ_v D_a(v) p(v) in every simulation.
+            raise ConfigError(
+                "pouct plans for crisp descriptions only (one value per described attribute); "
+                "use eig, frontier or greedy for a weighted description"
+            )
+        self.targets: list[int] = [int(t) for t in sem.described_targets]  # type: ignore[arg-type]
         lam = sem.described_log_evidence()
         self.root_lam = {j: tuple(np.array(a[j]) for a in lam) for j in range(self.n_known)}
         mu = np.clip(sem.compatibilities(), EPS_MU, 1.0 - EPS_MU)
