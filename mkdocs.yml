@@ -62,10 +62,14 @@ nav:
   - Guides:
       - The embedded VLM: embedded_vlm.md
       - A real VLM: real_vlm_setup.md
+      - Real VLMs at full speed: real_vlm.md
       - Replay: replay.md
       - Environment API: environment.md
       - Extending: extending.md
       - The fit of the paper preset: fit.md
       - Selective querying: querying.md
       - Stopping with a guarantee: stopping.md
+      - Unknown candidate count: unknown_count.md
+      - Free-form descriptions: descriptions.md
+      - Baselines from the field: baselines.md
   - API reference: api.md
