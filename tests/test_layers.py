@@ -28,6 +28,7 @@ LAYERS: dict[str, int] = {
     "planning": 4,
     "agent": 5,
     "env": 6,
+    "team": 6,
     "episode": 6,
     "records": 6,
     "replay": 7,

@@ -22,6 +22,7 @@ __all__ = [
     "Preset",
     "SearchConfig",
     "SensorConfig",
+    "TeamConfig",
     "VLMConfig",
     "WorldConfig",
     "apply_overrides",
@@ -151,6 +152,67 @@ class SearchConfig:
 
 
 @dataclass(frozen=True)
+class TeamConfig:
+    """A team of robots sharing the search (`vlmsearch.team`, docs/team.md).
+
+    `robots` = 1 is the paper's single robot (every other field is then ignored, and the
+    episode runs today's single-robot loop). `starts`: one cell per robot (None: spread
+    around the grid centre, `world.team.default_starts`). `sharing`: "full" (one belief fed
+    by every robot), "none" (a belief per robot; the team stops when any robot's reaches
+    η) or "periodic:M" (own beliefs, evidence fused every M steps). `planning`:
+    "coordinated" (sequential greedy EIG) or "independent". `max_queries_per_step`: a
+    shared VLM budget per team step, allocated by semantic EIG (None: no cap).
+    """
+
+    robots: int = 1
+    starts: tuple[tuple[int, int], ...] | None = None
+    sharing: str = "full"
+    planning: str = "coordinated"
+    max_queries_per_step: int | None = None
+
+    def __post_init__(self) -> None:
+        _check(
+            not isinstance(self.robots, bool) and isinstance(self.robots, int) and self.robots >= 1,
+            f"team.robots must be an integer >= 1, got {self.robots!r}",
+        )
+        self.sharing_period  # noqa: B018 (validates the sharing spec)
+        _check(
+            self.planning in ("coordinated", "independent"),
+            f"team.planning must be 'coordinated' or 'independent', got {self.planning!r}",
+        )
+        _check(
+            self.max_queries_per_step is None or self.max_queries_per_step >= 1,
+            "team.max_queries_per_step must be >= 1 (or None: no cap)",
+        )
+        if self.starts is not None:
+            starts = tuple((int(x), int(y)) for x, y in self.starts)
+            object.__setattr__(self, "starts", starts)
+            _check(
+                len(starts) == self.robots,
+                f"team.starts names {len(starts)} cells for {self.robots} robots",
+            )
+            _check(len(set(starts)) == len(starts), "team.starts: two robots share a start cell")
+
+    @property
+    def sharing_period(self) -> int | None:
+        """Steps between evidence fusions: 1 for "full", None for "none", M for "periodic:M"."""
+        s = str(self.sharing).strip()
+        if s == "full":
+            return 1
+        if s == "none":
+            return None
+        kind, sep, m = s.partition(":")
+        if kind == "periodic" and sep:
+            try:
+                period = int(m)
+            except ValueError:
+                raise ConfigError(f"team.sharing={s}: M must be an integer >= 1") from None
+            _check(period >= 1, f"team.sharing={s}: M must be >= 1")
+            return period
+        raise ConfigError(f"unknown team.sharing {s!r}; known: full, none, periodic:M (M >= 1)")
+
+
+@dataclass(frozen=True)
 class VLMConfig:
     """The embedded VLM's profile and failure-model constants (`vlmsearch.vlm.embedded`).
 
@@ -199,9 +261,25 @@ class Preset:
     vlm: VLMConfig = field(default_factory=VLMConfig)
     #: Trials per condition in the search study.
     trials: int = 40
+    #: The robot team (default: one robot, the paper's setting).
+    team: TeamConfig = field(default_factory=TeamConfig)
+
+    def __post_init__(self) -> None:
+        starts = self.team.starts
+        w, h = self.world.shape
+        _check(
+            self.team.robots <= w * h,
+            f"team.robots={self.team.robots}: more robots than the {w * h} free cells",
+        )
+        for x, y in starts or ():
+            _check(0 <= x < w and 0 <= y < h, f"team.starts: cell ({x}, {y}) is off the grid")
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The preset as plain data (a one-robot team is left out: files stay as before)."""
+        d = dataclasses.asdict(self)
+        if self.team == TeamConfig():
+            del d["team"]
+        return d
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Preset:
@@ -217,6 +295,7 @@ class Preset:
                 search=SearchConfig(**data.get("search", {})),
                 vlm=VLMConfig(**data.get("vlm", {})),
                 trials=int(data.get("trials", 40)),
+                team=TeamConfig(**data.get("team", {})),
             )
         except (TypeError, KeyError) as exc:
             raise ConfigError(f"invalid preset data: {exc}") from None
@@ -288,7 +367,7 @@ def get_preset(name: str) -> Preset:
 # -- overrides from the command line (`--set SECTION.FIELD=VALUE`) --------------------------
 
 #: Preset sections `--set` reaches; `trials` is a plain field.
-SECTIONS = ("world", "sensor", "blur", "search", "vlm")
+SECTIONS = ("world", "sensor", "blur", "search", "vlm", "team")
 
 
 def override_keys(section: str | None = None) -> tuple[str, ...]:
@@ -324,6 +403,11 @@ def _parse_typed(text: str, annotation: str, key: str) -> Any:
             x = float(s)
             if math.isfinite(x):
                 return x
+        if kind.startswith("tuple[tuple[int"):  # cells: "x,y;x,y;..."
+            cells = [tuple(int(v) for v in c.split(",")) for c in s.split(";") if c.strip()]
+            if not cells or any(len(c) != 2 for c in cells):
+                raise ValueError
+            return tuple(cells)
         if kind.startswith("tuple[int"):
             parts = [int(v) for v in s.replace("(", "").replace(")", "").split(",")]
             if len(parts) != 2:

@@ -1,0 +1,212 @@
+"""`TeamSearchEnv`: K robots in one search-and-identify episode, a parallel multi-agent API.
+
+The API follows PettingZoo's *parallel* environments (``agents``, ``possible_agents``,
+``reset(seed) -> (observations, infos)``, ``step(actions) -> (observations, rewards,
+terminations, truncations, infos)``, all dicts keyed by robot name ``robot_0`` ...) without
+depending on PettingZoo. Each robot's observation is exactly `SearchEnv`'s (its cell, its
+sensor's detections, its camera's views); its action is a `Move`, a `Declare` or the same
+integer encoding. `Move(0, 0)` (wait) is allowed in a team: a robot may be hemmed in.
+
+**A team step**: the robots' moves are simultaneous; a robot whose target cell another
+robot ends in stays put (`world.team.resolve_moves`, reported as ``info["blocked"]``), so
+no two robots ever share a cell. Then every robot senses, robot 0 first (one sensor
+stream; the camera's view counter is shared, so each view of an object is a fresh one).
+A robot's camera does not image an object again from a cell *it* imaged it from.
+Any robot's `Declare` ends the episode for all (reward ±1 as in `SearchEnv`); after
+``search.t_max`` team steps the episode is truncated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+
+from vlmsearch.config import Preset, get_preset
+from vlmsearch.env.core import ViewLog
+from vlmsearch.errors import ConfigError
+from vlmsearch.world.actions import Cell, Declare, decode_action
+from vlmsearch.world.simulator import Task, World
+from vlmsearch.world.team import resolve_moves, team_starts
+
+__all__ = ["TeamSearchEnv", "robot_name"]
+
+
+def robot_name(i: int) -> str:
+    """The API name of robot `i` (``robot_0`` ...)."""
+    return f"robot_{i}"
+
+
+class TeamSearchEnv:
+    """K robots (``preset.team.robots``) searching one world; see the module docstring."""
+
+    metadata: ClassVar[dict[str, Any]] = {"name": "vlmsearch_team_v0", "is_parallelizable": True}
+
+    def __init__(self, preset: Preset | str = "paper", *, seed: int | None = None) -> None:
+        self.preset = get_preset(preset) if isinstance(preset, str) else preset
+        self.starts: tuple[Cell, ...] = team_starts(self.preset)
+        self.possible_agents = [robot_name(i) for i in range(len(self.starts))]
+        self.agents: list[str] = []
+        self._default_seed = seed
+        self._world: World | None = None
+        self.positions: list[Cell] = list(self.starts)
+        self.steps = 0
+        self.target_seen = False
+        self.declared: Cell | None = None
+        self.declared_by: int | None = None
+        self.done = False
+        self.trails: list[list[Cell]] = [[c] for c in self.starts]
+        self._imaged_from: list[dict[Cell, set[Cell]]] = []
+        self.last_views: list[tuple[ViewLog, ...]] = []
+        self.last_object_cells: list[tuple[Cell, ...]] = []
+
+    @property
+    def n_robots(self) -> int:
+        return len(self.starts)
+
+    # -- the parallel API -------------------------------------------------------------------------
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, dict[str, Any]], dict[str, dict[str, Any]]]:
+        """Build the seeded world, place the robots, sense from every start cell."""
+        if options:
+            raise ConfigError(f"TeamSearchEnv.reset takes no options, got {sorted(options)}")
+        s = seed if seed is not None else self._default_seed
+        self._world = World(self.preset, 0 if s is None else s)
+        self.positions = list(self.starts)
+        self.agents = list(self.possible_agents)
+        self.steps = 0
+        self.target_seen = False
+        self.declared = None
+        self.declared_by = None
+        self.done = False
+        self.trails = [[c] for c in self.starts]
+        self._imaged_from = [{} for _ in self.starts]
+        self.last_views = [() for _ in self.starts]
+        self.last_object_cells = [() for _ in self.starts]
+        obs = {robot_name(i): self._observe(i) for i in range(self.n_robots)}
+        return obs, {a: self._info() for a in self.agents}
+
+    def step(self, actions: Mapping[str, Any]) -> tuple[dict[str, Any], ...]:
+        """One team step: (observations, rewards, terminations, truncations, infos)."""
+        world = self.world
+        if self.done:
+            raise ConfigError("the episode is over: call reset() first")
+        missing = sorted(set(self.agents) - set(actions))
+        extra = sorted(set(actions) - set(self.agents))
+        if missing or extra:
+            raise ConfigError(f"one action per robot: missing {missing}, unknown {extra}")
+        acts = [
+            decode_action(actions[robot_name(i)], world.scenario.shape)
+            for i in range(self.n_robots)
+        ]
+        for i, act in enumerate(acts):
+            if isinstance(act, Declare):  # the first declaring robot ends the episode
+                return self._declare(i, act)
+        targets = [world.move(self.positions[i], (a.dx, a.dy)) for i, a in enumerate(acts)]  # type: ignore[union-attr]
+        new, blocked = resolve_moves(self.positions, targets)
+        self.positions = list(new)
+        self.steps += 1
+        for i, c in enumerate(new):
+            self.trails[i].append(c)
+        obs = {robot_name(i): self._observe(i) for i in range(self.n_robots)}
+        truncated = self.steps >= self.preset.search.t_max
+        self.done = truncated
+        names = list(self.agents)
+        if truncated:
+            self.agents = []
+        return (
+            obs,
+            {a: 0.0 for a in names},
+            {a: False for a in names},
+            {a: truncated for a in names},
+            {a: {**self._info(), "blocked": blocked[i]} for i, a in enumerate(names)},
+        )
+
+    def close(self) -> None:
+        self._world = None
+
+    # -- what the agents are told and what evaluation may read ----------------------------------
+
+    @property
+    def world(self) -> World:
+        if self._world is None:
+            raise ConfigError("call reset() before using the environment")
+        return self._world
+
+    def task(self, robot: int = 0) -> Task:
+        """Robot `robot`'s task statement: the world's, with that robot's start cell."""
+        from dataclasses import replace
+
+        return replace(self.world.task(), start=self.starts[robot])
+
+    # -- internals ------------------------------------------------------------------------------
+
+    def _info(self) -> dict[str, Any]:
+        return {"steps": self.steps}
+
+    def _declare(self, i: int, act: Declare) -> tuple[dict[str, Any], ...]:
+        world = self.world
+        self.done = True
+        self.declared_by = i
+        self.declared = None if act.cell is None else (int(act.cell[0]), int(act.cell[1]))
+        correct = self.declared is not None and (
+            world.candidate_id(self.declared) == world.scenario.target_id
+        )
+        names = list(self.agents)
+        self.agents = []
+        w, h = world.scenario.shape
+        empty = {
+            a: {
+                "position": np.asarray(self.positions[j], dtype=np.int64),
+                "detections": np.full((w, h), -1, dtype=np.int8),
+                "views": (),
+            }
+            for j, a in enumerate(names)
+        }
+        reward = 1.0 if correct else -1.0
+        return (
+            empty,
+            {a: reward for a in names},
+            {a: True for a in names},
+            {a: False for a in names},
+            {a: {**self._info(), "correct": correct, "declared_by": i} for a in names},
+        )
+
+    def _observe(self, i: int) -> dict[str, Any]:
+        """Robot i's observation, exactly as `SearchEnv` builds one (its own camera memory)."""
+        world = self.world
+        pos = self.positions[i]
+        occ = world.sense(pos)
+        det = np.full(world.scenario.shape, -1, dtype=np.int8)
+        det[occ.cells[:, 0], occ.cells[:, 1]] = occ.detected.astype(np.int8)
+        views, logs = [], []
+        requery = self.preset.search.requery_same_cell
+        reach = self.preset.sensor.imaging_radius
+        for cell in occ.object_cells:
+            distance = int(max(abs(cell[0] - pos[0]), abs(cell[1] - pos[1])))
+            if distance > reach:
+                continue
+            seen_from = self._imaged_from[i].setdefault(cell, set())
+            if not requery and pos in seen_from:
+                continue
+            seen_from.add(pos)
+            image, blur, vlm_seed, index = world.camera(cell, distance)
+            self.target_seen |= cell == world.scenario.target.cell
+            views.append(
+                {
+                    "cell": np.asarray(cell, dtype=np.int64),
+                    "image": image,
+                    "seed": np.asarray(vlm_seed, dtype=np.int64),
+                }
+            )
+            logs.append(ViewLog(cell, index, blur, vlm_seed, distance))
+        self.last_views[i] = tuple(logs)
+        self.last_object_cells[i] = occ.object_cells
+        return {
+            "position": np.asarray(pos, dtype=np.int64),
+            "detections": det,
+            "views": tuple(views),
+        }

@@ -1,0 +1,201 @@
+"""Coordinated team planning: sequential greedy EIG over the paths the others already chose.
+
+Robots plan in turn (robot 0 first). Robot i scores its 8^H paths (eq. 15) given the
+`Claims` of the paths robots 0..i-1 chose this step, so what those paths will gather is not
+valued twice:
+
+* **spatial term, exact through look counts**: a cell the earlier paths look at n times
+  is worth Δ[n + k] for this robot's (k+1)-th look at it (eq. 13's marginal table from look
+  n on), instead of Δ[k];
+* **semantic term, through query opportunities** (as the single-robot planner counts
+  them): a robot cell on an earlier path within the camera's range of a known candidate
+  is a claimed viewpoint of it (added to its queried-from set, so it is no opportunity of
+  this robot); a possible discovery at a cell the earlier paths image n times keeps the
+  probability that they miss it, p · (1 − p_d)^n.
+
+The first move of robot i avoids the next cells of robots 0..i-1 and the current cells
+of robots i+1..K-1, so the team never plans two robots into one cell (a robot hemmed in
+waits, ``Move(0, 0)``). ``independent`` planning is the baseline: every robot plans as if
+alone (the same collision rule). With no claims, `ClaimAwareEIG` is `EIGPlanner` bit for
+bit (a one-robot team plans as the single robot does).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vlmsearch.belief.spatial import SpatialBelief
+from vlmsearch.planning.base import AgentView, Cell, Planner, PlanResult
+from vlmsearch.planning.eig import EIGPlanner, PathScores
+from vlmsearch.planning.paths import MOVES, move_sequences
+from vlmsearch.planning.spatial_eig import spatial_marginal_table
+
+__all__ = ["ClaimAwareEIG", "Claims", "plan_team"]
+
+
+@dataclass
+class Claims:
+    """What the paths chosen so far this step will gather: looks per cell, viewpoints."""
+
+    shape: tuple[int, int]
+    radius: int
+    looks: NDArray[np.int64] = field(init=False)
+    viewpoints: set[Cell] = field(default_factory=set)
+
+    def __post_init__(self) -> None:
+        self.looks = np.zeros(self.shape, dtype=np.int64)
+
+    def add_path(self, path: Sequence[Cell]) -> None:
+        """Claim the looks (the footprint of radius R at every path cell) and viewpoints."""
+        w, h = self.shape
+        r = self.radius
+        for x, y in path:
+            self.looks[max(0, x - r) : min(w, x + r + 1), max(0, y - r) : min(h, y + r + 1)] += 1
+            self.viewpoints.add((int(x), int(y)))
+
+    @property
+    def empty(self) -> bool:
+        return not self.viewpoints
+
+
+class ClaimAwareEIG(EIGPlanner):
+    """`EIGPlanner` that values a path given the `claims` of the robots that planned before."""
+
+    name = "eig"
+
+    def reset(self) -> None:
+        super().reset()
+        self.claims: Claims | None = None
+        self._true: AgentView | None = None
+
+    def score_paths(self, view: AgentView, rng: np.random.Generator) -> PathScores:
+        claims = self.claims
+        if claims is None or claims.empty:
+            self._true = None
+            return super().score_paths(view, rng)
+        self._true = view
+        ri = int(view.sensor.imaging_radius)
+        merged = dict(view.queried_from)
+        for c in view.semantic.candidate_ids:
+            cell = (int(c[0]), int(c[1]))
+            near = {
+                v for v in claims.viewpoints if max(abs(v[0] - cell[0]), abs(v[1] - cell[1])) <= ri
+            }
+            if near:
+                merged[cell] = merged.get(cell, frozenset()) | near
+        cam = _camera_looks(claims, ri)
+        p = np.asarray(view.spatial.p, dtype=np.float64)
+        missed = p * (1.0 - view.sensor.p_detect) ** cam  # a discovery the others may not make
+        sp = SpatialBelief(
+            view.shape,
+            view.spatial.n_candidates,
+            view.sensor.p_detect,
+            view.sensor.p_false_alarm,
+            prior=missed,
+        )
+        try:
+            return super().score_paths(replace(view, spatial=sp, queried_from=merged), rng)
+        finally:
+            self._true = None
+
+    def _spatial_window(self, view: AgentView, h: int, pad: int) -> NDArray[np.float64]:
+        true, claims = self._true, self.claims
+        if true is None or claims is None:
+            return super()._spatial_window(view, h, pad)
+        x0, y0 = true.position
+        side = 2 * pad + 1
+        n = np.pad(claims.looks, pad)[x0 : x0 + side, y0 : y0 + side]
+        if not n.any():
+            return super()._spatial_window(true, h, pad)
+        p = np.pad(np.asarray(true.spatial.p, dtype=np.float64), pad)[
+            x0 : x0 + side, y0 : y0 + side
+        ]
+        table = spatial_marginal_table(
+            p, h + int(n.max()), true.sensor.p_detect, true.sensor.p_false_alarm
+        )
+        k = n[None, :, :] + np.arange(h)[:, None, None]  # this robot's (k+1)-th look: Δ[n + k]
+        return np.take_along_axis(table, k, axis=0)
+
+
+def _camera_looks(claims: Claims, ri: int) -> NDArray[np.int64]:
+    """Per cell, how many claimed viewpoints have it within the camera's range R_img."""
+    w, h = claims.shape
+    out = np.zeros((w, h), dtype=np.int64)
+    for x, y in claims.viewpoints:
+        out[max(0, x - ri) : min(w, x + ri + 1), max(0, y - ri) : min(h, y + ri + 1)] += 1
+    return out
+
+
+def _masked_plan(
+    planner: ClaimAwareEIG, view: AgentView, rng: np.random.Generator, forbidden: set[Cell]
+) -> PlanResult:
+    """`EIGPlanner.plan` restricted to paths whose first cell is not `forbidden`."""
+    t0 = time.perf_counter()
+    scores = planner.score_paths(view, rng)
+    h = scores.horizon
+    x0, y0 = view.position
+    first_ok = np.array([(x0 + dx, y0 + dy) not in forbidden for dx, dy in MOVES])
+    allowed = scores.feasible & np.repeat(first_ok, 8 ** (h - 1))
+    if not allowed.any():
+        return PlanResult((0, 0), info={"plan_ms": (time.perf_counter() - t0) * 1e3, "wait": 1.0})
+    best = int(np.argmax(np.where(allowed, scores.score, -np.inf)))
+    i_sp, i_sem = scores.components(best)
+    offsets, _ = move_sequences(h)
+    rel = offsets[best].astype(np.int64)
+    path = tuple((int(x0 + dx), int(y0 + dy)) for dx, dy in rel)
+    first = MOVES[best // 8 ** (h - 1)]
+    info = {
+        "I_sp": i_sp,
+        "I_sem": i_sem,
+        "score": float(scores.score[best]),
+        "plan_ms": (time.perf_counter() - t0) * 1e3,
+    }
+    return PlanResult((int(first[0]), int(first[1])), path, info)
+
+
+def plan_team(
+    planners: Sequence[Planner],
+    views: Sequence[AgentView],
+    rng: np.random.Generator,
+    *,
+    coordinated: bool = True,
+    active: Sequence[bool] | None = None,
+) -> list[PlanResult | None]:
+    """Plan every active robot's next move in turn (sequential greedy; module docstring).
+
+    `planners[i]` plans from `views[i]` (robot i's cell and the beliefs it plans on: the
+    shared ones, or its own). Non-EIG planners plan alone (no claims); their first move is
+    replaced by a wait when it would collide. Inactive robots (None) stay where they are.
+    """
+    k = len(views)
+    act = list(active) if active is not None else [True] * k
+    next_cells: list[Cell] = []
+    results: list[PlanResult | None] = []
+    claims = Claims(views[0].shape, int(views[0].sensor.radius)) if coordinated else None
+    for i, (planner, view) in enumerate(zip(planners, views, strict=True)):
+        pos = (int(view.position[0]), int(view.position[1]))
+        if not act[i]:
+            results.append(None)
+            next_cells.append(pos)
+            continue
+        forbidden = set(next_cells) | {
+            (int(v.position[0]), int(v.position[1])) for v in views[i + 1 :]
+        }
+        if isinstance(planner, ClaimAwareEIG):
+            planner.claims = claims
+            res = _masked_plan(planner, view, rng, forbidden)
+            planner.claims = None
+        else:
+            res = planner.plan(view, rng)
+            if (pos[0] + res.move[0], pos[1] + res.move[1]) in forbidden:
+                res = PlanResult((0, 0), res.path, {**res.info, "wait": 1.0})
+        if claims is not None and res.path:
+            claims.add_path(res.path)
+        results.append(res)
+        next_cells.append((pos[0] + res.move[0], pos[1] + res.move[1]))
+    return results
