@@ -114,6 +114,13 @@ def episode(
 
     check_out_file(trace, "--trace", TRACE_SUFFIXES)
     wants_replay = replay is not None or gif is not None or mp4 is not None
+    if p.team.robots > 1:  # a team of robots (docs/team.md)
+        from vlmsearch.cli.team import team_episode
+
+        if mp4 is not None:
+            fail("--mp4 is not available for a team episode (use --replay or --gif)")
+        team_episode(p, planner, params, seed, iface, model, trace, replay, gif, fps, as_json)
+        return
     result = run_episode(
         p,
         planner,

@@ -112,7 +112,8 @@ class TeamAgent:
                 b.record_own(Evidence((i, self.steps, 0), cells=cells, detected=det))
                 for j, a in enumerate(answers, start=1):
                     b.record_own(Evidence((i, self.steps, j), answer=a))
-        if self.period is not None and self.period > 1 and self.steps % self.period == 0:
+        p = self.period
+        if p is not None and p > 1 and self.steps > 0 and self.steps % p == 0:
             self.exchange()
 
     def exchange(self) -> int:
