@@ -1,4 +1,4 @@
-"""`episode` with ``--set team.robots=K`` (K > 1): run one team episode and report it."""
+"""Teams of robots: `episode` with ``--set team.robots=K`` (K > 1), and `team-study`."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ from typing import Any
 
 import typer
 
+from vlmsearch.cli import app, fail
+from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.config import Preset
 
 
@@ -71,3 +73,43 @@ def team_episode(
     )
     for path in written:
         typer.echo(f"wrote {path}")
+
+
+def _ints(text: str, flag: str) -> list[int]:
+    try:
+        vals = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        fail(f"{flag} {text!r}: write integers separated by commas (e.g. 1,2,3,4)")
+    if not vals or min(vals) < 1:
+        fail(f"{flag} {text!r}: every K must be >= 1")
+    return vals
+
+
+@app.command("team-study")
+def team_study(
+    preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
+    robots: str = typer.Option("1,2,3,4", help="Team sizes K, comma-separated."),
+    sharing: str = typer.Option("full,none,periodic:5", help="Sharing modes, comma-separated."),
+    planning: str = typer.Option("coordinated,independent", help="Planning modes."),
+    seeds: int = typer.Option(20, min=1, help="Paired seeds 0..n-1 per condition."),
+    out: Path = typer.Option(Path("results/team"), help="Output folder."),
+    sets: list[str] | None = SET_OPTION,
+) -> None:
+    """Team study: K robots × sharing × planning on paired seeds (docs/team.md)."""
+    from vlmsearch.study.team_study import run_team_study, team_conditions
+
+    p = effective_preset(preset, sets)
+    ks = _ints(robots, "--robots")
+    shs = [s.strip() for s in sharing.split(",") if s.strip()]
+    pls = [s.strip() for s in planning.split(",") if s.strip()]
+    conds = team_conditions(ks, shs, pls)  # bad specs: one line, before anything is written
+    for k in ks:
+        p.with_overrides(team={"robots": k})
+    if out.exists() and not out.is_dir():
+        fail(f"--out {out}: not a folder")
+    typer.echo(f"{len(conds)} conditions x {seeds} seeds on {p.name}")
+    run_team_study(
+        p, out, robots=ks, sharings=shs, plannings=pls, seeds=tuple(range(seeds)),
+        progress=lambda c: typer.echo(f"done {c.label}"),
+    )  # fmt: skip
+    typer.echo(f"wrote {out}/trials.csv, summary.csv, paired.csv, team_study.png")

@@ -76,6 +76,10 @@ class TargetSearchEnv(gymnasium.Env):  # type: ignore[misc]
 
 
 def register_envs() -> None:
-    """Register ``vlmsearch/TargetSearch-v0`` with Gymnasium (idempotent)."""
+    """Register ``vlmsearch/TargetSearch-v0`` (and the team's ``vlmsearch/TeamSearch-v0``)
+    with Gymnasium (idempotent)."""
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(id=ENV_ID, entry_point="vlmsearch.env.gym:TargetSearchEnv")
+    team_id = "vlmsearch/TeamSearch-v0"
+    if team_id not in gymnasium.registry:
+        gymnasium.register(id=team_id, entry_point="vlmsearch.env.team_gym:TeamTargetSearchEnv")

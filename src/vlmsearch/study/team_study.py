@@ -1,0 +1,224 @@
+"""The team study (issue 16): K robots × sharing mode × planning, on paired seeds.
+
+Every condition runs the same seeds (the same worlds, the same views per object as far as
+the paths allow). K = 1 is one condition — today's single-robot episode, whatever the
+sharing and planning — and is the first point of every curve. Per trial: team steps to
+resolution (the declaration; ``search.t_max`` when the team never reaches η), robot-steps
+(K · steps), VLM queries, redundant queries (about a candidate another robot's belief had
+ruled out), convergence and correctness. Means carry 95 % bootstrap intervals over trials;
+coordinated vs independent robot-steps are also compared paired by seed.
+
+Outputs (`run_team_study`): ``trials.csv``, ``summary.csv``, ``paired.csv``,
+``team_study.png`` (time to resolution and VLM queries against K) and ``config.json``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vlmsearch.config import Preset, TeamConfig
+from vlmsearch.errors import ConfigError
+from vlmsearch.util import atomic_write, atomic_write_json, atomic_write_text
+
+__all__ = ["TRIAL_FIELDS", "TeamCondition", "run_team_study", "team_conditions"]
+
+TRIAL_FIELDS = (
+    "robots", "sharing", "planning", "seed", "converged", "correct", "steps", "robot_steps",
+    "vlm_queries", "failed_queries", "redundant_queries", "declared_by", "plan_ms_median",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class TeamCondition:
+    robots: int
+    sharing: str
+    planning: str
+
+    @property
+    def label(self) -> str:
+        if self.robots == 1:
+            return "K=1 (single robot)"
+        return f"K={self.robots} {self.sharing} {self.planning}"
+
+
+def team_conditions(
+    robots: Sequence[int], sharings: Sequence[str], plannings: Sequence[str]
+) -> list[TeamCondition]:
+    """The study's conditions (K = 1 once); every spec checked (ConfigError) up front."""
+    out: list[TeamCondition] = []
+    for k in robots:
+        if k == 1:
+            TeamConfig(robots=1)
+            out.append(TeamCondition(1, "full", "coordinated"))
+            continue
+        for s in sharings:
+            for p in plannings:
+                TeamConfig(robots=k, sharing=s, planning=p)  # validates
+                out.append(TeamCondition(int(k), s, p))
+    if not out:
+        raise ConfigError("the team study needs at least one condition")
+    return out
+
+
+def _trial(preset: Preset, cond: TeamCondition, seed: int, backend: Any) -> dict[str, Any]:
+    from vlmsearch.team.episode import run_team_episode
+
+    p = preset.with_overrides(
+        team={"robots": cond.robots, "sharing": cond.sharing, "planning": cond.planning}
+    )
+    r = run_team_episode(p, "eig", {}, seed, backend=backend)
+    d = r.to_dict()
+    return {k: d[k] for k in TRIAL_FIELDS} | {"sharing": cond.sharing, "planning": cond.planning}
+
+
+def _boot(x: np.ndarray, rng: np.random.Generator, n: int = 1000) -> tuple[float, float]:
+    if len(x) < 2:
+        return (float("nan"), float("nan"))
+    means = x[rng.integers(0, len(x), (n, len(x)))].mean(axis=1)
+    return (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
+
+
+def _csv(rows: list[dict[str, Any]], fields: Sequence[str]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(fields), lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def summarize(trials: list[dict[str, Any]], seed: int = 0) -> list[dict[str, Any]]:
+    """Per condition: n, convergence, accuracy, mean (95 % CI) steps, robot-steps, queries."""
+    rng = np.random.default_rng(seed)
+    keys = list(dict.fromkeys((t["robots"], t["sharing"], t["planning"]) for t in trials))
+    out = []
+    for k in keys:
+        rows = [t for t in trials if (t["robots"], t["sharing"], t["planning"]) == k]
+        row: dict[str, Any] = {"robots": k[0], "sharing": k[1], "planning": k[2], "n": len(rows)}
+        row["convergence"] = float(np.mean([t["converged"] for t in rows]))
+        row["accuracy"] = float(np.mean([t["correct"] for t in rows]))
+        for m in ("steps", "robot_steps", "vlm_queries", "redundant_queries"):
+            x = np.array([t[m] for t in rows], dtype=float)
+            lo, hi = _boot(x, rng)
+            row[m] = round(float(x.mean()), 3)
+            row[f"{m}_lo"], row[f"{m}_hi"] = round(lo, 3), round(hi, 3)
+        row["steps_median"] = float(np.median([t["steps"] for t in rows]))
+        out.append(row)
+    return out
+
+
+def paired(trials: list[dict[str, Any]], seed: int = 0) -> list[dict[str, Any]]:
+    """Coordinated minus independent robot-steps (and queries), paired by seed, per K/sharing."""
+    rng = np.random.default_rng(seed)
+    by = {(t["robots"], t["sharing"], t["planning"], t["seed"]): t for t in trials}
+    out = []
+    for k, s in dict.fromkeys((t["robots"], t["sharing"]) for t in trials if t["robots"] > 1):
+        seeds = [
+            sd for (kk, ss, pp, sd) in by if (kk, ss, pp) == (k, s, "coordinated")
+            and (k, s, "independent", sd) in by
+        ]  # fmt: skip
+        if not seeds:
+            continue
+        row: dict[str, Any] = {"robots": k, "sharing": s, "n": len(seeds)}
+        for m in ("robot_steps", "vlm_queries"):
+            d = np.array(
+                [
+                    by[(k, s, "coordinated", sd)][m] - by[(k, s, "independent", sd)][m]
+                    for sd in seeds
+                ],
+                dtype=float,
+            )
+            lo, hi = _boot(d, rng)
+            row[f"d_{m}"], row[f"d_{m}_lo"], row[f"d_{m}_hi"] = (
+                round(float(d.mean()), 3), round(lo, 3), round(hi, 3),
+            )  # fmt: skip
+        out.append(row)
+    return out
+
+
+def plot_team_study(summary: list[dict[str, Any]], path: Path) -> Path:
+    """Time to resolution (team steps) and VLM queries against K, one line per mode."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 4.2), dpi=120, layout="constrained")
+    axes = fig.subplots(1, 2)
+    single = [r for r in summary if r["robots"] == 1]
+    modes = list(dict.fromkeys((r["sharing"], r["planning"]) for r in summary if r["robots"] > 1))
+    styles = {"coordinated": "-", "independent": "--"}
+    colours = {"full": "#1f5fa8", "none": "#d62728"}
+    for ax, m, title in (
+        (axes[0], "steps", "time to resolution (team steps)"),
+        (axes[1], "vlm_queries", "VLM queries per episode"),
+    ):
+        for sh, pl in modes:
+            rows = single + [r for r in summary if (r["sharing"], r["planning"]) == (sh, pl)]
+            rows = sorted((r for r in rows), key=lambda r: r["robots"])
+            k = [r["robots"] for r in rows]
+            y = np.array([r[m] for r in rows])
+            err = np.array(
+                [[r[m] - r[f"{m}_lo"] for r in rows], [r[f"{m}_hi"] - r[m] for r in rows]]
+            )
+            ax.errorbar(
+                k, y, yerr=np.nan_to_num(err), capsize=3, linestyle=styles.get(pl, ":"),
+                color=colours.get(sh, "#3a9a48"), marker="o", label=f"{sh}, {pl}",
+            )  # fmt: skip
+        ax.set_xlabel("robots K")
+        ax.set_title(title)
+        ax.set_xticks(sorted({r["robots"] for r in summary}))
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png"))
+    return path
+
+
+def run_team_study(
+    preset: Preset,
+    out: Path,
+    *,
+    robots: Sequence[int] = (1, 2, 3, 4),
+    sharings: Sequence[str] = ("full", "none", "periodic:5"),
+    plannings: Sequence[str] = ("coordinated", "independent"),
+    seeds: Sequence[int] = tuple(range(20)),
+    backend: Any = None,
+    progress: Any = None,
+) -> list[dict[str, Any]]:
+    """Run every condition on the same seeds; write the tables and the figure under `out`."""
+    conds = team_conditions(robots, sharings, plannings)
+    for k in robots:  # K against the grid, before anything runs or is written
+        preset.with_overrides(team={"robots": int(k)})
+    if backend is None:  # the preset's embedded VLM (its `vlm` section), as the search study
+        from vlmsearch.study.search_study import BackendSpec, build_backend
+
+        backend = build_backend(BackendSpec().for_preset(preset))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    trials = []
+    for cond in conds:
+        for s in seeds:
+            trials.append(_trial(preset, cond, int(s), backend))
+        if progress is not None:
+            progress(cond)
+    atomic_write_text(out / "trials.csv", _csv(trials, TRIAL_FIELDS))
+    summ = summarize(trials)
+    atomic_write_text(out / "summary.csv", _csv(summ, list(summ[0])))
+    pair = paired(trials)
+    if pair:
+        atomic_write_text(out / "paired.csv", _csv(pair, list(pair[0])))
+    plot_team_study(summ, out / "team_study.png")
+    atomic_write_json(
+        out / "config.json",
+        {
+            "preset": preset.to_dict(),
+            "robots": list(robots),
+            "sharings": list(sharings),
+            "plannings": list(plannings),
+            "seeds": [int(s) for s in seeds],
+        },
+    )
+    return summ
