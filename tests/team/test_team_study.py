@@ -44,8 +44,14 @@ def test_team_study_writes_tables_and_figure_k1_is_the_single_robot(tmp_path: Pa
 def test_team_study_cli_bad_input_writes_nothing(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    for argv in (["--sharing", "gossip"], ["--robots", "0,2"], ["--robots", "x"],
-                 ["--preset", "quick", "--robots", "145"], ["--sharing", "periodic:0"]):  # fmt: skip
+    bad = (
+        ["--sharing", "gossip"],
+        ["--robots", "0,2"],
+        ["--robots", "x"],
+        ["--preset", "quick", "--robots", "145"],
+        ["--sharing", "periodic:0"],
+    )
+    for argv in bad:
         assert main(["team-study", *argv, "--out", str(tmp_path / "o")]) == 2
         assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
