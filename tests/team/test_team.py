@@ -254,3 +254,30 @@ def test_team_replay_and_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert json.loads(lines[0])["format"] == "vlmsearch-team-trace"
     assert "3 robots" in capsys.readouterr().out
     assert robot_name(2) == "robot_2"
+
+
+@pytest.mark.parametrize("sharing", ["full", "none"])
+def test_shared_query_budget_caps_every_step(sharing: str) -> None:
+    p = team("team.robots=3", f"team.sharing={sharing}", "team.max_queries_per_step=1")
+    free = run_team_episode(team("team.robots=3", f"team.sharing={sharing}"), seed=1)
+    r = run_team_episode(p, seed=1, record_trace=True)
+    assert r.trace is not None
+    per_step = [sum(len(q) for q in s["queries"]) for s in r.trace]
+    assert max(per_step) <= 1 and sum(per_step) == r.vlm_queries
+    assert r.converged and free.converged
+
+
+def test_budget_of_one_asks_one_view_when_several_robots_see_objects() -> None:
+    from vlmsearch.team.budget import observe_with_budget
+
+    env, agent, obs = _team_agent("full", 3)
+    brain = agent.brains[0]
+    for _ in range(40):  # until two robots are offered views in one step
+        offered = [len(obs[robot_name(i)]["views"]) for i in range(3)]
+        if sum(v > 0 for v in offered) >= 2:
+            break
+        obs = env.step(agent.act(obs))[0]
+    else:
+        pytest.skip("no step with two robots offered views")
+    answers = observe_with_budget([brain] * 3, [obs[robot_name(i)] for i in range(3)], 1)
+    assert sum(len(a) for a in answers) == 1

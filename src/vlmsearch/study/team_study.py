@@ -27,7 +27,14 @@ from vlmsearch.config import Preset, TeamConfig
 from vlmsearch.errors import ConfigError
 from vlmsearch.util import atomic_write, atomic_write_json, atomic_write_text
 
-__all__ = ["TRIAL_FIELDS", "TeamCondition", "run_team_study", "team_conditions"]
+__all__ = [
+    "TRIAL_FIELDS",
+    "TeamCondition",
+    "read_trials",
+    "run_team_study",
+    "team_conditions",
+    "write_report",
+]
 
 TRIAL_FIELDS = (
     "robots", "sharing", "planning", "seed", "converged", "correct", "steps", "robot_steps",
@@ -198,19 +205,6 @@ def run_team_study(
         backend = build_backend(BackendSpec().for_preset(preset))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    trials = []
-    for cond in conds:
-        for s in seeds:
-            trials.append(_trial(preset, cond, int(s), backend))
-        if progress is not None:
-            progress(cond)
-    atomic_write_text(out / "trials.csv", _csv(trials, TRIAL_FIELDS))
-    summ = summarize(trials)
-    atomic_write_text(out / "summary.csv", _csv(summ, list(summ[0])))
-    pair = paired(trials)
-    if pair:
-        atomic_write_text(out / "paired.csv", _csv(pair, list(pair[0])))
-    plot_team_study(summ, out / "team_study.png")
     atomic_write_json(
         out / "config.json",
         {
@@ -221,4 +215,42 @@ def run_team_study(
             "seeds": [int(s) for s in seeds],
         },
     )
+    trials: list[dict[str, Any]] = []
+    for cond in conds:  # trials.csv grows by one condition at a time (a stopped run keeps them)
+        for s in seeds:
+            trials.append(_trial(preset, cond, int(s), backend))
+        atomic_write_text(out / "trials.csv", _csv(trials, TRIAL_FIELDS))
+        if progress is not None:
+            progress(cond)
+    return write_report(trials, out)
+
+
+def read_trials(path: Path) -> list[dict[str, Any]]:
+    """Trials back from one or more ``trials.csv`` (typed as `run_team_study` wrote them)."""
+    out = []
+    with Path(path).open(encoding="utf-8") as fh:
+        for r in csv.DictReader(fh):
+            row: dict[str, Any] = dict(r)
+            for k in ("robots", "seed", "steps", "robot_steps", "vlm_queries", "failed_queries",
+                      "redundant_queries"):  # fmt: skip
+                row[k] = int(r[k])
+            row["converged"] = r["converged"] == "True"
+            row["correct"] = r["correct"] == "True"
+            row["declared_by"] = None if r["declared_by"] == "" else int(r["declared_by"])
+            row["plan_ms_median"] = float(r["plan_ms_median"])
+            out.append(row)
+    return out
+
+
+def write_report(trials: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
+    """Write trials.csv, summary.csv, paired.csv and the figure under `out`; the summary."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "trials.csv", _csv(trials, TRIAL_FIELDS))
+    summ = summarize(trials)
+    atomic_write_text(out / "summary.csv", _csv(summ, list(summ[0])))
+    pair = paired(trials)
+    if pair:
+        atomic_write_text(out / "paired.csv", _csv(pair, list(pair[0])))
+    plot_team_study(summ, out / "team_study.png")
     return summ

@@ -30,6 +30,7 @@ from vlmsearch.config import BlurConfig, SearchConfig, SensorConfig, TeamConfig
 from vlmsearch.env.team import robot_name
 from vlmsearch.planning.base import Planner, PlanResult
 from vlmsearch.planning.coordinated import plan_team
+from vlmsearch.team.budget import observe_with_budget
 from vlmsearch.team.sharing import Brain, Evidence
 from vlmsearch.world.actions import Action, Declare, Move
 from vlmsearch.world.grid import Cell
@@ -97,14 +98,23 @@ class TeamAgent:
 
     def observe(self, obs: Mapping[str, Mapping[str, Any]]) -> None:
         """Fuse every robot's observation into its belief (robot 0 first), then share."""
-        for i in range(self.k):
-            o = obs[robot_name(i)]
+        observations = [obs[robot_name(i)] for i in range(self.k)]
+        budget = self.team.max_queries_per_step
+        if budget is not None:  # a shared budget: views pooled over the team, by EIG
+            before = [self._ruled_out_elsewhere(i) for i in range(self.k)]
+            answered = observe_with_budget(
+                [self.brain_of(i) for i in range(self.k)], observations, int(budget)
+            )
+        else:  # in turn: robot i's "ruled out elsewhere" includes this step's earlier robots
+            before, answered = [], []
+            for i, o in enumerate(observations):
+                before.append(self._ruled_out_elsewhere(i))
+                answered.append(self.brain_of(i).observe(o))
+        for i, (o, answers) in enumerate(zip(observations, answered, strict=True)):
             b = self.brain_of(i)
-            before = self._ruled_out_elsewhere(i)
-            answers = b.observe(o)
             self.positions[i] = (int(o["position"][0]), int(o["position"][1]))
             self.last_answers[i] = answers
-            self.redundant_queries += sum(1 for a in answers if a.cell in before)
+            self.redundant_queries += sum(1 for a in answers if a.cell in before[i])
             if self.period is not None and self.period > 1:
                 pos = self.positions[i]
                 cells = footprint_cells(pos, b.task.shape, self.sensor.radius)
