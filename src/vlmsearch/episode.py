@@ -242,6 +242,11 @@ def run_episode(
     detections, queries with blur, quality, answer, image digest, weights and fused belief,
     the occupancy map, entropies, the identity posterior, and the plan chosen from there).
     """
+    if preset.team.robots != 1:
+        raise ConfigError(
+            f"team.robots={preset.team.robots}: a team runs with vlmsearch.team.run_team_episode "
+            "(`vlmsearch episode` or `team-study`), this loop runs one robot"
+        )
     params = dict(planner_params or {})
     env = SearchEnv(preset)
     obs, _ = env.reset(seed=seed)

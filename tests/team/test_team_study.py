@@ -68,3 +68,27 @@ def test_team_gymnasium_env_passes_check_env() -> None:
     obs, _ = env.reset(seed=2)
     assert sorted(obs) == ["robot_0", "robot_1", "robot_2"]
     env.close()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["search-study", "--preset", "quick", "--trials", "1", "--conditions", "random"],
+        ["reproduce", "--quick"],
+        ["sweep", "--preset", "quick", "--grid", "sensor.p_detect=0.5,0.9", "--trials", "1"],
+    ],
+)
+def test_single_robot_studies_refuse_a_team_before_writing(
+    argv: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "o"
+    assert main([*argv, "--set", "team.robots=2", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "team-study" in err[0]
+    assert not out.exists()
+
+
+def test_single_robot_episode_loop_refuses_a_team() -> None:
+    p = get_preset("quick").with_overrides(team={"robots": 2})
+    with pytest.raises(ConfigError):
+        run_episode(p, "eig", {}, 0)

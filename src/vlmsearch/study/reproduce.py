@@ -35,6 +35,7 @@ from vlmsearch.study.search_study import (
     SearchStudyResult,
     build_backend,
     check_seeds,
+    check_single_robot,
     run_search_study,
 )
 from vlmsearch.study.store import study_lock
@@ -146,6 +147,7 @@ def reproduce(
     # every argument of the last stage too, before the first stage spends a query
     make_executor(executor, workers=workers)
     check_seeds(seed, n_trials)
+    check_single_robot(p)
     with study_lock(out):  # also makes the folder
         if not is_local(be):  # remote answers cost money: keep every one in a response cache
             spec = dataclasses.replace(spec, cache_path=str(out / "responses.sqlite"))

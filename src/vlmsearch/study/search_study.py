@@ -323,6 +323,15 @@ def _normalise_config(old: dict[str, Any]) -> dict[str, Any]:
 SEED_MAX = 2**63 - 1
 
 
+def check_single_robot(preset: Preset) -> None:
+    """A ConfigError for a team preset: these studies run one robot (teams: `team-study`)."""
+    if preset.team.robots != 1:
+        raise ConfigError(
+            f"team.robots={preset.team.robots}: this study runs one robot; "
+            "use `vlmsearch team-study` for teams"
+        )
+
+
 def check_seeds(seed: int, n_trials: int) -> None:
     """`ConfigError` unless trial seeds ``seed .. seed + n_trials - 1`` are in [0, `SEED_MAX`]."""
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
@@ -392,6 +401,7 @@ def run_search_study(
     out = Path(out_dir)
     n_trials = trials if trials is not None else preset.trials
     check_seeds(seed, n_trials)
+    check_single_robot(preset)
     # every argument is checked before the folder is touched: a bad executor must not
     # leave a config.json that makes the next run claim it resumed
     ex = make_executor(executor, workers=workers, address=address)

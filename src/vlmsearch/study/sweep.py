@@ -44,6 +44,7 @@ from vlmsearch.study.search_study import (
     BackendSpec,
     TrialTask,
     check_seeds,
+    check_single_robot,
     run_trial_tasks,
 )
 from vlmsearch.study.store import TrialLog, atomic_write, check_or_write_config, study_lock
@@ -241,6 +242,7 @@ def run_sweep(
     for p in presets.values():  # rule and policy specs too, before any file is written
         make_stop_rule(p.search.stop, p.search.eta)
         make_query_policy(p.search.query_policy)
+        check_single_robot(p)
     n_trials = trials if trials is not None else base.trials
     n_runs = len(cells) * len(conditions) * n_trials
     if n_runs > MAX_RUNS_WITHOUT_CONFIRMATION and not yes:
