@@ -281,3 +281,20 @@ def test_budget_of_one_asks_one_view_when_several_robots_see_objects() -> None:
         pytest.skip("no step with two robots offered views")
     answers = observe_with_budget([brain] * 3, [obs[robot_name(i)] for i in range(3)], 1)
     assert sum(len(a) for a in answers) == 1
+
+
+def test_replay_command_reads_a_team_trace(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    trace, page, gif = tmp_path / "t.jsonl", tmp_path / "r.html", tmp_path / "r.gif"
+    assert (
+        main(["episode", "--preset", "quick", "--set", "team.robots=2", "--trace", str(trace)]) == 0
+    )
+    assert main(["replay", str(trace), "--html", str(page), "--gif", str(gif)]) == 0
+    assert 'data-robot="1"' in page.read_text(encoding="utf-8") and gif.stat().st_size > 0
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text('{"format": "vlmsearch-team-trace"}\n', encoding="utf-8")
+    capsys.readouterr()
+    assert main(["replay", str(bad), "--html", str(tmp_path / "b.html")]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert not (tmp_path / "b.html").exists()

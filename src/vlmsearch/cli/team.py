@@ -113,3 +113,18 @@ def team_study(
         progress=lambda c: typer.echo(f"done {c.label}"),
     )  # fmt: skip
     typer.echo(f"wrote {out}/trials.csv, summary.csv, paired.csv, team_study.png")
+
+
+def replay_team(
+    trace: Path, html: Path | None, gif: Path | None, mp4: Path | None, fps: float
+) -> None:
+    """`vlmsearch replay` of a team trace: the team viewer and/or GIF."""
+    from vlmsearch.replay.team import read_team_trace, write_team_gif, write_team_html
+
+    if mp4 is not None:
+        fail("--mp4 is not available for a team trace (use --html or --gif)")
+    header, steps = read_team_trace(trace)
+    if html is not None:
+        typer.echo(f"wrote {write_team_html(header, steps, html)}")
+    if gif is not None:
+        typer.echo(f"wrote {write_team_gif(header, steps, gif, fps=fps)}")

@@ -161,14 +161,43 @@ def write_team_gif(
     from PIL import Image
 
     stride = max(1, -(-len(steps) // max_frames))
-    chosen = steps[::stride]
-    if chosen[-1] is not steps[-1]:
-        chosen.append(steps[-1])
-    frames = team_frames(header, steps)
     idx = list(range(0, len(steps), stride))
     if idx[-1] != len(steps) - 1:
-        idx.append(len(steps) - 1)
+        idx.append(len(steps) - 1)  # the last step is always shown
+    frames = team_frames(header, steps)  # every step: a trail reads all the earlier ones
     imgs = [Image.fromarray(frames[i]) for i in idx]
     out = Path(path)
     imgs[0].save(out, save_all=True, append_images=imgs[1:], duration=int(1000 / fps), loop=0)
     return out
+
+
+def is_team_trace(path: Path | str) -> bool:
+    """Whether the file's first line is a team trace header (``vlmsearch-team-trace``)."""
+    try:
+        with Path(path).open(encoding="utf-8") as fh:
+            head = json.loads(fh.readline() or "{}")
+    except (OSError, ValueError, RecursionError):
+        return False
+    return isinstance(head, dict) and head.get("format") == "vlmsearch-team-trace"
+
+
+def read_team_trace(path: Path | str) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """(header, steps) of a team trace; a malformed file raises `ReplayError` (one line)."""
+    from vlmsearch.replay.trace import ReplayError
+
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+        header = json.loads(lines[0])
+        steps = [json.loads(x) for x in lines[1:] if x.strip()]
+        for key in ("preset", "scenario", "result"):
+            if not isinstance(header.get(key), dict):
+                raise ValueError(f"header has no {key}")
+        k = len(header["starts"])
+        for n, s in enumerate(steps, start=2):
+            if len(s["positions"]) != k or len(s["paths"]) != k:
+                raise ValueError(f"line {n}: not one position and path per robot")
+    except (OSError, ValueError, KeyError, IndexError, TypeError, RecursionError) as exc:
+        raise ReplayError(f"{path}: not a readable team trace ({exc})") from None
+    if not steps:
+        raise ReplayError(f"{path}: a team trace without steps")
+    return header, steps
