@@ -14,6 +14,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from vlmsearch.config_sections import (
+    TeamConfig,
+    _check,
+    check_count_specs,
+    count_support_max,
+    parse_candidate_count,
+    parse_count_prior,
+)
 from vlmsearch.errors import ConfigError
 
 __all__ = [
@@ -22,6 +30,7 @@ __all__ = [
     "Preset",
     "SearchConfig",
     "SensorConfig",
+    "TeamConfig",
     "VLMConfig",
     "WorldConfig",
     "apply_overrides",
@@ -33,62 +42,6 @@ __all__ = [
     "parse_count_prior",
     "parse_override",
 ]
-
-
-def _check(cond: bool, msg: str) -> None:
-    if not cond:
-        raise ConfigError(msg)
-
-
-def parse_candidate_count(spec: str) -> tuple[str, int | None]:
-    """``known`` | ``assumed:K`` (K >= 1) | ``unknown`` → (mode, K or None); else ConfigError."""
-    s = str(spec).strip()
-    if s in ("known", "unknown"):
-        return s, None
-    mode, _, k = s.partition(":")
-    if mode == "assumed":
-        try:
-            n = int(k)
-        except ValueError:
-            n = 0
-            _check(False, f"candidate_count {s!r}: assumed:K needs an integer K >= 1")
-        _check(n >= 1, f"candidate_count {s!r}: assumed:K needs K >= 1")
-        return "assumed", n
-    raise ConfigError(f"candidate_count {s!r}: use known, assumed:K or unknown")
-
-
-def parse_count_prior(spec: str) -> tuple[str, float, float]:
-    """``uniform:LO,HI`` (1 <= LO <= HI) or ``poisson:MEAN`` (MEAN > 0) → (kind, a, b)."""
-    s = str(spec).strip()
-    kind, _, rest = s.partition(":")
-    vals = [v.strip().partition("=")[2] or v.strip() for v in rest.replace(":", ",").split(",")]
-    try:
-        nums = [float(v) for v in vals if v]
-    except ValueError:
-        nums = []
-    if kind == "uniform" and len(nums) == 2 and all(float(x).is_integer() for x in nums):
-        lo, hi = int(nums[0]), int(nums[1])
-        _check(lo >= 1, f"count_prior {s!r}: needs LO >= 1")
-        _check(lo <= hi, f"count_prior {s!r}: needs LO <= HI")
-        return "uniform", float(lo), float(hi)
-    if kind == "poisson" and len(nums) == 1:
-        _check(math.isfinite(nums[0]) and nums[0] > 0, f"count_prior {s!r}: the mean must be > 0")
-        return "poisson", nums[0], 0.0
-    raise ConfigError(f"count_prior {s!r}: use uniform:LO,HI or poisson:MEAN")
-
-
-def count_support_max(count_prior: str, n_cells: int) -> int:
-    """The largest N of a count prior on a grid of `n_cells` (a Poisson is truncated at
-    ⌈mean + 8·√mean + 10⌉, where its tail is below 1e-15)."""
-    kind, a, b = parse_count_prior(count_prior)
-    top = int(b) if kind == "uniform" else math.ceil(a + 8.0 * math.sqrt(a) + 10.0)
-    return min(top, int(n_cells))
-
-
-def check_count_specs(candidate_count: str, count_prior: str) -> None:
-    """Validate ``search.candidate_count`` and ``search.count_prior`` (ConfigError)."""
-    parse_candidate_count(candidate_count)
-    parse_count_prior(count_prior)
 
 
 @dataclass(frozen=True)
@@ -267,8 +220,19 @@ class Preset:
     vlm: VLMConfig = field(default_factory=VLMConfig)
     #: Trials per condition in the search study.
     trials: int = 40
+    #: The robot team (default: one robot, the paper's setting).
+    team: TeamConfig = field(default_factory=TeamConfig)
 
     def __post_init__(self) -> None:
+        starts = self.team.starts
+        w, h = self.world.shape
+        _check(
+            self.team.robots <= w * h,
+            f"team.robots={self.team.robots}: more robots than the {w * h} free cells",
+        )
+        for x, y in starts or ():
+            _check(0 <= x < w and 0 <= y < h, f"team.starts: cell ({x}, {y}) is off the grid")
+
         mode, k = parse_candidate_count(self.search.candidate_count)
         n_cells = self.world.width * self.world.height
         rng_ = self.world.n_candidates_range
@@ -284,7 +248,11 @@ class Preset:
             )
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The preset as plain data (a one-robot team is left out: files stay as before)."""
+        d = dataclasses.asdict(self)
+        if self.team == TeamConfig():
+            del d["team"]
+        return d
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Preset:
@@ -302,6 +270,7 @@ class Preset:
                 search=SearchConfig(**data.get("search", {})),
                 vlm=VLMConfig(**data.get("vlm", {})),
                 trials=int(data.get("trials", 40)),
+                team=TeamConfig(**data.get("team", {})),
             )
         except (TypeError, KeyError) as exc:
             raise ConfigError(f"invalid preset data: {exc}") from None
@@ -373,7 +342,7 @@ def get_preset(name: str) -> Preset:
 # -- overrides from the command line (`--set SECTION.FIELD=VALUE`) --------------------------
 
 #: Preset sections `--set` reaches; `trials` is a plain field.
-SECTIONS = ("world", "sensor", "blur", "search", "vlm")
+SECTIONS = ("world", "sensor", "blur", "search", "vlm", "team")
 
 
 def override_keys(section: str | None = None) -> tuple[str, ...]:
@@ -409,6 +378,11 @@ def _parse_typed(text: str, annotation: str, key: str) -> Any:
             x = float(s)
             if math.isfinite(x):
                 return x
+        if kind.startswith("tuple[tuple[int"):  # cells: "x,y;x,y;..."
+            cells = [tuple(int(v) for v in c.split(",")) for c in s.split(";") if c.strip()]
+            if not cells or any(len(c) != 2 for c in cells):
+                raise ValueError
+            return tuple(cells)
         if kind.startswith("tuple[int"):
             parts = [int(v) for v in s.replace("(", "").replace(")", "").split(",")]
             if len(parts) != 2:

@@ -1,0 +1,130 @@
+"""Teams of robots: `episode` with ``--set team.robots=K`` (K > 1), and `team-study`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from vlmsearch.cli import app, fail
+from vlmsearch.cli.options import SET_OPTION, effective_preset
+from vlmsearch.config import Preset
+
+
+def team_episode(
+    p: Preset,
+    planner: str,
+    params: dict[str, Any],
+    seed: int,
+    interface: str,
+    model: Any,
+    trace: Path | None,
+    replay: Path | None,
+    gif: Path | None,
+    fps: float,
+    as_json: bool,
+) -> None:
+    """Run the team episode (outputs already checked) and print its summary."""
+    from vlmsearch.replay.team import write_team_gif, write_team_html
+    from vlmsearch.study.search_study import BackendSpec, build_backend
+    from vlmsearch.team.episode import run_team_episode, write_team_trace
+
+    wants = trace is not None or replay is not None or gif is not None
+    r = run_team_episode(
+        p,
+        planner,
+        params,
+        seed,
+        backend=build_backend(BackendSpec().for_preset(p)),
+        interface=interface,
+        observation_model=model,
+        record_trace=wants,
+    )
+    written = []
+    if wants and r.trace is not None and r.header is not None:
+        header = {**r.header, "result": r.to_dict()}
+        if trace is not None:
+            written.append(write_team_trace(r, trace))
+        if replay is not None:
+            written.append(write_team_html(header, list(r.trace), replay))
+        if gif is not None:
+            written.append(write_team_gif(header, list(r.trace), gif, fps=fps))
+    if as_json:
+        typer.echo(json.dumps(r.to_dict()))
+        return
+    team = p.team
+    head = (
+        f"converged after {r.steps} team steps ({r.robot_steps} robot-steps): robot "
+        f"{r.declared_by} declared candidate {r.declared_id} with π = "
+        f"{r.declared_probability:.3f} — {'correct' if r.correct else 'wrong'}"
+        if r.converged
+        else f"not converged after {r.steps} team steps (best π = {r.declared_probability:.3f})"
+    )
+    typer.echo(
+        f"{p.name} seed {seed}, {team.robots} robots, sharing {team.sharing}, "
+        f"{team.planning} planning: {head}"
+    )
+    typer.echo(
+        f"{r.vlm_queries} VLM queries ({r.failed_queries} failed, {r.redundant_queries} about "
+        f"candidates another robot had ruled out); planning median {r.plan_ms_median:.2f} ms "
+        f"per team step"
+    )
+    for path in written:
+        typer.echo(f"wrote {path}")
+
+
+def _ints(text: str, flag: str) -> list[int]:
+    try:
+        vals = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        fail(f"{flag} {text!r}: write integers separated by commas (e.g. 1,2,3,4)")
+    if not vals or min(vals) < 1:
+        fail(f"{flag} {text!r}: every K must be >= 1")
+    return vals
+
+
+@app.command("team-study")
+def team_study(
+    preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
+    robots: str = typer.Option("1,2,3,4", help="Team sizes K, comma-separated."),
+    sharing: str = typer.Option("full,none,periodic:5", help="Sharing modes, comma-separated."),
+    planning: str = typer.Option("coordinated,independent", help="Planning modes."),
+    seeds: int = typer.Option(20, min=1, help="Paired seeds 0..n-1 per condition."),
+    out: Path = typer.Option(Path("results/team"), help="Output folder."),
+    sets: list[str] | None = SET_OPTION,
+) -> None:
+    """Team study: K robots × sharing × planning on paired seeds (docs/team.md)."""
+    from vlmsearch.study.team_study import run_team_study, team_conditions
+
+    p = effective_preset(preset, sets)
+    ks = _ints(robots, "--robots")
+    shs = [s.strip() for s in sharing.split(",") if s.strip()]
+    pls = [s.strip() for s in planning.split(",") if s.strip()]
+    conds = team_conditions(ks, shs, pls)  # bad specs: one line, before anything is written
+    for k in ks:
+        p.with_overrides(team={"robots": k})
+    if out.exists() and not out.is_dir():
+        fail(f"--out {out}: not a folder")
+    typer.echo(f"{len(conds)} conditions x {seeds} seeds on {p.name}")
+    run_team_study(
+        p, out, robots=ks, sharings=shs, plannings=pls, seeds=tuple(range(seeds)),
+        progress=lambda c: typer.echo(f"done {c.label}"),
+    )  # fmt: skip
+    typer.echo(f"wrote {out}/trials.csv, summary.csv, paired.csv, team_study.png")
+
+
+def replay_team(
+    trace: Path, html: Path | None, gif: Path | None, mp4: Path | None, fps: float
+) -> None:
+    """`vlmsearch replay` of a team trace: the team viewer and/or GIF."""
+    from vlmsearch.replay.team import read_team_trace, write_team_gif, write_team_html
+
+    if mp4 is not None:
+        fail("--mp4 is not available for a team trace (use --html or --gif)")
+    header, steps = read_team_trace(trace)
+    if html is not None:
+        typer.echo(f"wrote {write_team_html(header, steps, html)}")
+    if gif is not None:
+        typer.echo(f"wrote {write_team_gif(header, steps, gif, fps=fps)}")
