@@ -72,4 +72,5 @@ nav:
       - Unknown candidate count: unknown_count.md
       - Free-form descriptions: descriptions.md
       - Baselines from the field: baselines.md
+      - Teams of robots: team.md
   - API reference: api.md
