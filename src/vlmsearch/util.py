@@ -108,3 +108,53 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 def atomic_write_json(path: Path, data: Any) -> None:
     atomic_write_text(path, json.dumps(data, indent=2, sort_keys=True, default=str) + "\n")
+
+
+class CpuGate:
+    """One thread at a time through the CPU-bound part of concurrent episodes.
+
+    Episodes in flight in threads of one process (`--concurrency`) spend most of their
+    time waiting on the VLM and the rest planning and fusing — Python code under the GIL.
+    Left to the GIL, dozens of runnable episode threads hand it over every switch
+    interval (5 ms), and with many of them the futex traffic costs as much CPU as the
+    work itself (measured: ~30 % of the client's CPU in system time at 64 threads). The
+    gate makes them take turns instead: an episode thread holds it (`held`) while it
+    computes and lets go (`released`) only while it waits on the network, so the waits
+    overlap and the work runs one episode at a time, as it would under the GIL anyway.
+    It changes no result (each episode's own order of work is unchanged) and is a no-op
+    in a thread that does not hold it (the query pool's threads, serial runs).
+    """
+
+    def __init__(self) -> None:
+        import threading
+
+        self._lock = threading.Lock()
+        self._local = threading.local()
+
+    @contextlib.contextmanager
+    def held(self) -> Any:
+        """Hold the gate for the block (an episode running in a thread)."""
+        with self._lock:
+            self._local.held = True
+            try:
+                yield
+            finally:
+                self._local.held = False
+
+    @contextlib.contextmanager
+    def released(self) -> Any:
+        """Let go of the gate for the block (a network wait) if this thread holds it."""
+        if not getattr(self._local, "held", False):
+            yield
+            return
+        self._local.held = False
+        self._lock.release()
+        try:
+            yield
+        finally:
+            self._lock.acquire()
+            self._local.held = True
+
+
+#: The process's gate for episodes in threads (`study.executors.ThreadExecutor`).
+CPU_GATE = CpuGate()

@@ -157,11 +157,12 @@ class ThreadExecutor:
         if n <= 1:
             yield from SerialExecutor().run(fn, tasks)
             return
+        gated = _gated(fn)
         with ThreadPoolExecutor(max_workers=n, thread_name_prefix="vlmsearch-episode") as pool:
             pending: dict[Any, int] = {}
             it = iter(enumerate(tasks))
             for i, t in it:
-                pending[pool.submit(fn, t)] = i
+                pending[pool.submit(gated, t)] = i
                 if len(pending) >= n:
                     break
             try:
@@ -172,10 +173,21 @@ class ThreadExecutor:
                         yield i, fut.result()
                         nxt = next(it, None)
                         if nxt is not None:
-                            pending[pool.submit(fn, nxt[1])] = nxt[0]
+                            pending[pool.submit(gated, nxt[1])] = nxt[0]
             finally:  # an error or a closed generator: start nothing new
                 for fut in pending:
                     fut.cancel()
+
+
+def _gated(fn: Callable[[Any], Any]) -> Callable[[Any], Any]:
+    """`fn` holding the process's `util.CPU_GATE` except while it waits on the VLM."""
+    from vlmsearch.util import CPU_GATE
+
+    def run(task: Any) -> Any:
+        with CPU_GATE.held():
+            return fn(task)
+
+    return run
 
 
 def _picklable(exc: BaseException) -> BaseException:
@@ -199,11 +211,12 @@ def _threaded_worker(
     """One worker process of `_threaded_processes`: `concurrency` threads pull task indices
     from `todo` (None: stop) and put ("ok", i, result) or ("error", i, exc) on `results`."""
     die_with_parent(parent)
+    gated = _gated(fn)
 
     def loop() -> None:
         while (i := todo.get()) is not None:
             try:
-                results.put(("ok", i, fn(tasks[i])))
+                results.put(("ok", i, gated(tasks[i])))
             except BaseException as exc:
                 results.put(("error", i, _picklable(exc)))
                 return

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from vlmsearch.util import CPU_GATE
 from vlmsearch.world.grid import Cell
 
 __all__ = ["Perception", "SemanticObservation"]
@@ -76,7 +77,9 @@ class Perception:
     def query(
         self, image: np.ndarray, seed: int
     ) -> tuple[dict[str, np.ndarray] | None, str | None, str]:
-        return self.account(self.ask(image, seed))
+        with CPU_GATE.released():  # a network wait: other episodes may compute meanwhile
+            res = self.ask(image, seed)
+        return self.account(res)
 
     def query_many(
         self, items: list[tuple[np.ndarray, int]]
@@ -85,7 +88,9 @@ class Perception:
         if self.pool is None or len(items) < 2:
             return [self.query(image, seed) for image, seed in items]
         futures = [self.pool.submit(self.ask, image, seed) for image, seed in items]
-        return [self.account(f.result()) for f in futures]
+        with CPU_GATE.released():  # a network wait: other episodes may compute meanwhile
+            results = [f.result() for f in futures]
+        return [self.account(r) for r in results]
 
     @staticmethod
     def quality(image: np.ndarray) -> float:
