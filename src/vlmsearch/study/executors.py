@@ -127,20 +127,7 @@ class LocalExecutor:
         with ProcessPoolExecutor(
             max_workers=workers, initializer=die_with_parent, initargs=(os.getpid(),)
         ) as pool:
-            pending: dict[Any, int] = {}
-            it = iter(enumerate(tasks))
-            for i, t in it:
-                pending[pool.submit(fn, t)] = i
-                if len(pending) >= 2 * workers:
-                    break
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    i = pending.pop(fut)
-                    yield i, fut.result()
-                    nxt = next(it, None)
-                    if nxt is not None:
-                        pending[pool.submit(fn, nxt[1])] = nxt[0]
+            yield from _bounded(pool, fn, tasks, 2 * workers)
 
 
 class ThreadExecutor:
@@ -157,26 +144,33 @@ class ThreadExecutor:
         if n <= 1:
             yield from SerialExecutor().run(fn, tasks)
             return
-        gated = _gated(fn)
         with ThreadPoolExecutor(max_workers=n, thread_name_prefix="vlmsearch-episode") as pool:
-            pending: dict[Any, int] = {}
-            it = iter(enumerate(tasks))
-            for i, t in it:
-                pending[pool.submit(gated, t)] = i
-                if len(pending) >= n:
-                    break
-            try:
-                while pending:
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        i = pending.pop(fut)
-                        yield i, fut.result()
-                        nxt = next(it, None)
-                        if nxt is not None:
-                            pending[pool.submit(gated, nxt[1])] = nxt[0]
-            finally:  # an error or a closed generator: start nothing new
-                for fut in pending:
-                    fut.cancel()
+            yield from _bounded(pool, _gated(fn), tasks, n)
+
+
+def _bounded(
+    pool: Any, fn: Callable[[Any], Any], tasks: Sequence[Any], limit: int
+) -> Iterator[tuple[int, Any]]:
+    """Run `tasks` on `pool` with at most `limit` in flight; yield (index, result) in
+    completion order. An error or a closed generator starts nothing new."""
+    pending: dict[Any, int] = {}
+    it = iter(enumerate(tasks))
+    for i, t in it:
+        pending[pool.submit(fn, t)] = i
+        if len(pending) >= limit:
+            break
+    try:
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                i = pending.pop(fut)
+                yield i, fut.result()
+                nxt = next(it, None)
+                if nxt is not None:
+                    pending[pool.submit(fn, nxt[1])] = nxt[0]
+    finally:
+        for fut in pending:
+            fut.cancel()
 
 
 def _gated(fn: Callable[[Any], Any]) -> Callable[[Any], Any]:
