@@ -238,37 +238,56 @@ class SearchEnv:
         }
 
     def _observe(self) -> dict[str, Any]:
-        world = self._require_world()
-        occ = world.sense(self.position)
-        det = np.full(world.scenario.shape, -1, dtype=np.int8)
-        det[occ.cells[:, 0], occ.cells[:, 1]] = occ.detected.astype(np.int8)
-        views = []
-        logs = []
-        requery = self.preset.search.requery_same_cell
-        reach = self.preset.sensor.imaging_radius
-        x0, y0 = self.position
-        for cell in occ.object_cells:
-            distance = int(max(abs(cell[0] - x0), abs(cell[1] - y0)))
-            if distance > reach:
-                continue  # detected, but beyond the camera's range: no view
-            seen_from = self._imaged_from.setdefault(cell, set())
-            if not requery and self.position in seen_from:
-                continue
-            seen_from.add(self.position)
-            image, blur, vlm_seed, index = world.camera(cell, distance)
-            self.target_seen |= cell == world.scenario.target.cell
-            views.append(
-                {
-                    "cell": np.asarray(cell, dtype=np.int64),
-                    "image": image,
-                    "seed": np.asarray(vlm_seed, dtype=np.int64),
-                }
-            )
-            logs.append(ViewLog(cell, index, blur, vlm_seed, distance))
-        self._last_views = tuple(logs)
-        self._last_objects = occ.object_cells
-        return {
-            "position": np.asarray(self.position, dtype=np.int64),
-            "detections": det,
-            "views": tuple(views),
-        }
+        obs, logs, objects, seen = observe_from(
+            self._require_world(), self.preset, self.position, self._imaged_from
+        )
+        self.target_seen |= seen
+        self._last_views = logs
+        self._last_objects = objects
+        return obs
+
+
+def observe_from(
+    world: World,
+    preset: Preset,
+    position: Cell,
+    imaged_from: dict[Cell, set[Cell]],
+) -> tuple[dict[str, Any], tuple[ViewLog, ...], Any, bool]:
+    """One robot's observation at `position`: its occupancy detections and the camera views
+    of the detected objects within the imaging range it has not imaged from there (unless
+    ``requery_same_cell``). `imaged_from` (object cell -> robot cells) is that robot's camera
+    memory and is updated. Returns (observation, view logs, detected object cells, whether
+    the target was imaged)."""
+    occ = world.sense(position)
+    det = np.full(world.scenario.shape, -1, dtype=np.int8)
+    det[occ.cells[:, 0], occ.cells[:, 1]] = occ.detected.astype(np.int8)
+    views = []
+    logs = []
+    requery = preset.search.requery_same_cell
+    reach = preset.sensor.imaging_radius
+    x0, y0 = position
+    target_seen = False
+    for cell in occ.object_cells:
+        distance = int(max(abs(cell[0] - x0), abs(cell[1] - y0)))
+        if distance > reach:
+            continue  # detected, but beyond the camera's range: no view
+        seen_from = imaged_from.setdefault(cell, set())
+        if not requery and position in seen_from:
+            continue
+        seen_from.add(position)
+        image, blur, vlm_seed, index = world.camera(cell, distance)
+        target_seen |= cell == world.scenario.target.cell
+        views.append(
+            {
+                "cell": np.asarray(cell, dtype=np.int64),
+                "image": image,
+                "seed": np.asarray(vlm_seed, dtype=np.int64),
+            }
+        )
+        logs.append(ViewLog(cell, index, blur, vlm_seed, distance))
+    obs = {
+        "position": np.asarray(position, dtype=np.int64),
+        "detections": det,
+        "views": tuple(views),
+    }
+    return obs, tuple(logs), occ.object_cells, target_seen

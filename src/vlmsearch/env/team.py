@@ -24,7 +24,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from vlmsearch.config import Preset, get_preset
-from vlmsearch.env.core import ViewLog
+from vlmsearch.env.core import ViewLog, observe_from
 from vlmsearch.errors import ConfigError
 from vlmsearch.world.actions import Cell, Declare, decode_action
 from vlmsearch.world.simulator import Task, World
@@ -177,36 +177,10 @@ class TeamSearchEnv:
 
     def _observe(self, i: int) -> dict[str, Any]:
         """Robot i's observation, exactly as `SearchEnv` builds one (its own camera memory)."""
-        world = self.world
-        pos = self.positions[i]
-        occ = world.sense(pos)
-        det = np.full(world.scenario.shape, -1, dtype=np.int8)
-        det[occ.cells[:, 0], occ.cells[:, 1]] = occ.detected.astype(np.int8)
-        views, logs = [], []
-        requery = self.preset.search.requery_same_cell
-        reach = self.preset.sensor.imaging_radius
-        for cell in occ.object_cells:
-            distance = int(max(abs(cell[0] - pos[0]), abs(cell[1] - pos[1])))
-            if distance > reach:
-                continue
-            seen_from = self._imaged_from[i].setdefault(cell, set())
-            if not requery and pos in seen_from:
-                continue
-            seen_from.add(pos)
-            image, blur, vlm_seed, index = world.camera(cell, distance)
-            self.target_seen |= cell == world.scenario.target.cell
-            views.append(
-                {
-                    "cell": np.asarray(cell, dtype=np.int64),
-                    "image": image,
-                    "seed": np.asarray(vlm_seed, dtype=np.int64),
-                }
-            )
-            logs.append(ViewLog(cell, index, blur, vlm_seed, distance))
-        self.last_views[i] = tuple(logs)
-        self.last_object_cells[i] = occ.object_cells
-        return {
-            "position": np.asarray(pos, dtype=np.int64),
-            "detections": det,
-            "views": tuple(views),
-        }
+        obs, logs, objects, seen = observe_from(
+            self.world, self.preset, self.positions[i], self._imaged_from[i]
+        )
+        self.target_seen |= seen
+        self.last_views[i] = logs
+        self.last_object_cells[i] = objects
+        return obs
