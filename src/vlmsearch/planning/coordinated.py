@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from vlmsearch.belief.spatial import SpatialBelief
 from vlmsearch.planning.base import AgentView, Cell, Planner, PlanResult
 from vlmsearch.planning.eig import EIGPlanner, PathScores
-from vlmsearch.planning.paths import MOVES, move_sequences
+from vlmsearch.planning.paths import MOVES
 from vlmsearch.planning.spatial_eig import spatial_marginal_table
 
 __all__ = ["ClaimAwareEIG", "Claims", "plan_team"]
@@ -144,18 +144,7 @@ def _masked_plan(
     if not allowed.any():
         return PlanResult((0, 0), info={"plan_ms": (time.perf_counter() - t0) * 1e3, "wait": 1.0})
     best = int(np.argmax(np.where(allowed, scores.score, -np.inf)))
-    i_sp, i_sem = scores.components(best)
-    offsets, _ = move_sequences(h)
-    rel = offsets[best].astype(np.int64)
-    path = tuple((int(x0 + dx), int(y0 + dy)) for dx, dy in rel)
-    first = MOVES[best // 8 ** (h - 1)]
-    info = {
-        "I_sp": i_sp,
-        "I_sem": i_sem,
-        "score": float(scores.score[best]),
-        "plan_ms": (time.perf_counter() - t0) * 1e3,
-    }
-    return PlanResult((int(first[0]), int(first[1])), path, info)
+    return scores.plan_result(view.position, best, t0)
 
 
 def plan_team(

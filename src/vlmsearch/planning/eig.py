@@ -64,7 +64,7 @@ from vlmsearch.planning.path_scores import (
     field_bits,
     max_tracked,
 )
-from vlmsearch.planning.paths import MAX_HORIZON, MOVES, feasible_sequences, move_sequences
+from vlmsearch.planning.paths import MAX_HORIZON, feasible_sequences
 from vlmsearch.planning.query_policy import budget_window_losses, first_look
 from vlmsearch.planning.semantic_eig import SemanticGainModel, SemanticState
 from vlmsearch.planning.spatial_eig import spatial_marginal_table
@@ -444,16 +444,4 @@ class EIGPlanner:
         scores = self.score_paths(view, rng)
         if not scores.feasible.any():
             return PlanResult((0, 0), info={"plan_ms": (time.perf_counter() - t0) * 1e3})
-        best = scores.best()
-        i_sp, i_sem = scores.components(best)
-        offsets, _ = move_sequences(scores.horizon)
-        rel = offsets[best].astype(np.int64)
-        path = tuple((int(view.position[0] + dx), int(view.position[1] + dy)) for dx, dy in rel)
-        first = MOVES[best // 8 ** (scores.horizon - 1)]
-        info = {
-            "I_sp": i_sp,
-            "I_sem": i_sem,
-            "score": float(scores.score[best]),
-            "plan_ms": (time.perf_counter() - t0) * 1e3,
-        }
-        return PlanResult((int(first[0]), int(first[1])), path, info)
+        return scores.plan_result(view.position, scores.best(), t0)

@@ -14,12 +14,15 @@ Lookup tables over 12 bits (four or two candidates) turn the fields into Σ_i G_
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from vlmsearch.errors import ConfigError
+from vlmsearch.planning.base import PlanResult
+from vlmsearch.planning.paths import MOVES, move_sequences
 from vlmsearch.planning.tree import PathTree
 from vlmsearch.world.grid import Cell
 
@@ -120,6 +123,22 @@ class PathScores:
     def best(self) -> int:
         """Index of the best feasible sequence; ties go to the lowest index."""
         return int(np.argmax(np.where(self.feasible, self.score, -np.inf)))
+
+    def plan_result(self, position: Cell, index: int, t0: float) -> PlanResult:
+        """The `PlanResult` of sequence `index` from `position`: its first move, its path,
+        (I_sp, I_sem), its score and the planning time since `t0` (`time.perf_counter`)."""
+        i_sp, i_sem = self.components(index)
+        offsets, _ = move_sequences(self.horizon)
+        x0, y0 = position
+        path = tuple((int(x0 + dx), int(y0 + dy)) for dx, dy in offsets[index].astype(np.int64))
+        first = MOVES[index // 8 ** (self.horizon - 1)]
+        info = {
+            "I_sp": i_sp,
+            "I_sem": i_sem,
+            "score": float(self.score[index]),
+            "plan_ms": (time.perf_counter() - t0) * 1e3,
+        }
+        return PlanResult((int(first[0]), int(first[1])), path, info)
 
     @property
     def by_distance(self) -> bool:
