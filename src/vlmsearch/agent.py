@@ -358,21 +358,25 @@ class Agent:
         occupancy of the cells without a discovered candidate and the count prior."""
         if self.count_prior is None:
             return
-        p = np.array(self.spatial.p, dtype=np.float64)
-        for c in self.semantic.candidate_ids:
-            p[c[0], c[1]] = 0.0  # occupied for certain, counted in N_t
+        p = self._open_occupancy()
         self.semantic.undiscovered = undiscovered_mass(
             self.count_prior, p, self.semantic.n_discovered, self._rho0, p.size
         )
         self._posterior = None
 
+    def _open_occupancy(self) -> np.ndarray:
+        """The occupancy belief with the discovered candidates' cells at 0 (they are
+        occupied for certain and counted in N_t): what the undiscovered count is read from."""
+        p = np.array(self.spatial.p, dtype=np.float64)
+        for c in self.semantic.candidate_ids:
+            p[c[0], c[1]] = 0.0
+        return p
+
     def count_belief(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(N values, p(N | data)) of eq. C2 (`belief.count`) under ``unknown``, else None."""
         if self.count_prior is None:
             return None
-        p = np.array(self.spatial.p, dtype=np.float64)
-        for c in self.semantic.candidate_ids:
-            p[c[0], c[1]] = 0.0
+        p = self._open_occupancy()
         n_t = self.semantic.n_discovered
         pb = poisson_binomial(p, max(self.count_prior.n_max - n_t, 0))
         n, p_sp = count_posterior(self.count_prior, pb, n_t, self._rho0, p.size)
