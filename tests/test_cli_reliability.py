@@ -330,6 +330,12 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
         ],
         "pass --yes",
     ),
+    # --- issue 25 section 2: results that claim what they are (validate before writing) ---
+    # --- end of section 2 ---
+    # --- issue 25 section 3: traces are untrusted (replay validates every field) ---
+    # --- end of section 3 ---
+    # --- issue 25 section 4: one line and exit 2, never a traceback, never a hang ---
+    # --- end of section 4 ---
 }
 
 
