@@ -21,6 +21,7 @@ LAYERS: dict[str, int] = {
     "config": 0,
     "config_sections": 0,
     "errors": 0,
+    "numerics": 0,
     "registry": 0,
     "util": 0,
     "world": 1,

@@ -45,6 +45,7 @@ from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.belief.semantic import SemanticBelief
 from vlmsearch.belief.spatial import SpatialBelief
 from vlmsearch.config import BlurConfig, SearchConfig, SensorConfig, parse_candidate_count
+from vlmsearch.numerics import argmax_first
 from vlmsearch.planning.base import AgentView, Cell, Planner, PlanResult
 from vlmsearch.planning.query_policy import (
     QueryPolicy,
@@ -420,7 +421,7 @@ class Agent:
         ids, pi, _ = self.posterior()
         if not ids:
             return None, 0.0
-        j = int(np.argmax(pi))
+        j = argmax_first(pi)  # quantized, ties to the first discovered (`numerics`)
         return as_cell(ids[j]), float(pi[j])
 
     def confident(self) -> bool:

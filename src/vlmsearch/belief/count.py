@@ -128,6 +128,18 @@ def make_count_prior(spec: str, n_cells: int) -> CountPrior:
     return CountPrior(n, logp, spec)
 
 
+def _convolve(a: FloatArray, b: FloatArray) -> FloatArray:
+    """The full convolution of two short vectors, summed in a fixed order.
+
+    ``np.convolve`` sums through BLAS (``ddot``), whose order depends on the CPU's kernel;
+    the count belief feeds the planner's decisions, which must not (`numerics`).
+    """
+    out = np.zeros(a.size + b.size - 1)
+    for j in range(b.size):
+        out[j : j + a.size] += b[j] * a
+    return out
+
+
 def poisson_binomial(p: ArrayLike, k_max: int) -> FloatArray:
     """P(Σ_c B_c = k), k = 0..k_max, for independent Bernoulli(p_c) (mass above k_max dropped).
 
@@ -158,7 +170,7 @@ def poisson_binomial(p: ArrayLike, k_max: int) -> FloatArray:
         )
     pmf = np.where(k <= n, np.exp(logpmf), 0.0)
     for row in pmf:
-        out = np.convolve(out, row)[: k_max + 1]
+        out = _convolve(out, row)[: k_max + 1]
     if ones:
         out = np.concatenate([np.zeros(ones), out])[: k_max + 1]
     return out

@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.special import entr
 
 from vlmsearch.belief.errors import BeliefError
+from vlmsearch.numerics import fdot
 
 __all__ = [
     "EPS_MU",
@@ -159,7 +160,7 @@ def description_compatibility(
         raise BeliefError("need one weight vector per described attribute")
     mu: FloatArray | float = 1.0
     for p, w in zip(p_described, weights, strict=True):
-        mu = mu * (np.asarray(p, dtype=np.float64) @ np.asarray(w, dtype=np.float64))
+        mu = mu * fdot(np.asarray(p, dtype=np.float64), np.asarray(w, dtype=np.float64))
     return np.clip(np.asarray(mu, dtype=np.float64), EPS_MU, 1.0 - EPS_MU)
 
 

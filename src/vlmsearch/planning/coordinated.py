@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vlmsearch.belief.spatial import SpatialBelief
+from vlmsearch.numerics import argmax_first
 from vlmsearch.planning.base import AgentView, Cell, Planner, PlanResult
 from vlmsearch.planning.eig import EIGPlanner, PathScores
 from vlmsearch.planning.paths import MOVES
@@ -143,7 +144,7 @@ def _masked_plan(
     allowed = scores.feasible & np.repeat(first_ok, 8 ** (h - 1))
     if not allowed.any():
         return PlanResult((0, 0), info={"plan_ms": (time.perf_counter() - t0) * 1e3, "wait": 1.0})
-    best = int(np.argmax(np.where(allowed, scores.score, -np.inf)))
+    best = argmax_first(scores.score, allowed)  # quantized, ties to the lowest (`numerics`)
     return scores.plan_result(view.position, best, t0)
 
 

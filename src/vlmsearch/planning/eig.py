@@ -54,6 +54,7 @@ from numpy.typing import NDArray
 from vlmsearch.belief.count import grid_weights
 from vlmsearch.belief.spatial import bernoulli_update, binary_entropy
 from vlmsearch.errors import ConfigError
+from vlmsearch.numerics import fdot, quantize
 from vlmsearch.planning.base import AgentView, Cell, PlanResult, register_planner
 from vlmsearch.planning.distance_blur import DistanceBlur
 from vlmsearch.planning.path_scores import (
@@ -309,9 +310,10 @@ class EIGPlanner:
                     d_near = (g_new[1:, :-1] - g_new[:-1, :-1])[None, :nn, :, None]
                     d_far = (g_new[:-1, 1:] - g_new[:-1, :-1])[None, :nn, :, None]
                 else:
-                    mix = "cg,gab->abc"
-                    d_near = np.einsum(mix, weights, g_cells[:, 1:, :-1] - g_cells[:, :-1, :-1])
-                    d_far = np.einsum(mix, weights, g_cells[:, :-1, 1:] - g_cells[:, :-1, :-1])
+                    # Σ_g w[c, g] ΔG[g, a, b] -> (a, b, c), summed in a fixed order (no BLAS)
+                    wt = weights.T[:, None, None, :]
+                    d_near = fdot(wt, (g_cells[:, 1:, :-1] - g_cells[:, :-1, :-1])[..., None], 0)
+                    d_far = fdot(wt, (g_cells[:, :-1, 1:] - g_cells[:, :-1, :-1])[..., None], 0)
                     d_near, d_far = d_near[None, :nn], d_far[None, :nn]
                 t_sem[:, :, :, 1, :] += d_near * disc.reshape(1, 1, 1, -1)
                 t_sem[:, :, :, 2, :] += d_far * disc.reshape(1, 1, 1, -1)
@@ -319,11 +321,13 @@ class EIGPlanner:
                 if g_cells is None:
                     d_new = np.diff(g_new)[None, :, None]  # marginal value of the (m+1)-th
                 else:
-                    d_new = (weights @ np.diff(g_cells, axis=1)).T[None]
+                    d_new = fdot(weights.T[:, None, :], np.diff(g_cells, axis=1)[..., None], 0)
+                    d_new = d_new[None]  # (1, K, L*L); fixed-order sum over the grid (no BLAS)
                 t_sem[:, :, 1, :] += d_new * disc.reshape(1, 1, -1)
             cap = max_tracked(split)
             if len(rows) > cap:  # keep the most valuable ones (as many fields as fit in 64 bits)
-                rows = sorted(rows, key=lambda j: -float(np.abs(g_known[j]).max()))
+                top = quantize(np.abs(g_known[rows]).reshape(len(rows), -1).max(axis=1))
+                rows = [rows[i] for i in np.argsort(-top, kind="stable")]
                 rows = sorted(rows[:cap])
             if rows:
                 g_rows = g_known[rows]

@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 
 from vlmsearch.belief.spatial import binary_entropy
 from vlmsearch.errors import ConfigError
+from vlmsearch.numerics import argmax_first, argsort_desc, quantize
 from vlmsearch.planning.base import AgentView, Cell, PlanResult, register_planner
 from vlmsearch.planning.paths import feasible_moves
 from vlmsearch.world.sensor import footprint_cells
@@ -176,12 +177,13 @@ class FrontierPlanner:
             return None
         ids = sem.candidate_ids
         mu = sem.compatibilities()
-        order = np.argsort(-mu, kind="stable")
+        order = argsort_desc(mu)  # quantized, ties by index (`numerics`)
         best = float(mu[order[0]])
+        best_q = quantize(best)
         if best <= (self._prior(view) if self.relook is None else self.relook):
             return None
         for j in order:
-            if float(mu[j]) < best:
+            if quantize(mu[j]) < best_q:
                 break  # only the most compatible candidate(s)
             vps = [
                 v for v in unused_viewpoints(view, ids[int(j)]) if _cheb(view.position, v) <= reach
@@ -205,7 +207,8 @@ class FrontierPlanner:
         if front.any():
             xs, ys = np.nonzero(front)
             vals = value[xs, ys]
-            top = vals == vals.max()
+            q = quantize(vals)
+            top = q == q.max()
             x0, y0 = view.position
             dist = np.maximum(np.abs(xs - x0), np.abs(ys - y0))
             dist = np.where(top, dist, np.iinfo(np.int64).max)
@@ -243,7 +246,7 @@ class GreedyPlanner:
         value[x0, y0] = -1.0  # the robot must move
         gx, gy = np.meshgrid(np.arange(w), np.arange(h), indexing="ij")
         score = value / (1.0 + np.maximum(np.abs(gx - x0), np.abs(gy - y0)))
-        k = int(np.argmax(score))  # ties: first in x-major order
+        k = argmax_first(score.ravel())  # quantized; ties: first in x-major order
         goal = (k // h, k % h)
         if score.flat[k] <= 0.0:
             return _random_move(view, rng)

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vlmsearch.belief.identity import EPS_MU
+from vlmsearch.numerics import fdot
 
 __all__ = [
     "N_ODDS_BINS",
@@ -48,7 +49,8 @@ def _thinning_matrix(k_max: int, p_detect: float) -> FloatArray:
 def binomial_thinning(g: ArrayLike, p_detect: float) -> FloatArray:
     """G[..., m] = Σ_k Bin(k; m, p_d) g[..., k] for m = 0..K: gains per query *opportunity*."""
     g_arr = np.asarray(g, dtype=np.float64)
-    return g_arr @ _thinning_matrix(g_arr.shape[-1] - 1, float(p_detect)).T
+    w = _thinning_matrix(g_arr.shape[-1] - 1, float(p_detect))
+    return fdot(g_arr[..., None, :], w)  # fixed-order sum over k, no BLAS (`numerics`)
 
 
 def binomial_thinning_2d(g: ArrayLike, p_detect: float) -> FloatArray:

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vlmsearch.errors import ConfigError
+from vlmsearch.numerics import argmax_first
 from vlmsearch.planning.base import PlanResult
 from vlmsearch.planning.paths import MOVES, move_sequences
 from vlmsearch.planning.tree import PathTree
@@ -121,8 +122,13 @@ class PathScores:
         self._tables = tables
 
     def best(self) -> int:
-        """Index of the best feasible sequence; ties go to the lowest index."""
-        return int(np.argmax(np.where(self.feasible, self.score, -np.inf)))
+        """Index of the best feasible sequence; ties go to the lowest index.
+
+        Scores are compared quantized (`numerics.argmax_first`): paths equal up to the last
+        bits (a symmetric pair summed in another order, or a log evaluated by another SIMD
+        level) tie, so the choice is the same on every machine.
+        """
+        return argmax_first(self.score, self.feasible)
 
     def plan_result(self, position: Cell, index: int, t0: float) -> PlanResult:
         """The `PlanResult` of sequence `index` from `position`: its first move, its path,

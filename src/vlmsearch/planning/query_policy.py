@@ -82,6 +82,7 @@ from numpy.typing import NDArray
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.config import BlurConfig
 from vlmsearch.errors import ConfigError
+from vlmsearch.numerics import argsort_desc, quantize
 from vlmsearch.planning.distance_blur import DistanceBlur
 from vlmsearch.planning.semantic_gain import SemanticGainModel, SemanticState
 from vlmsearch.registry import Registry, format_spec, parse_spec
@@ -265,7 +266,7 @@ class Budget(_Policy):
     ) -> NDArray[np.bool_]:
         g = np.asarray(gains, dtype=np.float64)
         keep = np.zeros(g.shape, dtype=bool)
-        keep[np.argsort(-g, kind="stable")[: self.k]] = True
+        keep[argsort_desc(g)[: self.k]] = True  # quantized, ties by index (`numerics`)
         return keep
 
     def get_params(self) -> dict[str, Any]:
@@ -365,7 +366,7 @@ def budget_losses(value: FloatArray, presence: FloatArray, k: int) -> FloatArray
     """
     v = np.asarray(value, dtype=np.float64)
     q = np.asarray(presence, dtype=np.float64)
-    order = np.argsort(-v, axis=0, kind="stable")
+    order = np.argsort(-quantize(v), axis=0, kind="stable")  # ties by index (`numerics`)
     v = np.take_along_axis(v, order, axis=0)
     q = np.take_along_axis(q, order, axis=0)
     count = np.zeros((k, *v.shape[1:]))  # P(c looks present so far), c = 0..k−1

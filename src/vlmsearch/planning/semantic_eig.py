@@ -39,6 +39,7 @@ from vlmsearch.belief.identity import (
 )
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.belief.semantic import EPS_Q
+from vlmsearch.numerics import fdot
 from vlmsearch.planning.semantic_gain import (
     MAX_ENUMERATED_COMBOS,
     CommonRandomNumbers,
@@ -120,7 +121,7 @@ def semantic_eig_path(
         m = _opportunities(pts, cell, radius, frozenset(), requery_same_cell)
         g_cell = g_new
         if rows is not None and block is not None:
-            g_cell = grid_weights(float(p[cell]), block.p_grid) @ g_rows
+            g_cell = fdot(grid_weights(float(p[cell]), block.p_grid)[:, None], g_rows, 0)
         total += float(p[cell]) * float(g_cell[min(m, gain.k_max)])
     return total
 

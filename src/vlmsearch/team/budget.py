@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from vlmsearch.agent import KeptView, SemanticObservation
+from vlmsearch.numerics import quantize
 from vlmsearch.team.sharing import Brain
 from vlmsearch.world.grid import as_cell
 from vlmsearch.world.sensor import OccupancyObservation, footprint_cells
@@ -65,7 +66,7 @@ def observe_with_budget(
             else:
                 b.position = k.position
                 b.skip_view(k.cell)
-    offers.sort(key=lambda t: (-t[0], t[1], t[2]))
+    offers.sort(key=lambda t: (-float(quantize(t[0])), t[1], t[2]))  # ties by robot, view
     asked: set[tuple[int, tuple[int, int]]] = set()
     answers: list[list[SemanticObservation]] = [[] for _ in brains]
     for _, i, _, k in offers:

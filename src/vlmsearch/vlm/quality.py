@@ -24,6 +24,7 @@ from functools import lru_cache
 import numpy as np
 
 from vlmsearch.errors import ConfigError
+from vlmsearch.numerics import fdot, table_cos_sin
 from vlmsearch.world.render import BLUR_SIGMA_FRACTION
 
 __all__ = [
@@ -102,7 +103,8 @@ def segment_object(image: np.ndarray) -> ObjectSegmentation:
     if n_fg < MIN_OBJECT_FRACTION * m.size or g <= 1.0:
         zeros = np.zeros(m.shape, dtype=np.float32)
         return ObjectSegmentation(zeros, m, np.zeros(3, np.float32), g, 0.0, False)
-    sums = planes.reshape(3, -1) @ fg.ravel().astype(np.float32)  # per-channel sums over fg
+    # per-channel sums over fg, in a fixed order (no BLAS: `numerics`)
+    sums = np.where(fg, planes, np.float32(0.0)).reshape(3, -1).sum(axis=1)
     hue = (sums - sums.sum() / np.float32(3.0)).astype(np.float32)
     mf = m[fg]
     lum = total / np.float32(_SQRT3)
@@ -124,8 +126,9 @@ def _rays(size: int, n_rays: int) -> tuple[np.ndarray, np.ndarray, float]:
     step = RAY_STEP_64 * size / 64.0
     rho = np.arange(step / 2.0, size / 2.0, step, dtype=np.float32)
     th = np.arange(n_rays, dtype=np.float32) * np.float32(2.0 * np.pi / n_rays)
-    dx = np.cos(th)[:, None] * rho[None, :]
-    dy = np.sin(th)[:, None] * rho[None, :]
+    cos, sin = table_cos_sin(th)  # the C library's, not a SIMD level's (`numerics`)
+    dx = cos.astype(np.float32)[:, None] * rho[None, :]
+    dy = sin.astype(np.float32)[:, None] * rho[None, :]
     dx.setflags(write=False)
     dy.setflags(write=False)
     return dx, dy, step
@@ -140,8 +143,8 @@ def sample_rays(alpha: np.ndarray, n_rays: int) -> tuple[np.ndarray, float, floa
     h, w = alpha.shape
     wts = np.clip(alpha, 0.0, 1.0)
     tot = float(wts.sum())
-    cx = float(wts.sum(axis=0) @ (np.arange(w, dtype=np.float32) + 0.5)) / tot
-    cy = float(wts.sum(axis=1) @ (np.arange(h, dtype=np.float32) + 0.5)) / tot
+    cx = float(fdot(wts.sum(axis=0), np.arange(w, dtype=np.float32) + 0.5)) / tot
+    cy = float(fdot(wts.sum(axis=1), np.arange(h, dtype=np.float32) + 0.5)) / tot
     dx, dy, step = _rays(min(h, w), n_rays)
     u = np.clip(dx + np.float32(cx - 0.5), 0.0, np.float32(w - 1.001))
     v = np.clip(dy + np.float32(cy - 0.5), 0.0, np.float32(h - 1.001))

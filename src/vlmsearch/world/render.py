@@ -22,6 +22,7 @@ changes; the default style (0, 1) renders exactly as an object without one.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from functools import lru_cache
 
@@ -29,6 +30,7 @@ import numpy as np
 from scipy import ndimage
 
 from vlmsearch.errors import ConfigError
+from vlmsearch.numerics import fdot, scalar_atan2
 from vlmsearch.world.colors import COLOR_RGB, color_rgb
 
 __all__ = [
@@ -85,7 +87,7 @@ def hue_angle(rgb: tuple[float, float, float] | np.ndarray) -> float:
     """Hue of an sRGB colour in degrees: the angle of its chroma about the grey axis."""
     v = np.asarray(rgb, dtype=np.float64)
     v = v - v.mean()
-    return float(np.degrees(np.arctan2(v @ _HUE_B2, v @ _HUE_B1)))
+    return math.degrees(math.atan2(float(fdot(v, _HUE_B2)), float(fdot(v, _HUE_B1))))
 
 
 def _min_hue_spacing() -> float:
@@ -119,9 +121,9 @@ def _turn_hue(rgb: np.ndarray, degrees: float) -> np.ndarray:
     """`rgb` with its chroma turned by `degrees` about the grey axis (brightness kept)."""
     v = rgb.astype(np.float64)
     mean = v.mean()
-    a, b = (v - mean) @ _HUE_B1, (v - mean) @ _HUE_B2
-    t = np.deg2rad(degrees)
-    a2, b2 = a * np.cos(t) - b * np.sin(t), a * np.sin(t) + b * np.cos(t)
+    a, b = fdot(v - mean, _HUE_B1), fdot(v - mean, _HUE_B2)
+    t = math.radians(degrees)  # scalar C-library trigonometry: the same on every CPU
+    a2, b2 = a * math.cos(t) - b * math.sin(t), a * math.sin(t) + b * math.cos(t)
     return np.clip(mean + a2 * _HUE_B1 + b2 * _HUE_B2, 0.0, 255.0).astype(np.float32)
 
 
@@ -137,11 +139,13 @@ def _grid(size: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _regular_polygon_sd(u: np.ndarray, v: np.ndarray, r: float, n: int, phase: float) -> np.ndarray:
     """Signed distance (approximate, exact near edges) to a regular n-gon of circumradius r."""
-    apothem = r * np.cos(np.pi / n)
+    # scalar C-library trigonometry (float64, as before): the same on every CPU (`numerics`)
+    apothem = r * np.float64(math.cos(math.pi / n))
     angles = phase + 2.0 * np.pi * (np.arange(n) + 0.5) / n
     sd = np.full(u.shape, -np.inf, dtype=np.float32)
     for a in angles:  # n <= 6 half-planes: a tiny fixed loop, vectorized over pixels
-        np.maximum(sd, u * np.cos(a) + v * np.sin(a) - apothem, out=sd)
+        ca, sa = np.float64(math.cos(a)), np.float64(math.sin(a))
+        np.maximum(sd, u * ca + v * sa - apothem, out=sd)
     return sd
 
 
@@ -169,7 +173,7 @@ def _hexagon(u: np.ndarray, v: np.ndarray, r: float) -> np.ndarray:
 def _star(u: np.ndarray, v: np.ndarray, r: float) -> np.ndarray:
     # Five-pointed star in polar form: radius alternates linearly between r and 0.45 r.
     rho = np.sqrt(u * u + v * v)
-    theta = np.arctan2(u, -v)  # 0 at the top
+    theta = scalar_atan2(u, -v)  # 0 at the top
     t = np.abs(((theta * 5.0 / (2.0 * np.pi)) % 1.0) - 0.5) * 2.0  # 1 at points, 0 between
     return rho - (0.45 * r + 0.55 * r * t)
 
@@ -253,8 +257,8 @@ def render(
         r *= float(size_factor)
     cx = size / 2.0 + (2.0 * dx - 1.0) * OFFSET_FRACTION * size
     cy = size / 2.0 + (2.0 * dy - 1.0) * OFFSET_FRACTION * size
-    ang = np.deg2rad((2.0 * rot - 1.0) * ROTATION_DEG)
-    ca, sa = np.float32(np.cos(ang)), np.float32(np.sin(ang))
+    ang = math.radians((2.0 * rot - 1.0) * ROTATION_DEG)
+    ca, sa = np.float32(math.cos(ang)), np.float32(math.sin(ang))
     xs, ys = x - cx, y - cy
     u = ca * xs + sa * ys
     v = -sa * xs + ca * ys

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
+from vlmsearch.numerics import fdot, scalar_atan2
 from vlmsearch.vlm.base import AttributeQuery
 from vlmsearch.vlm.embedded.config import PerceptionConfig
 from vlmsearch.vlm.quality import CHROMA_MIN, _quantile, sample_rays, segment_object
@@ -57,7 +58,7 @@ _PATTERN_BLURS = np.arange(0.0, 5.01, 0.5)  # template edge blurs, px at 64 px
 
 
 def _hue_direction(v: np.ndarray) -> np.ndarray:
-    x = np.array([float(v @ _B1), float(v @ _B2)])
+    x = np.array([float(fdot(v, _B1)), float(fdot(v, _B2))])
     n = float(np.hypot(x[0], x[1]))
     return x / n if n > 0 else x
 
@@ -69,7 +70,7 @@ _COLOR_DIRS = np.array(
 
 def _hue_deg(v: np.ndarray) -> float:
     """The angle (degrees) of a chroma vector about the grey axis, in the (_B1, _B2) plane."""
-    return math.degrees(math.atan2(float(v @ _B2), float(v @ _B1)))
+    return math.degrees(math.atan2(float(fdot(v, _B2)), float(fdot(v, _B1))))
 
 
 #: The hue (degrees) of every colour word's reference sRGB, as the model measures hue.
@@ -136,7 +137,7 @@ def _bands(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     fy = np.fft.fftfreq(size)[:, None]
     fx = np.fft.rfftfreq(size)[None, :]
     rad = np.hypot(fx, fy)
-    ang = np.degrees(np.arctan2(np.abs(fy), fx))
+    ang = np.degrees(scalar_atan2(np.abs(fy) + 0.0 * fx, fx))  # SIMD-independent (`numerics`)
     f0 = 1.0 / (size * PATTERN_PERIOD_FRACTION)
     ring = (rad >= 0.72 * f0) & (rad <= 1.28 * f0)
     bx = ring & (ang <= 22.5)
@@ -230,15 +231,16 @@ def percept_of(image: np.ndarray, cfg: PerceptionConfig) -> Percept:
 
     # colour: hue direction of the summed chroma vector
     fg_chroma = float(seg.chroma[seg.chroma > CHROMA_MIN].sum())
-    agreement = min(float(np.linalg.norm(seg.hue)) / max(fg_chroma, 1e-9), 1.0)
-    colour = cfg.color_kappa * agreement * (_COLOR_DIRS @ _hue_direction(seg.hue))
+    # fixed-order sums (no BLAS: `numerics`), so the answer is the same on every CPU
+    agreement = min(math.hypot(*map(float, seg.hue)) / max(fg_chroma, 1e-9), 1.0)
+    colour = cfg.color_kappa * agreement * fdot(_COLOR_DIRS, _hue_direction(seg.hue))
     colour_table = dict(zip(COLOR_RGB, map(float, colour), strict=True))
     taught = extra_colors()  # colour words a vocabulary file taught the model
     if taught:
         dirs = np.array(
             [_hue_direction(np.asarray(c, float) - np.mean(c)) for c in taught.values()]
         )
-        more = cfg.color_kappa * agreement * (dirs @ _hue_direction(seg.hue))
+        more = cfg.color_kappa * agreement * fdot(dirs, _hue_direction(seg.hue))
         colour_table.update(zip(taught, map(float, more), strict=True))
 
     # shape: radial profile against the model's own prototypes
@@ -250,7 +252,7 @@ def percept_of(image: np.ndarray, cfg: PerceptionConfig) -> Percept:
 
     # pattern: texture band energies against each pattern's prediction
     rgb = img.astype(np.float32)
-    luma = rgb @ _LUMA
+    luma = rgb[..., 0] * _LUMA[0] + rgb[..., 1] * _LUMA[1] + rgb[..., 2] * _LUMA[2]
     tex = (luma - (1.0 - alpha) * np.float32(seg.background)) / np.maximum(alpha, 0.5)
     win = np.clip((alpha - 0.7) / 0.3, 0.0, 1.0)
     inside = win > 0.5
