@@ -27,6 +27,7 @@ score falls within 1e-15 of a rounding boundary: about once in 10^7 decisions.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -46,7 +47,7 @@ SCORE_BITS = 24
 _SCALE = float(2**SCORE_BITS)
 
 
-def fdot(a: ArrayLike, b: ArrayLike, axis: int = -1) -> NDArray[np.floating]:
+def fdot(a: ArrayLike, b: ArrayLike, axis: int = -1) -> NDArray[Any]:
     """Σ a·b along `axis` in a fixed order, without BLAS (broadcasting like ``*``).
 
     The product is exact per element; ``np.sum``'s pairwise order depends only on the
