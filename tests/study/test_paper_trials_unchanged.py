@@ -6,6 +6,11 @@ before the architecture step (environment API, registries, typed traces). That s
 the `wide-view` preset now (`paper` is the fitted regime). Trial i depends
 only on (condition, seed 0 + i), so the first trials of a fresh run must reproduce the
 recorded rows byte for byte.
+
+Recorded again once (issue 25) under the fixed-order numerics (`vlmsearch.numerics`): the
+first recording held the recording CPU's BLAS summation order in 66 of its 280 rows (all EIG
+conditions; rates equal). The file is now the same on every machine — the same 280 rows
+under OpenBLAS's Haswell, Sandybridge and Prescott kernels and without numpy's AVX2 level.
 """
 
 from __future__ import annotations

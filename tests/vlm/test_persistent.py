@@ -37,8 +37,10 @@ def vlm() -> EmbeddedVLM:
 PAPER_ATTRS = [AttributeQuery(f.name, f.values) for f in PAPER_VOCABULARY]
 DEFAULT = (0.0, 1.0)  # the style of an object without per-object variation
 #: SHA-256 of every interface's chat answers to 40 targets (make_target_set(40, seed=12)),
-#: as the chat profile wrote them before persistent misreadings existed.
-CHAT_ANSWERS_DIGEST = "83bd8c4653369241a61ef7bf856e433d0f1887c1a07789e54ea1cd3dde468dca"
+#: as the chat profile wrote them before persistent misreadings existed. Recorded again once
+#: under the fixed-order numerics of issue 25 (the old digest was the recording CPU's BLAS
+#: kernel's); it is now the same on every machine (tests/repro/test_cross_kernel.py).
+CHAT_ANSWERS_DIGEST = "04f00927ec4ad8c7f5610f2f93a60a8cdd5f95123ad6369edf7cdfbde6adf5a0"
 
 
 def test_chat_profile_answers_are_bit_identical_to_before_persistent_misreadings() -> None:
