@@ -73,4 +73,5 @@ nav:
       - Free-form descriptions: descriptions.md
       - Baselines from the field: baselines.md
       - Teams of robots: team.md
+      - Same results on every machine: reproducibility.md
   - API reference: api.md
