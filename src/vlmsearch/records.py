@@ -75,9 +75,22 @@ def decode_occupancy(text: str, shape: tuple[int, int]) -> np.ndarray:
 
 
 def _num(x: Any, what: str) -> float:
-    if not isinstance(x, int | float) or isinstance(x, bool):
-        raise TraceError(f"{what} is missing or not a number")
+    # NaN and Infinity are refused: a trace is untrusted input and no recorded value is one
+    if not isinstance(x, int | float) or isinstance(x, bool) or not math.isfinite(x):
+        raise TraceError(f"{what} is missing or not a finite number")
     return float(x)
+
+
+def _opt_str(x: Any, what: str) -> str | None:
+    if x is not None and not isinstance(x, str):
+        raise TraceError(f"{what} {x!r:.40} is not a string")
+    return x
+
+
+def _int(x: Any, what: str) -> int:
+    if not isinstance(x, int) or isinstance(x, bool):
+        raise TraceError(f"{what} {x!r:.40} is not an integer")
+    return x
 
 
 def _opt_num(x: Any, what: str) -> float | None:
@@ -168,9 +181,9 @@ class QueryRecord:
             blur=_opt_num(d.get("blur"), "query blur"),
             quality=_opt_num(d.get("quality"), "query quality"),
             distributions=_dist_map(d.get("distributions"), "query distributions"),
-            error=None if d.get("error") is None else str(d["error"]),
-            vlm_seed=None if d.get("vlm_seed") is None else int(d["vlm_seed"]),
-            image_sha256=None if d.get("image_sha256") is None else str(d["image_sha256"]),
+            error=_opt_str(d.get("error"), "query error"),
+            vlm_seed=None if d.get("vlm_seed") is None else _int(d["vlm_seed"], "query vlm_seed"),
+            image_sha256=_opt_str(d.get("image_sha256"), "query image_sha256"),
             weights=None
             if weights is None
             else {str(k): _num(v, "query weight") for k, v in weights.items()},
@@ -274,7 +287,7 @@ class StepRecord:
         path = d.get("path")
         move = d.get("move")
         return cls(
-            step=int(d["step"]),
+            step=_int(d["step"], "step"),
             position=_cell(d.get("position"), shape, "position"),
             H_sp=_num(d.get("H_sp"), "H_sp"),
             H_sem=_num(d.get("H_sem"), "H_sem"),
@@ -357,19 +370,24 @@ class TraceHeader:
             and isinstance(task.get("n_total"), int)
         ):
             raise TraceError("the header's task is malformed")
+        params = d.get("planner_params") or {}
+        if not isinstance(params, dict):
+            raise TraceError("the header's planner_params is not an object")
+        strings = {k: _opt_str(d.get(k), k) or "" for k in ("planner", "interface")}
         return cls(
             preset=dict(preset),  # type: ignore[arg-type]
-            seed=int(d.get("seed", 0)),
-            planner=str(d.get("planner", "")),
-            planner_params=dict(d.get("planner_params") or {}),
-            interface=str(d.get("interface", "")),
-            observation_model=str(d.get("observation_model", "")),
+            seed=_int(d.get("seed", 0), "seed"),
+            planner=strings["planner"],
+            planner_params=dict(params),
+            interface=strings["interface"],
+            observation_model=_opt_str(d.get("observation_model"), "observation_model") or "",
             task=task,
             scenario=d.get("scenario"),
             result=d.get("result"),
             version=version,
             format=fmt,
-            occupancy_encoding=str(d.get("occupancy_encoding", OCCUPANCY_ENCODING)),
+            occupancy_encoding=_opt_str(d.get("occupancy_encoding"), "occupancy_encoding")
+            or OCCUPANCY_ENCODING,
         )
 
 
@@ -421,13 +439,25 @@ class Trace:
         return cls(header, tuple(steps))
 
 
+class _NonFinite(Exception):
+    pass
+
+
+def _no_constant(name: str) -> Any:
+    raise _NonFinite(name)
+
+
 def _parse_lines(lines: Sequence[str], source: str) -> list[Any]:
     out = []
     for i, line in enumerate(lines, start=1):
         if not line.strip():
             continue
         try:
-            out.append(json.loads(line, parse_constant=lambda c: math.nan))
+            out.append(json.loads(line, parse_constant=_no_constant))
+        except _NonFinite:
+            raise TraceError(
+                f"{source}: line {i} holds NaN or Infinity, which no trace value may be"
+            ) from None
         except json.JSONDecodeError as exc:
             raise TraceError(f"{source}: line {i} is not valid JSON ({exc.msg})") from None
         except (ValueError, RecursionError) as exc:  # huge integers, absurd nesting

@@ -26,6 +26,7 @@ from vlmsearch.records import (
     decode_occupancy,
     read_trace,
 )
+from vlmsearch.replay.episode_checks import check_header, check_steps
 from vlmsearch.world.attributes import get_vocabulary, parse_description
 
 __all__ = [
@@ -50,6 +51,20 @@ class Replay:
     header: TraceHeader
     steps: tuple[StepRecord, ...]
     source: str = "<episode>"
+
+    def __post_init__(self) -> None:
+        # the one validator of this format: every consumer (the HTML viewer, the GIF/MP4,
+        # the query images) reads a `Replay`, and a trace is untrusted input
+        try:
+            check_header(self.header)
+            families = self.vocabulary
+            _ = self.description  # a version-1 trace parses its description text here
+        except VlmsearchError as exc:
+            raise TraceError(f"{self.source}: line 1: {exc}") from None
+        try:
+            check_steps(self.steps, families)
+        except TraceError as exc:
+            raise TraceError(f"{self.source}: {exc}") from None
 
     # -- what the agent was told --------------------------------------------------------------
 
