@@ -472,6 +472,8 @@ def read_trace(path: Path | str) -> Trace:
         raise TraceError(
             f"{p}: a trace file ends in {', '.join(TRACE_SUFFIXES)} (got {p.suffix or 'none'!r})"
         )
+    if p.exists() and not p.is_dir() and not p.is_file():  # a FIFO or device could block
+        raise TraceError(f"{p} is not a regular file")
     try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:

@@ -28,7 +28,7 @@ from vlmsearch.replay.schema import (
     text,
 )
 
-__all__ = ["check_header", "check_steps"]
+__all__ = ["check_header", "check_scenario", "check_steps"]
 
 _RESULT_BOOLS = ("converged", "correct", "target_seen")
 _RESULT_COUNTS = (
@@ -54,7 +54,7 @@ def check_header(h: TraceHeader) -> tuple[int, int]:
     if task is not None:
         _check_task(task, shape, n_cells)
     if h.scenario is not None:
-        _check_scenario(h.scenario, shape, n_cells)
+        check_scenario(h.scenario, shape, n_cells)
     if h.result is not None:
         _check_result(h.result, shape)
     return shape
@@ -131,7 +131,7 @@ def families_of(x: Any, what: str) -> dict[str, list[str]]:
     return out
 
 
-def _check_scenario(sc: Mapping[str, Any], shape: tuple[int, int], n_cells: int) -> None:
+def check_scenario(sc: Mapping[str, Any], shape: tuple[int, int], n_cells: int) -> None:
     sc = mapping(sc, "scenario")
     for k, side in (("width", shape[0]), ("height", shape[1])):
         if integer(sc.get(k), f"scenario.{k}") != side:

@@ -21,7 +21,15 @@ from typing import Any
 from vlmsearch.replay.images import QueryImages, png_data_url, query_images
 from vlmsearch.replay.trace import Replay, ReplayError
 
-__all__ = ["HTML_SUFFIXES", "colormap", "render_html", "viewer_payload", "write_html"]
+__all__ = [
+    "HTML_SUFFIXES",
+    "colormap",
+    "fill_template",
+    "render_html",
+    "script_json",
+    "viewer_payload",
+    "write_html",
+]
 
 HTML_SUFFIXES = (".html", ".htm")
 
@@ -125,9 +133,17 @@ def viewer_payload(
     return _finite(data), _finite(truth)
 
 
-def _script_json(obj: Any) -> str:
-    # "<" escaped so no "</script>" can end the block early; still valid JSON
+def script_json(obj: Any) -> str:
+    """JSON for a ``<script type="application/json">`` block: every "<" escaped, so no
+    "</script>" or "<!--" in the data can end or change the block; still valid JSON."""
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).replace("<", "\\u003c")
+
+
+def fill_template(template: str, fills: dict[str, str]) -> str:
+    """Replace every placeholder of `fills` in ONE pass: a value that happens to contain
+    another placeholder's name is never filled again (successive `.replace` calls would)."""
+    pattern = "|".join(re.escape(k) for k in fills)
+    return re.sub(pattern, lambda m: fills[m.group(0)], template)
 
 
 def render_html(replay: Replay, *, images: bool = True, rendered: QueryImages | None = None) -> str:
@@ -144,10 +160,10 @@ def render_html(replay: Replay, *, images: bool = True, rendered: QueryImages | 
     title = f"vlmsearch replay — {meta['preset']} seed {meta['seed']}, {meta['planner']}"
     fills = {
         "__REPLAY_TITLE__": html.escape(title),
-        "__REPLAY_DATA__": _script_json(data),
-        "__REPLAY_TRUTH__": _script_json(truth),
+        "__REPLAY_DATA__": script_json(data),
+        "__REPLAY_TRUTH__": script_json(truth),
     }
-    return re.sub("|".join(fills), lambda m: fills[m.group(0)], template)
+    return fill_template(template, fills)
 
 
 def write_html(

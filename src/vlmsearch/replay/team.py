@@ -8,12 +8,16 @@ it. Ground truth (the candidates, the target ringed) is drawn only behind a togg
 HTML and always in the GIF's legend-free frames, faintly. No network: data and script
 are inline. The page mirrors its state in ``body[data-step]`` and ``[data-robot]``
 elements so a test (or a headless browser) can check it.
+
+Every consumer reads the trace through `team_checks.check_team_trace` (a trace is
+untrusted input): the page embeds the data as one escaped JSON block, fills its template
+in one pass and builds its DOM without innerHTML; cells shrink on large grids so the
+canvas and the GIF frames stay bounded.
 """
 
 from __future__ import annotations
 
 import html
-import json
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -21,8 +25,23 @@ from typing import Any
 import numpy as np
 
 from vlmsearch.records import decode_occupancy
+from vlmsearch.replay.html import fill_template, script_json
+from vlmsearch.replay.team_checks import check_team_trace, is_team_trace, read_team_trace
 
-__all__ = ["ROBOT_COLOURS", "occupancy_colours", "team_frames", "write_team_gif", "write_team_html"]
+__all__ = [
+    "ROBOT_COLOURS",
+    "is_team_trace",
+    "occupancy_colours",
+    "read_team_trace",
+    "team_frames",
+    "write_team_gif",
+    "write_team_html",
+]
+
+#: Largest side, in pixels, of the team viewer's canvas and of a GIF frame: on a large grid
+#: the cells shrink (to 1 px at least) instead of the picture growing without bound.
+MAX_PAGE_PX = 2400
+MAX_FRAME_PX = 1200
 
 #: One colour per robot (cycled beyond eight).
 ROBOT_COLOURS = (
@@ -37,18 +56,20 @@ ROBOT_COLOURS = (
 )
 
 
-def _data(header: dict[str, Any], steps: list[dict[str, Any]], cell: int) -> dict[str, Any]:
+def _data(
+    header: dict[str, Any], steps: list[dict[str, Any]], cell: int, max_px: int
+) -> dict[str, Any]:
+    w, h = check_team_trace(header, steps)  # every consumer reads a checked trace
     preset = header["preset"]
     truth = header["scenario"]
     return {
-        "width": int(truth["width"]),
-        "height": int(truth["height"]),
+        "width": w,
+        "height": h,
         "radius": int(preset["sensor"]["radius"]),
-        "cell": cell,
+        "cell": max(1, min(cell, max_px // max(w, h))),
         "colours": list(ROBOT_COLOURS),
         "steps": steps,
-        "prior": float(preset["world"]["n_candidates"])
-        / (int(truth["width"]) * int(truth["height"])),
+        "prior": float(preset["world"]["n_candidates"]) / (w * h),
         "truth": {"target_id": truth["target_id"], "candidates": truth["candidates"]},
     }
 
@@ -57,9 +78,8 @@ def write_team_html(
     header: dict[str, Any], steps: list[dict[str, Any]], path: Path | str, *, cell: int = 24
 ) -> Path:
     """Write the team viewer for a team trace (`team.episode` header and step records)."""
-    if not steps:
-        raise ValueError("a team replay needs at least one step")
-    data = _data(header, steps, cell)
+    data = _data(header, steps, cell, MAX_PAGE_PX)
+    cell = data["cell"]
     k = len(steps[0]["positions"])
     legend = "".join(
         f'<div data-robot="{i}"><span class="sw" style="background:{ROBOT_COLOURS[i % 8]}">'
@@ -73,15 +93,15 @@ def write_team_html(
         f" after {res.get('steps')} steps ({'correct' if res.get('correct') else 'wrong'})"
     )
     template = resources.files("vlmsearch.replay").joinpath("team_viewer.html")
-    page = (
-        template.read_text(encoding="utf-8")
-        .replace("__TITLE__", title)
-        .replace("__LAST__", str(len(steps) - 1))
-        .replace("__PX__", str(data["width"] * cell))
-        .replace("__PY__", str(data["height"] * cell))
-        .replace("__LEGEND__", legend)
-        .replace("__DATA__", json.dumps(data).replace("</", "<\\/"))
-    )
+    fills = {  # one pass: a title equal to "__DATA__" stays the title
+        "__TITLE__": title,
+        "__LAST__": str(len(steps) - 1),
+        "__PX__": str(data["width"] * cell),
+        "__PY__": str(data["height"] * cell),
+        "__LEGEND__": legend,
+        "__DATA__": script_json(data),
+    }
+    page = fill_template(template.read_text(encoding="utf-8"), fills)
     out = Path(path)
     out.write_text(page, encoding="utf-8")
     return out
@@ -107,15 +127,21 @@ def _rgb(hexcol: str) -> tuple[int, int, int]:
 
 
 def team_frames(
-    header: dict[str, Any], steps: list[dict[str, Any]], *, cell: int = 12
+    header: dict[str, Any],
+    steps: list[dict[str, Any]],
+    *,
+    cell: int = 12,
+    which: list[int] | None = None,
 ) -> list[np.ndarray]:
-    """One RGB frame per step: belief map, every robot's trail, field of view and path."""
+    """RGB frames of the steps `which` (default: every step): belief map, every robot's
+    trail, field of view and path."""
     from PIL import Image, ImageDraw
 
-    d = _data(header, steps, cell)
-    w, h, r = d["width"], d["height"], d["radius"]
+    d = _data(header, steps, cell, MAX_FRAME_PX)
+    w, h, r, cell = d["width"], d["height"], d["radius"], d["cell"]
     frames = []
-    for k, s in enumerate(steps):
+    for k in range(len(steps)) if which is None else which:
+        s = steps[k]
         occ = decode_occupancy(s["occupancy"], (w, h))  # (H, W), row y
         rgb = occupancy_colours(occ[::-1], d["prior"])
         img = Image.fromarray(rgb).resize((w * cell, h * cell), Image.Resampling.NEAREST)
@@ -160,44 +186,13 @@ def write_team_gif(
     """Write the team replay as an animated GIF (every step, thinned to `max_frames`)."""
     from PIL import Image
 
+    check_team_trace(header, steps)  # before the frame count is read from it
     stride = max(1, -(-len(steps) // max_frames))
     idx = list(range(0, len(steps), stride))
     if idx[-1] != len(steps) - 1:
         idx.append(len(steps) - 1)  # the last step is always shown
-    frames = team_frames(header, steps)  # every step: a trail reads all the earlier ones
-    imgs = [Image.fromarray(frames[i]) for i in idx]
+    # only the frames shown are drawn (a trail reads the earlier steps' positions, not frames)
+    imgs = [Image.fromarray(f) for f in team_frames(header, steps, which=idx)]
     out = Path(path)
     imgs[0].save(out, save_all=True, append_images=imgs[1:], duration=int(1000 / fps), loop=0)
     return out
-
-
-def is_team_trace(path: Path | str) -> bool:
-    """Whether the file's first line is a team trace header (``vlmsearch-team-trace``)."""
-    try:
-        with Path(path).open(encoding="utf-8") as fh:
-            head = json.loads(fh.readline() or "{}")
-    except (OSError, ValueError, RecursionError):
-        return False
-    return isinstance(head, dict) and head.get("format") == "vlmsearch-team-trace"
-
-
-def read_team_trace(path: Path | str) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """(header, steps) of a team trace; a malformed file raises `ReplayError` (one line)."""
-    from vlmsearch.replay.trace import ReplayError
-
-    try:
-        lines = Path(path).read_text(encoding="utf-8").splitlines()
-        header = json.loads(lines[0])
-        steps = [json.loads(x) for x in lines[1:] if x.strip()]
-        for key in ("preset", "scenario", "result"):
-            if not isinstance(header.get(key), dict):
-                raise ValueError(f"header has no {key}")
-        k = len(header["starts"])
-        for n, s in enumerate(steps, start=2):
-            if len(s["positions"]) != k or len(s["paths"]) != k:
-                raise ValueError(f"line {n}: not one position and path per robot")
-    except (OSError, ValueError, KeyError, IndexError, TypeError, RecursionError) as exc:
-        raise ReplayError(f"{path}: not a readable team trace ({exc})") from None
-    if not steps:
-        raise ReplayError(f"{path}: a team trace without steps")
-    return header, steps

@@ -1,0 +1,173 @@
+"""The one validator of a team trace (``vlmsearch-team-trace``), and its file reader.
+
+`check_team_trace` runs inside every consumer of a team trace — the team viewer, the team
+GIF (`replay.team._data`) and `read_team_trace` — so each reads only what it passed: the
+grid (bounded by `schema.MAX_SIDE`), the sensor radius, the robots' starts, the ground
+truth, the result fields the title shows, and per step every robot's cell and path, the
+occupancy map's exact size, the entropies and the identity posterior (cells on the grid,
+π in [0, 1]). A trace is untrusted input; a failed check is one `TraceError` line.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from vlmsearch.records import TraceError
+from vlmsearch.replay.episode_checks import check_scenario
+from vlmsearch.replay.schema import (
+    MAX_SIDE,
+    boolean,
+    cell,
+    integer,
+    mapping,
+    number,
+    optional,
+    probability,
+    sequence,
+    text,
+)
+
+__all__ = ["TEAM_FORMAT", "check_team_trace", "is_team_trace", "read_team_trace"]
+
+TEAM_FORMAT = "vlmsearch-team-trace"  # = team.episode.TEAM_TRACE_FORMAT (a lower layer)
+#: A team header line holds the preset, the starts and the scenario: a few kB.
+_MAX_HEADER_BYTES = 16 << 20
+
+
+def check_team_trace(header: Any, steps: Any) -> tuple[int, int]:
+    """Check a team trace's header and steps; returns the grid (W, H)."""
+    try:
+        shape, k = _check_header(mapping(header, "the header"))
+    except TraceError as exc:
+        raise TraceError(f"line 1: {exc}") from None
+    if not sequence(steps, "steps"):
+        raise TraceError("a team trace without steps")
+    for n, s in enumerate(steps):
+        try:
+            _check_step(mapping(s, "the step"), shape, k)
+        except TraceError as exc:
+            raise TraceError(f"line {n + 2}: {exc}") from None
+    return shape
+
+
+def _check_header(h: Mapping[str, Any]) -> tuple[tuple[int, int], int]:
+    if h.get("format", TEAM_FORMAT) != TEAM_FORMAT:
+        raise TraceError(f"format {h.get('format')!r:.40} is not a team trace")
+    preset = mapping(h.get("preset"), "preset")
+    optional(preset, "name", text, "preset.name")
+    truth = mapping(h.get("scenario"), "scenario")
+    w = integer(truth.get("width"), "scenario.width", 1, MAX_SIDE)
+    hh = integer(truth.get("height"), "scenario.height", 1, MAX_SIDE)
+    shape, n_cells = (w, hh), w * hh
+    world = mapping(preset.get("world"), "preset.world")
+    for key, side in (("width", w), ("height", hh)):
+        if world.get(key) is not None and integer(world[key], f"preset.world.{key}") != side:
+            raise TraceError(f"preset.world.{key} {world[key]} is not the scenario's grid")
+    integer(world.get("n_candidates"), "preset.world.n_candidates", 1, n_cells)
+    sensor = mapping(preset.get("sensor"), "preset.sensor")
+    integer(sensor.get("radius"), "preset.sensor.radius", 0, MAX_SIDE)
+    check_scenario(truth, shape, n_cells)
+    optional(h, "seed", integer, "seed")
+    optional(h, "planner", text, "planner")
+    starts = sequence(h.get("starts"), "starts", n_cells)
+    if not starts:
+        raise TraceError("starts: a team has at least one robot")
+    for c in starts:
+        cell(c, "a start", shape)
+    res = mapping(h.get("result", {}), "result")
+    for key in ("sharing", "planning"):
+        optional(res, key, text, f"result.{key}")
+    for key in ("converged", "correct"):
+        optional(res, key, boolean, f"result.{key}")
+    optional(res, "steps", integer, "result.steps", 0)
+    return shape, len(starts)
+
+
+def _check_step(s: Mapping[str, Any], shape: tuple[int, int], k: int) -> None:
+    integer(s.get("step"), "step", 0)
+    n_cells = shape[0] * shape[1]
+    positions = sequence(s.get("positions"), "positions")
+    paths = sequence(s.get("paths"), "paths")
+    if len(positions) != k or len(paths) != k:
+        raise TraceError(f"not one position and path per robot ({k} robots)")
+    for c in positions:
+        cell(c, "a robot position", shape)
+    for p in paths:
+        for c in sequence([] if p is None else p, "a robot path", 64):
+            cell(c, "a path cell", shape)
+    if s.get("queries") is not None:
+        for q in sequence(s["queries"], "queries", k):
+            for c in sequence(q, "a robot's queries", n_cells):
+                cell(c, "a queried cell", shape)
+    occ = text_blob(s.get("occupancy"), "occupancy", 2 * n_cells)
+    try:
+        size = len(base64.b64decode(occ, validate=True))
+    except (binascii.Error, ValueError):
+        size = -1
+    if size != 2 * n_cells:
+        raise TraceError(f"the occupancy map is not {shape[0]}x{shape[1]} uint16")
+    number(s.get("H_sp"), "H_sp", 0.0)
+    number(s.get("H_sem"), "H_sem", 0.0)
+    for e in sequence(s.get("posterior"), "posterior", n_cells):
+        entry = sequence(e, "a posterior entry")
+        if len(entry) != 2:
+            raise TraceError("a posterior entry is not [cell, pi]")
+        cell(entry[0], "a posterior cell", shape)
+        probability(entry[1], "a posterior pi")
+    probability(s.get("pi_empty"), "pi_empty")
+    integer(s.get("vlm_queries"), "vlm_queries", 0)
+
+
+def text_blob(x: Any, what: str, n_bytes: int) -> str:
+    """A base64 string for `n_bytes` bytes (its length checked before it is decoded)."""
+    if not isinstance(x, str) or len(x) != 4 * -(-n_bytes // 3):
+        raise TraceError(f"the {what} map is missing or not the grid's size")
+    return x
+
+
+def is_team_trace(path: Path | str) -> bool:
+    """Whether `path` is a regular file whose first line is a team trace header."""
+    p = Path(path)
+    try:
+        if not p.is_file():  # a FIFO or a device is never read (it could block or not end)
+            return False
+        with p.open("rb") as fh:
+            first = fh.readline(_MAX_HEADER_BYTES)
+        head = json.loads(first.decode("utf-8") or "{}")
+    except (OSError, ValueError, RecursionError):
+        return False
+    return isinstance(head, dict) and head.get("format") == TEAM_FORMAT
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a number a trace may hold")
+
+
+def read_team_trace(path: Path | str) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """(header, steps) of a checked team trace; a bad file raises one-line `TraceError`."""
+    p = Path(path)
+    if not p.is_file():
+        raise TraceError(f"{p} is not a regular file")
+    try:
+        lines = p.read_text(encoding="utf-8").splitlines()
+        if not lines:
+            raise ValueError("the file is empty")
+        records = [json.loads(x, parse_constant=_no_constant) for x in lines if x.strip()]
+    except (OSError, ValueError, RecursionError) as exc:
+        raise TraceError(f"{p}: not a readable team trace ({_short(exc)})") from None
+    header, steps = records[0], records[1:]
+    try:
+        check_team_trace(header, steps)
+    except TraceError as exc:
+        raise TraceError(f"{p}: {exc}") from None
+    return header, steps
+
+
+def _short(exc: BaseException) -> str:
+    msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return msg if len(msg) <= 120 else msg[:117] + "..."
