@@ -333,6 +333,118 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     # --- issue 25 section 2: results that claim what they are (validate before writing) ---
     # --- end of section 2 ---
     # --- issue 25 section 3: traces are untrusted (replay validates every field) ---
+    "trace alpha is a string": (
+        lambda t: _replay(_episode_trace(t, _set_in(0, "planner_params", "alpha", XSS))),
+        "planner_params.alpha",
+    ),
+    "trace t_max is a string": (
+        lambda t: _replay(_episode_trace(t, _set_in(0, "preset", "search", "t_max", XSS))),
+        "preset.search.t_max",
+    ),
+    "trace result steps is a string": (
+        lambda t: _replay(_episode_trace(t, _set_in(0, "result", "steps", XSS))),
+        "result.steps",
+    ),
+    "trace candidate id is a string": (
+        lambda t: _replay(_episode_trace(t, _set_in(0, "scenario", "candidates", 0, "id", XSS))),
+        "scenario candidate 0 id",
+    ),
+    "trace seed is a string": (
+        lambda t: _replay(_episode_trace(t, _set_in(0, "seed", "3"))),
+        "seed",
+    ),
+    "trace planner is a list": (
+        lambda t: _replay(_episode_trace(t, _set_in(0, "planner", [XSS]))),
+        "planner",
+    ),
+    "trace description is a number": (
+        lambda t: _replay(_episode_trace(t, _set_in(0, "task", "description_text", 7))),
+        "task.description_text",
+    ),
+    "trace vocabulary value is a number": (
+        lambda t: _replay(
+            _episode_trace(t, _set_in(0, "task", "vocabulary", "families", "color", 0, 1))
+        ),
+        "task.vocabulary.families.color",
+    ),
+    "trace target id off the list": (
+        lambda t: _replay(_episode_trace(t, _set_in(0, "scenario", "target_id", 99))),
+        "scenario.target_id",
+    ),
+    "trace query error is a number": (
+        lambda t: _replay(_episode_trace(t, _first_query("error", 5))),
+        "query error",
+    ),
+    "trace distribution too short": (
+        lambda t: _replay(_episode_trace(t, _first_query("distributions", {"color": [1.0]}))),
+        "fit the vocabulary",
+    ),
+    "trace pi above 1": (
+        lambda t: _replay(_episode_trace(t, _set_in(1, "posterior", "undiscovered", 5))),
+        "posterior undiscovered",
+    ),
+    "trace move of five cells": (
+        lambda t: _replay(_episode_trace(t, _set_in(1, "move", [5, 5]))),
+        "move",
+    ),
+    "trace NaN entropy": (
+        lambda t: _replay(_episode_trace(t, _set_in(1, "H_sp", float("nan")))),
+        "NaN or Infinity",
+    ),
+    "trace width 1e9": (
+        lambda t: _replay(_episode_trace(t, _set_in(0, "preset", "world", "width", 10**9))),
+        "preset.world.width",
+    ),
+    "trace image size 1e6 (gif)": (
+        lambda t: _replay(
+            _episode_trace(t, _set_in(0, "preset", "world", "image_size", 10**6)), "--gif"
+        ),
+        "preset.world.image_size",
+    ),
+    "team trace string position": (
+        lambda t: _replay(_team_trace(t, _set_in(1, "positions", 0, ["a", "b"]))),
+        "robot position",
+    ),
+    "team trace string position (gif)": (
+        lambda t: _replay(_team_trace(t, _set_in(1, "positions", 0, ["a", "b"])), "--gif"),
+        "robot position",
+    ),
+    "team trace width 1e9": (
+        lambda t: _replay(_team_trace(t, _set_in(0, "scenario", "width", 10**9))),
+        "scenario.width",
+    ),
+    "team trace bad occupancy": (
+        lambda t: _replay(_team_trace(t, _set_in(2, "occupancy", "AAAA"))),
+        "occupancy",
+    ),
+    "team trace radius x": (
+        lambda t: _replay(_team_trace(t, _set_in(0, "preset", "sensor", "radius", "x"))),
+        "preset.sensor.radius",
+    ),
+    "team trace radius x (gif)": (
+        lambda t: _replay(_team_trace(t, _set_in(0, "preset", "sensor", "radius", "x")), "--gif"),
+        "preset.sensor.radius",
+    ),
+    "team trace NaN (html)": (
+        lambda t: _replay(_team_trace(t, _set_in(1, "H_sp", float("nan")))),
+        "NaN",
+    ),
+    "team trace posterior label": (
+        lambda t: _replay(_team_trace(t, _set_in(1, "posterior", 0, 0, XSS))),
+        "posterior cell",
+    ),
+    "team trace pi above 1": (
+        lambda t: _replay(_team_trace(t, _set_in(1, "pi_empty", 2.0))),
+        "pi_empty",
+    ),
+    "team trace title field is a list": (
+        lambda t: _replay(_team_trace(t, _set_in(0, "result", "sharing", [XSS]))),
+        "result.sharing",
+    ),
+    "team trace path off the grid": (
+        lambda t: _replay(_team_trace(t, _set_in(1, "paths", 0, [[99, 99]]))),
+        "a path cell",
+    ),
     # --- end of section 3 ---
     # --- issue 25 section 4: one line and exit 2, never a traceback, never a hang ---
     # --- end of section 4 ---
@@ -472,3 +584,72 @@ def test_image_within_the_cap_is_still_read(
     Image.fromarray(img).save(tmp_path / "ok.png")
     assert main(["ask", str(tmp_path / "ok.png"), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["argmax"]["color"] == "red"
+
+
+# --- issue 25 section 3 helpers: hostile traces (module-level caches: one episode each) ---
+
+XSS = '<img src=x onerror="window.__pwned=1"></script><script>window.__pwned=1</script>'
+_TRACES: dict[str, list[dict]] = {}
+
+
+def _records(kind: str) -> list[dict]:
+    """The records of a short episode (or 2-robot team episode) trace, made once."""
+    if kind not in _TRACES:
+        from vlmsearch.config import get_preset
+        from vlmsearch.episode import run_episode, trace_records
+        from vlmsearch.team.episode import run_team_episode
+
+        quick = get_preset("quick")
+        if kind == "episode":
+            r = run_episode(quick, "eig", {"alpha": 0.5, "beta": 0.5}, 2, record_trace=True)
+            _TRACES[kind] = json.loads(json.dumps(trace_records(r)))
+        else:
+            tr = run_team_episode(
+                quick.with_overrides(team={"robots": 2}), seed=1, record_trace=True
+            )
+            assert tr.trace is not None and tr.header is not None
+            head = {**tr.header, "result": tr.to_dict()}
+            _TRACES[kind] = json.loads(json.dumps([head, *tr.trace]))
+    return json.loads(json.dumps(_TRACES[kind]))  # a fresh copy to mutate
+
+
+def _write_trace(tmp: Path, kind: str, mutate: Callable[[list[dict]], object]) -> Path:
+    recs = _records(kind)
+    mutate(recs)
+    path = tmp / f"{kind}.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in recs))  # NaN written literally
+    return path
+
+
+def _episode_trace(tmp: Path, mutate: Callable[[list[dict]], object]) -> Path:
+    return _write_trace(tmp, "episode", mutate)
+
+
+def _team_trace(tmp: Path, mutate: Callable[[list[dict]], object]) -> Path:
+    return _write_trace(tmp, "team", mutate)
+
+
+def _set_in(line: int, *path_and_value: object) -> Callable[[list[dict]], None]:
+    """Set records[line][k1][k2]... = value (the last argument)."""
+    *keys, value = path_and_value
+
+    def f(recs: list[dict]) -> None:
+        node: object = recs[line]
+        for k in keys[:-1]:
+            node = node[k]  # type: ignore[index]
+        node[keys[-1]] = value  # type: ignore[index]
+
+    return f
+
+
+def _first_query(key: str, value: object) -> Callable[[list[dict]], None]:
+    def f(recs: list[dict]) -> None:
+        step = next(r for r in recs[1:] if r["queries"])
+        step["queries"][0][key] = value
+
+    return f
+
+
+def _replay(trace: Path, flag: str = "--html") -> list[str]:
+    out = trace.with_name("out.html" if flag == "--html" else "out.gif")
+    return ["replay", str(trace), flag, str(out), "--no-images"]

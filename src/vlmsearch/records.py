@@ -29,6 +29,7 @@ import numpy as np
 from vlmsearch.errors import VlmsearchError
 
 __all__ = [
+    "MAX_SIDE",
     "OCCUPANCY_ENCODING",
     "TRACE_FORMAT",
     "TRACE_SUFFIXES",
@@ -50,6 +51,9 @@ TRACE_VERSION = 2
 OCCUPANCY_ENCODING = "base64 of uint16 little-endian round(65535 p), rows y = 0..H-1, columns x"
 #: File suffixes a trace file may have.
 TRACE_SUFFIXES = (".jsonl",)
+#: Largest grid side a trace may have: a crafted width must not make a replay allocate
+#: without bound (the viewers and the GIFs shrink their cells to fit).
+MAX_SIDE = 1000
 
 Cell = tuple[int, int]
 
@@ -357,10 +361,12 @@ class TraceHeader:
             )
         preset = d.get("preset")
         world = preset.get("world") if isinstance(preset, dict) else None
-        if not isinstance(world, dict) or not all(
-            isinstance(world.get(k), int) and world[k] >= 1 for k in ("width", "height")
-        ):
+        if not isinstance(world, dict) or "width" not in world or "height" not in world:
             raise TraceError("the header has no preset with the grid size")
+        for k in ("width", "height"):
+            v = world[k]
+            if not isinstance(v, int) or isinstance(v, bool) or not 1 <= v <= MAX_SIDE:
+                raise TraceError(f"preset.world.{k} {v!r:.40} is not an integer in [1, {MAX_SIDE}]")
         task = d.get("task")
         if task is not None and not (
             isinstance(task, dict)

@@ -13,7 +13,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from vlmsearch.records import TraceError
+from vlmsearch.records import MAX_SIDE, TraceError
 
 __all__ = [
     "MAX_SIDE",
@@ -29,8 +29,6 @@ __all__ = [
     "text",
 ]
 
-#: Largest grid side a replay draws (the viewers and the GIF scale their cells to fit).
-MAX_SIDE = 1000
 #: Longest string field a replay shows.
 MAX_TEXT = 10_000
 
