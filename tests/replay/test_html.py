@@ -80,3 +80,12 @@ def test_a_400_step_paper_episode_stays_small() -> None:
     assert res.steps == 400  # timed out: the longest episode the paper preset allows
     page = render_html(replay_from_result(res))
     assert len(page.encode("utf-8")) < 5_000_000
+
+
+def test_templates_never_parse_data_as_html() -> None:
+    from importlib import resources
+
+    for name in ("viewer.html", "team_viewer.html"):
+        src = resources.files("vlmsearch.replay").joinpath(name).read_text("utf-8")
+        for sink in ("innerHTML", "outerHTML", "insertAdjacentHTML", "document.write", "eval("):
+            assert sink not in src, (name, sink)
