@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 
 from vlmsearch.agent import Agent, Perception
-from vlmsearch.config import Preset, get_preset
+from vlmsearch.config import Preset, VLMConfig, get_preset
 from vlmsearch.env import Declare, SearchEnv
-from vlmsearch.episode import _default_backend, _default_model, run_episode
+from vlmsearch.episode import _default_model, default_backend, run_episode
 from vlmsearch.planning import AgentView, make_planner
 from vlmsearch.planning.tree import path_tree
 from vlmsearch.vlm.base import attribute_queries
@@ -43,7 +43,9 @@ def mid_episode_view(preset: Preset, seed: int, steps: int) -> AgentView:
         search=preset.search,
         observation_model=_default_model(task.vocabulary.name),
         perception=Perception(
-            _default_backend(), get_interface("direct-score"), attribute_queries(task.vocabulary)
+            default_backend(VLMConfig()),
+            get_interface("direct-score"),
+            attribute_queries(task.vocabulary),
         ),
         rng=env.world.planner_rng(),
     )
@@ -132,6 +134,9 @@ def main() -> None:
         "ms/step planning |\n|---|---|---|---|---|"
     )
     seeds = range(4 if args.quick else 12)
+    # the profile's own VLM, as these timings always ran (not the preset's fitted one), so
+    # their states and numbers stay comparable with earlier runs
+    vlm = default_backend(VLMConfig())
     total = 0.0
     for label, planner, params in (
         ("random", "random", {}),
@@ -141,7 +146,7 @@ def main() -> None:
         ("eig(0,1)", "eig", {"alpha": 0.0, "beta": 1.0}),
     ):
         t0 = time.perf_counter()
-        res = [run_episode(paper, planner, params, s) for s in seeds]
+        res = [run_episode(paper, planner, params, s, backend=vlm) for s in seeds]
         wall = time.perf_counter() - t0
         steps = sum(r.steps for r in res)
         plan = sum(r.plan_ms_total for r in res)

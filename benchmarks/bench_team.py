@@ -23,9 +23,9 @@ import time
 import numpy as np
 
 from vlmsearch.agent import Perception
-from vlmsearch.config import apply_overrides, get_preset
+from vlmsearch.config import VLMConfig, apply_overrides, get_preset
 from vlmsearch.env.team import TeamSearchEnv
-from vlmsearch.episode import _default_backend, _default_model
+from vlmsearch.episode import _default_model, default_backend
 from vlmsearch.planning.coordinated import ClaimAwareEIG, plan_team
 from vlmsearch.planning.eig import EIGPlanner
 from vlmsearch.team.agent import TeamAgent
@@ -48,7 +48,7 @@ def states(seeds: int, warm: int, k: int):  # type: ignore[no-untyped-def]
             sensor=p.sensor,
             search=p.search,
             observation_model=_default_model(tasks[0].vocabulary.name),
-            perception=lambda: Perception(_default_backend(), iface, queries),  # noqa: B023
+            perception=lambda: Perception(default_backend(VLMConfig()), iface, queries),  # noqa: B023
             rng=env.world.planner_rng(),
             blur=p.blur,
         )

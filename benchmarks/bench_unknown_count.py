@@ -22,9 +22,9 @@ import time
 import numpy as np
 
 from vlmsearch.agent import Agent, Perception
-from vlmsearch.config import apply_overrides, get_preset
+from vlmsearch.config import VLMConfig, apply_overrides, get_preset
 from vlmsearch.env import Declare, SearchEnv
-from vlmsearch.episode import _default_backend, _default_model, run_episode
+from vlmsearch.episode import _default_model, default_backend, run_episode
 from vlmsearch.planning import make_planner
 from vlmsearch.vlm.base import attribute_queries
 from vlmsearch.vlm.interfaces import get_interface
@@ -44,7 +44,9 @@ def mid_episode_agent(mode: str, seed: int, steps: int) -> Agent:
         search=preset.search,
         observation_model=_default_model(task.vocabulary.name),
         perception=Perception(
-            _default_backend(), get_interface("direct-score"), attribute_queries(task.vocabulary)
+            default_backend(VLMConfig()),
+            get_interface("direct-score"),
+            attribute_queries(task.vocabulary),
         ),
         rng=env.world.planner_rng(),
         blur=preset.blur,
@@ -90,10 +92,11 @@ def main() -> None:
     print()
     print("| mode | episodes | median of per-episode median plan time |")
     print("|---|---|---|")
+    vlm = default_backend(VLMConfig())  # the profile's own VLM, as these timings always ran
     for mode in MODES:
         preset = apply_overrides(get_preset("paper"), [f"search.candidate_count={mode}"])
         med = [
-            run_episode(preset, "eig", {"alpha": 0.5, "beta": 0.5}, s).plan_ms_median
+            run_episode(preset, "eig", {"alpha": 0.5, "beta": 0.5}, s, backend=vlm).plan_ms_median
             for s in range(args.episodes)
         ]
         print(f"| {mode} | {args.episodes} | {np.median(med):.2f} ms |")

@@ -33,7 +33,7 @@ import numpy as np
 
 from vlmsearch.agent import Agent, Perception, SemanticObservation
 from vlmsearch.belief.observation_model import SemanticObservationModel, default_observation_model
-from vlmsearch.config import Preset
+from vlmsearch.config import Preset, VLMConfig
 from vlmsearch.env.core import SearchEnv
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning.base import make_planner
@@ -64,6 +64,7 @@ __all__ = [
     "EpisodeResult",
     "Recorder",
     "World",
+    "default_backend",
     "encode_occupancy",
     "image_digest",
     "run_episode",
@@ -120,11 +121,17 @@ class EpisodeResult:
         return d
 
 
-@lru_cache(maxsize=1)
-def _default_backend() -> Any:
-    from vlmsearch.vlm.embedded import EmbeddedVLM
+@lru_cache(maxsize=8)
+def default_backend(vlm: VLMConfig) -> Any:
+    """The VLM a preset with this `vlm` section runs when no backend is given.
 
-    return EmbeddedVLM()
+    `vlm.query.preset_backend`, as the studies and the command line build it, so
+    `run_episode(preset, ...)` and `vlmsearch episode --preset ...` run one VLM. Built once
+    per section (the embedded VLM precomputes prototypes).
+    """
+    from vlmsearch.vlm.query import preset_backend
+
+    return preset_backend(vlm)
 
 
 @lru_cache(maxsize=8)
@@ -249,11 +256,12 @@ def run_episode(
     `query_pool` (a `concurrent.futures.Executor`) sends the queries of one step
     concurrently (remote backends); the answers are fused in the same order either way.
 
-    `backend` defaults to the embedded VLM, `interface` to the preset's (Direct-Score),
-    `observation_model` to `default_observation_model` of the preset's vocabulary. With
-    `record_trace`, the result carries typed trace records (`StepRecord`: position,
-    detections, queries with blur, quality, answer, image digest, weights and fused belief,
-    the occupancy map, entropies, the identity posterior, and the plan chosen from there).
+    `backend` defaults to the preset's VLM (`default_backend`: the one the command line
+    runs), `interface` to the preset's (Direct-Score), `observation_model` to
+    `default_observation_model` of the preset's vocabulary. With `record_trace`, the result
+    carries typed trace records (`StepRecord`: position, detections, queries with blur,
+    quality, answer, image digest, weights and fused belief, the occupancy map, entropies,
+    the identity posterior, and the plan chosen from there).
     """
     if preset.team.robots != 1:
         raise ConfigError(
@@ -267,7 +275,7 @@ def run_episode(
     model = observation_model or _default_model(task.vocabulary.name)
     model.check_vocabulary(task.vocabulary)
     iface = get_interface(interface if interface is not None else preset.search.interface)
-    backend = backend if backend is not None else _default_backend()
+    backend = backend if backend is not None else default_backend(preset.vlm)
     perception = Perception(backend, iface, attribute_queries(task.vocabulary), pool=query_pool)
     agent = Agent(
         task,

@@ -140,7 +140,7 @@ def test_team_episode_is_deterministic() -> None:
 
 def _team_agent(sharing: str, k: int = 2) -> tuple[TeamSearchEnv, TeamAgent, dict]:  # type: ignore[type-arg]
     from vlmsearch.agent import Perception
-    from vlmsearch.episode import _default_backend, _default_model
+    from vlmsearch.episode import _default_model, default_backend
     from vlmsearch.vlm.base import attribute_queries
     from vlmsearch.vlm.interfaces import get_interface
 
@@ -154,7 +154,7 @@ def _team_agent(sharing: str, k: int = 2) -> tuple[TeamSearchEnv, TeamAgent, dic
     agent = TeamAgent(
         tasks, [ClaimAwareEIG() for _ in tasks], team=p.team, sensor=p.sensor, search=p.search,
         observation_model=model,
-        perception=lambda: Perception(_default_backend(), iface, queries),
+        perception=lambda: Perception(default_backend(p.vlm), iface, queries),
         rng=env.world.planner_rng(), blur=p.blur,
     )  # fmt: skip
     return env, agent, obs

@@ -127,6 +127,27 @@ class BackendSpec:
         """This spec with `preset`'s `vlm` section."""
         return dataclasses.replace(self, vlm=dataclasses.asdict(preset.vlm))
 
+    def identity(self) -> dict[str, Any]:
+        """What decides this VLM's answers: what a result computed with it is valid for.
+
+        The backend kind, model, server and capabilities, the `vlm` section, and for the
+        embedded VLMs the model name they declare (it carries a digest of every constant
+        that differs from the profile's: ``embedded-pixel-v2+c30aaa8a``). Not the response
+        cache or replay, which change where answers come from, not what they are.
+        """
+        declared = self.model
+        if self.kind.startswith("embedded"):  # local and cheap (built once per process)
+            plain = dataclasses.replace(self, cache_path=None, replay=False)
+            declared = getattr(build_backend(plain), "model", None)
+        return {
+            "kind": self.kind,
+            "model": self.model,
+            "base_url": self.base_url,
+            "capabilities": self.capabilities,
+            "vlm": self.vlm,
+            "declared_model": declared,
+        }
+
 
 #: Built backends by spec (as sorted JSON: the `vlm` dict makes a spec unhashable).
 _BACKENDS: dict[str, Any] = {}
@@ -150,16 +171,16 @@ def build_backend(spec: BackendSpec, limits: ClientLimits | None = None) -> Any:
 
 def _build(spec: BackendSpec, opts: dict[str, Any], key: str) -> Any:
     if key not in _BACKENDS:
-        from vlmsearch.vlm.query import make_backend
+        from vlmsearch.vlm.query import preset_backend
 
         backend: Any = (
             None
             if spec.replay
-            else make_backend(
+            else preset_backend(
+                None if spec.vlm is None else VLMConfig(**spec.vlm),
                 spec.kind,
                 model=spec.model,
                 base_url=spec.base_url,
-                vlm=None if spec.vlm is None else VLMConfig(**spec.vlm),
                 **opts,
             )
         )

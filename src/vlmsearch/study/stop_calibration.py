@@ -126,7 +126,12 @@ class StopCalibration:
 def setting_of(
     preset: Preset, condition: Condition, interface: str, backend: BackendSpec, model: Any
 ) -> dict[str, Any]:
-    """What a stop calibration is valid for: preset (minus the stop rule), planner, VLM."""
+    """What a stop calibration is valid for: preset (minus the stop rule), planner, VLM.
+
+    The VLM is `backend` with `preset`'s `vlm` section (`BackendSpec.for_preset`), the one
+    the episodes run, recorded by its `BackendSpec.identity`: a certificate computed for
+    other VLM constants never matches.
+    """
     p = dataclasses.replace(preset, search=dataclasses.replace(preset.search, stop=None))
     digest = (
         None
@@ -137,7 +142,7 @@ def setting_of(
         "preset": p.to_dict(),
         "planner": condition.spec,
         "interface": interface,
-        "backend": {"kind": backend.kind, "model": backend.model},
+        "backend": backend.for_preset(preset).identity(),
         "observation_model": digest,
     }
 
@@ -155,7 +160,7 @@ def stop_trajectories(
 ) -> tuple[list[list[float]], list[list[bool]]]:
     """Run the calibration episodes: per episode, max π and correctness after every step."""
     interface = interface or preset.search.interface
-    backend = backend or BackendSpec()
+    backend = (backend or BackendSpec()).for_preset(preset)  # the VLM the study runs
     run = dataclasses.replace(
         preset, search=dataclasses.replace(preset.search, stop=f"threshold:{RUN_TO}")
     )
@@ -208,7 +213,7 @@ def run_stop_calibration(
             "or more"
         )
     interface = interface or preset.search.interface
-    backend = backend or BackendSpec()
+    backend = (backend or BackendSpec()).for_preset(preset)  # the VLM the study runs
     t0 = time.perf_counter()
     if trajectories is None:
         trajectories = stop_trajectories(
@@ -254,6 +259,19 @@ def _finite(x: Any, what: str, where: str) -> float:
     return float(x)
 
 
+def _vlm_diff(setting: Mapping[str, Any], expect: Mapping[str, Any]) -> str:
+    """`` (VLM A, not B)`` when the two settings name different VLMs, else nothing."""
+
+    def name(s: Mapping[str, Any]) -> Any:
+        b = s.get("backend")
+        return (
+            b.get("declared_model") or b.get("model") or b.get("kind") if isinstance(b, dict) else b
+        )
+
+    a, b = name(setting), name(expect)
+    return "" if a == b else f" (VLM {a}, not {b})"
+
+
 def load_stop_calibration(
     path: Path | str, *, expect: Mapping[str, Any] | None = None
 ) -> StopCalibration:
@@ -276,7 +294,7 @@ def load_stop_calibration(
         diff = [k for k in expect if setting.get(k) != json.loads(json.dumps(expect[k]))]
         if diff:
             raise StopCalibrationError(
-                f"{p} was calibrated for another {', '.join(diff)}; run calibrate-stop for "
-                "this setting"
+                f"{p} was calibrated for another {', '.join(diff)}{_vlm_diff(setting, expect)}; "
+                "run calibrate-stop for this setting"
             )
     return StopCalibration(eps, delta, lam, setting, dict(data.get("evidence") or {}))

@@ -32,7 +32,7 @@ from vlmsearch.vlm.base import AttributeQuery, Backend, BackendError, Usage, VLM
 from vlmsearch.vlm.errors import MalformedAnswerError
 from vlmsearch.vlm.interfaces import ElicitationInterface, get_interface
 
-__all__ = ["BACKENDS", "QueryResult", "make_backend", "query_vlm"]
+__all__ = ["BACKENDS", "QueryResult", "make_backend", "preset_backend", "query_vlm"]
 
 
 @dataclass(frozen=True)
@@ -173,6 +173,25 @@ def _openai(model: str | None = None, base_url: str | None = None, **kw: Any) ->
         kw["capabilities"] = parse_capabilities(caps, OPENAI_CAPABILITIES)
     backend: Backend = OpenAIBackend(model=model or "gpt-4o-mini", base_url=base_url, **kw)
     return backend
+
+
+def preset_backend(
+    vlm: VLMConfig | None,
+    kind: str = "embedded",
+    *,
+    model: str | None = None,
+    base_url: str | None = None,
+    **options: Any,
+) -> Backend:
+    """The backend a preset runs: `kind` (default the embedded VLM) with its `vlm` section.
+
+    The one constructor behind the library's default (`run_episode` without a backend), the
+    studies (`study.search_study.BackendSpec`) and every command, so one preset is one VLM
+    (same constants, same model name) whichever of them runs it. `vlm` None is
+    `VLMConfig()` (the profile's own constants); `options` go to the factory.
+    """
+    cfg = vlm if vlm is not None else VLMConfig()
+    return make_backend(kind, model, base_url, vlm=cfg, **options)
 
 
 def _takes_vlm(factory: Callable[..., Backend]) -> bool:
