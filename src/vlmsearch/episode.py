@@ -64,6 +64,7 @@ __all__ = [
     "EpisodeResult",
     "Recorder",
     "World",
+    "check_episode",
     "default_backend",
     "encode_occupancy",
     "image_digest",
@@ -239,6 +240,65 @@ def _task_entry(task: Task) -> dict[str, Any]:
     return entry
 
 
+def _start(
+    preset: Preset,
+    planner_name: str,
+    params: dict[str, Any],
+    seed: int,
+    backend: Any,
+    interface: Any,
+    observation_model: SemanticObservationModel | None,
+    query_pool: Any,
+) -> tuple[SearchEnv, Any, Agent, Any, SemanticObservationModel]:
+    """The episode's world, first observation and agent (no backend: no perception)."""
+    env = SearchEnv(preset)
+    obs, _ = env.reset(seed=seed)
+    task = env.task
+    model = observation_model or _default_model(task.vocabulary.name)
+    model.check_vocabulary(task.vocabulary)
+    iface = get_interface(interface if interface is not None else preset.search.interface)
+    perception = (
+        None
+        if backend is None
+        else Perception(backend, iface, attribute_queries(task.vocabulary), pool=query_pool)
+    )
+    agent = Agent(
+        task,
+        make_planner(planner_name, **params),
+        sensor=preset.sensor,
+        search=preset.search,
+        observation_model=model,
+        perception=perception,
+        rng=env.world.planner_rng(),
+        blur=preset.blur,
+    )
+    return env, obs, agent, iface, model
+
+
+def check_episode(
+    preset: Preset,
+    planner_name: str,
+    planner_params: Mapping[str, Any] | None = None,
+    seed: int = 0,
+    *,
+    interface: Any = None,
+    observation_model: SemanticObservationModel | None = None,
+) -> None:
+    """Raise what `run_episode` would raise before its first step (`ConfigError`), do nothing.
+
+    Builds the episode's world for `seed` and its agent exactly as `run_episode` does (the
+    count prior on this grid, the stop rule, the query policy, the planner, the observation
+    model against the vocabulary) without a VLM and without a step: a few milliseconds.
+    Studies call it for every setting before they write a file, so a setting that only a
+    world can check fails before `config.json` exists. A team preset is checked as one of
+    its robots (the team's own settings are checked by `TeamConfig`).
+    """
+    if preset.team.robots != 1:
+        preset = replace(preset, team=replace(preset.team, robots=1, starts=None))
+    _start(preset, planner_name, dict(planner_params or {}), seed, None, interface,
+           observation_model, None)  # fmt: skip
+
+
 def run_episode(
     preset: Preset,
     planner_name: str,
@@ -269,23 +329,9 @@ def run_episode(
             "(`vlmsearch episode` or `team-study`), this loop runs one robot"
         )
     params = dict(planner_params or {})
-    env = SearchEnv(preset)
-    obs, _ = env.reset(seed=seed)
-    task = env.task
-    model = observation_model or _default_model(task.vocabulary.name)
-    model.check_vocabulary(task.vocabulary)
-    iface = get_interface(interface if interface is not None else preset.search.interface)
     backend = backend if backend is not None else default_backend(preset.vlm)
-    perception = Perception(backend, iface, attribute_queries(task.vocabulary), pool=query_pool)
-    agent = Agent(
-        task,
-        make_planner(planner_name, **params),
-        sensor=preset.sensor,
-        search=preset.search,
-        observation_model=model,
-        perception=perception,
-        rng=env.world.planner_rng(),
-        blur=preset.blur,
+    env, obs, agent, iface, model = _start(
+        preset, planner_name, params, seed, backend, interface, observation_model, query_pool
     )
     recorder = Recorder(model) if record_trace else None
     while True:

@@ -129,3 +129,71 @@ def test_library_and_command_line_run_one_vlm_for_a_team(
     cli = _cli_json(argv, capsys)
     for key in ("steps", "vlm_queries", "declared_id", "declared_by"):
         assert getattr(lib, key) == cli[key], key
+
+
+# -- stop-study: every cache keyed by all of its inputs -------------------------------------
+
+
+def test_a_stop_certificate_cache_hits_only_for_all_of_its_inputs(tmp_path: Path) -> None:
+    from vlmsearch.study.stop_study import _cached
+
+    cond = parse_condition("coverage")
+    setting = setting_of(QUICK, cond, "direct-score", BackendSpec(), None)
+    path = tmp_path / "c.json"
+    StopCalibration(0.1, 0.1, 0.97, setting, {"n_episodes": 20}).save(path)
+    assert _cached(path, setting, 0.1, 0.1, 20) is not None
+    assert _cached(path, setting, 0.1, 0.01, 20) is None  # another δ
+    assert _cached(path, setting, 0.1, 0.1, 40) is None  # another episode count
+    assert _cached(path, setting, 0.05, 0.1, 20) is None  # another ε
+    worse = setting_of(QUICK.with_overrides(vlm=WORSE_VLM), cond, "direct-score",
+                       BackendSpec(), None)  # fmt: skip
+    assert _cached(path, worse, 0.1, 0.1, 20) is None  # another VLM
+    assert _cached(tmp_path / "none.json", setting, 0.1, 0.1, 20) is None
+
+
+STOP = ["stop-study", "--preset", "quick-wide-view", "--set", "search.t_max=80", "--conditions",
+        "coverage", "--trials", "2", "--eps", "0.2", "--no-progress"]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def stop_study(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("stop") / "st"
+    assert main([*STOP, "--episodes", "24", "--delta", "0.2", "--out", str(out)]) == 0
+    return out
+
+
+def _snapshot(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in root.rglob("*") if p.is_file()}
+
+
+def test_stop_study_reruns_with_other_numbers_are_refused(
+    stop_study: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    before = _snapshot(stop_study)
+    capsys.readouterr()
+    argv = [*STOP, "--episodes", "40", "--delta", "0.01", "--out", str(stop_study)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "different study" in err[0], err
+    assert "episodes" in err[0] and "delta" in err[0], err[0]
+    assert _snapshot(stop_study) == before
+    assert main([*STOP, "--episodes", "24", "--delta", "0.2", "--out", str(stop_study)]) == 0
+
+
+def test_stop_study_of_an_older_version_recalibrates_for_new_numbers(
+    stop_study: Path, tmp_path: Path
+) -> None:
+    import shutil
+
+    out = tmp_path / "old"
+    shutil.copytree(stop_study, out)
+    (out / "config.json").unlink()  # as written before stop studies had one
+    old = load_stop_calibration(out / "stop" / "coverage_eps0.2.json")
+    assert (old.delta, old.evidence["n_episodes"]) == (0.2, 24)
+    assert main([*STOP, "--episodes", "30", "--delta", "0.15", "--out", str(out)]) == 0
+    report = (out / "stop_report.md").read_text()
+    assert "certified on 30 calibration episodes" in report and "δ = 0.15" in report
+    new = load_stop_calibration(out / "stop" / "coverage_eps0.2.json")
+    assert (new.delta, new.evidence["n_episodes"]) == (0.15, 30)  # before: the old file
+    trajectories = json.loads((out / "stop" / "coverage_trajectories.json").read_text())
+    assert trajectories["n"] == 30

@@ -16,7 +16,6 @@ Resumable like every sweep.
 
 from __future__ import annotations
 
-import shutil
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -29,7 +28,7 @@ from vlmsearch.errors import ConfigError
 from vlmsearch.study.conditions import Condition, parse_condition
 from vlmsearch.study.search_study import BackendSpec
 from vlmsearch.study.store import atomic_write
-from vlmsearch.study.sweep import GridAxis, SweepResult, cell_preset, grid_cells, run_sweep
+from vlmsearch.study.sweep import GridAxis, SweepResult, run_sweep
 
 __all__ = [
     "COUNT_MODES",
@@ -63,31 +62,6 @@ def count_axes(truths: Sequence[int], modes: Sequence[str]) -> tuple[GridAxis, G
     )
 
 
-def _shared_calibration(
-    out: Path,
-    presets: list[Preset],
-    backend: BackendSpec,
-    interface: str,
-    n_targets: int,
-    seed: int,
-    say: Callable[[str], None],
-) -> None:
-    """One calibration copied into every cell's folder (where the sweep looks for it)."""
-    from vlmsearch.study.sweep import _calibrate
-
-    paths = [out / "cells" / f"{i:03d}" / "calibration.json" for i in range(len(presets))]
-    have = next((p for p in paths if p.exists()), None)
-    if have is None:
-        say("calibrating once for every cell")
-        cal = _calibrate(presets[0], backend.for_preset(presets[0]), interface, n_targets, seed)
-        cal.save(paths[0])
-        have = paths[0]
-    for p in paths:
-        if not p.exists():
-            p.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(have, p)
-
-
 def run_count_study(
     base: Preset,
     out_dir: Path,
@@ -106,9 +80,7 @@ def run_count_study(
     on_stage: Callable[[str], None] | None = None,
 ) -> SweepResult:
     """Run (or resume) the study; bad N values, modes or priors fail before any file."""
-    say = on_stage or (lambda _line: None)
     axes = count_axes(truths, modes)
-    presets = [cell_preset(base, c) for c in grid_cells(axes)]  # validates every cell
     cond: Condition = parse_condition(condition)
     out = Path(out_dir)
     backend = backend or BackendSpec()
@@ -116,7 +88,6 @@ def run_count_study(
     from vlmsearch.study.executors import make_executor
 
     make_executor(executor, workers=workers)
-    _shared_calibration(out, presets, backend, iface, calibration_targets, seed, say)
     res = run_sweep(
         base,
         axes,
@@ -133,6 +104,7 @@ def run_count_study(
         progress=progress,
         plot=False,
         on_stage=on_stage,
+        share_calibration=True,  # fitted inside the sweep's lock, after its checks
     )
     if len(res.cells):
         plot_count_study(res.cells, out / "count_study.png")

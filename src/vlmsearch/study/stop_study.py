@@ -24,14 +24,29 @@ from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.conditions import Condition
 from vlmsearch.study.metrics import wilson_interval
-from vlmsearch.study.search_study import BackendSpec, run_search_study
+from vlmsearch.study.preflight import check_runs
+from vlmsearch.study.search_study import (
+    BackendSpec,
+    check_seeds,
+    check_single_robot,
+    run_search_study,
+)
 from vlmsearch.study.stop_calibration import (
+    CALIBRATION_SEED_BASE,
+    StopCalibration,
+    StopCalibrationError,
     load_stop_calibration,
     run_stop_calibration,
     setting_of,
     stop_trajectories,
 )
-from vlmsearch.study.store import atomic_write, atomic_write_text
+from vlmsearch.study.store import (
+    atomic_write,
+    atomic_write_text,
+    check_or_write_config,
+    study_lock,
+)
+from vlmsearch.util import package_version
 
 __all__ = ["run_stop_study", "stop_report_lines"]
 
@@ -65,6 +80,29 @@ def _trajectories(
     return pis, oks
 
 
+def _cached(
+    path: Path, setting: dict[str, Any], eps: float, delta: float, episodes: int
+) -> StopCalibration | None:
+    """The certificate at `path` if it was made from all of these inputs, else None.
+
+    The file is a cache keyed by everything λ̂ depends on — the setting (preset, planner,
+    interface, VLM, observation model), ε, δ and the number of calibration episodes — so
+    a rerun with another δ or episode count calibrates again instead of reporting the old
+    λ̂ under the new numbers.
+    """
+    if not path.exists():
+        return None
+    try:
+        cal = load_stop_calibration(path, expect=setting)
+    except StopCalibrationError as exc:
+        if not path.exists() or "was calibrated for another" not in str(exc):
+            raise  # corrupt: say so rather than silently recompute over it
+        return None
+    made_on = cal.evidence.get("n_episodes")
+    same = cal.eps == float(eps) and cal.delta == float(delta) and made_on == episodes
+    return cal if same else None
+
+
 def _rules(
     out: Path,
     preset: Preset,
@@ -82,14 +120,12 @@ def _rules(
         (f"threshold:{preset.search.eta:g}", f"threshold:{preset.search.eta:g}", "the paper's")
     ]
     trajectories = None  # one set of calibration episodes serves every eps
+    setting = setting_of(preset, cond, preset.search.interface, backend, model)
     for eps in eps_values:
         path = out / "stop" / f"{cond.key}_eps{eps:g}.json"
         label = f"risk:{eps:g}"
-        if path.exists():  # resume: it must have been calibrated for this very setting
-            cal = load_stop_calibration(
-                path, expect=setting_of(preset, cond, preset.search.interface, backend, model)
-            )
-        else:
+        cal = _cached(path, setting, eps, delta, episodes)
+        if cal is None:
             say(f"calibrating {label} for {cond.label} on {episodes} episodes")
             if trajectories is None:
                 trajectories = _trajectories(out, preset, cond, episodes, backend, model, workers)
@@ -122,11 +158,85 @@ def run_stop_study(
     progress: bool = True,
     on_stage: Callable[[str], None] | None = None,
 ) -> pd.DataFrame:
-    """Run the study (module docstring); write stop_summary.csv and stop_report.md."""
+    """Run the study (module docstring); write stop_summary.csv and stop_report.md.
+
+    Like every study, the folder holds one stop study (config.json, ``study: stop``), one
+    run at a time (`study_lock`), and resumes only with the same arguments; every setting
+    is checked before the first file is written.
+    """
     t0 = time.perf_counter()
     say = on_stage or (lambda _line: None)
     out = Path(out_dir)
     backend = (backend or BackendSpec()).for_preset(preset)
+    eps_values = _check(preset, conditions, trials, episodes, eps_values, delta, workers,
+                        observation_model)  # fmt: skip
+    config = {
+        "study": "stop",
+        "preset": preset.to_dict(),
+        "conditions": [dataclasses.asdict(c) for c in conditions],
+        "trials": trials,
+        "episodes": episodes,
+        "eps": list(eps_values),
+        "delta": delta,
+        "observation_model": observation_model,
+        "backend": backend.to_dict(),
+        "package_version": package_version(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    keys = ("study", "preset", "conditions", "trials", "episodes", "eps", "delta")
+    with study_lock(out):
+        check_or_write_config(out, config, key_fields=(*keys, "observation_model", "backend"))
+        table = _run(out, preset, conditions, trials, episodes, eps_values, delta,
+                     observation_model, backend, workers, progress, say)  # fmt: skip
+    say(f"stop study in {time.perf_counter() - t0:.0f} s")
+    return table
+
+
+def _check(
+    preset: Preset,
+    conditions: Sequence[Condition],
+    trials: int,
+    episodes: int,
+    eps_values: Sequence[float],
+    delta: float,
+    workers: int | None,
+    model: dict[str, Any] | None,
+) -> tuple[float, ...]:
+    """Every argument checked (`ConfigError`) before the folder is touched; the ε values."""
+    from vlmsearch.study.executors import make_executor
+
+    eps = tuple(float(e) for e in eps_values)
+    for name, v in (*(("eps", e) for e in eps), ("delta", delta)):
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v < 1:
+            raise ConfigError(f"--{name} must be in (0, 1), got {v!r}")
+    if not eps or not conditions:
+        raise ConfigError("the stop study needs at least one --eps and one condition")
+    for name, n in (("trials", trials), ("episodes", episodes)):
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ConfigError(f"--{name} must be an integer >= 1, got {n!r}")
+    check_seeds(0, trials)
+    check_seeds(CALIBRATION_SEED_BASE, episodes)
+    check_single_robot(preset)
+    make_executor("local", workers=workers)
+    run = dataclasses.replace(preset, search=dataclasses.replace(preset.search, stop=None))
+    check_runs([run], conditions, interface=preset.search.interface, observation_model=model)
+    return eps
+
+
+def _run(
+    out: Path,
+    preset: Preset,
+    conditions: Sequence[Condition],
+    trials: int,
+    episodes: int,
+    eps_values: Sequence[float],
+    delta: float,
+    observation_model: dict[str, Any] | None,
+    backend: BackendSpec,
+    workers: int | None,
+    progress: bool,
+    say: Callable[[str], None],
+) -> pd.DataFrame:
     rows = []
     for cond in conditions:
         for label, spec, note in _rules(out, preset, cond, eps_values, delta, episodes,
@@ -137,7 +247,9 @@ def run_stop_study(
                 rows.append(row)
                 continue
             p = dataclasses.replace(preset, search=dataclasses.replace(preset.search, stop=spec))
-            folder = out / "runs" / f"{cond.key}_{label.replace(':', '')}"
+            # keyed by λ̂ too: another certified threshold is another search study
+            lam = "" if spec == label else "_" + spec.rsplit(":", 1)[-1].replace("=", "")
+            folder = out / "runs" / f"{cond.key}_{label.replace(':', '')}{lam}"
             res = run_search_study(p, [cond], folder, trials=trials, backend=backend,
                                    calibration=observation_model, workers=workers,
                                    progress=progress, plot=False)  # fmt: skip
@@ -160,7 +272,6 @@ def run_stop_study(
     atomic_write(out / "stop_summary.csv", lambda path: table.to_csv(path, index=False))
     text = "\n".join(stop_report_lines(table, preset, trials, episodes, delta))
     atomic_write_text(out / "stop_report.md", text + "\n")
-    say(f"stop study in {time.perf_counter() - t0:.0f} s")
     return table
 
 

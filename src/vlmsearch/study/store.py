@@ -80,9 +80,12 @@ def study_lock(out_dir: Path | str) -> Iterator[Path]:
     on the command line) rather than waiting or repeating the first one's trials.
     """
     out = Path(out_dir)
+    made = _missing_parents(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / LOCK_NAME
+    had = {p.name for p in out.iterdir()}
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    locked = False
     try:
         if fcntl is not None:
             try:
@@ -92,13 +95,58 @@ def study_lock(out_dir: Path | str) -> Iterator[Path]:
                     f"another vlmsearch run is using {out} (it holds {path}); wait for it to "
                     "finish or choose another --out"
                 ) from None
+        locked = True
         try:  # nothing is written: a refused run leaves the folder exactly as it was
             yield path
+        except BaseException:
+            _undo_empty_start(out, had, made)
+            raise
         finally:
             if fcntl is not None:  # explicit: forked workers share the open file
                 fcntl.flock(fd, fcntl.LOCK_UN)
     finally:
         os.close(fd)
+        if not locked:  # refused: a lock file (and folders) this run made go again
+            _undo_empty_start(out, had, made)
+
+
+#: What a study run writes before its first result (removed again if the run fails there).
+_START_FILES = frozenset({LOCK_NAME, "config.json", "trials.jsonl"})
+
+
+def _missing_parents(out: Path) -> list[Path]:
+    """`out` and its ancestors that do not exist yet, deepest first."""
+    missing = []
+    for p in (out, *out.parents):
+        if p.exists():
+            break
+        missing.append(p)
+    return missing
+
+
+def _undo_empty_start(out: Path, had: set[str], made: list[Path]) -> None:
+    """Remove what this run created when it failed before any result was written.
+
+    A run that fails validation inside its lock (a setting only the first episode can
+    check) would otherwise leave `config.json` behind, and the corrected rerun would be
+    refused as "a different study". Only files this run created go, and only when
+    nothing else was added (no trial logged); folders it created go when empty.
+    """
+    try:
+        new = {p.name for p in out.iterdir()} - had
+        if not new <= _START_FILES:
+            return
+        log = out / "trials.jsonl"
+        if "trials.jsonl" in new and log.stat().st_size:
+            return
+        for name in new:
+            (out / name).unlink(missing_ok=True)
+        if LOCK_NAME not in had:
+            (out / LOCK_NAME).unlink(missing_ok=True)
+        for folder in made:
+            folder.rmdir()  # OSError when not empty: then it stays
+    except OSError:
+        return
 
 
 def have_pyarrow(instead: str | None = None) -> bool:

@@ -37,6 +37,7 @@ from vlmsearch.planning.stopping import make_stop_rule
 from vlmsearch.study.conditions import Condition
 from vlmsearch.study.executors import make_executor
 from vlmsearch.study.metrics import wilson_interval
+from vlmsearch.study.preflight import check_runs
 from vlmsearch.study.search_study import (
     FAILURE_CLASSES,
     TIMING_FIELDS,
@@ -197,15 +198,32 @@ def _calibrations(
     n_targets: int,
     seed: int,
     say: Callable[[str], None],
+    share: bool = False,
 ) -> dict[str, dict[str, Any]]:
-    """Each cell's fitted observation model (cached in cells/<n>/calibration.json)."""
+    """Each cell's fitted observation model (cached in cells/<n>/calibration.json).
+
+    With `share`, one calibration (the first cell's) is copied into every cell's folder:
+    the count study's axes change nothing a calibration sees.
+    """
+    import shutil
+
     from vlmsearch.belief.calibration_format import load_calibration
 
     models: dict[str, dict[str, Any]] = {}
+    paths = [out / "cells" / f"{i:03d}" / "calibration.json" for i in range(len(presets))]
+    have = next((p for p in paths if p.exists()), None) if share else None
     for i, (key, preset) in enumerate(presets.items()):
-        path = out / "cells" / f"{i:03d}" / "calibration.json"
+        path = paths[i]
+        if share and have is not None and not path.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(have, path)
         if path.exists():
             cal = load_calibration(path)
+        elif share:
+            say("calibrating once for every cell")
+            cal = _calibrate(preset, backend.for_preset(preset), interface, n_targets, seed)
+            cal.save(path)
+            have = path
         else:
             say(f"calibrating cell {i + 1}/{len(presets)}: {key}")
             cal = _calibrate(preset, backend.for_preset(preset), interface, n_targets, seed)
@@ -233,8 +251,13 @@ def run_sweep(
     progress: bool = True,
     plot: bool = True,
     on_stage: Callable[[str], None] | None = None,
+    share_calibration: bool = False,
 ) -> SweepResult:
-    """Run (or resume) a sweep; see the module docstring. Bad arguments fail before any work."""
+    """Run (or resume) a sweep; see the module docstring. Bad arguments fail before any work.
+
+    `share_calibration`: one calibration for every cell (`count-study`), fitted inside the
+    run's lock after its configuration is checked, like the per-cell ones.
+    """
     t0 = time.perf_counter()
     say = on_stage or (lambda _line: None)
     cells = grid_cells(axes)
@@ -254,6 +277,7 @@ def run_sweep(
     ex = make_executor(executor, workers=workers, address=address)  # fails before any work
     interface = interface or base.search.interface
     backend = backend or BackendSpec()
+    check_runs(presets.values(), conditions, seed=seed, interface=interface)
     out = Path(out_dir)
     config = {
         "study": "sweep",
@@ -269,13 +293,26 @@ def run_sweep(
         "package_version": package_version(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    keys = ("study", "preset", "grid", "conditions", "trials", "seed", "interface", "backend")
+    keys: tuple[str, ...] = ("study", "preset", "grid", "conditions", "trials", "seed", "interface")
+    keys += ("backend",)
+    # the cached per-cell calibrations are fitted on `calibration_targets` targets: a rerun
+    # with another number must not reuse them under its own name
+    keys += ("calibrate", "calibration_targets")
     with study_lock(out):
-        resumed = check_or_write_config(out, config, key_fields=(*keys, "calibrate"))
+        resumed = check_or_write_config(out, config, key_fields=keys)
         models: dict[str, dict[str, Any] | None] = dict.fromkeys(presets)
         if calibrate:
             models.update(
-                _calibrations(out, presets, backend, interface, calibration_targets, seed, say)
+                _calibrations(
+                    out,
+                    presets,
+                    backend,
+                    interface,
+                    calibration_targets,
+                    seed,
+                    say,
+                    share_calibration,
+                )
             )
         log = TrialLog(out / "trials.jsonl", ("cell", "condition", "trial"), required=TRIAL_FIELDS)
         tasks = []
