@@ -197,3 +197,109 @@ def test_stop_study_of_an_older_version_recalibrates_for_new_numbers(
     assert (new.delta, new.evidence["n_episodes"]) == (0.15, 30)  # before: the old file
     trajectories = json.loads((out / "stop" / "coverage_trajectories.json").read_text())
     assert trajectories["n"] == 30
+
+
+# -- team-study: kind check, lock, same-arguments rule, resume --------------------------------
+
+TEAM = ["team-study", "--preset", "quick", "--set", "search.t_max=60", "--robots", "1,2",
+        "--sharing", "full", "--planning", "coordinated"]  # fmt: skip
+
+
+def _one_line(capsys: pytest.CaptureFixture[str], phrase: str) -> None:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("vlmsearch: error: "), err
+    assert phrase in err[0], err[0]
+
+
+def _without_timing(csv_text: str) -> list[list[str]]:
+    """trials.csv without plan_ms_median, the one column that measures the machine."""
+    rows = [line.split(",") for line in csv_text.strip().splitlines()]
+    col = rows[0].index("plan_ms_median")
+    return [r[:col] + r[col + 1 :] for r in rows]
+
+
+@pytest.fixture(scope="module")
+def team_study(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("team") / "t"
+    assert main([*TEAM, "--seeds", "2", "--out", str(out)]) == 0
+    return out
+
+
+def test_team_study_refuses_a_folder_of_another_study_kind(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "search"
+    argv = ["search-study", "--preset", "quick", "--trials", "1", "--conditions", "random",
+            "--executor", "serial", "--no-progress", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    before = _snapshot(out)
+    capsys.readouterr()
+    assert main([*TEAM, "--seeds", "1", "--out", str(out)]) == 2
+    _one_line(capsys, "holds a search study")
+    assert _snapshot(out) == before  # before: config.json, trials.csv, summary.csv replaced
+
+
+def test_a_search_study_refuses_a_team_study_folder(
+    team_study: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    before = _snapshot(team_study)
+    argv = ["search-study", "--preset", "quick", "--trials", "1", "--conditions", "random",
+            "--executor", "serial", "--no-progress", "--out", str(team_study)]  # fmt: skip
+    capsys.readouterr()
+    assert main(argv) == 2
+    _one_line(capsys, "holds a team study")
+    assert _snapshot(team_study) == before
+
+
+def test_team_study_with_other_arguments_is_refused(
+    team_study: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    before = _snapshot(team_study)
+    for extra in (["--seeds", "3"], ["--seeds", "2", "--set", "sensor.p_detect=0.8"]):
+        capsys.readouterr()
+        assert main([*TEAM, *extra, "--out", str(team_study)]) == 2
+        _one_line(capsys, "different study")
+        assert _snapshot(team_study) == before  # before: the rows were replaced
+
+
+def test_a_second_team_study_into_a_busy_folder_is_refused(
+    team_study: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from vlmsearch.study.store import study_lock
+
+    before = _snapshot(team_study)
+    with study_lock(team_study):  # another run holds the folder
+        capsys.readouterr()
+        assert main([*TEAM, "--seeds", "2", "--out", str(team_study)]) == 2
+        _one_line(capsys, "another vlmsearch run")
+    assert _snapshot(team_study) == before
+
+
+def test_team_study_resumes_after_kill_9(team_study: Path, tmp_path: Path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "killed"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "src")}
+    argv = [sys.executable, "-m", "vlmsearch", *TEAM, "--seeds", "2", "--out", str(out)]
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log = out / "trials.jsonl"
+    deadline = time.monotonic() + 300
+    while proc.poll() is None and time.monotonic() < deadline:
+        if log.exists() and log.read_bytes().count(b"\n") >= 1:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the study finished before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = log.read_bytes().count(b"\n")
+    assert 1 <= done < 4
+    assert main([*TEAM, "--seeds", "2", "--out", str(out)]) == 0  # resumes, not refused
+    assert log.read_bytes().count(b"\n") == 4  # no trial repeated or lost
+    for name in ("trials.csv",):
+        a = _without_timing((out / name).read_text())
+        assert a == _without_timing((team_study / name).read_text())
+    assert (out / "summary.csv").read_text() == (team_study / "summary.csv").read_text()

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import io
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,8 +25,15 @@ from typing import Any
 import numpy as np
 
 from vlmsearch.config import Preset, TeamConfig
-from vlmsearch.errors import ConfigError
-from vlmsearch.util import atomic_write, atomic_write_json, atomic_write_text
+from vlmsearch.errors import ConfigError, VlmsearchError
+from vlmsearch.study.search_study import SEED_MAX
+from vlmsearch.study.store import (
+    TrialLog,
+    check_or_write_config,
+    normalise_preset,
+    study_lock,
+)
+from vlmsearch.util import atomic_write, atomic_write_text, package_version
 
 __all__ = [
     "TRIAL_FIELDS",
@@ -195,34 +203,90 @@ def run_team_study(
     backend: Any = None,
     progress: Any = None,
 ) -> list[dict[str, Any]]:
-    """Run every condition on the same seeds; write the tables and the figure under `out`."""
-    conds = team_conditions(robots, sharings, plannings)
-    for k in robots:  # K against the grid, before anything runs or is written
-        preset.with_overrides(team={"robots": int(k)})
-    if backend is None:  # the preset's embedded VLM (its `vlm` section), as the search study
-        from vlmsearch.study.search_study import BackendSpec, build_backend
+    """Run (or resume) every condition on the same seeds; write the tables and the figure.
 
-        backend = build_backend(BackendSpec().for_preset(preset))
+    Like every study (`study.store`): the folder holds one team study (config.json,
+    ``study: team``), one run at a time (`study_lock`), each finished trial is appended to
+    ``trials.jsonl``, so a run killed at any point resumes where it stopped, and only with
+    the same arguments (preset, K, sharing, planning, seeds, VLM). Every argument and every
+    K's episode start are checked before the first file is written.
+    """
+    from vlmsearch.episode import check_episode
+
+    conds = team_conditions(robots, sharings, plannings)
+    seeds = [_seed(s) for s in seeds]
+    if not seeds:
+        raise ConfigError("the team study needs at least one seed")
+    for k in dict.fromkeys(int(k) for k in robots):  # K against the grid, and each K's start
+        check_episode(preset.with_overrides(team={"robots": k}), "eig", {}, seeds[0])
+    if backend is None:  # the preset's VLM (its `vlm` section), as the search study
+        from vlmsearch.study.backends import BackendSpec, build_backend
+
+        spec = BackendSpec().for_preset(preset)
+        backend, identity = build_backend(spec), spec.identity()
+    else:  # a backend object from the library: its declared model is what we can record
+        identity = {"object": type(backend).__name__, "model": getattr(backend, "model", None)}
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(
-        out / "config.json",
-        {
-            "preset": preset.to_dict(),
-            "robots": list(robots),
-            "sharings": list(sharings),
-            "plannings": list(plannings),
-            "seeds": [int(s) for s in seeds],
-        },
-    )
-    trials: list[dict[str, Any]] = []
-    for cond in conds:  # trials.csv grows by one condition at a time (a stopped run keeps them)
-        for s in seeds:
-            trials.append(_trial(preset, cond, int(s), backend))
-        atomic_write_text(out / "trials.csv", _csv(trials, TRIAL_FIELDS))
-        if progress is not None:
-            progress(cond)
-    return write_report(trials, out)
+    config = {
+        "study": "team",
+        "preset": preset.to_dict(),
+        "robots": [int(k) for k in robots],
+        "sharings": list(sharings),
+        "plannings": list(plannings),
+        "seeds": seeds,
+        "backend": identity,
+        "package_version": package_version(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    keys = ("study", "preset", "robots", "sharings", "plannings", "seeds", "backend")
+    with study_lock(out):
+        check_or_write_config(out, config, key_fields=keys, normalise=_normalise_config)
+        log = TrialLog(out / "trials.jsonl", _KEY, required=TRIAL_FIELDS)
+        for cond in conds:  # trials.csv grows by one condition at a time
+            for s in seeds:
+                if (cond.robots, cond.sharing, cond.planning, s) not in log:
+                    log.append(_trial(preset, cond, s, backend))
+            atomic_write_text(out / "trials.csv", _csv(_ordered(log, conds, seeds), TRIAL_FIELDS))
+            if progress is not None:
+                progress(cond)
+        return write_report(_ordered(log, conds, seeds), out)
+
+
+#: A trial's key in the log: its condition and seed.
+_KEY = ("robots", "sharing", "planning", "seed")
+
+
+def _seed(s: Any) -> int:
+    if isinstance(s, bool) or not isinstance(s, int | np.integer) or not 0 <= s <= SEED_MAX:
+        raise ConfigError(f"a seed must be an integer in [0, {SEED_MAX}], got {s!r}")
+    return int(s)
+
+
+def _ordered(
+    log: TrialLog, conds: Sequence[TeamCondition], seeds: Sequence[int]
+) -> list[dict[str, Any]]:
+    """The logged trials in condition, then seed order (whatever order they finished in)."""
+    by = {tuple(r[k] for k in _KEY): r for r in log.records()}
+    rows = [by.get((c.robots, c.sharing, c.planning, s)) for c in conds for s in seeds]
+    return [{k: r[k] for k in TRIAL_FIELDS} for r in rows if r is not None]
+
+
+def _normalise_config(old: dict[str, Any]) -> dict[str, Any]:
+    """A team study's config.json written before it had ``study`` and ``backend``.
+
+    Those runs used the preset's embedded VLM, so the VLM they ran is the one the stored
+    preset names; a folder of any other kind is left as it is (and differs).
+    """
+    old = normalise_preset(old)
+    if "study" in old or "sharings" not in old or not isinstance(old.get("preset"), dict):
+        return old
+    from vlmsearch.study.backends import BackendSpec
+
+    try:
+        identity = BackendSpec().for_preset(Preset.from_dict(old["preset"])).identity()
+    except VlmsearchError:
+        return old
+    return {**old, "study": "team", "backend": old.get("backend", identity)}
 
 
 def read_trials(path: Path) -> list[dict[str, Any]]:
