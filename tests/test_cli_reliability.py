@@ -126,6 +126,14 @@ def _out_file(tmp: Path) -> Path:
     return f
 
 
+#: A count prior no grid holds (its probabilities overflow), under the unknown-count mode.
+_HUGE_PRIOR = [
+    "--set",
+    "search.candidate_count=unknown",
+    "--set",
+    "search.count_prior=poisson:1e308",
+]
+
 #: name -> (setup(tmp) -> argv, a phrase the error line must contain).
 CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     # negative and huge seeds
@@ -331,6 +339,123 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
         "pass --yes",
     ),
     # --- issue 25 section 2: results that claim what they are (validate before writing) ---
+    # a setting only a world can check (the count prior on this grid) fails before the first
+    # file of every study command: before, config.json and .lock were left behind and the
+    # corrected rerun was refused as "a different study"
+    "search-study count prior overflows": (
+        lambda t: [*SEARCH, *_HUGE_PRIOR, "--out", str(t / "s")],
+        "prior",
+    ),
+    "sweep count prior overflows": (
+        lambda t: [
+            "sweep",
+            "--preset",
+            "quick",
+            "--grid",
+            "search.count_prior=poisson:1e308",
+            "--set",
+            "search.candidate_count=unknown",
+            "--conditions",
+            "random",
+            "--trials",
+            "1",
+            "--no-calibrate",
+            "--executor",
+            "serial",
+            "--no-progress",
+            "--out",
+            str(t / "w"),
+        ],
+        "prior",
+    ),
+    "count-study count prior overflows": (
+        lambda t: [
+            "count-study",
+            "--preset",
+            "quick",
+            "--set",
+            "search.count_prior=poisson:1e308",
+            "--truths",
+            "6",
+            "--modes",
+            "unknown",
+            "--trials",
+            "1",
+            "--executor",
+            "serial",
+            "--no-progress",
+            "--out",
+            str(t / "c"),
+        ],
+        "prior",
+    ),
+    "stop-study count prior overflows": (
+        lambda t: [
+            "stop-study",
+            "--preset",
+            "quick",
+            *_HUGE_PRIOR,
+            "--conditions",
+            "coverage",
+            "--trials",
+            "1",
+            "--episodes",
+            "30",
+            "--no-progress",
+            "--out",
+            str(t / "p"),
+        ],
+        "prior",
+    ),
+    "team-study count prior overflows": (
+        lambda t: [
+            "team-study",
+            "--preset",
+            "quick",
+            *_HUGE_PRIOR,
+            "--robots",
+            "1,2",
+            "--sharing",
+            "full",
+            "--planning",
+            "coordinated",
+            "--seeds",
+            "1",
+            "--out",
+            str(t / "m"),
+        ],
+        "prior",
+    ),
+    "team-study into a search study": (
+        lambda t: [
+            "team-study",
+            "--preset",
+            "quick",
+            "--robots",
+            "1",
+            "--seeds",
+            "1",
+            "--out",
+            str(_finished_search_study(t)),
+        ],
+        "holds a search study",
+    ),
+    "stop-study into a search study": (
+        lambda t: [
+            "stop-study",
+            "--preset",
+            "quick",
+            "--conditions",
+            "coverage",
+            "--trials",
+            "1",
+            "--episodes",
+            "30",
+            "--out",
+            str(_finished_search_study(t)),
+        ],
+        "holds a search study",
+    ),
     # --- end of section 2 ---
     # --- issue 25 section 3: traces are untrusted (replay validates every field) ---
     # --- end of section 3 ---

@@ -303,3 +303,87 @@ def test_team_study_resumes_after_kill_9(team_study: Path, tmp_path: Path) -> No
         a = _without_timing((out / name).read_text())
         assert a == _without_timing((team_study / name).read_text())
     assert (out / "summary.csv").read_text() == (team_study / "summary.csv").read_text()
+
+
+# -- a run that fails before its first result leaves nothing behind --------------------------
+
+SEARCH = ["search-study", "--preset", "quick", "--trials", "1", "--conditions", "random",
+          "--executor", "serial", "--no-progress"]  # fmt: skip
+
+
+@pytest.mark.parametrize("existed", [False, True])
+def test_a_study_failing_in_its_first_trial_removes_what_it_created(
+    existed: bool, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from vlmsearch.errors import ConfigError
+    from vlmsearch.study import search_study
+    from vlmsearch.study.conditions import parse_conditions
+
+    out = tmp_path / "a" / "s"
+    if existed:
+        out.mkdir(parents=True)
+
+    def boom(task: object) -> dict:
+        raise ConfigError("a setting only the episode can check")
+
+    monkeypatch.setattr(search_study, "run_trial", boom)
+    conds = parse_conditions("random")
+    with pytest.raises(ConfigError):
+        search_study.run_search_study(get_preset("quick"), conds, out, trials=1,
+                                      executor="serial", progress=False)  # fmt: skip
+    if existed:
+        assert out.is_dir() and not list(out.iterdir())  # the user's folder, empty again
+    else:
+        assert not (tmp_path / "a").exists()  # before: config.json and .lock stayed
+    monkeypatch.undo()
+    res = search_study.run_search_study(get_preset("quick"), conds, out, trials=1,
+                                        executor="serial", progress=False, plot=False)  # fmt: skip
+    assert not res.resumed and res.n_new == 1  # the corrected rerun is a new study
+
+
+def test_a_failed_trial_keeps_a_folder_that_has_results(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from vlmsearch.errors import ConfigError
+    from vlmsearch.study import search_study
+    from vlmsearch.study.conditions import parse_conditions
+
+    out = tmp_path / "s"
+    real = search_study.run_trial
+
+    def second_fails(task: search_study.TrialTask) -> dict:
+        if task.trial == 1:
+            raise ConfigError("the second trial fails")
+        return real(task)
+
+    monkeypatch.setattr(search_study, "run_trial", second_fails)
+    with pytest.raises(ConfigError):
+        search_study.run_search_study(get_preset("quick"), parse_conditions("random"), out,
+                                      trials=2, executor="serial", progress=False)  # fmt: skip
+    assert (out / "config.json").exists()  # one trial is logged: the run resumes from it
+    assert (out / "trials.jsonl").read_bytes().count(b"\n") == 1
+
+
+def test_a_corrected_rerun_into_the_same_folder_works(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "s"
+    bad = ["--set", "search.candidate_count=unknown", "--set", "search.count_prior=poisson:1e308"]
+    assert main([*SEARCH, *bad, "--out", str(out)]) == 2
+    _one_line(capsys, "prior")
+    assert not out.exists()
+    assert main([*SEARCH, "--set", "search.candidate_count=unknown", "--out", str(out)]) == 0
+
+
+def test_a_huge_query_budget_leaves_nothing_behind(tmp_path: Path) -> None:
+    """``budget:k=1e30``: refused (a bound on k) or failing in the first episode, the folder
+    must not keep a config.json that refuses the corrected rerun."""
+    out = tmp_path / "s"
+    argv = [*SEARCH, "--conditions", "eig", "--out", str(out)]
+    try:
+        code = main([*argv, "--set", "search.query_policy=budget:k=1e30"])
+    except (ValueError, MemoryError):
+        code = None  # no bound on k yet: the first step fails (issue 25 §4 adds the bound)
+    assert code != 0
+    assert not out.exists()
+    assert main([*argv, "--set", "search.query_policy=budget:k=2"]) == 0

@@ -30,6 +30,7 @@ from vlmsearch.study.interface_study import (
     plan_study,
     run_interface_study,
 )
+from vlmsearch.study.preflight import check_runs
 from vlmsearch.study.report import calibration_summary, usage_line, write_report
 from vlmsearch.study.search_study import (
     BackendSpec,
@@ -160,6 +161,7 @@ def reproduce(
     make_executor(executor, workers=workers, concurrency=concurrency)
     check_seeds(seed, n_trials)
     check_single_robot(p)
+    check_runs([p], PAPER_CONDITIONS, seed=seed, interface=interface)
     with study_lock(out):  # also makes the folder
         if not is_local(be):  # remote answers cost money: keep every one in a response cache
             spec = dataclasses.replace(spec, cache_path=str(out / "responses.sqlite"))
