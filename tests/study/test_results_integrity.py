@@ -387,3 +387,30 @@ def test_a_huge_query_budget_leaves_nothing_behind(tmp_path: Path) -> None:
     assert code != 0
     assert not out.exists()
     assert main([*argv, "--set", "search.query_policy=budget:k=2"]) == 0
+
+
+def test_a_team_study_of_an_older_version_resumes(team_study: Path, tmp_path: Path) -> None:
+    """A folder written before team studies had ``study`` and ``backend`` (and no trial log)
+    is the same study: its rerun with the same arguments runs, not refused."""
+    out = tmp_path / "old"
+    out.mkdir()
+    config = json.loads((team_study / "config.json").read_text())
+    old = {k: config[k] for k in ("preset", "robots", "sharings", "plannings", "seeds")}
+    (out / "config.json").write_text(json.dumps(old))
+    assert main([*TEAM, "--seeds", "2", "--out", str(out)]) == 0
+    a, b = (out / "trials.csv").read_text(), (team_study / "trials.csv").read_text()
+    assert _without_timing(a) == _without_timing(b)
+
+
+def test_a_sweep_with_other_calibration_targets_is_another_study(tmp_path: Path) -> None:
+    """Its per-cell calibrations are fitted on that many targets: a rerun with another
+    number must not reuse them (before: it resumed and kept them)."""
+    from vlmsearch.study.store import StudyError
+    from vlmsearch.study.sweep import parse_grid, run_sweep
+
+    out = tmp_path / "w"
+    args = dict(trials=1, executor="serial", progress=False, plot=False)
+    grid, conds = parse_grid(["sensor.p_detect=0.9"]), [parse_condition("random")]
+    run_sweep(get_preset("quick"), grid, conds, out, calibration_targets=50, **args)
+    with pytest.raises(StudyError, match="calibration_targets"):
+        run_sweep(get_preset("quick"), grid, conds, out, calibration_targets=60, **args)
