@@ -126,9 +126,14 @@ def run_baseline_study(
     written. `calibration` is the observation model as a dict (`run_search_study`): the
     paper's study (`vlmsearch reproduce`) uses its own calibration.json.
     """
+    from vlmsearch.study.preflight import check_runs
     from vlmsearch.study.search_study import run_search_study
 
     parsed = [(g, g.conditions()) for g in groups]
+    # every group's setting before the first group's folder (a later group must not fail
+    # after the first has written its study)
+    every = [c for _, conds in parsed for c in conds]
+    check_runs([preset], every, seed=seed, observation_model=calibration)
     out = Path(out_dir)
     frames, labels = [], {}
     for group, conds in parsed:
