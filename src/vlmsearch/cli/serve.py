@@ -90,9 +90,9 @@ def serve(
     backend = None
     if preset is not None:
         from vlmsearch.config import get_preset
-        from vlmsearch.vlm.query import make_backend
+        from vlmsearch.vlm.query import preset_backend
 
-        backend = make_backend("embedded", vlm=get_preset(preset).vlm)
+        backend = preset_backend(get_preset(preset).vlm)  # the VLM the preset's studies run
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
