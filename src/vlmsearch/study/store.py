@@ -7,10 +7,12 @@ file + `os.replace`). A run killed at any point — even by SIGKILL mid-line —
 resumes from the log: a torn last line is cut off on open, finished trials are
 skipped, none is duplicated.
 
-A folder holds one study kind (config.json's ``study``: search, sweep, interface), and
-one run at a time: `study_lock` holds an exclusive `flock` on ``<folder>/.lock`` for the
-run, so a second run into the same folder stops at once instead of repeating every trial.
-The kernel drops the lock when the process dies, however it dies.
+A folder holds one study kind (config.json's ``study``: search, sweep, interface, stop,
+team), and one run at a time: `study_lock` holds an exclusive `flock` on
+``<folder>/.lock`` for the run, so a second run into the same folder stops at once instead
+of repeating every trial. The kernel drops the lock when the process dies, however it
+dies. A run that fails before its first result removes what it created (config.json, the
+lock, the folder), so the corrected rerun is not refused as "a different study".
 """
 
 from __future__ import annotations

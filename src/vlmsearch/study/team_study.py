@@ -9,7 +9,8 @@ ruled out), convergence and correctness. Means carry 95 % bootstrap intervals ov
 coordinated vs independent robot-steps are also compared paired by seed.
 
 Outputs (`run_team_study`): ``trials.csv``, ``summary.csv``, ``paired.csv``,
-``team_study.png`` (time to resolution and VLM queries against K) and ``config.json``.
+``team_study.png`` (time to resolution and VLM queries against K), ``config.json`` and the
+trial log ``trials.jsonl`` it resumes from (`study.store`, as every study).
 """
 
 from __future__ import annotations
