@@ -345,6 +345,63 @@ def test_deeply_nested_json_gets_400(http: httpx.Client) -> None:
     assert assert_openai_error(resp, 400)["code"] == "invalid_json"
 
 
+def _parser_body(system: str = "", messages: Any = None) -> dict[str, Any]:
+    """A description-parser request (the parser's schema name) to the served model."""
+    from vlmsearch.vlm.description_llm import PARSER_SCHEMA_NAME
+
+    fmt = {"type": "json_schema", "json_schema": {"name": PARSER_SCHEMA_NAME, "schema": {}}}
+    if messages is None:
+        messages = [{"role": "system", "content": system}, {"role": "user", "content": "red"}]
+    return {"model": "recording-vlm", "response_format": fmt, "messages": messages}
+
+
+_VOCAB = "VOCABULARY: "
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        _parser_body(_VOCAB + "[" * 100_000),  # RecursionError was a 500
+        _parser_body(_VOCAB + '{"attributes": {"color": {"values": "red"}}}'),  # read as r, e, d
+        _parser_body(_VOCAB + '{"attributes": {}}'),
+        _parser_body(_VOCAB + '{"attributes": {"color": {"values": ["red", 1]}}}'),
+        _parser_body(_VOCAB + '{"attributes": {"color": {"values": ["a", "b"], "synonyms": 3}}}'),
+        _parser_body(messages=5),  # TypeError was a 500
+        _parser_body(messages=True),
+        _parser_body(messages=1.5),
+        _parser_body(messages="hi"),
+        _parser_body(messages={"role": "system"}),
+        _parser_body(messages=[5]),
+    ],
+    ids=lambda b: str(b["messages"])[:60],
+)
+def test_malformed_parser_requests_get_400(http: httpx.Client, body: dict[str, Any]) -> None:
+    err = assert_openai_error(http.post("/chat/completions", json=body), 400)
+    assert err["type"] == "invalid_request_error"
+    assert "VOCABULARY" in err["message"] or "messages" in err["message"]
+
+
+def test_a_well_formed_parser_request_still_answers(http: httpx.Client) -> None:
+    vocab = '{"attributes": {"color": {"values": ["red", "blue"]}}}'
+    resp = http.post("/chat/completions", json=_parser_body(_VOCAB + vocab))
+    assert resp.status_code == 200, resp.text
+    answer = json.loads(resp.json()["choices"][0]["message"]["content"])
+    assert answer["attributes"]["color"]["weights"] == {"red": 1.0, "blue": 0.0}
+
+
+@pytest.mark.parametrize(
+    "content_type", ["text/plain", "text/plain; charset=utf-8", "application/x-www-form-urlencoded"]
+)
+def test_json_under_another_content_type_gets_415(http: httpx.Client, content_type: str) -> None:
+    raw = json.dumps(chat_body()).encode()
+    resp = http.post("/chat/completions", content=raw, headers={"content-type": content_type})
+    err = assert_openai_error(resp, 415)
+    assert err["code"] == "unsupported_media_type"
+    for ok in ("application/json", "application/json; charset=utf-8", "application/vnd.x+json"):
+        resp = http.post("/chat/completions", content=raw, headers={"content-type": ok})
+        assert resp.status_code == 200, (ok, resp.text)
+
+
 def test_fault_validation() -> None:
     from vlmsearch.errors import ConfigError
 

@@ -198,29 +198,56 @@ def is_parser_request(body: object) -> bool:
     return isinstance(spec, dict) and spec.get("name") == PARSER_SCHEMA_NAME
 
 
+def _strings(x: object) -> bool:
+    return isinstance(x, list) and all(isinstance(v, str) for v in x)
+
+
 def _prompt_vocabulary(body: dict[str, Any]) -> tuple[Vocabulary, str]:
+    """The vocabulary of the prompt's VOCABULARY line and the user text.
+
+    Every shape is checked (a string where a list belongs would otherwise be read as its
+    characters), so a malformed request is a `DescriptionError` (HTTP 400), never a 500.
+    """
+    messages = body.get("messages")
+    if not isinstance(messages, list) or not messages:
+        raise DescriptionError("the parser request's 'messages' must be a non-empty list")
     system: list[str] = []
     user: list[str] = []
-    for msg in body.get("messages") or []:
-        content = msg.get("content") if isinstance(msg, dict) else None
+    for msg in messages:
+        if not isinstance(msg, dict):
+            raise DescriptionError("each of the parser request's 'messages' must be an object")
+        content = msg.get("content")
         if isinstance(content, str):
             (system if msg.get("role") in ("system", "developer") else user).append(content)
     line = next((ln for s in system for ln in s.splitlines() if ln.startswith(_VOCAB_TAG)), None)
     if line is None:
         raise DescriptionError("the parser request has no VOCABULARY line")
+    malformed = DescriptionError("the parser request's VOCABULARY line is malformed")
     try:
         spec = json.loads(line[len(_VOCAB_TAG) :])["attributes"]
-        families = tuple(
-            AttributeFamily(
-                str(a),
-                tuple(str(v) for v in d["values"]),
-                tuple((str(v), tuple(map(str, w))) for v, w in d.get("synonyms", {}).items()),
-            )
-            for a, d in spec.items()
-        )
-    except (ValueError, KeyError, TypeError, AttributeError):
-        raise DescriptionError("the parser request's VOCABULARY line is malformed") from None
-    return Vocabulary("prompt", families), "\n".join(user)
+    except (ValueError, KeyError, TypeError, RecursionError):  # RecursionError: deep nesting
+        raise malformed from None
+    if not isinstance(spec, dict) or not spec:
+        raise malformed
+    families = []
+    for a, d in spec.items():
+        synonyms = d.get("synonyms", {}) if isinstance(d, dict) else None
+        if (
+            not isinstance(d, dict)
+            or not _strings(d.get("values"))
+            or not isinstance(synonyms, dict)
+            or not all(_strings(w) for w in synonyms.values())
+        ):
+            raise malformed
+        try:
+            syn = tuple((v, tuple(w)) for v, w in synonyms.items())
+            families.append(AttributeFamily(a, tuple(d["values"]), syn))
+        except DescriptionError:
+            raise malformed from None
+    try:
+        return Vocabulary("prompt", tuple(families)), "\n".join(user)
+    except DescriptionError:
+        raise malformed from None
 
 
 def answer_parser_request(body: dict[str, Any]) -> str:

@@ -2,7 +2,7 @@
 
 `create_app` builds a FastAPI app with `POST /v1/chat/completions` and
 `GET /v1/models`, so the OpenAI backend (and any OpenAI client) can be tested
-end to end over real HTTP. Bad input gets OpenAI-shaped JSON errors (400, 413)
+end to end over real HTTP. Bad input gets OpenAI-shaped JSON errors (400, 413, 415)
 and never stops the server; a `fault` hook rewrites answers or status codes for
 fault-injection tests. `ServerThread` runs an app on 127.0.0.1 in a thread.
 Request validation is `vlm.server_requests` (its names are re-exported here); this
@@ -37,6 +37,7 @@ from vlmsearch.vlm.server_requests import (
     RequestError,
     decode_image_url,
     is_int,
+    is_json_media_type,
     parse_chat_request,
 )
 
@@ -213,6 +214,7 @@ _STATUS_TYPES = {
     405: "invalid_request_error",
     408: "timeout",
     413: "invalid_request_error",
+    415: "invalid_request_error",
     429: "rate_limit_error",
 }
 
@@ -328,6 +330,12 @@ def create_app(
     @app.post("/v1/chat/completions", response_model=None)
     async def chat_completions(request: Request) -> JSONResponse:
         try:
+            if not is_json_media_type(request.headers.get("content-type")):
+                shown = str(request.headers.get("content-type"))[:80]
+                return error(
+                    415, f"the body must be JSON (Content-Type: application/json), not {shown!r}",
+                    None, "unsupported_media_type",
+                )  # fmt: skip
             raw = await read_body(request)
             if isinstance(raw, JSONResponse):
                 return raw

@@ -27,6 +27,7 @@ __all__ = [
     "RequestError",
     "decode_image_url",
     "is_int",
+    "is_json_media_type",
     "parse_chat_request",
 ]
 
@@ -52,6 +53,20 @@ class RequestError(VlmsearchError, ValueError):
 
 def is_int(x: object) -> bool:
     return isinstance(x, int) and not isinstance(x, bool)
+
+
+def is_json_media_type(content_type: str | None) -> bool:
+    """True for a JSON request body's Content-Type (or none sent, as by a bare HTTP client).
+
+    ``application/json`` or ``application/*+json``, parameters (charset) ignored; anything
+    else, text/plain included, is answered 415 rather than read as JSON anyway.
+    """
+    if content_type is None:
+        return True
+    media = content_type.split(";", 1)[0].strip().lower()
+    return media == "application/json" or (
+        media.startswith("application/") and media.endswith("+json")
+    )
 
 
 def _is_number(x: object) -> bool:
