@@ -126,6 +126,45 @@ def _out_file(tmp: Path) -> Path:
     return f
 
 
+# -- issue 25 section 4b helpers ------------------------------------------------------------
+
+STOP_STUDY = ["stop-study", "--preset", "quick", "--conditions", "random", "--trials", "1"]
+STOP_STUDY += ["--episodes", "20", "--no-progress"]
+
+
+def _trajectory_cache(tmp: Path, text: str | None = None, **fields: object) -> Path:
+    """A stop-study folder whose stop/random_trajectories.json is `text`, or the cache of
+    the study's very setting with `fields` replaced (so it is read, not recomputed)."""
+    from vlmsearch.config import get_preset
+    from vlmsearch.study.conditions import parse_conditions
+    from vlmsearch.study.search_study import BackendSpec
+    from vlmsearch.study.stop_calibration import setting_of
+
+    out = tmp / "ss"
+    (out / "stop").mkdir(parents=True)
+    if text is None:
+        p = get_preset("quick")
+        cond = parse_conditions("random")[0]
+        setting = setting_of(p, cond, p.search.interface, BackendSpec().for_preset(p), None)
+        data = {"setting": setting, "n": 20, "max_pi": [[0.5]] * 20, "correct": [[True]] * 20}
+        text = json.dumps({**data, **fields})
+    (out / "stop" / "random_trajectories.json").write_text(text)
+    return out
+
+
+def _stop_file(tmp: Path, **fields: object) -> Path:
+    data = {"format": "vlmsearch.stop-calibration", "format_version": 1, "eps": 0.05}
+    data.update({"delta": 0.1, "lam": 0.9, "setting": {}, "evidence": {}, **fields})
+    path = tmp / "stop.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+def _search_with_stop_file(t: Path, stop: str, **fields: object) -> list[str]:
+    return [*SEARCH[:-5], "--stop", stop, "--stop-calibration", str(_stop_file(t, **fields)),
+            "--conditions", "random", "--out", str(t / "s")]  # fmt: skip
+
+
 #: name -> (setup(tmp) -> argv, a phrase the error line must contain).
 CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     # negative and huge seeds
@@ -335,6 +374,59 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     # --- issue 25 section 3: traces are untrusted (replay validates every field) ---
     # --- end of section 3 ---
     # --- issue 25 section 4: one line and exit 2, never a traceback, never a hang ---
+    # 4b
+    "stop-study trajectory cache not JSON": (
+        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, '{"setting": {'))],
+        "trajectory cache",
+    ),
+    "stop-study trajectory cache not an object": (
+        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, "[1, 2]"))],
+        "delete it to recompute",
+    ),
+    "stop-study trajectory cache max_pi a string": (
+        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, max_pi="x"))],
+        "delete it to recompute",
+    ),
+    "stop-study trajectory cache max_pi out of range": (
+        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, max_pi=[[7]] * 20))],
+        "[0, 1]",
+    ),
+    "stop-study trajectory cache correct not booleans": (
+        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, correct=[[1]] * 20))],
+        "true or false",
+    ),
+    "stop-study trajectory cache episodes of unequal length": (
+        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, correct=[[True, True]] * 20))],
+        "one length",
+    ),
+    "stop calibration evidence a list": (
+        lambda t: _search_with_stop_file(t, "risk:0.05", evidence=[1, 2]),
+        "evidence is not an object",
+    ),
+    "stop calibration evidence a string": (
+        lambda t: _search_with_stop_file(t, "risk:0.05", evidence="abc"),
+        "evidence is not an object",
+    ),
+    "stop calibration evidence a number": (
+        lambda t: _search_with_stop_file(t, "risk:0.05", evidence=5),
+        "evidence is not an object",
+    ),
+    "stop calibration at_lam a list": (
+        lambda t: _search_with_stop_file(t, "risk:0.05", evidence={"at_lam": [1]}),
+        "at_lam",
+    ),
+    "stop calibration format_version true": (
+        lambda t: _search_with_stop_file(t, "risk:0.05", format_version=True),
+        "unsupported version True",
+    ),
+    "threshold stop with a stop-calibration file": (
+        lambda t: _search_with_stop_file(t, "threshold:0.9"),
+        "--stop-calibration applies only to --stop risk:EPS",
+    ),
+    "risk stop with lam and a stop-calibration file": (
+        lambda t: _search_with_stop_file(t, "risk:eps=0.05:lam=0.9"),
+        "does not read it",
+    ),
     # --- end of section 4 ---
 }
 

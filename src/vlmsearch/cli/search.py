@@ -221,7 +221,13 @@ def resolve_stop(
             fail("--stop-calibration needs --stop risk:EPS")
         return p
     name = stop.split(":", 1)[0].strip().lower()
-    if name == "risk" and "lam" not in parse_spec(stop, positional=("eps",)).params:
+    certified = name == "risk" and "lam" not in parse_spec(stop, positional=("eps",)).params
+    if stop_file is not None and not certified:  # it would be ignored: say so instead
+        fail(
+            f"--stop-calibration applies only to --stop risk:EPS (a threshold it certifies); "
+            f"--stop {stop} does not read it"
+        )
+    if certified:
         if stop_file is None:
             fail(f"--stop {stop} needs --stop-calibration FILE from `vlmsearch calibrate-stop`")
         if len(conds) != 1:

@@ -262,7 +262,8 @@ def load_stop_calibration(
     data = read_json_file(p, "stop-calibration file", StopCalibrationError)
     if not isinstance(data, dict) or data.get("format") != STOP_FORMAT:
         raise StopCalibrationError(f"{p} is not a vlmsearch stop-calibration file")
-    if data.get("format_version") != STOP_FORMAT_VERSION:
+    version = data.get("format_version")
+    if type(version) is not int or version != STOP_FORMAT_VERSION:  # true == 1 in Python
         raise StopCalibrationError(f"{p}: unsupported version {data.get('format_version')!r}")
     eps = _finite(data.get("eps"), "eps", str(p))
     delta = _finite(data.get("delta"), "delta", str(p))
@@ -272,6 +273,12 @@ def load_stop_calibration(
     setting = data.get("setting")
     if not isinstance(setting, dict):
         raise StopCalibrationError(f"{p}: the setting is missing")
+    evidence = data.get("evidence")
+    evidence = {} if evidence is None else evidence  # absent or null: no evidence recorded
+    if not isinstance(evidence, dict):
+        raise StopCalibrationError(f"{p}: the evidence is not an object")
+    if not isinstance(evidence.get("at_lam", {}), dict):
+        raise StopCalibrationError(f"{p}: the evidence's at_lam is not an object")
     if expect is not None:
         diff = [k for k in expect if setting.get(k) != json.loads(json.dumps(expect[k]))]
         if diff:
@@ -279,4 +286,4 @@ def load_stop_calibration(
                 f"{p} was calibrated for another {', '.join(diff)}; run calibrate-stop for "
                 "this setting"
             )
-    return StopCalibration(eps, delta, lam, setting, dict(data.get("evidence") or {}))
+    return StopCalibration(eps, delta, lam, setting, dict(evidence))

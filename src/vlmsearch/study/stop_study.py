@@ -26,14 +26,60 @@ from vlmsearch.study.conditions import Condition
 from vlmsearch.study.metrics import wilson_interval
 from vlmsearch.study.search_study import BackendSpec, run_search_study
 from vlmsearch.study.stop_calibration import (
+    StopCalibrationError,
     load_stop_calibration,
     run_stop_calibration,
     setting_of,
     stop_trajectories,
 )
 from vlmsearch.study.store import atomic_write, atomic_write_text
+from vlmsearch.util import read_json_file
 
 __all__ = ["run_stop_study", "stop_report_lines"]
+
+
+def _trajectory_path(out: Path, cond: Condition) -> Path:
+    return out / "stop" / f"{cond.key}_trajectories.json"
+
+
+def _cached_trajectories(
+    path: Path, setting: dict[str, Any], episodes: int
+) -> tuple[list[list[float]], list[list[bool]]] | None:
+    """The cached trajectories, None when absent or made for other inputs (then recomputed).
+
+    A cache that is not one (unreadable, wrong shapes, max π outside [0, 1], correctness
+    not booleans) is refused with one line naming the file, rather than trusted or silently
+    overwritten: it was written atomically, so something else changed it.
+    """
+    import json
+
+    if not path.exists():
+        return None
+    data = read_json_file(path, "trajectory cache", StopCalibrationError)
+
+    def bad(why: str) -> StopCalibrationError:
+        return StopCalibrationError(
+            f"{path} is not a calibration trajectory cache ({why}); delete it to recompute"
+        )
+
+    if not isinstance(data, dict):
+        raise bad("not a JSON object")
+    n = data.get("n")
+    if data.get("setting") != json.loads(json.dumps(setting)) or type(n) is not int:
+        return None
+    if n != episodes:
+        return None
+    pis, oks = data.get("max_pi"), data.get("correct")
+    if not (isinstance(pis, list) and isinstance(oks, list) and len(pis) == len(oks) == n):
+        raise bad(f"max_pi and correct must be lists of {n} episodes")
+    for pi, ok in zip(pis, oks, strict=True):
+        if not (isinstance(pi, list) and isinstance(ok, list) and len(pi) == len(ok)):
+            raise bad("an episode's max_pi and correct must be lists of one length")
+        if not all(type(x) in (int, float) and 0.0 <= x <= 1.0 for x in pi):
+            raise bad("a max_pi is not a number in [0, 1]")
+        if not all(type(x) is bool for x in ok):
+            raise bad("a correct flag is not true or false")
+    return [[float(x) for x in pi] for pi in pis], oks
 
 
 def _trajectories(
@@ -53,11 +99,10 @@ def _trajectories(
     import json
 
     setting = setting_of(preset, cond, preset.search.interface, backend, model)
-    path = out / "stop" / f"{cond.key}_trajectories.json"
-    if path.exists():
-        data = json.loads(path.read_text())
-        if data.get("setting") == json.loads(json.dumps(setting)) and data.get("n") == episodes:
-            return data["max_pi"], data["correct"]
+    path = _trajectory_path(out, cond)
+    cached = _cached_trajectories(path, setting, episodes)
+    if cached is not None:
+        return cached
     pis, oks = stop_trajectories(preset, cond, episodes=episodes, backend=backend,
                                  observation_model=model, workers=workers)  # fmt: skip
     atomic_write_text(path, json.dumps({"setting": setting, "n": episodes, "max_pi": pis,
@@ -127,6 +172,9 @@ def run_stop_study(
     say = on_stage or (lambda _line: None)
     out = Path(out_dir)
     backend = (backend or BackendSpec()).for_preset(preset)
+    for cond in conditions:  # a corrupt cache fails before the first file is written
+        setting = setting_of(preset, cond, preset.search.interface, backend, observation_model)
+        _cached_trajectories(_trajectory_path(out, cond), setting, episodes)
     rows = []
     for cond in conditions:
         for label, spec, note in _rules(out, preset, cond, eps_values, delta, episodes,
