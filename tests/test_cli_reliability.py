@@ -427,6 +427,22 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
         lambda t: _search_with_stop_file(t, "risk:eps=0.05:lam=0.9"),
         "does not read it",
     ),
+    "parse a word in another script": (
+        lambda t: ["parse", "красный triangle"],
+        "unknown word 'красный'",
+    ),
+    "parse a fullwidth unknown word": (
+        lambda t: ["parse", "red ｗｏｂｂｌｙ triangle"],
+        "unknown word 'wobbly'",
+    ),
+    "episode blank --set world.description": (
+        lambda t: ["episode", "--preset", "quick", "--set", "world.description="],
+        "world.description= is blank",
+    ),
+    "search-study blank --set world.description": (
+        lambda t: [*SEARCH, "--set", "world.description=  ", "--out", str(t / "s")],
+        "world.description= is blank",
+    ),
     # --- end of section 4 ---
 }
 

@@ -362,7 +362,10 @@ def _parse_typed(text: str, annotation: str, key: str) -> Any:
     """Parse `text` as the field's annotated type (int, float, bool, str, X | None, cells)."""
     s = text.strip()
     kinds = [a.strip() for a in annotation.split("|")]
-    if "None" in kinds and s.lower() in ("none", "null", ""):
+    if not s:  # blank: a forgotten value, not a quiet reset to the preset's default
+        unset = " (or none to unset it)" if "None" in kinds else ""
+        raise ConfigError(f"--set {key}= is blank: give a value{unset}")
+    if "None" in kinds and s.lower() in ("none", "null"):
         return None
     kind = next(k for k in kinds if k != "None")
     try:

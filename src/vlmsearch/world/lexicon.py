@@ -11,7 +11,8 @@ outside the vocabulary rather than as an unknown word.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+import unicodedata
+from dataclasses import dataclass, field
 
 from vlmsearch.world.colors import color_hue_deg, color_rgb
 from vlmsearch.world.vocabulary import Vocabulary
@@ -59,10 +60,19 @@ _HEDGE_PHRASES = (("sort", "of"), ("kind", "of"), ("more", "or", "less"), ("a", 
 HEDGE_NEIGHBOUR_MAX_DEG = 90.0
 
 
+#: A word is a run of Unicode letters and digits (optionally 's, 't, ...): a word in another
+#: script is a word too, read (or refused) like an unknown English one, never skipped.
+_TOKEN = re.compile(r"[^\W_]+(?:'[^\W\d_]+)?|/|&")
+
+
 def tokenize(text: str) -> list[str]:
-    """Lower-case word tokens; hyphens split words ("three-sided" -> three, sided); '/' kept."""
-    t = text.lower().replace("\u2019", "'").replace("-", " ")
-    return re.findall(r"[a-z0-9]+(?:'[a-z]+)?|/|&", t)
+    """Lower-case word tokens; hyphens split words ("three-sided" -> three, sided); '/' kept.
+
+    The text is NFKC-normalized first, so fullwidth or ligature forms ("ｎｏｔ", "ﬁgure") read
+    as the plain words they look like.
+    """
+    t = unicodedata.normalize("NFKC", text).lower().replace("\u2019", "'").replace("-", " ")
+    return _TOKEN.findall(t)
 
 
 @dataclass(frozen=True)
@@ -88,9 +98,31 @@ class Lexicon:
     tokens: frozenset[str]
     content_words: tuple[str, ...]
     neighbours: dict[str, tuple[str, ...]]
+    #: Every token and each of its one-deletion variants -> the tokens it comes from: the
+    #: tokens one edit from a word share one of these keys with it (`near_tokens`).
+    deletions: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    #: Length of the longest token (no longer word is one edit from any).
+    max_token_len: int = 0
+
+    def near_tokens(self, word: str) -> list[str]:
+        """Candidate tokens within one edit of `word` (a superset: check the distance).
+
+        O(len(word)) lookups instead of an edit distance to every token, so a parse stays
+        linear in the length of its text.
+        """
+        if len(word) > self.max_token_len + 1:
+            return []
+        found: set[str] = set()
+        for key in _deletion_keys(word):
+            found.update(self.deletions.get(key, ()))
+        return sorted(found)
 
     def meaning_of_token(self, token: str) -> Meaning | None:
         return self.phrases.get((token,))
+
+
+def _deletion_keys(word: str) -> set[str]:
+    return {word} | {word[:i] + word[i + 1 :] for i in range(len(word))}
 
 
 def _plurals(word: str) -> tuple[str, ...]:
@@ -200,10 +232,17 @@ def _build(vocabulary: Vocabulary, background: Vocabulary | None) -> Lexicon:
         {" ".join(k) for k, m in phrases.items() if m.kind == "value" and not m.outside}
     )
     colours = vocabulary["color"].values if "color" in own else ()
+    tokens = frozenset(t for k in phrases for t in k)
+    deletions: dict[str, list[str]] = {}
+    for t in sorted(tokens):
+        for d in _deletion_keys(t):
+            deletions.setdefault(d, []).append(t)
     return Lexicon(
         phrases,
         {t: tuple(sorted(ks, key=len, reverse=True)) for t, ks in by_first.items()},
-        frozenset(t for k in phrases for t in k),
+        tokens,
         tuple(content),
         colour_neighbours(tuple(colours)),
+        {d: tuple(ts) for d, ts in deletions.items()},
+        max((len(t) for t in tokens), default=0),
     )

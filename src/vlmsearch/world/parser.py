@@ -34,6 +34,11 @@ __all__ = [
 HEDGE_WEIGHT = 0.25
 #: Typos are corrected only in words at least this long (shorter ones are too ambiguous).
 MIN_TYPO_LENGTH = 3
+#: Longest word quoted in a message (and used to rank suggestions); longer ones are cut.
+MAX_WORD_SHOWN = 40
+#: With `lenient`, nearest-word suggestions for this many distinct dropped words; the rest
+#: are noted without them (each suggestion costs an edit distance to every known word).
+MAX_SUGGESTED = 20
 
 
 @dataclass(frozen=True)
@@ -80,8 +85,14 @@ def edit_distance(a: str, b: str) -> int:
 
 
 def _nearest(word: str, lex: Lexicon, n: int = 3) -> list[str]:
-    ranked = sorted(lex.content_words, key=lambda w: (edit_distance(word, w), w))
+    probe = word[:MAX_WORD_SHOWN]  # a 100 kB "word" is ranked by its start: bounded cost
+    ranked = sorted(lex.content_words, key=lambda w: (edit_distance(probe, w), w))
     return ranked[:n]
+
+
+def _shown(word: str) -> str:
+    """`word` quoted for a message, cut to MAX_WORD_SHOWN characters."""
+    return repr(word) if len(word) <= MAX_WORD_SHOWN else repr(word[:MAX_WORD_SHOWN]) + "..."
 
 
 def _split_affix(token: str, lex: Lexicon) -> list[str] | None:
@@ -101,37 +112,64 @@ def _split_affix(token: str, lex: Lexicon) -> list[str] | None:
 def _correct(
     tokens: list[str], lex: Lexicon, text: str, vocab: Vocabulary, lenient: bool
 ) -> tuple[list[str], list[str]]:
-    """Tokens with unknown ones split (affixes), corrected (one edit) or, if lenient, dropped."""
+    """Tokens with unknown ones split (affixes), corrected (one edit) or, if lenient, dropped.
+
+    Each distinct unknown word is looked at once (and noted once, however often it
+    occurs), the one-edit candidates come from the lexicon's deletion index, and nearest-
+    word suggestions are computed for the first MAX_SUGGESTED distinct dropped words only,
+    so the time is linear in the text's length.
+    """
     out: list[str] = []
     notes: list[str] = []
+    seen: dict[str, list[str]] = {}  # distinct word -> what it reads as
+    dropped = 0
     for tok in tokens:
         if tok in lex.tokens:
             out.append(tok)
             continue
-        split = _split_affix(tok, lex)
-        if split is not None:
-            out.extend(split)
+        if tok in seen:
+            out.extend(seen[tok])
             continue
-        near = (
-            [t for t in lex.tokens if abs(len(t) - len(tok)) <= 1 and edit_distance(tok, t) == 1]
-            if len(tok) >= MIN_TYPO_LENGTH
-            else []
-        )
-        meanings = {lex.meaning_of_token(t) for t in near}
-        if len(near) == 1 or (near and len(meanings) == 1 and None not in meanings):
-            fix = sorted(near)[0]
-            notes.append(f"read {tok!r} as {fix!r}")
-            out.append(fix)
-            continue
-        nearest = ", ".join(repr(w) for w in _nearest(tok, lex))
-        if lenient:
-            notes.append(f"dropped unknown word {tok!r} (nearest known words: {nearest})")
-            continue
-        raise DescriptionError(
-            f"unknown word {tok!r} in description {text!r}; nearest known words: {nearest} "
-            f"(--lenient drops it); vocabulary: {vocab.describe()}"
-        )
+        reading = _affix_or_typo(tok, lex)
+        if reading is not None:
+            words, note = reading
+            if note:
+                notes.append(note)
+        elif not lenient:
+            nearest = ", ".join(repr(w) for w in _nearest(tok, lex))
+            raise DescriptionError(
+                f"unknown word {_shown(tok)} in description {_shown(text)}; nearest known "
+                f"words: {nearest} (--lenient drops it); vocabulary: {vocab.describe()}"
+            )
+        else:
+            words = []
+            hint = (
+                f" (nearest known words: {', '.join(repr(w) for w in _nearest(tok, lex))})"
+                if dropped < MAX_SUGGESTED
+                else ""
+            )
+            dropped += 1
+            notes.append(f"dropped unknown word {_shown(tok)}{hint}")
+        seen[tok] = words
+        out.extend(words)
     return out, notes
+
+
+def _affix_or_typo(tok: str, lex: Lexicon) -> tuple[list[str], str] | None:
+    """An unknown token read as known words (affix split, or one edit) and the note, or None."""
+    split = _split_affix(tok, lex)
+    if split is not None:
+        return split, ""
+    near = (
+        [t for t in lex.near_tokens(tok) if edit_distance(tok, t) == 1]
+        if len(tok) >= MIN_TYPO_LENGTH
+        else []
+    )
+    meanings = {lex.meaning_of_token(t) for t in near}
+    if len(near) == 1 or (near and len(meanings) == 1 and None not in meanings):
+        fix = sorted(near)[0]
+        return [fix], f"read {tok!r} as {fix!r}"
+    return None
 
 
 def _match(tokens: list[str], lex: Lexicon) -> list[tuple[Meaning, str]]:
