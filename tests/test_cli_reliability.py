@@ -165,6 +165,17 @@ def _search_with_stop_file(t: Path, stop: str, **fields: object) -> list[str]:
             "--conditions", "random", "--out", str(t / "s")]  # fmt: skip
 
 
+def _sweep(t: Path, *grid: str) -> list[str]:
+    argv = ["sweep", "--preset", "quick", "--conditions", "random", "--trials", "1"]
+    for item in grid:
+        argv += ["--grid", item]
+    return [*argv, "--no-progress", "--out", str(t / "sw")]
+
+
+def _values(n: int, start: int = 16) -> str:
+    return ",".join(str(start + i) for i in range(n))
+
+
 #: name -> (setup(tmp) -> argv, a phrase the error line must contain).
 CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     # negative and huge seeds
@@ -442,6 +453,55 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     "search-study blank --set world.description": (
         lambda t: [*SEARCH, "--set", "world.description=  ", "--out", str(t / "s")],
         "world.description= is blank",
+    ),
+    "sweep 5 axes x 50 values (312 M cells, counted not built)": (
+        lambda t: [
+            *_sweep(
+                t,
+                *(
+                    f"{k}={_values(50)}"
+                    for k in (
+                        "world.width",
+                        "world.height",
+                        "search.horizon",
+                        "sensor.radius",
+                        "world.image_size",
+                    )
+                ),
+            ),
+            "--yes",
+        ],
+        "312500000 grid cells; at most 10000",
+    ),
+    "sweep of 10 000 calibrations without --yes": (
+        lambda t: _sweep(
+            t,
+            *(
+                f"{k}={_values(10)}"
+                for k in ("world.width", "world.height", "search.horizon", "world.image_size")
+            ),
+        ),
+        "10000 per-cell calibrations",
+    ),
+    "sweep of a million trials even with --yes": (
+        lambda t: [
+            *_sweep(t, f"world.width={_values(100)}", f"world.height={_values(100)}"),
+            "--trials",
+            "101",
+            "--yes",
+            "--no-calibrate",
+        ],
+        "at most 1000000",
+    ),
+    "sweep --grid trials": (lambda t: _sweep(t, "trials=1,2"), "--trials sets the trials"),
+    "sweep --grid team.robots": (
+        lambda t: _sweep(t, "team.robots=1,2"),
+        "not a field a sweep can vary",
+    ),
+    "sweep 0.4 and 0.40": (lambda t: _sweep(t, "sensor.p_detect=0.4,0.40"), "are one value"),
+    "sweep a pair key with a non-pair": (
+        lambda t: _sweep(t, "world.start=2,3"),
+        "is not a pair; write world.start=2:3,5:5",
     ),
     # --- end of section 4 ---
 }

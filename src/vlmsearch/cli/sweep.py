@@ -37,7 +37,9 @@ def sweep(
     executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     address: str | None = typer.Option(None, help="Ray cluster address (default: start local)."),
-    yes: bool = typer.Option(False, "--yes", "-y", help="Run more than 10 000 trials."),
+    yes: bool = typer.Option(
+        False, "--yes", "-y", help="Run more than 10 000 trials or 100 per-cell calibrations."
+    ),
     progress: bool = typer.Option(True, help="Show a progress bar."),
 ) -> None:
     """Run (or resume) a sweep; write trials.csv, cells.csv and one heatmap per metric."""

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
+import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -30,7 +32,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from vlmsearch.config import Preset, apply_overrides, parse_override
+from vlmsearch.config import (
+    Preset,
+    _annotation,
+    apply_overrides,
+    override_keys,
+    parse_override,
+)
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning.query_policy import make_query_policy
 from vlmsearch.planning.stopping import make_stop_rule
@@ -51,10 +59,15 @@ from vlmsearch.study.store import TrialLog, atomic_write, check_or_write_config,
 from vlmsearch.util import package_version
 
 __all__ = [
+    "MAX_CALIBRATIONS_WITHOUT_CONFIRMATION",
+    "MAX_CELLS",
+    "MAX_RUNS",
     "MAX_RUNS_WITHOUT_CONFIRMATION",
     "GridAxis",
     "SweepResult",
     "cell_key",
+    "check_sweep_size",
+    "count_cells",
     "grid_cells",
     "parse_grid",
     "run_sweep",
@@ -63,6 +76,16 @@ __all__ = [
 
 #: A sweep of more trial runs than this needs an explicit yes (`--yes`).
 MAX_RUNS_WITHOUT_CONFIRMATION = 10_000
+#: ... and so does one of more per-cell calibrations than this (each fits an observation
+#: model on `calibration_targets` renders: 500 cost about as much as 25 quick trials).
+MAX_CALIBRATIONS_WITHOUT_CONFIRMATION = 100
+#: Never more cells or trial runs than these, even with --yes: every cell is a preset and
+#: every run a task held in memory, and 10^4 cells x 10^2 runs each is weeks of CPU.
+MAX_CELLS = 10_000
+MAX_RUNS = 1_000_000
+#: The preset sections a sweep varies (a sweep runs one robot; --trials sets the trials).
+SWEEP_SECTIONS = ("world", "sensor", "blur", "search", "vlm")
+_PAIR = re.compile(r"\(?\s*(-?\d+)\s*[,:]\s*(-?\d+)\s*\)?")
 
 
 @dataclass(frozen=True)
@@ -73,8 +96,36 @@ class GridAxis:
     values: tuple[str, ...]
 
 
+def _split_values(text: str) -> list[str]:
+    """Comma-separated values; a comma inside parentheses belongs to its value ("(2,3)")."""
+    values, depth, start = [], 0, 0
+    for i, ch in enumerate(text):
+        depth += {"(": 1, ")": -1}.get(ch, 0)
+        if ch == "," and depth == 0:
+            values.append(text[start:i].strip())
+            start = i + 1
+    return [*values, text[start:].strip()]
+
+
+def _pair_value(key: str, value: str) -> str:
+    """A pair-valued key's value, ``X:Y`` or ``(X,Y)`` (or none), written ``(X,Y)``."""
+    if value.lower() in ("none", "null"):
+        return value
+    m = _PAIR.fullmatch(value)
+    if m is None:
+        raise ConfigError(
+            f"--grid {key}: {value!r} is not a pair; write {key}=2:3,5:5 (or '{key}=(2,3),(5,5)')"
+        )
+    return f"({int(m.group(1))},{int(m.group(2))})"
+
+
 def parse_grid(items: Sequence[str]) -> tuple[GridAxis, ...]:
-    """``KEY=V1,V2,...`` items → axes; empty grid, repeated key or bad value: `ConfigError`."""
+    """``KEY=V1,V2,...`` items → axes; a bad key, value or repeat: one-line `ConfigError`.
+
+    Each value is parsed by the field's type now, before any work; two spellings of one
+    value (``0.4`` and ``0.40``) are refused rather than run as two cells. A pair-valued
+    key (``world.start``, ``world.n_candidates_range``) takes ``X:Y`` or ``(X,Y)`` values.
+    """
     if not items:
         raise ConfigError("a sweep needs at least one --grid KEY=V1,V2,...")
     axes: list[GridAxis] = []
@@ -83,15 +134,72 @@ def parse_grid(items: Sequence[str]) -> tuple[GridAxis, ...]:
         key = key.strip()
         if not sep or not vals.strip():
             raise ConfigError(f"--grid {item!r}: write KEY=V1,V2,... (e.g. sensor.radius=0,1)")
+        if key.partition(".")[0] not in SWEEP_SECTIONS:
+            hint = " (--trials sets the trials per cell)" if key == "trials" else ""
+            raise ConfigError(
+                f"--grid {key}: not a field a sweep can vary{hint}; sweep a SECTION.FIELD of "
+                f"{', '.join(SWEEP_SECTIONS)} (`vlmsearch sweep --set help` lists them)"
+            )
         if key in {a.key for a in axes}:
             raise ConfigError(f"--grid {key} is given twice; list all its values in one --grid")
-        values = tuple(v.strip() for v in vals.split(","))
-        if any(not v for v in values) or len(set(values)) != len(values):
-            raise ConfigError(f"--grid {item!r}: empty or repeated value")
+        values = _split_values(vals)
+        if any(not v for v in values):
+            raise ConfigError(f"--grid {item!r}: empty value")
+        section, _, name = key.partition(".")
+        if key not in override_keys(section):
+            valid = ", ".join(override_keys(section))
+            raise ConfigError(f"--grid {key}: unknown key; valid keys: {valid}")
+        if _annotation(section, name).startswith("tuple[int"):
+            values = [_pair_value(key, v) for v in values]
+        seen: dict[Any, str] = {}
         for v in values:
-            parse_override(f"{key}={v}")  # key and value type checked now, before any work
-        axes.append(GridAxis(key, values))
+            try:
+                typed = parse_override(f"{key}={v}")[2]
+            except ConfigError as exc:
+                raise ConfigError(str(exc).replace("--set ", "--grid ", 1)) from None
+            if typed in seen:
+                same = "is repeated" if seen[typed] == v else f"and {seen[typed]!r} are one value"
+                raise ConfigError(f"--grid {key}: {v!r} {same}; give each value once")
+            seen[typed] = v
+        axes.append(GridAxis(key, tuple(values)))
     return tuple(axes)
+
+
+def count_cells(axes: Sequence[GridAxis]) -> int:
+    """The number of grid cells (the product of the axis lengths), without building them."""
+    return math.prod(len(a.values) for a in axes)
+
+
+def check_sweep_size(
+    axes: Sequence[GridAxis], n_conditions: int, n_trials: int, calibrate: bool, yes: bool
+) -> tuple[int, int]:
+    """(trial runs, calibrations) of a sweep, counted before anything is built.
+
+    Over `MAX_CELLS` cells or `MAX_RUNS` runs: refused. Over `MAX_RUNS_WITHOUT_CONFIRMATION`
+    runs or `MAX_CALIBRATIONS_WITHOUT_CONFIRMATION` calibrations: refused without `yes`.
+    """
+    n_cells = count_cells(axes)
+    n_runs = n_cells * n_conditions * n_trials
+    n_cal = n_cells if calibrate else 0
+    if n_cells > MAX_CELLS:
+        raise ConfigError(
+            f"this sweep has {n_cells} grid cells; at most {MAX_CELLS} are allowed: "
+            "sweep fewer values"
+        )
+    if n_runs > MAX_RUNS:
+        raise ConfigError(
+            f"this sweep runs {n_runs} trials; at most {MAX_RUNS} are allowed: use fewer "
+            "cells, conditions or --trials"
+        )
+    if not yes and (
+        n_runs > MAX_RUNS_WITHOUT_CONFIRMATION or n_cal > MAX_CALIBRATIONS_WITHOUT_CONFIRMATION
+    ):
+        raise ConfigError(
+            f"this sweep runs {n_runs} trials and {n_cal} per-cell calibrations (more than "
+            f"{MAX_RUNS_WITHOUT_CONFIRMATION} trials or {MAX_CALIBRATIONS_WITHOUT_CONFIRMATION}"
+            " calibrations); pass --yes to run it anyway"
+        )
+    return n_runs, n_cal
 
 
 def grid_cells(axes: Sequence[GridAxis]) -> list[tuple[tuple[str, str], ...]]:
@@ -237,19 +345,14 @@ def run_sweep(
     """Run (or resume) a sweep; see the module docstring. Bad arguments fail before any work."""
     t0 = time.perf_counter()
     say = on_stage or (lambda _line: None)
+    n_trials = trials if trials is not None else base.trials
+    check_sweep_size(axes, len(conditions), n_trials, calibrate, yes)  # counted, not built
     cells = grid_cells(axes)
     presets = {cell_key(c): cell_preset(base, c) for c in cells}  # validates every cell
     for p in presets.values():  # rule and policy specs too, before any file is written
         make_stop_rule(p.search.stop, p.search.eta)
         make_query_policy(p.search.query_policy)
         check_single_robot(p)
-    n_trials = trials if trials is not None else base.trials
-    n_runs = len(cells) * len(conditions) * n_trials
-    if n_runs > MAX_RUNS_WITHOUT_CONFIRMATION and not yes:
-        raise ConfigError(
-            f"this sweep runs {n_runs} trials (> {MAX_RUNS_WITHOUT_CONFIRMATION}); "
-            "pass --yes to run it anyway"
-        )
     check_seeds(seed, n_trials)
     ex = make_executor(executor, workers=workers, address=address)  # fails before any work
     interface = interface or base.search.interface
@@ -281,12 +384,13 @@ def run_sweep(
         tasks = []
         for key, preset in presets.items():
             spec = backend.for_preset(preset)
+            as_dict = preset.to_dict()  # one per cell, shared by its tasks
             for i in range(n_trials):
                 for cond in conditions:
                     if (key, cond.key, i) in log:
                         continue
                     task = TrialTask(
-                        preset=preset.to_dict(),
+                        preset=as_dict,
                         condition=cond,
                         trial=i,
                         seed=seed + i,
