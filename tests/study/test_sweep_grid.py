@@ -39,6 +39,14 @@ def test_pair_valued_keys_are_sweepable(item: str) -> None:
     assert got == [(2, 4), None]
 
 
+def test_parentheses_protect_the_commas_of_one_value() -> None:
+    (axis,) = parse_grid(["search.count_prior=(uniform:1,20),poisson:10"])
+    assert axis.values == ("uniform:1,20", "poisson:10")
+    base = QUICK.with_overrides(search={"candidate_count": "unknown"})
+    priors = [cell_preset(base, c).search.count_prior for c in grid_cells([axis])]
+    assert priors == ["uniform:1,20", "poisson:10"]
+
+
 def test_a_pair_sweep_runs(tmp_path: Path) -> None:
     axes = parse_grid(["world.start=0:0,11:11"])
     res = run_sweep(QUICK, axes, RANDOM, tmp_path / "s", trials=1, calibrate=False,

@@ -124,7 +124,8 @@ def parse_grid(items: Sequence[str]) -> tuple[GridAxis, ...]:
 
     Each value is parsed by the field's type now, before any work; two spellings of one
     value (``0.4`` and ``0.40``) are refused rather than run as two cells. A pair-valued
-    key (``world.start``, ``world.n_candidates_range``) takes ``X:Y`` or ``(X,Y)`` values.
+    key (``world.start``, ``world.n_candidates_range``) takes ``X:Y`` or ``(X,Y)`` values;
+    any other value with commas of its own goes in parentheses: ``(uniform:1,20)``.
     """
     if not items:
         raise ConfigError("a sweep needs at least one --grid KEY=V1,V2,...")
@@ -151,6 +152,8 @@ def parse_grid(items: Sequence[str]) -> tuple[GridAxis, ...]:
             raise ConfigError(f"--grid {key}: unknown key; valid keys: {valid}")
         if _annotation(section, name).startswith("tuple[int"):
             values = [_pair_value(key, v) for v in values]
+        else:  # "(uniform:1,20)": parentheses only protect the commas of one value
+            values = [v[1:-1].strip() if v[:1] + v[-1:] == "()" else v for v in values]
         seen: dict[Any, str] = {}
         for v in values:
             try:
