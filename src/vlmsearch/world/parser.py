@@ -90,9 +90,9 @@ def _nearest(word: str, lex: Lexicon, n: int = 3) -> list[str]:
     return ranked[:n]
 
 
-def _shown(word: str) -> str:
-    """`word` quoted for a message, cut to MAX_WORD_SHOWN characters."""
-    return repr(word) if len(word) <= MAX_WORD_SHOWN else repr(word[:MAX_WORD_SHOWN]) + "..."
+def _shown(word: str, limit: int = MAX_WORD_SHOWN) -> str:
+    """`word` quoted for a message, cut to `limit` characters (a message stays one line)."""
+    return repr(word) if len(word) <= limit else repr(word[:limit]) + "..."
 
 
 def _split_affix(token: str, lex: Lexicon) -> list[str] | None:
@@ -138,7 +138,7 @@ def _correct(
         elif not lenient:
             nearest = ", ".join(repr(w) for w in _nearest(tok, lex))
             raise DescriptionError(
-                f"unknown word {_shown(tok)} in description {_shown(text)}; nearest known "
+                f"unknown word {_shown(tok)} in description {_shown(text, 200)}; nearest known "
                 f"words: {nearest} (--lenient drops it); vocabulary: {vocab.describe()}"
             )
         else:
