@@ -134,6 +134,56 @@ _HUGE_PRIOR = [
     "search.count_prior=poisson:1e308",
 ]
 
+# -- issue 25 section 4b helpers ------------------------------------------------------------
+
+STOP_STUDY = ["stop-study", "--preset", "quick", "--conditions", "random", "--trials", "1"]
+STOP_STUDY += ["--episodes", "20", "--no-progress"]
+
+
+def _trajectory_cache(tmp: Path, text: str | None = None, **fields: object) -> Path:
+    """A stop-study folder whose stop/random_trajectories.json is `text`, or the cache of
+    the study's very setting with `fields` replaced (so it is read, not recomputed)."""
+    from vlmsearch.config import get_preset
+    from vlmsearch.study.conditions import parse_conditions
+    from vlmsearch.study.search_study import BackendSpec
+    from vlmsearch.study.stop_calibration import setting_of
+
+    out = tmp / "ss"
+    (out / "stop").mkdir(parents=True)
+    if text is None:
+        p = get_preset("quick")
+        cond = parse_conditions("random")[0]
+        setting = setting_of(p, cond, p.search.interface, BackendSpec().for_preset(p), None)
+        data = {"setting": setting, "n": 20, "max_pi": [[0.5]] * 20, "correct": [[True]] * 20}
+        text = json.dumps({**data, **fields})
+    (out / "stop" / "random_trajectories.json").write_text(text)
+    return out
+
+
+def _stop_file(tmp: Path, **fields: object) -> Path:
+    data = {"format": "vlmsearch.stop-calibration", "format_version": 1, "eps": 0.05}
+    data.update({"delta": 0.1, "lam": 0.9, "setting": {}, "evidence": {}, **fields})
+    path = tmp / "stop.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+def _search_with_stop_file(t: Path, stop: str, **fields: object) -> list[str]:
+    return [*SEARCH[:-5], "--stop", stop, "--stop-calibration", str(_stop_file(t, **fields)),
+            "--conditions", "random", "--out", str(t / "s")]  # fmt: skip
+
+
+def _sweep(t: Path, *grid: str) -> list[str]:
+    argv = ["sweep", "--preset", "quick", "--conditions", "random", "--trials", "1"]
+    for item in grid:
+        argv += ["--grid", item]
+    return [*argv, "--no-progress", "--out", str(t / "sw")]
+
+
+def _values(n: int, start: int = 16) -> str:
+    return ",".join(str(start + i) for i in range(n))
+
+
 #: name -> (setup(tmp) -> argv, a phrase the error line must contain).
 CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     # negative and huge seeds
@@ -572,6 +622,124 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     ),
     # --- end of section 3 ---
     # --- issue 25 section 4: one line and exit 2, never a traceback, never a hang ---
+    # 4b
+    "stop-study trajectory cache not JSON": (
+        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, '{"setting": {'))],
+        "trajectory cache",
+    ),
+    "stop-study trajectory cache not an object": (
+        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, "[1, 2]"))],
+        "delete it to recompute",
+    ),
+    "stop-study trajectory cache max_pi a string": (
+        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, max_pi="x"))],
+        "delete it to recompute",
+    ),
+    "stop-study trajectory cache max_pi out of range": (
+        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, max_pi=[[7]] * 20))],
+        "[0, 1]",
+    ),
+    "stop-study trajectory cache correct not booleans": (
+        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, correct=[[1]] * 20))],
+        "true or false",
+    ),
+    "stop-study trajectory cache episodes of unequal length": (
+        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, correct=[[True, True]] * 20))],
+        "one length",
+    ),
+    "stop calibration evidence a list": (
+        lambda t: _search_with_stop_file(t, "risk:0.05", evidence=[1, 2]),
+        "evidence is not an object",
+    ),
+    "stop calibration evidence a string": (
+        lambda t: _search_with_stop_file(t, "risk:0.05", evidence="abc"),
+        "evidence is not an object",
+    ),
+    "stop calibration evidence a number": (
+        lambda t: _search_with_stop_file(t, "risk:0.05", evidence=5),
+        "evidence is not an object",
+    ),
+    "stop calibration at_lam a list": (
+        lambda t: _search_with_stop_file(t, "risk:0.05", evidence={"at_lam": [1]}),
+        "at_lam",
+    ),
+    "stop calibration format_version true": (
+        lambda t: _search_with_stop_file(t, "risk:0.05", format_version=True),
+        "unsupported version True",
+    ),
+    "threshold stop with a stop-calibration file": (
+        lambda t: _search_with_stop_file(t, "threshold:0.9"),
+        "--stop-calibration applies only to --stop risk:EPS",
+    ),
+    "risk stop with lam and a stop-calibration file": (
+        lambda t: _search_with_stop_file(t, "risk:eps=0.05:lam=0.9"),
+        "does not read it",
+    ),
+    "parse a word in another script": (
+        lambda t: ["parse", "красный triangle"],
+        "unknown word 'красный'",
+    ),
+    "parse a fullwidth unknown word": (
+        lambda t: ["parse", "red ｗｏｂｂｌｙ triangle"],
+        "unknown word 'wobbly'",
+    ),
+    "episode blank --set world.description": (
+        lambda t: ["episode", "--preset", "quick", "--set", "world.description="],
+        "world.description= is blank",
+    ),
+    "search-study blank --set world.description": (
+        lambda t: [*SEARCH, "--set", "world.description=  ", "--out", str(t / "s")],
+        "world.description= is blank",
+    ),
+    "sweep 5 axes x 50 values (312 M cells, counted not built)": (
+        lambda t: [
+            *_sweep(
+                t,
+                *(
+                    f"{k}={_values(50)}"
+                    for k in (
+                        "world.width",
+                        "world.height",
+                        "search.horizon",
+                        "sensor.radius",
+                        "world.image_size",
+                    )
+                ),
+            ),
+            "--yes",
+        ],
+        "312500000 grid cells; at most 10000",
+    ),
+    "sweep of 10 000 calibrations without --yes": (
+        lambda t: _sweep(
+            t,
+            *(
+                f"{k}={_values(10)}"
+                for k in ("world.width", "world.height", "search.horizon", "world.image_size")
+            ),
+        ),
+        "10000 per-cell calibrations",
+    ),
+    "sweep of a million trials even with --yes": (
+        lambda t: [
+            *_sweep(t, f"world.width={_values(100)}", f"world.height={_values(100)}"),
+            "--trials",
+            "101",
+            "--yes",
+            "--no-calibrate",
+        ],
+        "at most 1000000",
+    ),
+    "sweep --grid trials": (lambda t: _sweep(t, "trials=1,2"), "--trials sets the trials"),
+    "sweep --grid team.robots": (
+        lambda t: _sweep(t, "team.robots=1,2"),
+        "not a field a sweep can vary",
+    ),
+    "sweep 0.4 and 0.40": (lambda t: _sweep(t, "sensor.p_detect=0.4,0.40"), "are one value"),
+    "sweep a pair key with a non-pair": (
+        lambda t: _sweep(t, "world.start=2,3"),
+        "is not a pair; write world.start=2:3,5:5",
+    ),
     # --- end of section 4 ---
 }
 
