@@ -8,6 +8,7 @@ byte-for-byte and mode-for-mode untouched, with nothing added.
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import struct
 import zlib
@@ -28,7 +29,10 @@ SEARCH += ["--executor", "serial", "--no-progress"]
 def snapshot(root: Path) -> dict[str, tuple[bytes | None, int]]:
     """Every path under `root` with its bytes (None for a folder) and mode."""
     return {
-        str(p.relative_to(root)): (None if p.is_dir() else p.read_bytes(), p.stat().st_mode)
+        str(p.relative_to(root)): (
+            None if p.is_dir() else p.read_bytes() if p.is_file() else b"",  # a FIFO: not read
+            p.lstat().st_mode,
+        )
         for p in sorted(root.rglob("*"))
     }
 
@@ -113,6 +117,43 @@ def _bad_trial_log(tmp: Path) -> Path:
     with open(out / "trials.jsonl", "a") as fh:
         fh.write(json.dumps({"condition": "random", "steps": 3}) + "\n")  # no "trial" key
     return out
+
+
+def _toml(tmp: Path, name: str, data: bytes) -> str:
+    path = tmp / name
+    path.write_bytes(data)
+    return str(path)
+
+
+def _deep_toml(tmp: Path) -> str:
+    return _toml(tmp, "deep.toml", b"x = " + b"[" * 50_000 + b"]" * 50_000 + b"\n")
+
+
+def _latin1_toml(tmp: Path) -> str:
+    return _toml(tmp, "latin1.toml", 'name = "café"\n'.encode("latin-1"))
+
+
+def _fifo(tmp: Path, name: str) -> str:
+    """A named pipe with no writer: opening it for reading would block forever."""
+    path = tmp / name
+    os.mkfifo(path)
+    return str(path)
+
+
+def _dev_zero(tmp: Path, name: str) -> str:
+    """A link to /dev/zero under a name the command accepts (reading it never ends)."""
+    path = tmp / name
+    path.symlink_to("/dev/zero")
+    return str(path)
+
+
+def _episode_vocabulary(path: str) -> list[str]:
+    return ["episode", "--preset", "quick", "--set", f"world.vocabulary={path}"]
+
+
+def _stop_calibration(tmp: Path, path: str) -> list[str]:
+    argv = [*SEARCH[:-5], "--stop", "risk:0.05", "--stop-calibration", path]
+    return [*argv, "--conditions", "random", "--out", str(tmp / "s")]
 
 
 def _folder(tmp: Path, name: str) -> Path:
@@ -335,6 +376,55 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     # --- issue 25 section 3: traces are untrusted (replay validates every field) ---
     # --- end of section 3 ---
     # --- issue 25 section 4: one line and exit 2, never a traceback, never a hang ---
+    # 4a
+    "vocabulary TOML nested 50 000 deep": (
+        lambda t: _episode_vocabulary(_deep_toml(t)),
+        "cannot read vocabulary",
+    ),
+    "vocabulary TOML not UTF-8": (
+        lambda t: _episode_vocabulary(_latin1_toml(t)),
+        "is not UTF-8 text",
+    ),
+    "sweep over a vocabulary TOML not UTF-8": (
+        lambda t: [
+            *["sweep", "--preset", "quick", "--trials", "1", "--conditions", "random"],
+            *["--no-calibrate", "--no-progress", "--executor", "serial"],
+            *["--grid", f"world.vocabulary=paper,{_latin1_toml(t)}", "--out", str(t / "sw")],
+        ],
+        "is not UTF-8 text",
+    ),
+    "vocabulary file is /dev/zero": (
+        lambda t: _episode_vocabulary(_dev_zero(t, "zero.toml")),
+        "not a regular file",
+    ),
+    "vocabulary file is a FIFO": (
+        lambda t: _episode_vocabulary(_fifo(t, "fifo.toml")),
+        "not a regular file",
+    ),
+    "parse with a FIFO vocabulary": (
+        lambda t: ["parse", "red", "--vocabulary", _fifo(t, "v.toml")],
+        "not a regular file",
+    ),
+    "stop-calibration file is /dev/zero": (
+        lambda t: _stop_calibration(t, "/dev/zero"),
+        "not a regular file",
+    ),
+    "stop-calibration file is a FIFO": (
+        lambda t: _stop_calibration(t, _fifo(t, "stop.json")),
+        "not a regular file",
+    ),
+    "calibration file is /dev/zero": (
+        lambda t: ["episode", "--preset", "quick", "--calibration", "/dev/zero"],
+        "not a regular file",
+    ),
+    "replay a FIFO trace": (
+        lambda t: ["replay", _fifo(t, "t.jsonl"), "--html", str(t / "r.html")],
+        "not a regular file",
+    ),
+    "ask about a FIFO image": (
+        lambda t: ["ask", _fifo(t, "img.png")],
+        "not a regular file",
+    ),
     # --- end of section 4 ---
 }
 

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from vlmsearch.errors import VlmsearchError
+from vlmsearch.util import read_user_text
 
 __all__ = [
     "OCCUPANCY_ENCODING",
@@ -442,12 +443,5 @@ def read_trace(path: Path | str) -> Trace:
         raise TraceError(
             f"{p}: a trace file ends in {', '.join(TRACE_SUFFIXES)} (got {p.suffix or 'none'!r})"
         )
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise TraceError(f"trace file {p} does not exist") from None
-    except IsADirectoryError:
-        raise TraceError(f"{p} is a directory, not a trace file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TraceError(f"cannot read trace file {p}: {exc}") from None
+    text = read_user_text(p, "trace file", TraceError)
     return Trace.from_records(_parse_lines(text.splitlines(), str(p)), str(p))

@@ -10,6 +10,7 @@ import contextlib
 import hashlib
 import json
 import os
+import stat
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -19,6 +20,7 @@ import numpy as np
 
 __all__ = [
     "JSON_ERRORS",
+    "MAX_USER_FILE_BYTES",
     "atomic_write",
     "atomic_write_json",
     "atomic_write_text",
@@ -26,6 +28,8 @@ __all__ = [
     "image_digest",
     "package_version",
     "read_json_file",
+    "read_user_bytes",
+    "read_user_text",
 ]
 
 #: What `json.loads` raises on hostile input: bad syntax (`JSONDecodeError` is a
@@ -47,19 +51,78 @@ def image_digest(image: np.ndarray, length: int | None = None) -> str:
     return out if length is None else out[:length]
 
 
-def read_json_file(path: Path | str, what: str, error: type[Exception]) -> Any:
-    """The JSON in `path`, or one-line `error`: "<what> <path> does not exist" / "cannot read".
+#: The most bytes read from one user-supplied file (vocabulary, calibration, observation
+#: model, stop calibration, trace): far above any file vlmsearch writes for the bounded
+#: presets, far below what parsing it would need to exhaust this machine's memory.
+MAX_USER_FILE_BYTES = 256 * 2**20
 
-    Huge integers and absurd nesting (ValueError, RecursionError) count as unreadable.
+
+def read_user_bytes(
+    path: Path | str, what: str, error: type[Exception], *, max_bytes: int = MAX_USER_FILE_BYTES
+) -> bytes:
+    """The bytes of the user's regular file `path`, or one-line `error`.
+
+    Only a regular file of at most `max_bytes` is read: a folder, a device (``/dev/zero``
+    would be read forever), a FIFO (opening it blocks until a writer comes) or a socket is
+    refused by its type before it is opened; the file is then opened non-blocking and
+    checked again on its descriptor, so a path swapped for a FIFO in between cannot hang
+    either. Messages: "<what> <path> does not exist" / "is a folder, not a file" / "is not
+    a regular file" / "is larger than N" / "cannot read <what> <path>: <reason>".
     """
     p = Path(path)
     try:
-        return json.loads(p.read_text(encoding="utf-8"))
+        _check_user_file(os.stat(p), p, what, error, max_bytes)
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
+        with os.fdopen(fd, "rb") as fh:
+            _check_user_file(os.fstat(fh.fileno()), p, what, error, max_bytes)
+            data = fh.read(max_bytes + 1)  # st_size can understate (/proc): one byte past
     except FileNotFoundError:
         raise error(f"{what} {p} does not exist") from None
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
-        why = getattr(exc, "msg", None) or getattr(exc, "strerror", None) or type(exc).__name__
-        raise error(f"cannot read {what} {p}: {why}") from None
+    except OSError as exc:
+        raise error(f"cannot read {what} {p}: {exc.strerror or type(exc).__name__}") from None
+    if len(data) > max_bytes:
+        raise error(f"{what} {p} is larger than {_size(max_bytes)}, the most that is read")
+    return data
+
+
+def read_user_text(
+    path: Path | str, what: str, error: type[Exception], *, max_bytes: int = MAX_USER_FILE_BYTES
+) -> str:
+    """The UTF-8 text of the user's regular file `path` (`read_user_bytes`), or one-line
+    `error` (also "<what> <path> is not UTF-8 text")."""
+    data = read_user_bytes(path, what, error, max_bytes=max_bytes)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{what} {Path(path)} is not UTF-8 text (byte {exc.start})") from None
+
+
+def _check_user_file(
+    st: os.stat_result, p: Path, what: str, error: type[Exception], max_bytes: int
+) -> None:
+    if stat.S_ISDIR(st.st_mode):
+        raise error(f"{what} {p} is a folder, not a file")
+    if not stat.S_ISREG(st.st_mode):
+        raise error(f"{what} {p} is not a regular file (a device, FIFO or socket is not read)")
+    if st.st_size > max_bytes:
+        raise error(f"{what} {p} is larger than {_size(max_bytes)}, the most that is read")
+
+
+def _size(n: int) -> str:
+    return f"{n // 2**20} MiB" if n >= 2**20 and n % 2**20 == 0 else f"{n} bytes"
+
+
+def read_json_file(path: Path | str, what: str, error: type[Exception]) -> Any:
+    """The JSON in the user's file `path` (read by `read_user_text`), or one-line `error`.
+
+    Huge integers and absurd nesting (ValueError, RecursionError) count as unreadable.
+    """
+    text = read_user_text(path, what, error)
+    try:
+        return json.loads(text)
+    except JSON_ERRORS as exc:
+        why = getattr(exc, "msg", None) or type(exc).__name__
+        raise error(f"cannot read {what} {Path(path)}: {why}") from None
 
 
 def package_version() -> str:

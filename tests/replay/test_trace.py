@@ -141,7 +141,7 @@ def test_file_errors(tmp_path: Path) -> None:
     with pytest.raises(TraceError, match=r"ends in \.jsonl"):
         load_trace(tmp_path / "trace.json")
     (tmp_path / "dir.jsonl").mkdir()
-    with pytest.raises(TraceError, match="directory"):
+    with pytest.raises(TraceError, match="is a folder"):
         load_trace(tmp_path / "dir.jsonl")
     (tmp_path / "empty.jsonl").write_text("")
     with pytest.raises(TraceError, match="empty"):

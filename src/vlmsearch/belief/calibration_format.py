@@ -17,7 +17,7 @@ from typing import Any
 
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.errors import CalibrationError
-from vlmsearch.util import JSON_ERRORS, atomic_write_json, read_json_file
+from vlmsearch.util import JSON_ERRORS, atomic_write_json, read_json_file, read_user_text
 from vlmsearch.world.attributes import Vocabulary, get_vocabulary
 
 __all__ = [
@@ -179,12 +179,7 @@ def load_calibration(
     differs) or another elicitation interface than the one asked for.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise CalibrationError(f"calibration file {p} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CalibrationError(f"cannot read calibration file {p}: {exc}") from None
+    text = read_user_text(p, "calibration file", CalibrationError)
     try:
         data = json.loads(text)
     except JSON_ERRORS as exc:  # bad syntax, a 5000-digit number, nesting 100 000 deep

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 from typing import Any
@@ -11,6 +12,8 @@ import typer
 
 from vlmsearch.cli import app, fail
 from vlmsearch.cli.checks import check_cache, seed_option
+from vlmsearch.errors import ConfigError
+from vlmsearch.util import read_user_bytes
 from vlmsearch.vlm.base import AttributeQuery
 from vlmsearch.vlm.cache import CachedBackend, ResponseCache
 from vlmsearch.vlm.interfaces import INTERFACES, get_interface
@@ -26,12 +29,12 @@ def _read_image(path: Path) -> np.ndarray:
 
     from vlmsearch.vlm.server_requests import MAX_IMAGE_PIXELS
 
-    if path.is_dir():
-        fail(f"image {str(path)!r} is a folder")
+    # a regular file only (a FIFO would block, /dev/zero never end), as every user file
+    data = read_user_bytes(path, "image", ConfigError)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error", Image.DecompressionBombWarning)
-            with Image.open(path) as im:  # reads the header only
+            with Image.open(io.BytesIO(data)) as im:  # reads the header only
                 w, h = im.size
                 if w * h > MAX_IMAGE_PIXELS or w < 1 or h < 1:
                     fail(
@@ -39,8 +42,6 @@ def _read_image(path: Path) -> np.ndarray:
                         "(4096x4096) are accepted"
                     )
                 return np.asarray(im.convert("RGB"), dtype=np.uint8)
-    except FileNotFoundError:
-        fail(f"image {str(path)!r} not found")
     except (
         UnidentifiedImageError,
         OSError,

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import html
 import json
+import os
+import stat
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -21,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from vlmsearch.records import decode_occupancy
+from vlmsearch.util import MAX_USER_FILE_BYTES, read_user_text
 
 __all__ = ["ROBOT_COLOURS", "occupancy_colours", "team_frames", "write_team_gif", "write_team_html"]
 
@@ -174,8 +177,10 @@ def write_team_gif(
 def is_team_trace(path: Path | str) -> bool:
     """Whether the file's first line is a team trace header (``vlmsearch-team-trace``)."""
     try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return False  # a FIFO would block here and /dev/zero never end: read_trace says so
         with Path(path).open(encoding="utf-8") as fh:
-            head = json.loads(fh.readline() or "{}")
+            head = json.loads(fh.readline(MAX_USER_FILE_BYTES) or "{}")
     except (OSError, ValueError, RecursionError):
         return False
     return isinstance(head, dict) and head.get("format") == "vlmsearch-team-trace"
@@ -185,8 +190,8 @@ def read_team_trace(path: Path | str) -> tuple[dict[str, Any], list[dict[str, An
     """(header, steps) of a team trace; a malformed file raises `ReplayError` (one line)."""
     from vlmsearch.replay.trace import ReplayError
 
+    lines = read_user_text(path, "trace file", ReplayError).splitlines()
     try:
-        lines = Path(path).read_text(encoding="utf-8").splitlines()
         header = json.loads(lines[0])
         steps = [json.loads(x) for x in lines[1:] if x.strip()]
         for key in ("preset", "scenario", "result"):

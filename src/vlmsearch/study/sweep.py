@@ -49,6 +49,7 @@ from vlmsearch.study.search_study import (
 )
 from vlmsearch.study.store import TrialLog, atomic_write, check_or_write_config, study_lock
 from vlmsearch.util import package_version
+from vlmsearch.world.attributes import get_vocabulary
 
 __all__ = [
     "MAX_RUNS_WITHOUT_CONFIRMATION",
@@ -243,6 +244,7 @@ def run_sweep(
         make_stop_rule(p.search.stop, p.search.eta)
         make_query_policy(p.search.query_policy)
         check_single_robot(p)
+        get_vocabulary(p.world.vocabulary)  # a swept vocabulary file is read now, not per cell
     n_trials = trials if trials is not None else base.trials
     n_runs = len(cells) * len(conditions) * n_trials
     if n_runs > MAX_RUNS_WITHOUT_CONFIRMATION and not yes:

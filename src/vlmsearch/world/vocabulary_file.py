@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from vlmsearch.errors import DescriptionError
+from vlmsearch.util import read_user_text
 from vlmsearch.world.colors import (
     COLOR_RGB,
     MIN_CHROMA,
@@ -178,11 +179,18 @@ def vocabulary_from_toml(data: Mapping[str, Any], name: str, source: str) -> Voc
     return Vocabulary(name, tuple(families))
 
 
+#: The largest vocabulary file read: the shipped ones are ~2 kB; a megabyte holds
+#: thousands of values, and nothing larger is a vocabulary anyone wrote by hand.
+MAX_VOCABULARY_BYTES = 2**20
+
+
 def _read(text: str, source: str) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise DescriptionError(f"cannot read vocabulary {source}: {exc}") from None
+    except (ValueError, RecursionError) as exc:  # an integer past the digit limit, deep nesting
+        raise DescriptionError(f"cannot read vocabulary {source}: {type(exc).__name__}") from None
 
 
 def builtin_vocabulary(name: str) -> Vocabulary:
@@ -197,13 +205,7 @@ def load_vocabulary_file(path: str | Path) -> Vocabulary:
     The vocabulary's name is the path as given, so ``world.vocabulary=<path>`` and
     `get_vocabulary(vocabulary.name)` name the same file.
     """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise DescriptionError(
-            f"cannot read vocabulary file {str(path)!r}: {exc.strerror}"
-        ) from None
+    text = read_user_text(path, "vocabulary file", DescriptionError, max_bytes=MAX_VOCABULARY_BYTES)
     vocab = vocabulary_from_toml(_read(text, str(path)), str(path), str(path))
     colour = vocab["color"]
     register_colors(dict(colour.rgb))
