@@ -15,9 +15,18 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vlmsearch.config_sections import (
+    MAX_BUDGET_K,
+    MAX_CANDIDATES,
+    MAX_GRID_SIDE,
+    MAX_PLAN_ELEMENTS,
+    MAX_ROBOTS,
+    MAX_SENSOR_RADIUS,
+    MAX_STEPS,
     TeamConfig,
     _check,
     check_count_specs,
+    check_finite,
+    check_int,
     count_support_max,
     parse_candidate_count,
     parse_count_prior,
@@ -25,6 +34,13 @@ from vlmsearch.config_sections import (
 from vlmsearch.errors import ConfigError
 
 __all__ = [
+    "MAX_BUDGET_K",
+    "MAX_CANDIDATES",
+    "MAX_GRID_SIDE",
+    "MAX_PLAN_ELEMENTS",
+    "MAX_ROBOTS",
+    "MAX_SENSOR_RADIUS",
+    "MAX_STEPS",
     "PRESETS",
     "BlurConfig",
     "Preset",
@@ -70,13 +86,15 @@ class WorldConfig:
     n_candidates_range: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
-        _check(self.width >= 1 and self.height >= 1, "grid width and height must be >= 1")
+        check_int(self.width, "world.width", 1, MAX_GRID_SIDE)
+        check_int(self.height, "world.height", 1, MAX_GRID_SIDE)
         if self.n_candidates_range is not None:
             lo, hi = self.n_candidates_range
-            _check(lo >= 1, f"n_candidates_range needs LO >= 1, got {lo}")
+            check_int(lo, "world.n_candidates_range LO", 1)
             _check(lo <= hi, f"n_candidates_range needs LO <= HI, got {lo},{hi}")
+            check_int(hi, "world.n_candidates_range HI", 1, MAX_CANDIDATES)
         _check(0.0 <= self.appearance_jitter <= 1.0, "appearance_jitter must be in [0, 1]")
-        _check(self.n_candidates >= 1, "n_candidates must be >= 1")
+        check_int(self.n_candidates, "world.n_candidates", 1, MAX_CANDIDATES)
         _check(0.0 <= self.hard_fraction <= 1.0, "hard_fraction must be in [0, 1]")
         _check(16 <= self.image_size <= 512, "image_size must be in [16, 512]")
         if self.start is not None:
@@ -112,7 +130,7 @@ class SensorConfig:
         return self.radius if self.image_radius is None else self.image_radius
 
     def __post_init__(self) -> None:
-        _check(self.radius >= 0, "sensor radius must be >= 0")
+        check_int(self.radius, "sensor.radius", 0, MAX_SENSOR_RADIUS)
         _check(
             self.image_radius is None or 0 <= self.image_radius <= self.radius,
             "image_radius must be in [0, radius]",
@@ -168,7 +186,7 @@ class SearchConfig:
         # and ~75 ms per plan, H = 5 ~1.5 ms).
         _check(1 <= self.horizon <= 7, "horizon must be in [1, 7]")
         _check(0.0 < self.eta < 1.0, "eta must be in (0, 1)")
-        _check(self.t_max >= 1, "t_max must be >= 1")
+        check_int(self.t_max, "search.t_max", 1, MAX_STEPS)
 
 
 @dataclass(frozen=True)
@@ -195,9 +213,10 @@ class VLMConfig:
         for name in ("lapse_sharp", "lapse_degraded", "persistent_rate", "persistence"):
             v = getattr(self, name)
             _check(v is None or 0.0 <= v <= 1.0, f"vlm.{name} must be in [0, 1]")
-        for name in ("lapse_exponent", "overconfidence"):
+        for name in ("lapse_exponent", "overconfidence"):  # inf would give NaN answers
             v = getattr(self, name)
-            _check(v is None or v >= 0.0, f"vlm.{name} must be >= 0")
+            if v is not None:
+                check_finite(v, f"vlm.{name}", 0.0, 100.0)
 
     def overrides(self) -> dict[str, float]:
         """The constants set here (the embedded VLM's `PerceptionConfig` field values)."""
@@ -224,6 +243,15 @@ class Preset:
     team: TeamConfig = field(default_factory=TeamConfig)
 
     def __post_init__(self) -> None:
+        check_int(self.trials, "trials", 1)
+        h, r = self.search.horizon, self.sensor.radius
+        plan = 8**h * h * (2 * r + 1) ** 2  # the EIG planner's (path, step, footprint) scores
+        _check(
+            plan <= MAX_PLAN_ELEMENTS,
+            f"search.horizon={h} with sensor.radius={r}: the EIG planner would score "
+            f"8^{h} paths x {h} steps x {(2 * r + 1) ** 2} footprint cells ({plan / 1e6:.0f} M), "
+            f"at most {MAX_PLAN_ELEMENTS // 10**6} M fit in memory; lower the horizon or radius",
+        )
         starts = self.team.starts
         w, h = self.world.shape
         _check(

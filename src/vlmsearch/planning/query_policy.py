@@ -80,7 +80,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vlmsearch.belief.observation_model import SemanticObservationModel
-from vlmsearch.config import BlurConfig
+from vlmsearch.config import MAX_BUDGET_K, BlurConfig
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning.distance_blur import DistanceBlur
 from vlmsearch.planning.semantic_gain import SemanticGainModel, SemanticState
@@ -254,6 +254,8 @@ class Budget(_Policy):
     def __init__(self, k: int = 1) -> None:
         if isinstance(k, bool) or not isinstance(k, int) or k < 1:
             raise ConfigError(f"budget: k must be an integer >= 1, got {k!r}")
+        if k > MAX_BUDGET_K:  # more looks than any step offers: a typo, not a cap
+            raise ConfigError(f"budget: k must be at most {MAX_BUDGET_K}, got {k:.6g}")
         self.k = int(k)
         self.per_step = self.k
 
@@ -365,6 +367,9 @@ def budget_losses(value: FloatArray, presence: FloatArray, k: int) -> FloatArray
     """
     v = np.asarray(value, dtype=np.float64)
     q = np.asarray(presence, dtype=np.float64)
+    # F looks never fill more than F slots: a cap above F drops nothing, and counting only
+    # up to F keeps the table (k, ...) from growing with k (k = 10^6 was 923 MiB a step)
+    k = max(1, min(int(k), v.shape[0]))
     order = np.argsort(-v, axis=0, kind="stable")
     v = np.take_along_axis(v, order, axis=0)
     q = np.take_along_axis(q, order, axis=0)
