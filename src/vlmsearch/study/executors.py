@@ -231,10 +231,23 @@ def _threaded_processes(
 
     ctx = multiprocessing.get_context()
     todo, results = ctx.Queue(), ctx.Queue()
-    for i in range(len(tasks)):
-        todo.put(i)
-    for _ in range(workers * concurrency):
-        todo.put(None)
+    # indices go out as results come back (2 per thread ahead), not all at once: a study
+    # of 10^8 tasks would otherwise queue 10^8 of them before the first one ran
+    ahead = iter(range(len(tasks)))
+    stopped = False
+
+    def feed(n: int) -> None:
+        nonlocal stopped
+        for _ in range(n):
+            i = next(ahead, None)
+            if i is not None:
+                todo.put(i)
+            elif not stopped:  # every thread stops after the last task
+                stopped = True
+                for _ in range(workers * concurrency):
+                    todo.put(None)
+
+    feed(2 * workers * concurrency)
     args = (os.getpid(), fn, tasks, concurrency, todo, results)
     procs = [ctx.Process(target=_threaded_worker, args=args, daemon=True) for _ in range(workers)]
     for p in procs:
@@ -249,6 +262,7 @@ def _threaded_processes(
                     raise RuntimeError("a worker process died before its tasks were done") from None
                 continue
             if kind == "ok":
+                feed(1)
                 yield i, value
             elif kind == "error":
                 raise value

@@ -37,6 +37,7 @@ from vlmsearch.errors import ConfigError
 from vlmsearch.study.concurrency import ClientLimits, backend_options, process_share, query_pool
 from vlmsearch.study.conditions import Condition
 from vlmsearch.study.executors import make_executor
+from vlmsearch.study.pending import PendingTrials
 from vlmsearch.study.search_summary import (
     FAILURE_CLASSES,
     paired_tests,
@@ -445,22 +446,22 @@ def run_search_study(
         )
         log = TrialLog(out / "trials.jsonl", ("condition", "trial"), required=TRIAL_FIELDS)
         trace_dir = str(out / "traces") if save_traces else None
-        tasks = [
+        templates = [
             TrialTask(
                 preset=preset.to_dict(),
-                condition=c,
-                trial=i,
-                seed=seed + i,
+                condition=c,  # each pending task gets its own condition, trial and seed
+                trial=0,
+                seed=seed,
                 interface=interface,
                 backend=backend,
                 observation_model=calibration,
                 trace_dir=trace_dir,
                 client=client,
             )
-            for i in range(n_trials)
-            for c in conditions
-            if (c.key, i) not in log
+            for c in conditions[:1]
         ]
+        done = ((0, r["condition"], r["trial"]) for r in log.records())
+        tasks = PendingTrials(templates, conditions, n_trials, seed, done)  # built lazily
 
         def flush() -> None:
             _write_tables(out, log, conditions, preset.search.t_max)

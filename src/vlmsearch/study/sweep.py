@@ -37,6 +37,7 @@ from vlmsearch.planning.stopping import make_stop_rule
 from vlmsearch.study.conditions import Condition
 from vlmsearch.study.executors import make_executor
 from vlmsearch.study.metrics import wilson_interval
+from vlmsearch.study.pending import PendingTrials
 from vlmsearch.study.search_study import (
     FAILURE_CLASSES,
     TIMING_FIELDS,
@@ -280,23 +281,23 @@ def run_sweep(
                 _calibrations(out, presets, backend, interface, calibration_targets, seed, say)
             )
         log = TrialLog(out / "trials.jsonl", ("cell", "condition", "trial"), required=TRIAL_FIELDS)
-        tasks = []
-        for key, preset in presets.items():
-            spec = backend.for_preset(preset)
-            for i in range(n_trials):
-                for cond in conditions:
-                    if (key, cond.key, i) in log:
-                        continue
-                    task = TrialTask(
-                        preset=preset.to_dict(),
-                        condition=cond,
-                        trial=i,
-                        seed=seed + i,
-                        interface=interface,
-                        backend=spec,
-                        observation_model=models[key],
-                    )
-                    tasks.append((key, task))
+        cell_keys = list(presets)
+        templates = [  # one per cell; each pending task gets its condition, trial and seed
+            TrialTask(
+                preset=preset.to_dict(),
+                condition=conditions[0],
+                trial=0,
+                seed=seed,
+                interface=interface,
+                backend=backend.for_preset(preset),
+                observation_model=models[key],
+            )
+            for key, preset in presets.items()
+            if conditions
+        ]
+        cell_of = {k: g for g, k in enumerate(cell_keys)}
+        done = ((cell_of.get(r["cell"], -1), r["condition"], r["trial"]) for r in log.records())
+        tasks = PendingTrials(templates, conditions, n_trials, seed, done)  # built lazily
         t_max = {k: p.search.t_max for k, p in presets.items()}
 
         def flush() -> None:
@@ -304,12 +305,12 @@ def run_sweep(
 
         n_new = run_trial_tasks(
             ex,
-            [t for _, t in tasks],
+            tasks,
             log,
             "sweep",
             progress,
             flush,
-            record=lambda idx, rec: {"cell": tasks[idx][0], **rec},
+            record=lambda idx, rec: {"cell": cell_keys[tasks.cell(idx)], **rec},
         )
         full, cell_table = _write_tables(out, log, axes, conditions, t_max)
         if plot and len(cell_table):
