@@ -156,6 +156,10 @@ def _stop_calibration(tmp: Path, path: str) -> list[str]:
     return [*argv, "--conditions", "random", "--out", str(tmp / "s")]
 
 
+def _search_set(tmp: Path, *sets: str) -> list[str]:
+    return [*SEARCH, *(a for s in sets for a in ("--set", s)), "--out", str(tmp / "s")]
+
+
 def _folder(tmp: Path, name: str) -> Path:
     (tmp / name).mkdir()
     return tmp / name
@@ -424,6 +428,64 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     "ask about a FIFO image": (
         lambda t: ["ask", _fifo(t, "img.png")],
         "not a regular file",
+    ),
+    "budget k = 1e30": (
+        lambda t: _search_set(t, "search.query_policy=budget:k=1e30"),
+        "k must be at most 10000",
+    ),
+    "budget k = 10^6": (
+        lambda t: _search_set(t, "search.query_policy=budget:k=1000000"),
+        "k must be at most 10000",
+    ),
+    "n_candidates_range up to 10^20": (
+        lambda t: _search_set(t, "world.n_candidates_range=2,99999999999999999999"),
+        "n_candidates_range HI must be at most 10000",
+    ),
+    "world.width 10^9": (
+        lambda t: _search_set(t, "world.width=1000000000"),
+        "world.width must be at most 1024",
+    ),
+    "world.width 1e20": (lambda t: _search_set(t, "world.width=1e20"), "world.width=1e20"),
+    "sensor.radius 10^6": (
+        lambda t: _search_set(t, "sensor.radius=1000000"),
+        "sensor.radius must be at most 16",
+    ),
+    "search.t_max 1e26": (lambda t: _search_set(t, "search.t_max=1e26"), "search.t_max=1e26"),
+    "search.t_max 10^26": (
+        lambda t: _search_set(t, "search.t_max=" + "1" + "0" * 26),
+        "search.t_max must be at most 100000",
+    ),
+    "horizon 7 with radius 4": (
+        lambda t: _search_set(t, "search.horizon=7", "sensor.radius=4"),
+        "lower the horizon or radius",
+    ),
+    "team.robots 10^6": (
+        lambda t: ["episode", "--preset", "quick", "--set", "team.robots=1000000"],
+        "team.robots must be at most 64",
+    ),
+    "count prior poisson:1e308": (
+        lambda t: _search_set(
+            t, "search.candidate_count=unknown", "search.count_prior=poisson:1e308"
+        ),
+        "the mean must be at most 10000",
+    ),
+    "count prior uniform up to 10^20": (
+        lambda t: _search_set(
+            t, "search.candidate_count=unknown", "search.count_prior=uniform:1,99999999999999999999"
+        ),
+        "HI must be at most 10000",
+    ),
+    "vlm.overconfidence 1e300": (
+        lambda t: _search_set(t, "vlm.overconfidence=1e300"),
+        "vlm.overconfidence must be a finite number",
+    ),
+    "sweep over a huge grid side": (
+        lambda t: [
+            *["sweep", "--preset", "quick", "--trials", "1", "--conditions", "random"],
+            *["--no-calibrate", "--no-progress", "--executor", "serial"],
+            *["--grid", "world.width=12,5000", "--out", str(t / "sw")],
+        ],
+        "world.width must be at most 1024",
     ),
     # --- end of section 4 ---
 }
