@@ -405,6 +405,10 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
         lambda t: _episode_vocabulary(_fifo(t, "fifo.toml")),
         "not a regular file",
     ),
+    "vocabulary file over 1 MiB": (
+        lambda t: _episode_vocabulary(_toml(t, "big.toml", b"# " + b"x" * 2**20 + b"\n")),
+        "larger than 1 MiB",
+    ),
     "parse with a FIFO vocabulary": (
         lambda t: ["parse", "red", "--vocabulary", _fifo(t, "v.toml")],
         "not a regular file",

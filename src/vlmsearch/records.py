@@ -30,6 +30,7 @@ from vlmsearch.errors import VlmsearchError
 from vlmsearch.util import read_user_text
 
 __all__ = [
+    "MAX_TRACE_BYTES",
     "OCCUPANCY_ENCODING",
     "TRACE_FORMAT",
     "TRACE_SUFFIXES",
@@ -436,6 +437,11 @@ def _parse_lines(lines: Sequence[str], source: str) -> list[Any]:
     return out
 
 
+#: The largest trace file read: a 20 x 20 episode of 400 steps writes ~1 MB, one on the
+#: largest grid (1024 x 1024) ~3 MB a step; parsing 2 GiB needs ~10 GiB of memory.
+MAX_TRACE_BYTES = 2 * 2**30
+
+
 def read_trace(path: Path | str) -> Trace:
     """Read and validate a trace file; any problem raises one-line `TraceError`."""
     p = Path(path)
@@ -443,5 +449,5 @@ def read_trace(path: Path | str) -> Trace:
         raise TraceError(
             f"{p}: a trace file ends in {', '.join(TRACE_SUFFIXES)} (got {p.suffix or 'none'!r})"
         )
-    text = read_user_text(p, "trace file", TraceError)
+    text = read_user_text(p, "trace file", TraceError, max_bytes=MAX_TRACE_BYTES)
     return Trace.from_records(_parse_lines(text.splitlines(), str(p)), str(p))

@@ -51,9 +51,10 @@ def image_digest(image: np.ndarray, length: int | None = None) -> str:
     return out if length is None else out[:length]
 
 
-#: The most bytes read from one user-supplied file (vocabulary, calibration, observation
-#: model, stop calibration, trace): far above any file vlmsearch writes for the bounded
-#: presets, far below what parsing it would need to exhaust this machine's memory.
+#: The most bytes read from one user-supplied JSON file (calibration, observation model,
+#: stop calibration): such files are kilobytes to a few megabytes; parsing 256 MiB of JSON
+#: takes a few GiB. Traces, which grow with the grid and the steps, have their own
+#: (`records.MAX_TRACE_BYTES`), vocabularies a smaller one.
 MAX_USER_FILE_BYTES = 256 * 2**20
 
 

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from vlmsearch.records import decode_occupancy
+from vlmsearch.records import MAX_TRACE_BYTES, decode_occupancy
 from vlmsearch.util import MAX_USER_FILE_BYTES, read_user_text
 
 __all__ = ["ROBOT_COLOURS", "occupancy_colours", "team_frames", "write_team_gif", "write_team_html"]
@@ -190,7 +190,7 @@ def read_team_trace(path: Path | str) -> tuple[dict[str, Any], list[dict[str, An
     """(header, steps) of a team trace; a malformed file raises `ReplayError` (one line)."""
     from vlmsearch.replay.trace import ReplayError
 
-    lines = read_user_text(path, "trace file", ReplayError).splitlines()
+    lines = read_user_text(path, "trace file", ReplayError, max_bytes=MAX_TRACE_BYTES).splitlines()
     try:
         header = json.loads(lines[0])
         steps = [json.loads(x) for x in lines[1:] if x.strip()]
