@@ -429,6 +429,14 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
         lambda t: ["replay", _fifo(t, "t.jsonl"), "--html", str(t / "r.html")],
         "not a regular file",
     ),
+    "ask with a FIFO cache": (
+        lambda t: ["ask", str(_image(t, 16, 16)), "--cache", _fifo(t, "c.sqlite")],
+        "not a regular file",
+    ),
+    "search-study with a FIFO cache": (
+        lambda t: [*SEARCH, "--cache", _fifo(t, "c.sqlite"), "--out", str(t / "s")],
+        "not a regular file",
+    ),
     "ask about a FIFO image": (
         lambda t: ["ask", _fifo(t, "img.png")],
         "not a regular file",

@@ -24,6 +24,7 @@ import json
 import logging
 import os
 import sqlite3
+import stat
 import threading
 import time
 import warnings
@@ -102,6 +103,18 @@ def _check_tables(conn: sqlite3.Connection, path: Path) -> None:
         raise _refuse(path, "a SQLite database without our schema marker")
 
 
+def _check_regular(p: Path) -> None:
+    """A FIFO would block the open below and a device is no database: refuse both unread."""
+    try:
+        mode = os.stat(p).st_mode
+    except OSError:
+        return  # missing (a new cache) or unreadable: the open says which
+    if not stat.S_ISREG(mode) and not stat.S_ISDIR(mode):
+        raise ConfigError(
+            f"response cache {p} is not a regular file (a FIFO or device is not read)"
+        )
+
+
 def check_cache_file(path: str | os.PathLike[str]) -> None:
     """Raise a one-line `ConfigError` unless `path` is missing, empty or a response cache.
 
@@ -111,6 +124,7 @@ def check_cache_file(path: str | os.PathLike[str]) -> None:
     p = Path(path)
     if p.is_dir():
         raise ConfigError(f"cache path {p} is a folder, not a file")
+    _check_regular(p)
     try:
         with open(p, "rb") as fh:
             head = fh.read(len(_SQLITE_MAGIC))
@@ -173,6 +187,7 @@ class ResponseCache:
         if not self.path.exists():
             logger.info("creating response cache %s", self.path)
         elif not ours:
+            _check_regular(self.path)
             with open(self.path, "rb") as fh:
                 head = fh.read(len(_SQLITE_MAGIC))
             if head and head != _SQLITE_MAGIC:
