@@ -96,9 +96,11 @@ class WorldConfig:
         _check(0.0 <= self.appearance_jitter <= 1.0, "appearance_jitter must be in [0, 1]")
         check_int(self.n_candidates, "world.n_candidates", 1, MAX_CANDIDATES)
         _check(0.0 <= self.hard_fraction <= 1.0, "hard_fraction must be in [0, 1]")
-        _check(16 <= self.image_size <= 512, "image_size must be in [16, 512]")
+        check_int(self.image_size, "world.image_size", 16, 512)
         if self.start is not None:
             x, y = self.start
+            check_int(x, "world.start x", 0)
+            check_int(y, "world.start y", 0)
             _check(0 <= x < self.width and 0 <= y < self.height, "start must lie on the grid")
 
     @property
@@ -131,10 +133,8 @@ class SensorConfig:
 
     def __post_init__(self) -> None:
         check_int(self.radius, "sensor.radius", 0, MAX_SENSOR_RADIUS)
-        _check(
-            self.image_radius is None or 0 <= self.image_radius <= self.radius,
-            "image_radius must be in [0, radius]",
-        )
+        if self.image_radius is not None:
+            check_int(self.image_radius, "sensor.image_radius", 0, self.radius)
         _check(0.0 < self.p_detect <= 1.0, "p_detect must be in (0, 1]")
         _check(0.0 <= self.p_false_alarm < self.p_detect, "p_false_alarm must be in [0, p_detect)")
 
@@ -184,7 +184,7 @@ class SearchConfig:
         check_count_specs(self.candidate_count, self.count_prior)
         # 8^7 paths is the planner's limit (planning.paths.MAX_HORIZON; H = 7 needs ~2 GB
         # and ~75 ms per plan, H = 5 ~1.5 ms).
-        _check(1 <= self.horizon <= 7, "horizon must be in [1, 7]")
+        check_int(self.horizon, "search.horizon", 1, 7)
         _check(0.0 < self.eta < 1.0, "eta must be in (0, 1)")
         check_int(self.t_max, "search.t_max", 1, MAX_STEPS)
 
