@@ -123,3 +123,40 @@ def test_sweep_hands_the_executor_a_lazy_sequence(
     last = tasks[-1]
     assert last.trial == 999 and last.preset["sensor"]["p_detect"] == 0.9
     assert seen["record"](len(tasks) - 1, {})["cell"] == "sensor.p_detect=0.9"
+
+
+def test_ray_keeps_two_tasks_per_cpu_in_flight(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Submitting every task at once held all of them in Ray before the first finished."""
+    import sys
+    import types
+
+    from vlmsearch.study.executors import RayExecutor
+
+    state = {"in_flight": 0, "most": 0}
+
+    class Ref:
+        def __init__(self, value: Any) -> None:
+            self.value = value
+            state["in_flight"] += 1
+            state["most"] = max(state["most"], state["in_flight"])
+
+    def get(ref: Ref) -> Any:
+        state["in_flight"] -= 1
+        return ref.value
+
+    fake = types.SimpleNamespace(
+        is_initialized=lambda: True,
+        cluster_resources=lambda: {"CPU": 3.0},
+        remote=lambda fn: types.SimpleNamespace(remote=lambda t: Ref(fn(t))),
+        wait=lambda refs, num_returns=1: (refs[:1], refs[1:]),
+        get=get,
+    )
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    tasks = PendingTrials([_template()], CONDS, 10**4, 0)  # small: a regression fails fast
+    ex = RayExecutor.__new__(RayExecutor)  # no address probe, no real Ray
+    ex.workers, ex.address = None, None
+    run = ex.run(lambda t: t.trial, tasks)
+    got = [next(run) for _ in range(50)]
+    run.close()
+    assert [trial for _, trial in got] == [k // 3 for k in range(50)]
+    assert state["most"] == 6  # 2 x 3 CPUs, not all 3 x 10^4

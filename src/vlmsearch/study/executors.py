@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import itertools
 import os
 import signal
 import socket
@@ -353,11 +354,18 @@ class RayExecutor:
             started_here = True
         try:
             remote = ray.remote(fn)
-            refs = {remote.remote(t): i for i, t in enumerate(tasks)}
+            # at most 2 per CPU of the cluster in flight, like the local pool: submitting
+            # every task at once held all of them (10^8 for --trials 100000000) in Ray
+            limit = 2 * max(int(ray.cluster_resources().get("CPU", 1)), 1)
+            it = iter(enumerate(tasks))
+            refs = {remote.remote(t): i for i, t in itertools.islice(it, limit)}
             while refs:
                 done, _ = ray.wait(list(refs), num_returns=1)
                 for ref in done:
                     yield refs.pop(ref), ray.get(ref)
+                    nxt = next(it, None)
+                    if nxt is not None:
+                        refs[remote.remote(nxt[1])] = nxt[0]
         finally:
             if started_here:
                 ray.shutdown()
