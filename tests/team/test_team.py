@@ -32,7 +32,8 @@ def team(*sets: str):  # type: ignore[no-untyped-def]
 
 BAD = {
     "K < 1": ["team.robots=0"],
-    "more robots than cells": ["team.robots=145"],
+    "more robots than cells": ["world.width=4", "world.height=4", "team.robots=17"],
+    "more robots than the bound": ["team.robots=65"],
     "start off grid": ["team.robots=2", "team.starts=1,1;12,3"],
     "shared start": ["team.robots=2", "team.starts=1,1;1,1"],
     "starts do not match K": ["team.robots=3", "team.starts=1,1;2,2"],
