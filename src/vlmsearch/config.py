@@ -244,12 +244,12 @@ class Preset:
 
     def __post_init__(self) -> None:
         check_int(self.trials, "trials", 1)
-        h, r = self.search.horizon, self.sensor.radius
-        plan = 8**h * h * (2 * r + 1) ** 2  # the EIG planner's (path, step, footprint) scores
+        hz, r = self.search.horizon, self.sensor.radius
+        plan = 8**hz * hz * (2 * r + 1) ** 2  # the EIG planner's (path, step, footprint) scores
         _check(
             plan <= MAX_PLAN_ELEMENTS,
-            f"search.horizon={h} with sensor.radius={r}: the EIG planner would score "
-            f"8^{h} paths x {h} steps x {(2 * r + 1) ** 2} footprint cells ({plan / 1e6:.0f} M), "
+            f"search.horizon={hz} with sensor.radius={r}: the EIG planner would score "
+            f"8^{hz} paths x {hz} steps x {(2 * r + 1) ** 2} footprint cells ({plan / 1e6:.0f} M), "
             f"at most {MAX_PLAN_ELEMENTS // 10**6} M fit in memory; lower the horizon or radius",
         )
         starts = self.team.starts
