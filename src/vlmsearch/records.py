@@ -27,9 +27,11 @@ from typing import Any
 import numpy as np
 
 from vlmsearch.errors import VlmsearchError
+from vlmsearch.util import read_user_text
 
 __all__ = [
     "MAX_SIDE",
+    "MAX_TRACE_BYTES",
     "OCCUPANCY_ENCODING",
     "TRACE_FORMAT",
     "TRACE_SUFFIXES",
@@ -471,6 +473,11 @@ def _parse_lines(lines: Sequence[str], source: str) -> list[Any]:
     return out
 
 
+#: The largest trace file read: a 20 x 20 episode of 400 steps writes ~1 MB, one on the
+#: largest grid (1024 x 1024) ~3 MB a step; parsing 2 GiB needs ~10 GiB of memory.
+MAX_TRACE_BYTES = 2 * 2**30
+
+
 def read_trace(path: Path | str) -> Trace:
     """Read and validate a trace file; any problem raises one-line `TraceError`."""
     p = Path(path)
@@ -478,14 +485,5 @@ def read_trace(path: Path | str) -> Trace:
         raise TraceError(
             f"{p}: a trace file ends in {', '.join(TRACE_SUFFIXES)} (got {p.suffix or 'none'!r})"
         )
-    if p.exists() and not p.is_dir() and not p.is_file():  # a FIFO or device could block
-        raise TraceError(f"{p} is not a regular file")
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise TraceError(f"trace file {p} does not exist") from None
-    except IsADirectoryError:
-        raise TraceError(f"{p} is a directory, not a trace file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TraceError(f"cannot read trace file {p}: {exc}") from None
+    text = read_user_text(p, "trace file", TraceError, max_bytes=MAX_TRACE_BYTES)
     return Trace.from_records(_parse_lines(text.splitlines(), str(p)), str(p))

@@ -17,7 +17,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from vlmsearch.records import TraceError
+from vlmsearch.records import MAX_TRACE_BYTES, TraceError
 from vlmsearch.replay.episode_checks import check_scenario
 from vlmsearch.replay.schema import (
     MAX_SIDE,
@@ -31,6 +31,7 @@ from vlmsearch.replay.schema import (
     sequence,
     text,
 )
+from vlmsearch.util import read_user_text
 
 __all__ = ["TEAM_FORMAT", "check_team_trace", "is_team_trace", "read_team_trace"]
 
@@ -151,10 +152,9 @@ def _no_constant(name: str) -> Any:
 def read_team_trace(path: Path | str) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """(header, steps) of a checked team trace; a bad file raises one-line `TraceError`."""
     p = Path(path)
-    if not p.is_file():
-        raise TraceError(f"{p} is not a regular file")
+    text = read_user_text(p, "trace file", TraceError, max_bytes=MAX_TRACE_BYTES)
     try:
-        lines = p.read_text(encoding="utf-8").splitlines()
+        lines = text.splitlines()
         if not lines:
             raise ValueError("the file is empty")
         records = [json.loads(x, parse_constant=_no_constant) for x in lines if x.strip()]

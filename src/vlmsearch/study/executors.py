@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import itertools
 import os
 import signal
 import socket
@@ -231,10 +232,23 @@ def _threaded_processes(
 
     ctx = multiprocessing.get_context()
     todo, results = ctx.Queue(), ctx.Queue()
-    for i in range(len(tasks)):
-        todo.put(i)
-    for _ in range(workers * concurrency):
-        todo.put(None)
+    # indices go out as results come back (2 per thread ahead), not all at once: a study
+    # of 10^8 tasks would otherwise queue 10^8 of them before the first one ran
+    ahead = iter(range(len(tasks)))
+    stopped = False
+
+    def feed(n: int) -> None:
+        nonlocal stopped
+        for _ in range(n):
+            i = next(ahead, None)
+            if i is not None:
+                todo.put(i)
+            elif not stopped:  # every thread stops after the last task
+                stopped = True
+                for _ in range(workers * concurrency):
+                    todo.put(None)
+
+    feed(2 * workers * concurrency)
     args = (os.getpid(), fn, tasks, concurrency, todo, results)
     procs = [ctx.Process(target=_threaded_worker, args=args, daemon=True) for _ in range(workers)]
     for p in procs:
@@ -249,6 +263,7 @@ def _threaded_processes(
                     raise RuntimeError("a worker process died before its tasks were done") from None
                 continue
             if kind == "ok":
+                feed(1)
                 yield i, value
             elif kind == "error":
                 raise value
@@ -339,11 +354,18 @@ class RayExecutor:
             started_here = True
         try:
             remote = ray.remote(fn)
-            refs = {remote.remote(t): i for i, t in enumerate(tasks)}
+            # at most 2 per CPU of the cluster in flight, like the local pool: submitting
+            # every task at once held all of them (10^8 for --trials 100000000) in Ray
+            limit = 2 * max(int(ray.cluster_resources().get("CPU", 1)), 1)
+            it = iter(enumerate(tasks))
+            refs = {remote.remote(t): i for i, t in itertools.islice(it, limit)}
             while refs:
                 done, _ = ray.wait(list(refs), num_returns=1)
                 for ref in done:
                     yield refs.pop(ref), ray.get(ref)
+                    nxt = next(it, None)
+                    if nxt is not None:
+                        refs[remote.remote(nxt[1])] = nxt[0]
         finally:
             if started_here:
                 ray.shutdown()
