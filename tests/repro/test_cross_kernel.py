@@ -17,6 +17,7 @@ import os
 import platform
 import subprocess
 import sys
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -88,7 +89,8 @@ def test_trials_and_answers_are_the_same_under_every_kernel_and_simd_level(
     blas = base["runtime"]["blas"]  # type: ignore[index]
     default_kernel = blas[0][1] if blas else None  # type: ignore[index]
     disable = _simd_disable(base["runtime"])  # type: ignore[arg-type]
-    assert disable is not None, "no numpy SIMD level to disable on this CPU"
+    if disable is None:  # a CPU at numpy's baseline: only the BLAS kernels can differ
+        warnings.warn("no numpy SIMD level above the baseline to disable", stacklevel=1)
     settings = {
         f"openblas {k}" + (", 1 thread" if i else ""): (
             k,
@@ -96,7 +98,8 @@ def test_trials_and_answers_are_the_same_under_every_kernel_and_simd_level(
         )
         for i, k in enumerate(_kernels(default_kernel))
     }
-    settings[f"numpy without {disable}"] = ("simd", {"NPY_DISABLE_CPU_FEATURES": disable})
+    if disable is not None:
+        settings[f"numpy without {disable}"] = ("simd", {"NPY_DISABLE_CPU_FEATURES": disable})
     with ThreadPoolExecutor(max_workers=2) as pool:  # two cores: two probes at a time
         futures = {n: pool.submit(_run, tmp_path, d, env) for n, (d, env) in settings.items()}
         runs = {n: f.result() for n, f in futures.items()}
@@ -109,8 +112,9 @@ def test_trials_and_answers_are_the_same_under_every_kernel_and_simd_level(
     }
     if base["runtime"]["blas"] is not None:  # type: ignore[index]
         assert len(archs) >= 3, archs
-    simd = runs[f"numpy without {disable}"]["runtime"]["simd"]  # type: ignore[index]
-    assert set(simd) < set(base["runtime"]["simd"]), simd  # type: ignore[index,arg-type]
+    if disable is not None:
+        simd = runs[f"numpy without {disable}"]["runtime"]["simd"]  # type: ignore[index]
+        assert set(simd) < set(base["runtime"]["simd"]), simd  # type: ignore[index,arg-type]
 
     want = {f: (Path(str(base["out"])) / f).read_bytes() for f in FILES}
     assert all(want.values())
