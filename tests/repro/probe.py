@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from vlmsearch.config import get_preset
-from vlmsearch.study.conditions import PAPER_CONDITIONS
+from vlmsearch.study.conditions import PAPER_CONDITIONS, parse_conditions
 from vlmsearch.study.search_study import run_search_study
 from vlmsearch.study.targets import make_target_set
 from vlmsearch.vlm import INTERFACES, AttributeQuery, EmbeddedVLM, get_interface
@@ -22,6 +22,8 @@ from vlmsearch.world import PAPER_VOCABULARY
 
 #: (preset, trials): the fitted paper regime and the first version's wide view.
 STUDIES = (("paper", 2), ("wide-view", 2))
+#: the paper's seven, and the field baselines whose goals are argmaxes too
+CONDITIONS = (*PAPER_CONDITIONS, *parse_conditions("frontier,greedy"))
 PAPER_ATTRS = [AttributeQuery(f.name, f.values) for f in PAPER_VOCABULARY]
 
 
@@ -62,7 +64,7 @@ def main(out: Path) -> None:
         folder = out / preset
         run_search_study(
             get_preset(preset),
-            PAPER_CONDITIONS,
+            CONDITIONS,
             folder,
             trials=trials,
             executor="serial",

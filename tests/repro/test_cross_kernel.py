@@ -1,13 +1,14 @@
 """Seeds decide, the CPU does not: the same trials and answers under every BLAS kernel and
 SIMD level.
 
-`probe.py` runs a small study (the seven paper conditions, the fitted `paper` preset and the
-first version's `wide-view`, 2 paired trials each) and every interface's embedded-VLM answer
-to 24 blurred targets, in a subprocess per setting: three or more OpenBLAS kernels
-(``OPENBLAS_CORETYPE``; those this CPU can run), two BLAS thread counts, and numpy with its
-best SIMD level disabled (``NPY_DISABLE_CPU_FEATURES``). Every `trials.csv` and the answer
-text must be byte-identical to the default run's. The probe also reports which kernel and
-SIMD level really ran, so a setting the machine ignored cannot pass silently.
+`probe.py` runs a small study (the seven paper conditions plus frontier and greedy, the
+fitted `paper` preset and the first version's `wide-view`, 2 paired trials each) and every
+interface's embedded-VLM answer to 24 blurred targets, in a subprocess per setting: the
+default and two other OpenBLAS kernels (``OPENBLAS_CORETYPE``; those this CPU can run), one
+BLAS thread, and numpy with its best SIMD level disabled (``NPY_DISABLE_CPU_FEATURES``).
+Every `trials.csv` and the answer text must be byte-identical to the default run's. The
+probe also reports which kernel and SIMD level really ran, so a setting the machine ignored
+cannot pass silently.
 """
 
 from __future__ import annotations
