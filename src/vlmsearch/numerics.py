@@ -8,8 +8,9 @@ alone, on any machine. Two things break that in plain NumPy code:
   ``np.einsum`` call OpenBLAS, whose kernels (picked per CPU, or by ``OPENBLAS_CORETYPE``)
   and thread split sum in different orders, so results differ in the last bits between
   machines. On decision paths the project never calls them: `fdot` multiplies elementwise
-  (IEEE-exact per element) and sums with ``np.sum``, whose pairwise order depends only on
-  the array's shape and layout — the same under every SIMD level.
+  (each product correctly rounded, as IEEE 754 fixes it) and sums with ``np.sum``, whose
+  pairwise order depends only on the array's shape and layout — the same under every SIMD
+  level.
 * **Transcendental functions.** NumPy's SIMD ``exp``/``log``/``sin``/``cos`` differ from the
   scalar C library by an ulp or so, and which one runs depends on the CPU (float32 at every
   level; float64 on AVX-512). Small tables are therefore computed with the scalar `math`
@@ -50,8 +51,9 @@ _SCALE = float(2**SCORE_BITS)
 def fdot(a: ArrayLike, b: ArrayLike, axis: int = -1) -> NDArray[Any]:
     """Σ a·b along `axis` in a fixed order, without BLAS (broadcasting like ``*``).
 
-    The product is exact per element; ``np.sum``'s pairwise order depends only on the
-    operand's shape and layout, so the result is the same on every CPU and BLAS kernel.
+    Each product is correctly rounded (IEEE 754: the same on every CPU), and ``np.sum``'s
+    pairwise order depends only on the operand's shape and layout, so the result is the
+    same on every CPU and BLAS kernel.
     """
     return np.sum(np.multiply(a, b), axis=axis)
 
