@@ -104,14 +104,15 @@ def table_cos_sin(angles: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.fl
 
 
 def scalar_atan2(y: NDArray[np.floating], x: NDArray[np.floating]) -> NDArray[np.floating]:
-    """Elementwise atan2 with the C library's scalar function, in the dtype of `y`.
+    """Elementwise atan2 (broadcasting) with the C library's scalar function, in the
+    operands' dtype.
 
     NumPy's ``arctan2`` runs Intel's SVML on AVX-512 machines and the C library elsewhere;
     the renderer's pixels (hence every answer) must not depend on which. About 0.9 ms per
     4096 elements.
     """
-    xb = np.broadcast_to(x, np.shape(y))
+    yb, xb = np.broadcast_arrays(y, x)
     out = np.fromiter(
-        map(math.atan2, np.ravel(y).tolist(), np.ravel(xb).tolist()), np.float64, np.size(y)
+        map(math.atan2, yb.ravel().tolist(), xb.ravel().tolist()), np.float64, yb.size
     )
-    return out.reshape(np.shape(y)).astype(np.result_type(y, x))
+    return out.reshape(yb.shape).astype(np.result_type(y, x))

@@ -137,7 +137,7 @@ def _bands(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     fy = np.fft.fftfreq(size)[:, None]
     fx = np.fft.rfftfreq(size)[None, :]
     rad = np.hypot(fx, fy)
-    ang = np.degrees(scalar_atan2(np.abs(fy) + 0.0 * fx, fx))  # SIMD-independent (`numerics`)
+    ang = np.degrees(scalar_atan2(np.abs(fy), fx))  # SIMD-independent (`numerics`)
     f0 = 1.0 / (size * PATTERN_PERIOD_FRACTION)
     ring = (rad >= 0.72 * f0) & (rad <= 1.28 * f0)
     bx = ring & (ang <= 22.5)
