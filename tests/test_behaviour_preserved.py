@@ -1,0 +1,42 @@
+"""Architecture II keeps results: the interface study's metrics and a team study, byte for byte.
+
+The fixtures under `tests/fixtures/arch2/` were written by the commands below on the
+commit before the restructuring of issue 26 (one study engine, one episode loop, one
+configuration, a grouped CLI). The paper study's trials have their own fixture
+(`tests/study/test_paper_trials_unchanged.py`). The team trials are compared without the
+wall-clock column `plan_ms_median`, which measures the machine (it moves to timing.csv).
+Every number here is fixed-order (`vlmsearch.numerics`), so the files are the same on
+every machine.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+from vlmsearch.cli import main
+
+FIXTURES = Path(__file__).resolve().parent / "fixtures" / "arch2"
+WALL_CLOCK = {"plan_ms_median"}
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as fh:
+        return [{k: v for k, v in r.items() if k not in WALL_CLOCK} for r in csv.DictReader(fh)]
+
+
+def test_interface_study_metrics_are_byte_identical(tmp_path: Path) -> None:
+    out = tmp_path / "iface"
+    args = ["--preset", "quick", "--n-targets", "12", "--n-boot", "50", "--no-sharp-twin"]
+    assert main(["interface-study", *args, "--no-progress", "--out", str(out)]) == 0
+    got = (out / "metrics.csv").read_text()
+    assert got == (FIXTURES / "interface_metrics.csv").read_text()
+
+
+def test_team_study_is_byte_identical(tmp_path: Path) -> None:
+    out = tmp_path / "team"
+    args = ["--preset", "quick", "--robots", "1,2", "--sharing", "full,none"]
+    args += ["--planning", "coordinated", "--seeds", "2", "--out", str(out)]
+    assert main(["team-study", *args]) == 0
+    assert _rows(out / "trials.csv") == _rows(FIXTURES / "team_trials.csv")
+    assert (out / "summary.csv").read_text() == (FIXTURES / "team_summary.csv").read_text()
