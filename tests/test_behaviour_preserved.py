@@ -4,7 +4,8 @@ The fixtures under `tests/fixtures/arch2/` were written by the commands below on
 commit before the restructuring of issue 26 (one study engine, one episode loop, one
 configuration, a grouped CLI). The paper study's trials have their own fixture
 (`tests/study/test_paper_trials_unchanged.py`). The team trials are compared without the
-wall-clock column `plan_ms_median`, which measures the machine (it moves to timing.csv).
+wall-clock column `plan_ms_median`, which measures the machine (it moves to timing.csv),
+and on the fixture's columns (the one trial record may add columns, never change these).
 Every number here is fixed-order (`vlmsearch.numerics`), so the files are the same on
 every machine.
 """
@@ -20,9 +21,11 @@ FIXTURES = Path(__file__).resolve().parent / "fixtures" / "arch2"
 WALL_CLOCK = {"plan_ms_median"}
 
 
-def _rows(path: Path) -> list[dict[str, str]]:
+def _rows(path: Path, columns: list[str] | None = None) -> list[dict[str, str]]:
     with path.open(newline="") as fh:
-        return [{k: v for k, v in r.items() if k not in WALL_CLOCK} for r in csv.DictReader(fh)]
+        rows = list(csv.DictReader(fh))
+    keep = [c for c in (columns or list(rows[0])) if c not in WALL_CLOCK]
+    return [{k: r[k] for k in keep} for r in rows]
 
 
 def test_interface_study_metrics_are_byte_identical(tmp_path: Path) -> None:
@@ -38,5 +41,6 @@ def test_team_study_is_byte_identical(tmp_path: Path) -> None:
     args = ["--preset", "quick", "--robots", "1,2", "--sharing", "full,none"]
     args += ["--planning", "coordinated", "--seeds", "2", "--out", str(out)]
     assert main(["team-study", *args]) == 0
-    assert _rows(out / "trials.csv") == _rows(FIXTURES / "team_trials.csv")
+    want = _rows(FIXTURES / "team_trials.csv")
+    assert _rows(out / "trials.csv", list(want[0])) == want
     assert (out / "summary.csv").read_text() == (FIXTURES / "team_summary.csv").read_text()
