@@ -19,7 +19,6 @@ LAYERS: dict[str, int] = {
     "__init__": 0,
     "__main__": 9,
     "config": 0,
-    "config_sections": 0,
     "errors": 0,
     "numerics": 0,
     "registry": 0,
@@ -98,6 +97,8 @@ def test_the_walker_sees_function_level_imports(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(SRC)))
-def test_no_module_over_500_lines(path: Path) -> None:
+def test_no_module_over_800_lines(path: Path) -> None:
+    # a hard limit, not a target: a module is kept small by giving it one job, and a file
+    # split only to get under the cap is worse than one file (issue 26)
     n = len(path.read_text(encoding="utf-8").splitlines())
-    assert n <= 500, f"{path.relative_to(SRC)} has {n} lines (limit 500): split it by concern"
+    assert n <= 800, f"{path.relative_to(SRC)} has {n} lines (limit 800): give each module one job"
