@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,6 +19,7 @@ from typing import Any
 from vlmsearch.errors import ConfigError
 
 __all__ = [
+    "IN_PROCESS_BACKENDS",
     "MAX_BUDGET_K",
     "MAX_CANDIDATES",
     "MAX_GRID_SIDE",
@@ -26,7 +28,9 @@ __all__ = [
     "MAX_SENSOR_RADIUS",
     "MAX_STEPS",
     "PRESETS",
+    "BackendConfig",
     "BlurConfig",
+    "PlannerConfig",
     "Preset",
     "SearchConfig",
     "SensorConfig",
@@ -49,6 +53,13 @@ __all__ = [
 def _check(cond: bool, msg: str) -> None:
     if not cond:
         raise ConfigError(msg)
+
+
+#: A registered name (planner, backend): letters, digits, ``-``, ``_`` and ``.``.
+_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_.-]*")
+
+#: Backends that run in this process (no server, no capabilities, no rate limits).
+IN_PROCESS_BACKENDS = ("embedded", "embedded-ideal")
 
 
 # -- bounds that keep one episode on a 2-core, 24 GiB machine --------------------------------
@@ -318,6 +329,75 @@ class VLMConfig:
 
 
 @dataclass(frozen=True)
+class BackendConfig:
+    """The VLM backend a run queries (`vlm.query.build_vlm`), part of what a run is.
+
+    `kind` names the backend registry (`vlm.query.BACKENDS`: ``embedded``, the offline VLM
+    with its chat failure model; ``embedded-ideal``; ``openai``; plugins); `model` and
+    `base_url` are its model and server (None: the backend's defaults); `capabilities`
+    what a remote server lacks (``no-n,no-logprobs,no-json-schema``, comma-separated;
+    it changes the requests). The embedded VLMs also read the preset's `vlm` section. Where
+    answers come from (a response cache, replay) and client limits are not part of a run
+    and stay with the study (`study.backends.BackendSpec`).
+    """
+
+    kind: str = "embedded"
+    model: str | None = None
+    base_url: str | None = None
+    capabilities: str | None = None
+
+    def __post_init__(self) -> None:
+        _check(
+            isinstance(self.kind, str) and _NAME.fullmatch(self.kind) is not None,
+            f"backend.kind must be a backend name (embedded, embedded-ideal, openai), "
+            f"got {self.kind!r}",
+        )
+        for name in ("model", "base_url", "capabilities"):
+            v = getattr(self, name)
+            _check(
+                v is None or (isinstance(v, str) and v.strip() == v and v != ""),
+                f"backend.{name} must be a non-blank string without surrounding spaces "
+                f"(or none), got {v!r}",
+            )
+        if self.kind in IN_PROCESS_BACKENDS:
+            _check(
+                self.base_url is None,
+                f"backend.base_url is for a remote backend; {self.kind} runs in-process",
+            )
+            _check(
+                self.capabilities is None,
+                f"backend.capabilities is for a remote backend; {self.kind} runs in-process",
+            )
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """The planner a run uses: a spec ``name`` or ``name:key=value:...`` over the planner
+    registry (`vlmsearch.planning.PLANNERS`), e.g. ``eig:alpha=0.5:beta=0.5``.
+
+    The default ``eig`` is the EIG planner with its own defaults (α = β = 0.5), what
+    `vlmsearch episode` and `run_episode` have always run. The name and keys are checked
+    against the registry when the planner is built (`planning.base.parse_planner`); a
+    study's conditions replace this section, one condition at a time.
+    """
+
+    spec: str = "eig"
+
+    def __post_init__(self) -> None:
+        name = str(self.spec).split(":", 1)[0].strip()
+        _check(
+            isinstance(self.spec, str) and _NAME.fullmatch(name) is not None,
+            f"planner.spec must be NAME or NAME:key=value:... (e.g. eig:alpha=0.5:beta=0.5), "
+            f"got {self.spec!r}",
+        )
+
+    @property
+    def name(self) -> str:
+        """The planner's registered name (the spec's first part, lower case)."""
+        return self.spec.split(":", 1)[0].strip().lower()
+
+
+@dataclass(frozen=True)
 class TeamConfig:
     """A team of robots sharing the search (`vlmsearch.team`, docs/team.md).
 
@@ -387,6 +467,10 @@ class Preset:
     trials: int = 40
     #: The robot team (default: one robot, the paper's setting).
     team: TeamConfig = field(default_factory=TeamConfig)
+    #: The VLM backend (default: the embedded VLM, which also reads `vlm`).
+    backend: BackendConfig = field(default_factory=BackendConfig)
+    #: The planner of `run_episode` and `vlmsearch episode` (studies: their conditions).
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
 
     def __post_init__(self) -> None:
         check_int(self.trials, "trials", 1)
@@ -422,10 +506,16 @@ class Preset:
             )
 
     def to_dict(self) -> dict[str, Any]:
-        """The preset as plain data (a one-robot team is left out: files stay as before)."""
+        """The preset as plain data.
+
+        A section added after files were first written (`team`, `backend`, `planner`) is
+        left out while it holds its defaults, so config.json and trace headers of a run
+        that does not use it stay as before (`from_dict` reads it back as the default).
+        """
         d = dataclasses.asdict(self)
-        if self.team == TeamConfig():
-            del d["team"]
+        for name, default in _LATE_SECTIONS.items():
+            if getattr(self, name) == default:
+                del d[name]
         return d
 
     @classmethod
@@ -445,6 +535,8 @@ class Preset:
                 vlm=VLMConfig(**data.get("vlm", {})),
                 trials=int(data.get("trials", 40)),
                 team=TeamConfig(**data.get("team", {})),
+                backend=BackendConfig(**data.get("backend", {})),
+                planner=PlannerConfig(**data.get("planner", {})),
             )
         except (TypeError, KeyError) as exc:
             raise ConfigError(f"invalid preset data: {exc}") from None
@@ -465,6 +557,13 @@ class Preset:
                 raise ConfigError(f"bad override for {section}: {exc}") from None
         return dataclasses.replace(self, **kwargs)
 
+
+#: Sections left out of `Preset.to_dict` while at their defaults (see there).
+_LATE_SECTIONS: dict[str, Any] = {
+    "team": TeamConfig(),
+    "backend": BackendConfig(),
+    "planner": PlannerConfig(),
+}
 
 #: The fitted regime (docs/fit.md, `vlmsearch fit-preset`): three free parameters —
 #: p_detect 0.6, blur growing with the viewing distance (slope 0.6) and 5 % of object-
@@ -516,7 +615,7 @@ def get_preset(name: str) -> Preset:
 # -- overrides from the command line (`--set SECTION.FIELD=VALUE`) --------------------------
 
 #: Preset sections `--set` reaches; `trials` is a plain field.
-SECTIONS = ("world", "sensor", "blur", "search", "vlm", "team")
+SECTIONS = ("world", "sensor", "blur", "search", "vlm", "team", "backend", "planner")
 
 
 def override_keys(section: str | None = None) -> tuple[str, ...]:

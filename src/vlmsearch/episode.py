@@ -33,10 +33,10 @@ import numpy as np
 
 from vlmsearch.agent import Agent, Perception, SemanticObservation
 from vlmsearch.belief.observation_model import SemanticObservationModel, default_observation_model
-from vlmsearch.config import Preset, VLMConfig
+from vlmsearch.config import BackendConfig, Preset, VLMConfig
 from vlmsearch.env.core import SearchEnv
 from vlmsearch.errors import ConfigError
-from vlmsearch.planning.base import make_planner
+from vlmsearch.planning.base import make_planner, parse_planner
 from vlmsearch.records import (
     OCCUPANCY_ENCODING,
     TRACE_FORMAT,
@@ -123,16 +123,16 @@ class EpisodeResult:
 
 
 @lru_cache(maxsize=8)
-def default_backend(vlm: VLMConfig) -> Any:
-    """The VLM a preset with this `vlm` section runs when no backend is given.
+def default_backend(vlm: VLMConfig, backend: BackendConfig | None = None) -> Any:
+    """The VLM a preset with these `vlm` and `backend` sections runs when no backend is given.
 
-    `vlm.query.preset_backend`, as the studies and the command line build it, so
-    `run_episode(preset, ...)` and `vlmsearch episode --preset ...` run one VLM. Built once
-    per section (the embedded VLM precomputes prototypes).
+    `vlm.query.build_vlm`, as the studies and the command line build it, so
+    `run_episode(preset, seed=S)` and `vlmsearch episode --preset ... --seed S` run one
+    VLM. Built once per pair of sections (the embedded VLM precomputes prototypes).
     """
-    from vlmsearch.vlm.query import preset_backend
+    from vlmsearch.vlm.query import build_vlm
 
-    return preset_backend(vlm)
+    return build_vlm(Preset("backend", vlm=vlm, backend=backend or BackendConfig()))
 
 
 @lru_cache(maxsize=8)
@@ -275,9 +275,19 @@ def _start(
     return env, obs, agent, iface, model
 
 
+def _planner(
+    preset: Preset, planner_name: str | None, planner_params: Mapping[str, Any] | None
+) -> tuple[str, dict[str, Any]]:
+    """(name, params) of the planner: the one named, else the preset's ``planner.spec``."""
+    if planner_name is None:
+        name, params = parse_planner(preset.planner.spec)
+        return name, {**params, **dict(planner_params or {})}
+    return planner_name, dict(planner_params or {})
+
+
 def check_episode(
     preset: Preset,
-    planner_name: str,
+    planner_name: str | None = None,
     planner_params: Mapping[str, Any] | None = None,
     seed: int = 0,
     *,
@@ -295,15 +305,15 @@ def check_episode(
     """
     if preset.team.robots != 1:
         preset = replace(preset, team=replace(preset.team, robots=1, starts=None))
-    _start(preset, planner_name, dict(planner_params or {}), seed, None, interface,
-           observation_model, None)  # fmt: skip
+    name, params = _planner(preset, planner_name, planner_params)
+    _start(preset, name, params, seed, None, interface, observation_model, None)
 
 
 def run_episode(
     preset: Preset,
-    planner_name: str,
-    planner_params: Mapping[str, Any] | None,
-    seed: int,
+    planner_name: str | None = None,
+    planner_params: Mapping[str, Any] | None = None,
+    seed: int = 0,
     *,
     backend: Any = None,
     interface: Any = None,
@@ -316,9 +326,12 @@ def run_episode(
     `query_pool` (a `concurrent.futures.Executor`) sends the queries of one step
     concurrently (remote backends); the answers are fused in the same order either way.
 
-    `backend` defaults to the preset's VLM (`default_backend`: the one the command line
-    runs), `interface` to the preset's (Direct-Score), `observation_model` to
-    `default_observation_model` of the preset's vocabulary. With `record_trace`, the result
+    A preset and a seed determine the episode: ``run_episode(preset, seed=S)`` runs the
+    preset's planner (``planner.spec``; `planner_name`/`planner_params` override it, as a
+    study's condition does) and `backend` defaults to the preset's VLM (`default_backend`
+    of its `backend` and `vlm` sections: what `vlmsearch episode` runs), `interface` to
+    the preset's (Direct-Score), `observation_model` to `default_observation_model` of the
+    preset's vocabulary. With `record_trace`, the result
     carries typed trace records (`StepRecord`: position, detections, queries with blur,
     quality, answer, image digest, weights and fused belief, the occupancy map, entropies,
     the identity posterior, and the plan chosen from there).
@@ -328,8 +341,8 @@ def run_episode(
             f"team.robots={preset.team.robots}: a team runs with vlmsearch.team.run_team_episode "
             "(`vlmsearch episode` or `team-study`), this loop runs one robot"
         )
-    params = dict(planner_params or {})
-    backend = backend if backend is not None else default_backend(preset.vlm)
+    planner_name, params = _planner(preset, planner_name, planner_params)
+    backend = backend if backend is not None else default_backend(preset.vlm, preset.backend)
     env, obs, agent, iface, model = _start(
         preset, planner_name, params, seed, backend, interface, observation_model, query_pool
     )

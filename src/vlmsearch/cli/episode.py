@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
-from typing import Any
 
 import typer
 
@@ -19,6 +19,7 @@ from vlmsearch.cli.replay import (
     check_outputs,
     write_outputs,
 )
+from vlmsearch.config import PlannerConfig
 from vlmsearch.registry import format_spec
 
 #: Fields `--json` always prints (the library result has a few more).
@@ -40,10 +41,11 @@ SUMMARY_FIELDS = (
 @app.command()
 def episode(
     preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
-    planner: str = typer.Option(
-        "eig",
+    planner: str | None = typer.Option(
+        None,
         help="Planner spec NAME or NAME:key=value:... (eig, random, coverage, plugins: "
-        "see `vlmsearch list planners`).",
+        "see `vlmsearch list planners`); the same as --set planner.spec=SPEC "
+        "(default: the preset's, eig).",
     ),
     alpha: float | None = typer.Option(
         None, callback=number(0.0), help="EIG spatial weight >= 0 (default 0.5)."
@@ -83,18 +85,17 @@ def episode(
     from vlmsearch.belief.calibration import load_observation_model
     from vlmsearch.episode import run_episode, write_trace
     from vlmsearch.planning import PLANNERS, get_params, make_planner
-    from vlmsearch.registry import parse_spec
-    from vlmsearch.study.search_study import BackendSpec, build_backend
+    from vlmsearch.planning.base import parse_planner
 
     extra = [] if vocabulary is None else [f"world.vocabulary={vocabulary}"]
     if description is not None:
         vocab = vocabulary or effective_preset(preset, sets, world=False).world.vocabulary
         extra.append(f"world.description={read_description(description, vocab, lenient)}")
+    if planner is not None:  # an alias of its --set key (later --set ones win)
+        extra.insert(0, f"planner.spec={planner}")
     p = effective_preset(preset, [*extra, *(sets or [])])
-    name = planner.split(":", 1)[0].strip().lower()
-    cls = PLANNERS[name]  # unknown: one line listing the registered planners
-    spec = parse_spec(planner, positional=tuple(getattr(cls, "spec_positional", ())))
-    params: dict[str, Any] = PLANNERS.check_params(name, spec.params)
+    # unknown: one line listing the registered planners
+    name, params = parse_planner(p.planner.spec)
     known = PLANNERS.parameters(name)
     for key, value in (("alpha", alpha), ("beta", beta), ("horizon", horizon)):
         if value is None:
@@ -106,6 +107,8 @@ def episode(
             )
         params[key] = value
     full = get_params(make_planner(name, **params))  # validates the combination
+    if (alpha, beta, horizon) != (None, None, None):  # the preset records what runs
+        p = dataclasses.replace(p, planner=PlannerConfig(format_spec(name, params)))
     planner = name
     iface = interface or p.search.interface
     from vlmsearch.vlm.interfaces import interface_names
@@ -131,12 +134,11 @@ def episode(
             fail("--mp4 is not available for a team episode (use --replay or --gif)")
         team_episode(p, planner, params, seed, iface, model, trace, replay, gif, fps, as_json)
         return
-    result = run_episode(
+    result = run_episode(  # the preset's VLM (`build_vlm`), as the library runs it
         p,
         planner,
         params,
         seed,
-        backend=build_backend(BackendSpec().for_preset(p)),
         interface=iface,
         observation_model=model,
         record_trace=trace is not None or wants_replay,

@@ -19,7 +19,8 @@ __all__ = ["SET_HELP", "SET_OPTION", "effective_preset", "preset_keys", "sets_fi
 
 SET_HELP = (
     "Override one preset field: SECTION.FIELD=VALUE, repeatable, later ones win. Sections: "
-    f"{', '.join(SECTIONS)} (vlm: the embedded VLM's profile and failure constants), and "
+    f"{', '.join(SECTIONS)} (vlm: the embedded VLM's profile and failure constants; backend: "
+    "kind, model, base_url, capabilities; planner: spec), and "
     "plain `trials`; e.g. --set sensor.image_radius=0 --set vlm.persistent_rate=0.1. "
     "`--set help` lists every key with its type and the preset's value."
 )
@@ -59,6 +60,11 @@ def _check(preset: Preset, *, world: bool) -> None:
 
     get_vocabulary(preset.world.vocabulary)
     get_interface(preset.search.interface)
+    from vlmsearch.planning.base import parse_planner
+    from vlmsearch.vlm.query import BACKENDS
+
+    parse_planner(preset.planner.spec)
+    BACKENDS[preset.backend.kind]  # unknown: one line listing the known backends
     if preset.search.stop is not None:
         from vlmsearch.planning.stopping import make_stop_rule
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -46,32 +47,36 @@ def backend_spec(
     preset: Preset | None = None,
     capabilities: str | None = None,
 ) -> BackendSpec:
-    """The study's `BackendSpec`, with `preset`'s `vlm` section when given.
+    """The study's `BackendSpec`, with `preset`'s `vlm` and `backend` sections when given.
 
-    For ``openai`` without --base-url, $OPENAI_BASE_URL is resolved here (as the openai
-    client resolves it), so config.json records the server the study talked to.
+    The flags override the preset's ``backend.*`` keys; ``--backend embedded`` (the
+    flag's default) leaves ``backend.kind`` to the preset. For ``openai`` without
+    --base-url, $OPENAI_BASE_URL is resolved here (as the openai client resolves it), so
+    config.json records the server the study talked to.
     """
     from vlmsearch.study.search_study import BackendSpec
     from vlmsearch.vlm.query import BACKENDS
 
-    if backend not in BACKENDS:
-        fail(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
     if replay and cache is None:
         fail("--replay needs --cache PATH")
     check_cache(cache)
-    if backend == "openai":
-        from vlmsearch.vlm.openai_backend import resolve_base_url
-
-        base_url = resolve_base_url(base_url)
     spec = BackendSpec(
-        kind=backend,
+        kind=None if backend == "embedded" else backend,
         model=model,
         base_url=base_url,
         cache_path=str(cache) if cache else None,
         replay=replay,
         capabilities=capabilities.strip() if capabilities else None,
     )
-    return spec if preset is None else spec.for_preset(preset)
+    if preset is not None:
+        spec = spec.for_preset(preset)
+    if spec.backend_kind not in BACKENDS:
+        fail(f"unknown backend {spec.backend_kind!r}; known: {', '.join(BACKENDS)}")
+    if spec.backend_kind == "openai":
+        from vlmsearch.vlm.openai_backend import resolve_base_url
+
+        spec = dataclasses.replace(spec, base_url=resolve_base_url(spec.base_url))
+    return spec
 
 
 def confirm_cost(spec: BackendSpec, interface: str, n_trials: int, yes: bool) -> None:

@@ -19,7 +19,7 @@ from vlmsearch.belief.semantic import SemanticBelief
 from vlmsearch.belief.spatial import SpatialBelief
 from vlmsearch.config import BlurConfig, SensorConfig
 from vlmsearch.planning.query_policy import EveryView, QueryPolicy
-from vlmsearch.registry import Registry, signature_params
+from vlmsearch.registry import Registry, parse_spec, signature_params
 
 __all__ = [
     "PLANNERS",
@@ -29,6 +29,7 @@ __all__ = [
     "Planner",
     "get_params",
     "make_planner",
+    "parse_planner",
     "planner_names",
     "register_planner",
 ]
@@ -124,6 +125,19 @@ def make_planner(name: str, **params: Any) -> Planner:
     becomes a float where the parameter is a float).
     """
     return PLANNERS.make(name, **params)  # type: ignore[no-any-return]
+
+
+def parse_planner(spec: str) -> tuple[str, dict[str, Any]]:
+    """A planner spec (``planner.spec``: ``eig`` or ``eig:alpha=0.5:beta=0.5``) as (name,
+    parameters checked against the constructor and converted by its annotations).
+
+    Bare values fill the planner's ``spec_positional`` names (the older ``eig:0.5:0.5``).
+    An unknown name lists the registered planners; a bad key or value raises `ConfigError`.
+    """
+    name = str(spec).split(":", 1)[0].strip().lower()
+    cls = PLANNERS[name]
+    parsed = parse_spec(str(spec), positional=tuple(getattr(cls, "spec_positional", ())))
+    return parsed.name, PLANNERS.check_params(parsed.name, parsed.params)
 
 
 def get_params(planner: Any) -> dict[str, Any]:

@@ -345,7 +345,7 @@ def run_search_study(
     ex = make_executor(executor, workers=workers, address=address, concurrency=concurrency)
     client = _client_share(ClientLimits(concurrency, rpm, tpm), executor, workers)
     backend = (backend or BackendSpec()).for_preset(preset)
-    backend_options(backend.kind, backend.capabilities, client)
+    backend_options(backend.backend_kind, backend.capabilities, client)
     interface = interface or preset.search.interface
     check_runs([preset], conditions, seed=seed, interface=interface, observation_model=calibration)
     config = {

@@ -131,7 +131,7 @@ def run_team_episode(
     model = observation_model or single._default_model(tasks[0].vocabulary.name)
     model.check_vocabulary(tasks[0].vocabulary)
     iface = get_interface(interface if interface is not None else preset.search.interface)
-    be = backend if backend is not None else single.default_backend(preset.vlm)
+    be = backend if backend is not None else single.default_backend(preset.vlm, preset.backend)
     queries = attribute_queries(tasks[0].vocabulary)
 
     def planner() -> Any:

@@ -25,14 +25,21 @@ from typing import Any
 
 import numpy as np
 
-from vlmsearch.config import VLMConfig
+from vlmsearch.config import Preset, VLMConfig
 from vlmsearch.errors import ConfigError
 from vlmsearch.registry import Registry
 from vlmsearch.vlm.base import AttributeQuery, Backend, BackendError, Usage, VLMResponse
 from vlmsearch.vlm.errors import MalformedAnswerError
 from vlmsearch.vlm.interfaces import ElicitationInterface, get_interface
 
-__all__ = ["BACKENDS", "QueryResult", "make_backend", "preset_backend", "query_vlm"]
+__all__ = [
+    "BACKENDS",
+    "QueryResult",
+    "build_vlm",
+    "make_backend",
+    "preset_backend",
+    "query_vlm",
+]
 
 
 @dataclass(frozen=True)
@@ -175,6 +182,20 @@ def _openai(model: str | None = None, base_url: str | None = None, **kw: Any) ->
     return backend
 
 
+def build_vlm(preset: Preset, **options: Any) -> Backend:
+    """The VLM a preset runs: its `backend` section with its `vlm` section.
+
+    The one constructor behind the library's default (`run_episode` without a backend), the
+    studies (`study.backends.build_backend`) and every command, so one preset is one VLM
+    (same kind, model, server, capabilities, constants and model name) whichever of them
+    runs it. `options` go to the backend's factory (a remote backend's rate limits).
+    """
+    b = preset.backend
+    if b.capabilities is not None:
+        options = {"capabilities": b.capabilities, **options}
+    return make_backend(b.kind, b.model, b.base_url, vlm=preset.vlm, **options)
+
+
 def preset_backend(
     vlm: VLMConfig | None,
     kind: str = "embedded",
@@ -183,15 +204,16 @@ def preset_backend(
     base_url: str | None = None,
     **options: Any,
 ) -> Backend:
-    """The backend a preset runs: `kind` (default the embedded VLM) with its `vlm` section.
+    """`build_vlm` of a preset with this `vlm` section and backend (`vlm` None: the
+    profile's own constants); kept for callers that hold the sections, not a preset."""
+    from vlmsearch.config import BackendConfig
 
-    The one constructor behind the library's default (`run_episode` without a backend), the
-    studies (`study.search_study.BackendSpec`) and every command, so one preset is one VLM
-    (same constants, same model name) whichever of them runs it. `vlm` None is
-    `VLMConfig()` (the profile's own constants); `options` go to the factory.
-    """
-    cfg = vlm if vlm is not None else VLMConfig()
-    return make_backend(kind, model, base_url, vlm=cfg, **options)
+    caps = options.pop("capabilities", None)
+    if caps is not None and not isinstance(caps, str):  # a parsed `Capabilities`
+        options["capabilities"] = caps
+        caps = None
+    backend = BackendConfig(kind, model, base_url, caps)
+    return build_vlm(Preset("backend", vlm=vlm or VLMConfig(), backend=backend), **options)
 
 
 def _takes_vlm(factory: Callable[..., Backend]) -> bool:
