@@ -195,3 +195,49 @@ def test_a_study_folder_written_before_the_sections_resumes(
     # another backend is another study
     assert main([*_fixture_argv(out), "--set", "backend.kind=embedded-ideal"]) == 2
     assert "holds a different study" in (err := capsys.readouterr().err) and "embedded-ideal" in err
+
+
+# -- the horizon's one home is search.horizon ------------------------------------------------
+
+
+def test_horizon_flag_is_an_alias_of_search_horizon(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    flag = _cli_trace(tmp_path, capsys, "--preset", "quick", "--horizon", "2", "--seed", "1")
+    key = _cli_trace(
+        tmp_path, capsys, "--preset", "quick", "--set", "search.horizon=2", "--seed", "1"
+    )
+    assert [_untimed(r) for r in flag] == [_untimed(r) for r in key]
+    assert flag[0]["preset"]["search"]["horizon"] == 2 and flag[0]["planner_params"] == {}
+    # the planner plans over the preset's horizon: paths of two moves
+    assert {len(r["path"]) for r in flag[1:] if r.get("path")} == {2}
+    # and it applies to any planner (the view carries it), not only to eig
+    rand = _cli_trace(
+        tmp_path, capsys, "--preset", "quick", "--planner", "random", "--horizon", "2"
+    )
+    assert rand[0]["preset"]["search"]["horizon"] == 2
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--planner", "eig:horizon=3"],
+        ["--set", "planner.spec=eig:alpha=1:beta=0:horizon=3"],
+    ],
+)
+def test_a_horizon_in_a_planner_spec_is_refused_with_the_set_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str]
+) -> None:
+    out = tmp_path / "t.jsonl"
+    assert main(["episode", "--preset", "quick", *argv, "--trace", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--set search.horizon=3" in err[0] and not out.exists()
+
+
+def test_a_horizon_in_a_condition_or_planner_params_is_refused() -> None:
+    from vlmsearch.study.conditions import parse_condition
+
+    with pytest.raises(ConfigError, match=r"--set search\.horizon=3"):
+        parse_condition("eig:alpha=1:beta=0:horizon=3")
+    with pytest.raises(ConfigError, match=r"--set search\.horizon=4"):
+        run_episode(get_preset("quick"), "eig", {"horizon": 4}, seed=0)

@@ -36,7 +36,7 @@ from vlmsearch.belief.observation_model import SemanticObservationModel, default
 from vlmsearch.config import BackendConfig, Preset, VLMConfig
 from vlmsearch.env.core import SearchEnv
 from vlmsearch.errors import ConfigError
-from vlmsearch.planning.base import make_planner, parse_planner
+from vlmsearch.planning.base import check_run_params, make_planner, parse_planner
 from vlmsearch.records import (
     OCCUPANCY_ENCODING,
     TRACE_FORMAT,
@@ -279,6 +279,7 @@ def _planner(
     preset: Preset, planner_name: str | None, planner_params: Mapping[str, Any] | None
 ) -> tuple[str, dict[str, Any]]:
     """(name, params) of the planner: the one named, else the preset's ``planner.spec``."""
+    check_run_params(planner_params or {}, "planner_params")  # the horizon: search.horizon
     if planner_name is None:
         name, params = parse_planner(preset.planner.spec)
         return name, {**params, **dict(planner_params or {})}

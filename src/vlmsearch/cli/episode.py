@@ -53,7 +53,9 @@ def episode(
     beta: float | None = typer.Option(
         None, callback=number(0.0), help="EIG semantic weight >= 0 (default 0.5)."
     ),
-    horizon: int | None = typer.Option(None, min=1, max=7, help="EIG horizon (default: preset)."),
+    horizon: int | None = typer.Option(
+        None, min=1, max=7, help="Planning horizon: the same as --set search.horizon=H."
+    ),
     seed: int = seed_option(0, "Episode seed (environment, sensor, images)."),
     interface: str | None = typer.Option(None, help="Elicitation interface (default: preset)."),
     calibration: Path | None = typer.Option(
@@ -91,13 +93,16 @@ def episode(
     if description is not None:
         vocab = vocabulary or effective_preset(preset, sets, world=False).world.vocabulary
         extra.append(f"world.description={read_description(description, vocab, lenient)}")
-    if planner is not None:  # an alias of its --set key (later --set ones win)
+    # flags that set a preset field are aliases of their --set key (later --set ones win)
+    if horizon is not None:
+        extra.insert(0, f"search.horizon={horizon}")
+    if planner is not None:
         extra.insert(0, f"planner.spec={planner}")
     p = effective_preset(preset, [*extra, *(sets or [])])
     # unknown: one line listing the registered planners
     name, params = parse_planner(p.planner.spec)
     known = PLANNERS.parameters(name)
-    for key, value in (("alpha", alpha), ("beta", beta), ("horizon", horizon)):
+    for key, value in (("alpha", alpha), ("beta", beta)):
         if value is None:
             continue
         if key not in known:
@@ -107,7 +112,7 @@ def episode(
             )
         params[key] = value
     full = get_params(make_planner(name, **params))  # validates the combination
-    if (alpha, beta, horizon) != (None, None, None):  # the preset records what runs
+    if (alpha, beta) != (None, None):  # the preset records what runs
         p = dataclasses.replace(p, planner=PlannerConfig(format_spec(name, params)))
     planner = name
     iface = interface or p.search.interface

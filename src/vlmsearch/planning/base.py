@@ -18,6 +18,7 @@ from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.belief.semantic import SemanticBelief
 from vlmsearch.belief.spatial import SpatialBelief
 from vlmsearch.config import BlurConfig, SensorConfig
+from vlmsearch.errors import ConfigError
 from vlmsearch.planning.query_policy import EveryView, QueryPolicy
 from vlmsearch.registry import Registry, parse_spec, signature_params
 
@@ -27,6 +28,7 @@ __all__ = [
     "Cell",
     "PlanResult",
     "Planner",
+    "check_run_params",
     "get_params",
     "make_planner",
     "parse_planner",
@@ -50,7 +52,8 @@ class AgentView:
                          from there).
     sensor:              the agent's model of its occupancy sensor (radius, p_d, p_fa).
     observation_model:   the semantic observation model (VLM answers given truth and quality).
-    horizon:             default planning horizon H (a planner parameter may override it).
+    horizon:             planning horizon H: in a run, the preset's ``search.horizon``
+                         (its one home; a run's planner spec may not set it).
     requery_same_cell:   the query policy (False: no re-query from a cell already used).
     blur:                the agent's model of the camera blur: U[low, high] per view, plus
                          ``distance_slope`` per cell of viewing distance (the planner values
@@ -137,7 +140,22 @@ def parse_planner(spec: str) -> tuple[str, dict[str, Any]]:
     name = str(spec).split(":", 1)[0].strip().lower()
     cls = PLANNERS[name]
     parsed = parse_spec(str(spec), positional=tuple(getattr(cls, "spec_positional", ())))
+    check_run_params(parsed.params, f"planner {str(spec).strip()!r}")
     return parsed.name, PLANNERS.check_params(parsed.name, parsed.params)
+
+
+def check_run_params(params: Mapping[str, Any], where: str) -> None:
+    """Refuse a planner parameter whose one home in a run is the preset (`ConfigError`).
+
+    The horizon is ``search.horizon`` (what `AgentView.horizon` carries to every planner);
+    a planner's own ``horizon`` is for a planner used on its own (tests, benchmarks), so a
+    run's planner spec, condition or parameters may not set it a second way.
+    """
+    if "horizon" in params:
+        raise ConfigError(
+            f"{where}: the horizon is the preset's; use --set search.horizon="
+            f"{params['horizon']} (search.horizon) instead of horizon= in a planner spec"
+        )
 
 
 def get_params(planner: Any) -> dict[str, Any]:

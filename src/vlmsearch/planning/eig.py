@@ -127,7 +127,9 @@ class EIGPlanner:
     alpha, beta:
         Weights of spatial and semantic EIG (both >= 0, not both 0).
     horizon:
-        Path length H; None uses the agent's configured horizon.
+        Path length H; None (always, in a run) reads the view's, the preset's
+        ``search.horizon``. A value is for the planner used on its own (tests, benchmarks):
+        a run's spec refuses ``horizon=`` (`planning.base.check_run_params`).
     spatial:
         "exact" (default, closed-form eq. 13) or "mc" (eq. 16 rollouts, `mc_samples` maps).
     semantic_samples:

@@ -16,6 +16,7 @@ from typing import Any
 
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning import PLANNERS, get_params, make_planner
+from vlmsearch.planning.base import check_run_params
 from vlmsearch.registry import format_spec, parse_spec
 
 __all__ = ["PAPER_CONDITIONS", "Condition", "parse_condition", "parse_conditions"]
@@ -73,6 +74,7 @@ def parse_condition(spec: str) -> Condition:
         )
     cls = PLANNERS[name]
     parsed = parse_spec(text, positional=tuple(getattr(cls, "spec_positional", ())))
+    check_run_params(parsed.params, f"condition {text!r}")  # the horizon: search.horizon
     try:
         checked = PLANNERS.check_params(name, parsed.params)
         order = list(PLANNERS.parameters(name))
