@@ -12,11 +12,12 @@ import dataclasses
 import math
 import numbers
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from vlmsearch.errors import ConfigError
+from vlmsearch.registry import parse_spec
 
 __all__ = [
     "IN_PROCESS_BACKENDS",
@@ -45,6 +46,7 @@ __all__ = [
     "get_preset",
     "override_keys",
     "parse_candidate_count",
+    "parse_config_spec",
     "parse_count_prior",
     "parse_override",
 ]
@@ -104,47 +106,75 @@ def check_finite(value: Any, name: str, lo: float, hi: float) -> None:
     _check(ok, f"{name} must be a finite number in [{lo:g}, {hi:g}], got {value!r}")
 
 
+def parse_config_spec(
+    spec: str, field: str, forms: Mapping[str, tuple[str, ...]], usage: str
+) -> tuple[str, dict[str, Any]]:
+    """A config field's spec in the one grammar ``name:key=value:...`` (`registry.parse_spec`).
+
+    `forms` maps each allowed name to its keys, all required, in the order bare values fill
+    them (the documented shorthands: ``assumed:12`` = ``assumed:k=12``). The text is kept
+    as written (files keep their values); a mistake is one `ConfigError` naming `field`.
+    """
+    text = str(spec).strip()
+    name = text.split(":", 1)[0].strip().lower()
+    keys = forms.get(name)
+    if keys is None:
+        raise ConfigError(f"{field} {text!r}: use {usage}")
+    try:
+        params = parse_spec(text, positional=keys).params
+    except ConfigError as exc:
+        raise ConfigError(f"{field} {text!r}: {exc} (use {usage})") from None
+    wrong = [k for k in params if k not in keys]
+    missing = [k for k in keys if k not in params]
+    if wrong or missing:
+        raise ConfigError(f"{field} {text!r}: use {usage}")
+    return name, params
+
+
+def _spec_int(value: Any, what: str, lo: int, hi: int) -> int:
+    if isinstance(value, float) and value.is_integer():  # ``uniform:1.0,5.0`` as before
+        value = int(value)
+    _check(
+        isinstance(value, int) and not isinstance(value, bool),
+        f"{what} needs an integer >= {lo}",
+    )
+    _check(value >= lo, f"{what} needs a value >= {lo}")
+    _check(value <= hi, f"{what} must be at most {hi}")
+    return int(value)
+
+
+_CANDIDATE_COUNT = {"known": (), "unknown": (), "assumed": ("k",)}
+_COUNT_PRIOR = {"uniform": ("lo", "hi"), "poisson": ("mean",)}
+
+
 def parse_candidate_count(spec: str) -> tuple[str, int | None]:
-    """``known`` | ``assumed:K`` (K >= 1) | ``unknown`` → (mode, K or None); else ConfigError."""
-    s = str(spec).strip()
-    if s in ("known", "unknown"):
-        return s, None
-    mode, _, k = s.partition(":")
-    if mode == "assumed":
-        try:
-            n = int(k)
-        except ValueError:
-            n = 0
-            _check(False, f"candidate_count {s!r}: assumed:K needs an integer K >= 1")
-        _check(n >= 1, f"candidate_count {s!r}: assumed:K needs K >= 1")
-        _check(n <= MAX_CANDIDATES, f"candidate_count {s!r}: K must be at most {MAX_CANDIDATES}")
-        return "assumed", n
-    raise ConfigError(f"candidate_count {s!r}: use known, assumed:K or unknown")
+    """``known`` | ``unknown`` | ``assumed:k=K`` (shorthand ``assumed:K``, 1 <= K) → (mode,
+    K or None); else ConfigError."""
+    usage = "known, unknown or assumed:k=K (assumed:K), K >= 1"
+    mode, params = parse_config_spec(spec, "candidate_count", _CANDIDATE_COUNT, usage)
+    if mode != "assumed":
+        return mode, None
+    what = f"candidate_count {str(spec).strip()!r}: assumed:K"
+    return mode, _spec_int(params["k"], what, 1, MAX_CANDIDATES)
 
 
 def parse_count_prior(spec: str) -> tuple[str, float, float]:
-    """``uniform:LO,HI`` (1 <= LO <= HI) or ``poisson:MEAN`` (MEAN > 0) → (kind, a, b)."""
+    """``uniform:lo=LO:hi=HI`` (1 <= LO <= HI; shorthands ``uniform:LO:HI`` and the older
+    ``uniform:LO,HI``) or ``poisson:mean=MEAN`` (MEAN > 0; ``poisson:MEAN``) → (kind, a, b)."""
     s = str(spec).strip()
-    kind, _, rest = s.partition(":")
-    vals = [v.strip().partition("=")[2] or v.strip() for v in rest.replace(":", ",").split(",")]
-    try:
-        nums = [float(v) for v in vals if v]
-    except ValueError:
-        nums = []
-    if kind == "uniform" and len(nums) == 2 and all(float(x).is_integer() for x in nums):
-        lo, hi = int(nums[0]), int(nums[1])
-        _check(lo >= 1, f"count_prior {s!r}: needs LO >= 1")
+    usage = "uniform:lo=LO:hi=HI (uniform:LO,HI) or poisson:mean=MEAN (poisson:MEAN)"
+    # the comma of ``uniform:LO,HI`` (written before the one grammar) separates parameters
+    kind, params = parse_config_spec(s.replace(",", ":"), "count_prior", _COUNT_PRIOR, usage)
+    if kind == "uniform":
+        lo = _spec_int(params["lo"], f"count_prior {s!r}: LO", 1, MAX_CANDIDATES)
+        hi = _spec_int(params["hi"], f"count_prior {s!r}: HI", 1, MAX_CANDIDATES)
         _check(lo <= hi, f"count_prior {s!r}: needs LO <= HI")
-        _check(hi <= MAX_CANDIDATES, f"count_prior {s!r}: HI must be at most {MAX_CANDIDATES}")
         return "uniform", float(lo), float(hi)
-    if kind == "poisson" and len(nums) == 1:
-        _check(math.isfinite(nums[0]) and nums[0] > 0, f"count_prior {s!r}: the mean must be > 0")
-        _check(
-            nums[0] <= MAX_CANDIDATES,
-            f"count_prior {s!r}: the mean must be at most {MAX_CANDIDATES}",
-        )
-        return "poisson", nums[0], 0.0
-    raise ConfigError(f"count_prior {s!r}: use uniform:LO,HI or poisson:MEAN")
+    mean = params["mean"]
+    ok = isinstance(mean, int | float) and not isinstance(mean, bool) and mean > 0
+    _check(ok, f"count_prior {s!r}: the mean must be a number > 0")
+    _check(mean <= MAX_CANDIDATES, f"count_prior {s!r}: the mean must be at most {MAX_CANDIDATES}")
+    return "poisson", float(mean), 0.0
 
 
 def count_support_max(count_prior: str, n_cells: int) -> int:
@@ -397,6 +427,9 @@ class PlannerConfig:
         return self.spec.split(":", 1)[0].strip().lower()
 
 
+_SHARING = {"full": (), "none": (), "periodic": ("every",)}
+
+
 @dataclass(frozen=True)
 class TeamConfig:
     """A team of robots sharing the search (`vlmsearch.team`, docs/team.md).
@@ -405,9 +438,10 @@ class TeamConfig:
     episode runs today's single-robot loop). `starts`: one cell per robot (None: spread
     around the grid centre, `world.team.default_starts`). `sharing`: "full" (one belief fed
     by every robot), "none" (a belief per robot; the team stops when any robot's reaches
-    η) or "periodic:M" (own beliefs, evidence fused every M steps). `planning`:
-    "coordinated" (sequential greedy EIG) or "independent". `max_queries_per_step`: a
-    shared VLM budget per team step, allocated by semantic EIG (None: no cap).
+    η) or "periodic:every=M" (shorthand "periodic:M"; own beliefs, evidence fused every M
+    steps). `planning`: "coordinated" (sequential greedy EIG) or "independent".
+    `max_queries_per_step`: a shared VLM budget per team step, allocated by semantic EIG
+    (None: no cap).
     """
 
     robots: int = 1
@@ -436,21 +470,13 @@ class TeamConfig:
 
     @property
     def sharing_period(self) -> int | None:
-        """Steps between evidence fusions: 1 for "full", None for "none", M for "periodic:M"."""
-        s = str(self.sharing).strip()
-        if s == "full":
-            return 1
-        if s == "none":
-            return None
-        kind, sep, m = s.partition(":")
-        if kind == "periodic" and sep:
-            try:
-                period = int(m)
-            except ValueError:
-                raise ConfigError(f"team.sharing={s}: M must be an integer >= 1") from None
-            _check(period >= 1, f"team.sharing={s}: M must be >= 1")
-            return period
-        raise ConfigError(f"unknown team.sharing {s!r}; known: full, none, periodic:M (M >= 1)")
+        """Steps between evidence fusions: 1 for "full", None for "none", M for
+        "periodic:every=M" ("periodic:M")."""
+        usage = "full, none or periodic:every=M (periodic:M), M >= 1"
+        mode, params = parse_config_spec(self.sharing, "team.sharing", _SHARING, usage)
+        if mode == "periodic":
+            return _spec_int(params["every"], f"team.sharing={self.sharing}: M", 1, MAX_STEPS)
+        return 1 if mode == "full" else None
 
 
 @dataclass(frozen=True)
