@@ -49,7 +49,11 @@ validation:
 nav:
   - Home: index.md
   - Quick start: quickstart.md
+  - The command line: commands.md
+  - Study folders: outputs.md
   - Concepts: concepts.md
+  - The model: model.md
+  - Results: results.md
   - Studies:
       - reproduce (all three): studies/reproduce.md
       - Calibration: studies/calibration.md
@@ -74,4 +78,5 @@ nav:
       - Baselines from the field: baselines.md
       - Teams of robots: team.md
       - Same results on every machine: reproducibility.md
+      - Development: development.md
   - API reference: api.md

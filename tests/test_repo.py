@@ -1,5 +1,6 @@
-"""Repository contracts: the README's test command is exactly what CI runs, after the lint,
-format and type checks; the packaging metadata and the files a release needs."""
+"""Repository contracts: the README is a short front door whose example runs and whose links
+resolve, its test command is exactly what CI runs, after the lint, format and type checks;
+the packaging metadata and the files a release needs."""
 
 from __future__ import annotations
 
@@ -23,6 +24,66 @@ def test_readme_has_two_commands() -> None:
     assert len(cmds) == 2
     assert "pip install" in cmds[0] and "vlmsearch" in cmds[0]
     assert "pytest" in cmds[1]
+
+
+#: The README is the front door; everything else lives in docs/ (issue 26).
+README_MAX_LINES = 150
+
+
+def test_readme_is_a_front_door_of_at_most_150_lines() -> None:
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) <= README_MAX_LINES, f"README.md has {len(lines)} lines; move detail to docs/"
+
+
+def test_readme_python_example_runs_and_prints_what_it_says(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """The README's one Python block runs as written; its trailing `# ...` comment lines are
+    the output it prints."""
+    blocks = re.findall(r"```python\n(.+?)```", (ROOT / "README.md").read_text(), re.S)
+    assert len(blocks) == 1
+    code = blocks[0]
+    expected = [ln[2:] for ln in code.splitlines() if ln.startswith("# ")]
+    assert expected, "the example states its output in trailing comments"
+    exec(compile(code, "README.md", "exec"), {"__name__": "readme_example"})
+    assert capsys.readouterr().out.splitlines() == expected
+
+
+def test_readme_links_and_picture_exist() -> None:
+    text = (ROOT / "README.md").read_text()
+    targets = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text)
+    local = [t for t in targets if "://" not in t]
+    assert any(t.endswith(".png") for t in local), "one picture"
+    assert len(local) >= 10  # where to read on
+    missing = [t for t in local if not (ROOT / t).is_file()]
+    assert not missing, missing
+
+
+def _table(path: Path, header: str) -> list[str]:
+    lines = path.read_text().splitlines()
+    start = lines.index(header)
+    rows = []
+    for line in lines[start:]:
+        if not line.startswith("|"):
+            break
+        rows.append(line)
+    return rows
+
+
+def test_readme_results_table_is_the_results_page_table() -> None:
+    header = next(
+        ln for ln in (ROOT / "README.md").read_text().splitlines() if ln.startswith("| condition")
+    )
+    readme = _table(ROOT / "README.md", header)
+    assert len(readme) == 2 + 7  # the seven conditions of the paper study
+    assert readme == _table(ROOT / "docs" / "results.md", header)
+
+
+def test_development_page_gives_the_readme_commands() -> None:
+    text = (ROOT / "docs" / "development.md").read_text()
+    section = text.split("## The two commands", 1)[1].split("\n## ", 1)[0]
+    block = re.findall(r"```bash\n(.+?)\n```", section, re.S)[0]
+    assert block.splitlines() == _readme_commands()
 
 
 def test_ci_runs_exactly_the_readme_test_command() -> None:
