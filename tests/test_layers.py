@@ -16,7 +16,9 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "vlmsearch"
 
 LAYERS: dict[str, int] = {
-    "__init__": 0,
+    # the package's front door (`import vlmsearch`): it names the public API of every layer,
+    # loaded on first use; no module imports a name from it but `__version__`
+    "__init__": 10,
     "__main__": 9,
     "config": 0,
     "config_sections": 0,
@@ -79,13 +81,31 @@ def test_no_upward_import() -> None:
         for line, mod in _imported(path):
             parts = mod.split(".")
             if len(parts) < 2:
-                continue  # `import vlmsearch` (the version) is layer 0
+                continue  # `from vlmsearch import __version__`: see test_only_the_version...
             target = parts[1]
             if target not in LAYERS:
                 continue
             if LAYERS[target] > own:
                 bad.append(f"{path.relative_to(SRC)}:{line} imports {mod}")
     assert not bad, "upward imports:\n" + "\n".join(bad)
+
+
+def test_only_the_version_is_imported_from_the_front_door() -> None:
+    # the front door imports every layer (lazily), so a module that took a public name from
+    # it would import upward through it
+    bad = []
+    for path in _modules():
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.module == "vlmsearch" and not node.level:
+                names = {a.name for a in node.names}
+                # `from vlmsearch import episode` is a submodule, not a front-door name
+                if names - {"__version__"} - {m.name for m in _submodules()}:
+                    bad.append(f"{path.relative_to(SRC)}:{node.lineno}")
+    assert not bad, "import these from their home module, not from vlmsearch: " + ", ".join(bad)
+
+
+def _submodules() -> list[Path]:
+    return [p.with_suffix("") for p in SRC.iterdir() if p.suffix == ".py" or p.is_dir()]
 
 
 def test_the_walker_sees_function_level_imports(tmp_path: Path) -> None:
