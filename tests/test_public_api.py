@@ -103,5 +103,18 @@ def test_the_api_page_example_runs() -> None:
     exec(compile(block, str(API_DOC), "exec"), {})  # our own docs page
 
 
+def test_the_import_paths_outside_tests_rely_on_still_work() -> None:
+    # DESIGN.md section 7: these paths stay, wherever the code behind them moves
+    from vlmsearch.belief import SemanticBelief, SpatialBelief
+    from vlmsearch.belief.semantic import identity_posterior, semantic_entropy
+    from vlmsearch.planning import enumerate_paths
+
+    pi, pi0 = identity_posterior([0.9, 0.2], 3)
+    assert abs(float(sum(pi)) + pi0 - 1.0) < 1e-12
+    assert semantic_entropy(pi, pi0, 3) > 0
+    assert enumerate_paths((0, 0), 1, (3, 3)).shape == (3, 1, 2)
+    assert SpatialBelief and SemanticBelief
+
+
 if __name__ == "__main__":
     sys.stdout.write(snapshot())
