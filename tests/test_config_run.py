@@ -241,3 +241,34 @@ def test_a_horizon_in_a_condition_or_planner_params_is_refused() -> None:
         parse_condition("eig:alpha=1:beta=0:horizon=3")
     with pytest.raises(ConfigError, match=r"--set search\.horizon=4"):
         run_episode(get_preset("quick"), "eig", {"horizon": 4}, seed=0)
+
+
+@pytest.mark.parametrize("command", ["search-study", "reproduce"])
+def test_a_study_runs_and_records_the_preset_backend(
+    command: str,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import vlmsearch.study.reproduce as rp
+
+    tiny = rp.ReproduceSize(calibration_targets=60, interface_targets=6, trials=1, n_boot=20)
+    monkeypatch.setattr(rp, "QUICK", tiny)
+    out = tmp_path / "s"
+    argv = {
+        "search-study": _fixture_argv(out)[:-3] + ["--out", str(out)],
+        "reproduce": ["reproduce", "--quick", "--out", str(out)],
+    }[command]
+    assert main([*argv, "--set", "backend.kind=embedded-ideal"]) == 0
+    capsys.readouterr()
+    cfg_path = out / "config.json" if command == "search-study" else out / "search" / "config.json"
+    cfg = json.loads(cfg_path.read_text())
+    assert cfg["preset"]["backend"]["kind"] == "embedded-ideal"
+    assert cfg["backend"]["kind"] == "embedded-ideal"  # what ran is what the preset says
+
+
+def test_reproduce_lists_a_changed_late_section() -> None:
+    from vlmsearch.study.reproduce import preset_overrides
+
+    p = apply_overrides(get_preset("quick"), ["backend.kind=embedded-ideal", "team.robots=2"])
+    assert preset_overrides(p) == ["team.robots=2", "backend.kind=embedded-ideal"]

@@ -153,8 +153,11 @@ def reproduce(
     n_trials = trials or size.trials
     out = Path(out)
     limits = ClientLimits(concurrency, rpm, tpm)
-    spec = BackendSpec(
-        kind=backend, model=model, base_url=base_url, capabilities=capabilities
+    spec = BackendSpec(  # "embedded", the default, leaves the kind to the preset's backend
+        kind=None if backend == "embedded" else backend,
+        model=model,
+        base_url=base_url,
+        capabilities=capabilities,
     ).for_preset(p)
     be = build_backend(spec, limits)  # a bad model or URL fails before the folder exists
     # every argument of the last stage too, before the first stage spends a query
@@ -288,8 +291,8 @@ def reproduce(
 
 def preset_overrides(p: Preset) -> list[str]:
     """``SECTION.FIELD=value`` of each field where `p` differs from the preset it is named after."""
-    try:
-        base = get_preset(p.name).to_dict()
+    try:  # every section (to_dict leaves out the team, backend and planner at defaults)
+        base = dataclasses.asdict(get_preset(p.name))
     except ConfigError:
         return []
     out = []
