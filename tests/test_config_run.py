@@ -256,7 +256,7 @@ def test_a_study_runs_and_records_the_preset_backend(
     monkeypatch.setattr(rp, "QUICK", tiny)
     out = tmp_path / "s"
     argv = {
-        "search-study": _fixture_argv(out)[:-3] + ["--out", str(out)],
+        "search-study": _fixture_argv(out),
         "reproduce": ["reproduce", "--quick", "--out", str(out)],
     }[command]
     assert main([*argv, "--set", "backend.kind=embedded-ideal"]) == 0
