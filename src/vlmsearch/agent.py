@@ -173,26 +173,7 @@ class Agent:
         and fused (eq. 7), the others are skipped (`skip_view`); the answers are returned
         (and kept in `last_queries`).
         """
-        position = (int(obs["position"][0]), int(obs["position"][1]))
-        det = np.asarray(obs["detections"])
-        cells = footprint_cells(position, self.task.shape, self.sensor.radius)
-        detected = det[cells[:, 0], cells[:, 1]]
-        if np.any(detected < 0):
-            raise ValueError("the observation's detections do not cover the sensor footprint")
-        views = tuple(obs["views"])
-        occ = OccupancyObservation(
-            position=position,
-            cells=cells,
-            detected=detected.astype(bool),
-            object_cells=tuple((int(v["cell"][0]), int(v["cell"][1])) for v in views),
-        )
-        wanted = set(self.observe_occupancy(occ))
-        x, y = position
-        new = [
-            KeptView(c, position, max(abs(c[0] - x), abs(c[1] - y)), np.asarray(v["image"]), s)
-            for c, v, s in ((as_cell(v["cell"]), v, int(v["seed"])) for v in views)
-            if c in wanted
-        ]
+        new = self.sense(obs)
         policy = self.policy_now()
         offered = new + self.kept_views
         chosen = self.choose_views([(k.cell, k.distance) for k in offered], policy)
@@ -216,6 +197,34 @@ class Agent:
         self.kept_views = kept
         self.last_queries = tuple(answers)
         return self.last_queries
+
+    def sense(self, obs: Mapping[str, Any]) -> list[KeptView]:
+        """Fuse the occupancy part of one `SearchEnv` observation (eq. 3–5); return its
+        camera views the agent may query now (not yet judged by the query policy).
+
+        The first half of `observe`; a team's shared query budget (`team.budget`) calls it
+        and then chooses among the views of every robot.
+        """
+        position = (int(obs["position"][0]), int(obs["position"][1]))
+        det = np.asarray(obs["detections"])
+        cells = footprint_cells(position, self.task.shape, self.sensor.radius)
+        detected = det[cells[:, 0], cells[:, 1]]
+        if np.any(detected < 0):
+            raise ValueError("the observation's detections do not cover the sensor footprint")
+        views = tuple(obs["views"])
+        occ = OccupancyObservation(
+            position=position,
+            cells=cells,
+            detected=detected.astype(bool),
+            object_cells=tuple((int(v["cell"][0]), int(v["cell"][1])) for v in views),
+        )
+        wanted = set(self.observe_occupancy(occ))
+        x, y = position
+        return [
+            KeptView(c, position, max(abs(c[0] - x), abs(c[1] - y)), np.asarray(v["image"]), s)
+            for c, v, s in ((as_cell(v["cell"]), v, int(v["seed"])) for v in views)
+            if c in wanted
+        ]
 
     def act(self, obs: Mapping[str, Any], rng: np.random.Generator | None = None) -> Action:
         """Observe, then decide: `Declare` the argmax once max π ≥ η (eq. 18–19), else plan
@@ -290,11 +299,18 @@ class Agent:
         asked = set(best.values())
         return [i in asked for i in range(len(looks))]
 
-    def skip_view(self, cell: Cell) -> None:
-        """Leave a view unasked: nothing is fused, but the viewpoint is used (no re-image)."""
+    def skip_view(self, cell: Cell, position: Cell | None = None) -> None:
+        """Leave a view unasked: nothing is fused, but the viewpoint is used (no re-image).
+
+        `position`: the robot cell the view was taken from (default: the current one)."""
         cell = (int(cell[0]), int(cell[1]))
+        at = self.position if position is None else as_cell(position)
         self.stats.skipped_views += 1
-        self.queried_from[cell] = self.queried_from.get(cell, frozenset()) | {self.position}
+        self.queried_from[cell] = self.queried_from.get(cell, frozenset()) | {at}
+
+    def forget_kept_views(self) -> None:
+        """Drop the views a threshold policy kept (a team's shared budget keeps none)."""
+        self.kept_views = []
 
     def perceive(
         self, cell: Cell, image: np.ndarray, *, seed: int, position: Cell | None = None
@@ -332,13 +348,16 @@ class Agent:
         self.observe_semantic(obs)
         return obs
 
-    def observe_semantic(self, obs: SemanticObservation) -> None:
-        """Fuse one VLM answer (eq. 7) with reliability from the observation model."""
+    def observe_semantic(self, obs: SemanticObservation, *, own: bool = True) -> None:
+        """Fuse one VLM answer (eq. 7) with reliability from the observation model.
+
+        `own=False`: another robot's answer (a team's shared evidence): fused the same way,
+        under this agent's count model, but not counted as a query of this agent."""
         cell = (int(obs.cell[0]), int(obs.cell[1]))
-        self.stats.vlm_queries += 1
+        self.stats.vlm_queries += own
         self.queried_from[cell] = self.queried_from.get(cell, frozenset()) | {obs.position}
         if obs.error is not None or obs.distributions is None:
-            self.stats.failed_queries += 1
+            self.stats.failed_queries += own
             return
         new = cell not in self.semantic
         if new and not self.semantic.can_discover():
@@ -347,12 +366,18 @@ class Agent:
                     f"{self.semantic.n_discovered + 1} candidates exceed the count prior's "
                     f"support (N <= {self.count_prior.n_max}, {self.count_prior.spec})"
                 )
-            self.stats.failed_queries += 1  # more objects than N: cannot be a candidate
+            self.stats.failed_queries += own  # more objects than N: cannot be a candidate
             return
         self.semantic.update(cell, obs.distributions, obs.quality)
         if new:
             self._update_count()
         self._posterior = None
+
+    def observe_looks(self, cells: np.ndarray, detected: np.ndarray) -> None:
+        """Fuse another robot's occupancy measurement (eq. 3–5: one more look at each of
+        `cells`), updating the count belief as the agent's own measurements do."""
+        self.spatial.update(cells, detected)
+        self._update_count()
 
     def _update_count(self) -> None:
         """Under ``unknown``: the undiscovered block (m, c) of `belief.count` from the

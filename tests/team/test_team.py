@@ -1,5 +1,5 @@
 """Teams of robots: config and bad input, the team world and env, evidence sharing,
-coordinated planning, K = 1 equality with the single-robot loop, replay and CLI."""
+coordinated planning, K = 1 equality with the single-robot agent, replay and CLI."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from vlmsearch.errors import ConfigError
 from vlmsearch.planning.base import AgentView
 from vlmsearch.planning.coordinated import ClaimAwareEIG, Claims, plan_team
 from vlmsearch.planning.eig import EIGPlanner
-from vlmsearch.team import Evidence, run_team_episode
+from vlmsearch.team import Evidence
 from vlmsearch.team.agent import TeamAgent
 from vlmsearch.world.actions import Declare, Move
 from vlmsearch.world.team import default_starts, resolve_moves
@@ -122,21 +122,61 @@ def _outcome(r) -> tuple:  # type: ignore[no-untyped-def]
             round(r.declared_probability, 12), r.candidates_discovered, r.target_seen)  # fmt: skip
 
 
+def _lone_agent(preset, seed: int) -> tuple:  # type: ignore[no-untyped-def]
+    """The single-robot loop written out: `SearchEnv` and `Agent.act`, no team machinery."""
+    from vlmsearch.agent import Agent, Perception
+    from vlmsearch.env import SearchEnv
+    from vlmsearch.episode import _default_model, default_backend
+    from vlmsearch.planning.base import make_planner
+    from vlmsearch.vlm.base import attribute_queries
+    from vlmsearch.vlm.interfaces import get_interface
+
+    env = SearchEnv(preset)
+    obs, _ = env.reset(seed=seed)
+    task = env.task
+    iface = get_interface(preset.search.interface)
+    perception = Perception(default_backend(preset.vlm), iface, attribute_queries(task.vocabulary))
+    agent = Agent(
+        task, make_planner("eig"), sensor=preset.sensor, search=preset.search,
+        observation_model=_default_model(task.vocabulary.name), perception=perception,
+        rng=env.world.planner_rng(), blur=preset.blur,
+    )  # fmt: skip
+    while True:
+        action = agent.act(obs)
+        if isinstance(action, Declare):
+            break
+        obs, _, _, truncated, _ = env.step(action)
+        if truncated:
+            agent.observe(obs)
+            break
+    cell, prob = agent.declaration()
+    converged = agent.confident()
+    correct = converged and env.world.candidate_id(cell) == env.world.scenario.target_id
+    return (converged, correct, agent.steps, cell, agent.stats.vlm_queries,
+            agent.stats.failed_queries, round(prob, 12), agent.semantic.n_discovered,
+            env.target_seen, perception.prompt_tokens, perception.requests)  # fmt: skip
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_one_robot_team_loop_is_the_single_robot_episode(seed: int) -> None:
-    single = run_episode(QUICK, "eig", {}, seed)
-    forced = run_team_episode(QUICK, "eig", {}, seed, force_team=True)
-    default = run_team_episode(QUICK, "eig", {}, seed)
-    assert _outcome(forced) == _outcome(single) == _outcome(default)
+def test_one_robot_episode_is_the_single_robot_agent_step_for_step(seed: int) -> None:
+    r = run_episode(QUICK, "eig", {}, seed)
+    assert r.robots == 1 and r.robot_steps == r.steps and r.robot_queries == (r.vlm_queries,)
+    assert (*_outcome(r), r.prompt_tokens, r.vlm_requests) == _lone_agent(QUICK, seed)
 
 
 def test_team_episode_is_deterministic() -> None:
     p = team("team.robots=3", "team.sharing=periodic:3")
-    a, b = run_team_episode(p, seed=4), run_team_episode(p, seed=4)
-    assert a.to_dict() | {"plan_ms_median": 0, "plan_ms_max": 0} == b.to_dict() | {
-        "plan_ms_median": 0,
-        "plan_ms_max": 0,
-    }
+    a, b = run_episode(p, seed=4), run_episode(p, seed=4)
+    clock = {"plan_ms_median": 0, "plan_ms_max": 0, "plan_ms_total": 0}
+    assert a.to_dict() | clock == b.to_dict() | clock
+
+
+def test_team_result_carries_the_single_accounting() -> None:
+    r = run_episode(team("team.robots=2", "team.sharing=none"), seed=1)
+    assert r.robots == 2 and r.sharing == "none" and r.robot_steps == 2 * r.steps
+    assert r.vlm_requests > 0 and r.prompt_tokens > 0 and r.completion_tokens > 0
+    assert r.plan_ms_total >= r.plan_ms_max > 0 and sum(r.robot_queries) == r.vlm_queries
+    assert r.preset == "quick" and r.interface == QUICK.search.interface
 
 
 def _team_agent(sharing: str, k: int = 2) -> tuple[TeamSearchEnv, TeamAgent, dict]:  # type: ignore[type-arg]
@@ -189,9 +229,9 @@ def test_the_same_answer_cannot_be_fused_twice() -> None:
 def test_full_sharing_has_one_belief_none_has_one_per_robot() -> None:
     assert len(_team_agent("full", 3)[1].brains) == 1
     assert len(_team_agent("none", 3)[1].brains) == 3
-    r = run_team_episode(team("team.robots=3", "team.sharing=none"), seed=0)
+    r = run_episode(team("team.robots=3", "team.sharing=none"), seed=0)
     assert r.converged and r.declared_by is not None
-    full = run_team_episode(team("team.robots=3"), seed=0)
+    full = run_episode(team("team.robots=3"), seed=0)
     assert full.redundant_queries == 0
 
 
@@ -252,7 +292,9 @@ def test_team_replay_and_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     im = Image.open(gif)
     assert im.n_frames == len(data["steps"]) or im.n_frames <= 150
     lines = trace.read_text(encoding="utf-8").splitlines()
-    assert json.loads(lines[0])["format"] == "vlmsearch-team-trace"
+    head = json.loads(lines[0])
+    assert (head["format"], head["version"], head["robots"]) == ("vlmsearch.trace", 3, 3)
+    assert all(len(json.loads(x)["robots"]) == 3 for x in lines[1:])
     assert "3 robots" in capsys.readouterr().out
     assert robot_name(2) == "robot_2"
 
@@ -260,10 +302,10 @@ def test_team_replay_and_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str])
 @pytest.mark.parametrize("sharing", ["full", "none"])
 def test_shared_query_budget_caps_every_step(sharing: str) -> None:
     p = team("team.robots=3", f"team.sharing={sharing}", "team.max_queries_per_step=1")
-    free = run_team_episode(team("team.robots=3", f"team.sharing={sharing}"), seed=1)
-    r = run_team_episode(p, seed=1, record_trace=True)
+    free = run_episode(team("team.robots=3", f"team.sharing={sharing}"), seed=1)
+    r = run_episode(p, seed=1, record_trace=True)
     assert r.trace is not None
-    per_step = [sum(len(q) for q in s["queries"]) for s in r.trace]
+    per_step = [len(s.queries) for s in r.trace]
     assert max(per_step) <= 1 and sum(per_step) == r.vlm_queries
     assert r.converged and free.converged
 

@@ -88,7 +88,7 @@ def test_single_robot_studies_refuse_a_team_before_writing(
     assert not out.exists()
 
 
-def test_single_robot_episode_loop_refuses_a_team() -> None:
+def test_the_episode_loop_runs_a_team() -> None:
     p = get_preset("quick").with_overrides(team={"robots": 2})
-    with pytest.raises(ConfigError):
-        run_episode(p, "eig", {}, 0)
+    r = run_episode(p, "eig", {}, 0)  # one loop for K robots (issue 26; it refused a team)
+    assert r.robots == 2 and r.robot_steps == 2 * r.steps

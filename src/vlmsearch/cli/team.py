@@ -27,12 +27,13 @@ def team_episode(
     as_json: bool,
 ) -> None:
     """Run the team episode (outputs already checked) and print its summary."""
+    from vlmsearch.episode import episode_trace, run_episode, write_trace
+    from vlmsearch.records.team_view import team_view
     from vlmsearch.replay.team import write_team_gif, write_team_html
     from vlmsearch.study.search_study import BackendSpec, build_backend
-    from vlmsearch.team.episode import run_team_episode, write_team_trace
 
     wants = trace is not None or replay is not None or gif is not None
-    r = run_team_episode(
+    r = run_episode(
         p,
         planner,
         params,
@@ -43,14 +44,14 @@ def team_episode(
         record_trace=wants,
     )
     written = []
-    if wants and r.trace is not None and r.header is not None:
-        header = {**r.header, "result": r.to_dict()}
+    if wants:
+        header, steps = team_view(episode_trace(r))  # the team viewer's layout
         if trace is not None:
-            written.append(write_team_trace(r, trace))
+            written.append(write_trace(r, trace))
         if replay is not None:
-            written.append(write_team_html(header, list(r.trace), replay))
+            written.append(write_team_html(header, steps, replay))
         if gif is not None:
-            written.append(write_team_gif(header, list(r.trace), gif, fps=fps))
+            written.append(write_team_gif(header, steps, gif, fps=fps))
     if as_json:
         typer.echo(json.dumps(r.to_dict()))
         return

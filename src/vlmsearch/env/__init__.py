@@ -2,7 +2,9 @@
 
 `SearchEnv` needs nothing beyond the core install; with the optional extra ``gym``,
 importing this package also registers ``vlmsearch/TargetSearch-v0`` with Gymnasium
-(`vlmsearch.env.gym.TargetSearchEnv`).
+(`vlmsearch.env.gym.TargetSearchEnv`). The team of K robots is `vlmsearch.env.team.
+TeamSearchEnv`, a PettingZoo parallel environment (a ``pettingzoo.ParallelEnv`` with the
+optional extra ``multi``).
 """
 
 from __future__ import annotations

@@ -23,9 +23,31 @@ from gymnasium import spaces
 from vlmsearch.config import Preset
 from vlmsearch.env.core import MOVES, SearchEnv
 
-__all__ = ["ENV_ID", "TargetSearchEnv", "register_envs"]
+__all__ = ["ENV_ID", "TargetSearchEnv", "register_envs", "search_spaces"]
 
 ENV_ID = "vlmsearch/TargetSearch-v0"
+
+
+def search_spaces(preset: Preset) -> tuple[spaces.Dict, spaces.Discrete]:
+    """One robot's (observation, action) spaces on a preset's grid (module docstring)."""
+    w, h = preset.world.shape
+    side = preset.world.image_size
+    cell = spaces.Box(low=0, high=max(w, h) - 1, shape=(2,), dtype=np.int64)
+    view = spaces.Dict(
+        {
+            "cell": cell,
+            "image": spaces.Box(0, 255, shape=(side, side, 3), dtype=np.uint8),
+            "seed": spaces.Box(0, 2**31 - 1, shape=(), dtype=np.int64),
+        }
+    )
+    observation = spaces.Dict(
+        {
+            "position": cell,
+            "detections": spaces.Box(-1, 1, shape=(w, h), dtype=np.int8),
+            "views": spaces.Sequence(view),
+        }
+    )
+    return observation, spaces.Discrete(len(MOVES) + w * h)
 
 
 class TargetSearchEnv(gymnasium.Env):  # type: ignore[misc]
@@ -44,25 +66,7 @@ class TargetSearchEnv(gymnasium.Env):  # type: ignore[misc]
             preset, render_mode=render_mode, description=description, vocabulary=vocabulary
         )
         self.render_mode = render_mode
-        p = self.core.preset
-        w, h = p.world.shape
-        side = p.world.image_size
-        cell = spaces.Box(low=0, high=max(w, h) - 1, shape=(2,), dtype=np.int64)
-        view = spaces.Dict(
-            {
-                "cell": cell,
-                "image": spaces.Box(0, 255, shape=(side, side, 3), dtype=np.uint8),
-                "seed": spaces.Box(0, 2**31 - 1, shape=(), dtype=np.int64),
-            }
-        )
-        self.action_space = spaces.Discrete(len(MOVES) + w * h)
-        self.observation_space = spaces.Dict(
-            {
-                "position": cell,
-                "detections": spaces.Box(-1, 1, shape=(w, h), dtype=np.int8),
-                "views": spaces.Sequence(view),
-            }
-        )
+        self.observation_space, self.action_space = search_spaces(self.core.preset)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

@@ -1,11 +1,16 @@
 """`TeamSearchEnv`: K robots in one search-and-identify episode, a parallel multi-agent API.
 
-The API follows PettingZoo's *parallel* environments (``agents``, ``possible_agents``,
-``reset(seed) -> (observations, infos)``, ``step(actions) -> (observations, rewards,
-terminations, truncations, infos)``, all dicts keyed by robot name ``robot_0`` ...) without
-depending on PettingZoo. Each robot's observation is exactly `SearchEnv`'s (its cell, its
-sensor's detections, its camera's views); its action is a `Move`, a `Declare` or the same
-integer encoding. `Move(0, 0)` (wait) is allowed in a team: a robot may be hemmed in.
+It is a PettingZoo *parallel* environment (``agents``, ``possible_agents``,
+``reset(seed, options) -> (observations, infos)``, ``step(actions) -> (observations,
+rewards, terminations, truncations, infos)``, all dicts keyed by robot name ``robot_0`` ...,
+``observation_space(agent)``/``action_space(agent)``, ``unwrapped``) and passes PettingZoo's
+own ``pettingzoo.test.parallel_api_test``. With the optional extra ``multi`` (``pip install
+'vlmsearch[multi]'``) it is a ``pettingzoo.ParallelEnv``; without it the same class works
+alone (the spaces need gymnasium, the extra ``gym``). Each robot's observation is exactly
+`SearchEnv`'s (its cell, its sensor's detections, its camera's views; the spaces of
+`env.gym.search_spaces`); its action is a `Move`, a `Declare` or the same integer encoding
+(``Discrete(8 + W·H)``). `Move(0, 0)` (wait) is allowed in a team: a robot may be hemmed in.
+``reset``'s `options` are accepted (PettingZoo's API) and unused.
 
 **A team step**: the robots' moves are simultaneous; a robot whose target cell another
 robot ends in stays put (`world.team.resolve_moves`, reported as ``info["blocked"]``), so
@@ -32,16 +37,25 @@ from vlmsearch.world.team import resolve_moves, team_starts
 
 __all__ = ["TeamSearchEnv", "robot_name"]
 
+try:  # a real PettingZoo environment where the optional extra is installed
+    from pettingzoo import ParallelEnv as _ParallelBase
+except ImportError:  # pragma: no cover - pettingzoo not installed
+    _ParallelBase = object
+
 
 def robot_name(i: int) -> str:
     """The API name of robot `i` (``robot_0`` ...)."""
     return f"robot_{i}"
 
 
-class TeamSearchEnv:
+class TeamSearchEnv(_ParallelBase):  # type: ignore[misc,valid-type]
     """K robots (``preset.team.robots``) searching one world; see the module docstring."""
 
-    metadata: ClassVar[dict[str, Any]] = {"name": "vlmsearch_team_v0", "is_parallelizable": True}
+    metadata: ClassVar[dict[str, Any]] = {
+        "name": "vlmsearch_team_v0",
+        "is_parallelizable": True,
+        "render_modes": [],
+    }
 
     def __init__(self, preset: Preset | str = "paper", *, seed: int | None = None) -> None:
         self.preset = get_preset(preset) if isinstance(preset, str) else preset
@@ -60,10 +74,36 @@ class TeamSearchEnv:
         self._imaged_from: list[dict[Cell, set[Cell]]] = []
         self.last_views: list[tuple[ViewLog, ...]] = []
         self.last_object_cells: list[tuple[Cell, ...]] = []
+        self._spaces: tuple[Any, Any] | None = None
 
     @property
     def n_robots(self) -> int:
         return len(self.starts)
+
+    @property
+    def unwrapped(self) -> TeamSearchEnv:
+        return self
+
+    def observation_space(self, agent: str) -> Any:
+        """A robot's observation space (one object for every robot: `env.gym.search_spaces`)."""
+        self._check_agent(agent)
+        return self._robot_spaces()[0]
+
+    def action_space(self, agent: str) -> Any:
+        """A robot's action space, ``Discrete(8 + W·H)`` (one object for every robot)."""
+        self._check_agent(agent)
+        return self._robot_spaces()[1]
+
+    def _robot_spaces(self) -> tuple[Any, Any]:
+        if self._spaces is None:
+            from vlmsearch.env.gym import search_spaces  # needs gymnasium (extra ``gym``)
+
+            self._spaces = search_spaces(self.preset)
+        return self._spaces
+
+    def _check_agent(self, agent: str) -> None:
+        if agent not in self.possible_agents:
+            raise ConfigError(f"unknown robot {agent!r}; this team has {self.possible_agents}")
 
     # -- the parallel API -------------------------------------------------------------------------
 
@@ -71,8 +111,6 @@ class TeamSearchEnv:
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, dict[str, Any]], dict[str, dict[str, Any]]]:
         """Build the seeded world, place the robots, sense from every start cell."""
-        if options:
-            raise ConfigError(f"TeamSearchEnv.reset takes no options, got {sorted(options)}")
         s = seed if seed is not None else self._default_seed
         self._world = World(self.preset, 0 if s is None else s)
         self.positions = list(self.starts)

@@ -4,9 +4,9 @@ A joint (centralised) view of the team for single-agent Gymnasium code: the obse
 a ``Dict`` keyed by robot name of `TargetSearchEnv`'s per-robot observation space, the
 action a ``Dict`` of per-robot ``Discrete(8 + W·H)`` (the same integer encoding), the
 reward the team's (±1 at a declaration, 0 otherwise), and the episode ends for all at
-once. The multi-agent API itself is `TeamSearchEnv` (PettingZoo-style parallel, no
-PettingZoo dependency). ``gymnasium.make("vlmsearch/TeamSearch-v0", preset="quick",
-robots=3)`` after ``import vlmsearch.env``.
+once. The multi-agent API itself is `TeamSearchEnv` (a PettingZoo parallel environment).
+``gymnasium.make("vlmsearch/TeamSearch-v0", preset="quick", robots=3)`` after ``import
+vlmsearch.env``.
 """
 
 from __future__ import annotations

@@ -31,12 +31,12 @@ from numpy.typing import NDArray
 
 from vlmsearch.belief.spatial import SpatialBelief
 from vlmsearch.numerics import argmax_first
-from vlmsearch.planning.base import AgentView, Cell, Planner, PlanResult
+from vlmsearch.planning.base import AgentView, Cell, Planner, PlanResult, get_params
 from vlmsearch.planning.eig import EIGPlanner, PathScores
 from vlmsearch.planning.paths import MOVES
 from vlmsearch.planning.spatial_eig import spatial_marginal_table
 
-__all__ = ["ClaimAwareEIG", "Claims", "plan_team"]
+__all__ = ["ClaimAwareEIG", "Claims", "plan_team", "team_planner"]
 
 
 @dataclass
@@ -121,6 +121,15 @@ class ClaimAwareEIG(EIGPlanner):
         )
         k = n[None, :, :] + np.arange(h)[:, None, None]  # this robot's (k+1)-th look: Δ[n + k]
         return np.take_along_axis(table, k, axis=0)
+
+
+def team_planner(planner: Planner) -> Planner:
+    """The planner a robot of a team (K > 1) plans with: an `EIGPlanner` becomes its
+    claim-aware twin with the same parameters (it plans around the paths and next cells
+    of the robots before it, `plan_team`); any other planner plans alone, as given."""
+    if type(planner) is EIGPlanner:
+        return ClaimAwareEIG(**get_params(planner))
+    return planner
 
 
 def _camera_looks(claims: Claims, ri: int) -> NDArray[np.int64]:

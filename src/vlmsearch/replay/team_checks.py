@@ -1,4 +1,8 @@
-"""The one validator of a team trace (``vlmsearch-team-trace``), and its file reader.
+"""The one validator of a team trace, and its file reader.
+
+A team trace is a versioned trace (`vlmsearch.records`, version 3: the robots dimension);
+`read_team_trace` reads one into the team viewer's layout (`records.team_view`), and reads
+an older unversioned file (``vlmsearch-team-trace``, written before version 3) as it is.
 
 `check_team_trace` runs inside every consumer of a team trace — the team viewer, the team
 GIF (`replay.team._data`) and `read_team_trace` — so each reads only what it passed: the
@@ -17,7 +21,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from vlmsearch.records import MAX_TRACE_BYTES, TraceError
+from vlmsearch.records import MAX_TRACE_BYTES, TRACE_FORMAT, TraceError, read_trace
+from vlmsearch.records.team_view import TEAM_FORMAT, team_view
 from vlmsearch.replay.episode_checks import check_scenario
 from vlmsearch.replay.schema import (
     MAX_SIDE,
@@ -35,7 +40,6 @@ from vlmsearch.util import read_user_text
 
 __all__ = ["TEAM_FORMAT", "check_team_trace", "is_team_trace", "read_team_trace"]
 
-TEAM_FORMAT = "vlmsearch-team-trace"  # = team.episode.TEAM_TRACE_FORMAT (a lower layer)
 #: A team header line holds the preset, the starts and the scenario: a few kB.
 _MAX_HEADER_BYTES = 16 << 20
 
@@ -142,7 +146,11 @@ def is_team_trace(path: Path | str) -> bool:
         head = json.loads(first.decode("utf-8") or "{}")
     except (OSError, ValueError, RecursionError):
         return False
-    return isinstance(head, dict) and head.get("format") == TEAM_FORMAT
+    if not isinstance(head, dict):
+        return False
+    robots = head.get("robots", 1)
+    versioned = head.get("format") == TRACE_FORMAT and isinstance(robots, int) and robots > 1
+    return versioned or head.get("format") == TEAM_FORMAT
 
 
 def _no_constant(name: str) -> Any:
@@ -150,8 +158,21 @@ def _no_constant(name: str) -> Any:
 
 
 def read_team_trace(path: Path | str) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """(header, steps) of a checked team trace; a bad file raises one-line `TraceError`."""
+    """(header, steps) of a checked team trace, in the team viewer's layout (a versioned
+    trace through `records.team_view`, an unversioned one as it is); a bad file raises
+    one-line `TraceError`."""
     p = Path(path)
+    if _first_format(p) == TRACE_FORMAT:
+        try:
+            header, view = team_view(read_trace(p))
+        except TraceError as exc:
+            msg = str(exc)
+            raise TraceError(msg if msg.startswith(str(p)) else f"{p}: {msg}") from None
+        try:
+            check_team_trace(header, view)
+        except TraceError as exc:
+            raise TraceError(f"{p}: {exc}") from None
+        return header, view
     text = read_user_text(p, "trace file", TraceError, max_bytes=MAX_TRACE_BYTES)
     try:
         lines = text.splitlines()
@@ -166,6 +187,18 @@ def read_team_trace(path: Path | str) -> tuple[dict[str, Any], list[dict[str, An
     except TraceError as exc:
         raise TraceError(f"{p}: {exc}") from None
     return header, steps
+
+
+def _first_format(p: Path) -> Any:
+    """The ``format`` of a file's first line (None where it has none or is unreadable)."""
+    try:
+        if not p.is_file():  # a FIFO or a device is never read here
+            return None
+        with p.open("rb") as fh:
+            head = json.loads(fh.readline(_MAX_HEADER_BYTES).decode("utf-8") or "{}")
+    except (OSError, ValueError, RecursionError):
+        return None
+    return head.get("format") if isinstance(head, dict) else None
 
 
 def _short(exc: BaseException) -> str:

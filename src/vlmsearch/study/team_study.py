@@ -84,12 +84,12 @@ def team_conditions(
 
 
 def _trial(preset: Preset, cond: TeamCondition, seed: int, backend: Any) -> dict[str, Any]:
-    from vlmsearch.team.episode import run_team_episode
+    from vlmsearch.episode import run_episode
 
     p = preset.with_overrides(
         team={"robots": cond.robots, "sharing": cond.sharing, "planning": cond.planning}
     )
-    r = run_team_episode(p, "eig", {}, seed, backend=backend)
+    r = run_episode(p, "eig", {}, seed, backend=backend)
     d = r.to_dict()
     return {k: d[k] for k in TRIAL_FIELDS} | {"sharing": cond.sharing, "planning": cond.planning}
 

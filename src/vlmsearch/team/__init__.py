@@ -1,13 +1,49 @@
 """Teams of robots sharing one spatial–semantic belief (docs/team.md).
 
-`TeamAgent` holds the team's beliefs under a sharing mode (``team.sharing``: full, none,
-periodic:M), plans with sequential greedy or independent EIG (`planning.coordinated`) and
-acts on `env.team.TeamSearchEnv`; `run_team_episode` is the episode loop (a one-robot team
-runs the single-robot `episode.run_episode`).
+`TeamAgent` holds the team's beliefs under a sharing policy (``team.sharing``: full, none,
+periodic:M, `team.sharing`) and a per-step query budget (``team.max_queries_per_step``,
+`team.budget`), plans with sequential greedy or independent EIG (`planning.coordinated`)
+and acts on `env.team.TeamSearchEnv`; the episode loop is `episode.run_episode` (any K).
 """
 
-from vlmsearch.team.agent import TeamAgent
-from vlmsearch.team.episode import TeamEpisodeResult, run_team_episode
-from vlmsearch.team.sharing import Brain, Evidence
+from __future__ import annotations
 
-__all__ = ["Brain", "Evidence", "TeamAgent", "TeamEpisodeResult", "run_team_episode"]
+from typing import Any
+
+from vlmsearch.team.agent import TeamAgent
+from vlmsearch.team.budget import QueryBudget, SharedBudget, Unlimited, make_budget
+from vlmsearch.team.sharing import (
+    Brain,
+    Evidence,
+    FullSharing,
+    NoSharing,
+    PeriodicSharing,
+    SharingPolicy,
+    make_sharing,
+)
+
+__all__ = [
+    "Brain",
+    "Evidence",
+    "FullSharing",
+    "NoSharing",
+    "PeriodicSharing",
+    "QueryBudget",
+    "SharedBudget",
+    "SharingPolicy",
+    "TeamAgent",
+    "TeamEpisodeResult",
+    "Unlimited",
+    "make_budget",
+    "make_sharing",
+    "run_team_episode",
+]
+
+
+def __getattr__(name: str) -> Any:
+    # the deprecated wrapper imports the episode loop, which imports this package: lazily
+    if name in ("run_team_episode", "TeamEpisodeResult"):
+        from vlmsearch.team import episode
+
+        return getattr(episode, name)
+    raise AttributeError(f"module 'vlmsearch.team' has no attribute {name!r}")

@@ -1,18 +1,21 @@
-"""`TeamAgent`: K robots, their beliefs under a sharing mode, and their joint plan.
+"""`TeamAgent`: K robots, their beliefs under a sharing policy, and their joint plan.
 
-Sharing (``team.sharing``):
+It is what the episode loop (`episode.run_episode`) drives for any K, a lone robot (K = 1,
+one belief, no cap) included. Each team step it calls two policies chosen from the preset's
+team section:
 
-* ``full`` — one `Brain` (spatial + semantic belief) fed by every robot's detections and
-  VLM answers, robot 0 first; the team declares once its posterior reaches η;
-* ``none`` — one `Brain` per robot, nothing exchanged; the team stops as soon as any
-  robot's posterior reaches η (that robot declares its argmax);
-* ``periodic:M`` — one `Brain` per robot; every M team steps each fuses the others'
-  evidence records it does not hold yet (`team.sharing`: evidence, never posteriors, each
-  record once).
+* the **query budget** (``team.max_queries_per_step``, `team.budget`): how every robot's
+  observation is fused — each robot's belief as a lone agent's (`Unlimited`), or the
+  team's views pooled under one cap (`SharedBudget`);
+* the **sharing policy** (``team.sharing``, `team.sharing`): ``full`` — one `Brain`
+  fed by every robot's detections and VLM answers, robot 0 first; ``none`` — one `Brain`
+  per robot, nothing exchanged, the team stops as soon as any robot's posterior reaches
+  η (that robot declares its argmax); ``periodic:M`` — one `Brain` per robot, every M team
+  steps each fuses the others' evidence records it does not hold yet (each record once).
 
 Planning (``team.planning``): ``coordinated`` (sequential greedy EIG given the paths the
-earlier robots chose, `planning.coordinated`) or ``independent``. A one-robot team with
-full sharing is the single-robot `Agent` step for step.
+earlier robots chose, `planning.coordinated`) or ``independent``; a lone robot plans as
+the single-robot `Agent` does, step for step.
 """
 
 from __future__ import annotations
@@ -24,17 +27,16 @@ from typing import Any
 
 import numpy as np
 
-from vlmsearch.agent import Perception
+from vlmsearch.agent import Perception, SemanticObservation
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.config import BlurConfig, SearchConfig, SensorConfig, TeamConfig
 from vlmsearch.env.team import robot_name
 from vlmsearch.planning.base import Planner, PlanResult
-from vlmsearch.planning.coordinated import plan_team
-from vlmsearch.team.budget import observe_with_budget
-from vlmsearch.team.sharing import Brain, Evidence
+from vlmsearch.planning.coordinated import plan_team, team_planner
+from vlmsearch.team.budget import QueryBudget, make_budget
+from vlmsearch.team.sharing import Brain, SharingPolicy, make_sharing
 from vlmsearch.world.actions import Action, Declare, Move
 from vlmsearch.world.grid import Cell
-from vlmsearch.world.sensor import footprint_cells
 from vlmsearch.world.simulator import Task
 
 __all__ = ["RESOLVED_BELOW", "TeamAgent"]
@@ -44,7 +46,10 @@ RESOLVED_BELOW = 0.01
 
 
 class TeamAgent:
-    """The team's beliefs and decisions; it sees only the robots' observations."""
+    """The team's beliefs and decisions; it sees only the robots' observations.
+
+    `sharing` and `budget` default to the policies of `team` (`make_sharing`,
+    `make_budget`); pass objects of one's own to try another policy."""
 
     def __init__(
         self,
@@ -58,14 +63,18 @@ class TeamAgent:
         perception: Callable[[], Perception | None],
         rng: np.random.Generator,
         blur: BlurConfig | None = None,
+        sharing: SharingPolicy | None = None,
+        budget: QueryBudget | None = None,
     ) -> None:
         self.k = len(tasks)
         self.team = team
-        self.period = team.sharing_period
+        self.sharing = sharing if sharing is not None else make_sharing(team)
+        self.budget = budget if budget is not None else make_budget(team)
         self.sensor = sensor
-        self.planners = list(planners)
+        # a lone robot plans as the single-robot agent; a team's EIG plans around claims
+        self.planners = [team_planner(p) for p in planners] if self.k > 1 else list(planners)
         self.rng = rng
-        n_brains = 1 if self.period == 1 else self.k
+        n_brains = self.sharing.n_brains(self.k)
 
         def brain(i: int) -> Brain:
             return Brain(
@@ -87,8 +96,11 @@ class TeamAgent:
         self.declared_by: int | None = None
         #: Queries about a candidate another robot's belief had already ruled out.
         self.redundant_queries = 0
+        #: The queries each robot's views sent.
+        self.robot_queries = [0] * self.k
         self.last_plans: list[PlanResult | None] = [None] * self.k
-        self.last_answers: list[tuple[Any, ...]] = [() for _ in range(self.k)]
+        self.last_answers: list[tuple[SemanticObservation, ...]] = [() for _ in range(self.k)]
+        #: Wall-clock planning time of every team step (ms; all robots together).
         self.plan_ms: list[float] = []
 
     def brain_of(self, i: int) -> Brain:
@@ -97,43 +109,19 @@ class TeamAgent:
     # -- observations ---------------------------------------------------------------------------
 
     def observe(self, obs: Mapping[str, Mapping[str, Any]]) -> None:
-        """Fuse every robot's observation into its belief (robot 0 first), then share."""
+        """Fuse every robot's observation (the budget policy), then share (the sharing policy)."""
         observations = [obs[robot_name(i)] for i in range(self.k)]
-        budget = self.team.max_queries_per_step
-        if budget is not None:  # a shared budget: views pooled over the team, by EIG
-            before = [self._ruled_out_elsewhere(i) for i in range(self.k)]
-            answered = observe_with_budget(
-                [self.brain_of(i) for i in range(self.k)], observations, int(budget)
-            )
-        else:  # in turn: robot i's "ruled out elsewhere" includes this step's earlier robots
-            before, answered = [], []
-            for i, o in enumerate(observations):
-                before.append(self._ruled_out_elsewhere(i))
-                answered.append(self.brain_of(i).observe(o))
+        brains = [self.brain_of(i) for i in range(self.k)]
+        before: list[set[Cell]] = []
+        answered = self.budget.observe(
+            brains, observations, lambda i: before.append(self._ruled_out_elsewhere(i))
+        )
         for i, (o, answers) in enumerate(zip(observations, answered, strict=True)):
-            b = self.brain_of(i)
             self.positions[i] = (int(o["position"][0]), int(o["position"][1]))
             self.last_answers[i] = answers
+            self.robot_queries[i] += len(answers)
             self.redundant_queries += sum(1 for a in answers if a.cell in before[i])
-            if self.period is not None and self.period > 1:
-                pos = self.positions[i]
-                cells = footprint_cells(pos, b.task.shape, self.sensor.radius)
-                det = np.asarray(o["detections"])[cells[:, 0], cells[:, 1]] == 1
-                b.record_own(Evidence((i, self.steps, 0), cells=cells, detected=det))
-                for j, a in enumerate(answers, start=1):
-                    b.record_own(Evidence((i, self.steps, j), answer=a))
-        p = self.period
-        if p is not None and p > 1 and self.steps > 0 and self.steps % p == 0:
-            self.exchange()
-
-    def exchange(self) -> int:
-        """Every brain fuses the others' evidence it does not hold yet; the records fused."""
-        n = 0
-        for b in self.brains:
-            for other in self.brains:
-                if other is not b:
-                    n += sum(b.fuse(ev) for ev in other.own)
-        return n
+        self.sharing.after_observe(self.steps, brains, observations, answered)
 
     def _ruled_out_elsewhere(self, i: int) -> set[Cell]:
         """Candidates some other robot's belief has ruled out but robot i's has not."""
@@ -190,11 +178,19 @@ class TeamAgent:
         self.last_plans = [None] * self.k
 
     def declaration(self) -> tuple[Cell | None, float]:
-        """The declaring belief's (or robot 0's, or the best robot's) argmax and π."""
+        """The declaring belief's (or the best robot's) argmax and π."""
         if self.declared_by is not None:
             return self.brains[self.declared_by].declaration()
         best = max(self.brains, key=lambda b: b.declaration()[1])
         return best.declaration()
+
+    def exchange(self) -> int:
+        """Every brain fuses the others' evidence it does not hold yet (`sharing.exchange`)."""
+        from vlmsearch.team.sharing import exchange
+
+        return exchange(self.brains)
+
+    # -- accounting -----------------------------------------------------------------------------
 
     @property
     def vlm_queries(self) -> int:
@@ -203,3 +199,11 @@ class TeamAgent:
     @property
     def failed_queries(self) -> int:
         return sum(b.stats.failed_queries for b in self.brains)
+
+    def usage(self) -> dict[str, float]:
+        """The team's VLM accounting (requests, tokens, retries, wait), summed over beliefs."""
+        ps = [b.perception for b in self.brains if b.perception is not None]
+        keys = ("requests", "prompt_tokens", "completion_tokens", "retries")
+        out: dict[str, float] = {k: int(sum(getattr(p, k) for p in ps)) for k in keys}
+        out["wait_s"] = float(sum(p.wait_s for p in ps))
+        return out

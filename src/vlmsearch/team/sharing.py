@@ -7,17 +7,35 @@ record at most once: `Brain.fuse` returns False and changes nothing for an id it
 Sharing evidence, not posteriors, is what keeps a fused belief from counting anything
 twice: fusing another robot's posterior would count the common prior and everything the
 two had already exchanged again.
+
+**Sharing policies** (``team.sharing``, `make_sharing`): the episode loop asks its policy
+how many beliefs a team of K keeps (`SharingPolicy.n_brains`) and hands it every team
+step's evidence (`SharingPolicy.after_observe`): `FullSharing` (one belief, nothing to
+exchange), `NoSharing` (one per robot, nothing exchanged), `PeriodicSharing` (one per
+robot; every M team steps each fuses the others' records it does not hold yet).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 
 from vlmsearch.agent import Agent, SemanticObservation
+from vlmsearch.config import TeamConfig
+from vlmsearch.world.sensor import footprint_cells
 
-__all__ = ["Brain", "Evidence"]
+__all__ = [
+    "Brain",
+    "Evidence",
+    "FullSharing",
+    "NoSharing",
+    "PeriodicSharing",
+    "SharingPolicy",
+    "make_sharing",
+]
 
 
 @dataclass(frozen=True)
@@ -48,21 +66,116 @@ class Brain(Agent):
     def fuse(self, ev: Evidence) -> bool:
         """Fuse another robot's evidence record; False (and nothing changes) if already held.
 
-        An answer is fused as `observe_semantic` fuses the brain's own (eq. 7) but is not
-        counted as a query of this brain (the other robot asked it); its viewpoint counts as
-        used. An occupancy record is one more look at each of its cells (eq. 3–5).
+        An answer is fused as `observe_semantic` fuses the brain's own (eq. 7), under this
+        brain's count model (``search.candidate_count``: a candidate joins while the belief
+        has room for one, `SemanticBelief.can_discover`), but is not counted as a query of
+        this brain (the other robot asked it); its viewpoint counts as used. An occupancy
+        record is one more look at each of its cells (eq. 3–5), and under ``unknown`` moves
+        the count belief as the brain's own looks do.
         """
         if ev.id in self.fused_ids:
             return False
         self.fused_ids.add(ev.id)
         if ev.cells is not None and ev.detected is not None:
-            self.spatial.update(ev.cells, ev.detected)
-        a = ev.answer
-        if a is not None:
-            cell = (int(a.cell[0]), int(a.cell[1]))
-            self.queried_from[cell] = self.queried_from.get(cell, frozenset()) | {a.position}
-            room = cell in self.semantic or self.semantic.n_discovered < self.task.n_total
-            if a.error is None and a.distributions is not None and room:
-                self.semantic.update(cell, a.distributions, a.quality)
-                self._posterior = None
+            self.observe_looks(ev.cells, ev.detected)
+        if ev.answer is not None:
+            self.observe_semantic(ev.answer, own=False)
         return True
+
+
+class SharingPolicy(Protocol):
+    """How a team's robots share beliefs: the episode loop's sharing step."""
+
+    #: The ``team.sharing`` spec it implements (``full``, ``none``, ``periodic:M``).
+    name: str
+
+    def n_brains(self, k: int) -> int:
+        """How many beliefs a team of `k` robots keeps (1: one shared, k: one each)."""
+        ...
+
+    def after_observe(
+        self,
+        step: int,
+        brains: Sequence[Brain],
+        observations: Sequence[Mapping[str, Any]],
+        answers: Sequence[tuple[SemanticObservation, ...]],
+    ) -> None:
+        """Called once every robot fused team step `step`'s observation (robot i into
+        ``brains[i]``) and got `answers[i]`: share what the policy shares."""
+        ...
+
+
+class FullSharing:
+    """One belief fed by every robot's detections and answers, robot 0 first."""
+
+    name = "full"
+
+    def n_brains(self, k: int) -> int:
+        return 1
+
+    def after_observe(
+        self, step: int, brains: Sequence[Brain], observations: Any, answers: Any
+    ) -> None:
+        return None
+
+
+class NoSharing:
+    """One belief per robot; nothing is exchanged."""
+
+    name = "none"
+
+    def n_brains(self, k: int) -> int:
+        return k
+
+    def after_observe(
+        self, step: int, brains: Sequence[Brain], observations: Any, answers: Any
+    ) -> None:
+        return None
+
+
+class PeriodicSharing:
+    """One belief per robot; every `period` team steps each fuses the others' evidence."""
+
+    def __init__(self, period: int) -> None:
+        self.period = int(period)
+        self.name = f"periodic:{self.period}"
+
+    def n_brains(self, k: int) -> int:
+        return k
+
+    def after_observe(
+        self,
+        step: int,
+        brains: Sequence[Brain],
+        observations: Sequence[Mapping[str, Any]],
+        answers: Sequence[tuple[SemanticObservation, ...]],
+    ) -> None:
+        for i, (b, o, ans) in enumerate(zip(brains, observations, answers, strict=True)):
+            pos = (int(o["position"][0]), int(o["position"][1]))
+            cells = footprint_cells(pos, b.task.shape, b.sensor.radius)
+            det = np.asarray(o["detections"])[cells[:, 0], cells[:, 1]] == 1
+            b.record_own(Evidence((i, step, 0), cells=cells, detected=det))
+            for j, a in enumerate(ans, start=1):
+                b.record_own(Evidence((i, step, j), answer=a))
+        if step > 0 and step % self.period == 0:
+            exchange(brains)
+
+
+def exchange(brains: Sequence[Brain]) -> int:
+    """Every brain fuses the others' evidence it does not hold yet; the records fused."""
+    n = 0
+    for b in brains:
+        for other in brains:
+            if other is not b:
+                n += sum(b.fuse(ev) for ev in other.own)
+    return n
+
+
+def make_sharing(team: TeamConfig) -> SharingPolicy:
+    """The sharing policy of a team section (``periodic:1`` is full sharing)."""
+    period = team.sharing_period
+    if period is None:
+        return NoSharing()
+    if period == 1:
+        return FullSharing()
+    return PeriodicSharing(period)

@@ -10,34 +10,52 @@ validates and raises a one-line `TraceError`). Version history of the JSON layou
   fused beliefs and the ``task`` header (what the agent was told); a query's ``distance``
   (robot to object, for distance blur) was added within version 2 and reads as 0 when absent.
 
-Both versions load; fields a version lacks are None (a missing query distance is 0).
-`TRACE_VERSION` is what we write.
+- 3: + the robots dimension of a team (K > 1): the header's ``robots`` (K) and ``team``
+  (sharing, planning, query budget, start cells), each step's ``robots`` (every robot's
+  cell, detections, chosen path and move: `RobotRecord`) and each query's ``robot``; the
+  step's own position, detections, path and move are robot 0's, its queries every robot's,
+  its beliefs those of the belief that declared (or robot 0's). A one-robot trace has no
+  robots dimension and is written as version 2 (its layout unchanged).
+
+Every version loads; fields a version lacks are None (a missing query distance is 0).
+`TRACE_VERSION` is the newest, what a team trace is written as.
 """
 
 from __future__ import annotations
 
 import base64
 import json
-import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from vlmsearch.errors import VlmsearchError
+from vlmsearch.records._fields import (
+    TraceError,
+    _cell,
+    _cells,
+    _dist_map,
+    _int,
+    _num,
+    _opt_num,
+    _opt_str,
+    _parse_lines,
+)
 from vlmsearch.util import read_user_text
 
 __all__ = [
     "MAX_SIDE",
     "MAX_TRACE_BYTES",
     "OCCUPANCY_ENCODING",
+    "SINGLE_TRACE_VERSION",
     "TRACE_FORMAT",
     "TRACE_SUFFIXES",
     "TRACE_VERSION",
     "PosteriorRecord",
     "QueryRecord",
+    "RobotRecord",
     "StepRecord",
     "Trace",
     "TraceError",
@@ -48,7 +66,9 @@ __all__ = [
 ]
 
 TRACE_FORMAT = "vlmsearch.trace"
-TRACE_VERSION = 2
+TRACE_VERSION = 3
+#: The version a one-robot trace is written as (it has no robots dimension).
+SINGLE_TRACE_VERSION = 2
 #: How `StepRecord.occupancy` is stored.
 OCCUPANCY_ENCODING = "base64 of uint16 little-endian round(65535 p), rows y = 0..H-1, columns x"
 #: File suffixes a trace file may have.
@@ -58,10 +78,6 @@ TRACE_SUFFIXES = (".jsonl",)
 MAX_SIDE = 1000
 
 Cell = tuple[int, int]
-
-
-class TraceError(VlmsearchError, ValueError):
-    """A trace is missing, corrupt, or not a vlmsearch episode trace."""
 
 
 def encode_occupancy(p: np.ndarray) -> str:
@@ -75,59 +91,6 @@ def decode_occupancy(text: str, shape: tuple[int, int]) -> np.ndarray:
     w, h = shape
     raw = np.frombuffer(base64.b64decode(text), dtype="<u2")
     return raw.reshape(h, w).astype(np.float64) / 65535.0
-
-
-# -- field checks ------------------------------------------------------------------------------
-
-
-def _num(x: Any, what: str) -> float:
-    # NaN and Infinity are refused: a trace is untrusted input and no recorded value is one
-    if not isinstance(x, int | float) or isinstance(x, bool) or not math.isfinite(x):
-        raise TraceError(f"{what} is missing or not a finite number")
-    return float(x)
-
-
-def _opt_str(x: Any, what: str) -> str | None:
-    if x is not None and not isinstance(x, str):
-        raise TraceError(f"{what} {x!r:.40} is not a string")
-    return x
-
-
-def _int(x: Any, what: str) -> int:
-    if not isinstance(x, int) or isinstance(x, bool):
-        raise TraceError(f"{what} {x!r:.40} is not an integer")
-    return x
-
-
-def _opt_num(x: Any, what: str) -> float | None:
-    return None if x is None else _num(x, what)
-
-
-def _cell(x: Any, shape: tuple[int, int] | None, what: str) -> Cell:
-    ok = (
-        isinstance(x, list | tuple)
-        and len(x) == 2
-        and all(isinstance(v, int) and not isinstance(v, bool) for v in x)
-    )
-    if ok and shape is not None:
-        ok = 0 <= x[0] < shape[0] and 0 <= x[1] < shape[1]
-    if not ok:
-        raise TraceError(f"{what} {x!r} is not a cell of the grid")
-    return (int(x[0]), int(x[1]))
-
-
-def _cells(x: Any, shape: tuple[int, int] | None, what: str) -> tuple[Cell, ...]:
-    if not isinstance(x, list | tuple):
-        raise TraceError(f"{what} is missing or malformed")
-    return tuple(_cell(c, shape, what) for c in x)
-
-
-def _dist_map(x: Any, what: str) -> dict[str, tuple[float, ...]] | None:
-    if x is None:
-        return None
-    if not isinstance(x, dict) or not all(isinstance(v, list | tuple) for v in x.values()):
-        raise TraceError(f"{what} is malformed")
-    return {str(k): tuple(_num(p, what) for p in v) for k, v in x.items()}
 
 
 # -- records -----------------------------------------------------------------------------------
@@ -149,6 +112,8 @@ class QueryRecord:
     fused: dict[str, tuple[float, ...]] | None = None
     #: Chebyshev distance from the robot to the object at the view (0 in older traces).
     distance: int = 0
+    #: The robot that asked (version 3, a team; None: a one-robot trace).
+    robot: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         def lists(d: dict[str, tuple[float, ...]] | None) -> dict[str, list[float]] | None:
@@ -166,7 +131,7 @@ class QueryRecord:
             "weights": None if self.weights is None else dict(self.weights),
             "fused": lists(self.fused),
             "distance": self.distance,
-        }
+        } | ({} if self.robot is None else {"robot": self.robot})
 
     @classmethod
     def from_dict(cls, d: Any, shape: tuple[int, int] | None = None) -> QueryRecord:
@@ -195,6 +160,7 @@ class QueryRecord:
             else {str(k): _num(v, "query weight") for k, v in weights.items()},
             fused=_dist_map(d.get("fused"), "query fused belief"),
             distance=dist,
+            robot=None if d.get("robot") is None else _int(d["robot"], "query robot"),
         )
 
 
@@ -235,6 +201,36 @@ class PosteriorRecord:
 
 
 @dataclass(frozen=True)
+class RobotRecord:
+    """One robot of a team at a step (version 3): its cell, detections, path and move."""
+
+    position: Cell
+    detections: tuple[Cell, ...] = ()
+    path: tuple[Cell, ...] | None = None
+    move: Cell | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "position": [self.position[0], self.position[1]],
+            "detections": [[x, y] for x, y in self.detections],
+            "path": None if self.path is None else [[x, y] for x, y in self.path],
+            "move": None if self.move is None else [self.move[0], self.move[1]],
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, shape: tuple[int, int]) -> RobotRecord:
+        if not isinstance(d, dict):
+            raise TraceError("a robot record is malformed")
+        path, move = d.get("path"), d.get("move")
+        return cls(
+            position=_cell(d.get("position"), shape, "a robot position"),
+            detections=_cells(d.get("detections", []), shape, "a robot detection"),
+            path=None if path is None else _cells(path, shape, "a robot path"),
+            move=None if move is None else _cell(move, None, "a robot move"),
+        )
+
+
+@dataclass(frozen=True)
 class StepRecord:
     """The state after `step` moves, and the plan chosen from there (None on the last)."""
 
@@ -253,8 +249,11 @@ class StepRecord:
     I_sem: float | None = None
     score: float | None = None
     plan_ms: float | None = None
+    #: Every robot of a team (version 3; None: one robot).
+    robots: tuple[RobotRecord, ...] | None = None
 
     def to_dict(self) -> dict[str, Any]:
+        robots = None if self.robots is None else [r.to_dict() for r in self.robots]
         return {
             "step": self.step,
             "position": [self.position[0], self.position[1]],
@@ -271,7 +270,7 @@ class StepRecord:
             "I_sem": self.I_sem,
             "score": self.score,
             "plan_ms": self.plan_ms,
-        }
+        } | ({} if robots is None else {"robots": robots})
 
     @classmethod
     def from_dict(cls, d: Any, shape: tuple[int, int], t: int | None = None) -> StepRecord:
@@ -292,6 +291,9 @@ class StepRecord:
             raise TraceError("queries are missing or malformed")
         path = d.get("path")
         move = d.get("move")
+        robots = d.get("robots")
+        if robots is not None and not isinstance(robots, list):
+            raise TraceError("robots is malformed")
         return cls(
             step=_int(d["step"], "step"),
             position=_cell(d.get("position"), shape, "position"),
@@ -308,6 +310,9 @@ class StepRecord:
             I_sem=_opt_num(d.get("I_sem"), "I_sem"),
             score=_opt_num(d.get("score"), "score"),
             plan_ms=_opt_num(d.get("plan_ms"), "plan_ms"),
+            robots=None
+            if robots is None
+            else tuple(RobotRecord.from_dict(r, shape) for r in robots),
         )
 
 
@@ -328,7 +333,10 @@ class TraceHeader:
     task: dict[str, Any] | None = None
     scenario: dict[str, Any] | None = None
     result: dict[str, Any] | None = None
-    version: int = TRACE_VERSION
+    #: K robots (version 3); `team`: their sharing, planning, query budget and start cells.
+    robots: int = 1
+    team: dict[str, Any] | None = None
+    version: int = SINGLE_TRACE_VERSION
     format: str = TRACE_FORMAT
     occupancy_encoding: str = OCCUPANCY_ENCODING
 
@@ -344,6 +352,9 @@ class TraceHeader:
         out.update(d)
         if self.result is None:
             out.pop("result")
+        if self.robots == 1 and self.team is None:  # a one-robot trace: version 2's layout
+            out.pop("robots")
+            out.pop("team")
         return out
 
     @classmethod
@@ -382,6 +393,10 @@ class TraceHeader:
         if not isinstance(params, dict):
             raise TraceError("the header's planner_params is not an object")
         strings = {k: _opt_str(d.get(k), k) or "" for k in ("planner", "interface")}
+        robots = _int(d.get("robots", 1), "robots")
+        team = d.get("team")
+        if robots < 1 or (team is not None and not isinstance(team, dict)):
+            raise TraceError("the header's robots or team is malformed")
         return cls(
             preset=dict(preset),  # type: ignore[arg-type]
             seed=_int(d.get("seed", 0), "seed"),
@@ -392,6 +407,8 @@ class TraceHeader:
             task=task,
             scenario=d.get("scenario"),
             result=d.get("result"),
+            robots=robots,
+            team=team,
             version=version,
             format=fmt,
             occupancy_encoding=_opt_str(d.get("occupancy_encoding"), "occupancy_encoding")
@@ -445,32 +462,6 @@ class Trace:
         if not steps:
             raise TraceError(f"{source}: the trace has a header but no steps")
         return cls(header, tuple(steps))
-
-
-class _NonFinite(Exception):
-    pass
-
-
-def _no_constant(name: str) -> Any:
-    raise _NonFinite(name)
-
-
-def _parse_lines(lines: Sequence[str], source: str) -> list[Any]:
-    out = []
-    for i, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            out.append(json.loads(line, parse_constant=_no_constant))
-        except _NonFinite:
-            raise TraceError(
-                f"{source}: line {i} holds NaN or Infinity, which no trace value may be"
-            ) from None
-        except json.JSONDecodeError as exc:
-            raise TraceError(f"{source}: line {i} is not valid JSON ({exc.msg})") from None
-        except (ValueError, RecursionError) as exc:  # huge integers, absurd nesting
-            raise TraceError(f"{source}: line {i} cannot be read ({type(exc).__name__})") from None
-    return out
 
 
 #: The largest trace file read: a 20 x 20 episode of 400 steps writes ~1 MB, one on the
