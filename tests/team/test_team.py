@@ -166,13 +166,13 @@ def test_one_robot_episode_is_the_single_robot_agent_step_for_step(seed: int) ->
 
 def test_team_episode_is_deterministic() -> None:
     p = team("team.robots=3", "team.sharing=periodic:3")
-    a, b = run_episode(p, seed=4), run_episode(p, seed=4)
+    a, b = run_episode(p, "eig", {}, 4), run_episode(p, "eig", {}, 4)
     clock = {"plan_ms_median": 0, "plan_ms_max": 0, "plan_ms_total": 0}
     assert a.to_dict() | clock == b.to_dict() | clock
 
 
 def test_team_result_carries_the_single_accounting() -> None:
-    r = run_episode(team("team.robots=2", "team.sharing=none"), seed=1)
+    r = run_episode(team("team.robots=2", "team.sharing=none"), "eig", {}, 1)
     assert r.robots == 2 and r.sharing == "none" and r.robot_steps == 2 * r.steps
     assert r.vlm_requests > 0 and r.prompt_tokens > 0 and r.completion_tokens > 0
     assert r.plan_ms_total >= r.plan_ms_max > 0 and sum(r.robot_queries) == r.vlm_queries
@@ -229,9 +229,9 @@ def test_the_same_answer_cannot_be_fused_twice() -> None:
 def test_full_sharing_has_one_belief_none_has_one_per_robot() -> None:
     assert len(_team_agent("full", 3)[1].brains) == 1
     assert len(_team_agent("none", 3)[1].brains) == 3
-    r = run_episode(team("team.robots=3", "team.sharing=none"), seed=0)
+    r = run_episode(team("team.robots=3", "team.sharing=none"), "eig", {}, 0)
     assert r.converged and r.declared_by is not None
-    full = run_episode(team("team.robots=3"), seed=0)
+    full = run_episode(team("team.robots=3"), "eig", {}, 0)
     assert full.redundant_queries == 0
 
 
@@ -302,8 +302,8 @@ def test_team_replay_and_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str])
 @pytest.mark.parametrize("sharing", ["full", "none"])
 def test_shared_query_budget_caps_every_step(sharing: str) -> None:
     p = team("team.robots=3", f"team.sharing={sharing}", "team.max_queries_per_step=1")
-    free = run_episode(team("team.robots=3", f"team.sharing={sharing}"), seed=1)
-    r = run_episode(p, seed=1, record_trace=True)
+    free = run_episode(team("team.robots=3", f"team.sharing={sharing}"), "eig", {}, 1)
+    r = run_episode(p, "eig", {}, 1, record_trace=True)
     assert r.trace is not None
     per_step = [len(s.queries) for s in r.trace]
     assert max(per_step) <= 1 and sum(per_step) == r.vlm_queries

@@ -98,7 +98,7 @@ def test_fuse_follows_the_count_model_not_the_true_count() -> None:
 @pytest.mark.parametrize("count", ["unknown", "assumed:3"])
 def test_a_team_runs_under_a_count_it_is_not_told(count: str) -> None:
     sets = ["team.robots=2", "team.sharing=periodic:3", f"search.candidate_count={count}"]
-    r = run_episode(team(*sets), seed=2)
+    r = run_episode(team(*sets), "eig", {}, 2)
     assert r.robots == 2 and r.steps > 0 and r.vlm_queries > 0
     assert r.candidates_discovered <= QUICK.world.n_candidates
 
@@ -115,14 +115,14 @@ def test_the_sharing_policy_is_an_object_the_loop_calls() -> None:
 
 
 def test_team_trace_is_the_versioned_format_and_round_trips(tmp_path: Path) -> None:
-    r = run_episode(team("team.robots=2"), seed=1, record_trace=True)
+    r = run_episode(team("team.robots=2"), "eig", {}, 1, record_trace=True)
     path = write_trace(r, tmp_path / "t.jsonl")
     tr = read_trace(path)
     assert tr.header.version == 3 and tr.header.robots == 2 and tr.header.team is not None
     assert tr.steps == r.trace and all(s.robots is not None for s in tr.steps)
     assert {q.robot for s in tr.steps for q in s.queries} <= {0, 1}
     assert sum(len(s.queries) for s in tr.steps) == r.vlm_queries
-    one = run_episode(QUICK, seed=1, record_trace=True)
+    one = run_episode(QUICK, "eig", {}, 1, record_trace=True)
     head = json.loads(write_trace(one, tmp_path / "one.jsonl").read_text().splitlines()[0])
     assert head["version"] == 2 and "robots" not in head  # a lone robot: version 2's layout
 

@@ -148,9 +148,9 @@ def check_episode(
 
 def run_episode(
     preset: Preset,
-    planner_name: str = "eig",
-    planner_params: Mapping[str, Any] | None = None,
-    seed: int = 0,
+    planner_name: str,
+    planner_params: Mapping[str, Any] | None,
+    seed: int,
     *,
     backend: Any = None,
     interface: Any = None,
