@@ -287,12 +287,12 @@ def _check_page(page: Path, profile: Path, url_tail: str = "") -> str:
 @pytest.fixture(scope="module")
 def team_records() -> list[dict[str, Any]]:
     from vlmsearch.config import get_preset
-    from vlmsearch.team.episode import run_team_episode
+    from vlmsearch.episode import episode_trace, run_episode
+    from vlmsearch.records.team_view import team_view
 
     preset = get_preset("quick").with_overrides(team={"robots": 2})
-    r = run_team_episode(preset, seed=1, record_trace=True)
-    assert r.trace is not None and r.header is not None
-    return json.loads(json.dumps([{**r.header, "result": r.to_dict()}, *r.trace]))
+    header, steps = team_view(episode_trace(run_episode(preset, "eig", {}, 1, record_trace=True)))
+    return json.loads(json.dumps([header, *steps]))
 
 
 @pytest.mark.parametrize("kind", list(PAYLOADS))

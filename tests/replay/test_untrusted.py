@@ -35,14 +35,12 @@ from vlmsearch.replay.team import (
 
 @pytest.fixture(scope="module")
 def team() -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    from vlmsearch.team.episode import run_team_episode
+    from vlmsearch.episode import episode_trace, run_episode
+    from vlmsearch.records.team_view import team_view
 
-    r = run_team_episode(
-        get_preset("quick").with_overrides(team={"robots": 2}), seed=1, record_trace=True
-    )
-    assert r.trace is not None and r.header is not None
-    recs = json.loads(json.dumps([{**r.header, "result": r.to_dict()}, *r.trace]))
-    return recs[0], recs[1:]
+    preset = get_preset("quick").with_overrides(team={"robots": 2})
+    header, steps = team_view(episode_trace(run_episode(preset, "eig", {}, 1, record_trace=True)))
+    return json.loads(json.dumps(header)), json.loads(json.dumps(steps))
 
 
 def test_templates_are_filled_in_one_pass() -> None:
