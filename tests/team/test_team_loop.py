@@ -195,3 +195,13 @@ def test_the_query_budget_writes_no_agent_internals() -> None:
         and not (isinstance(t.value, ast.Name) and t.value.id == "self")
     ]
     assert writes == []
+
+
+def test_a_lone_robot_keeps_the_per_step_query_budget() -> None:
+    """The budget is a policy of the one loop, so it caps a team of one too (the former
+    single-robot loop ignored ``team.max_queries_per_step``)."""
+    free = run_episode(QUICK, "eig", {}, 6, record_trace=True)
+    capped = run_episode(team("team.max_queries_per_step=1"), "eig", {}, 6, record_trace=True)
+    assert free.trace is not None and capped.trace is not None
+    assert max(len(s.queries) for s in free.trace) > 1
+    assert max(len(s.queries) for s in capped.trace) <= 1
