@@ -186,8 +186,9 @@ def test_never_receives_ground_truth() -> None:
     import vlmsearch.vlm.embedded as emb
     import vlmsearch.vlm.interfaces as itfs
 
-    # every module of the embedded model, and the interfaces' answer writers it calls: no
-    # code path touches the scenario, none reads what the wire format does not carry
+    # every module of the embedded model (its answer writers among them) and of the
+    # interfaces: no code path touches the scenario, none reads what the wire format does
+    # not carry
     modules = [
         emb,
         *(

@@ -1,5 +1,6 @@
-"""Extending the VLM layer: a new interface is one class and a registration, backends come from
-a registry and declare what they are (local, pricing) as capabilities."""
+"""Extending the VLM layer: a new interface is one class and a registration (prompt, schema,
+parser), the embedded VLM answers it once it has an answer writer registered on its side,
+backends come from a registry and declare what they are (local, pricing) as capabilities."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 import pytest
 
+from vlmsearch.errors import ConfigError
 from vlmsearch.registry import Registry
 from vlmsearch.util import image_digest
 from vlmsearch.vlm import (
@@ -23,6 +25,7 @@ from vlmsearch.vlm import (
     AttributeQuery,
     CachedBackend,
     Capabilities,
+    CapabilityError,
     Choice,
     ElicitationInterface,
     EmbeddedVLM,
@@ -40,8 +43,15 @@ from vlmsearch.vlm import (
     request_key,
 )
 from vlmsearch.vlm.cache import capabilities_from_dict
-from vlmsearch.vlm.embedded import REFUSAL_TEXT, Question
-from vlmsearch.vlm.embedded.answers import AnswerWriter
+from vlmsearch.vlm.embedded import (
+    ANSWER_WRITERS,
+    REFUSAL_TEXT,
+    AnswerContext,
+    JSONAnswerWriter,
+    NoAnswerWriterError,
+    Question,
+    register_answer_writer,
+)
 from vlmsearch.vlm.interfaces.base import attribute_block, object_schema
 from vlmsearch.vlm.interfaces.parsing import value_index
 from vlmsearch.world import PAPER_VOCABULARY, render
@@ -55,7 +65,6 @@ class RankValues(ElicitationInterface):
     """A toy interface: rank every value, most likely first; q_v proportional to 2^-rank."""
 
     name: ClassVar[str] = "toy-ranking"
-    format_marker: ClassVar[re.Pattern[str] | None] = re.compile(r"rank the possible values", re.I)
 
     def _prompt(self, attributes: Sequence[AttributeQuery]) -> str:
         return (
@@ -83,11 +92,30 @@ class RankValues(ElicitationInterface):
         w[order] = 0.5 ** np.arange(len(order))
         return w / w.sum()
 
-    @classmethod
-    def embedded_entry(
-        cls, attribute: AttributeQuery, r: np.ndarray, question: Question, writer: AnswerWriter
+
+class RankWriter(JSONAnswerWriter):
+    """How the embedded VLM answers the toy interface: its values sorted by the reading."""
+
+    marker: ClassVar[re.Pattern[str] | None] = re.compile(r"rank the possible values", re.I)
+
+    def entry(
+        self, attribute: AttributeQuery, r: np.ndarray, question: Question, ctx: AnswerContext
     ) -> Any:
         return [attribute.values[int(i)] for i in np.argsort(-r, kind="stable")]
+
+
+class Ranker:
+    """A backend that is not the embedded VLM: it ranks by the words of the prompt alone."""
+
+    name = "ranker"
+    model = "ranker-1"
+    capabilities = Capabilities(json_schema=True)
+
+    def complete(self, request: VLMRequest) -> VLMResponse:
+        return VLMResponse(
+            (Choice(json.dumps({a.name: list(a.values) for a in request.attributes})),),
+            self.model,
+        )
 
 
 @pytest.fixture()
@@ -99,7 +127,53 @@ def toy_interface() -> Any:
         INTERFACES.unregister("toy-ranking")
 
 
-def test_a_new_interface_is_one_class_and_a_registration(toy_interface: Any) -> None:
+@pytest.fixture()
+def toy_writer(toy_interface: Any) -> Any:
+    register_answer_writer("toy-ranking")(RankWriter)
+    try:
+        yield RankWriter
+    finally:
+        ANSWER_WRITERS.unregister("toy-ranking")
+
+
+def test_a_new_interface_is_prompt_schema_and_parser(toy_interface: Any) -> None:
+    # no embedded code: any other backend is asked and parsed through the class alone
+    img = render(TRUTH, np.random.default_rng(3))
+    result = query_vlm(Ranker(), "toy-ranking", img, ATTRS, seed=0)
+    assert result.ok and result.interface == "toy-ranking", result.error
+    for a in ATTRS:
+        assert result.distributions[a.name] == pytest.approx(
+            0.5 ** np.arange(len(a.values)) / (0.5 ** np.arange(len(a.values))).sum()
+        )
+    assert "toy-ranking" not in ANSWER_WRITERS
+
+
+def test_the_embedded_vlm_refuses_an_interface_without_writer_with_a_typed_error(
+    toy_interface: Any, tmp_path: Path
+) -> None:
+    img = render(TRUTH, np.random.default_rng(3))
+    vlm = EmbeddedVLM()
+    with pytest.raises(NoAnswerWriterError, match="no answer writer for interface 'toy-ranking'"):
+        query_vlm(vlm, "toy-ranking", img, ATTRS, seed=0)
+    with pytest.raises(NoAnswerWriterError, match="register_answer_writer"):
+        vlm.check_interface("toy-ranking")
+    # a capability error: the setup is wrong, not one answer (query_vlm raises, never counts)
+    assert issubclass(NoAnswerWriterError, CapabilityError)
+    cached = CachedBackend(vlm, tmp_path / "c.sqlite")
+    with pytest.raises(NoAnswerWriterError):
+        query_vlm(cached, "toy-ranking", img, ATTRS, seed=0)
+    assert len(cached.cache) == 0  # refused before any request was sent
+    # the answer itself reads the words only, as on the wire: a request it cannot read is
+    # refused in text, whatever interface name it carries
+    (req,) = get_interface("toy-ranking").build_requests(img, ATTRS, 0)
+    assert vlm.complete(req).choices[0].text == REFUSAL_TEXT
+    for name in interface_names()[:-1]:
+        vlm.check_interface(name)  # the paper's six have writers
+
+
+def test_the_embedded_vlm_answers_a_new_interface_through_its_registered_writer(
+    toy_writer: Any,
+) -> None:
     assert interface_names()[-1] == "toy-ranking"  # after the paper's six
     img = render(TRUTH, np.random.default_rng(3))
     vlm = EmbeddedVLM(profile="ideal")  # no failure model: the answer is the perception's
@@ -118,12 +192,18 @@ def test_a_new_interface_is_one_class_and_a_registration(toy_interface: Any) -> 
     assert query_vlm(EmbeddedVLM(), "toy-ranking", img, ATTRS, seed=1).ok
 
 
-def test_an_unregistered_interface_is_refused(toy_interface: Any) -> None:
+def test_a_writer_needs_no_interface_class_and_registers_once(toy_writer: Any) -> None:
+    # the writer reads the words alone: with the interface class unregistered it still answers
     img = render(TRUTH, np.random.default_rng(3))
     (req,) = RankValues().build_requests(img, ATTRS, 0)
     INTERFACES.unregister("toy-ranking")
     assert "toy-ranking" not in interface_names()
-    assert EmbeddedVLM().complete(req).choices[0].text == REFUSAL_TEXT
+    answer = json.loads(EmbeddedVLM(profile="ideal").complete(req).choices[0].text)
+    assert answer["color"][0] == "green"
+    with pytest.raises(ConfigError, match="already registered"):
+        register_answer_writer("toy-ranking")(type("Other", (RankWriter,), {}))
+    with pytest.raises(TypeError, match="subclass AnswerWriter"):
+        register_answer_writer("not-a-writer")(RankValues)  # type: ignore[type-var]
 
 
 def test_the_first_format_named_in_the_text_wins() -> None:

@@ -36,6 +36,7 @@ __all__ = [
     "VLMRequest",
     "VLMResponse",
     "attribute_queries",
+    "check_interface",
     "decode_png",
     "encode_png",
     "is_local",
@@ -196,13 +197,26 @@ def parse_capabilities(text: str | None, base: Capabilities) -> Capabilities:
 
 @runtime_checkable
 class Backend(Protocol):
-    """What a VLM backend implements: declared capabilities and one method."""
+    """What a VLM backend implements: declared capabilities and one method.
+
+    Optionally a backend also has ``check_interface(name)``, which raises `CapabilityError`
+    when it cannot answer interface `name` at all (the embedded VLM without an answer writer
+    for it); `check_interface` calls it before any request is sent.
+    """
 
     name: str
     model: str
     capabilities: Capabilities
 
     def complete(self, request: VLMRequest) -> VLMResponse: ...
+
+
+def check_interface(backend: object, interface: str) -> None:
+    """Raise `CapabilityError` if `backend` declares (``check_interface``) it cannot answer
+    `interface`; a backend without the hook is assumed to answer any interface."""
+    check = getattr(backend, "check_interface", None)
+    if callable(check):
+        check(interface)
 
 
 def is_local(backend: object) -> bool:

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from vlmsearch.errors import ConfigError
-from vlmsearch.vlm.base import Backend, Capabilities, VLMRequest, VLMResponse
+from vlmsearch.vlm.base import Backend, Capabilities, VLMRequest, VLMResponse, check_interface
 from vlmsearch.vlm.cache_codec import (
     capabilities_from_dict,
     capabilities_to_dict,
@@ -431,6 +431,11 @@ class CachedBackend:
     def __repr__(self) -> str:
         mode = "replay" if self.replay else "record"
         return f"CachedBackend({self.name}/{self.model}, {mode}, {self.cache!r})"
+
+    def check_interface(self, interface: str) -> None:
+        """The inner backend's `check_interface` (a replay answers whatever was recorded)."""
+        if self.backend is not None and not self.replay:
+            check_interface(self.backend, interface)
 
     def complete(self, request: VLMRequest) -> VLMResponse:
         key = request_key(self.name, self.model, request)

@@ -28,7 +28,14 @@ import numpy as np
 from vlmsearch.config import VLMConfig
 from vlmsearch.errors import ConfigError
 from vlmsearch.registry import Registry
-from vlmsearch.vlm.base import AttributeQuery, Backend, BackendError, Usage, VLMResponse
+from vlmsearch.vlm.base import (
+    AttributeQuery,
+    Backend,
+    BackendError,
+    Usage,
+    VLMResponse,
+    check_interface,
+)
 from vlmsearch.vlm.errors import MalformedAnswerError
 from vlmsearch.vlm.interfaces import ElicitationInterface, get_interface
 
@@ -79,9 +86,14 @@ def query_vlm(
     *,
     seed: int,
 ) -> QueryResult:
-    """Ask `backend` about `attributes` of `image` through `interface` (a name or an instance)."""
+    """Ask `backend` about `attributes` of `image` through `interface` (a name or an instance).
+
+    A backend that cannot answer the interface at all (`vlm.base.check_interface`: the
+    embedded VLM without an answer writer for it) raises `CapabilityError` before any request.
+    """
     t0 = time.perf_counter()
     itf = get_interface(interface)
+    check_interface(backend, itf.name)
     attrs = tuple(attributes)
     requests = itf.build_requests(image, attrs, seed, capabilities=backend.capabilities)
     responses = tuple(backend.complete(r) for r in requests)

@@ -38,16 +38,17 @@ Perception (`perceive`): every number comes from the pixels.
   so all patterns become nearly equally likely: texture degrades first.
 
 Answers (`complete`): a small request reader (`reading.recognise`) recovers the
-attributes, their values and the answer format from the prompt wording of the
-registered interfaces (`vlmsearch.vlm.interfaces.INTERFACES`: each declares its
-own format marker and reads its own prompt back), falling back on the JSON
-schema's structure; a request it cannot read gets a polite refusal text. Each
-attribute's answer is written from a *reading* r (`EmbeddedVLM.reading`): the
-perception q, passed through the failure model below (in the "ideal" profile
-r = q). The interface that recognised the request writes the answer
-(`ElicitationInterface.write_embedded_answer`, with the generic helpers of
-`answers.AnswerWriter`) in the format asked, as a chat VLM would, with these
-modelled quirks (documented so a study can tell them from perception):
+attributes, their values and the answer format from the prompt wording, through the answer
+writers registered per interface name (`writers.ANSWER_WRITERS`, `register_answer_writer`:
+each declares its interface's format marker and reads its prompt back), falling back on the
+JSON schema's structure; a request it cannot read gets a polite refusal text, and a request
+naming an interface that has no writer raises `NoAnswerWriterError`. The interfaces
+themselves (`vlmsearch.vlm.interfaces`) know nothing of this model. Each attribute's answer
+is written from a *reading* r (`EmbeddedVLM.reading`): the perception q, passed through the
+failure model below (in the "ideal" profile r = q). The writer that recognised the request
+writes the answer (`AnswerWriter.write`, with the generic helpers of
+`answers.AnswerContext`; the paper's six in `formats`) in the format asked, as a chat VLM
+would, with these modelled quirks (documented so a study can tell them from perception):
 
 * answer distribution: generated tokens (Token-Logprob, Sampling, the Top-1
   confidence) follow r_dec = softmax(log r / 0.7), sharper than r, as
@@ -176,8 +177,9 @@ image).
 Modules, one concern each: `config` (`PerceptionConfig`, `PROFILES`), `perception`
 (pixels -> `Percept` -> q), `failure` (overconfidence, lapses, misreadings),
 `persistent` (fingerprint, persistently misread pairs),
-`reading` (which interface asks what), `answers` (`AnswerWriter`: rounding, JSON and
-letter-token choices, refusal, usage), `model` (`EmbeddedVLM`).
+`writers` (`AnswerWriter`, the registry of writers by interface name), `formats` (the
+paper's six writers), `reading` (which interface asks what), `answers` (`AnswerContext`:
+rounding, JSON and letter-token choices, refusal, usage), `model` (`EmbeddedVLM`).
 """
 
 from __future__ import annotations
@@ -187,7 +189,7 @@ from vlmsearch.vlm.embedded.answers import (
     FILLER_TOKENS,
     IMAGE_TOKENS,
     REFUSAL_TEXT,
-    AnswerWriter,
+    AnswerContext,
 )
 from vlmsearch.vlm.embedded.config import (
     DEFAULT_PROFILE,
@@ -204,9 +206,19 @@ from vlmsearch.vlm.embedded.failure import (
 from vlmsearch.vlm.embedded.model import EMBEDDED_CAPABILITIES, OVERRIDABLE, EmbeddedVLM
 from vlmsearch.vlm.embedded.perception import KNOWN_VALUES, Percept, distribution_from_percept
 from vlmsearch.vlm.embedded.persistent import fingerprint, persistent_rate_of, persistent_shift
-from vlmsearch.vlm.embedded.reading import Question, read_question
+from vlmsearch.vlm.embedded.reading import read_question
+from vlmsearch.vlm.embedded.writers import (
+    ANSWER_WRITERS,
+    AnswerWriter,
+    JSONAnswerWriter,
+    NoAnswerWriterError,
+    Question,
+    answer_writer,
+    register_answer_writer,
+)
 
 __all__ = [
+    "ANSWER_WRITERS",
     "DEFAULT_PROFILE",
     "EMBEDDED_CAPABILITIES",
     "FILLER_LOGPROB",
@@ -217,11 +229,15 @@ __all__ = [
     "PROFILES",
     "PROFILE_MODELS",
     "REFUSAL_TEXT",
+    "AnswerContext",
     "AnswerWriter",
     "EmbeddedVLM",
+    "JSONAnswerWriter",
+    "NoAnswerWriterError",
     "Percept",
     "PerceptionConfig",
     "Question",
+    "answer_writer",
     "confident_reading",
     "degradation",
     "distribution_from_percept",
@@ -231,4 +247,5 @@ __all__ = [
     "persistent_rate_of",
     "persistent_shift",
     "read_question",
+    "register_answer_writer",
 ]

@@ -1,8 +1,8 @@
-"""Writing the embedded VLM's chat answer: the generic helpers interfaces' answer writers use.
+"""Writing the embedded VLM's chat answer: the generic helpers every answer writer uses.
 
-An interface writes its answer (`ElicitationInterface.write_embedded_answer`) through an
-`AnswerWriter`, which holds the request's sampling parameters, its random generator and the
-answer quirks' constants, and knows the generic parts: the decoder's sharpened distribution,
+An interface's answer writer (`writers.AnswerWriter`) writes through an `AnswerContext`,
+which holds the request's sampling parameters, its random generator and the answer quirks'
+constants, and knows the generic parts: the decoder's sharpened distribution,
 draws at the request's temperature, 5 % rounding of verbal confidences, JSON choices and
 letter tokens with `top_logprobs`. Also here: the refusal text, the `max_tokens` cut and the
 usage estimate.
@@ -28,7 +28,7 @@ __all__ = [
     "FILLER_TOKENS",
     "IMAGE_TOKENS",
     "REFUSAL_TEXT",
-    "AnswerWriter",
+    "AnswerContext",
     "draw",
     "limit_tokens",
     "request_rng",
@@ -87,8 +87,8 @@ def step_round(x: float, step: float) -> float:
 
 
 @dataclass(frozen=True)
-class AnswerWriter:
-    """What an interface's embedded answer writer needs besides the readings.
+class AnswerContext:
+    """What an interface's answer writer needs besides the readings.
 
     `sampling` is the request's, `rng` the request's generator (`request_rng`; writers draw
     from it in a fixed order), `config` the model's constants (`decoder_temperature`,

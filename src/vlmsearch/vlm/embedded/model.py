@@ -1,5 +1,5 @@
 """`EmbeddedVLM`, the offline default backend: perception, failure model and the registered
-interfaces' answer writers behind the one `Backend` method, `complete`."""
+answer writers (`writers`, one per interface name) behind the one `Backend` method, `complete`."""
 
 from __future__ import annotations
 
@@ -24,9 +24,10 @@ from vlmsearch.vlm.base import (
     VLMRequest,
     VLMResponse,
 )
+from vlmsearch.vlm.embedded import formats as _formats  # noqa: F401 - registers the six writers
 from vlmsearch.vlm.embedded.answers import (
     REFUSAL_TEXT,
-    AnswerWriter,
+    AnswerContext,
     limit_tokens,
     request_rng,
     usage_estimate,
@@ -45,7 +46,8 @@ from vlmsearch.vlm.embedded.perception import (
     prepare_prototypes,
 )
 from vlmsearch.vlm.embedded.persistent import fingerprint
-from vlmsearch.vlm.embedded.reading import Question, recognise
+from vlmsearch.vlm.embedded.reading import recognise
+from vlmsearch.vlm.embedded.writers import Question, answer_writer
 from vlmsearch.vlm.quality import check_image
 
 __all__ = ["EMBEDDED_CAPABILITIES", "OVERRIDABLE", "EmbeddedVLM", "model_name"]
@@ -197,12 +199,21 @@ class EmbeddedVLM:
 
     # answers -----------------------------------------------------------------------------
 
+    def check_interface(self, interface: str) -> None:
+        """Raise `NoAnswerWriterError` (a `CapabilityError`) unless a writer answers `interface`.
+
+        `query_vlm` calls this before sending: without a writer the model could only refuse
+        the request, which would be counted as malformed answers, not a missing writer.
+        """
+        answer_writer(interface)
+
     def complete(self, request: VLMRequest) -> VLMResponse:
         """Answer a chat request from its image and words only (see the package docstring).
 
-        The registered interface that recognises the request writes the answer
-        (`ElicitationInterface.write_embedded_answer`); a request none recognises gets a
-        polite refusal.
+        The registered answer writer that recognises the request writes the answer
+        (`writers.AnswerWriter.write`); a request none recognises gets a polite refusal (as
+        on the wire; `query_vlm` asks `check_interface` first, so an interface without a
+        writer raises there instead of reading as malformed answers).
         """
         t0 = time.perf_counter()
         s = request.sampling
@@ -213,10 +224,10 @@ class EmbeddedVLM:
         if found is None:
             choices = [Choice(text=REFUSAL_TEXT) for _ in range(s.n)]
         else:
-            interface, question = found
-            writer = AnswerWriter(s, rng, self.config)
+            writer, question = found
+            ctx = AnswerContext(s, rng, self.config)
             readings = self._reading(request, question)
-            choices = interface.write_embedded_answer(question, readings, writer)
+            choices = writer.write(question, readings, ctx)
         choices = [limit_tokens(c, s.max_tokens) for c in choices]
         return VLMResponse(
             choices=tuple(choices),

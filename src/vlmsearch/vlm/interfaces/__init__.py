@@ -4,8 +4,9 @@ Each interface turns one image and the attributes asked (`AttributeQuery`, the v
 set V_a of each) into chat requests, and the backend's answers into one categorical
 distribution per attribute, in V_a's order (paper eq. 6 for Direct-Score). Answers
 that cannot be parsed raise one `MalformedAnswerError` subclass carrying the raw
-text. Each interface is one class (`ElicitationInterface`, in `base`) that also tells the
-embedded VLM how to recognise and answer its requests; the classes are registered by name in
+text. Each interface is one class (`ElicitationInterface`, in `base`) owning its prompt,
+schema and parser only (how the embedded VLM answers it is the embedded model's business:
+`vlmsearch.vlm.embedded.register_answer_writer`); the classes are registered by name in
 `INTERFACES` (a `vlmsearch.registry.Registry`; plugins add to it through the entry-point
 group ``vlmsearch.interfaces``) and `get_interface(name)` builds one. Modules: `base` (the
 class, the registry), `parsing` (shared JSON parsing), one module per family: `direct`,
@@ -36,7 +37,6 @@ from vlmsearch.vlm.interfaces.base import (
     INTERFACES,
     SYSTEM_PROMPT,
     ElicitationInterface,
-    Question,
 )
 
 # the family modules register their classes on import, in the paper's order
@@ -59,7 +59,6 @@ __all__ = [
     "DirectProbability",
     "DirectScore",
     "ElicitationInterface",
-    "Question",
     "SamplingConsistency",
     "TokenLogprobInterface",
     "VerbalTop1",

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -19,14 +18,10 @@ from vlmsearch.vlm.errors import (
 from vlmsearch.vlm.interfaces.base import (
     INTERFACES,
     ElicitationInterface,
-    Question,
     attribute_block,
     object_schema,
 )
 from vlmsearch.vlm.interfaces.parsing import value_table
-
-if TYPE_CHECKING:  # pragma: no cover - typing only
-    from vlmsearch.vlm.embedded.answers import AnswerWriter
 
 __all__ = ["DirectProbability", "DirectScore"]
 
@@ -53,31 +48,16 @@ def _table_schema(
     )
 
 
-def _table_types(prop: Mapping[str, Any]) -> tuple[list[str], set[Any]] | None:
-    """(value names, JSON types of their entries) of a per-value table entry, else None.
-
-    Verbalized-Top-1's {"answer", "confidence"} object is not a table.
-    """
-    sub = prop.get("properties")
-    if prop.get("type") != "object" or not isinstance(sub, dict):
-        return None
-    if set(sub) == {"answer", "confidence"}:
-        return None
-    return [str(v) for v in sub], {p.get("type") for p in sub.values() if isinstance(p, dict)}
-
-
 @INTERFACES.register("direct-score")
 @dataclass(frozen=True)
 class DirectScore(ElicitationInterface):
     """Direct-Score (paper eq. 6): an integer score 0-10 per value, normalized: q = s / sum s.
 
     Any nonnegative finite number is accepted (a 12 still normalizes); all zero
-    raises `AllZeroError`. The embedded VLM writes round(10 * r_v / max r), a 0-10 scale
-    relative to the best value.
+    raises `AllZeroError`.
     """
 
     name: ClassVar[str] = "direct-score"
-    format_marker: ClassVar[re.Pattern[str] | None] = re.compile(r"integer score from 0", re.I)
 
     def _prompt(self, attributes: Sequence[AttributeQuery]) -> str:
         example = _table_example(attributes, "<0-10>")
@@ -100,18 +80,6 @@ class DirectScore(ElicitationInterface):
             raise AllZeroError(f"{attr.name}: every score is zero", raw)
         return s / total
 
-    @classmethod
-    def values_from_schema(cls, prop: Mapping[str, Any]) -> list[str] | None:
-        table = _table_types(prop)
-        return table[0] if table is not None and table[1] == {"integer"} else None
-
-    @classmethod
-    def embedded_entry(
-        cls, attribute: AttributeQuery, r: np.ndarray, question: Question, writer: AnswerWriter
-    ) -> Any:
-        top = float(r.max())
-        return {v: round(10.0 * float(x) / top) for v, x in zip(attribute.values, r, strict=True)}
-
 
 @INTERFACES.register("direct-probability")
 @dataclass(frozen=True)
@@ -119,14 +87,10 @@ class DirectProbability(ElicitationInterface):
     """Direct-Probability: a probability per value, renormalized: q = p / sum p.
 
     Probabilities above 1 raise `InvalidScoreError`, all zero `AllZeroError`, and a
-    sum outside 1 +/- PROBABILITY_SUM_TOLERANCE (0.5) `ProbabilitySumError`. The embedded
-    VLM writes r rounded to 2 decimals (the sum may be 0.99 or 1.01).
+    sum outside 1 +/- PROBABILITY_SUM_TOLERANCE (0.5) `ProbabilitySumError`.
     """
 
     name: ClassVar[str] = "direct-probability"
-    format_marker: ClassVar[re.Pattern[str] | None] = re.compile(
-        r"estimate the probability that each possible value", re.I
-    )
 
     def _prompt(self, attributes: Sequence[AttributeQuery]) -> str:
         example = _table_example(attributes, "<probability>")
@@ -155,15 +119,3 @@ class DirectProbability(ElicitationInterface):
                 f"{attr.name}: probabilities sum to {total:.3g}, not about 1", raw
             )
         return p / total
-
-    @classmethod
-    def values_from_schema(cls, prop: Mapping[str, Any]) -> list[str] | None:
-        # any table that is not all integers (Direct-Score's) reads as probabilities
-        table = _table_types(prop)
-        return table[0] if table is not None and table[1] != {"integer"} else None
-
-    @classmethod
-    def embedded_entry(
-        cls, attribute: AttributeQuery, r: np.ndarray, question: Question, writer: AnswerWriter
-    ) -> Any:
-        return {v: round(float(x), 2) for v, x in zip(attribute.values, r, strict=True)}

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import json
-import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -14,7 +12,6 @@ from vlmsearch.errors import ConfigError
 from vlmsearch.vlm.base import (
     AttributeQuery,
     Capabilities,
-    Choice,
     SamplingParams,
     VLMRequest,
     VLMResponse,
@@ -24,15 +21,11 @@ from vlmsearch.vlm.interfaces.base import (
     FULL_CAPABILITIES,
     INTERFACES,
     ElicitationInterface,
-    Question,
     attribute_block,
     check_attributes,
     object_schema,
 )
 from vlmsearch.vlm.interfaces.parsing import attribute_entry, load_json_answer, value_index
-
-if TYPE_CHECKING:  # pragma: no cover - typing only
-    from vlmsearch.vlm.embedded.answers import AnswerWriter
 
 __all__ = ["SamplingConsistency"]
 
@@ -47,15 +40,9 @@ class SamplingConsistency(ElicitationInterface):
     (so they differ but are reproducible). A sample that is malformed for any attribute is
     dropped and n counts the valid ones; if fewer than half of the samples are
     valid the first sample's error is raised.
-
-    The embedded VLM draws each attribute of each of the n choices independently from
-    r_dec^(1/T) (T = 0: the argmax every time).
     """
 
     name: ClassVar[str] = "sampling"
-    format_marker: ClassVar[re.Pattern[str] | None] = re.compile(
-        r"choose exactly one value per attribute", re.I
-    )
     n: int = 20
     temperature: float = 1.0
 
@@ -124,25 +111,3 @@ class SamplingConsistency(ElicitationInterface):
         if first_error is not None and 2 * valid < len(choices):
             raise first_error
         return {a.name: (counts[a.name] + 0.5) / (valid + 0.5 * len(a.values)) for a in attrs}
-
-    # -- the embedded VLM ----------------------------------------------------------------------
-
-    @classmethod
-    def values_from_schema(cls, prop: Mapping[str, Any]) -> list[str] | None:
-        if prop.get("type") == "string" and isinstance(prop.get("enum"), list):
-            return [str(v) for v in prop["enum"]]
-        return None
-
-    @classmethod
-    def write_embedded_answer(
-        cls,
-        question: Question,
-        readings: Mapping[str, np.ndarray],
-        writer: AnswerWriter,
-    ) -> list[Choice]:
-        attrs = question.attributes
-        draws = {a.name: writer.sample(writer.decoded(readings[a.name])) for a in attrs}
-        return [
-            Choice(json.dumps({a.name: a.values[int(draws[a.name][i])] for a in attrs}))
-            for i in range(writer.n)
-        ]

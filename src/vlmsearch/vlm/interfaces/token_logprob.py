@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import math
-import re
 import zlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
@@ -16,7 +15,6 @@ from vlmsearch.vlm.base import (
     AttributeQuery,
     Capabilities,
     CapabilityError,
-    Choice,
     SamplingParams,
     VLMRequest,
     VLMResponse,
@@ -25,13 +23,9 @@ from vlmsearch.vlm.errors import InvalidScoreError, RefusalError, SchemaError, U
 from vlmsearch.vlm.interfaces.base import (
     INTERFACES,
     ElicitationInterface,
-    Question,
     check_attributes,
 )
 from vlmsearch.vlm.interfaces.parsing import REFUSAL_RE
-
-if TYPE_CHECKING:  # pragma: no cover - typing only
-    from vlmsearch.vlm.embedded.answers import AnswerWriter
 
 __all__ = ["TOKEN_LOGPROB_EPS", "TokenLogprobInterface", "option_labels", "option_order"]
 
@@ -40,9 +34,6 @@ __all__ = ["TOKEN_LOGPROB_EPS", "TokenLogprobInterface", "option_labels", "optio
 #: about the mass a chat model leaves on its 20th-ranked token, so an unlisted label
 #: counts as unlikely, never impossible.
 TOKEN_LOGPROB_EPS = 1e-4
-
-_OPTION_LINE = re.compile(r"^[ \t]*([A-Z])[.)][ \t]+(.+?)[ \t]*$", re.M)
-_ASKED_ATTRIBUTE = re.compile(r"what is the (.+?) of the object", re.I)
 
 
 def option_labels(k: int) -> tuple[str, ...]:
@@ -82,16 +73,10 @@ class TokenLogprobInterface(ElicitationInterface):
     (`Capabilities.local`: the embedded VLM, whose studies stay as they were) nor when
     `build_requests` is given no capabilities; set it with ``token-logprob:permute=true``
     or ``false``.
-
-    The embedded VLM reads the asked attribute and the option lines back from the prompt
-    and answers with `AnswerWriter.letter_choices`.
     """
 
     name: ClassVar[str] = "token-logprob"
     multi_attribute: ClassVar[bool] = False
-    format_marker: ClassVar[re.Pattern[str] | None] = re.compile(
-        r"answer with the letter of the correct option", re.I
-    )
     top_logprobs: int = 20
     permute: bool | None = None
 
@@ -234,33 +219,3 @@ class TokenLogprobInterface(ElicitationInterface):
             )
         q = np.maximum(mass, TOKEN_LOGPROB_EPS)
         return q / q.sum()
-
-    # -- the embedded VLM ----------------------------------------------------------------------
-
-    @classmethod
-    def question_from_prompt(
-        cls,
-        prompt: str,
-        match: re.Match[str],
-        schema_attributes: tuple[AttributeQuery, ...],
-    ) -> Question | None:
-        """The asked attribute ("What is the <attribute> of the object") and option lines
-        "A. value" (at least two, distinct labels); the JSON schema is not consulted."""
-        options = _OPTION_LINE.findall(prompt)
-        asked = _ASKED_ATTRIBUTE.search(prompt)
-        labels = tuple(lab for lab, _ in options)
-        if len(options) < 2 or len(set(labels)) != len(labels):
-            return None
-        attr = AttributeQuery(
-            asked.group(1).strip() if asked else "attribute", tuple(v for _, v in options)
-        )
-        return Question(cls.name, (attr,), labels=labels)
-
-    @classmethod
-    def write_embedded_answer(
-        cls,
-        question: Question,
-        readings: Mapping[str, np.ndarray],
-        writer: AnswerWriter,
-    ) -> list[Choice]:
-        return writer.letter_choices(question.labels, readings[question.attributes[0].name])

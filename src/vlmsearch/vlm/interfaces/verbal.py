@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -15,15 +14,10 @@ from vlmsearch.vlm.errors import AllZeroError, InvalidScoreError, SchemaError
 from vlmsearch.vlm.interfaces.base import (
     INTERFACES,
     ElicitationInterface,
-    Question,
     attribute_block,
-    attributes_from_prompt,
     object_schema,
 )
 from vlmsearch.vlm.interfaces.parsing import as_confidence, number, value_index
-
-if TYPE_CHECKING:  # pragma: no cover - typing only
-    from vlmsearch.vlm.embedded.answers import AnswerWriter
 
 __all__ = ["VerbalTop1", "VerbalTopK"]
 
@@ -34,15 +28,10 @@ class VerbalTop1(ElicitationInterface):
     """Verbalized-Top-1: answer a with confidence c; q(a) = c, every other value (1 - c) / (K - 1).
 
     A confidence in (1, 100] is read as a percentage; above 100, negative or not
-    finite raises `InvalidScoreError`. The embedded VLM answers argmax r with confidence
-    max r_dec rounded to 5 % steps and never below 50 %, the coarse, overconfident verbal
-    confidence Xiong et al. (ICLR 2024) report.
+    finite raises `InvalidScoreError`.
     """
 
     name: ClassVar[str] = "verbal-top1"
-    format_marker: ClassVar[re.Pattern[str] | None] = re.compile(
-        r"give your (single )?best guess", re.I
-    )
 
     def _prompt(self, attributes: Sequence[AttributeQuery]) -> str:
         example = ", ".join(
@@ -81,25 +70,6 @@ class VerbalTop1(ElicitationInterface):
         q[i] = c
         return q
 
-    @classmethod
-    def values_from_schema(cls, prop: Mapping[str, Any]) -> list[str] | None:
-        sub = prop.get("properties")
-        if prop.get("type") != "object" or not isinstance(sub, dict):
-            return None
-        if set(sub) != {"answer", "confidence"}:
-            return None
-        answer = sub["answer"]
-        enum = answer.get("enum", []) if isinstance(answer, dict) else []
-        return [str(v) for v in enum] if isinstance(enum, list) else []
-
-    @classmethod
-    def embedded_entry(
-        cls, attribute: AttributeQuery, r: np.ndarray, question: Question, writer: AnswerWriter
-    ) -> Any:
-        conf = float(writer.decoded(r).max())
-        conf = max(writer.verbal(conf), writer.config.verbal_top1_floor)
-        return {"answer": attribute.values[int(np.argmax(r))], "confidence": conf}
-
 
 @INTERFACES.register("verbal-topk")
 @dataclass(frozen=True)
@@ -111,15 +81,10 @@ class VerbalTopK(ElicitationInterface):
     the listed probabilities are renormalized and unlisted values get 0. Fewer
     than k guesses are accepted; more than K, a repeated value, or an empty list
     raise `SchemaError`. If any probability is above 1 and all are at most 100
-    they are read as percentages. The embedded VLM lists the k most likely values of r
-    with probabilities rounded to 5 % steps, at least 5 % each, the first lowered so the
-    listed sum stays <= 1 (better calibrated than Top-1, as Tian et al., EMNLP 2023, found).
+    they are read as percentages.
     """
 
     name: ClassVar[str] = "verbal-topk"
-    format_marker: ClassVar[re.Pattern[str] | None] = re.compile(
-        r"give your (\d+) most likely guesses", re.I
-    )
     k: int = 3
 
     def __post_init__(self) -> None:
@@ -188,39 +153,3 @@ class VerbalTopK(ElicitationInterface):
         mask[idx] = False
         q[mask] = (1.0 - listed) / unlisted
         return q
-
-    # -- the embedded VLM ----------------------------------------------------------------------
-
-    @classmethod
-    def question_from_prompt(
-        cls,
-        prompt: str,
-        match: re.Match[str],
-        schema_attributes: tuple[AttributeQuery, ...],
-    ) -> Question | None:
-        """The default reading, with k from "give your <k> most likely guesses"."""
-        attrs = attributes_from_prompt(prompt) or schema_attributes
-        return Question(cls.name, attrs, k=max(1, int(match.group(1)))) if attrs else None
-
-    @classmethod
-    def values_from_schema(cls, prop: Mapping[str, Any]) -> list[str] | None:
-        items = prop.get("items")
-        if prop.get("type") != "array" or not isinstance(items, dict):
-            return None
-        item_props = items.get("properties", {})
-        value = item_props.get("value", {}) if isinstance(item_props, dict) else {}
-        enum = value.get("enum", []) if isinstance(value, dict) else []
-        return [str(v) for v in enum] if isinstance(enum, list) else []
-
-    @classmethod
-    def embedded_entry(
-        cls, attribute: AttributeQuery, r: np.ndarray, question: Question, writer: AnswerWriter
-    ) -> Any:
-        order = np.argsort(-r, kind="stable")[: min(question.k, len(attribute.values))]
-        step = writer.config.verbal_step
-        probs = [max(writer.verbal(float(r[i])), step) for i in order]
-        probs[0] = min(probs[0], round(1.0 - sum(probs[1:]), 2))  # listed sum <= 1
-        return [
-            {"value": attribute.values[int(i)], "probability": pr}
-            for i, pr in zip(order, probs, strict=True)
-        ]
