@@ -38,6 +38,7 @@ __all__ = [
     "argmax_first",
     "argsort_desc",
     "fdot",
+    "order_quantile",
     "quantize",
     "scalar_atan2",
     "table_cos_sin",
@@ -88,6 +89,17 @@ def argmax_first(score: ArrayLike, feasible: ArrayLike | None = None) -> int:
 def argsort_desc(score: ArrayLike) -> NDArray[np.intp]:
     """Indices by decreasing quantized score, ties by increasing index (a stable order)."""
     return np.argsort(-quantize(score), kind="stable")
+
+
+def order_quantile(x: NDArray[Any], q: float) -> float:
+    """The q-quantile of a 1-D array as one of its elements: the k-th smallest, k = floor(q (n-1)).
+
+    No interpolation, so the result is an element of `x` whatever the CPU; by partial sort
+    (``np.partition``), about 10x faster than ``np.percentile`` on the small arrays of the
+    image measures (`vlm.pixels`, `vlm.quality`, the embedded VLM's perception).
+    """
+    k = int(q * (x.size - 1))
+    return float(np.partition(x, k)[k])
 
 
 def table_cos_sin(angles: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -53,8 +53,9 @@ from vlmsearch.vlm.interfaces import (
     get_interface,
     interface_names,
 )
+from vlmsearch.vlm.pixels import segment_object
 from vlmsearch.vlm.pricing import Pricing, price_for
-from vlmsearch.vlm.quality import image_quality, segment_object
+from vlmsearch.vlm.quality import image_quality
 from vlmsearch.vlm.query import BACKENDS, QueryResult, make_backend, query_vlm
 
 __all__ = [

@@ -7,9 +7,10 @@ OpenAI-compatible server receives, so `vlmsearch serve` wraps it unchanged.
 
 Perception (`perceive`): every number comes from the pixels.
 
-* Segmentation (`quality.segment_object`): the coloured object against the grey
-  background gives a coverage map alpha free of the pattern, the object's hue
-  direction, and its measured edge blur (`quality.edge_width`).
+* Segmentation (`vlm.pixels.segment_object`, shared with the agent's image-quality
+  metric): the coloured object against the grey background gives a coverage map alpha
+  free of the pattern, the object's hue direction, and its measured edge blur (the same
+  32-ray scan as `vlm.quality.edge_width`).
 * Colour: the hue direction of the summed chroma vector against the hue of each
   colour word's reference sRGB (`COLOR_RGB`, prior knowledge of colour words);
   log-likelihood kappa * R * cos(angle), R the chroma vectors' agreement (1 for

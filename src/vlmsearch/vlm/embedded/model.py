@@ -48,7 +48,7 @@ from vlmsearch.vlm.embedded.perception import (
 from vlmsearch.vlm.embedded.persistent import fingerprint
 from vlmsearch.vlm.embedded.reading import recognise
 from vlmsearch.vlm.embedded.writers import Question, answer_writer
-from vlmsearch.vlm.quality import check_image
+from vlmsearch.vlm.pixels import check_image
 
 __all__ = ["EMBEDDED_CAPABILITIES", "OVERRIDABLE", "EmbeddedVLM", "model_name"]
 

@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from vlmsearch.numerics import fdot, scalar_atan2
+from vlmsearch.numerics import fdot, order_quantile, scalar_atan2
 from vlmsearch.vlm.base import AttributeQuery
 from vlmsearch.vlm.embedded.config import PerceptionConfig
-from vlmsearch.vlm.quality import CHROMA_MIN, _quantile, sample_rays, segment_object
+from vlmsearch.vlm.pixels import CHROMA_MIN, sample_rays, segment_object
 from vlmsearch.world.colors import COLOR_RGB, extra_colors
 from vlmsearch.world.render import (
     BLUR_SIGMA_FRACTION,
@@ -102,7 +102,7 @@ def _radial_profile(alpha: np.ndarray) -> np.ndarray:
 
 def _edge_width(alpha: np.ndarray) -> float:
     s, step, _, _ = sample_rays(alpha, 32)
-    return _quantile((s * (1.0 - s)).sum(axis=1) * np.float32(step * math.sqrt(math.pi)), 0.5)
+    return order_quantile((s * (1.0 - s)).sum(axis=1) * np.float32(step * math.sqrt(math.pi)), 0.5)
 
 
 @lru_cache(maxsize=16)
@@ -156,7 +156,7 @@ def _band_energy(tex: np.ndarray, w: np.ndarray, size: int) -> tuple[np.ndarray,
     spec = np.fft.rfft2(w * (tex - np.float32(mu)))
     power = spec.real * spec.real + spec.imag * spec.imag
     energy = np.array([float(power[m].sum()) for m in masks])
-    floor = _quantile(power[noise], 0.5) / math.log(2.0)
+    floor = order_quantile(power[noise], 0.5) / math.log(2.0)
     return energy, floor, float((w * w).sum())
 
 
@@ -279,7 +279,7 @@ def percept_of(image: np.ndarray, cfg: PerceptionConfig) -> Percept:
             templates[:, k0 + 1] + 1e-30
         )
         e = np.exp(log_e)  # predicted band energy per unit brightness^2, (H, 3)
-        bright = _quantile(tex[inside], 0.95)
+        bright = order_quantile(tex[inside], 0.95)
         mu = bright * bright * e.sum(axis=1) / noise_var  # predicted total excess
         frac = e / e.sum(axis=1, keepdims=True)
         z = np.linspace(-3.0, 3.0, 25)
