@@ -25,8 +25,8 @@ from vlmsearch.study.conditions import parse_conditions
 from vlmsearch.study.executors import ThreadExecutor, make_executor
 from vlmsearch.study.search_study import BackendSpec, run_search_study
 from vlmsearch.vlm import make_backend
-from vlmsearch.vlm.provider_sim import ProviderSim
-from vlmsearch.vlm.server import Fault, ServerThread, create_app
+from vlmsearch.vlm.serve.provider_sim import ProviderSim
+from vlmsearch.vlm.serve.server import Fault, ServerThread, create_app
 
 QUICK = get_preset("quick")
 CONDS = parse_conditions("random,eig:0.5:0.5")
@@ -191,7 +191,7 @@ def test_serve_rate_limit_answers_429_with_retry_after_and_is_waited_out_exactly
 
     from vlmsearch.vlm import query_vlm
     from vlmsearch.vlm.base import AttributeQuery
-    from vlmsearch.vlm.openai_backend import OpenAIBackend
+    from vlmsearch.vlm.client.openai_backend import OpenAIBackend
 
     sim = ProviderSim(rpm=120.0, burst_s=1.0)  # 2 a second, a burst of 2
     attrs = [AttributeQuery("color", ("red", "green", "blue"))]

@@ -373,7 +373,7 @@ def test_cli_openai_backend_over_http_matches_embedded(
     """`--backend openai` against `vlmsearch serve`'s app: same answers as in-process."""
     pytest.importorskip("openai")
     pytest.importorskip("uvicorn")
-    from vlmsearch.vlm.server import ServerThread, create_app
+    from vlmsearch.vlm.serve.server import ServerThread, create_app
 
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
     # the served embedded VLM has the default profile: compare against a preset without a

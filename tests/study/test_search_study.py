@@ -239,7 +239,7 @@ def test_reproduce_quick_end_to_end(tmp_path: Path) -> None:
 
 def test_search_study_through_openai_client_then_replay_from_cache(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
     """The real-VLM path (openai client over HTTP to `vlmsearch serve`'s app), then replay."""
-    from vlmsearch.vlm.server import ServerThread, create_app
+    from vlmsearch.vlm.serve.server import ServerThread, create_app
 
     cache = tmp_path / "responses.sqlite"
     # the served embedded VLM has the default profile: a preset without a vlm section

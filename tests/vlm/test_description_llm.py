@@ -12,14 +12,14 @@ import pytest
 
 from vlmsearch.cli import main
 from vlmsearch.errors import DescriptionError
+from vlmsearch.vlm.client.openai_backend import OpenAIBackend
 from vlmsearch.vlm.description_llm import (
     LLMDescriptionParser,
     LLMParseError,
     parser_schema,
     read_parser_answer,
 )
-from vlmsearch.vlm.openai_backend import OpenAIBackend
-from vlmsearch.vlm.server import FaultHook, ServerThread, create_app
+from vlmsearch.vlm.serve.server import FaultHook, ServerThread, create_app
 from vlmsearch.world.attributes import DEFAULT_VOCABULARY, PAPER_VOCABULARY, get_vocabulary
 from vlmsearch.world.parser import parse
 

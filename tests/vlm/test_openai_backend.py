@@ -53,7 +53,7 @@ from vlmsearch.vlm.base import (
     decode_png,
     is_local,
 )
-from vlmsearch.vlm.openai_backend import (
+from vlmsearch.vlm.client.openai_backend import (
     DEFAULT_PRICES,
     NO_KEY_PLACEHOLDER,
     OPENAI_CAPABILITIES,
@@ -62,7 +62,7 @@ from vlmsearch.vlm.openai_backend import (
     UsageMeter,
     price_for,
 )
-from vlmsearch.vlm.server import Fault, FaultHook, ServerThread, create_app
+from vlmsearch.vlm.serve.server import Fault, FaultHook, ServerThread, create_app
 from vlmsearch.world import degrade, get_vocabulary, render
 
 SECRET = "sk-test-SECRET123"
@@ -408,7 +408,7 @@ def test_timeout_against_slow_endpoint(serve: Callable[..., ServerThread]) -> No
 
 
 def test_retry_after_headers() -> None:
-    from vlmsearch.vlm.openai_backend import _retry_after
+    from vlmsearch.vlm.client.openai_backend import _retry_after
 
     class Resp:
         def __init__(self, headers: dict[str, str]) -> None:

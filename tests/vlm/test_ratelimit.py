@@ -24,11 +24,11 @@ from vlmsearch.vlm.base import (
     VLMResponse,
     parse_capabilities,
 )
+from vlmsearch.vlm.client.openai_backend import OPENAI_CAPABILITIES
+from vlmsearch.vlm.client.ratelimit import RateLimiter, per_worker_share, shared_limiter
 from vlmsearch.vlm.interfaces import get_interface
 from vlmsearch.vlm.interfaces.token_logprob import option_order
-from vlmsearch.vlm.openai_backend import OPENAI_CAPABILITIES
-from vlmsearch.vlm.provider_sim import ProviderSim
-from vlmsearch.vlm.ratelimit import RateLimiter, per_worker_share, shared_limiter
+from vlmsearch.vlm.serve.provider_sim import ProviderSim
 from vlmsearch.world import PAPER_VOCABULARY, degrade, render
 
 

@@ -24,9 +24,9 @@ from vlmsearch.vlm.base import (
     VLMRequest,
     VLMResponse,
 )
-from vlmsearch.vlm.openai_backend import OpenAIBackend
-from vlmsearch.vlm.openai_wire import retry_after, should_retry
-from vlmsearch.vlm.server import Fault, ServerThread, create_app
+from vlmsearch.vlm.client.openai_backend import OpenAIBackend
+from vlmsearch.vlm.client.openai_wire import retry_after, should_retry
+from vlmsearch.vlm.serve.server import Fault, ServerThread, create_app
 
 
 class Echo:

@@ -35,8 +35,8 @@ from vlmsearch.vlm.base import (
     VLMResponse,
     encode_png,
 )
-from vlmsearch.vlm.openai_backend import OpenAIBackend
-from vlmsearch.vlm.server import (
+from vlmsearch.vlm.client.openai_backend import OpenAIBackend
+from vlmsearch.vlm.serve.server import (
     Fault,
     ServerThread,
     create_app,

@@ -60,7 +60,7 @@ def backend_spec(
         fail("--replay needs --cache PATH")
     check_cache(cache)
     if backend == "openai":
-        from vlmsearch.vlm.openai_backend import resolve_base_url
+        from vlmsearch.vlm.client.openai_backend import resolve_base_url
 
         base_url = resolve_base_url(base_url)
     spec = BackendSpec(

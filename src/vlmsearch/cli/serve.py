@@ -83,7 +83,7 @@ def serve(
     try:
         import uvicorn
 
-        from vlmsearch.vlm.server import create_app, set_nodelay
+        from vlmsearch.vlm.serve.server import create_app, set_nodelay
     except ImportError:
         fail("serve needs FastAPI and uvicorn: pip install 'vlmsearch[server]'")
         return
@@ -104,7 +104,7 @@ def serve(
         sock.close()
         fail(f"cannot bind {host}:{port}: {getattr(exc, 'strerror', None) or exc}")
         return
-    from vlmsearch.vlm.provider_sim import ProviderSim
+    from vlmsearch.vlm.serve.provider_sim import ProviderSim
 
     provider = None
     if latency_ms > 0 or jitter_ms > 0 or rpm is not None:

@@ -27,7 +27,7 @@ def _read_image(path: Path) -> np.ndarray:
 
     from PIL import Image, UnidentifiedImageError
 
-    from vlmsearch.vlm.server_requests import MAX_IMAGE_PIXELS
+    from vlmsearch.vlm.serve.request_body import MAX_IMAGE_PIXELS
 
     # a regular file only (a FIFO would block, /dev/zero never end), as every user file
     data = read_user_bytes(path, "image", ConfigError)

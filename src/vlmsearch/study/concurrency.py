@@ -6,7 +6,7 @@ limit, because every trial carries its seed and the answers of one step are fuse
 order asked. `concurrency` episodes run in threads of one process (`ThreadExecutor`),
 and the queries of one step go out together on this process's query pool
 (`query_pool`, as many threads as episodes); the planner is cheap, the VLM round trip is
-not. `rpm`/`tpm` are this process's share of the provider's limits (`vlm.ratelimit`);
+not. `rpm`/`tpm` are this process's share of the provider's limits (`vlm.client.ratelimit`);
 `process_share` divides them among worker processes (local pool, Ray).
 """
 
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from vlmsearch.errors import ConfigError
-from vlmsearch.vlm.ratelimit import check_rate, per_worker_share
+from vlmsearch.vlm.client.ratelimit import check_rate, per_worker_share
 
 __all__ = [
     "MAX_CONCURRENCY",

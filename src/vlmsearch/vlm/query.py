@@ -170,7 +170,7 @@ def _embedded_ideal(
 @BACKENDS.register("openai")
 def _openai(model: str | None = None, base_url: str | None = None, **kw: Any) -> Backend:
     try:
-        from vlmsearch.vlm.openai_backend import OpenAIBackend
+        from vlmsearch.vlm.client.openai_backend import OpenAIBackend
     except ImportError as exc:
         raise BackendError(
             f"the OpenAI-compatible backend is unavailable ({exc}); "
@@ -180,7 +180,7 @@ def _openai(model: str | None = None, base_url: str | None = None, **kw: Any) ->
     if isinstance(caps, str):
         # a ``--capabilities no-n,no-logprobs`` text: what the server lacks
         from vlmsearch.vlm.base import parse_capabilities
-        from vlmsearch.vlm.openai_backend import OPENAI_CAPABILITIES
+        from vlmsearch.vlm.client.openai_backend import OPENAI_CAPABILITIES
 
         kw["capabilities"] = parse_capabilities(caps, OPENAI_CAPABILITIES)
     backend: Backend = OpenAIBackend(model=model or "gpt-4o-mini", base_url=base_url, **kw)

@@ -2,8 +2,8 @@
 
 One `OpenAIBackend` speaks the chat-completions protocol through the `openai`
 package; `base_url` picks the server. This module is the transport: client, its own
-retry loop with backoff, a thread-safe token/cost meter (`vlm.usage`) and a
-pre-flight cost estimate; the request and response conversion is `vlm.openai_wire`,
+retry loop with backoff, a thread-safe token/cost meter (`vlm.client.usage`) and a
+pre-flight cost estimate; the request and response conversion is `vlm.client.openai_wire`,
 prices `vlm.pricing` (re-exported here). The API key is read from the environment
 only and never stored on the backend, logged, or put in an error.
 """
@@ -28,7 +28,7 @@ from vlmsearch.vlm.base import (
     VLMRequest,
     VLMResponse,
 )
-from vlmsearch.vlm.openai_wire import (  # the base URL rules live with the wire format
+from vlmsearch.vlm.client.openai_wire import (  # the base URL rules live with the wire format
     BASE_URL_ENV,
     OPENAI_API_BASE,
     cause,
@@ -41,9 +41,9 @@ from vlmsearch.vlm.openai_wire import (  # the base URL rules live with the wire
     should_retry,
     status_message,
 )
+from vlmsearch.vlm.client.ratelimit import RateLimiter, shared_limiter
+from vlmsearch.vlm.client.usage import UsageMeter, UsageSnapshot
 from vlmsearch.vlm.pricing import DEFAULT_PRICES, Pricing, price_for
-from vlmsearch.vlm.ratelimit import RateLimiter, shared_limiter
-from vlmsearch.vlm.usage import UsageMeter, UsageSnapshot
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from openai import OpenAI
@@ -93,7 +93,7 @@ def _renew_after_fork() -> None:
 
 
 if hasattr(os, "register_at_fork"):
-    # registered after vlm.ratelimit's own handler (imported above), so limiters are fresh
+    # registered after vlm.client.ratelimit's own handler (imported above), so limiters are fresh
     os.register_at_fork(after_in_child=_renew_after_fork)
 
 
@@ -152,7 +152,7 @@ class OpenAIBackend:
         stays home.
 
     rpm, tpm:
-        Requests and tokens per minute this process may send (`vlm.ratelimit`): every
+        Requests and tokens per minute this process may send (`vlm.client.ratelimit`): every
         HTTP attempt takes its turn in the process's one shared limiter for (rpm, tpm),
         so all backends and concurrent episodes of a process share the allowance. None:
         unlimited. A retry after a Retry-After waits that long, then its turn.

@@ -8,7 +8,7 @@ next request would be admitted; otherwise the answer is delayed by ``latency_s``
 uniform draw in [-jitter_s, +jitter_s] (never below 0), from a generator seeded with
 `seed`. The limit is a token bucket refilled at rpm / 60 per second holding `burst_s`
 seconds of the rate (default 2, at least one request): twice the client's
-(`vlm.ratelimit.RateLimiter`), so a client that paces itself at the rate is not refused
+(`vlm.client.ratelimit.RateLimiter`), so a client that paces itself at the rate is not refused
 for the jitter of arrival times, while no client gets more than rpm in the long run.
 """
 

@@ -5,7 +5,7 @@
 end to end over real HTTP. Bad input gets OpenAI-shaped JSON errors (400, 413, 415)
 and never stops the server; a `fault` hook rewrites answers or status codes for
 fault-injection tests. `ServerThread` runs an app on 127.0.0.1 in a thread.
-Request validation is `vlm.server_requests` (its names are re-exported here); this
+Request validation is `vlm.serve.request_body` (its names are re-exported here); this
 module builds the responses, the app and the thread.
 """
 
@@ -28,8 +28,8 @@ import numpy as np
 from vlmsearch.errors import ConfigError, VlmsearchError
 from vlmsearch.vlm.base import Backend, Choice, VLMRequest, VLMResponse
 from vlmsearch.vlm.description_llm import answer_parser_request, is_parser_request
-from vlmsearch.vlm.provider_sim import ProviderSim
-from vlmsearch.vlm.server_requests import (
+from vlmsearch.vlm.serve.provider_sim import ProviderSim
+from vlmsearch.vlm.serve.request_body import (
     MAX_COMPLETION_TOKENS,
     MAX_IMAGE_PIXELS,
     MAX_N,
@@ -235,7 +235,7 @@ def create_app(
     One model is served, named `model_name` (default `backend.model`): a request for
     any other model is answered 404 ``model_not_found``, as ``GET /v1/models/{id}`` is.
     Requests carry no credentials this server needs: an Authorization header is ignored
-    and never logged. `provider` (`vlm.provider_sim.ProviderSim`) adds a hosted provider's
+    and never logged. `provider` (`vlm.serve.provider_sim.ProviderSim`) adds a hosted provider's
     latency and rate limit (429 with Retry-After) in front of `fault` and the backend;
     GET /health reports its counts.
     """

@@ -4,7 +4,7 @@
 `VLMRequest`; `convert_completion` turns a ``ChatCompletion`` back into choices, usage and
 model; the rest read a server's errors (`retry_after`, `status_message`) into one-line
 messages. No network and no secrets here: transport, retries and the key live in
-`vlmsearch.vlm.openai_backend`.
+`vlmsearch.vlm.client.openai_backend`.
 """
 
 from __future__ import annotations
