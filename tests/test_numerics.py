@@ -14,6 +14,7 @@ from vlmsearch.numerics import (
     argmax_first,
     argsort_desc,
     fdot,
+    order_quantile,
     quantize,
     scalar_atan2,
     table_cos_sin,
@@ -71,3 +72,14 @@ def test_table_trigonometry_is_the_c_library() -> None:
     assert got.dtype == np.float32
     assert np.allclose(got, np.arctan2(y, x), atol=1e-6)
     assert scalar_atan2(y, np.full_like(y, x)).tobytes() == got.tobytes()
+
+
+@given(
+    arrays(np.float32, st.integers(1, 300), elements=st.floats(-1e3, 1e3, width=32)),
+    st.floats(0.0, 1.0),
+)
+def test_order_quantile_is_the_lower_order_statistic(x: np.ndarray, q: float) -> None:
+    # an element of x (no interpolation): the floor(q (n - 1))-th smallest; x is not reordered
+    before = x.copy()
+    assert order_quantile(x, q) == float(np.sort(x)[int(q * (x.size - 1))])
+    assert np.array_equal(x, before)

@@ -281,3 +281,24 @@ def test_request_key_is_unchanged() -> None:
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
     expected = hashlib.sha256(text.encode("utf-8")).hexdigest()
     assert request_key("embedded", "embedded-pixel-v2", req) == expected
+
+
+def test_the_extending_page_example_runs_as_written() -> None:
+    """docs/extending.md's interface and its embedded answer writer, executed as written."""
+    text = (Path(__file__).resolve().parents[2] / "docs" / "extending.md").read_text()
+    section = text[text.index("## An elicitation interface") :]
+    itf_code, writer_code = re.findall(r"```python\n(.*?)```", section, re.S)[:2]
+    scope: dict[str, Any] = {}
+    img = render(TRUTH, np.random.default_rng(3))
+    try:
+        exec(compile(itf_code, "extending.md", "exec"), scope)
+        with pytest.raises(NoAnswerWriterError):
+            query_vlm(EmbeddedVLM(), "ranking", img, ATTRS, seed=0)
+        exec(compile(writer_code, "extending.md", "exec"), scope)
+        result = query_vlm(EmbeddedVLM(profile="ideal"), "ranking", img, ATTRS, seed=0)
+        assert result.ok, result.error
+        for a in ATTRS:
+            assert a.values[int(np.argmax(result.distributions[a.name]))] == TRUTH[a.name]
+    finally:
+        INTERFACES.unregister("ranking")
+        ANSWER_WRITERS.unregister("ranking")

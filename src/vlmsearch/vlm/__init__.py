@@ -1,11 +1,34 @@
-"""The VLM layer: backends (embedded offline model, OpenAI-compatible), the six
-elicitation interfaces, malformed-answer errors and the response cache.
+"""The VLM layer: how the agent asks a vision-language model, and the models it asks.
 
-`query_vlm(backend, interface, image, attributes, seed=...)` is the one call
-studies and episodes make; `EmbeddedVLM` is the offline default backend. Backends
-(`BACKENDS`) and interfaces (`INTERFACES`) are registries that plugins extend through
-the entry-point groups ``vlmsearch.backends`` and ``vlmsearch.interfaces``; backends
-declare what they are in `Capabilities` (e.g. `local`, `pricing`; `is_local(backend)`).
+`query_vlm(backend, interface, image, attributes, seed=...)` is the one call studies and
+episodes make; `EmbeddedVLM` is the offline default backend. Backends (`BACKENDS`) and
+interfaces (`INTERFACES`) are registries that plugins extend through the entry-point groups
+``vlmsearch.backends`` and ``vlmsearch.interfaces``; backends declare what they are in
+`Capabilities` (e.g. `local`, `pricing`; `is_local(backend)`).
+
+Layout, one role per part:
+
+* the front, what the agent and the studies call: `base` (the `Backend` protocol, requests,
+  responses, capabilities), `query` (`query_vlm`, `BACKENDS`, `make_backend`), `errors`
+  (malformed answers), `cache` and `cache_codec` (the response cache, a backend wrapper),
+  `pricing`, `perception_pipeline` (the agent's camera-to-evidence pipeline) and `quality`
+  (the agent's image-quality metric, `image_quality`, next to its user);
+* `interfaces`: how to ask. One class per elicitation interface owns its prompt, JSON schema
+  and parser, and nothing else: it knows no backend;
+* `embedded`: the offline simulated VLM (perception, failure model) and its answer writers,
+  one per interface name (`embedded.register_answer_writer`); it reads only the words of a
+  request, and `query_vlm` refuses an interface it has no writer for
+  (`embedded.NoAnswerWriterError`);
+* `client`: the transport to a remote model (`OpenAIBackend`, its wire format, the rate
+  limiter and usage meter);
+* `serve`: an OpenAI-compatible server for any backend (``vlmsearch serve``), request
+  validation and the provider simulation (latency, rate limit) behind it;
+* shared: `pixels`, the segmentation both the embedded VLM and `quality` read;
+  `description_llm`, the LLM description parser (a client of `OpenAIBackend.complete_json`
+  that `serve` answers).
+
+`interfaces`, `embedded` and `client` never import one another; of the front they use only
+`base`, `errors`, `pricing` and `pixels` (`tests/vlm/test_layout.py`).
 """
 
 from __future__ import annotations
