@@ -5,8 +5,9 @@ nothing of the embedded model. The embedded model keeps, per interface name, an
 `AnswerWriter` in `ANSWER_WRITERS` (a `vlmsearch.registry.Registry`, entry-point group
 ``vlmsearch.answer_writers``; `register_answer_writer`): how to recognise that interface's
 requests from their words (`marker`, `read`, `values_from_schema`) and how a chat model
-would answer them (`write`, or `entry` for a JSON answer). A request for an interface with no
-writer raises `NoAnswerWriterError`; the paper's six writers are in `formats`.
+would answer them (`write`, or `entry` for a JSON answer). `query_vlm` through an interface
+with no writer raises `NoAnswerWriterError` (`EmbeddedVLM.check_interface`); the paper's six
+writers are in `formats`.
 """
 
 from __future__ import annotations
@@ -167,10 +168,12 @@ def register_answer_writer(name: str, *, replace: bool = False) -> Callable[[W],
 def answer_writer(interface: str) -> AnswerWriter:
     """The writer of `interface` (a name), or `NoAnswerWriterError` saying how to add one."""
     key = interface.lower()
-    if key not in ANSWER_WRITERS:
+    found = key in ANSWER_WRITERS  # `Registry.get` would raise: its [] raises ConfigError
+    cls = ANSWER_WRITERS[key] if found else None
+    if not (isinstance(cls, type) and issubclass(cls, AnswerWriter)):
         raise NoAnswerWriterError(
             f"the embedded VLM has no answer writer for interface {interface!r} "
             f"(it answers: {', '.join(ANSWER_WRITERS.names()) or 'none'}); register one with "
             "vlmsearch.vlm.embedded.register_answer_writer"
         )
-    return ANSWER_WRITERS[key](key)
+    return cls(key)
