@@ -205,3 +205,27 @@ def test_a_lone_robot_keeps_the_per_step_query_budget() -> None:
     assert free.trace is not None and capped.trace is not None
     assert max(len(s.queries) for s in free.trace) > 1
     assert max(len(s.queries) for s in capped.trace) <= 1
+
+
+@pytest.mark.parametrize(
+    ("edit", "says"),
+    [
+        (lambda recs: recs[1]["robots"][0].update(position=["a", "b"]), "robot position"),
+        (lambda recs: recs[1]["robots"].pop(), "one robot record per robot"),
+        (lambda recs: recs[0].update(robots=0), "robots"),
+        (lambda recs: recs[1]["queries"].append({"cell": [0, 0], "robot": "x"}), "query robot"),
+    ],
+)
+def test_a_bad_versioned_team_trace_is_one_line(
+    edit, says: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:  # type: ignore[no-untyped-def]
+    r = run_episode(team("team.robots=2"), "eig", {}, 1, record_trace=True)
+    path = write_trace(r, tmp_path / "t.jsonl")
+    recs = [json.loads(x) for x in path.read_text().splitlines()]
+    edit(recs)
+    path.write_text("".join(json.dumps(x) + "\n" for x in recs), encoding="utf-8")
+    capsys.readouterr()
+    assert main(["replay", str(path), "--html", str(tmp_path / "t.html")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0] and "Traceback" not in err[0]
+    assert not (tmp_path / "t.html").exists()
