@@ -970,13 +970,14 @@ def test_old_flag_spellings_still_work(tmp_path: Path) -> None:
 def test_out_and_frame_stride_are_the_spellings_everywhere(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    from vlmsearch.cli import app
+    from vlmsearch.cli import COMMANDS, Group
 
     main(["--help"])
-    for cmd in app.registered_commands:
-        name = cmd.name or (cmd.callback.__name__ if cmd.callback else "")
+    paths = [[n] for n, e in COMMANDS.items() if not isinstance(e, Group)]
+    paths += [[n, s] for n, e in COMMANDS.items() if isinstance(e, Group) for s in e.commands]
+    for name in paths:
         capsys.readouterr()
-        assert main([name, "--help"]) == 0
+        assert main([*name, "--help"]) == 0
         text = capsys.readouterr().out
         assert "--output" not in text and "--stride " not in text, name
         if "--out" in text.replace("--out-", ""):

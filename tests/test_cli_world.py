@@ -19,13 +19,14 @@ def test_version(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_help_on_every_command(capsys: pytest.CaptureFixture[str]) -> None:
-    from vlmsearch.cli import app
+    from vlmsearch.cli import COMMANDS, Group
 
     assert main(["--help"]) == 0
-    names = [c.name or c.callback.__name__ for c in app.registered_commands]  # type: ignore[union-attr]
-    assert {"scenario", "render", "demo"} <= set(names)
-    for name in names:
-        assert main([name, "--help"]) == 0, name
+    paths = [[n] for n in COMMANDS]
+    paths += [[n, s] for n, e in COMMANDS.items() if isinstance(e, Group) for s in e.commands]
+    assert {("world", "scenario"), ("world", "render"), ("world", "demo")} <= set(map(tuple, paths))
+    for path in paths:
+        assert main([*path, "--help"]) == 0, path
     assert "Usage" in capsys.readouterr().out
 
 

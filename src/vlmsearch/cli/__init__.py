@@ -1,15 +1,17 @@
 """Command-line front: parse, call the library, print. Thin by design.
 
-Every module in this package registers its commands on `app` when imported
-(`main` imports them all), so a new area adds one file here and nothing else.
-User mistakes (a click usage error or any `VlmsearchError`) print one line on
-stderr and exit with code 2; no traceback reaches the user.
+The commands are grouped (`vlmsearch study search`, `vlmsearch vlm ask`, `vlmsearch world
+render`, ...) and listed in one table, `COMMANDS`, which also gives their order and the
+short help of `--help`; each command's module is imported only when that command runs
+(`cli.lazy`), so `vlmsearch --help` loads neither numpy nor pandas. The flat names of
+before (`search-study`, `ask`, ...) stay hidden aliases of the same commands. A new
+command is a function on its module's `commands` and one row here. User mistakes (a
+click usage error or any `VlmsearchError`) print one line on stderr and exit with code 2;
+no traceback reaches the user.
 """
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
 import sys
 import warnings
 from typing import NoReturn
@@ -22,12 +24,100 @@ except ImportError:  # pragma: no cover - depends on the installed typer
     from click import exceptions as _cx  # type: ignore[no-redef]
 
 from vlmsearch import __version__
+from vlmsearch.cli.lazy import Command, Entry, Group, LazyGroup, aliases_of
 from vlmsearch.errors import VlmsearchError
 
-__all__ = ["app", "main"]
+__all__ = ["COMMANDS", "Command", "Group", "app", "confirm", "fail", "main"]
+
+#: Every command: name -> `Command(module under vlmsearch.cli, short help, old flat name)` or
+#: a `Group` of them. The order is the order of `--help`: the main job first, then the
+#: studies, one episode and its replay, the VLM, the world, the registries.
+COMMANDS: dict[str, Entry] = {
+    "reproduce": Command("reproduce", "The paper's three stages in one run; writes report.md."),
+    "study": Group(
+        "Run or resume a study: paired trials, a summary, figures.",
+        {
+            "search": Command(
+                "search", "The search-and-identify study (paper Fig. 3).", "search-study"
+            ),
+            "interface": Command(
+                "studies",
+                "Compare the six elicitation interfaces (paper Fig. 2).",
+                "interface-study",
+            ),
+            "sweep": Command("sweep", "A grid of preset overrides x planner conditions.", "sweep"),
+            "team": Command("team", "K robots x sharing x planning on paired seeds.", "team-study"),
+            "count": Command(
+                "count", "True candidate count x what the agent is told of it.", "count-study"
+            ),
+            "query": Command(
+                "query",
+                "Query policies (every, selective, budget) x EIG weightings.",
+                "query-study",
+            ),
+            "stop": Command(
+                "stop",
+                "threshold:eta against certified risk:EPS on held-out seeds.",
+                "stop-study",
+            ),
+            "baselines": Command(
+                "baselines",
+                "The field's baselines beside EIG (docs/baselines.md).",
+                "baseline-study",
+            ),
+            "fit": Command(
+                "fit",
+                "Fit the paper preset's free parameters to its baselines.",
+                "fit-preset",
+            ),
+            "calibrate": Command(
+                "studies", "Fit reliability weights w(attribute, image quality).", "calibrate"
+            ),
+            "calibrate-stop": Command(
+                "stop", "Certify a stopping threshold on calibration episodes.", "calibrate-stop"
+            ),
+        },
+    ),
+    "episode": Command("episode", "Run one seeded episode and report it (trace, replay, GIF)."),
+    "replay": Command("replay", "Replay a saved episode trace: an HTML page or an animation."),
+    "vlm": Group(
+        "Ask, serve or parse with a vision-language model.",
+        {
+            "ask": Command(
+                "vlm", "Ask a VLM about one image: a distribution per attribute.", "ask"
+            ),
+            "serve": Command(
+                "serve", "Serve the embedded VLM as an OpenAI-compatible server.", "serve"
+            ),
+            "parse": Command(
+                "describe", "Parse a free-form description into value weights.", "parse"
+            ),
+        },
+    ),
+    "world": Group(
+        "The simulated world: scenarios, renders, a demo contact sheet.",
+        {
+            "scenario": Command(
+                "world", "Generate one seeded environment and print it.", "scenario"
+            ),
+            "render": Command("world", "Render a described object to a PNG.", "render"),
+            "demo": Command(
+                "world", "Render every candidate of a scenario to a contact sheet.", "demo"
+            ),
+        },
+    ),
+    "list": Command("registries", "List registered planners, backends, interfaces and plugins."),
+}
+
+
+class _Root(LazyGroup):
+    table = COMMANDS
+    aliases = aliases_of(COMMANDS)
+
 
 app = typer.Typer(
     name="vlmsearch",
+    cls=_Root,
     help="Robot target search with vision-language models under spatial-semantic uncertainty.",
     no_args_is_help=True,
     add_completion=False,
@@ -49,38 +139,6 @@ def _root(
     ),
 ) -> None:
     """Robot target search with VLMs under spatial-semantic uncertainty."""
-
-
-#: Order of `vlmsearch --help`: the main job first, then studies, tools, the world.
-HELP_ORDER = (
-    "reproduce",
-    "search-study",
-    "sweep",
-    "interface-study",
-    "calibrate",
-    "episode",
-    "replay",
-    "ask",
-    "serve",
-    "scenario",
-    "parse",
-    "render",
-    "demo",
-    "list",
-)
-
-
-def _command_name(cmd: typer.models.CommandInfo) -> str:
-    name = cmd.name or (cmd.callback.__name__ if cmd.callback else "")
-    return name.replace("_", "-")
-
-
-def _load_commands() -> None:
-    for mod in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if not mod.name.startswith("_"):
-            importlib.import_module(f"{__name__}.{mod.name}")
-    rank = {n: i for i, n in enumerate(HELP_ORDER)}
-    app.registered_commands.sort(key=lambda c: rank.get(_command_name(c), len(rank)))
 
 
 def fail(message: str) -> NoReturn:
@@ -123,7 +181,6 @@ def _one_line(text: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Console-script entry point; returns the process exit code."""
-    _load_commands()
     format_warning = warnings.formatwarning
     # a library warning (pyarrow missing, a cache moved aside) is one line, like errors
     warnings.formatwarning = lambda msg, *_a, **_k: f"vlmsearch: warning: {_one_line(str(msg))}\n"

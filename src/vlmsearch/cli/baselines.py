@@ -6,14 +6,17 @@ from pathlib import Path
 
 import typer
 
-from vlmsearch.cli import app
 from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["baseline_study"]
 
 
-@app.command("baseline-study")
+commands = command_app()
+
+
+@commands.command("baselines")
 def baseline_study(
     preset: str = typer.Option("paper", help="Preset name (paper, quick, ...)."),
     trials: int = typer.Option(

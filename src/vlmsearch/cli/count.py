@@ -6,14 +6,17 @@ from pathlib import Path
 
 import typer
 
-from vlmsearch.cli import app
 from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["count_study"]
 
 
-@app.command("count-study")
+commands = command_app()
+
+
+@commands.command("count")
 def count_study(
     preset: str = typer.Option("paper", help="Base preset (paper, quick, ...)."),
     sets: list[str] | None = SET_OPTION,
@@ -40,7 +43,7 @@ def count_study(
     from vlmsearch.study.store import check_study_kind
     from vlmsearch.study.sweep import cell_preset, grid_cells
 
-    base = effective_preset(preset, sets)
+    base = effective_preset(preset, sets, trials=trials)
     try:
         ns = [int(v) for v in truths.split(",") if v.strip()]
     except ValueError:
@@ -50,7 +53,7 @@ def count_study(
         parse_candidate_count(m)
     for c in grid_cells(count_axes(ns, ms)):
         cell_preset(base, c)  # every cell's preset (N >= 1, the prior holds N), checked now
-    check_seed_range(seed, trials or base.trials)
+    check_seed_range(seed, base.trials)
     check_workers(workers)
     check_out_dir(out)
     check_study_kind(out, "sweep")
@@ -60,7 +63,7 @@ def count_study(
         truths=ns,
         modes=ms,
         condition=condition,
-        trials=trials,
+        trials=None,  # --trials is the preset's (FLAG_KEYS)
         seed=seed,
         calibration_targets=calibration_targets,
         executor=executor,

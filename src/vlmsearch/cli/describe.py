@@ -9,9 +9,13 @@ from __future__ import annotations
 
 import typer
 
-from vlmsearch.cli import app, confirm, fail
+from vlmsearch.cli import confirm, fail
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.world.attributes import get_vocabulary
 from vlmsearch.world.parser import DescriptionParser, EmbeddedParser, ParsedDescription, parse
+
+commands = command_app()
+
 
 LENIENT_HELP = "Drop unknown words from the description (with a warning) instead of failing."
 VOCABULARY_HELP = "Vocabulary: default, paper, or a vocabulary file (.toml)."
@@ -33,7 +37,7 @@ def read_description(text: str, vocabulary: str, lenient: bool) -> str:
     return parsed.kept if lenient and parsed.warnings else text
 
 
-@app.command("parse")
+@commands.command("parse")
 def parse_cmd(
     description: str = typer.Argument(..., help='Free-form description, e.g. "a reddish star".'),
     parser: str = typer.Option("embedded", help="embedded (deterministic, default) or llm."),

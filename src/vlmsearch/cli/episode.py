@@ -8,9 +8,10 @@ from typing import Any
 
 import typer
 
-from vlmsearch.cli import app, fail
+from vlmsearch.cli import fail
 from vlmsearch.cli.checks import check_out_file, number, seed_option
 from vlmsearch.cli.describe import LENIENT_HELP, VOCABULARY_HELP, read_description
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.cli.replay import (
     FPS_HELP,
@@ -20,6 +21,9 @@ from vlmsearch.cli.replay import (
     write_outputs,
 )
 from vlmsearch.registry import format_spec
+
+commands = command_app()
+
 
 #: Fields `--json` always prints (the library result has a few more).
 SUMMARY_FIELDS = (
@@ -37,7 +41,7 @@ SUMMARY_FIELDS = (
 )
 
 
-@app.command()
+@commands.command("episode")
 def episode(
     preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
     planner: str = typer.Option(
@@ -86,11 +90,18 @@ def episode(
     from vlmsearch.registry import parse_spec
     from vlmsearch.study.search_study import BackendSpec, build_backend
 
-    extra = [] if vocabulary is None else [f"world.vocabulary={vocabulary}"]
     if description is not None:
         vocab = vocabulary or effective_preset(preset, sets, world=False).world.vocabulary
-        extra.append(f"world.description={read_description(description, vocab, lenient)}")
-    p = effective_preset(preset, [*extra, *(sets or [])])
+        description = read_description(description, vocab, lenient)
+    # --vocabulary, --description, --horizon, --interface: aliases of their --set keys
+    p = effective_preset(
+        preset,
+        sets,
+        vocabulary=vocabulary,
+        description=description,
+        horizon=horizon,
+        interface=interface,
+    )
     name = planner.split(":", 1)[0].strip().lower()
     cls = PLANNERS[name]  # unknown: one line listing the registered planners
     spec = parse_spec(planner, positional=tuple(getattr(cls, "spec_positional", ())))
@@ -99,19 +110,18 @@ def episode(
     for key, value in (("alpha", alpha), ("beta", beta), ("horizon", horizon)):
         if value is None:
             continue
-        if key not in known:
+        if key not in known:  # it would change nothing: say so
             fail(
                 f"--{key} does not apply to the {name!r} planner (its parameters: "
                 f"{', '.join(known) or 'none'})"
             )
-        params[key] = value
+        if key != "horizon":  # the horizon's home is the preset (search.horizon)
+            params[key] = value
+    if horizon is not None and params.get("horizon", horizon) != horizon:
+        fail(f"give the horizon once: --horizon {horizon} or {planner}, not both")
     full = get_params(make_planner(name, **params))  # validates the combination
     planner = name
-    iface = interface or p.search.interface
-    from vlmsearch.vlm.interfaces import interface_names
-
-    if iface not in interface_names():
-        fail(f"unknown interface {iface!r}; known: {', '.join(interface_names())}")
+    iface = p.search.interface  # checked by effective_preset
     model = (
         None
         if calibration is None

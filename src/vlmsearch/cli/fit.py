@@ -6,14 +6,17 @@ from pathlib import Path
 
 import typer
 
-from vlmsearch.cli import app
 from vlmsearch.cli.checks import check_out_dir, check_workers, seed_option
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["fit_preset"]
 
 
-@app.command("fit-preset")
+commands = command_app()
+
+
+@commands.command("fit")
 def fit_preset(
     out: Path = typer.Option(Path("results/fit"), "--out", "-o", help="Output folder (resumable)."),
     preset: str = typer.Option(

@@ -14,8 +14,18 @@ import typer
 
 from vlmsearch.config import SECTIONS, Preset, apply_overrides, get_preset
 from vlmsearch.errors import ConfigError, VlmsearchError
+from vlmsearch.vlm.interfaces import get_interface
+from vlmsearch.world.attributes import get_vocabulary
 
-__all__ = ["SET_HELP", "SET_OPTION", "effective_preset", "preset_keys", "sets_field"]
+__all__ = [
+    "FLAG_KEYS",
+    "SET_HELP",
+    "SET_OPTION",
+    "effective_preset",
+    "flag_sets",
+    "preset_keys",
+    "sets_field",
+]
 
 SET_HELP = (
     "Override one preset field: SECTION.FIELD=VALUE, repeatable, later ones win. Sections: "
@@ -28,6 +38,37 @@ SET_HELP = (
 SET_OPTION: Any = typer.Option(None, "--set", metavar="SECTION.FIELD=VALUE", help=SET_HELP)
 
 _HELP_WORDS = ("help", "list", "?")
+
+#: Every flag that sets a preset field, and the `--set` key it is an alias of: a command
+#: applies the flags it was given as these `--set` items, before the user's own `--set`
+#: (which therefore wins), through the one `config.apply_overrides`, so `--horizon 3` and
+#: `--set search.horizon=3` make the same preset (and config.json records it). A command
+#: passes its flags by parameter name to `effective_preset` / `flag_sets`.
+FLAG_KEYS: dict[str, str] = {
+    "--trials": "trials",
+    "--horizon": "search.horizon",
+    "--interface": "search.interface",
+    "--vocabulary": "world.vocabulary",
+    "--image-size": "world.image_size",
+    "--description": "world.description",
+    "--hard-fraction": "world.hard_fraction",
+    # TODO(issue 26, P5): with the backend and planner sections of the preset, one line each:
+    # "--backend": "backend.kind", "--model": "backend.model",
+    # "--base-url": "backend.base_url", "--capabilities": "backend.capabilities",
+    # "--planner": "planner.spec",
+}
+
+
+def flag_sets(flags: dict[str, Any]) -> list[str]:
+    """The ``KEY=VALUE`` items for the given flags (parameter name -> value; None = not given).
+
+    A name that is not in `FLAG_KEYS` is a programming error (KeyError), not a user's.
+    """
+    items = []
+    for name, value in flags.items():
+        if value is not None:
+            items.append(f"{FLAG_KEYS['--' + name.replace('_', '-')]}={value}")
+    return items
 
 
 def preset_keys(preset: Preset) -> list[tuple[str, str, Any]]:
@@ -54,9 +95,6 @@ def _check(preset: Preset, *, world: bool) -> None:
     """Fail now, before any file is written, on names a study would only trip over later."""
     import numpy as np
 
-    from vlmsearch.vlm.interfaces import get_interface
-    from vlmsearch.world.attributes import get_vocabulary
-
     get_vocabulary(preset.world.vocabulary)
     get_interface(preset.search.interface)
     if preset.search.stop is not None:
@@ -72,8 +110,11 @@ def _check(preset: Preset, *, world: bool) -> None:
         generate_scenario(preset.world, np.random.default_rng(0))
 
 
-def effective_preset(name: str, sets: Sequence[str] | None = None, *, world: bool = True) -> Preset:
-    """The preset `name` with every ``SECTION.FIELD=VALUE`` of `sets` applied and checked.
+def effective_preset(
+    name: str, sets: Sequence[str] | None = None, *, world: bool = True, **flags: Any
+) -> Preset:
+    """The preset `name` with the `flags` (see `FLAG_KEYS`), then every ``SECTION.FIELD=VALUE``
+    of `sets`, applied and checked.
 
     Bad input (an unknown preset or key, a wrong type, NaN, a value the dataclass rejects,
     an unknown vocabulary or interface, and with `world` an impossible environment) raises
@@ -85,8 +126,21 @@ def effective_preset(name: str, sets: Sequence[str] | None = None, *, world: boo
     if any(s.strip().lower() in _HELP_WORDS for s in items):
         _print_keys(base)
         raise typer.Exit(0)
+    given = {k: v for k, v in flags.items() if v is not None}
     try:
-        preset = apply_overrides(base, items)
+        preset = apply_overrides(base, flag_sets(given))
+        if "vocabulary" in given:  # its own message, not one about a later --set
+            get_vocabulary(preset.world.vocabulary)
+        if "interface" in given:
+            get_interface(preset.search.interface)
+    except VlmsearchError as exc:  # name the flag the user typed, not its key
+        msg = str(exc)
+        if not msg.startswith("--set "):
+            raise
+        shown = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in given.items())
+        raise ConfigError(f"{shown}: {_without_key(msg)}") from None
+    try:
+        preset = apply_overrides(preset, items)
         _check(preset, world=world)
     except VlmsearchError as exc:
         msg = str(exc)
@@ -94,6 +148,12 @@ def effective_preset(name: str, sets: Sequence[str] | None = None, *, world: boo
             raise
         raise ConfigError(f"--set {' '.join(items)}: {msg}") from None
     return preset
+
+
+def _without_key(msg: str) -> str:
+    """A `--set KEY=VALUE: ...` message without its --set prefix (the flag is shown instead)."""
+    head, sep, rest = msg.partition(": ")
+    return rest if sep and head.startswith("--set ") else msg
 
 
 def sets_field(sets: Sequence[str] | None, key: str) -> bool:

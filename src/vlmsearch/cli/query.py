@@ -6,14 +6,17 @@ from pathlib import Path
 
 import typer
 
-from vlmsearch.cli import app
 from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["query_study"]
 
 
-@app.command("query-study")
+commands = command_app()
+
+
+@commands.command("query")
 def query_study(
     preset: str = typer.Option("paper", help="Preset name."),
     sets: list[str] | None = SET_OPTION,

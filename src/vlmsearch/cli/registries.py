@@ -6,9 +6,13 @@ import importlib
 
 import typer
 
-from vlmsearch.cli import app, fail
+from vlmsearch.cli import fail
+from vlmsearch.cli.lazy import command_app
 
 __all__ = ["list_registered"]
+
+commands = command_app()
+
 
 #: kind -> (module, registry attribute); imported on use so `--help` stays fast.
 REGISTRIES = {
@@ -21,7 +25,7 @@ REGISTRIES = {
 }
 
 
-@app.command("list")
+@commands.command("list")
 def list_registered(
     kind: str = typer.Argument(
         "planners",

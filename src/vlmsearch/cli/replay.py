@@ -7,9 +7,13 @@ from typing import Any
 
 import typer
 
-from vlmsearch.cli import app, fail
+from vlmsearch.cli import fail
 from vlmsearch.cli.checks import check_out_file, number
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.errors import VlmsearchError
+
+commands = command_app()
+
 
 #: Frame thinning options shared with `vlmsearch episode`.
 STRIDE_HELP = "Draw every N-th step in the animation (default: fit --max-frames)."
@@ -66,7 +70,7 @@ def write_outputs(
     return written
 
 
-@app.command()
+@commands.command("replay")
 def replay(
     trace: Path = typer.Argument(..., help="Trace file (.jsonl) from --trace or --save-traces."),
     html: Path | None = typer.Option(None, help="Write the interactive replay page (.html)."),

@@ -7,7 +7,6 @@ from typing import Any
 
 import typer
 
-from vlmsearch.cli import app
 from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
 from vlmsearch.cli.client import (
     CAPABILITIES_OPTION,
@@ -16,10 +15,13 @@ from vlmsearch.cli.client import (
     TPM_OPTION,
     client_limits,
 )
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset, sets_field
 
+commands = command_app()
 
-@app.command()
+
+@commands.command("reproduce")
 def reproduce(
     out: Path = typer.Option(Path("results/reproduce"), "--out", "-o", help="Output folder."),
     quick: bool = typer.Option(False, "--quick", help="Small version (well under a minute)."),
@@ -53,9 +55,9 @@ def reproduce(
     from vlmsearch.study.reproduce import reproduce as run_reproduce
     from vlmsearch.vlm.interfaces import get_interface
 
-    p = effective_preset(preset, sets)
-    if trials is None and sets_field(sets, "trials"):
-        trials = p.trials
+    given = trials is not None or sets_field(sets, "trials")
+    p = effective_preset(preset, sets, trials=trials)
+    trials = p.trials if given else None  # else each stage's own (QUICK, FULL)
     # every argument of every stage is checked before the first stage spends a query
     get_interface(interface)
     check_seed_range(seed, trials or (QUICK if quick else FULL).trials)

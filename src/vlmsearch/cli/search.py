@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from vlmsearch.cli import app, confirm, fail
+from vlmsearch.cli import confirm, fail
 from vlmsearch.cli.checks import (
     check_cache,
     check_out_dir,
@@ -23,9 +23,13 @@ from vlmsearch.cli.client import (
     TPM_OPTION,
     client_limits,
 )
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.config import Preset
 from vlmsearch.study.conditions import Condition, parse_conditions
+
+commands = command_app()
+
 
 if TYPE_CHECKING:  # pragma: no cover - typing only; imported on use to keep --help fast
     import pandas as pd
@@ -93,7 +97,7 @@ def confirm_cost(spec: BackendSpec, interface: str, n_trials: int, yes: bool) ->
     confirm("Send these requests?", yes)
 
 
-@app.command("search-study")
+@commands.command("search")
 def search_study(
     preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
     trials: int | None = typer.Option(None, min=1, help="Trials per condition (default: preset)."),
@@ -146,13 +150,11 @@ def search_study(
     from vlmsearch.study.search_study import build_backend, run_search_study
     from vlmsearch.study.store import check_study_kind
     from vlmsearch.vlm.base import is_local
-    from vlmsearch.vlm.interfaces import get_interface
 
-    p = effective_preset(preset, sets)
+    p = effective_preset(preset, sets, trials=trials, interface=interface)
     conds = parse_conditions(conditions)
-    iface = interface or p.search.interface
-    get_interface(iface)
-    check_seed_range(seed, trials or p.trials)
+    iface = p.search.interface
+    check_seed_range(seed, p.trials)
     # before any file or query
     limits = client_limits(backend, concurrency, rpm, tpm, capabilities)
     make_executor(executor, workers=workers, address=address, concurrency=concurrency)
@@ -166,7 +168,7 @@ def search_study(
         else load_observation_model(calibration, iface, p.world.vocabulary).to_dict()
     )
     p = resolve_stop(p, stop, stop_calibration, conds, iface, spec, model_dict)
-    n = trials or p.trials
+    n = p.trials
     if not replay and not is_local(build_backend(spec)):
         confirm_cost(spec, iface, n * len(conds), yes)
     res = run_search_study(

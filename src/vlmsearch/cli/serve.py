@@ -7,8 +7,11 @@ import socket
 
 import typer
 
-from vlmsearch.cli import app, fail
+from vlmsearch.cli import fail
 from vlmsearch.cli.checks import number
+from vlmsearch.cli.lazy import command_app
+
+commands = command_app()
 
 
 def is_loopback(host: str) -> bool:
@@ -21,7 +24,7 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-@app.command()
+@commands.command("serve")
 def serve(
     host: str = typer.Option("127.0.0.1", help="Address to bind (loopback unless --allow-remote)."),
     port: int = typer.Option(8000, min=1, max=65535, help="TCP port."),

@@ -6,14 +6,17 @@ from pathlib import Path
 
 import typer
 
-from vlmsearch.cli import app
 from vlmsearch.cli.checks import check_out_dir, check_out_file, check_workers, number
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["calibrate_stop"]
 
 
-@app.command("calibrate-stop")
+commands = command_app()
+
+
+@commands.command("calibrate-stop")
 def calibrate_stop(
     preset: str = typer.Option("paper", help="Preset name."),
     sets: list[str] | None = SET_OPTION,
@@ -81,7 +84,7 @@ def calibrate_stop(
     )
 
 
-@app.command("stop-study")
+@commands.command("stop")
 def stop_study(
     preset: str = typer.Option("paper", help="Preset name."),
     sets: list[str] | None = SET_OPTION,

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from vlmsearch.cli import app, confirm, fail
+from vlmsearch.cli import confirm, fail
 from vlmsearch.cli.checks import (
     check_cache,
     check_out_dir,
@@ -19,9 +19,13 @@ from vlmsearch.cli.checks import (
     seed_option,
 )
 from vlmsearch.cli.client import CAPABILITIES_OPTION, CONCURRENCY_OPTION, RPM_OPTION, TPM_OPTION
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
+
+commands = command_app()
+
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from vlmsearch.study.targets import BlurSpec
@@ -49,14 +53,8 @@ _IMAGE_SIZE_HELP = "Image side in pixels (default: the preset's; same as --set w
 def _study_preset(
     name: str, vocabulary: str | None, image_size: int | None, sets: list[str] | None
 ) -> Preset:
-    """The effective preset: `--vocabulary`/`--image-size` as early `--set`s, then `--set`."""
-    if vocabulary is not None:
-        from vlmsearch.world.attributes import get_vocabulary
-
-        get_vocabulary(vocabulary)  # its own message, not one about a --set
-    items = [f"world.vocabulary={vocabulary}"] if vocabulary is not None else []
-    items += [f"world.image_size={image_size}"] if image_size is not None else []
-    return effective_preset(name, [*items, *(sets or [])], world=False)
+    """The effective preset: `--vocabulary`/`--image-size` are `--set` aliases (`FLAG_KEYS`)."""
+    return effective_preset(name, sets, world=False, vocabulary=vocabulary, image_size=image_size)
 
 
 def _blur(text: str, preset: Preset) -> BlurSpec:
@@ -122,7 +120,7 @@ def _default_workers(backend: Any, workers: int | None, concurrency: int = 1) ->
     return 1 if is_local(backend) else 8
 
 
-@app.command("interface-study")
+@commands.command("interface")
 def interface_study(
     out: Path = typer.Option(Path("results/interface-study"), "--out", "-o", help="Output folder."),
     backend: str = typer.Option("embedded", help=_BACKEND_HELP),
@@ -220,7 +218,7 @@ def interface_study(
     )
 
 
-@app.command()
+@commands.command("calibrate")
 def calibrate(
     out: Path = typer.Option(
         Path("calibration.json"), "--out", "-o", help="Calibration JSON file to write."

@@ -6,14 +6,17 @@ from pathlib import Path
 
 import typer
 
-from vlmsearch.cli import app
 from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["sweep"]
 
 
-@app.command("sweep")
+commands = command_app()
+
+
+@commands.command("sweep")
 def sweep(
     preset: str = typer.Option("paper", help="Base preset (paper, quick, ...)."),
     grid: list[str] = typer.Option(
@@ -47,14 +50,12 @@ def sweep(
     from vlmsearch.study.executors import make_executor
     from vlmsearch.study.store import check_study_kind
     from vlmsearch.study.sweep import parse_grid, run_sweep
-    from vlmsearch.vlm.interfaces import get_interface
 
-    base = effective_preset(preset, sets)
+    base = effective_preset(preset, sets, trials=trials, interface=interface)
     axes = parse_grid(grid)
     conds = parse_conditions(conditions)
-    iface = interface or base.search.interface
-    get_interface(iface)
-    check_seed_range(seed, trials or base.trials)
+    iface = base.search.interface
+    check_seed_range(seed, base.trials)
     make_executor(executor, workers=workers, address=address)
     check_workers(workers)
     check_out_dir(out)
@@ -64,7 +65,7 @@ def sweep(
         axes,
         conds,
         out,
-        trials=trials,
+        trials=None,  # --trials is the preset's (FLAG_KEYS), which each cell starts from
         seed=seed,
         interface=iface,
         calibrate=calibrate,

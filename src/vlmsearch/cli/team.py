@@ -8,9 +8,12 @@ from typing import Any
 
 import typer
 
-from vlmsearch.cli import app, fail
+from vlmsearch.cli import fail
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.config import Preset
+
+commands = command_app()
 
 
 def team_episode(
@@ -85,7 +88,7 @@ def _ints(text: str, flag: str) -> list[int]:
     return vals
 
 
-@app.command("team-study")
+@commands.command("team")
 def team_study(
     preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
     robots: str = typer.Option("1,2,3,4", help="Team sizes K, comma-separated."),

@@ -10,8 +10,9 @@ from typing import Any
 import numpy as np
 import typer
 
-from vlmsearch.cli import app, fail
+from vlmsearch.cli import fail
 from vlmsearch.cli.checks import check_cache, seed_option
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.errors import ConfigError
 from vlmsearch.util import read_user_bytes
 from vlmsearch.vlm.base import AttributeQuery
@@ -19,6 +20,8 @@ from vlmsearch.vlm.cache import CachedBackend, ResponseCache
 from vlmsearch.vlm.interfaces import INTERFACES, get_interface
 from vlmsearch.vlm.query import BACKENDS, QueryResult, make_backend, query_vlm
 from vlmsearch.world.attributes import get_vocabulary
+
+commands = command_app()
 
 
 def _read_image(path: Path) -> np.ndarray:
@@ -87,7 +90,7 @@ def _result_dict(
     }
 
 
-@app.command()
+@commands.command("ask")
 def ask(
     image: Path = typer.Argument(..., help="PNG (or any Pillow-readable) image of one object."),
     attribute: list[str] = typer.Option(

@@ -12,14 +12,19 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from vlmsearch.cli import app, fail
+from vlmsearch.cli import fail
 from vlmsearch.cli.checks import check_out_dir, check_out_file, number, seed_option
 from vlmsearch.cli.describe import LENIENT_HELP, VOCABULARY_HELP, read_description
+from vlmsearch.cli.lazy import command_app
+from vlmsearch.cli.options import effective_preset
 from vlmsearch.config import Preset, get_preset
 from vlmsearch.util import atomic_write, atomic_write_text
 from vlmsearch.world import degrade, get_vocabulary, parse_description, render
 from vlmsearch.world.attributes import AttributeFamily, Description
 from vlmsearch.world.scenario import Scenario
+
+commands = command_app()
+
 
 _SEED_HELP = "Environment seed (the same world as `episode --seed`)."
 
@@ -30,7 +35,7 @@ def _scenario(preset: Preset, seed: int) -> Scenario:
     return World(preset, seed).scenario
 
 
-@app.command()
+@commands.command("scenario")
 def scenario(
     preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
     seed: int = seed_option(0, _SEED_HELP),
@@ -49,17 +54,16 @@ def scenario(
     as_json: bool = typer.Option(False, "--json", help="Print the scenario as JSON."),
 ) -> None:
     """Generate one seeded environment and print it."""
-    p = get_preset(preset)
-    overrides: dict[str, object] = {}
     if vocabulary is not None:
         get_vocabulary(vocabulary)
-        overrides["vocabulary"] = vocabulary
     if description is not None:
-        vocab = vocabulary or p.world.vocabulary
-        overrides["description"] = read_description(description, vocab, lenient)
-    if hard_fraction is not None:
-        overrides["hard_fraction"] = hard_fraction
-    scen = _scenario(p.with_overrides(world=overrides) if overrides else p, seed)
+        vocab = vocabulary or get_preset(preset).world.vocabulary
+        description = read_description(description, vocab, lenient)
+    # aliases of --set world.vocabulary / world.description / world.hard_fraction
+    p = effective_preset(
+        preset, vocabulary=vocabulary, description=description, hard_fraction=hard_fraction
+    )
+    scen = _scenario(p, seed)
     if as_json:
         typer.echo(scen.to_json())
         return
@@ -73,7 +77,7 @@ def scenario(
         typer.echo(f" {mark} id {c.id:2d} at ({c.x:2d},{c.y:2d}): {attrs}")
 
 
-@app.command("render")
+@commands.command("render")
 def render_cmd(
     description: str = typer.Argument(..., help='Object to draw, e.g. "red striped triangle".'),
     out: Path | None = typer.Option(None, "--out", "-o", help="PNG file to write (required)."),
@@ -119,7 +123,7 @@ def _pick(desc: Description, fam: AttributeFamily, rng: np.random.Generator) -> 
     return fam.values[int(rng.choice(fam.k, p=w / w.sum()))]
 
 
-@app.command()
+@commands.command("demo")
 def demo(
     preset: str = typer.Option("paper", help="Preset name."),
     seed: int = seed_option(0, _SEED_HELP),

@@ -1,0 +1,61 @@
+"""Start-up time of `vlmsearch --help` against `python -c "import typer"` (issue 26 target: <= 4x).
+
+Each command runs in a fresh interpreter (what a user waits for at the prompt); the median
+of --runs runs is reported for both, then the ratio. Run from the repository root:
+
+    PYTHONPATH=src .venv/bin/python benchmarks/cli_startup.py [--runs 15]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+
+#: name -> argv after the interpreter; `-m vlmsearch` is what the console script runs.
+COMMANDS = {
+    "import typer": ["-c", "import typer"],
+    "vlmsearch --help": ["-m", "vlmsearch", "--help"],
+    "vlmsearch study --help": ["-m", "vlmsearch", "study", "--help"],
+}
+
+
+def _once(argv: list[str], env: dict[str, str]) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, *argv], env=env, check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
+def _works(argv: list[str], env: dict[str, str]) -> bool:
+    """Whether the command exits 0 (a checkout before the grouped CLI has no `study`)."""
+    return subprocess.run([sys.executable, *argv], env=env, capture_output=True).returncode == 0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=15, help="Runs per command (median reported).")
+    args = ap.parse_args()
+    env = {**os.environ, "PYTHONPATH": f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    env["PYTHONDONTWRITEBYTECODE"] = "0"  # bytecode caches as a user has them
+    medians: dict[str, float] = {}
+    for name, argv in COMMANDS.items():
+        if not _works(argv, env):  # also warms the file cache and writes the bytecode
+            print(f"{name}: not available here, skipped")
+            continue
+        # interleaving would be fairer under load; a quiet machine is asked for instead
+        medians[name] = statistics.median(_once(argv, env) for _ in range(args.runs))
+    print(f"python {platform.python_version()} on {platform.machine()}, {args.runs} runs each")
+    base = medians["import typer"]
+    for name, t in medians.items():
+        print(f"{name:<24} {t * 1e3:8.1f} ms  {t / base:5.2f}x import typer")
+
+
+if __name__ == "__main__":
+    main()
