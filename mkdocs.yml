@@ -21,6 +21,7 @@ markdown_extensions:
       permalink: true
   - pymdownx.superfences
   - pymdownx.highlight
+  - mkdocs-click  # docs/cli.md: the CLI reference, generated from the app
 plugins:
   - search
   - mkdocstrings:
@@ -74,4 +75,5 @@ nav:
       - Baselines from the field: baselines.md
       - Teams of robots: team.md
       - Same results on every machine: reproducibility.md
+  - CLI reference: cli.md
   - API reference: api.md

@@ -7,6 +7,14 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
+from vlmsearch.cli.client import (
+    BACKEND_OPTION,
+    BASE_URL_OPTION,
+    CAPABILITIES_OPTION,
+    MODEL_OPTION,
+    YES_OPTION,
+    study_backend,
+)
 from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 
@@ -40,6 +48,11 @@ def baseline_study(
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
     sets: list[str] | None = SET_OPTION,
+    backend: str = BACKEND_OPTION,
+    model_name: str | None = MODEL_OPTION,
+    base_url: str | None = BASE_URL_OPTION,
+    capabilities: str | None = CAPABILITIES_OPTION,
+    yes: bool = YES_OPTION,
 ) -> None:
     """Run (or resume) the side-by-side study of docs/baselines.md; write baselines.csv/.png.
 
@@ -62,7 +75,9 @@ def baseline_study(
     make_executor(executor, workers=workers)
     check_workers(workers)
     check_out_dir(out)
-    spec = backend_spec("embedded", None, None, None, False, p)
+    spec = study_backend(
+        backend, model_name, base_url, capabilities, yes, "the baseline study", p
+    ) or backend_spec("embedded", None, None, None, False, p)  # as before the options
     model = (
         None
         if calibration is None

@@ -15,14 +15,21 @@ from vlmsearch.cli import fail
 from vlmsearch.cli.checks import number
 
 if TYPE_CHECKING:  # pragma: no cover - imported on use to keep --help fast
+    from vlmsearch.config import Preset
+    from vlmsearch.study.backends import BackendSpec
     from vlmsearch.study.concurrency import ClientLimits
 
 __all__ = [
+    "BACKEND_OPTION",
+    "BASE_URL_OPTION",
     "CAPABILITIES_OPTION",
     "CONCURRENCY_OPTION",
+    "MODEL_OPTION",
     "RPM_OPTION",
     "TPM_OPTION",
+    "YES_OPTION",
     "client_limits",
+    "study_backend",
 ]
 
 #: `study.concurrency.MAX_CONCURRENCY`, written out so --help imports nothing heavy (a
@@ -54,6 +61,55 @@ CAPABILITIES_OPTION: Any = typer.Option(
     help="What the server lacks, comma-separated: no-n, no-logprobs, no-json-schema "
     "(e.g. Ollama, llama.cpp: no-n,no-logprobs).",
 )
+
+
+#: The VLM options of every study command (`study_backend` reads them).
+BACKEND_OPTION: Any = typer.Option(
+    "embedded",
+    "--backend",
+    help="VLM backend: embedded (offline, default; models a chat VLM's confident mistakes), "
+    "embedded-ideal (its perception alone) or openai (any OpenAI-compatible server).",
+)
+MODEL_OPTION: Any = typer.Option(
+    None, "--model", help="Model name (openai default: gpt-4o-mini; embedded: its built-in one)."
+)
+BASE_URL_OPTION: Any = typer.Option(
+    None,
+    "--base-url",
+    help="OpenAI-compatible server URL ending in /v1 (vLLM, Ollama, `vlmsearch vlm serve`).",
+)
+YES_OPTION: Any = typer.Option(False, "--yes", "-y", help="Do not ask before paid requests.")
+
+
+def study_backend(
+    backend: str,
+    model: str | None,
+    base_url: str | None,
+    capabilities: str | None,
+    yes: bool,
+    what: str,
+    preset: Preset | None = None,
+) -> BackendSpec | None:
+    """The study's VLM from the backend options, checked before any file is written.
+
+    None when they name the default embedded VLM, so the study builds its own, as it did
+    before these options (its config.json, and so its resume, unchanged). With `preset`,
+    the spec carries its `vlm` section. A remote backend asks before `what` sends requests
+    (``--yes`` skips the question).
+    """
+    from vlmsearch.cli import confirm
+    from vlmsearch.cli.search import backend_spec
+    from vlmsearch.study.backends import BackendSpec, build_backend
+    from vlmsearch.vlm.base import is_local
+
+    client_limits(backend, 1, None, None, capabilities)
+    spec = backend_spec(backend, model, base_url, None, False, None, capabilities)
+    if spec == BackendSpec():
+        return None
+    if not is_local(build_backend(spec)):
+        typer.echo(f"{what} asks {spec.model or 'gpt-4o-mini'} at {spec.base_url}", err=True)
+        confirm("Send these requests?", yes)
+    return spec if preset is None else spec.for_preset(preset)
 
 
 def client_limits(

@@ -7,10 +7,20 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
+from vlmsearch.cli.client import (
+    BACKEND_OPTION,
+    BASE_URL_OPTION,
+    CAPABILITIES_OPTION,
+    MODEL_OPTION,
+    YES_OPTION,
+    study_backend,
+)
 from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["count_study"]
+
+_DEFAULT_CONDITION = "eig:alpha=0.5:beta=0.5"
 
 
 commands = command_app()
@@ -25,7 +35,12 @@ def count_study(
         "known,assumed:10,unknown",
         help="Comma list of search.candidate_count modes (known, assumed:K, unknown).",
     ),
-    condition: str = typer.Option("eig:alpha=0.5:beta=0.5", help="Planner spec."),
+    conditions: str = typer.Option(
+        _DEFAULT_CONDITION,
+        "--conditions",
+        help="Planner spec (one: the study varies the count, not the planner).",
+    ),
+    condition: str | None = typer.Option(None, "--condition", hidden=True),  # the old spelling
     trials: int | None = typer.Option(None, min=1, help="Trials per cell (default: preset)."),
     seed: int = seed_option(0, "Base seed; trial i uses seed + i in every cell."),
     out: Path = typer.Option(
@@ -35,6 +50,11 @@ def count_study(
     executor: str = typer.Option("local", help="local (process pool) or serial."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
+    backend: str = BACKEND_OPTION,
+    model: str | None = MODEL_OPTION,
+    base_url: str | None = BASE_URL_OPTION,
+    capabilities: str | None = CAPABILITIES_OPTION,
+    yes: bool = YES_OPTION,
 ) -> None:
     """Run (or resume) the candidate-count study; write report.md and count_study.png."""
     from vlmsearch.cli import fail
@@ -44,6 +64,11 @@ def count_study(
     from vlmsearch.study.sweep import cell_preset, grid_cells
 
     base = effective_preset(preset, sets, trials=trials)
+    if condition is not None and conditions not in (condition, _DEFAULT_CONDITION):
+        fail("give the planner once, with --conditions")
+    spec_text = condition if condition is not None else conditions
+    if len([c for c in spec_text.split(",") if c.strip()]) != 1:
+        fail(f"--conditions {spec_text!r}: the count study takes one planner spec")
     try:
         ns = [int(v) for v in truths.split(",") if v.strip()]
     except ValueError:
@@ -57,12 +82,14 @@ def count_study(
     check_workers(workers)
     check_out_dir(out)
     check_study_kind(out, "sweep")
+    spec = study_backend(backend, model, base_url, capabilities, yes, "the count study")
     res = run_count_study(
         base,
         out,
         truths=ns,
         modes=ms,
-        condition=condition,
+        condition=spec_text.strip(),
+        backend=spec,
         trials=None,  # --trials is the preset's (FLAG_KEYS)
         seed=seed,
         calibration_targets=calibration_targets,

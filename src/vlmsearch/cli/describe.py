@@ -1,4 +1,4 @@
-"""`vlmsearch parse`: read a free-form target description into per-attribute value weights.
+"""`vlmsearch vlm parse`: read a free-form target description into per-attribute value weights.
 
 Also the helper every command that takes a description uses (`read_description`): it
 parses once, prints the parser's notes (typo readings, with --lenient the dropped words)

@@ -1,4 +1,4 @@
-"""Search-study command: `search-study` (paper §V-B)."""
+"""`vlmsearch study search` (formerly `search-study`): the search study (paper §V-B)."""
 
 from __future__ import annotations
 
@@ -111,7 +111,9 @@ def search_study(
     ),
     seed: int = seed_option(0, "Base seed; trial i uses seed + i in every condition."),
     interface: str | None = typer.Option(None, help="Elicitation interface (default: preset)."),
-    calibration: Path | None = typer.Option(None, help="Calibration JSON from `calibrate`."),
+    calibration: Path | None = typer.Option(
+        None, help="Calibration JSON from `vlmsearch study calibrate`."
+    ),
     executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     address: str | None = typer.Option(None, help="Ray cluster address (default: start local)."),
@@ -136,7 +138,7 @@ def search_study(
         "risk:EPS with --stop-calibration (P(wrong | stop) <= EPS, certified).",
     ),
     stop_calibration: Path | None = typer.Option(
-        None, help="Threshold file from `vlmsearch calibrate-stop` for --stop risk:EPS."
+        None, help="Threshold file from `vlmsearch study calibrate-stop` for --stop risk:EPS."
     ),
 ) -> None:
     """Run (or resume) the search-and-identify study; write trials, summary and figure.
@@ -231,7 +233,9 @@ def resolve_stop(
         )
     if certified:
         if stop_file is None:
-            fail(f"--stop {stop} needs --stop-calibration FILE from `vlmsearch calibrate-stop`")
+            fail(
+                f"--stop {stop} needs --stop-calibration FILE from `vlmsearch study calibrate-stop`"
+            )
         if len(conds) != 1:
             fail("a risk-controlled threshold is certified for one planner: give one condition")
         eps = float(parse_spec(stop, positional=("eps",)).params.get("eps", 0.05))

@@ -1,4 +1,4 @@
-"""`vlmsearch serve`: the embedded VLM as an OpenAI-compatible chat-completions server."""
+"""`vlmsearch vlm serve`: the embedded VLM as an OpenAI-compatible chat-completions server."""
 
 from __future__ import annotations
 
@@ -67,7 +67,7 @@ def serve(
 ) -> None:
     """Serve the embedded VLM at http://HOST:PORT/v1 (POST /chat/completions, GET /models).
 
-    It also answers description-parser requests (`vlmsearch parse --parser llm`).
+    It also answers description-parser requests (`vlmsearch vlm parse --parser llm`).
     With --latency-ms, --jitter-ms and --rpm it behaves like a hosted provider: slow
     answers and 429 ``rate_limit_exceeded`` with Retry-After past the rate (benchmarks,
     tests of a client's concurrency and rate limiting).

@@ -1,4 +1,4 @@
-"""`vlmsearch calibrate-stop`: certify a stopping threshold on calibration episodes."""
+"""`vlmsearch study calibrate-stop` (certify a stopping threshold) and `study stop`."""
 
 from __future__ import annotations
 
@@ -7,6 +7,14 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli.checks import check_out_dir, check_out_file, check_workers, number
+from vlmsearch.cli.client import (
+    BACKEND_OPTION,
+    BASE_URL_OPTION,
+    CAPABILITIES_OPTION,
+    MODEL_OPTION,
+    YES_OPTION,
+    study_backend,
+)
 from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 
@@ -42,13 +50,18 @@ def calibrate_stop(
     ),
     executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
+    backend: str = BACKEND_OPTION,
+    model_name: str | None = MODEL_OPTION,
+    base_url: str | None = BASE_URL_OPTION,
+    capabilities: str | None = CAPABILITIES_OPTION,
+    yes: bool = YES_OPTION,
 ) -> None:
     """Choose λ̂ so that P(wrong declaration | stop) ≤ eps with probability ≥ 1 − delta.
 
     Runs calibration episodes of the preset and planner on seeds disjoint from every study
     seed, records each posterior trajectory, and selects the threshold by Learn-then-Test
     (binomial tail p-values, fixed-sequence testing). Use the file with
-    `search-study --stop risk:EPS --stop-calibration FILE`.
+    `vlmsearch study search --stop risk:EPS --stop-calibration FILE`.
     """
     from vlmsearch.belief.calibration_format import load_observation_model
     from vlmsearch.study.conditions import parse_condition
@@ -60,6 +73,7 @@ def calibrate_stop(
     make_executor(executor, workers=workers)
     check_workers(workers)
     check_out_file(out, "--out")
+    spec = study_backend(backend, model_name, base_url, capabilities, yes, "the calibration")
     model = (
         None
         if calibration is None
@@ -72,6 +86,7 @@ def calibrate_stop(
         eps=eps,
         delta=delta,
         observation_model=model,
+        backend=spec,
         executor=executor,
         workers=workers,
     )
@@ -105,6 +120,11 @@ def stop_study(
     out: Path = typer.Option(Path("results/stop-study"), "--out", "-o", help="Output folder."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
+    backend: str = BACKEND_OPTION,
+    model_name: str | None = MODEL_OPTION,
+    base_url: str | None = BASE_URL_OPTION,
+    capabilities: str | None = CAPABILITIES_OPTION,
+    yes: bool = YES_OPTION,
 ) -> None:
     """threshold:η against certified risk:EPS on held-out seeds, per planner condition."""
     from vlmsearch.belief.calibration_format import load_observation_model
@@ -122,6 +142,7 @@ def stop_study(
         raise ConfigError("--eps values and --delta must be in (0, 1)")
     check_workers(workers)
     check_out_dir(out)
+    spec = study_backend(backend, model_name, base_url, capabilities, yes, "the stop study")
     model = (
         None
         if calibration is None
@@ -129,7 +150,7 @@ def stop_study(
     )
     say = lambda line: typer.echo(line, err=True)  # noqa: E731
     table = run_stop_study(p, conds, out, trials=trials, episodes=episodes, eps_values=eps_values,
-                           delta=delta, observation_model=model, workers=workers,
+                           delta=delta, observation_model=model, backend=spec, workers=workers,
                            progress=progress, on_stage=say)  # fmt: skip
     typer.echo((out / "stop_report.md").read_text())
     typer.echo(f"wrote {out}/stop_summary.csv and stop_report.md ({len(table)} rows)")

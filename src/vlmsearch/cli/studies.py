@@ -1,4 +1,4 @@
-"""Study commands: `interface-study` (paper §V-A, Fig. 2) and `calibrate` (reliability weights)."""
+"""`vlmsearch study interface` (paper §V-A, Fig. 2) and `study calibrate` (reliability weights)."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ _BACKEND_HELP = (
     "embedded-ideal (its perception alone) or openai (any OpenAI-compatible server)."
 )
 _MODEL_HELP = "Model name (openai default: gpt-4o-mini; embedded: its built-in model)."
-_BASE_URL_HELP = "OpenAI-compatible server URL ending in /v1 (vLLM, Ollama, `vlmsearch serve`)."
+_BASE_URL_HELP = "OpenAI-compatible server URL ending in /v1 (vLLM, Ollama, `vlmsearch vlm serve`)."
 _CACHE_HELP = (
     "SQLite response cache: answers are stored and a rerun replays them for free "
     "(default with --backend openai: a cache file beside the output)."

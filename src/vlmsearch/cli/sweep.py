@@ -1,4 +1,4 @@
-"""`vlmsearch sweep`: a grid of preset overrides × search conditions on paired seeds."""
+"""`vlmsearch study sweep`: a grid of preset overrides × search conditions on paired seeds."""
 
 from __future__ import annotations
 
@@ -7,6 +7,13 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
+from vlmsearch.cli.client import (
+    BACKEND_OPTION,
+    BASE_URL_OPTION,
+    CAPABILITIES_OPTION,
+    MODEL_OPTION,
+    study_backend,
+)
 from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 
@@ -41,9 +48,16 @@ def sweep(
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     address: str | None = typer.Option(None, help="Ray cluster address (default: start local)."),
     yes: bool = typer.Option(
-        False, "--yes", "-y", help="Run more than 10 000 trials or 100 per-cell calibrations."
+        False,
+        "--yes",
+        "-y",
+        help="Run more than 10 000 trials or 100 per-cell calibrations; send paid requests.",
     ),
     progress: bool = typer.Option(True, help="Show a progress bar."),
+    backend: str = BACKEND_OPTION,
+    model: str | None = MODEL_OPTION,
+    base_url: str | None = BASE_URL_OPTION,
+    capabilities: str | None = CAPABILITIES_OPTION,
 ) -> None:
     """Run (or resume) a sweep; write trials.csv, cells.csv and one heatmap per metric."""
     from vlmsearch.study.conditions import parse_conditions
@@ -60,6 +74,7 @@ def sweep(
     check_workers(workers)
     check_out_dir(out)
     check_study_kind(out, "sweep")
+    spec = study_backend(backend, model, base_url, capabilities, yes, "the sweep")
     res = run_sweep(
         base,
         axes,
@@ -68,6 +83,7 @@ def sweep(
         trials=None,  # --trials is the preset's (FLAG_KEYS), which each cell starts from
         seed=seed,
         interface=iface,
+        backend=spec,
         calibrate=calibrate,
         calibration_targets=calibration_targets,
         executor=executor,

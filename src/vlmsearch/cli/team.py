@@ -1,4 +1,4 @@
-"""Teams of robots: `episode` with ``--set team.robots=K`` (K > 1), and `team-study`."""
+"""Teams of robots: `episode` with ``--set team.robots=K`` (K > 1), and `vlmsearch study team`."""
 
 from __future__ import annotations
 
@@ -9,6 +9,15 @@ from typing import Any
 import typer
 
 from vlmsearch.cli import fail
+from vlmsearch.cli.checks import check_seed_range, seed_option
+from vlmsearch.cli.client import (
+    BACKEND_OPTION,
+    BASE_URL_OPTION,
+    CAPABILITIES_OPTION,
+    MODEL_OPTION,
+    YES_OPTION,
+    study_backend,
+)
 from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.config import Preset
@@ -94,13 +103,29 @@ def team_study(
     robots: str = typer.Option("1,2,3,4", help="Team sizes K, comma-separated."),
     sharing: str = typer.Option("full,none,periodic:5", help="Sharing modes, comma-separated."),
     planning: str = typer.Option("coordinated,independent", help="Planning modes."),
-    seeds: int = typer.Option(20, min=1, help="Paired seeds 0..n-1 per condition."),
-    out: Path = typer.Option(Path("results/team"), help="Output folder."),
+    trials: int | None = typer.Option(
+        None, min=1, help="Paired trials per condition (default 20): seeds S..S+N-1."
+    ),
+    seed: int = seed_option(0, "Base seed S; trial i uses seed S + i in every condition."),
+    seeds: int | None = typer.Option(None, "--seeds", min=1, hidden=True),  # --trials N --seed 0
+    out: Path = typer.Option(Path("results/team"), "--out", "-o", help="Output folder."),
     sets: list[str] | None = SET_OPTION,
+    backend: str = BACKEND_OPTION,
+    model: str | None = MODEL_OPTION,
+    base_url: str | None = BASE_URL_OPTION,
+    capabilities: str | None = CAPABILITIES_OPTION,
+    yes: bool = YES_OPTION,
 ) -> None:
     """Team study: K robots × sharing × planning on paired seeds (docs/team.md)."""
+    from vlmsearch.study.backends import build_backend
     from vlmsearch.study.team_study import run_team_study, team_conditions
 
+    if seeds is not None:  # the old spelling: seeds 0..N-1
+        if (trials is not None and trials != seeds) or seed != 0:
+            fail("--seeds N is --trials N --seed 0: give --trials and --seed instead")
+        trials = seeds
+    n = trials if trials is not None else 20
+    check_seed_range(seed, n)
     p = effective_preset(preset, sets)
     ks = _ints(robots, "--robots")
     shs = [s.strip() for s in sharing.split(",") if s.strip()]
@@ -110,10 +135,14 @@ def team_study(
         p.with_overrides(team={"robots": k})
     if out.exists() and not out.is_dir():
         fail(f"--out {out}: not a folder")
-    typer.echo(f"{len(conds)} conditions x {seeds} seeds on {p.name}")
+    spec = study_backend(backend, model, base_url, capabilities, yes, "the team study", p)
+    # TODO(issue 26, P6): the team study takes a built backend, so config.json records its
+    # class and model only; with the one study engine it takes the BackendSpec.
+    vlm = None if spec is None else build_backend(spec)
+    typer.echo(f"{len(conds)} conditions x {n} seeds on {p.name}")
     run_team_study(
-        p, out, robots=ks, sharings=shs, plannings=pls, seeds=tuple(range(seeds)),
-        progress=lambda c: typer.echo(f"done {c.label}"),
+        p, out, robots=ks, sharings=shs, plannings=pls, seeds=tuple(range(seed, seed + n)),
+        backend=vlm, progress=lambda c: typer.echo(f"done {c.label}"),
     )  # fmt: skip
     typer.echo(f"wrote {out}/trials.csv, summary.csv, paired.csv, team_study.png")
 

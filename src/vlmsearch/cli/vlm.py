@@ -1,4 +1,4 @@
-"""VLM commands: `ask` (one image, one interface, distributions per attribute)."""
+"""`vlmsearch vlm ask` (one image, one interface, distributions per attribute)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""World commands: `scenario`, `render`, `demo`.
+"""World commands: `vlmsearch world scenario|render|demo`.
 
 `scenario --seed S` and `demo --seed S` show the world `episode --seed S` runs in: all three
 take it from `World(preset, S)`, so one seed means one environment everywhere.
