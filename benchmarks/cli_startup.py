@@ -3,7 +3,10 @@
 Each command runs in a fresh interpreter (what a user waits for at the prompt); the median
 of --runs runs is reported for both, then the ratio. Run from the repository root:
 
-    PYTHONPATH=src .venv/bin/python benchmarks/cli_startup.py [--runs 15]
+    .venv/bin/python benchmarks/cli_startup.py [--runs 15] [--src OTHER_CHECKOUT/src]
+
+`--src` measures another source tree (e.g. a checkout of the commit before) on the same
+machine, in the same minute, for a before/after pair.
 """
 
 from __future__ import annotations
@@ -41,8 +44,9 @@ def _works(argv: list[str], env: dict[str, str]) -> bool:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=15, help="Runs per command (median reported).")
+    ap.add_argument("--src", type=Path, default=SRC, help="Source tree to measure.")
     args = ap.parse_args()
-    env = {**os.environ, "PYTHONPATH": f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    env = {**os.environ, "PYTHONPATH": f"{args.src}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     env["PYTHONDONTWRITEBYTECODE"] = "0"  # bytecode caches as a user has them
     medians: dict[str, float] = {}
     for name, argv in COMMANDS.items():
@@ -51,7 +55,9 @@ def main() -> None:
             continue
         # interleaving would be fairer under load; a quiet machine is asked for instead
         medians[name] = statistics.median(_once(argv, env) for _ in range(args.runs))
-    print(f"python {platform.python_version()} on {platform.machine()}, {args.runs} runs each")
+    print(
+        f"{args.src}: python {platform.python_version()} on {platform.machine()}, {args.runs} runs"
+    )
     base = medians["import typer"]
     for name, t in medians.items():
         print(f"{name:<24} {t * 1e3:8.1f} ms  {t / base:5.2f}x import typer")

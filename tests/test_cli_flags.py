@@ -26,7 +26,6 @@ def test_every_flag_names_a_real_set_key() -> None:
         ({"horizon": 3}, ["search.horizon=3"]),
         ({"vocabulary": "default"}, ["world.vocabulary=default"]),
         ({"image_size": 32}, ["world.image_size=32"]),
-        ({"trials": 7}, ["trials=7"]),
         ({"interface": "verbal-top1"}, ["search.interface=verbal-top1"]),
         ({"hard_fraction": 0.25}, ["world.hard_fraction=0.25"]),
     ],
@@ -64,18 +63,6 @@ def test_horizon_given_twice_is_refused(capsys: pytest.CaptureFixture[str]) -> N
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "give the horizon once" in err[0]
-
-
-def test_search_study_trials_is_set_trials(tmp_path: Path) -> None:
-    configs = []
-    for i, extra in enumerate((["--trials", "1"], ["--set", "trials=1"])):
-        out = tmp_path / f"s{i}"
-        argv = ["study", "search", "--preset", "quick", "--conditions", "random"]
-        argv += ["--executor", "serial", "--no-progress", "--out", str(out), *extra]
-        assert main(argv) == 0
-        cfg = json.loads((out / "config.json").read_text())
-        configs.append({k: cfg[k] for k in ("preset", "trials", "interface")})
-    assert configs[0] == configs[1] and configs[0]["preset"]["trials"] == 1
 
 
 @pytest.mark.parametrize(

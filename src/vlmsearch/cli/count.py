@@ -63,7 +63,7 @@ def count_study(
     from vlmsearch.study.store import check_study_kind
     from vlmsearch.study.sweep import cell_preset, grid_cells
 
-    base = effective_preset(preset, sets, trials=trials)
+    base = effective_preset(preset, sets)  # --trials: an argument (options.FLAG_KEYS)
     if condition is not None and conditions not in (condition, _DEFAULT_CONDITION):
         fail("give the planner once, with --conditions")
     spec_text = condition if condition is not None else conditions
@@ -78,7 +78,7 @@ def count_study(
         parse_candidate_count(m)
     for c in grid_cells(count_axes(ns, ms)):
         cell_preset(base, c)  # every cell's preset (N >= 1, the prior holds N), checked now
-    check_seed_range(seed, base.trials)
+    check_seed_range(seed, trials or base.trials)
     check_workers(workers)
     check_out_dir(out)
     check_study_kind(out, "sweep")
@@ -90,7 +90,7 @@ def count_study(
         modes=ms,
         condition=spec_text.strip(),
         backend=spec,
-        trials=None,  # --trials is the preset's (FLAG_KEYS)
+        trials=trials,
         seed=seed,
         calibration_targets=calibration_targets,
         executor=executor,

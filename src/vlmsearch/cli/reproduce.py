@@ -55,9 +55,9 @@ def reproduce(
     from vlmsearch.study.reproduce import reproduce as run_reproduce
     from vlmsearch.vlm.interfaces import get_interface
 
-    given = trials is not None or sets_field(sets, "trials")
-    p = effective_preset(preset, sets, trials=trials)
-    trials = p.trials if given else None  # else each stage's own (QUICK, FULL)
+    p = effective_preset(preset, sets)
+    if trials is None and sets_field(sets, "trials"):
+        trials = p.trials
     # every argument of every stage is checked before the first stage spends a query
     get_interface(interface)
     check_seed_range(seed, trials or (QUICK if quick else FULL).trials)

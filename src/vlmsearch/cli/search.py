@@ -152,11 +152,14 @@ def search_study(
     from vlmsearch.study.search_study import build_backend, run_search_study
     from vlmsearch.study.store import check_study_kind
     from vlmsearch.vlm.base import is_local
+    from vlmsearch.vlm.interfaces import get_interface
 
-    p = effective_preset(preset, sets, trials=trials, interface=interface)
+    # --trials and --interface stay arguments here, not preset fields (`options.FLAG_KEYS`)
+    p = effective_preset(preset, sets)
     conds = parse_conditions(conditions)
-    iface = p.search.interface
-    check_seed_range(seed, p.trials)
+    iface = interface or p.search.interface
+    get_interface(iface)
+    check_seed_range(seed, trials or p.trials)
     # before any file or query
     limits = client_limits(backend, concurrency, rpm, tpm, capabilities)
     make_executor(executor, workers=workers, address=address, concurrency=concurrency)
@@ -170,7 +173,7 @@ def search_study(
         else load_observation_model(calibration, iface, p.world.vocabulary).to_dict()
     )
     p = resolve_stop(p, stop, stop_calibration, conds, iface, spec, model_dict)
-    n = p.trials
+    n = trials or p.trials
     if not replay and not is_local(build_backend(spec)):
         confirm_cost(spec, iface, n * len(conds), yes)
     res = run_search_study(

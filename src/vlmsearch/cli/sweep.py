@@ -64,12 +64,15 @@ def sweep(
     from vlmsearch.study.executors import make_executor
     from vlmsearch.study.store import check_study_kind
     from vlmsearch.study.sweep import parse_grid, run_sweep
+    from vlmsearch.vlm.interfaces import get_interface
 
-    base = effective_preset(preset, sets, trials=trials, interface=interface)
+    # --trials and --interface stay arguments here, not preset fields (`options.FLAG_KEYS`)
+    base = effective_preset(preset, sets)
     axes = parse_grid(grid)
     conds = parse_conditions(conditions)
-    iface = base.search.interface
-    check_seed_range(seed, base.trials)
+    iface = interface or base.search.interface
+    get_interface(iface)
+    check_seed_range(seed, trials or base.trials)
     make_executor(executor, workers=workers, address=address)
     check_workers(workers)
     check_out_dir(out)
@@ -80,7 +83,7 @@ def sweep(
         axes,
         conds,
         out,
-        trials=None,  # --trials is the preset's (FLAG_KEYS), which each cell starts from
+        trials=trials,
         seed=seed,
         interface=iface,
         backend=spec,
