@@ -48,13 +48,18 @@ def main() -> None:
     args = ap.parse_args()
     env = {**os.environ, "PYTHONPATH": f"{args.src}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     env["PYTHONDONTWRITEBYTECODE"] = "0"  # bytecode caches as a user has them
-    medians: dict[str, float] = {}
+    names = []
     for name, argv in COMMANDS.items():
-        if not _works(argv, env):  # also warms the file cache and writes the bytecode
+        if _works(argv, env):  # also warms the file cache and writes the bytecode
+            names.append(name)
+        else:
             print(f"{name}: not available here, skipped")
-            continue
-        # interleaving would be fairer under load; a quiet machine is asked for instead
-        medians[name] = statistics.median(_once(argv, env) for _ in range(args.runs))
+    # interleaved rounds: a load spike from elsewhere hits every command alike
+    times: dict[str, list[float]] = {n: [] for n in names}
+    for _ in range(args.runs):
+        for name in names:
+            times[name].append(_once(COMMANDS[name], env))
+    medians = {n: statistics.median(t) for n, t in times.items()}
     print(
         f"{args.src}: python {platform.python_version()} on {platform.machine()}, {args.runs} runs"
     )
