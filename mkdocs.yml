@@ -50,7 +50,11 @@ validation:
 nav:
   - Home: index.md
   - Quick start: quickstart.md
+  - The command line: commands.md
+  - Study folders: outputs.md
   - Concepts: concepts.md
+  - The model: model.md
+  - Results: results.md
   - Studies:
       - reproduce (all three): studies/reproduce.md
       - Calibration: studies/calibration.md
@@ -75,5 +79,6 @@ nav:
       - Baselines from the field: baselines.md
       - Teams of robots: team.md
       - Same results on every machine: reproducibility.md
+      - Development: development.md
   - CLI reference: cli.md
   - API reference: api.md
