@@ -12,7 +12,7 @@ from vlmsearch.cli import fail
 from vlmsearch.cli.checks import check_out_file, number, seed_option
 from vlmsearch.cli.describe import LENIENT_HELP, VOCABULARY_HELP, read_description
 from vlmsearch.cli.lazy import command_app
-from vlmsearch.cli.options import SET_OPTION, effective_preset
+from vlmsearch.cli.options import SET_OPTION, effective_preset, same_as
 from vlmsearch.cli.replay import (
     FPS_HELP,
     MAX_FRAMES_HELP,
@@ -55,9 +55,13 @@ def episode(
     beta: float | None = typer.Option(
         None, callback=number(0.0), help="EIG semantic weight >= 0 (default 0.5)."
     ),
-    horizon: int | None = typer.Option(None, min=1, max=7, help="EIG horizon (default: preset)."),
+    horizon: int | None = typer.Option(
+        None, min=1, max=7, help="Planning horizon (default: preset). " + same_as("--horizon")
+    ),
     seed: int = seed_option(0, "Episode seed (environment, sensor, images)."),
-    interface: str | None = typer.Option(None, help="Elicitation interface (default: preset)."),
+    interface: str | None = typer.Option(
+        None, help="Elicitation interface (default: preset). " + same_as("--interface")
+    ),
     calibration: Path | None = typer.Option(
         None, help="Calibration JSON (or a saved observation model); default: parametric model."
     ),
@@ -74,9 +78,13 @@ def episode(
     fps: float = typer.Option(5.0, callback=number(0.1, 60.0), help=FPS_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
     description: str | None = typer.Option(
-        None, help='Target description, free-form ("the crimson stripy three-sided thing").'
+        None,
+        help='Target description, free-form ("the crimson stripy three-sided thing"). '
+        + same_as("--description"),
     ),
-    vocabulary: str | None = typer.Option(None, help=VOCABULARY_HELP + " Default: preset's."),
+    vocabulary: str | None = typer.Option(
+        None, help=f"{VOCABULARY_HELP} Default: preset's. {same_as('--vocabulary')}"
+    ),
     lenient: bool = typer.Option(False, help=LENIENT_HELP),
     sets: list[str] | None = SET_OPTION,
 ) -> None:

@@ -24,6 +24,7 @@ __all__ = [
     "effective_preset",
     "flag_sets",
     "preset_keys",
+    "same_as",
     "sets_field",
 ]
 
@@ -61,6 +62,12 @@ FLAG_KEYS: dict[str, str] = {
     # "--base-url": "backend.base_url", "--capabilities": "backend.capabilities",
     # "--planner": "planner.spec",
 }
+
+
+def same_as(flag: str) -> str:
+    """The help text's note that `flag` is its `--set` key, from `FLAG_KEYS` (so it cannot
+    drift)."""
+    return f"Same as --set {FLAG_KEYS[flag]}=VALUE."
 
 
 def flag_sets(flags: dict[str, Any]) -> list[str]:

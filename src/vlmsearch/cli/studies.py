@@ -20,7 +20,7 @@ from vlmsearch.cli.checks import (
 )
 from vlmsearch.cli.client import CAPABILITIES_OPTION, CONCURRENCY_OPTION, RPM_OPTION, TPM_OPTION
 from vlmsearch.cli.lazy import command_app
-from vlmsearch.cli.options import SET_OPTION, effective_preset
+from vlmsearch.cli.options import SET_OPTION, effective_preset, same_as
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
 
@@ -46,8 +46,8 @@ _PRESET_HELP = (
     "Preset the targets and the VLM come from (paper, quick): world.vocabulary, "
     "world.image_size, world.appearance_jitter, the blur range and the vlm section."
 )
-_VOCABULARY_HELP = "Attribute vocabulary (default: the preset's; same as --set world.vocabulary)."
-_IMAGE_SIZE_HELP = "Image side in pixels (default: the preset's; same as --set world.image_size)."
+_VOCABULARY_HELP = "Attribute vocabulary (default: the preset's). " + same_as("--vocabulary")
+_IMAGE_SIZE_HELP = "Image side in pixels (default: the preset's). " + same_as("--image-size")
 
 
 def _study_preset(

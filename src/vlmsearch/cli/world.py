@@ -16,7 +16,7 @@ from vlmsearch.cli import fail
 from vlmsearch.cli.checks import check_out_dir, check_out_file, number, seed_option
 from vlmsearch.cli.describe import LENIENT_HELP, VOCABULARY_HELP, read_description
 from vlmsearch.cli.lazy import command_app
-from vlmsearch.cli.options import effective_preset
+from vlmsearch.cli.options import effective_preset, same_as
 from vlmsearch.config import Preset, get_preset
 from vlmsearch.util import atomic_write, atomic_write_text
 from vlmsearch.world import degrade, get_vocabulary, parse_description, render
@@ -42,14 +42,17 @@ def scenario(
     description: str | None = typer.Option(
         None,
         help='Target description, free-form: "red striped triangle", "a reddish star that is '
-        'not dotted"; default: sampled.',
+        'not dotted"; default: sampled. ' + same_as("--description"),
     ),
-    vocabulary: str | None = typer.Option(None, help=VOCABULARY_HELP + " Default: preset's."),
+    vocabulary: str | None = typer.Option(
+        None, help=f"{VOCABULARY_HELP} Default: preset's. {same_as('--vocabulary')}"
+    ),
     lenient: bool = typer.Option(False, help=LENIENT_HELP),
     hard_fraction: float | None = typer.Option(
         None,
         callback=number(0.0, 1.0),
-        help="Fraction of hard distractors in [0, 1] (default: preset's).",
+        help="Fraction of hard distractors in [0, 1] (default: preset's). "
+        + same_as("--hard-fraction"),
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the scenario as JSON."),
 ) -> None:
