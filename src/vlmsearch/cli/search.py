@@ -1,4 +1,4 @@
-"""Search-study command: `search-study` (paper §V-B)."""
+"""`vlmsearch study search` (formerly `search-study`): the search study (paper §V-B)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from vlmsearch.cli import app, confirm, fail
+from vlmsearch.cli import confirm, fail
 from vlmsearch.cli.checks import (
     check_cache,
     check_out_dir,
@@ -23,9 +23,13 @@ from vlmsearch.cli.client import (
     TPM_OPTION,
     client_limits,
 )
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.config import Preset
 from vlmsearch.study.conditions import Condition, parse_conditions
+
+commands = command_app()
+
 
 if TYPE_CHECKING:  # pragma: no cover - typing only; imported on use to keep --help fast
     import pandas as pd
@@ -93,7 +97,7 @@ def confirm_cost(spec: BackendSpec, interface: str, n_trials: int, yes: bool) ->
     confirm("Send these requests?", yes)
 
 
-@app.command("search-study")
+@commands.command("search")
 def search_study(
     preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
     trials: int | None = typer.Option(None, min=1, help="Trials per condition (default: preset)."),
@@ -107,7 +111,9 @@ def search_study(
     ),
     seed: int = seed_option(0, "Base seed; trial i uses seed + i in every condition."),
     interface: str | None = typer.Option(None, help="Elicitation interface (default: preset)."),
-    calibration: Path | None = typer.Option(None, help="Calibration JSON from `calibrate`."),
+    calibration: Path | None = typer.Option(
+        None, help="Calibration JSON from `vlmsearch study calibrate`."
+    ),
     executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     address: str | None = typer.Option(None, help="Ray cluster address (default: start local)."),
@@ -132,7 +138,7 @@ def search_study(
         "risk:EPS with --stop-calibration (P(wrong | stop) <= EPS, certified).",
     ),
     stop_calibration: Path | None = typer.Option(
-        None, help="Threshold file from `vlmsearch calibrate-stop` for --stop risk:EPS."
+        None, help="Threshold file from `vlmsearch study calibrate-stop` for --stop risk:EPS."
     ),
 ) -> None:
     """Run (or resume) the search-and-identify study; write trials, summary and figure.
@@ -148,6 +154,7 @@ def search_study(
     from vlmsearch.vlm.base import is_local
     from vlmsearch.vlm.interfaces import get_interface
 
+    # --trials and --interface stay arguments here, not preset fields (`options.FLAG_KEYS`)
     p = effective_preset(preset, sets)
     conds = parse_conditions(conditions)
     iface = interface or p.search.interface
@@ -229,7 +236,9 @@ def resolve_stop(
         )
     if certified:
         if stop_file is None:
-            fail(f"--stop {stop} needs --stop-calibration FILE from `vlmsearch calibrate-stop`")
+            fail(
+                f"--stop {stop} needs --stop-calibration FILE from `vlmsearch study calibrate-stop`"
+            )
         if len(conds) != 1:
             fail("a risk-controlled threshold is certified for one planner: give one condition")
         eps = float(parse_spec(stop, positional=("eps",)).params.get("eps", 0.05))

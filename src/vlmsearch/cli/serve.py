@@ -1,4 +1,4 @@
-"""`vlmsearch serve`: the embedded VLM as an OpenAI-compatible chat-completions server."""
+"""`vlmsearch vlm serve`: the embedded VLM as an OpenAI-compatible chat-completions server."""
 
 from __future__ import annotations
 
@@ -7,8 +7,11 @@ import socket
 
 import typer
 
-from vlmsearch.cli import app, fail
+from vlmsearch.cli import fail
 from vlmsearch.cli.checks import number
+from vlmsearch.cli.lazy import command_app
+
+commands = command_app()
 
 
 def is_loopback(host: str) -> bool:
@@ -21,7 +24,7 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-@app.command()
+@commands.command("serve")
 def serve(
     host: str = typer.Option("127.0.0.1", help="Address to bind (loopback unless --allow-remote)."),
     port: int = typer.Option(8000, min=1, max=65535, help="TCP port."),
@@ -64,7 +67,7 @@ def serve(
 ) -> None:
     """Serve the embedded VLM at http://HOST:PORT/v1 (POST /chat/completions, GET /models).
 
-    It also answers description-parser requests (`vlmsearch parse --parser llm`).
+    It also answers description-parser requests (`vlmsearch vlm parse --parser llm`).
     With --latency-ms, --jitter-ms and --rpm it behaves like a hosted provider: slow
     answers and 429 ``rate_limit_exceeded`` with Retry-After past the rate (benchmarks,
     tests of a client's concurrency and rate limiting).
