@@ -8,10 +8,11 @@ from pathlib import Path
 
 import typer
 
-from vlmsearch.cli import app, fail
+from vlmsearch.cli import fail
 from vlmsearch.cli.checks import check_out_file, number, seed_option
 from vlmsearch.cli.describe import LENIENT_HELP, VOCABULARY_HELP, read_description
-from vlmsearch.cli.options import SET_OPTION, effective_preset
+from vlmsearch.cli.lazy import command_app
+from vlmsearch.cli.options import SET_OPTION, effective_preset, same_as
 from vlmsearch.cli.replay import (
     FPS_HELP,
     MAX_FRAMES_HELP,
@@ -21,6 +22,9 @@ from vlmsearch.cli.replay import (
 )
 from vlmsearch.config import PlannerConfig
 from vlmsearch.registry import format_spec
+
+commands = command_app()
+
 
 #: Fields `--json` always prints (the library result has a few more).
 SUMMARY_FIELDS = (
@@ -38,14 +42,13 @@ SUMMARY_FIELDS = (
 )
 
 
-@app.command()
+@commands.command("episode")
 def episode(
     preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
     planner: str | None = typer.Option(
         None,
         help="Planner spec NAME or NAME:key=value:... (eig, random, coverage, plugins: "
-        "see `vlmsearch list planners`); the same as --set planner.spec=SPEC "
-        "(default: the preset's, eig).",
+        "see `vlmsearch list planners`; default: the preset's, eig). " + same_as("--planner"),
     ),
     alpha: float | None = typer.Option(
         None, callback=number(0.0), help="EIG spatial weight >= 0 (default 0.5)."
@@ -54,10 +57,12 @@ def episode(
         None, callback=number(0.0), help="EIG semantic weight >= 0 (default 0.5)."
     ),
     horizon: int | None = typer.Option(
-        None, min=1, max=7, help="Planning horizon: the same as --set search.horizon=H."
+        None, min=1, max=7, help="Planning horizon (default: preset). " + same_as("--horizon")
     ),
     seed: int = seed_option(0, "Episode seed (environment, sensor, images)."),
-    interface: str | None = typer.Option(None, help="Elicitation interface (default: preset)."),
+    interface: str | None = typer.Option(
+        None, help="Elicitation interface (default: preset). " + same_as("--interface")
+    ),
     calibration: Path | None = typer.Option(
         None, help="Calibration JSON (or a saved observation model); default: parametric model."
     ),
@@ -74,9 +79,13 @@ def episode(
     fps: float = typer.Option(5.0, callback=number(0.1, 60.0), help=FPS_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
     description: str | None = typer.Option(
-        None, help='Target description, free-form ("the crimson stripy three-sided thing").'
+        None,
+        help='Target description, free-form ("the crimson stripy three-sided thing"). '
+        + same_as("--description"),
     ),
-    vocabulary: str | None = typer.Option(None, help=VOCABULARY_HELP + " Default: preset's."),
+    vocabulary: str | None = typer.Option(
+        None, help=f"{VOCABULARY_HELP} Default: preset's. {same_as('--vocabulary')}"
+    ),
     lenient: bool = typer.Option(False, help=LENIENT_HELP),
     sets: list[str] | None = SET_OPTION,
 ) -> None:
@@ -89,23 +98,27 @@ def episode(
     from vlmsearch.planning import PLANNERS, get_params, make_planner
     from vlmsearch.planning.base import parse_planner
 
-    extra = [] if vocabulary is None else [f"world.vocabulary={vocabulary}"]
     if description is not None:
         vocab = vocabulary or effective_preset(preset, sets, world=False).world.vocabulary
-        extra.append(f"world.description={read_description(description, vocab, lenient)}")
-    # flags that set a preset field are aliases of their --set key (later --set ones win)
-    if horizon is not None:
-        extra.insert(0, f"search.horizon={horizon}")
-    if planner is not None:
-        extra.insert(0, f"planner.spec={planner}")
-    p = effective_preset(preset, [*extra, *(sets or [])])
+        description = read_description(description, vocab, lenient)
+    # --vocabulary, --description, --horizon, --interface, --planner: aliases of their
+    # --set keys
+    p = effective_preset(
+        preset,
+        sets,
+        vocabulary=vocabulary,
+        description=description,
+        horizon=horizon,
+        interface=interface,
+        planner=planner,
+    )
     # unknown: one line listing the registered planners
     name, params = parse_planner(p.planner.spec)
     known = PLANNERS.parameters(name)
     for key, value in (("alpha", alpha), ("beta", beta)):
         if value is None:
             continue
-        if key not in known:
+        if key not in known:  # it would change nothing: say so
             fail(
                 f"--{key} does not apply to the {name!r} planner (its parameters: "
                 f"{', '.join(known) or 'none'})"
@@ -115,11 +128,7 @@ def episode(
     if (alpha, beta) != (None, None):  # the preset records what runs
         p = dataclasses.replace(p, planner=PlannerConfig(format_spec(name, params)))
     planner = name
-    iface = interface or p.search.interface
-    from vlmsearch.vlm.interfaces import interface_names
-
-    if iface not in interface_names():
-        fail(f"unknown interface {iface!r}; known: {', '.join(interface_names())}")
+    iface = p.search.interface  # checked by effective_preset
     model = (
         None
         if calibration is None

@@ -1,4 +1,4 @@
-"""VLM commands: `ask` (one image, one interface, distributions per attribute)."""
+"""`vlmsearch vlm ask` (one image, one interface, distributions per attribute)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ from typing import Any
 import numpy as np
 import typer
 
-from vlmsearch.cli import app, fail
+from vlmsearch.cli import fail
 from vlmsearch.cli.checks import check_cache, seed_option
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.errors import ConfigError
 from vlmsearch.util import read_user_bytes
 from vlmsearch.vlm.base import AttributeQuery
@@ -20,6 +21,8 @@ from vlmsearch.vlm.interfaces import INTERFACES, get_interface
 from vlmsearch.vlm.query import BACKENDS, QueryResult, make_backend, query_vlm
 from vlmsearch.world.attributes import get_vocabulary
 
+commands = command_app()
+
 
 def _read_image(path: Path) -> np.ndarray:
     """The image as RGB, refusing (before decoding) anything larger than the server takes."""
@@ -27,7 +30,7 @@ def _read_image(path: Path) -> np.ndarray:
 
     from PIL import Image, UnidentifiedImageError
 
-    from vlmsearch.vlm.server_requests import MAX_IMAGE_PIXELS
+    from vlmsearch.vlm.serve.request_body import MAX_IMAGE_PIXELS
 
     # a regular file only (a FIFO would block, /dev/zero never end), as every user file
     data = read_user_bytes(path, "image", ConfigError)
@@ -87,7 +90,7 @@ def _result_dict(
     }
 
 
-@app.command()
+@commands.command("ask")
 def ask(
     image: Path = typer.Argument(..., help="PNG (or any Pillow-readable) image of one object."),
     attribute: list[str] = typer.Option(

@@ -28,7 +28,14 @@ import numpy as np
 from vlmsearch.config import Preset, VLMConfig
 from vlmsearch.errors import ConfigError
 from vlmsearch.registry import Registry
-from vlmsearch.vlm.base import AttributeQuery, Backend, BackendError, Usage, VLMResponse
+from vlmsearch.vlm.base import (
+    AttributeQuery,
+    Backend,
+    BackendError,
+    Usage,
+    VLMResponse,
+    check_interface,
+)
 from vlmsearch.vlm.errors import MalformedAnswerError
 from vlmsearch.vlm.interfaces import ElicitationInterface, get_interface
 
@@ -86,9 +93,14 @@ def query_vlm(
     *,
     seed: int,
 ) -> QueryResult:
-    """Ask `backend` about `attributes` of `image` through `interface` (a name or an instance)."""
+    """Ask `backend` about `attributes` of `image` through `interface` (a name or an instance).
+
+    A backend that cannot answer the interface at all (`vlm.base.check_interface`: the
+    embedded VLM without an answer writer for it) raises `CapabilityError` before any request.
+    """
     t0 = time.perf_counter()
     itf = get_interface(interface)
+    check_interface(backend, itf.name)
     attrs = tuple(attributes)
     requests = itf.build_requests(image, attrs, seed, capabilities=backend.capabilities)
     responses = tuple(backend.complete(r) for r in requests)
@@ -165,7 +177,7 @@ def _embedded_ideal(
 @BACKENDS.register("openai")
 def _openai(model: str | None = None, base_url: str | None = None, **kw: Any) -> Backend:
     try:
-        from vlmsearch.vlm.openai_backend import OpenAIBackend
+        from vlmsearch.vlm.client.openai_backend import OpenAIBackend
     except ImportError as exc:
         raise BackendError(
             f"the OpenAI-compatible backend is unavailable ({exc}); "
@@ -175,7 +187,7 @@ def _openai(model: str | None = None, base_url: str | None = None, **kw: Any) ->
     if isinstance(caps, str):
         # a ``--capabilities no-n,no-logprobs`` text: what the server lacks
         from vlmsearch.vlm.base import parse_capabilities
-        from vlmsearch.vlm.openai_backend import OPENAI_CAPABILITIES
+        from vlmsearch.vlm.client.openai_backend import OPENAI_CAPABILITIES
 
         kw["capabilities"] = parse_capabilities(caps, OPENAI_CAPABILITIES)
     backend: Backend = OpenAIBackend(model=model or "gpt-4o-mini", base_url=base_url, **kw)
