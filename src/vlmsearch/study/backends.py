@@ -43,7 +43,9 @@ class BackendSpec:
     capabilities: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The spec as plain data, `kind` resolved (an unset kind is the default embedded
+        VLM, as config.json has always recorded it)."""
+        return {**dataclasses.asdict(self), "kind": self.backend_kind}
 
     def for_preset(self, preset: Preset) -> BackendSpec:
         """This spec with `preset`'s `vlm` section and, where not set here, its `backend`
