@@ -16,7 +16,7 @@ from vlmsearch.config import BlurConfig, SensorConfig
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning import AgentView, EIGPlanner, SemanticState
 from vlmsearch.planning.distance_blur import DistanceBlur, look_pairs, pair_grid, pair_sums
-from vlmsearch.planning.paths import MOVES
+from vlmsearch.planning.paths import MOVE_OFFSETS
 from vlmsearch.planning.semantic_gain import SemanticGainModel
 from vlmsearch.world import PAPER_VOCABULARY, parse_description
 
@@ -160,7 +160,7 @@ def _two_candidate_view(obs_model, blur: BlurConfig) -> AgentView:  # type: igno
 
 def test_a_look_from_the_candidates_cell_is_worth_more_than_one_beside_it(obs_model) -> None:  # type: ignore[no-untyped-def]
     """H = 1: (0, 1) steps onto the candidate (d = 0), (1, 0) beside it (d = 1), (0, -1) away."""
-    moves = [(int(dx), int(dy)) for dx, dy in MOVES]
+    moves = [(int(dx), int(dy)) for dx, dy in MOVE_OFFSETS]
     onto, beside, away = moves.index((0, 1)), moves.index((1, 0)), moves.index((0, -1))
     planner = EIGPlanner(alpha=0.0, beta=1.0, horizon=1)
     flat = planner.score_paths(

@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from vlmsearch.errors import ConfigError
-from vlmsearch.planning import MOVES, enumerate_paths, feasible_moves
+from vlmsearch.planning import MOVE_OFFSETS, enumerate_paths, feasible_moves
 from vlmsearch.planning.paths import move_sequences
 from vlmsearch.planning.tree import path_tree
 
@@ -92,9 +92,9 @@ def test_property_feasible_connected_complete(w: int, h: int, horizon: int, data
 def test_order_is_base8_first_move_most_significant() -> None:
     offsets, _ = move_sequences(3)
     idx = 3 * 64 + 5 * 8 + 7
-    np.testing.assert_array_equal(offsets[idx, 0], MOVES[3])
-    np.testing.assert_array_equal(offsets[idx, 1] - offsets[idx, 0], MOVES[5])
-    np.testing.assert_array_equal(offsets[idx, 2] - offsets[idx, 1], MOVES[7])
+    np.testing.assert_array_equal(offsets[idx, 0], MOVE_OFFSETS[3])
+    np.testing.assert_array_equal(offsets[idx, 1] - offsets[idx, 0], MOVE_OFFSETS[5])
+    np.testing.assert_array_equal(offsets[idx, 2] - offsets[idx, 1], MOVE_OFFSETS[7])
 
 
 def test_feasible_moves() -> None:

@@ -12,7 +12,7 @@ from vlmsearch.belief import SemanticBelief, SpatialBelief
 from vlmsearch.config import SensorConfig
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning import (
-    MOVES,
+    MOVE_OFFSETS,
     PLANNERS,
     AgentView,
     EIGPlanner,
@@ -98,7 +98,7 @@ def test_contract_feasible_moves(obs_model, name, shape, start) -> None:  # type
     view = fresh_view(obs_model, shape, start)
     rng = np.random.default_rng(0)
     pos = start
-    moves = {tuple(m) for m in MOVES.tolist()}
+    moves = {tuple(m) for m in MOVE_OFFSETS.tolist()}
     for step in range(12):
         view = dataclasses.replace(view, position=pos, step=step)
         result = planner.plan(view, rng)

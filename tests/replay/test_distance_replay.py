@@ -8,9 +8,10 @@ from pathlib import Path
 import pytest
 
 from vlmsearch.config import Preset, get_preset
-from vlmsearch.episode import EpisodeResult, image_digest, run_episode, write_trace
+from vlmsearch.episode import TRACE_DIGEST_DIGITS, EpisodeResult, run_episode, write_trace
 from vlmsearch.records import QueryRecord
 from vlmsearch.replay import load_trace, query_images
+from vlmsearch.util import image_digest
 from vlmsearch.world.simulator import World
 
 SLOPED = get_preset("quick").with_overrides(blur={"distance_slope": 0.5})
@@ -47,7 +48,7 @@ def test_a_trace_with_distances_replays_its_images(
     for t, step in enumerate(rep.steps):
         for k, q in enumerate(step.queries):
             image = imgs.get(t, k)
-            assert image is not None and image_digest(image) == q.image_sha256
+            assert image is not None and image_digest(image, TRACE_DIGEST_DIGITS) == q.image_sha256
             if q.distance >= 1 and q.blur != world.view(q.cell, q.query_index)[1]:
                 # re-rendered at distance 0 the image would not match its digest
                 assert image_digest(world.view(q.cell, q.query_index)[0]) != q.image_sha256

@@ -36,13 +36,13 @@ __all__ = [
     "DEFAULT_ACCURACY",
     "DEFAULT_CONCENTRATION",
     "DEFAULT_QUALITY_EDGES",
-    "FORMAT_VERSION",
+    "MODEL_FORMAT_VERSION",
     "AttributeObservationModel",
     "SemanticObservationModel",
     "default_observation_model",
 ]
 
-FORMAT_VERSION = 1
+MODEL_FORMAT_VERSION = 1
 
 FloatArray = NDArray[np.float64]
 
@@ -240,7 +240,7 @@ class SemanticObservationModel:
     def to_dict(self) -> dict[str, Any]:
         return {
             "format": "vlmsearch.semantic_observation_model",
-            "version": FORMAT_VERSION,
+            "version": MODEL_FORMAT_VERSION,
             "source": self.source,
             "interface": self.interface,
             "vocabulary": self.vocabulary,
@@ -252,10 +252,10 @@ class SemanticObservationModel:
         if not isinstance(data, Mapping):
             raise CalibrationError("an observation model must be a JSON object")
         version = data.get("version")
-        if version != FORMAT_VERSION:
+        if version != MODEL_FORMAT_VERSION:
             raise CalibrationError(
                 f"observation model format version {version!r} is not supported "
-                f"(expected {FORMAT_VERSION})"
+                f"(expected {MODEL_FORMAT_VERSION})"
             )
         attrs = data.get("attributes")
         if not isinstance(attrs, Sequence) or isinstance(attrs, str | bytes):

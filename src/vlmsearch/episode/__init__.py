@@ -40,7 +40,7 @@ from vlmsearch.agent import Perception
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.config import Preset
 from vlmsearch.env.team import TeamSearchEnv, robot_name
-from vlmsearch.episode.recorder import Recorder, image_digest
+from vlmsearch.episode.recorder import TRACE_DIGEST_DIGITS, Recorder
 from vlmsearch.episode.result import (
     EpisodeResult,
     default_backend,
@@ -67,6 +67,7 @@ from vlmsearch.world.simulator import World
 
 __all__ = [
     "OCCUPANCY_ENCODING",
+    "TRACE_DIGEST_DIGITS",
     "TRACE_FORMAT",
     "TRACE_VERSION",
     "EpisodeResult",
@@ -76,7 +77,6 @@ __all__ = [
     "default_backend",
     "encode_occupancy",
     "episode_trace",
-    "image_digest",
     "run_episode",
     "trace_records",
     "write_trace",

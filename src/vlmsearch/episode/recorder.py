@@ -24,16 +24,14 @@ from vlmsearch.records import (
     encode_occupancy,
 )
 from vlmsearch.team.agent import TeamAgent
-from vlmsearch.util import image_digest as _digest
+from vlmsearch.util import image_digest
 from vlmsearch.world.grid import Cell
 from vlmsearch.world.sensor import footprint_cells
 
-__all__ = ["Recorder", "image_digest"]
+__all__ = ["TRACE_DIGEST_DIGITS", "Recorder"]
 
-
-def image_digest(image: np.ndarray) -> str:
-    """Short SHA-256 (16 hex digits) of an image's shape, dtype and pixels (trace records)."""
-    return _digest(image, 16)
+#: Hex digits of `util.image_digest` a trace records per view (`image_sha256`).
+TRACE_DIGEST_DIGITS = 16
 
 
 def _rounded(dists: Mapping[str, Any], digits: int = 4) -> dict[str, tuple[float, ...]]:
@@ -73,7 +71,7 @@ class Recorder:
             else {k: tuple(float(x) for x in v) for k, v in answer.distributions.items()},
             error=answer.error,
             vlm_seed=int(log.seed),
-            image_sha256=image_digest(np.asarray(view["image"])),
+            image_sha256=image_digest(np.asarray(view["image"]), TRACE_DIGEST_DIGITS),
             weights=None
             if dists is None
             else {a: round(self.model.weight(a, answer.quality), 4) for a in dists},

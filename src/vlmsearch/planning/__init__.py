@@ -21,7 +21,7 @@ from vlmsearch.planning.base import (
 from vlmsearch.planning.baselines import CoveragePlanner, RandomPlanner, lawnmower_waypoints
 from vlmsearch.planning.eig import EIGPlanner, PathScores
 from vlmsearch.planning.frontier import FrontierPlanner, GreedyPlanner
-from vlmsearch.planning.paths import MOVES, enumerate_paths, feasible_moves
+from vlmsearch.planning.paths import MOVE_OFFSETS, enumerate_paths, feasible_moves
 from vlmsearch.planning.pouct import POUCTPlanner
 from vlmsearch.planning.semantic_eig import (
     SemanticGainModel,
@@ -32,7 +32,7 @@ from vlmsearch.planning.semantic_eig import (
 from vlmsearch.planning.spatial_eig import look_counts, spatial_eig_exact, spatial_eig_mc
 
 __all__ = [
-    "MOVES",
+    "MOVE_OFFSETS",
     "PLANNERS",
     "AgentView",
     "CoveragePlanner",

@@ -33,7 +33,7 @@ from vlmsearch.belief.spatial import SpatialBelief
 from vlmsearch.numerics import argmax_first
 from vlmsearch.planning.base import AgentView, Cell, Planner, PlanResult, get_params
 from vlmsearch.planning.eig import EIGPlanner, PathScores
-from vlmsearch.planning.paths import MOVES
+from vlmsearch.planning.paths import MOVE_OFFSETS
 from vlmsearch.planning.spatial_eig import spatial_marginal_table
 
 __all__ = ["ClaimAwareEIG", "Claims", "plan_team", "team_planner"]
@@ -149,7 +149,7 @@ def _masked_plan(
     scores = planner.score_paths(view, rng)
     h = scores.horizon
     x0, y0 = view.position
-    first_ok = np.array([(x0 + dx, y0 + dy) not in forbidden for dx, dy in MOVES])
+    first_ok = np.array([(x0 + dx, y0 + dy) not in forbidden for dx, dy in MOVE_OFFSETS])
     allowed = scores.feasible & np.repeat(first_ok, 8 ** (h - 1))
     if not allowed.any():
         return PlanResult((0, 0), info={"plan_ms": (time.perf_counter() - t0) * 1e3, "wait": 1.0})

@@ -2,7 +2,7 @@
 
 Receding horizon: every step all feasible paths from the robot are scored, the first move
 of the best is executed, and the planner replans from the new cell. Ties go to the path
-first in the base-8 order of `paths.MOVES` (first move most significant), so the choice is
+first in the base-8 order of `paths.MOVE_OFFSETS` (first move most significant), so the choice is
 deterministic.
 
 Scoring all 8^H paths at once uses the cached prefix tree (`planning.tree`). Per plan, a

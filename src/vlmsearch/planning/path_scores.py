@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from vlmsearch.errors import ConfigError
 from vlmsearch.numerics import argmax_first
 from vlmsearch.planning.base import PlanResult
-from vlmsearch.planning.paths import MOVES, move_sequences
+from vlmsearch.planning.paths import MOVE_OFFSETS, move_sequences
 from vlmsearch.planning.tree import PathTree
 from vlmsearch.world.grid import Cell
 
@@ -105,7 +105,7 @@ def chunk_tables(g_known: FloatArray, by_distance: bool = False) -> list[FloatAr
 class PathScores:
     """All move sequences' scores from one plan (for inspection, tests and benchmarks).
 
-    `score[s]` is α·I_sp + β·I_sem of sequence s (base-8 order of `paths.MOVES`);
+    `score[s]` is α·I_sp + β·I_sem of sequence s (base-8 order of `paths.MOVE_OFFSETS`);
     `feasible[s]` says whether it stays on the grid.
     """
 
@@ -137,7 +137,7 @@ class PathScores:
         offsets, _ = move_sequences(self.horizon)
         x0, y0 = position
         path = tuple((int(x0 + dx), int(y0 + dy)) for dx, dy in offsets[index].astype(np.int64))
-        first = MOVES[index // 8 ** (self.horizon - 1)]
+        first = MOVE_OFFSETS[index // 8 ** (self.horizon - 1)]
         info = {
             "I_sp": i_sp,
             "I_sem": i_sem,

@@ -13,10 +13,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vlmsearch.errors import ConfigError
+from vlmsearch.world.actions import MOVES as WORLD_MOVES
 
 __all__ = [
     "MAX_HORIZON",
-    "MOVES",
+    "MOVE_OFFSETS",
     "enumerate_paths",
     "feasible_moves",
     "feasible_sequences",
@@ -25,13 +26,12 @@ __all__ = [
 
 IntArray = NDArray[np.int64]
 
-#: The 8-connected motion primitives A_8 of eq. 2, in a fixed order (x-major, then y).
-#: Sequence indices are base-8 numbers over this order with the *first* move most
-#: significant, so `np.argmax` over sequences breaks ties deterministically by first move.
-MOVES: NDArray[np.int64] = np.array(
-    [(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1) if (i, j) != (0, 0)], dtype=np.int64
-)
-MOVES.flags.writeable = False
+#: The 8-connected motion primitives A_8 of eq. 2 — the world's `world.actions.MOVES`, their
+#: one home — as an (8, 2) array in that fixed order (x-major, then y). Sequence indices are
+#: base-8 numbers over this order with the *first* move most significant, so an argmax over
+#: sequences breaks ties deterministically by first move.
+MOVE_OFFSETS: NDArray[np.int64] = np.array(WORLD_MOVES, dtype=np.int64)
+MOVE_OFFSETS.flags.writeable = False
 
 #: Largest horizon enumerated: 8^7 ≈ 2.1 M sequences (29 MB of int8 offsets); 8^8 would
 #: need 270 MB and is far beyond any per-step planning budget.
@@ -55,7 +55,7 @@ def move_sequences(horizon: int) -> tuple[NDArray[np.int8], NDArray[np.int8]]:
     """
     h = _check_horizon(horizon)
     digits = np.indices((8,) * h).reshape(h, -1).T  # (S, H), first move most significant
-    steps = MOVES[digits]  # (S, H, 2)
+    steps = MOVE_OFFSETS[digits]  # (S, H, 2)
     offsets = np.cumsum(steps, axis=1).astype(np.int8)
     bbox = np.concatenate([offsets.min(axis=1), offsets.max(axis=1)], axis=1).astype(np.int8)
     offsets.flags.writeable = False
@@ -92,7 +92,7 @@ def enumerate_paths(start: tuple[int, int], horizon: int, shape: tuple[int, int]
     Returns an int array (P, horizon, 2) of cells (x, y), start excluded, with 0 <= x < W
     and 0 <= y < H for `shape` = (W, H). Paths may revisit cells. P = 8^H from a cell at
     least H away from every border (32 768 at H = 5), fewer near borders, 0 on a 1×1 grid.
-    Rows follow the base-8 order of `MOVES` (first move most significant).
+    Rows follow the base-8 order of `MOVE_OFFSETS` (first move most significant).
     """
     mask = feasible_sequences(start, horizon, shape)
     offsets, _ = move_sequences(horizon)
@@ -100,8 +100,8 @@ def enumerate_paths(start: tuple[int, int], horizon: int, shape: tuple[int, int]
 
 
 def feasible_moves(position: tuple[int, int], shape: tuple[int, int]) -> IntArray:
-    """(n, 2) moves of `MOVES` that keep the robot on the grid (eq. 2's restriction)."""
+    """(n, 2) moves of `MOVE_OFFSETS` that keep the robot on the grid (eq. 2's restriction)."""
     x, y, w, h = _check_grid(position, shape)
-    nxt = MOVES + np.array([x, y])
+    nxt = MOVE_OFFSETS + np.array([x, y])
     ok = (nxt[:, 0] >= 0) & (nxt[:, 0] < w) & (nxt[:, 1] >= 0) & (nxt[:, 1] < h)
-    return MOVES[ok].copy()
+    return MOVE_OFFSETS[ok].copy()

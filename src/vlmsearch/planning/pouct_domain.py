@@ -54,9 +54,9 @@ from vlmsearch.belief.semantic import EPS_Q
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning.base import AgentView, Cell
 from vlmsearch.planning.distance_blur import DistanceBlur
-from vlmsearch.planning.paths import MOVES
+from vlmsearch.planning.paths import MOVE_OFFSETS
 
-__all__ = ["Move", "SearchDomain", "plan_pouct"]
+__all__ = ["MoveAction", "SearchDomain", "plan_pouct"]
 
 _LN2 = math.log(2.0)
 
@@ -72,7 +72,7 @@ def _olo(o: float) -> float:
     return o * math.log(o)
 
 
-class Move(pomdp_py.Action):
+class MoveAction(pomdp_py.Action):
     """One 8-connected move (dx, dy)."""
 
     def __init__(self, dx: int, dy: int) -> None:
@@ -82,13 +82,13 @@ class Move(pomdp_py.Action):
         return hash(self.delta)
 
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, Move) and other.delta == self.delta
+        return isinstance(other, MoveAction) and other.delta == self.delta
 
     def __repr__(self) -> str:
         return f"Move{self.delta}"
 
 
-ALL_MOVES: tuple[Move, ...] = tuple(Move(int(a), int(b)) for a, b in MOVES)
+ALL_MOVES: tuple[MoveAction, ...] = tuple(MoveAction(int(a), int(b)) for a, b in MOVE_OFFSETS)
 
 
 class Obs(pomdp_py.Observation):
@@ -213,12 +213,12 @@ class SearchDomain:
         # undiscovered objects lie on distinct cells drawn ∝ p without replacement (Gumbel
         # top-k; a floor keeps every cell possible, so enough cells are left)
         self.free_logp = np.log(np.asarray(self.p0)[self.free_cells] + 1e-12)
-        self._moves: dict[Cell, tuple[Move, ...]] = {}
+        self._moves: dict[Cell, tuple[MoveAction, ...]] = {}
 
     # -- actions ---------------------------------------------------------------------------
 
-    def moves(self, pos: Cell) -> tuple[Move, ...]:
-        """The feasible moves from `pos`, in `MOVES` order (cached)."""
+    def moves(self, pos: Cell) -> tuple[MoveAction, ...]:
+        """The feasible moves from `pos`, in `MOVE_OFFSETS` order (cached)."""
         got = self._moves.get(pos)
         if got is None:
             w, h = self.shape
@@ -283,7 +283,7 @@ class SearchDomain:
 
     # -- one step of the generative model --------------------------------------------------
 
-    def step(self, s: SearchState, action: Move) -> SearchState:
+    def step(self, s: SearchState, action: MoveAction) -> SearchState:
         """(s', o, r) ~ G(s, a): move, sense, answer, fuse; o and r are stored in s'."""
         rng = self.rng
         w, h = self.shape
@@ -383,7 +383,7 @@ class _Model(pomdp_py.BlackboxModel):
         self.domain = domain
 
     def sample(
-        self, state: SearchState, action: Move, **kwargs: Any
+        self, state: SearchState, action: MoveAction, **kwargs: Any
     ) -> tuple[Any, Any, float, int]:
         nxt = self.domain.step(state, action)
         return nxt, nxt.obs, nxt.reward, 1  # pomdp-py 1.3.5 wants (s', o, r, n_steps)
@@ -395,11 +395,11 @@ class _Policy(pomdp_py.RolloutPolicy):
     def __init__(self, domain: SearchDomain) -> None:
         self.domain = domain
 
-    def get_all_actions(self, state: Any = None, history: Any = None) -> tuple[Move, ...]:
+    def get_all_actions(self, state: Any = None, history: Any = None) -> tuple[MoveAction, ...]:
         pos = self.domain.root_pos if state is None else state.pos
         return self.domain.moves(pos)
 
-    def rollout(self, state: Any, history: Any = None) -> Move:
+    def rollout(self, state: Any, history: Any = None) -> MoveAction:
         moves = self.domain.moves(state.pos)
         return moves[int(self.domain.rng.integers(len(moves)))]
 

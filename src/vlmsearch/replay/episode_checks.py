@@ -21,11 +21,11 @@ from vlmsearch.replay.schema import (
     cell,
     integer,
     mapping,
-    number,
     optional,
     probability,
     sequence,
     text,
+    trace_number,
 )
 
 __all__ = ["check_header", "check_scenario", "check_steps"]
@@ -76,7 +76,7 @@ def _check_preset(preset: Mapping[str, Any]) -> tuple[int, int]:
     for k in ("p_detect", "p_false_alarm"):
         optional(sensor, k, probability, f"preset.sensor.{k}")
     search = preset.get("search") or {}
-    optional(search, "eta", number, "preset.search.eta", 0.0, 1.0)
+    optional(search, "eta", trace_number, "preset.search.eta", 0.0, 1.0)
     optional(search, "t_max", integer, "preset.search.t_max", 1)
     optional(search, "horizon", integer, "preset.search.horizon", 1, 7)
     optional(search, "interface", text, "preset.search.interface")
@@ -87,7 +87,7 @@ def _check_params(params: Mapping[str, Any]) -> None:
     for k, v in params.items():
         text(k, "planner_params key")
         if k in ("alpha", "beta"):
-            number(v, f"planner_params.{k}")
+            trace_number(v, f"planner_params.{k}")
         elif k == "horizon":
             integer(v, "planner_params.horizon", 1, 7)
         elif v is not None and not isinstance(v, str | int | float):
@@ -95,7 +95,7 @@ def _check_params(params: Mapping[str, Any]) -> None:
         elif isinstance(v, str):
             text(v, f"planner_params.{k}")
         elif isinstance(v, float):
-            number(v, f"planner_params.{k}")
+            trace_number(v, f"planner_params.{k}")
 
 
 def _check_task(task: Mapping[str, Any], shape: tuple[int, int], n_cells: int) -> None:
@@ -114,7 +114,7 @@ def _check_task(task: Mapping[str, Any], shape: tuple[int, int], n_cells: int) -
     if task.get("description_weights") is not None:
         for a, ws in mapping(task["description_weights"], "task.description_weights").items():
             for v, x in mapping(ws, f"task.description_weights.{text(a, 'attribute')}").items():
-                number(x, f"task.description_weights.{a}.{text(v, 'value')}", 0.0)
+                trace_number(x, f"task.description_weights.{a}.{text(v, 'value')}", 0.0)
 
 
 def families_of(x: Any, what: str) -> dict[str, list[str]]:
@@ -148,7 +148,7 @@ def check_scenario(sc: Mapping[str, Any], shape: tuple[int, int], n_cells: int) 
             text(v, f"scenario candidate {i} attribute {text(a, 'attribute name')}")
         if c.get("style") is not None:
             for v in sequence(c["style"], f"scenario candidate {i} style", 16):
-                number(v, f"scenario candidate {i} style")
+                trace_number(v, f"scenario candidate {i} style")
     integer(sc.get("target_id"), "scenario.target_id", 0, len(cands) - 1)
 
 
@@ -161,7 +161,7 @@ def _check_result(res: Mapping[str, Any], shape: tuple[int, int]) -> None:
     for k in ("declared_id", "target_id", "seed"):
         optional(res, k, integer, f"result.{k}")
     for k in _RESULT_NUMBERS:
-        optional(res, k, number, f"result.{k}", 0.0)
+        optional(res, k, trace_number, f"result.{k}", 0.0)
     optional(res, "declared_probability", probability, "result.declared_probability")
     for k in _RESULT_TEXTS:
         optional(res, k, text, f"result.{k}")
@@ -179,15 +179,15 @@ def check_steps(steps: Sequence[StepRecord], families: Mapping[str, Sequence[str
 
 
 def _check_step(s: StepRecord, families: Mapping[str, Sequence[str]]) -> None:
-    number(s.H_sp, "H_sp", 0.0)
-    number(s.H_sem, "H_sem", 0.0)
+    trace_number(s.H_sp, "H_sp", 0.0)
+    trace_number(s.H_sem, "H_sem", 0.0)
     for c, p in s.posterior.candidates:
         probability(p, f"posterior pi of {c}")
     probability(s.posterior.undiscovered, "posterior undiscovered")
     if s.move is not None and not all(-1 <= v <= 1 for v in s.move):
         raise TraceError(f"move {list(s.move)} is not a move to a neighbouring cell")
     if s.plan_ms is not None:
-        number(s.plan_ms, "plan_ms", 0.0)
+        trace_number(s.plan_ms, "plan_ms", 0.0)
     for q in s.queries:
         if q.blur is not None:
             probability(q.blur, "query blur")
@@ -200,7 +200,7 @@ def _check_step(s: StepRecord, families: Mapping[str, Sequence[str]]) -> None:
         for a, w in (q.weights or {}).items():
             if a not in families:
                 raise TraceError(f"query weight for {a!r:.40}, not a vocabulary attribute")
-            number(w, "query weight", 0.0)
+            trace_number(w, "query weight", 0.0)
         if q.error is not None:
             text(q.error, "query error")
         if q.image_sha256 is not None and not (

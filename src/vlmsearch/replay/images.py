@@ -4,7 +4,7 @@ Traces do not store images: an image is a pure function of (episode seed, candid
 cell, that candidate's query index, the viewing distance) (`episode.World.view`), so the
 replay rebuilds the world from the header's preset and seed and renders each query again
 (at the recorded distance; 0 where a trace has none). Each image is checked against the
-digest the trace recorded (`episode.image_digest`, version 2) — or, for version-1 traces,
+digest the trace recorded (`util.image_digest`, 16 digits, version 2) — or, for version-1 traces,
 against the recorded blur draw — and left out, with a note, when it does not match (e.g.
 the rendering code changed since the trace was written).
 """
@@ -38,7 +38,8 @@ class QueryImages:
 def query_images(replay: Replay) -> QueryImages:
     """Re-render every query image of `replay` (see the module docstring)."""
     from vlmsearch.config import Preset
-    from vlmsearch.episode import image_digest
+    from vlmsearch.episode import TRACE_DIGEST_DIGITS
+    from vlmsearch.util import image_digest
     from vlmsearch.world.simulator import World
 
     wanted = [(t, k, q) for t, step in enumerate(replay.steps) for k, q in enumerate(step.queries)]
@@ -61,7 +62,7 @@ def query_images(replay: Replay) -> QueryImages:
             mismatched += 1
             continue
         digest = q.image_sha256
-        ok = digest == image_digest(image) if digest else blur == q.blur
+        ok = digest == image_digest(image, TRACE_DIGEST_DIGITS) if digest else blur == q.blur
         if ok:
             out.images[(t, k)] = image
         else:

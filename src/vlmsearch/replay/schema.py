@@ -22,11 +22,11 @@ __all__ = [
     "cell",
     "integer",
     "mapping",
-    "number",
     "optional",
     "probability",
     "sequence",
     "text",
+    "trace_number",
 ]
 
 #: Longest string field a replay shows.
@@ -42,7 +42,7 @@ def integer(x: Any, what: str, lo: int | None = None, hi: int | None = None) -> 
     return x
 
 
-def number(x: Any, what: str, lo: float | None = None, hi: float | None = None) -> float:
+def trace_number(x: Any, what: str, lo: float | None = None, hi: float | None = None) -> float:
     """`x` as a finite float in [lo, hi]."""
     if not isinstance(x, int | float) or isinstance(x, bool):
         raise TraceError(f"{what} {_show(x)} is not a number")
@@ -60,7 +60,7 @@ _P_SLACK = 1e-9
 
 def probability(x: Any, what: str) -> float:
     """`x` as a number in [0, 1] (up to float rounding)."""
-    return number(x, what, -_P_SLACK, 1.0 + _P_SLACK)
+    return trace_number(x, what, -_P_SLACK, 1.0 + _P_SLACK)
 
 
 def text(x: Any, what: str) -> str:

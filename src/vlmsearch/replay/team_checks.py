@@ -30,11 +30,11 @@ from vlmsearch.replay.schema import (
     cell,
     integer,
     mapping,
-    number,
     optional,
     probability,
     sequence,
     text,
+    trace_number,
 )
 from vlmsearch.util import read_user_text
 
@@ -116,8 +116,8 @@ def _check_step(s: Mapping[str, Any], shape: tuple[int, int], k: int) -> None:
         size = -1
     if size != 2 * n_cells:
         raise TraceError(f"the occupancy map is not {shape[0]}x{shape[1]} uint16")
-    number(s.get("H_sp"), "H_sp", 0.0)
-    number(s.get("H_sem"), "H_sem", 0.0)
+    trace_number(s.get("H_sp"), "H_sp", 0.0)
+    trace_number(s.get("H_sem"), "H_sem", 0.0)
     for e in sequence(s.get("posterior"), "posterior", n_cells):
         entry = sequence(e, "a posterior entry")
         if len(entry) != 2:

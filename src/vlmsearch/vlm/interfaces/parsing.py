@@ -26,10 +26,10 @@ from vlmsearch.vlm.errors import (
 
 __all__ = [
     "REFUSAL_RE",
+    "answer_number",
     "as_confidence",
     "attribute_entry",
     "load_json_answer",
-    "number",
     "value_index",
     "value_table",
 ]
@@ -126,7 +126,7 @@ def value_index(attr: AttributeQuery, name: Any, raw: str) -> int:
     raise UnknownValueError(f"{attr.name}: {name!r} is not one of {', '.join(attr.values)}", raw)
 
 
-def number(x: Any, what: str, raw: str) -> float:
+def answer_number(x: Any, what: str, raw: str) -> float:
     """A JSON number that is finite and nonnegative, as a float."""
     if isinstance(x, bool) or not isinstance(x, int | float):
         raise SchemaError(f"{what}: expected a number, got {x!r}", raw)
@@ -147,7 +147,7 @@ def value_table(entry: Any, attr: AttributeQuery, raw: str) -> np.ndarray:
         i = value_index(attr, key, raw)
         if not math.isnan(out[i]):
             raise SchemaError(f"{attr.name}: value {attr.values[i]!r} appears twice", raw)
-        out[i] = number(x, f"{attr.name}.{key}", raw)
+        out[i] = answer_number(x, f"{attr.name}.{key}", raw)
     missing = [v for v, x in zip(attr.values, out, strict=True) if math.isnan(x)]
     if missing:
         raise SchemaError(f"{attr.name}: no number for {', '.join(missing)}", raw)
@@ -156,7 +156,7 @@ def value_table(entry: Any, attr: AttributeQuery, raw: str) -> np.ndarray:
 
 def as_confidence(x: Any, what: str, raw: str) -> float:
     """A probability in [0, 1]; 1 < x <= 100 is read as a percentage (chat models do that)."""
-    v = number(x, what, raw)
+    v = answer_number(x, what, raw)
     if v > 1.0:
         if v <= 100.0:
             return v / 100.0

@@ -17,7 +17,7 @@ from vlmsearch.vlm.interfaces.base import (
     attribute_block,
     object_schema,
 )
-from vlmsearch.vlm.interfaces.parsing import as_confidence, number, value_index
+from vlmsearch.vlm.interfaces.parsing import answer_number, as_confidence, value_index
 
 __all__ = ["VerbalTop1", "VerbalTopK"]
 
@@ -134,7 +134,7 @@ class VerbalTopK(ElicitationInterface):
             if i in idx:
                 raise SchemaError(f"{attr.name}: {attr.values[i]!r} is guessed twice", raw)
             idx.append(i)
-            probs.append(number(g["probability"], f"{attr.name}.{attr.values[i]}", raw))
+            probs.append(answer_number(g["probability"], f"{attr.name}.{attr.values[i]}", raw))
         p = np.asarray(probs)
         if np.any(p > 1.0):
             if np.all(p <= 100.0):
