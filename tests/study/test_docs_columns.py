@@ -9,11 +9,12 @@ import pandas as pd
 import pytest
 
 from vlmsearch.study.conditions import PAPER_CONDITIONS
+from vlmsearch.study.engine import cell_key
 from vlmsearch.study.interface_answers import ANSWER_COLUMNS
 from vlmsearch.study.interface_metrics import METRICS_COLUMNS
-from vlmsearch.study.search_study import TIMING_FIELDS, TRIAL_FIELDS
 from vlmsearch.study.search_summary import PAIRED_COLUMNS, SURVIVAL_COLUMNS, summarize
-from vlmsearch.study.sweep import cell_key, parse_grid, summarize_cells
+from vlmsearch.study.sweep import parse_grid, summarize_cells
+from vlmsearch.study.trial import TIMING_FIELDS, TRIAL_FIELDS
 
 DOCS = Path(__file__).resolve().parents[2] / "docs"
 _HEADING = re.compile(r"^#+ `([^`]+)`\s*$")

@@ -12,10 +12,11 @@ from typing import Any
 import pytest
 
 from vlmsearch.config import get_preset
-from vlmsearch.study import search_study, sweep
+from vlmsearch.study import engine, search_study, sweep
+from vlmsearch.study.backends import BackendSpec
 from vlmsearch.study.conditions import parse_conditions
 from vlmsearch.study.pending import PendingTrials
-from vlmsearch.study.search_study import BackendSpec, TrialTask
+from vlmsearch.study.trial import TrialTask
 
 CONDS = parse_conditions("random,coverage,greedy")
 
@@ -80,7 +81,7 @@ def test_search_study_hands_the_executor_a_lazy_sequence(
         seen["tasks"] = tasks
         return 0
 
-    monkeypatch.setattr(search_study, "run_trial_tasks", capture)
+    monkeypatch.setattr(engine, "run_trial_tasks", capture)
     search_study.run_search_study(
         get_preset("quick"),
         CONDS,
@@ -101,10 +102,10 @@ def test_sweep_hands_the_executor_a_lazy_sequence(
     seen: dict[str, Any] = {}
 
     def capture(ex: Any, tasks: Any, *args: Any, **kwargs: Any) -> int:
-        seen["tasks"], seen["record"] = tasks, kwargs["record"]
+        seen["tasks"], seen["record"] = tasks, args[-1]
         return 0
 
-    monkeypatch.setattr(sweep, "run_trial_tasks", capture)
+    monkeypatch.setattr(engine, "run_trial_tasks", capture)
     axes = sweep.parse_grid(["sensor.p_detect=0.5,0.9"])
     sweep.run_sweep(
         get_preset("quick"),

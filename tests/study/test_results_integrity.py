@@ -212,13 +212,6 @@ def _one_line(capsys: pytest.CaptureFixture[str], phrase: str) -> None:
     assert phrase in err[0], err[0]
 
 
-def _without_timing(csv_text: str) -> list[list[str]]:
-    """trials.csv without plan_ms_median, the one column that measures the machine."""
-    rows = [line.split(",") for line in csv_text.strip().splitlines()]
-    col = rows[0].index("plan_ms_median")
-    return [r[:col] + r[col + 1 :] for r in rows]
-
-
 @pytest.fixture(scope="module")
 def team_study(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("team") / "t"
@@ -300,10 +293,9 @@ def test_team_study_resumes_after_kill_9(team_study: Path, tmp_path: Path) -> No
     assert 1 <= done < 4
     assert main([*TEAM, "--seeds", "2", "--out", str(out)]) == 0  # resumes, not refused
     assert log.read_bytes().count(b"\n") == 4  # no trial repeated or lost
-    for name in ("trials.csv",):
-        a = _without_timing((out / name).read_text())
-        assert a == _without_timing((team_study / name).read_text())
-    assert (out / "summary.csv").read_text() == (team_study / "summary.csv").read_text()
+    for name in ("trials.csv", "summary.csv"):  # the timings are in timing.csv
+        assert (out / name).read_text() == (team_study / name).read_text()
+    assert "plan_ms_median" in (out / "timing.csv").read_text().splitlines()[0]
 
 
 # -- a run that fails before its first result leaves nothing behind --------------------------
@@ -317,7 +309,7 @@ def test_a_study_failing_in_its_first_trial_removes_what_it_created(
     existed: bool, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     from vlmsearch.errors import ConfigError
-    from vlmsearch.study import search_study
+    from vlmsearch.study import engine, search_study
     from vlmsearch.study.conditions import parse_conditions
 
     out = tmp_path / "a" / "s"
@@ -327,7 +319,7 @@ def test_a_study_failing_in_its_first_trial_removes_what_it_created(
     def boom(task: object) -> dict:
         raise ConfigError("a setting only the episode can check")
 
-    monkeypatch.setattr(search_study, "run_trial", boom)
+    monkeypatch.setattr(engine, "run_trial", boom)
     conds = parse_conditions("random")
     with pytest.raises(ConfigError):
         search_study.run_search_study(get_preset("quick"), conds, out, trials=1,
@@ -346,18 +338,19 @@ def test_a_failed_trial_keeps_a_folder_that_has_results(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     from vlmsearch.errors import ConfigError
-    from vlmsearch.study import search_study
+    from vlmsearch.study import engine, search_study
     from vlmsearch.study.conditions import parse_conditions
+    from vlmsearch.study.trial import TrialTask
 
     out = tmp_path / "s"
-    real = search_study.run_trial
+    real = engine.run_trial
 
-    def second_fails(task: search_study.TrialTask) -> dict:
+    def second_fails(task: TrialTask) -> dict:
         if task.trial == 1:
             raise ConfigError("the second trial fails")
         return real(task)
 
-    monkeypatch.setattr(search_study, "run_trial", second_fails)
+    monkeypatch.setattr(engine, "run_trial", second_fails)
     with pytest.raises(ConfigError):
         search_study.run_search_study(get_preset("quick"), parse_conditions("random"), out,
                                       trials=2, executor="serial", progress=False)  # fmt: skip
@@ -399,8 +392,7 @@ def test_a_team_study_of_an_older_version_resumes(team_study: Path, tmp_path: Pa
     old = {k: config[k] for k in ("preset", "robots", "sharings", "plannings", "seeds")}
     (out / "config.json").write_text(json.dumps(old))
     assert main([*TEAM, "--seeds", "2", "--out", str(out)]) == 0
-    a, b = (out / "trials.csv").read_text(), (team_study / "trials.csv").read_text()
-    assert _without_timing(a) == _without_timing(b)
+    assert (out / "trials.csv").read_text() == (team_study / "trials.csv").read_text()
 
 
 def test_a_sweep_with_other_calibration_targets_is_another_study(tmp_path: Path) -> None:

@@ -19,13 +19,8 @@ from vlmsearch.config import get_preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.conditions import PAPER_CONDITIONS, parse_condition, parse_conditions
 from vlmsearch.study.report import findings
-from vlmsearch.study.search_study import (
-    FAILURE_CLASSES,
-    TIMING_FIELDS,
-    TRIAL_FIELDS,
-    failure_class,
-    run_search_study,
-)
+from vlmsearch.study.search_study import run_search_study
+from vlmsearch.study.trial import FAILURE_CLASSES, TIMING_FIELDS, TRIAL_FIELDS, failure_class
 
 QUICK = get_preset("quick")
 CONDS = parse_conditions("random,coverage,eig:0.5:0.5")

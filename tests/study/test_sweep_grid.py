@@ -11,10 +11,10 @@ from vlmsearch.config import get_preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.study import sweep as sweep_module
 from vlmsearch.study.conditions import parse_conditions
+from vlmsearch.study.engine import cell_preset
 from vlmsearch.study.sweep import (
     MAX_CALIBRATIONS_WITHOUT_CONFIRMATION,
     GridAxis,
-    cell_preset,
     check_sweep_size,
     count_cells,
     grid_cells,

@@ -32,7 +32,7 @@ import pandas as pd
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.conditions import Condition, parse_conditions
-from vlmsearch.study.metrics import bootstrap_mean_ci
+from vlmsearch.study.stats import bootstrap_mean_ci, mcnemar_exact, time_to_resolution
 from vlmsearch.study.store import atomic_write, atomic_write_text
 
 __all__ = [
@@ -160,7 +160,7 @@ def run_baseline_study(
 
 
 def _time(d: pd.DataFrame, t_max: int) -> np.ndarray:
-    return np.where(d["converged"].astype(bool), d["steps"], t_max).astype(float)
+    return time_to_resolution(d["steps"], d["converged"].astype(bool), t_max)
 
 
 def baseline_table(
@@ -199,21 +199,9 @@ def baseline_table(
             row["d_time_vs_ref"] = float(np.mean(_time(mine, t_max) - _time(theirs, t_max)))
             row["p_correct_vs_ref"] = mcnemar_exact(
                 mine["correct"].astype(bool).to_numpy(), theirs["correct"].astype(bool).to_numpy()
-            )
+            ).p
         rows.append(row)
     return pd.DataFrame(rows)
-
-
-def mcnemar_exact(a: np.ndarray, b: np.ndarray) -> float:
-    """Two-sided exact McNemar p-value for paired binary outcomes (binomial test on the
-    discordant pairs; 1.0 when there are none)."""
-    from scipy.stats import binomtest
-
-    only_a = int(np.sum(a & ~b))
-    only_b = int(np.sum(~a & b))
-    if only_a + only_b == 0:
-        return 1.0
-    return float(binomtest(only_a, only_a + only_b, 0.5).pvalue)
 
 
 def _pct(x: float) -> str:

@@ -25,8 +25,8 @@ import pandas as pd
 
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
+from vlmsearch.study.backends import BackendSpec
 from vlmsearch.study.conditions import Condition, parse_condition
-from vlmsearch.study.search_study import BackendSpec
 from vlmsearch.study.store import atomic_write
 from vlmsearch.study.sweep import GridAxis, SweepResult, run_sweep
 

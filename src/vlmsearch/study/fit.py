@@ -25,8 +25,9 @@ import pandas as pd
 
 from vlmsearch.config import Preset, apply_overrides
 from vlmsearch.study.conditions import parse_conditions
+from vlmsearch.study.engine import cell_key, cell_preset
 from vlmsearch.study.store import atomic_write
-from vlmsearch.study.sweep import GridAxis, cell_key, cell_preset, grid_cells, run_sweep
+from vlmsearch.study.sweep import GridAxis, grid_cells, run_sweep
 
 __all__ = [
     "FIT_FIXED",
@@ -68,9 +69,9 @@ def fit_objective(random_pp: float, coverage_pp: float, accuracy_pp: float) -> f
 
 def _interface_accuracy(preset: Preset, n_targets: int, seed: int) -> float:
     """Pooled Direct-Score accuracy on the evaluation split rendered as `preset` renders."""
+    from vlmsearch.study.backends import BackendSpec, build_backend
     from vlmsearch.study.interface_answers import make_study_targets, preset_blur
     from vlmsearch.study.interface_study import run_interface_study
-    from vlmsearch.study.search_study import BackendSpec, build_backend
 
     backend = build_backend(BackendSpec().for_preset(preset))
     targets = make_study_targets(

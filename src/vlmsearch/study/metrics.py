@@ -18,7 +18,6 @@ vectorized over resamples.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -33,7 +32,6 @@ __all__ = [
     "false_confidence",
     "nll",
     "per_answer_terms",
-    "wilson_interval",
 ]
 
 NLL_FLOOR = 1e-6
@@ -190,35 +188,3 @@ def bootstrap_ci(
             )
         )
     return out
-
-
-def bootstrap_mean_ci(
-    values: np.ndarray,
-    rng: np.random.Generator,
-    *,
-    n_boot: int = 2000,
-    level: float = 0.95,
-    statistic: Callable[[np.ndarray], np.ndarray] | None = None,
-) -> tuple[float, float]:
-    """Percentile-bootstrap CI of the mean of `values` (e.g. time to resolution)."""
-    v = np.asarray(values, dtype=float)
-    if v.size == 0:
-        return float("nan"), float("nan")
-    idx = rng.integers(0, v.size, size=(n_boot, v.size))
-    stat = statistic(v[idx]) if statistic is not None else v[idx].mean(axis=1)
-    lo, hi = (1 - level) / 2 * 100, (1 + level) / 2 * 100
-    return float(np.percentile(stat, lo)), float(np.percentile(stat, hi))
-
-
-def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a binomial rate k/n (NaN, NaN when n = 0).
-
-    Uses `scipy.stats.binomtest(...).proportion_ci(method="wilson")`: unlike the normal
-    approximation it stays inside [0, 1] and is honest at k = 0 or k = n (8/8 → [0.68, 1]).
-    """
-    if n <= 0:
-        return float("nan"), float("nan")
-    from scipy.stats import binomtest
-
-    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
-    return float(ci.low), float(ci.high)

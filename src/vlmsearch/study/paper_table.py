@@ -15,8 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from vlmsearch.study.metrics import wilson_interval
-from vlmsearch.study.stats import bca_mean_interval
+from vlmsearch.study.stats import bca_mean_interval, wilson_interval
 
 __all__ = ["FIT_TARGETS", "PaperRow", "paper_rows", "paper_table_lines"]
 
@@ -57,11 +56,6 @@ class PaperRow:
         return "fit target" if self.name in FIT_TARGETS else "prediction"
 
 
-def _boot_mean(x: np.ndarray, rng: np.random.Generator, n_boot: int = 4000) -> tuple[float, float]:
-    """BCa bootstrap 95 % interval of the mean (`study.stats.bca_mean_interval`)."""
-    return bca_mean_interval(x, rng, n_resamples=n_boot)
-
-
 def _rate_row(name: str, lo: float, hi: float, d: pd.DataFrame, col: str) -> PaperRow:
     k, n = int(d[col].astype(bool).sum()), len(d)
     a, b = wilson_interval(k, n)
@@ -97,7 +91,7 @@ def paper_rows(trials: pd.DataFrame, *, seed: int = 0) -> list[PaperRow]:
             ("vlm_queries", queries, "VLM queries"),
         ):
             x = by[key][col].to_numpy(float)
-            a, b = _boot_mean(x, rng)
+            a, b = bca_mean_interval(x, rng, n_resamples=4000)
             rows.append(PaperRow(f"{label} {what}", value, value, float(x.mean()), a, b, False,
                                  len(x)))  # fmt: skip
     if "random" in by and "eig-0.5-0.5" in by:
@@ -105,7 +99,7 @@ def paper_rows(trials: pd.DataFrame, *, seed: int = 0) -> list[PaperRow]:
         diff = (
             pair["correct_b"].astype(float).to_numpy() - pair["correct_r"].astype(float).to_numpy()
         )
-        a, b = _boot_mean(diff, rng)
+        a, b = bca_mean_interval(diff, rng, n_resamples=4000)
         rows.append(PaperRow("Balanced correct − Random converged (pp, paired)", 0.65, 0.65,
                              float(pair["correct_b"].astype(float).mean()
                                    - pair["converged_r"].astype(float).mean()),

@@ -24,7 +24,9 @@ class PendingTrials(Sequence[Any]):
     """Tasks ``replace(templates[g], condition=c, trial=i, seed=seed + i)`` not yet done.
 
     `templates`: one frozen task dataclass per cell (a search study has one); `done`:
-    (cell index, condition key, trial) triples already in the log (others are ignored).
+    (cell index, condition key, trial) triples already in the log (others are ignored);
+    `seeds`: trial i's seed is ``seeds[i]`` instead of ``seed + i`` (then `n_trials` is
+    ``len(seeds)``).
     """
 
     def __init__(
@@ -34,10 +36,12 @@ class PendingTrials(Sequence[Any]):
         n_trials: int,
         seed: int,
         done: Iterable[tuple[int, str, int]] = (),
+        seeds: Sequence[int] | None = None,
     ) -> None:
         self._templates = tuple(templates)
         self._conditions = tuple(conditions)
-        self._n_trials = int(n_trials)
+        self._seeds = None if seeds is None else tuple(int(s) for s in seeds)
+        self._n_trials = int(n_trials) if self._seeds is None else len(self._seeds)
         self._seed = int(seed)
         col = {c.key: j for j, c in enumerate(self._conditions)}
         per_cell = self._n_trials * len(self._conditions)
@@ -75,8 +79,9 @@ class PendingTrials(Sequence[Any]):
         n_cond = len(self._conditions)
         g, rest = divmod(p, self._n_trials * n_cond)
         i, j = divmod(rest, n_cond)
+        seed = self._seed + i if self._seeds is None else self._seeds[i]
         return dataclasses.replace(
-            self._templates[g], condition=self._conditions[j], trial=i, seed=self._seed + i
+            self._templates[g], condition=self._conditions[j], trial=i, seed=seed
         )
 
     @overload

@@ -34,9 +34,9 @@ def check_runs(
     planner does not depend on the world, the world not on the planner.
     """
     from vlmsearch.episode import check_episode
-    from vlmsearch.study.search_study import _observation_model
+    from vlmsearch.study.trial import observation_model as parse_model
 
-    model = _observation_model(observation_model)
+    model = parse_model(observation_model)
     for cond in conditions:
         make_planner(cond.planner, **cond.params_dict())
     if not conditions:

@@ -32,8 +32,8 @@ from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning.query_policy import make_query_policy
 from vlmsearch.study.conditions import Condition, parse_conditions
-from vlmsearch.study.metrics import bootstrap_mean_ci, wilson_interval
 from vlmsearch.study.search_study import run_search_study
+from vlmsearch.study.stats import bootstrap_interval, bootstrap_mean_ci, wilson_interval
 from vlmsearch.study.store import atomic_write, atomic_write_text
 
 __all__ = [
@@ -123,11 +123,13 @@ def _paired_reduction(
     """1 − mean(other)/mean(base) over paired trials, with a paired bootstrap 95 % CI."""
     if len(base) == 0 or base.sum() == 0:
         return float("nan"), float("nan"), float("nan")
-    idx = rng.integers(0, len(base), size=(n_boot, len(base)))
-    b = base[idx].sum(axis=1)
-    stat = 1.0 - other[idx].sum(axis=1) / np.where(b > 0, b, np.nan)
-    lo, hi = np.nanpercentile(stat, [2.5, 97.5])
-    return 1.0 - other.sum() / base.sum(), float(lo), float(hi)
+
+    def reduction(x: np.ndarray) -> np.ndarray:  # x: (n_boot, n, 2) resampled pairs
+        b = x[..., 0].sum(axis=1)
+        return 1.0 - x[..., 1].sum(axis=1) / np.where(b > 0, b, np.nan)
+
+    lo, hi = bootstrap_interval(np.column_stack([base, other]), rng, reduction, n_boot=n_boot)
+    return 1.0 - other.sum() / base.sum(), lo, hi
 
 
 def summarize_query_study(

@@ -17,9 +17,11 @@ from typing import Any
 from vlmsearch.belief.calibration import Calibration
 from vlmsearch.config import Preset, get_preset
 from vlmsearch.errors import ConfigError
+from vlmsearch.study.backends import BackendSpec, build_backend
 from vlmsearch.study.calibration_study import run_calibration
 from vlmsearch.study.concurrency import ClientLimits
 from vlmsearch.study.conditions import PAPER_CONDITIONS
+from vlmsearch.study.engine import check_seeds, check_single_robot
 from vlmsearch.study.executors import make_executor
 from vlmsearch.study.interface_answers import preset_blur
 from vlmsearch.study.interface_study import (
@@ -32,14 +34,7 @@ from vlmsearch.study.interface_study import (
 )
 from vlmsearch.study.preflight import check_runs
 from vlmsearch.study.report import calibration_summary, usage_line, write_report
-from vlmsearch.study.search_study import (
-    BackendSpec,
-    SearchStudyResult,
-    build_backend,
-    check_seeds,
-    check_single_robot,
-    run_search_study,
-)
+from vlmsearch.study.search_study import SearchStudyResult, run_search_study
 from vlmsearch.study.search_summary import paired_tests
 from vlmsearch.study.store import study_lock
 from vlmsearch.util import package_version

@@ -24,9 +24,11 @@ from vlmsearch.study.stats import (
     kaplan_meier,
     mcnemar_exact,
     restricted_mean,
+    time_to_resolution,
     wilcoxon_signed_rank,
     wilson_interval,
 )
+from vlmsearch.study.trial import FAILURE_CLASSES
 
 __all__ = [
     "FAILURE_CLASSES",
@@ -41,7 +43,6 @@ __all__ = [
     "survival_table",
 ]
 
-FAILURE_CLASSES = ("correct", "declared_distractor", "timeout_target_seen", "timeout_target_unseen")
 
 #: summary.csv rate column → (trials.csv column it counts, rows it is taken over).
 RATE_COLUMNS: dict[str, str] = {
@@ -94,7 +95,7 @@ def _rng(seed: int, key: str, column: str) -> np.random.Generator:
 def _censored(d: pd.DataFrame, t_max: int) -> tuple[np.ndarray, np.ndarray]:
     """(time, observed): the step of convergence, or T_max (censored) for the others."""
     conv = d["converged"].astype(bool).to_numpy()
-    return np.where(conv, d["steps"].to_numpy(float), float(t_max)), conv
+    return time_to_resolution(d["steps"].to_numpy(float), conv, float(t_max)), conv
 
 
 def summarize(

@@ -1,32 +1,35 @@
 """Inferential statistics of the studies, as pure functions of arrays (no tables, no files).
 
-Rates get Wilson score intervals (`metrics.wilson_interval`), means a BCa bootstrap
-interval, times to resolution a Kaplan–Meier curve with the restricted mean time and
-its Greenwood interval (non-converged trials are *censored* at T_max, not observed
-there), paired conditions an exact McNemar test (binary outcomes) or a Wilcoxon
-signed-rank test (times), and families of tests a Holm step-down correction.
+Rates get Wilson score intervals (`wilson_interval`), means a BCa bootstrap interval (or
+the percentile bootstrap, `bootstrap_mean_ci`), times to resolution a Kaplan–Meier curve
+with the restricted mean time and its Greenwood interval (non-converged trials are
+*censored* at T_max, not observed there), paired conditions an exact McNemar test
+(binary outcomes) or a Wilcoxon signed-rank test (times), and families of tests a Holm
+step-down correction.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
-from vlmsearch.study.metrics import wilson_interval
+from numpy.typing import ArrayLike
 
 __all__ = [
     "KaplanMeier",
     "PairedTest",
     "bca_mean_interval",
+    "bootstrap_interval",
+    "bootstrap_mean_ci",
     "holm",
     "kaplan_meier",
     "mcnemar_exact",
     "restricted_mean",
+    "time_to_resolution",
     "wilcoxon_signed_rank",
     "wilson_interval",
 ]
@@ -70,6 +73,69 @@ def bca_mean_interval(
     if not (math.isfinite(lo) and math.isfinite(hi)):  # BCa undefined: fall back honestly
         return float("nan"), float("nan")
     return lo, hi
+
+
+def bootstrap_interval(
+    values: Sequence[float] | np.ndarray,
+    rng: np.random.Generator,
+    statistic: Callable[[np.ndarray], np.ndarray],
+    *,
+    n_boot: int = 2000,
+    level: float = 0.95,
+    min_n: int = 1,
+) -> tuple[float, float]:
+    """Percentile-bootstrap interval of `statistic` over rows of `values` resampled together.
+
+    `values` is 1-D, or 2-D with one row per trial (paired columns resample as pairs);
+    `statistic` maps the (n_boot, n, ...) resamples to n_boot values; NaNs among them are
+    left out. Fewer than `min_n` rows give (NaN, NaN) without drawing from `rng`.
+    """
+    v = np.asarray(values, dtype=float)
+    n = len(v)
+    if n == 0 or n < min_n:
+        return float("nan"), float("nan")
+    idx = rng.integers(0, n, size=(n_boot, n))
+    stat = statistic(v[idx])
+    lo, hi = np.nanpercentile(stat, [(1 - level) / 2 * 100, (1 + level) / 2 * 100])
+    return float(lo), float(hi)
+
+
+def bootstrap_mean_ci(
+    values: Sequence[float] | np.ndarray,
+    rng: np.random.Generator,
+    *,
+    n_boot: int = 2000,
+    level: float = 0.95,
+    min_n: int = 1,
+) -> tuple[float, float]:
+    """Percentile-bootstrap interval of the mean of `values` (e.g. time to resolution)."""
+    return bootstrap_interval(
+        values, rng, lambda x: x.mean(axis=1), n_boot=n_boot, level=level, min_n=min_n
+    )
+
+
+def time_to_resolution(steps: ArrayLike, converged: ArrayLike, t_max: ArrayLike) -> np.ndarray:
+    """Steps to resolution, a trial that did not converge counted at `t_max` (float array).
+
+    `t_max` may be one horizon or one per trial. This is the censored time of
+    `kaplan_meier` (every censoring at T_max) and the "mean time" of the study tables.
+    """
+    conv = np.asarray(converged, dtype=bool)
+    return np.where(conv, np.asarray(steps, dtype=float), t_max).astype(float)
+
+
+def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial rate k/n (NaN, NaN when n = 0).
+
+    Uses `scipy.stats.binomtest(...).proportion_ci(method="wilson")`: unlike the normal
+    approximation it stays inside [0, 1] and is honest at k = 0 or k = n (8/8 → [0.68, 1]).
+    """
+    if n <= 0:
+        return float("nan"), float("nan")
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 @dataclass(frozen=True)
@@ -185,8 +251,9 @@ def mcnemar_exact(a: Sequence[bool] | np.ndarray, b: Sequence[bool] | np.ndarray
     """Exact (binomial) McNemar test of paired binary outcomes `a`, `b` (same seeds).
 
     Only discordant pairs inform the test: with n10 = #(a ∧ ¬b) and n01 = #(¬a ∧ b),
-    under H0 n10 ~ Binomial(n10 + n01, 1/2), and p = min(1, 2 · P(X ≤ min(n10, n01))).
-    No discordant pairs give p = 1.
+    under H0 n10 ~ Binomial(n10 + n01, 1/2), and p = min(1, 2 · P(X ≤ min(n10, n01)))
+    (`scipy.stats.binomtest`, two-sided: exactly 1 when |n10 − n01| ≤ 1, where the doubled
+    tail summed in floating point gave 1 − 2⁻⁵²). No discordant pairs give p = 1.
     """
     x = np.asarray(a, dtype=bool)
     y = np.asarray(b, dtype=bool)
@@ -197,9 +264,9 @@ def mcnemar_exact(a: Sequence[bool] | np.ndarray, b: Sequence[bool] | np.ndarray
     if m == 0:
         p = 1.0
     else:
-        from scipy.stats import binom
+        from scipy.stats import binomtest
 
-        p = min(1.0, 2.0 * float(binom.cdf(min(n10, n01), m, 0.5)))
+        p = float(binomtest(n10, m, 0.5).pvalue)
     effect = float(y.mean() - x.mean()) if x.size else float("nan")
     return PairedTest("McNemar exact", int(x.size), n10, n01, effect, float(min(n10, n01)), p)
 

@@ -28,9 +28,10 @@ from vlmsearch.planning.stopping import (
     min_episodes_to_certify,
     select_threshold,
 )
+from vlmsearch.study.backends import BackendSpec, build_backend
 from vlmsearch.study.conditions import Condition
 from vlmsearch.study.executors import make_executor
-from vlmsearch.study.search_study import BackendSpec, _observation_model, build_backend
+from vlmsearch.study.trial import observation_model as _observation_model
 from vlmsearch.util import atomic_write_json, package_version, read_json_file
 
 __all__ = [

@@ -22,15 +22,12 @@ import pandas as pd
 
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
+from vlmsearch.study.backends import BackendSpec
 from vlmsearch.study.conditions import Condition
-from vlmsearch.study.metrics import wilson_interval
+from vlmsearch.study.engine import check_seeds, check_single_robot
 from vlmsearch.study.preflight import check_runs
-from vlmsearch.study.search_study import (
-    BackendSpec,
-    check_seeds,
-    check_single_robot,
-    run_search_study,
-)
+from vlmsearch.study.search_study import run_search_study
+from vlmsearch.study.stats import time_to_resolution, wilson_interval
 from vlmsearch.study.stop_calibration import (
     CALIBRATION_SEED_BASE,
     StopCalibration,
@@ -312,7 +309,7 @@ def _run(
                 row.update({name: k / m if m else float("nan"), f"{name}_ci_low": lo,
                             f"{name}_ci_high": hi})  # fmt: skip
             row["n"] = n
-            row["mean_time"] = float(np.where(conv, d["steps"], p.search.t_max).mean())
+            row["mean_time"] = float(time_to_resolution(d["steps"], conv, p.search.t_max).mean())
             rows.append(row)
     table = pd.DataFrame(rows)
     atomic_write(out / "stop_summary.csv", lambda path: table.to_csv(path, index=False))

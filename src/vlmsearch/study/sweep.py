@@ -23,43 +23,26 @@ import dataclasses
 import itertools
 import math
 import re
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from vlmsearch.config import (
     Preset,
     _annotation,
-    apply_overrides,
     override_keys,
     parse_override,
 )
 from vlmsearch.errors import ConfigError
-from vlmsearch.planning.query_policy import make_query_policy
-from vlmsearch.planning.stopping import make_stop_rule
+from vlmsearch.study.backends import BackendSpec
 from vlmsearch.study.conditions import Condition
-from vlmsearch.study.executors import make_executor
-from vlmsearch.study.metrics import wilson_interval
-from vlmsearch.study.pending import PendingTrials
-from vlmsearch.study.preflight import check_runs
-from vlmsearch.study.search_study import (
-    FAILURE_CLASSES,
-    TIMING_FIELDS,
-    TRIAL_FIELDS,
-    BackendSpec,
-    TrialTask,
-    check_seeds,
-    check_single_robot,
-    run_trial_tasks,
-)
-from vlmsearch.study.store import TrialLog, atomic_write, check_or_write_config, study_lock
-from vlmsearch.util import package_version
-from vlmsearch.world.attributes import get_vocabulary
+from vlmsearch.study.engine import StudySpec, cell_key, run_study
+from vlmsearch.study.stats import time_to_resolution, wilson_interval
+from vlmsearch.study.store import atomic_write
+from vlmsearch.study.trial import FAILURE_CLASSES, TIMING_FIELDS, TRIAL_FIELDS
 
 __all__ = [
     "MAX_CALIBRATIONS_WITHOUT_CONFIRMATION",
@@ -216,16 +199,6 @@ def grid_cells(axes: Sequence[GridAxis]) -> list[tuple[tuple[str, str], ...]]:
     ]
 
 
-def cell_key(cell: Sequence[tuple[str, str]]) -> str:
-    """A cell's stable id: ``sensor.radius=0;vlm.persistent_rate=0.1``."""
-    return ";".join(f"{k}={v}" for k, v in cell)
-
-
-def cell_preset(base: Preset, cell: Sequence[tuple[str, str]]) -> Preset:
-    """The base preset with the cell's overrides applied (the dataclasses check the values)."""
-    return apply_overrides(base, [f"{k}={v}" for k, v in cell])
-
-
 @dataclass
 class SweepResult:
     out_dir: Path
@@ -267,7 +240,7 @@ def summarize_cells(
             ):
                 r, lo, hi = _rate(k, m)
                 row.update({name: r, f"{name}_ci_low": lo, f"{name}_ci_high": hi})
-            steps = np.where(conv, d["steps"], t_max[key]).astype(float)
+            steps = time_to_resolution(d["steps"], conv, t_max[key])
             row["mean_time"] = float(steps.mean())
             row["mean_candidates_discovered"] = float(d["candidates_discovered"].mean())
             row["mean_vlm_queries"] = float(d["vlm_queries"].mean())
@@ -277,22 +250,16 @@ def summarize_cells(
     return pd.DataFrame(rows)
 
 
-def _write_tables(
+def write_tables(
     out: Path,
-    log: TrialLog,
+    records: list[dict[str, Any]],
     axes: Sequence[GridAxis],
     conditions: Sequence[Condition],
     t_max: dict[str, int],
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """trials.csv, timing.csv and cells.csv from the records (cell, condition, trial order)."""
     cols = ["cell", *TRIAL_FIELDS]
-    full = pd.DataFrame(log.records(), columns=list(dict.fromkeys(cols + list(TIMING_FIELDS))))
-    cell_order = {cell_key(c): i for i, c in enumerate(grid_cells(axes))}
-    cond_order = {c.key: i for i, c in enumerate(conditions)}
-    if len(full):
-        full = full.assign(
-            _c=full["cell"].map(cell_order), _k=full["condition"].map(cond_order)
-        ).sort_values(["_c", "_k", "trial"])
-        full = full.drop(columns=["_c", "_k"]).reset_index(drop=True)
+    full = pd.DataFrame(records, columns=list(dict.fromkeys(cols + list(TIMING_FIELDS))))
     trials = full[cols]
     atomic_write(out / "trials.csv", lambda p: trials.to_csv(p, index=False))
     atomic_write(
@@ -303,46 +270,49 @@ def _write_tables(
     return full, cells
 
 
-def _calibrations(
-    out: Path,
-    presets: dict[str, Preset],
-    backend: BackendSpec,
-    interface: str,
-    n_targets: int,
-    seed: int,
-    say: Callable[[str], None],
-    share: bool = False,
-) -> dict[str, dict[str, Any]]:
-    """Each cell's fitted observation model (cached in cells/<n>/calibration.json).
-
-    With `share`, one calibration (the first cell's) is copied into every cell's folder:
-    the count study's axes change nothing a calibration sees.
-    """
-    import shutil
-
-    from vlmsearch.belief.calibration_format import load_calibration
-
-    models: dict[str, dict[str, Any]] = {}
-    paths = [out / "cells" / f"{i:03d}" / "calibration.json" for i in range(len(presets))]
-    have = next((p for p in paths if p.exists()), None) if share else None
-    for i, (key, preset) in enumerate(presets.items()):
-        path = paths[i]
-        if share and have is not None and not path.exists():
-            path.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(have, path)
-        if path.exists():
-            cal = load_calibration(path)
-        elif share:
-            say("calibrating once for every cell")
-            cal = _calibrate(preset, backend.for_preset(preset), interface, n_targets, seed)
-            cal.save(path)
-            have = path
-        else:
-            say(f"calibrating cell {i + 1}/{len(presets)}: {key}")
-            cal = _calibrate(preset, backend.for_preset(preset), interface, n_targets, seed)
-            cal.save(path)
-        models[key] = cal.observation_model.to_dict()
-    return models
+def sweep_spec(
+    base: Preset,
+    axes: Sequence[GridAxis],
+    conditions: Sequence[Condition],
+    *,
+    trials: int | None = None,
+    seed: int = 0,
+    interface: str | None = None,
+    backend: BackendSpec | None = None,
+    calibrate: bool = True,
+    calibration_targets: int = 500,
+    share_calibration: bool = False,
+    kind: str = "sweep",
+) -> StudySpec:
+    """The sweep as data: the grid's cells (preset overrides) x conditions x paired seeds."""
+    n_trials = trials if trials is not None else base.trials
+    backend = backend or BackendSpec()
+    record = {
+        "grid": [dataclasses.asdict(a) for a in axes],
+        "conditions": [dataclasses.asdict(c) for c in conditions],
+        "trials": n_trials,
+        "seed": seed,
+        "interface": interface or base.search.interface,
+        "backend": backend.to_dict(),
+        # the cached per-cell calibrations are fitted on `calibration_targets` targets: a
+        # rerun with another number must not reuse them under its own name
+        "calibrate": calibrate,
+        "calibration_targets": calibration_targets if calibrate else None,
+    }
+    return StudySpec(
+        kind=kind,
+        preset=base,
+        conditions=tuple(conditions),
+        cells=tuple(grid_cells(axes)),
+        trials=n_trials,
+        seed=seed,
+        interface=interface,
+        backend=backend,
+        calibrate=calibrate,
+        calibration_targets=calibration_targets,
+        share_calibration=share_calibration,
+        record=record,
+    )
 
 
 def run_sweep(
@@ -365,118 +335,34 @@ def run_sweep(
     plot: bool = True,
     on_stage: Callable[[str], None] | None = None,
     share_calibration: bool = False,
+    concurrency: int = 1,
+    rpm: float | None = None,
+    tpm: float | None = None,
+    save_traces: bool = False,
 ) -> SweepResult:
     """Run (or resume) a sweep; see the module docstring. Bad arguments fail before any work.
 
     `share_calibration`: one calibration for every cell (`count-study`), fitted inside the
-    run's lock after its configuration is checked, like the per-cell ones.
+    run's lock after its configuration is checked, like the per-cell ones. `concurrency`,
+    `rpm`/`tpm` and `save_traces` (``cells/NNN/traces/``) as in every study (`run_study`).
     """
-    t0 = time.perf_counter()
-    say = on_stage or (lambda _line: None)
     n_trials = trials if trials is not None else base.trials
     check_sweep_size(axes, len(conditions), n_trials, calibrate, yes)  # counted, not built
-    cells = grid_cells(axes)
-    presets = {cell_key(c): cell_preset(base, c) for c in cells}  # validates every cell
-    for p in presets.values():  # rule and policy specs too, before any file is written
-        make_stop_rule(p.search.stop, p.search.eta)
-        make_query_policy(p.search.query_policy)
-        check_single_robot(p)
-        get_vocabulary(p.world.vocabulary)  # a swept vocabulary file is read now, not per cell
-    check_seeds(seed, n_trials)
-    ex = make_executor(executor, workers=workers, address=address)  # fails before any work
-    interface = interface or base.search.interface
-    backend = backend or BackendSpec()
-    check_runs(presets.values(), conditions, seed=seed, interface=interface)
-    out = Path(out_dir)
-    config = {
-        "study": "sweep",
-        "preset": base.to_dict(),
-        "grid": [dataclasses.asdict(a) for a in axes],
-        "conditions": [dataclasses.asdict(c) for c in conditions],
-        "trials": n_trials,
-        "seed": seed,
-        "interface": interface,
-        "backend": backend.to_dict(),
-        "calibrate": calibrate,
-        "calibration_targets": calibration_targets if calibrate else None,
-        "package_version": package_version(),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
-    keys: tuple[str, ...] = ("study", "preset", "grid", "conditions", "trials", "seed", "interface")
-    keys += ("backend",)
-    # the cached per-cell calibrations are fitted on `calibration_targets` targets: a rerun
-    # with another number must not reuse them under its own name
-    keys += ("calibrate", "calibration_targets")
-    with study_lock(out):
-        resumed = check_or_write_config(out, config, key_fields=keys)
-        models: dict[str, dict[str, Any] | None] = dict.fromkeys(presets)
-        if calibrate:
-            models.update(
-                _calibrations(
-                    out,
-                    presets,
-                    backend,
-                    interface,
-                    calibration_targets,
-                    seed,
-                    say,
-                    share_calibration,
-                )
-            )
-        log = TrialLog(out / "trials.jsonl", ("cell", "condition", "trial"), required=TRIAL_FIELDS)
-        cell_keys = list(presets)
-        templates = [  # one per cell; each pending task gets its condition, trial and seed
-            TrialTask(
-                preset=preset.to_dict(),
-                condition=conditions[0],
-                trial=0,
-                seed=seed,
-                interface=interface,
-                backend=backend.for_preset(preset),
-                observation_model=models[key],
-            )
-            for key, preset in presets.items()
-            if conditions
-        ]
-        cell_of = {k: g for g, k in enumerate(cell_keys)}
-        done = ((cell_of.get(r["cell"], -1), r["condition"], r["trial"]) for r in log.records())
-        tasks = PendingTrials(templates, conditions, n_trials, seed, done)  # built lazily
-        t_max = {k: p.search.t_max for k, p in presets.items()}
+    spec = sweep_spec(base, axes, conditions, trials=n_trials, seed=seed, interface=interface,
+                      backend=backend, calibrate=calibrate,
+                      calibration_targets=calibration_targets,
+                      share_calibration=share_calibration)  # fmt: skip
+    t_max = {k: p.search.t_max for k, p in spec.presets().items()}  # validates every cell
 
-        def flush() -> None:
-            _write_tables(out, log, axes, conditions, t_max)
+    def tables(out: Path, records: list[dict[str, Any]]) -> tuple[pd.DataFrame, pd.DataFrame]:
+        return write_tables(out, records, axes, conditions, t_max)
 
-        n_new = run_trial_tasks(
-            ex,
-            tasks,
-            log,
-            "sweep",
-            progress,
-            flush,
-            record=lambda idx, rec: {"cell": cell_keys[tasks.cell(idx)], **rec},
-        )
-        full, cell_table = _write_tables(out, log, axes, conditions, t_max)
-        if plot and len(cell_table):
-            from vlmsearch.study.sweep_plots import plot_sweep
+    run = run_study(spec, out_dir, tables, executor=executor, workers=workers, address=address,
+                    concurrency=concurrency, rpm=rpm, tpm=tpm, save_traces=save_traces,
+                    progress=progress, desc="sweep", on_stage=on_stage)  # fmt: skip
+    full, cell_table = run.tables
+    if plot and len(cell_table):
+        from vlmsearch.study.sweep_plots import plot_sweep
 
-            plot_sweep(cell_table, axes, out)
-    return SweepResult(out, full, cell_table, resumed, n_new, time.perf_counter() - t0)
-
-
-def _calibrate(preset: Preset, spec: BackendSpec, interface: str, n_targets: int, seed: int) -> Any:
-    """Fit one cell's calibration on the calibration split rendered as that cell renders."""
-    from vlmsearch.study.calibration_study import run_calibration
-    from vlmsearch.study.interface_answers import preset_blur
-    from vlmsearch.study.search_study import build_backend
-
-    return run_calibration(
-        build_backend(spec),
-        interface,
-        n_targets=n_targets,
-        vocabulary=preset.world.vocabulary,
-        seed=seed,
-        blur=preset_blur(preset.blur),
-        image_size=preset.world.image_size,
-        appearance_jitter=preset.world.appearance_jitter,
-        preset=preset,
-    )
+        plot_sweep(cell_table, axes, run.out_dir)
+    return SweepResult(run.out_dir, full, cell_table, run.resumed, run.n_new, run.wall_s)

@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import csv
 import io
-import time
-from collections.abc import Sequence
-from dataclasses import dataclass
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -27,27 +27,34 @@ import numpy as np
 
 from vlmsearch.config import Preset, TeamConfig
 from vlmsearch.errors import ConfigError, VlmsearchError
-from vlmsearch.study.search_study import SEED_MAX
-from vlmsearch.study.store import (
-    TrialLog,
-    check_or_write_config,
-    normalise_preset,
-    study_lock,
-)
-from vlmsearch.util import atomic_write, atomic_write_text, package_version
+from vlmsearch.study.backends import BackendSpec
+from vlmsearch.study.conditions import Condition, parse_conditions
+from vlmsearch.study.engine import StudySpec, run_study
+from vlmsearch.study.stats import bootstrap_mean_ci
+from vlmsearch.study.store import normalise_preset
+from vlmsearch.util import atomic_write, atomic_write_text
 
 __all__ = [
+    "TIMING_FIELDS",
     "TRIAL_FIELDS",
     "TeamCondition",
     "read_trials",
     "run_team_study",
     "team_conditions",
+    "team_spec",
     "write_report",
 ]
 
+#: trials.csv: what the seeds determine (``condition`` follows ``planning`` when the study
+#: compares several planners).
 TRIAL_FIELDS = (
     "robots", "sharing", "planning", "seed", "converged", "correct", "steps", "robot_steps",
-    "vlm_queries", "failed_queries", "redundant_queries", "declared_by", "plan_ms_median",
+    "vlm_queries", "failed_queries", "redundant_queries", "declared_by",
+)  # fmt: skip
+#: timing.csv: what measures the machine and the VLM service (as the search study's).
+TIMING_FIELDS = (
+    "robots", "sharing", "planning", "seed", "plan_ms_median", "plan_ms_max", "wall_s",
+    "vlm_requests", "prompt_tokens", "completion_tokens", "vlm_retries", "vlm_wait_s",
 )  # fmt: skip
 
 
@@ -62,6 +69,15 @@ class TeamCondition:
         if self.robots == 1:
             return "K=1 (single robot)"
         return f"K={self.robots} {self.sharing} {self.planning}"
+
+    @property
+    def cell(self) -> tuple[tuple[str, str], ...]:
+        """The condition as preset overrides (a cell of the study)."""
+        return (
+            ("team.robots", str(self.robots)),
+            ("team.sharing", self.sharing),
+            ("team.planning", self.planning),
+        )
 
 
 def team_conditions(
@@ -83,40 +99,34 @@ def team_conditions(
     return out
 
 
-def _trial(preset: Preset, cond: TeamCondition, seed: int, backend: Any) -> dict[str, Any]:
-    from vlmsearch.team.episode import run_team_episode
-
-    p = preset.with_overrides(
-        team={"robots": cond.robots, "sharing": cond.sharing, "planning": cond.planning}
-    )
-    r = run_team_episode(p, "eig", {}, seed, backend=backend)
-    d = r.to_dict()
-    return {k: d[k] for k in TRIAL_FIELDS} | {"sharing": cond.sharing, "planning": cond.planning}
-
-
-def _boot(x: np.ndarray, rng: np.random.Generator, n: int = 1000) -> tuple[float, float]:
-    if len(x) < 2:
-        return (float("nan"), float("nan"))
-    means = x[rng.integers(0, len(x), (n, len(x)))].mean(axis=1)
-    return (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
-
-
 def _csv(rows: list[dict[str, Any]], fields: Sequence[str]) -> str:
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(fields), lineterminator="\n")
+    w = csv.DictWriter(buf, fieldnames=list(fields), lineterminator="\n", extrasaction="ignore")
     w.writeheader()
     w.writerows(rows)
     return buf.getvalue()
 
 
+def _mode(t: dict[str, Any]) -> tuple[Any, ...]:
+    """A trial's condition: K, sharing, planning (and its planner when there are several)."""
+    return (t["robots"], t["sharing"], t["planning"], t.get("condition"))
+
+
+def _boot(x: np.ndarray, rng: np.random.Generator) -> tuple[float, float]:
+    """95 % percentile-bootstrap interval of the mean, 1000 resamples (NaN under 2 trials)."""
+    return bootstrap_mean_ci(x, rng, n_boot=1000, min_n=2)
+
+
 def summarize(trials: list[dict[str, Any]], seed: int = 0) -> list[dict[str, Any]]:
     """Per condition: n, convergence, accuracy, mean (95 % CI) steps, robot-steps, queries."""
     rng = np.random.default_rng(seed)
-    keys = list(dict.fromkeys((t["robots"], t["sharing"], t["planning"]) for t in trials))
     out = []
-    for k in keys:
-        rows = [t for t in trials if (t["robots"], t["sharing"], t["planning"]) == k]
-        row: dict[str, Any] = {"robots": k[0], "sharing": k[1], "planning": k[2], "n": len(rows)}
+    for k in dict.fromkeys(_mode(t) for t in trials):
+        rows = [t for t in trials if _mode(t) == k]
+        row: dict[str, Any] = {"robots": k[0], "sharing": k[1], "planning": k[2]}
+        if k[3] is not None:
+            row["condition"] = k[3]
+        row["n"] = len(rows)
         row["convergence"] = float(np.mean([t["converged"] for t in rows]))
         row["accuracy"] = float(np.mean([t["correct"] for t in rows]))
         for m in ("steps", "robot_steps", "vlm_queries", "redundant_queries"):
@@ -132,20 +142,26 @@ def summarize(trials: list[dict[str, Any]], seed: int = 0) -> list[dict[str, Any
 def paired(trials: list[dict[str, Any]], seed: int = 0) -> list[dict[str, Any]]:
     """Coordinated minus independent robot-steps (and queries), paired by seed, per K/sharing."""
     rng = np.random.default_rng(seed)
-    by = {(t["robots"], t["sharing"], t["planning"], t["seed"]): t for t in trials}
+    by = {(t["robots"], t["sharing"], t["planning"], t.get("condition"), t["seed"]): t
+          for t in trials}  # fmt: skip
     out = []
-    for k, s in dict.fromkeys((t["robots"], t["sharing"]) for t in trials if t["robots"] > 1):
+    groups = dict.fromkeys((t["robots"], t["sharing"], t.get("condition")) for t in trials
+                           if t["robots"] > 1)  # fmt: skip
+    for k, s, c in groups:
         seeds = [
-            sd for (kk, ss, pp, sd) in by if (kk, ss, pp) == (k, s, "coordinated")
-            and (k, s, "independent", sd) in by
+            sd for (kk, ss, pp, cc, sd) in by if (kk, ss, pp, cc) == (k, s, "coordinated", c)
+            and (k, s, "independent", c, sd) in by
         ]  # fmt: skip
         if not seeds:
             continue
-        row: dict[str, Any] = {"robots": k, "sharing": s, "n": len(seeds)}
+        row: dict[str, Any] = {"robots": k, "sharing": s}
+        if c is not None:
+            row["condition"] = c
+        row["n"] = len(seeds)
         for m in ("robot_steps", "vlm_queries"):
             d = np.array(
                 [
-                    by[(k, s, "coordinated", sd)][m] - by[(k, s, "independent", sd)][m]
+                    by[(k, s, "coordinated", c, sd)][m] - by[(k, s, "independent", c, sd)][m]
                     for sd in seeds
                 ],
                 dtype=float,
@@ -193,6 +209,39 @@ def plot_team_study(summary: list[dict[str, Any]], path: Path) -> Path:
     return path
 
 
+def team_spec(
+    preset: Preset,
+    conds: Sequence[TeamCondition],
+    seeds: Sequence[int],
+    planners: Sequence[Condition],
+    backend: BackendSpec,
+    *,
+    robots: Sequence[int],
+    sharings: Sequence[str],
+    plannings: Sequence[str],
+) -> StudySpec:
+    """The team study as data: its conditions are cells (``team.*`` overrides) x planners."""
+    record = {
+        "robots": [int(k) for k in robots],
+        "sharings": list(sharings),
+        "plannings": list(plannings),
+        "seeds": list(seeds),
+        "backend": backend.for_preset(preset).identity(),
+        "conditions": [asdict(c) for c in planners],
+    }
+    return StudySpec(
+        kind="team",
+        preset=preset,
+        conditions=tuple(planners),
+        cells=tuple(c.cell for c in conds),
+        seeds=tuple(seeds),
+        backend=backend,
+        teams=True,
+        record=record,
+        normalise=_normalise_config,
+    )
+
+
 def run_team_study(
     preset: Preset,
     out: Path,
@@ -201,88 +250,72 @@ def run_team_study(
     sharings: Sequence[str] = ("full", "none", "periodic:5"),
     plannings: Sequence[str] = ("coordinated", "independent"),
     seeds: Sequence[int] = tuple(range(20)),
-    backend: Any = None,
-    progress: Any = None,
+    conditions: Sequence[Condition] | str = "eig",
+    backend: BackendSpec | None = None,
+    executor: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    concurrency: int = 1,
+    save_traces: bool = False,
+    progress: bool | Callable[[TeamCondition], object] = False,
 ) -> list[dict[str, Any]]:
     """Run (or resume) every condition on the same seeds; write the tables and the figure.
 
-    Like every study (`study.store`): the folder holds one team study (config.json,
-    ``study: team``), one run at a time (`study_lock`), each finished trial is appended to
-    ``trials.jsonl``, so a run killed at any point resumes where it stopped, and only with
-    the same arguments (preset, K, sharing, planning, seeds, VLM). Every argument and every
-    K's episode start are checked before the first file is written.
+    A study of the one engine (`study.engine.run_study`): each team condition is a cell
+    (``team.robots``, ``team.sharing``, ``team.planning``) and each of `conditions` (the
+    planners, default ``eig``: claim-aware EIG for a team) runs in every cell on `seeds`.
+    The folder holds one team study (config.json, ``study: team``), one run at a time,
+    each finished trial is appended to ``trials.jsonl``, so a run killed at any point
+    resumes where it stopped, and only with the same arguments. A callable `progress` is
+    told each condition once its trials are in.
     """
-    from vlmsearch.episode import check_episode
-
     conds = team_conditions(robots, sharings, plannings)
-    seeds = [_seed(s) for s in seeds]
-    if not seeds:
+    if not list(seeds):
         raise ConfigError("the team study needs at least one seed")
-    for k in dict.fromkeys(int(k) for k in robots):  # K against the grid, and each K's start
-        check_episode(preset.with_overrides(team={"robots": k}), "eig", {}, seeds[0])
-    if backend is None:  # the preset's VLM (its `vlm` section), as the search study
-        from vlmsearch.study.backends import BackendSpec, build_backend
-
-        spec = BackendSpec().for_preset(preset)
-        backend, identity = build_backend(spec), spec.identity()
-    else:  # a backend object from the library: its declared model is what we can record
-        identity = {"object": type(backend).__name__, "model": getattr(backend, "model", None)}
-    out = Path(out)
-    config = {
-        "study": "team",
-        "preset": preset.to_dict(),
-        "robots": [int(k) for k in robots],
-        "sharings": list(sharings),
-        "plannings": list(plannings),
-        "seeds": seeds,
-        "backend": identity,
-        "package_version": package_version(),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
-    keys = ("study", "preset", "robots", "sharings", "plannings", "seeds", "backend")
-    with study_lock(out):
-        check_or_write_config(out, config, key_fields=keys, normalise=_normalise_config)
-        log = TrialLog(out / "trials.jsonl", _KEY, required=TRIAL_FIELDS)
-        for cond in conds:  # trials.csv grows by one condition at a time
-            for s in seeds:
-                if (cond.robots, cond.sharing, cond.planning, s) not in log:
-                    log.append(_trial(preset, cond, s, backend))
-            atomic_write_text(out / "trials.csv", _csv(_ordered(log, conds, seeds), TRIAL_FIELDS))
-            if progress is not None:
-                progress(cond)
-        return write_report(_ordered(log, conds, seeds), out)
+    planners = parse_conditions(conditions) if isinstance(conditions, str) else list(conditions)
+    if backend is not None and not isinstance(backend, BackendSpec):
+        raise ConfigError("the team study takes a BackendSpec (the preset's `vlm` section)")
+    spec = team_spec(preset, conds, list(seeds), planners, backend or BackendSpec(),
+                     robots=robots, sharings=sharings, plannings=plannings)  # fmt: skip
+    several = len(planners) > 1
+    run = run_study(
+        spec, out, lambda o, recs: write_trials(o, _rows(recs, several), several),
+        executor=executor, workers=workers, address=address, concurrency=concurrency,
+        save_traces=save_traces, progress=progress is True, desc="team study",
+    )  # fmt: skip
+    if callable(progress):
+        for c in conds:
+            progress(c)
+    return write_report(_rows(run.records, several), run.out_dir)
 
 
-#: A trial's key in the log: its condition and seed.
-_KEY = ("robots", "sharing", "planning", "seed")
+def _rows(records: list[dict[str, Any]], several: bool) -> list[dict[str, Any]]:
+    """Engine records as team trials (``condition`` kept only when it tells planners apart)."""
+    keep = dict.fromkeys([*TRIAL_FIELDS, *TIMING_FIELDS, *(("condition",) if several else ())])
+    return [{k: r[k] for k in keep} for r in records]
 
 
-def _seed(s: Any) -> int:
-    if isinstance(s, bool) or not isinstance(s, int | np.integer) or not 0 <= s <= SEED_MAX:
-        raise ConfigError(f"a seed must be an integer in [0, {SEED_MAX}], got {s!r}")
-    return int(s)
-
-
-def _ordered(
-    log: TrialLog, conds: Sequence[TeamCondition], seeds: Sequence[int]
-) -> list[dict[str, Any]]:
-    """The logged trials in condition, then seed order (whatever order they finished in)."""
-    by = {tuple(r[k] for k in _KEY): r for r in log.records()}
-    rows = [by.get((c.robots, c.sharing, c.planning, s)) for c in conds for s in seeds]
-    return [{k: r[k] for k in TRIAL_FIELDS} for r in rows if r is not None]
+def write_trials(out: Path, trials: list[dict[str, Any]], several: bool = False) -> None:
+    """trials.csv (what the seeds determine) and timing.csv (what measures the machine)."""
+    fields = list(TRIAL_FIELDS)
+    if several:
+        fields.insert(fields.index("planning") + 1, "condition")
+    atomic_write_text(Path(out) / "trials.csv", _csv(trials, fields))
+    atomic_write_text(Path(out) / "timing.csv", _csv(trials, TIMING_FIELDS))
 
 
 def _normalise_config(old: dict[str, Any]) -> dict[str, Any]:
-    """A team study's config.json written before it had ``study`` and ``backend``.
+    """A team study's config.json written before it had ``study``, ``backend`` or ``conditions``.
 
     Those runs used the preset's embedded VLM, so the VLM they ran is the one the stored
-    preset names; a folder of any other kind is left as it is (and differs).
+    preset names, and the planner ``eig``; a folder of any other kind is left as it is.
     """
     old = normalise_preset(old)
+    if "sharings" in old and "conditions" not in old:  # the planner was always eig
+        eig = json.loads(json.dumps([asdict(c) for c in parse_conditions("eig")]))
+        old = {**old, "conditions": eig}
     if "study" in old or "sharings" not in old or not isinstance(old.get("preset"), dict):
         return old
-    from vlmsearch.study.backends import BackendSpec
-
     try:
         identity = BackendSpec().for_preset(Preset.from_dict(old["preset"])).identity()
     except VlmsearchError:
@@ -302,16 +335,17 @@ def read_trials(path: Path) -> list[dict[str, Any]]:
             row["converged"] = r["converged"] == "True"
             row["correct"] = r["correct"] == "True"
             row["declared_by"] = None if r["declared_by"] == "" else int(r["declared_by"])
-            row["plan_ms_median"] = float(r["plan_ms_median"])
+            if "plan_ms_median" in r:  # trials.csv before the timings moved to timing.csv
+                row["plan_ms_median"] = float(r["plan_ms_median"])
             out.append(row)
     return out
 
 
 def write_report(trials: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
-    """Write trials.csv, summary.csv, paired.csv and the figure under `out`; the summary."""
+    """Write trials.csv, timing.csv, summary.csv, paired.csv and the figure; the summary."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "trials.csv", _csv(trials, TRIAL_FIELDS))
+    write_trials(out, trials, any("condition" in t for t in trials))
     summ = summarize(trials)
     atomic_write_text(out / "summary.csv", _csv(summ, list(summ[0])))
     pair = paired(trials)
