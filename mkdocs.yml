@@ -54,6 +54,7 @@ nav:
       - reproduce (all three): studies/reproduce.md
       - Calibration: studies/calibration.md
       - Interface study: studies/interface.md
+      - Study engine: studies/engine.md
       - Search study: studies/search.md
       - Sweep: studies/sweep.md
       - Query-policy study: studies/query.md

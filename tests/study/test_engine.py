@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from vlmsearch.config import Preset, get_preset
+from vlmsearch.errors import ConfigError
 from vlmsearch.study import engine
 from vlmsearch.study.conditions import parse_conditions
 from vlmsearch.study.engine import StudySpec, run_study
@@ -18,6 +19,7 @@ from vlmsearch.study.sweep import parse_grid, run_sweep
 from vlmsearch.study.team_study import run_team_study
 
 QUICK = get_preset("quick").with_overrides(search={"t_max": 40})
+WALL = ("plan_ms_median", "plan_ms_max", "plan_ms_total", "wall_s", "vlm_wait_s")
 
 
 def _records(out: Path) -> list[dict]:
@@ -110,3 +112,35 @@ def test_one_statistics_module() -> None:
     rng = np.random.default_rng(0)
     assert np.isnan(bootstrap_interval([1.0], rng, lambda x: x.mean(axis=1), min_n=2)).all()
     assert rng.integers(0, 10**9) == np.random.default_rng(0).integers(0, 10**9)
+
+
+def test_cells_with_their_own_conditions_and_trials(tmp_path: Path) -> None:
+    """The baseline groups and the stop study's rules: cells that are not a full grid."""
+    conds = tuple(parse_conditions("random,coverage"))
+    spec = StudySpec(kind="baselines", preset=QUICK, conditions=conds, cells=((), ()),
+                     names=("a", "b"), cell_conditions=(("random",), None),
+                     cell_trials=(None, 1), trials=2)  # fmt: skip
+    run = run_study(spec, tmp_path, lambda _out, recs: None, executor="serial", progress=False)
+    assert [(r["cell"], r["condition"], r["trial"]) for r in run.records] == [
+        ("a", "random", 0), ("a", "random", 1), ("b", "random", 0), ("b", "coverage", 0),
+    ]  # fmt: skip
+    same = StudySpec(kind="baselines", preset=QUICK, conditions=conds, cells=((), ()),
+                     names=("a", "a"))  # fmt: skip
+    with pytest.raises(ConfigError, match="two cells of one name"):
+        run_study(same, tmp_path / "x", lambda _out, recs: None, executor="serial")
+    assert not (tmp_path / "x").exists()
+
+
+def test_a_query_study_is_one_resumable_study(tmp_path: Path) -> None:
+    from vlmsearch.study.query_study import run_query_study
+
+    kw = {"trials": 1, "policies": ("every", "budget:k=1"), "conditions": ("random",),
+          "executor": "serial", "progress": False, "plot": False}  # fmt: skip
+    first = run_query_study(QUICK, tmp_path, **kw)
+    assert json.loads((tmp_path / "config.json").read_text())["study"] == "query"
+    assert (tmp_path / "trials.jsonl").read_bytes().count(b"\n") == 2
+    for key in ("every", "budget-k=1"):  # each policy's search-study tables, as before
+        assert (tmp_path / "policies" / key / "summary.csv").exists()
+    again = run_query_study(QUICK, tmp_path, **kw)
+    assert (tmp_path / "trials.jsonl").read_bytes().count(b"\n") == 2  # nothing rerun
+    assert again.trials.drop(columns=list(WALL)).equals(first.trials.drop(columns=list(WALL)))

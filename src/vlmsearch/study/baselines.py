@@ -5,8 +5,9 @@ Conditions (docs/baselines.md): the paper's Random and Coverage, the VLFM-style 
 fixed 300 simulations per step (optional extra ``pomdp``) and the five EIG weightings — all
 on the same preset and paired seeds: trial i uses seed + i in every condition, so the first
 n trials of every group share their worlds. The study runs in groups (`BaselineGroup`), each
-a resumable search study in its own sub-folder, so the costly POUCT budgets can run on fewer
-seeds than the rest (stated in the table: ``n``). `baseline_table` reads all trials together:
+a cell of one resumable study with its tables in its own sub-folder, so the costly POUCT
+budgets can run on fewer seeds than the rest (stated in the table: ``n``). `baseline_table`
+reads all trials together:
 
 * outcomes — converged and correct rates (eq. 18 fired; the declared cell is the target);
 * time to resolution — mean steps with non-converged trials at T_max, 95 % bootstrap CI;
@@ -21,6 +22,7 @@ budget actually cost, and ``pouct:num_sims=N`` is the reproducible alternative.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +33,9 @@ import pandas as pd
 
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
+from vlmsearch.study.backends import BackendSpec
 from vlmsearch.study.conditions import Condition, parse_conditions
+from vlmsearch.study.engine import StudySpec, run_study
 from vlmsearch.study.stats import bootstrap_mean_ci, mcnemar_exact, time_to_resolution
 from vlmsearch.study.store import atomic_write, atomic_write_text
 
@@ -42,9 +46,9 @@ __all__ = [
     "POUCT_SPECS",
     "REFERENCE",
     "BaselineGroup",
+    "baseline_spec",
     "baseline_table",
     "default_groups",
-    "mcnemar_exact",
     "plot_baselines",
     "report_section",
     "run_baseline_study",
@@ -113,7 +117,7 @@ def run_baseline_study(
     groups: Sequence[BaselineGroup],
     *,
     seed: int = 0,
-    backend: Any = None,
+    backend: BackendSpec | None = None,
     calibration: dict[str, Any] | None = None,
     calibration_path: str | None = None,
     executor: str = "local",
@@ -122,41 +126,75 @@ def run_baseline_study(
 ) -> BaselineResult:
     """Run (or resume) every group, then write baselines.csv and baselines.png in `out_dir`.
 
-    Every condition is parsed (a bad spec or a missing extra raises) before any file is
-    written. `calibration` is the observation model as a dict (`run_search_study`): the
-    paper's study (`vlmsearch reproduce`) uses its own calibration.json.
+    One study of the engine (`study.engine.run_study`, resumable from ``trials.jsonl``): a
+    cell per group with its own planners and trials; each group's search-study tables go
+    to its sub-folder. Every condition is parsed (a bad spec or a missing extra raises)
+    before any file is written. `calibration` is the observation model as a dict
+    (`run_search_study`): the paper's study (`vlmsearch reproduce`) uses its own calibration.json.
     """
-    from vlmsearch.study.preflight import check_runs
-    from vlmsearch.study.search_study import run_search_study
+    from vlmsearch.study.search_study import plot_tables, write_tables
 
-    parsed = [(g, g.conditions()) for g in groups]
-    # every group's setting before the first group's folder (a later group must not fail
-    # after the first has written its study)
-    every = [c for _, conds in parsed for c in conds]
-    check_runs([preset], every, seed=seed, observation_model=calibration)
-    out = Path(out_dir)
-    frames, labels = [], {}
-    for group, conds in parsed:
-        res = run_search_study(
-            preset,
-            conds,
-            out / group.name,
-            trials=group.trials,
-            seed=seed,
-            backend=backend,
-            calibration=calibration,
-            calibration_path=calibration_path,
-            executor=executor,
-            workers=workers,
-            progress=progress,
-        )
-        frames.append(res.trials)
-        labels.update({c.key: c.label for c in conds})
-    trials = pd.concat(frames, ignore_index=True)
-    table = baseline_table(trials, labels, preset.search.t_max)
+    spec = baseline_spec(preset, groups, seed=seed, backend=backend, calibration=calibration,
+                         calibration_path=calibration_path)  # fmt: skip
+    parsed = {g.name: g.conditions() for g in groups}
+    t_max = preset.search.t_max
+
+    def tables(out: Path, records: list[dict[str, Any]]) -> dict[str, tuple[Any, Any]]:
+        """Each group's search-study tables in its sub-folder."""
+        return {
+            name: write_tables(out / name, [r for r in records if r["cell"] == name], conds, t_max)
+            for name, conds in parsed.items()
+        }
+
+    run = run_study(spec, out_dir, tables, executor=executor, workers=workers,
+                    progress=progress, desc="baseline study")  # fmt: skip
+    out, labels = run.out_dir, {c.key: c.label for conds in parsed.values() for c in conds}
+    for name, (df, summary) in run.tables.items():
+        plot_tables(out / name, df, summary, parsed[name], t_max)
+    trials = pd.concat([df for df, _ in run.tables.values()], ignore_index=True)
+    table = baseline_table(trials, labels, t_max)
     atomic_write_text(out / "baselines.csv", table.to_csv(index=False))
-    plot_baselines(table, out / "baselines.png", t_max=preset.search.t_max)
+    plot_baselines(table, out / "baselines.png", t_max=t_max)
     return BaselineResult(out, trials, table)
+
+
+def baseline_spec(
+    preset: Preset,
+    groups: Sequence[BaselineGroup],
+    *,
+    seed: int = 0,
+    backend: BackendSpec | None = None,
+    calibration: dict[str, Any] | None = None,
+    calibration_path: str | None = None,
+) -> StudySpec:
+    """The baseline study as data: one cell per group, with the group's planners and trials."""
+    if not groups:
+        raise ConfigError("the baseline study needs at least one group")
+    parsed = [g.conditions() for g in groups]
+    every = tuple({c.key: c for conds in parsed for c in conds}.values())
+    backend = (backend or BackendSpec()).for_preset(preset)
+    return StudySpec(
+        kind="baselines",
+        preset=preset,
+        conditions=every,
+        cells=tuple(() for _ in groups),
+        names=tuple(g.name for g in groups),
+        cell_conditions=tuple(tuple(c.key for c in conds) for conds in parsed),
+        cell_trials=tuple(g.trials for g in groups),
+        trials=max(g.trials for g in groups),
+        seed=seed,
+        backend=backend,
+        calibration=calibration,
+        record={
+            "groups": [dataclasses.asdict(g) for g in groups],
+            "seed": seed,
+            "interface": preset.search.interface,
+            "backend": backend.to_dict(),
+            "calibration_path": calibration_path,
+            "calibration": calibration,
+        },
+        unkeyed=("calibration_path",),
+    )
 
 
 def _time(d: pd.DataFrame, t_max: int) -> np.ndarray:

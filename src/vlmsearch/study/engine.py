@@ -14,8 +14,10 @@ SIGKILL) resumes from, optional traces, and the study's own tables rebuilt from 
 
 from __future__ import annotations
 
+import itertools
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Generic, TypeVar
@@ -101,6 +103,11 @@ class StudySpec:
     `seeds`: explicit trial seeds; None for ``seed + i``, i < `trials`. `calibrate`: fit
     each cell's observation model first (once for all with `share_calibration`), cached
     in ``cells/NNN/calibration.json``. `teams`: whether a cell may run several robots.
+    `names`: the cells' keys in the log (default `cell_key` of the overrides; needed when
+    two cells override nothing, as the baseline study's groups). `cell_conditions` /
+    `cell_trials`: per cell, the condition keys it runs and its number of trials (None:
+    all of them), for studies whose cells are not a full grid (the stop study's rules are
+    certified per condition; the baseline groups run their own planners and trials).
     """
 
     kind: str
@@ -117,6 +124,9 @@ class StudySpec:
     calibration_targets: int = 500
     share_calibration: bool = False
     teams: bool = False
+    names: tuple[str, ...] | None = None
+    cell_conditions: tuple[tuple[str, ...] | None, ...] | None = None
+    cell_trials: tuple[int | None, ...] | None = None
     record: Mapping[str, Any] = field(default_factory=dict)
     unkeyed: tuple[str, ...] = ()
     normalise: Callable[[dict[str, Any]], dict[str, Any]] | None = normalise_preset
@@ -130,11 +140,33 @@ class StudySpec:
     @property
     def keyed_by_cell(self) -> bool:
         """Whether trials carry their cell (a study with axes), not only condition and trial."""
-        return self.cells != ((),)
+        return self.cells != ((),) or self.names is not None
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """The cells' keys, in order."""
+        return self.names if self.names is not None else tuple(cell_key(c) for c in self.cells)
 
     def presets(self) -> dict[str, Preset]:
         """Each cell's preset by cell key (validates every override)."""
-        return {cell_key(c): cell_preset(self.preset, c) for c in self.cells}
+        presets = {
+            k: cell_preset(self.preset, c) for k, c in zip(self.keys, self.cells, strict=True)
+        }
+        if len(presets) != len(self.cells):
+            raise ConfigError(f"a {self.kind} study has two cells of one name")
+        return presets
+
+    def skipped(self) -> Iterator[tuple[int, str, int]]:
+        """(cell, condition key, trial) that the cells' own conditions and trials leave out."""
+        n = self.n_trials
+        for g in range(len(self.cells)):
+            only = self.cell_conditions[g] if self.cell_conditions is not None else None
+            upto = self.cell_trials[g] if self.cell_trials is not None else None
+            for c in self.conditions:
+                if only is not None and c.key not in only:
+                    yield from ((g, c.key, i) for i in range(n))
+                elif upto is not None:
+                    yield from ((g, c.key, i) for i in range(upto, n))
 
 
 @dataclass
@@ -210,7 +242,7 @@ def _check(spec: StudySpec, presets: Mapping[str, Preset]) -> None:
 
 def ordered(spec: StudySpec, records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """The logged records in cell, condition, trial order (whatever order they finished in)."""
-    cells = {cell_key(c): i for i, c in enumerate(spec.cells)}
+    cells = {k: i for i, k in enumerate(spec.keys)}
     conds = {c.key: i for i, c in enumerate(spec.conditions)}
 
     def pos(r: Mapping[str, Any]) -> tuple[int, int, int]:
@@ -234,6 +266,7 @@ def run_study(
     progress: bool = True,
     desc: str | None = None,
     on_stage: Callable[[str], None] | None = None,
+    held: bool = False,
 ) -> StudyRun[T]:
     """Run (or resume) `spec` in `out_dir`; `tables(out, records)` writes the study's tables.
 
@@ -241,7 +274,8 @@ def run_study(
     touched. `records` are the logged trials in cell, condition, trial order; each has a
     ``cell`` (its key) when the study has cells. `concurrency`, `rpm`/`tpm` and the
     executor change how the trials run, never a result, so they are not the study's
-    identity.
+    identity. `held`: the caller holds the folder's lock and has checked its config.json
+    (a study with a stage before its trials, as the stop study's calibration).
     """
     t0 = time.perf_counter()
     out = Path(out_dir)
@@ -274,8 +308,10 @@ def run_study(
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     keys = ("study", "preset", *(k for k in spec.record if k not in spec.unkeyed))
-    with study_lock(out):
-        resumed = check_or_write_config(out, config, key_fields=keys, normalise=spec.normalise)
+    with nullcontext(out) if held else study_lock(out):
+        resumed = held or check_or_write_config(
+            out, config, key_fields=keys, normalise=spec.normalise
+        )
         models: dict[str, dict[str, Any] | None] = dict.fromkeys(presets, spec.calibration)
         if spec.calibrate:
             say = on_stage or (lambda _line: None)
@@ -300,9 +336,10 @@ def run_study(
             if spec.conditions
         ]
         cell_of = {k: g for g, k in enumerate(cell_keys)}
-        done = (
+        logged = (
             (cell_of.get(r.get("cell", ""), -1), r["condition"], r["trial"]) for r in log.records()
         )
+        done = itertools.chain(logged, spec.skipped())  # what the cells leave out is "done"
         tasks = PendingTrials(templates, spec.conditions, n_trials, spec.seed, done, seeds=seeds)
 
         def flush() -> T:

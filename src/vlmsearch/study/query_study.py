@@ -1,8 +1,8 @@
 """The selective-querying study (issue #21): query policies x EIG weightings on paired seeds.
 
 Each query policy (``search.query_policy``: ``every``, ``selective:tau=T``, ``budget:k=K``)
-runs the search study (`study.search_study.run_search_study`) over the five EIG weightings
-in its own folder ``OUT/policies/<policy>``, with the same seeds, so trial i of every arm
+is a cell of one study (`study.engine.run_study`) over the five EIG weightings, its
+search-study tables in ``OUT/policies/<policy>``, with the same seeds, so trial i of every arm
 sees the same environment. Per (weighting, policy) the table reports VLM queries, tokens,
 the estimated cost at GPT-4o-mini prices, convergence, correct declarations and time to
 resolution, with 95 % Wilson intervals for rates and percentile bootstrap intervals for
@@ -24,6 +24,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -31,8 +32,10 @@ import pandas as pd
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning.query_policy import make_query_policy
+from vlmsearch.study.backends import BackendSpec
 from vlmsearch.study.conditions import Condition, parse_conditions
-from vlmsearch.study.search_study import run_search_study
+from vlmsearch.study.engine import StudySpec, run_study
+from vlmsearch.study.search_study import write_tables
 from vlmsearch.study.stats import bootstrap_interval, bootstrap_mean_ci, wilson_interval
 from vlmsearch.study.store import atomic_write, atomic_write_text
 
@@ -43,6 +46,7 @@ __all__ = [
     "QueryStudyResult",
     "cost_usd",
     "policy_key",
+    "query_spec",
     "run_query_study",
     "summarize_query_study",
     "target_check",
@@ -246,6 +250,36 @@ def report_markdown(summary: pd.DataFrame, *, trials: int, preset: str, model: s
     return "\n".join(lines) + "\n"
 
 
+def query_spec(
+    preset: Preset,
+    policies: Sequence[str],
+    conditions: Sequence[Condition],
+    *,
+    trials: int = 40,
+    seed: int = 0,
+) -> StudySpec:
+    """The query study as data: one cell per policy (``search.query_policy``), paired seeds."""
+    backend = BackendSpec().for_preset(preset)
+    return StudySpec(
+        kind="query",
+        preset=preset,
+        conditions=tuple(conditions),
+        cells=tuple((("search.query_policy", p),) for p in policies),
+        names=tuple(policy_key(p) for p in policies),
+        trials=trials,
+        seed=seed,
+        backend=backend,
+        record={
+            "policies": list(policies),
+            "conditions": [dataclasses.asdict(c) for c in conditions],
+            "trials": trials,
+            "seed": seed,
+            "interface": preset.search.interface,
+            "backend": backend.to_dict(),
+        },
+    )
+
+
 def run_query_study(
     preset: Preset,
     out_dir: Path | str,
@@ -262,9 +296,11 @@ def run_query_study(
 ) -> QueryStudyResult:
     """Run (or resume) every policy's search study and write the comparison.
 
-    Writes ``OUT/policies/<policy>/`` (each a resumable search study), and
-    ``query_trials.csv`` (every trial with its policy), ``query_summary.csv``,
-    ``query_report.md`` and ``query_frontier.png`` (queries against correct rate).
+    One study of the engine (`study.engine.run_study`, resumable from ``OUT/trials.jsonl``):
+    a cell per policy (``search.query_policy``) x the weightings. Writes each policy's
+    search-study tables in ``OUT/policies/<policy>/``, and ``query_trials.csv`` (every
+    trial with its policy), ``query_summary.csv``, ``query_report.md`` and
+    ``query_frontier.png`` (queries against correct rate).
     Policy specs are checked before anything runs (a bad one raises `ConfigError`).
     """
     t0 = time.perf_counter()
@@ -280,26 +316,24 @@ def run_query_study(
         else parse_conditions(",".join(str(c) for c in conditions))
     )
     cost_usd(np.zeros(1), np.zeros(1), np.zeros(1), model)  # an unpriced model fails now
-    frames = []
-    for spec in specs:
-        p = dataclasses.replace(
-            preset, search=dataclasses.replace(preset.search, query_policy=spec)
-        )
-        res = run_search_study(
-            p,
-            conds,  # type: ignore[arg-type]
-            out / "policies" / policy_key(spec),
-            trials=trials,
-            seed=seed,
-            executor=executor,
-            workers=workers,
-            progress=progress,
-            plot=False,
-        )
-        frames.append(res.trials.assign(policy=policy_key(spec)))
-    df = pd.concat(frames, ignore_index=True)
+    spec = query_spec(preset, specs, conds, trials=trials, seed=seed)  # type: ignore[arg-type]
+    keys, t_max = spec.keys, preset.search.t_max  # a query policy changes no horizon
+
+    def tables(out: Path, records: list[dict[str, Any]]) -> pd.DataFrame:
+        """Each policy's search-study tables in ``policies/<policy>/``; every trial."""
+        frames = []
+        for key in keys:
+            mine = [r for r in records if r["cell"] == key]
+            full, _ = write_tables(out / "policies" / key, mine, conds, t_max)  # type: ignore[arg-type]
+            frames.append(full.assign(policy=key))
+        df = pd.concat(frames, ignore_index=True)
+        atomic_write(out / "query_trials.csv", lambda f: df.to_csv(f, index=False))
+        return df
+
+    run = run_study(spec, out, tables, executor=executor, workers=workers, progress=progress,
+                    desc="query study")  # fmt: skip
+    df = run.tables
     summary = summarize_query_study(df, conds, specs, model=model, seed=seed)  # type: ignore[arg-type]
-    atomic_write(out / "query_trials.csv", lambda f: df.to_csv(f, index=False))
     atomic_write(out / "query_summary.csv", lambda f: summary.to_csv(f, index=False))
     text = report_markdown(summary, trials=trials, preset=preset.name, model=model)
     atomic_write_text(out / "query_report.md", text)

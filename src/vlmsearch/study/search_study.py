@@ -36,7 +36,15 @@ from vlmsearch.study.search_summary import paired_tests, summarize, survival_tab
 from vlmsearch.study.store import atomic_write, have_pyarrow, normalise_preset
 from vlmsearch.study.trial import TIMING_FIELDS, TRIAL_FIELDS
 
-__all__ = ["BackendSpec", "SearchStudyResult", "build_backend", "run_search_study", "search_spec"]
+__all__ = [
+    "BackendSpec",
+    "SearchStudyResult",
+    "build_backend",
+    "plot_tables",
+    "run_search_study",
+    "search_spec",
+    "write_tables",
+]
 
 
 @dataclass
@@ -85,6 +93,20 @@ def _normalise_config(old: dict[str, Any]) -> dict[str, Any]:
     return {**new, "backend": spec} if isinstance(spec, dict) else new
 
 
+def plot_tables(
+    out: Path, df: pd.DataFrame, summary: pd.DataFrame, conditions: Sequence[Condition], t_max: int
+) -> None:
+    """outcomes.png (and beta_trend.png with two EIG weightings or more) from the tables."""
+    if not len(df):
+        return
+    from vlmsearch.study.search_plots import plot_beta_trend, plot_search_outcomes
+
+    survival = survival_table(df, conditions, t_max)
+    plot_search_outcomes(summary, survival, out / "outcomes.png", t_max=t_max)
+    if summary["beta_share"].notna().sum() >= 2:
+        plot_beta_trend(summary, out / "beta_trend.png", t_max=t_max)
+
+
 def run_search_study(
     preset: Preset,
     conditions: Sequence[Condition],
@@ -127,13 +149,8 @@ def run_search_study(
                     concurrency=concurrency, rpm=rpm, tpm=tpm, save_traces=save_traces,
                     progress=progress, desc="search study")  # fmt: skip
     df, summary = run.tables
-    if plot and len(df):
-        from vlmsearch.study.search_plots import plot_beta_trend, plot_search_outcomes
-
-        survival = survival_table(df, conditions, t_max)
-        plot_search_outcomes(summary, survival, run.out_dir / "outcomes.png", t_max=t_max)
-        if summary["beta_share"].notna().sum() >= 2:
-            plot_beta_trend(summary, run.out_dir / "beta_trend.png", t_max=t_max)
+    if plot:
+        plot_tables(run.out_dir, df, summary, conditions, t_max)
     return SearchStudyResult(run.out_dir, df, summary, run.resumed, run.n_new, run.wall_s)
 
 

@@ -24,9 +24,9 @@ from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.backends import BackendSpec
 from vlmsearch.study.conditions import Condition
-from vlmsearch.study.engine import check_seeds, check_single_robot
+from vlmsearch.study.engine import StudySpec, check_seeds, check_single_robot, run_study
 from vlmsearch.study.preflight import check_runs
-from vlmsearch.study.search_study import run_search_study
+from vlmsearch.study.search_study import write_tables
 from vlmsearch.study.stats import time_to_resolution, wilson_interval
 from vlmsearch.study.stop_calibration import (
     CALIBRATION_SEED_BASE,
@@ -280,23 +280,32 @@ def _run(
     progress: bool,
     say: Callable[[str], None],
 ) -> pd.DataFrame:
+    rules = {c.key: _rules(out, preset, c, eps_values, delta, episodes, observation_model,
+                           backend, workers, say) for c in conditions}  # fmt: skip
+    spec = _runs_spec(preset, conditions, rules, trials, backend, observation_model)
+    t_max = preset.search.t_max  # a stopping rule changes no horizon
+    by_cond = {c.key: [c] for c in conditions}
+
+    def tables(out: Path, records: list[dict[str, Any]]) -> dict[str, pd.DataFrame]:
+        """Each (condition, rule) run's search-study tables in ``runs/<run>/``."""
+        made = {}
+        for name, only in zip(spec.keys, spec.cell_conditions or (), strict=True):
+            mine = [r for r in records if r["cell"] == name]
+            conds = by_cond[(only or ("",))[0]]
+            made[name] = write_tables(out / "runs" / name, mine, conds, t_max)[0]
+        return made
+
+    run = run_study(spec, out, tables, workers=workers, progress=progress, desc="stop study",
+                    held=True)  # fmt: skip
     rows = []
     for cond in conditions:
-        for label, spec, note in _rules(out, preset, cond, eps_values, delta, episodes,
-                                        observation_model, backend, workers, say):  # fmt: skip
+        for label, stop, note in rules[cond.key]:
             row: dict[str, Any] = {"condition": cond.key, "label": cond.label, "rule": label,
-                                   "stop": spec, "note": note}  # fmt: skip
-            if spec is None:
+                                   "stop": stop, "note": note}  # fmt: skip
+            if stop is None:
                 rows.append(row)
                 continue
-            p = dataclasses.replace(preset, search=dataclasses.replace(preset.search, stop=spec))
-            # keyed by λ̂ too: another certified threshold is another search study
-            lam = "" if spec == label else "_" + spec.rsplit(":", 1)[-1].replace("=", "")
-            folder = out / "runs" / f"{cond.key}_{label.replace(':', '')}{lam}"
-            res = run_search_study(p, [cond], folder, trials=trials, backend=backend,
-                                   calibration=observation_model, workers=workers,
-                                   progress=progress, plot=False)  # fmt: skip
-            d = res.trials
+            d = run.tables[_run_name(cond, label, stop)]
             n = len(d)
             conv = d["converged"].astype(bool)
             wrong = conv & ~d["correct"].astype(bool)
@@ -309,13 +318,44 @@ def _run(
                 row.update({name: k / m if m else float("nan"), f"{name}_ci_low": lo,
                             f"{name}_ci_high": hi})  # fmt: skip
             row["n"] = n
-            row["mean_time"] = float(time_to_resolution(d["steps"], conv, p.search.t_max).mean())
+            row["mean_time"] = float(time_to_resolution(d["steps"], conv, t_max).mean())
             rows.append(row)
     table = pd.DataFrame(rows)
     atomic_write(out / "stop_summary.csv", lambda path: table.to_csv(path, index=False))
     text = "\n".join(stop_report_lines(table, preset, trials, episodes, delta))
     atomic_write_text(out / "stop_report.md", text + "\n")
     return table
+
+
+def _run_name(cond: Condition, label: str, stop: str) -> str:
+    """The run folder of one condition and rule (keyed by λ̂ too: another certified
+    threshold is another run)."""
+    lam = "" if stop == label else "_" + stop.rsplit(":", 1)[-1].replace("=", "")
+    return f"{cond.key}_{label.replace(':', '')}{lam}"
+
+
+def _runs_spec(
+    preset: Preset,
+    conditions: Sequence[Condition],
+    rules: dict[str, list[tuple[str, str | None, str]]],
+    trials: int,
+    backend: BackendSpec,
+    observation_model: dict[str, Any] | None,
+) -> StudySpec:
+    """The held-out runs as data: a cell per condition and certified rule (``search.stop``)
+    that runs only its condition, on seeds 0..trials-1."""
+    runs = [(c, label, stop) for c in conditions for label, stop, _ in rules[c.key] if stop]
+    return StudySpec(
+        kind="stop",
+        preset=preset,
+        conditions=tuple(conditions),
+        cells=tuple((("search.stop", str(stop)),) for _, _, stop in runs),
+        names=tuple(_run_name(c, label, str(stop)) for c, label, stop in runs),
+        cell_conditions=tuple((c.key,) for c, _, _ in runs),
+        trials=trials,
+        backend=backend,
+        calibration=observation_model,
+    )
 
 
 def _pct(x: Any) -> str:
