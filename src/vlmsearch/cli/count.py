@@ -37,8 +37,8 @@ def count_study(
     from vlmsearch.cli import fail
     from vlmsearch.config import parse_candidate_count
     from vlmsearch.study.count_study import count_axes, run_count_study
-    from vlmsearch.study.store import check_study_kind
     from vlmsearch.study.engine import cell_preset
+    from vlmsearch.study.store import check_study_kind
     from vlmsearch.study.sweep import grid_cells
 
     base = effective_preset(preset, sets)
