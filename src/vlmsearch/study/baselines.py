@@ -123,6 +123,8 @@ def run_baseline_study(
     executor: str = "local",
     workers: int | None = None,
     progress: bool = True,
+    concurrency: int = 1,
+    save_traces: bool = False,
 ) -> BaselineResult:
     """Run (or resume) every group, then write baselines.csv and baselines.png in `out_dir`.
 
@@ -147,6 +149,7 @@ def run_baseline_study(
         }
 
     run = run_study(spec, out_dir, tables, executor=executor, workers=workers,
+                    concurrency=concurrency, save_traces=save_traces,
                     progress=progress, desc="baseline study")  # fmt: skip
     out, labels = run.out_dir, {c.key: c.label for conds in parsed.values() for c in conds}
     for name, (df, summary) in run.tables.items():

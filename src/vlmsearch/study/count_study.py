@@ -78,8 +78,12 @@ def run_count_study(
     workers: int | None = None,
     progress: bool = True,
     on_stage: Callable[[str], None] | None = None,
+    concurrency: int = 1,
+    save_traces: bool = False,
 ) -> SweepResult:
-    """Run (or resume) the study; bad N values, modes or priors fail before any file."""
+    """Run (or resume) the study; bad N values, modes or priors fail before any file.
+
+    `concurrency` and `save_traces` as in every study (`study.engine.run_study`)."""
     axes = count_axes(truths, modes)
     cond: Condition = parse_condition(condition)
     out = Path(out_dir)
@@ -105,6 +109,8 @@ def run_count_study(
         plot=False,
         on_stage=on_stage,
         share_calibration=True,  # fitted inside the sweep's lock, after its checks
+        concurrency=concurrency,
+        save_traces=save_traces,
     )
     if len(res.cells):
         plot_count_study(res.cells, out / "count_study.png")

@@ -293,6 +293,8 @@ def run_query_study(
     progress: bool = True,
     plot: bool = True,
     model: str = PRICE_MODEL,
+    concurrency: int = 1,
+    save_traces: bool = False,
 ) -> QueryStudyResult:
     """Run (or resume) every policy's search study and write the comparison.
 
@@ -331,6 +333,7 @@ def run_query_study(
         return df
 
     run = run_study(spec, out, tables, executor=executor, workers=workers, progress=progress,
+                    concurrency=concurrency, save_traces=save_traces,
                     desc="query study")  # fmt: skip
     df = run.tables
     summary = summarize_query_study(df, conds, specs, model=model, seed=seed)  # type: ignore[arg-type]

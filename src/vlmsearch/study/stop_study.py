@@ -197,6 +197,8 @@ def run_stop_study(
     workers: int | None = None,
     progress: bool = True,
     on_stage: Callable[[str], None] | None = None,
+    concurrency: int = 1,
+    save_traces: bool = False,
 ) -> pd.DataFrame:
     """Run the study (module docstring); write stop_summary.csv and stop_report.md.
 
@@ -223,6 +225,9 @@ def run_stop_study(
         "package_version": package_version(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
+    from vlmsearch.study.executors import make_executor
+
+    make_executor("local", workers=workers, concurrency=concurrency)  # before any file
     keys = ("study", "preset", "conditions", "trials", "episodes", "eps", "delta")
     for cond in conditions:  # a corrupt cache fails before the first file is written
         setting = setting_of(preset, cond, preset.search.interface, backend, observation_model)
@@ -230,7 +235,8 @@ def run_stop_study(
     with study_lock(out):
         check_or_write_config(out, config, key_fields=(*keys, "observation_model", "backend"))
         table = _run(out, preset, conditions, trials, episodes, eps_values, delta,
-                     observation_model, backend, workers, progress, say)  # fmt: skip
+                     observation_model, backend, workers, progress, say,
+                     concurrency=concurrency, save_traces=save_traces)  # fmt: skip
     say(f"stop study in {time.perf_counter() - t0:.0f} s")
     return table
 
@@ -279,6 +285,9 @@ def _run(
     workers: int | None,
     progress: bool,
     say: Callable[[str], None],
+    *,
+    concurrency: int = 1,
+    save_traces: bool = False,
 ) -> pd.DataFrame:
     rules = {c.key: _rules(out, preset, c, eps_values, delta, episodes, observation_model,
                            backend, workers, say) for c in conditions}  # fmt: skip
@@ -296,7 +305,7 @@ def _run(
         return made
 
     run = run_study(spec, out, tables, workers=workers, progress=progress, desc="stop study",
-                    held=True)  # fmt: skip
+                    concurrency=concurrency, save_traces=save_traces, held=True)  # fmt: skip
     rows = []
     for cond in conditions:
         for label, stop, note in rules[cond.key]:
