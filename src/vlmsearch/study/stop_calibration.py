@@ -28,10 +28,10 @@ from vlmsearch.planning.stopping import (
     min_episodes_to_certify,
     select_threshold,
 )
-from vlmsearch.study.backends import BackendSpec, build_backend
+from vlmsearch.study.backends import BackendSpec
 from vlmsearch.study.conditions import Condition
 from vlmsearch.study.executors import make_executor
-from vlmsearch.study.trial import observation_model as _observation_model
+from vlmsearch.study.trial import TrialTask, run_trial
 from vlmsearch.util import atomic_write_json, package_version, read_json_file
 
 __all__ = [
@@ -54,44 +54,6 @@ RUN_TO = 0.99999
 
 class StopCalibrationError(VlmsearchError, ValueError):
     """A stop-calibration file is missing, corrupt, or made for another setting."""
-
-
-@dataclass(frozen=True)
-class _StopTask:
-    preset: dict[str, Any]
-    condition: Condition
-    seed: int
-    interface: str
-    backend: BackendSpec
-    observation_model: dict[str, Any] | None
-
-
-def _trajectory(task: _StopTask) -> tuple[list[float], list[bool]]:
-    """One calibration episode: max π and 'declaring now is right' after every step."""
-    from vlmsearch.episode import run_episode
-
-    preset = Preset.from_dict(task.preset)
-    res = run_episode(
-        preset,
-        task.condition.planner,
-        task.condition.params_dict(),
-        task.seed,
-        backend=build_backend(task.backend),
-        interface=task.interface,
-        observation_model=_observation_model(task.observation_model),
-        record_trace=True,
-    )
-    assert res.trace is not None and res.header is not None
-    truth = res.header.scenario or {}
-    target = next(
-        (int(c["x"]), int(c["y"])) for c in truth["candidates"] if c["id"] == res.target_id
-    )
-    pis, oks = [], []
-    for step in res.trace:
-        top = step.posterior.top()
-        pis.append(0.0 if top is None else float(top[1]))
-        oks.append(top is not None and top[0] == target)
-    return pis, oks
 
 
 @dataclass(frozen=True)
@@ -165,21 +127,23 @@ def stop_trajectories(
     run = dataclasses.replace(
         preset, search=dataclasses.replace(preset.search, stop=f"threshold:{RUN_TO}")
     )
-    tasks = [
-        _StopTask(
-            run.to_dict(),
-            condition,
-            CALIBRATION_SEED_BASE + i,
-            interface,
-            backend,
-            observation_model,
+    tasks = [  # the one trial of every study, asked for its trajectory
+        TrialTask(
+            preset=run.to_dict(),
+            condition=condition,
+            trial=i,
+            seed=CALIBRATION_SEED_BASE + i,
+            interface=interface,
+            backend=backend,
+            observation_model=observation_model,
+            trajectory=True,
         )
         for i in range(episodes)
     ]
     results: list[Any] = [None] * len(tasks)
-    for idx, traj in make_executor(executor, workers=workers).run(_trajectory, tasks):
-        results[idx] = traj
-    return [r[0] for r in results], [r[1] for r in results]
+    for idx, rec in make_executor(executor, workers=workers).run(run_trial, tasks):
+        results[idx] = rec
+    return [r["max_pi"] for r in results], [r["top_correct"] for r in results]
 
 
 def run_stop_calibration(

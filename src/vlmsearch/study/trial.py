@@ -90,6 +90,9 @@ class TrialTask:
     observation_model: dict[str, Any] | None = None
     trace_dir: str | None = None
     client: ClientLimits = dataclasses.field(default_factory=ClientLimits)
+    #: Also record, per step, the posterior's max π and whether declaring its argmax would
+    #: be right (``max_pi``, ``top_correct``: the stop rule's calibration episodes).
+    trajectory: bool = False
 
 
 def failure_class(converged: bool, correct: bool, target_seen: bool) -> str:
@@ -145,19 +148,35 @@ def _write_trace(res: Any, task: TrialTask) -> None:
         write_trace(res, path)
 
 
+def _trajectory(res: Any) -> dict[str, list[Any]]:
+    """Per step of a traced episode: max π, and whether declaring its argmax is right."""
+    assert res.trace is not None and res.header is not None
+    truth = res.header.scenario or {}
+    target = next(
+        (int(c["x"]), int(c["y"])) for c in truth["candidates"] if c["id"] == res.target_id
+    )
+    pis, oks = [], []
+    for step in res.trace:
+        top = step.posterior.top()
+        pis.append(0.0 if top is None else float(top[1]))
+        oks.append(top is not None and top[0] == target)
+    return {"max_pi": pis, "top_correct": oks}
+
+
 def run_trial(task: TrialTask) -> dict[str, Any]:
     """Run one episode and return its trial record (module-level: picklable for workers)."""
     t0 = time.perf_counter()
     preset = Preset.from_dict(task.preset)
-    record_trace = task.trace_dir is not None
+    record_trace = task.trace_dir is not None or task.trajectory
     res = _episode(preset, task, record_trace)
-    if record_trace:
+    if task.trace_dir is not None:
         _write_trace(res, task)
     converged, correct = bool(res.converged), bool(res.correct)
     target_seen = bool(getattr(res, "target_seen", False))
     steps = int(res.steps)
     declared_by = getattr(res, "declared_by", 0 if converged else None)
-    return {
+    extra = _trajectory(res) if task.trajectory else {}
+    return extra | {
         "condition": task.condition.key,
         "trial": task.trial,
         "seed": task.seed,
