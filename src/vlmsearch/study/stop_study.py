@@ -1,8 +1,9 @@
 """The stopping-rule study (`vlmsearch stop-study`): threshold:0.95 against risk:EPS.
 
 For each planner condition: `run_stop_calibration` on calibration seeds (disjoint from the
-study's), one certified λ̂ per ε; then the search study on held-out seeds 0..T−1 with
-``threshold:ETA`` and every certified ``risk:eps=ε:lam=λ̂``. `stop_summary.csv` has, per
+study's), one certified λ̂ per ε; then held-out seeds 0..T−1 with ``threshold:ETA`` and
+every certified ``risk:eps=ε:lam=λ̂`` — one study of the engine (`study.engine`), a cell per
+condition and rule, each run's search-study tables in ``runs/<run>/``. `stop_summary.csv` has, per
 condition and rule: the threshold in force, n, declared (converged) rate, error among
 declared trials, correct rate — each with its 95 % Wilson interval — and the mean time to
 resolution (non-declared trials counted at T_max). `stop_report.md` renders it. A rule

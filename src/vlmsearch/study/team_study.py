@@ -8,9 +8,11 @@ resolution (the declaration; ``search.t_max`` when the team never reaches η), r
 ruled out), convergence and correctness. Means carry 95 % bootstrap intervals over trials;
 coordinated vs independent robot-steps are also compared paired by seed.
 
-Outputs (`run_team_study`): ``trials.csv``, ``summary.csv``, ``paired.csv``,
+A study of the one engine (`study.engine`): each condition is a cell of ``team.*``
+overrides and each planner a condition. Outputs (`run_team_study`): ``trials.csv`` (what
+the seeds determine), ``timing.csv`` (the wall clock), ``summary.csv``, ``paired.csv``,
 ``team_study.png`` (time to resolution and VLM queries against K), ``config.json`` and the
-trial log ``trials.jsonl`` it resumes from (`study.store`, as every study).
+trial log ``trials.jsonl`` it resumes from.
 """
 
 from __future__ import annotations
