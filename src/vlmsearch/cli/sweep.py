@@ -1,4 +1,4 @@
-"""`vlmsearch sweep`: a grid of preset overrides × search conditions on paired seeds."""
+"""`vlmsearch study sweep`: a grid of preset overrides × search conditions on paired seeds."""
 
 from __future__ import annotations
 
@@ -6,14 +6,24 @@ from pathlib import Path
 
 import typer
 
-from vlmsearch.cli import app
 from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
+from vlmsearch.cli.client import (
+    BACKEND_OPTION,
+    BASE_URL_OPTION,
+    CAPABILITIES_OPTION,
+    MODEL_OPTION,
+    study_backend,
+)
+from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["sweep"]
 
 
-@app.command("sweep")
+commands = command_app()
+
+
+@commands.command("sweep")
 def sweep(
     preset: str = typer.Option("paper", help="Base preset (paper, quick, ...)."),
     grid: list[str] = typer.Option(
@@ -38,9 +48,16 @@ def sweep(
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     address: str | None = typer.Option(None, help="Ray cluster address (default: start local)."),
     yes: bool = typer.Option(
-        False, "--yes", "-y", help="Run more than 10 000 trials or 100 per-cell calibrations."
+        False,
+        "--yes",
+        "-y",
+        help="Run more than 10 000 trials or 100 per-cell calibrations; send paid requests.",
     ),
     progress: bool = typer.Option(True, help="Show a progress bar."),
+    backend: str = BACKEND_OPTION,
+    model: str | None = MODEL_OPTION,
+    base_url: str | None = BASE_URL_OPTION,
+    capabilities: str | None = CAPABILITIES_OPTION,
 ) -> None:
     """Run (or resume) a sweep; write trials.csv, cells.csv and one heatmap per metric."""
     from vlmsearch.study.conditions import parse_conditions
@@ -49,6 +66,7 @@ def sweep(
     from vlmsearch.study.sweep import parse_grid, run_sweep
     from vlmsearch.vlm.interfaces import get_interface
 
+    # --trials and --interface stay arguments here, not preset fields (`options.FLAG_KEYS`)
     base = effective_preset(preset, sets)
     axes = parse_grid(grid)
     conds = parse_conditions(conditions)
@@ -59,6 +77,7 @@ def sweep(
     check_workers(workers)
     check_out_dir(out)
     check_study_kind(out, "sweep")
+    spec = study_backend(backend, model, base_url, capabilities, yes, "the sweep")
     res = run_sweep(
         base,
         axes,
@@ -67,6 +86,7 @@ def sweep(
         trials=trials,
         seed=seed,
         interface=iface,
+        backend=spec,
         calibrate=calibrate,
         calibration_targets=calibration_targets,
         executor=executor,

@@ -1,4 +1,4 @@
-"""World commands: `scenario`, `render`, `demo`.
+"""World commands: `vlmsearch world scenario|render|demo`.
 
 `scenario --seed S` and `demo --seed S` show the world `episode --seed S` runs in: all three
 take it from `World(preset, S)`, so one seed means one environment everywhere.
@@ -12,14 +12,19 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from vlmsearch.cli import app, fail
+from vlmsearch.cli import fail
 from vlmsearch.cli.checks import check_out_dir, check_out_file, number, seed_option
 from vlmsearch.cli.describe import LENIENT_HELP, VOCABULARY_HELP, read_description
+from vlmsearch.cli.lazy import command_app
+from vlmsearch.cli.options import effective_preset, same_as
 from vlmsearch.config import Preset, get_preset
 from vlmsearch.util import atomic_write, atomic_write_text
 from vlmsearch.world import degrade, get_vocabulary, parse_description, render
 from vlmsearch.world.attributes import AttributeFamily, Description
 from vlmsearch.world.scenario import Scenario
+
+commands = command_app()
+
 
 _SEED_HELP = "Environment seed (the same world as `episode --seed`)."
 
@@ -30,36 +35,38 @@ def _scenario(preset: Preset, seed: int) -> Scenario:
     return World(preset, seed).scenario
 
 
-@app.command()
+@commands.command("scenario")
 def scenario(
     preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
     seed: int = seed_option(0, _SEED_HELP),
     description: str | None = typer.Option(
         None,
         help='Target description, free-form: "red striped triangle", "a reddish star that is '
-        'not dotted"; default: sampled.',
+        'not dotted"; default: sampled. ' + same_as("--description"),
     ),
-    vocabulary: str | None = typer.Option(None, help=VOCABULARY_HELP + " Default: preset's."),
+    vocabulary: str | None = typer.Option(
+        None, help=f"{VOCABULARY_HELP} Default: preset's. {same_as('--vocabulary')}"
+    ),
     lenient: bool = typer.Option(False, help=LENIENT_HELP),
     hard_fraction: float | None = typer.Option(
         None,
         callback=number(0.0, 1.0),
-        help="Fraction of hard distractors in [0, 1] (default: preset's).",
+        help="Fraction of hard distractors in [0, 1] (default: preset's). "
+        + same_as("--hard-fraction"),
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the scenario as JSON."),
 ) -> None:
     """Generate one seeded environment and print it."""
-    p = get_preset(preset)
-    overrides: dict[str, object] = {}
     if vocabulary is not None:
         get_vocabulary(vocabulary)
-        overrides["vocabulary"] = vocabulary
     if description is not None:
-        vocab = vocabulary or p.world.vocabulary
-        overrides["description"] = read_description(description, vocab, lenient)
-    if hard_fraction is not None:
-        overrides["hard_fraction"] = hard_fraction
-    scen = _scenario(p.with_overrides(world=overrides) if overrides else p, seed)
+        vocab = vocabulary or get_preset(preset).world.vocabulary
+        description = read_description(description, vocab, lenient)
+    # aliases of --set world.vocabulary / world.description / world.hard_fraction
+    p = effective_preset(
+        preset, vocabulary=vocabulary, description=description, hard_fraction=hard_fraction
+    )
+    scen = _scenario(p, seed)
     if as_json:
         typer.echo(scen.to_json())
         return
@@ -73,7 +80,7 @@ def scenario(
         typer.echo(f" {mark} id {c.id:2d} at ({c.x:2d},{c.y:2d}): {attrs}")
 
 
-@app.command("render")
+@commands.command("render")
 def render_cmd(
     description: str = typer.Argument(..., help='Object to draw, e.g. "red striped triangle".'),
     out: Path | None = typer.Option(None, "--out", "-o", help="PNG file to write (required)."),
@@ -119,7 +126,7 @@ def _pick(desc: Description, fam: AttributeFamily, rng: np.random.Generator) -> 
     return fam.values[int(rng.choice(fam.k, p=w / w.sum()))]
 
 
-@app.command()
+@commands.command("demo")
 def demo(
     preset: str = typer.Option("paper", help="Preset name."),
     seed: int = seed_option(0, _SEED_HELP),

@@ -117,35 +117,28 @@ def observation_model(data: dict[str, Any] | None) -> Any:
 
 
 def _episode(preset: Preset, task: TrialTask, record_trace: bool) -> Any:
-    """The episode of `task`: one robot or a team (the one switch between the two loops)."""
-    kw: dict[str, Any] = {
-        "backend": build_backend(task.backend.for_preset(preset), task.client),
-        "interface": task.interface,
-        "observation_model": observation_model(task.observation_model),
-        "record_trace": record_trace,
-    }
-    params = task.condition.params_dict()
-    if preset.team.robots > 1:
-        from vlmsearch.team.episode import run_team_episode
-
-        return run_team_episode(preset, task.condition.planner, params, task.seed, **kw)
+    """The episode of `task`: the one episode loop, for one robot or a team of K."""
     from vlmsearch.episode import run_episode
 
-    kw["query_pool"] = query_pool(task.client.concurrency)
-    return run_episode(preset, task.condition.planner, params, task.seed, **kw)
+    return run_episode(
+        preset,
+        task.condition.planner,
+        task.condition.params_dict(),
+        task.seed,
+        backend=build_backend(task.backend.for_preset(preset), task.client),
+        interface=task.interface,
+        observation_model=observation_model(task.observation_model),
+        record_trace=record_trace,
+        query_pool=query_pool(task.client.concurrency),
+    )
 
 
 def _write_trace(res: Any, task: TrialTask) -> None:
     path = Path(str(task.trace_dir)) / f"{task.condition.key}_trial{task.trial:03d}.jsonl"
     path.parent.mkdir(parents=True, exist_ok=True)
-    if hasattr(res, "robot_steps"):  # a team's trace (until one trace format serves both)
-        from vlmsearch.team.episode import write_team_trace
+    from vlmsearch.episode import write_trace  # one versioned trace, one robot or a team
 
-        write_team_trace(res, path)
-    else:
-        from vlmsearch.episode import write_trace
-
-        write_trace(res, path)
+    write_trace(res, path)
 
 
 def _trajectory(res: Any) -> dict[str, list[Any]]:
