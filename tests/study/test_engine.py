@@ -144,3 +144,15 @@ def test_a_query_study_is_one_resumable_study(tmp_path: Path) -> None:
     again = run_query_study(QUICK, tmp_path, **kw)
     assert (tmp_path / "trials.jsonl").read_bytes().count(b"\n") == 2  # nothing rerun
     assert again.trials.drop(columns=list(WALL)).equals(first.trials.drop(columns=list(WALL)))
+
+
+def test_a_team_study_saves_one_trace_per_trial(tmp_path: Path) -> None:
+    """--save-traces for every study: the team study had none; its traces are the one format."""
+    from vlmsearch.records import read_trace
+
+    kw = {"robots": (2,), "sharings": ("full",), "plannings": ("coordinated",), "seeds": (0,)}
+    run_team_study(QUICK, tmp_path, save_traces=True, executor="serial", **kw)
+    (trace,) = (tmp_path / "cells" / "000" / "traces").glob("*.jsonl")
+    assert trace.name == "eig-0.5-0.5_trial000.jsonl"
+    read = read_trace(trace)  # validated: header, then steps 0..T
+    assert read.header.preset["team"]["robots"] == 2 and read.steps
