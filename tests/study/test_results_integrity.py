@@ -122,10 +122,10 @@ def test_library_and_command_line_run_one_vlm(capsys: pytest.CaptureFixture[str]
 def test_library_and_command_line_run_one_vlm_for_a_team(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    from vlmsearch.team.episode import run_team_episode
+    from vlmsearch.episode import run_episode
 
     p = get_preset("quick").with_overrides(team={"robots": 2})
-    lib = run_team_episode(p, "eig", {}, 1)
+    lib = run_episode(p, "eig", {}, 1)  # the one loop (run_team_episode is deprecated)
     argv = ["episode", "--preset", "quick", "--set", "team.robots=2", "--seed", "1", "--json"]
     cli = _cli_json(argv, capsys)
     for key in ("steps", "vlm_queries", "declared_id", "declared_by"):
