@@ -60,8 +60,9 @@ def count_study(
     from vlmsearch.cli import fail
     from vlmsearch.config import parse_candidate_count
     from vlmsearch.study.count_study import count_axes, run_count_study
+    from vlmsearch.study.engine import cell_preset
     from vlmsearch.study.store import check_study_kind
-    from vlmsearch.study.sweep import cell_preset, grid_cells
+    from vlmsearch.study.sweep import grid_cells
 
     base = effective_preset(preset, sets)  # --trials: an argument (options.FLAG_KEYS)
     if condition is not None and conditions not in (condition, _DEFAULT_CONDITION):

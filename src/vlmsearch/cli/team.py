@@ -118,7 +118,6 @@ def team_study(
     yes: bool = YES_OPTION,
 ) -> None:
     """Team study: K robots × sharing × planning on paired seeds (docs/team.md)."""
-    from vlmsearch.study.backends import build_backend
     from vlmsearch.study.team_study import run_team_study, team_conditions
 
     if seeds is not None:  # the old spelling: seeds 0..N-1
@@ -137,13 +136,10 @@ def team_study(
     if out.exists() and not out.is_dir():
         fail(f"--out {out}: not a folder")
     spec = study_backend(backend, model, base_url, capabilities, yes, "the team study", p)
-    # TODO(issue 26, P6): the team study takes a built backend, so config.json records its
-    # class and model only; with the one study engine it takes the BackendSpec.
-    vlm = None if spec is None else build_backend(spec)
     typer.echo(f"{len(conds)} conditions x {n} seeds on {p.name}")
     run_team_study(
         p, out, robots=ks, sharings=shs, plannings=pls, seeds=tuple(range(seed, seed + n)),
-        backend=vlm, progress=lambda c: typer.echo(f"done {c.label}"),
+        backend=spec, progress=lambda c: typer.echo(f"done {c.label}"),
     )  # fmt: skip
     typer.echo(f"wrote {out}/trials.csv, summary.csv, paired.csv, team_study.png")
 
