@@ -29,6 +29,7 @@ __all__ = [
     "MAX_SENSOR_RADIUS",
     "MAX_STEPS",
     "PRESETS",
+    "SEED_MAX",
     "BackendConfig",
     "BlurConfig",
     "PlannerConfig",
@@ -71,6 +72,8 @@ IN_PROCESS_BACKENDS = ("embedded", "embedded-ideal")
 # the dataclasses (library and `--set` alike), with the bound in the message.
 
 #: Largest grid side (world.width, world.height).
+#: Largest seed a run takes: trial seeds (seed + i) are int64 columns of trials.parquet.
+SEED_MAX = 2**63 - 1
 MAX_GRID_SIDE = 1024
 #: Most candidates in a world (world.n_candidates, the top of n_candidates_range) and the
 #: largest N a count prior or ``assumed:K`` may name.

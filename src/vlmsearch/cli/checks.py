@@ -16,9 +16,9 @@ from typing import Any
 import typer
 
 from vlmsearch.cli import fail
+from vlmsearch.config import SEED_MAX
 
 __all__ = [
-    "SEED_MAX",
     "check_cache",
     "check_out_dir",
     "check_out_file",
@@ -27,9 +27,6 @@ __all__ = [
     "number",
     "seed_option",
 ]
-
-#: Largest seed a command takes: trial seeds (seed + i) are int64 columns of trials.parquet.
-SEED_MAX = 2**63 - 1
 
 
 def seed_option(default: int = 0, help: str = "Seed.") -> Any:

@@ -25,7 +25,7 @@ from typing import Any, Generic, TypeVar
 import numpy as np
 
 from vlmsearch import __version__
-from vlmsearch.config import Preset, apply_overrides
+from vlmsearch.config import SEED_MAX, Preset, apply_overrides
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.backends import BackendSpec, build_backend
 from vlmsearch.study.concurrency import ClientLimits, backend_options, process_share
@@ -37,8 +37,7 @@ from vlmsearch.study.store import TrialLog, check_or_write_config, normalise_pre
 from vlmsearch.study.trial import TRIAL_FIELDS, TrialTask, run_trial
 
 __all__ = [
-    "SEED_MAX",
-    "Cell",
+    "StudyCell",
     "StudyRun",
     "StudySpec",
     "cell_key",
@@ -50,11 +49,8 @@ __all__ = [
 ]
 
 #: One cell of a study: the preset overrides ((SECTION.FIELD, value as written), ...).
-Cell = tuple[tuple[str, str], ...]
+StudyCell = tuple[tuple[str, str], ...]
 T = TypeVar("T")
-
-#: Largest trial seed: the seed columns of trials.parquet are int64.
-SEED_MAX = 2**63 - 1
 
 
 def cell_key(cell: Sequence[tuple[str, str]]) -> str:
@@ -113,7 +109,7 @@ class StudySpec:
     kind: str
     preset: Preset
     conditions: tuple[Condition, ...]
-    cells: tuple[Cell, ...] = ((),)
+    cells: tuple[StudyCell, ...] = ((),)
     trials: int | None = None
     seed: int = 0
     seeds: tuple[int, ...] | None = None

@@ -37,24 +37,24 @@ from vlmsearch.study.store import normalise_preset
 from vlmsearch.util import atomic_write, atomic_write_text
 
 __all__ = [
-    "TIMING_FIELDS",
-    "TRIAL_FIELDS",
+    "TEAM_TIMING_FIELDS",
+    "TEAM_TRIAL_FIELDS",
     "TeamCondition",
     "read_trials",
     "run_team_study",
     "team_conditions",
     "team_spec",
-    "write_report",
+    "write_team_report",
 ]
 
 #: trials.csv: what the seeds determine (``condition`` follows ``planning`` when the study
 #: compares several planners).
-TRIAL_FIELDS = (
+TEAM_TRIAL_FIELDS = (
     "robots", "sharing", "planning", "seed", "converged", "correct", "steps", "robot_steps",
     "vlm_queries", "failed_queries", "redundant_queries", "declared_by",
 )  # fmt: skip
 #: timing.csv: what measures the machine and the VLM service (as the search study's).
-TIMING_FIELDS = (
+TEAM_TIMING_FIELDS = (
     "robots", "sharing", "planning", "seed", "plan_ms_median", "plan_ms_max", "wall_s",
     "vlm_requests", "prompt_tokens", "completion_tokens", "vlm_retries", "vlm_wait_s",
 )  # fmt: skip
@@ -288,22 +288,24 @@ def run_team_study(
     if callable(progress):
         for c in conds:
             progress(c)
-    return write_report(_rows(run.records, several), run.out_dir)
+    return write_team_report(_rows(run.records, several), run.out_dir)
 
 
 def _rows(records: list[dict[str, Any]], several: bool) -> list[dict[str, Any]]:
     """Engine records as team trials (``condition`` kept only when it tells planners apart)."""
-    keep = dict.fromkeys([*TRIAL_FIELDS, *TIMING_FIELDS, *(("condition",) if several else ())])
+    keep = dict.fromkeys(
+        [*TEAM_TRIAL_FIELDS, *TEAM_TIMING_FIELDS, *(("condition",) if several else ())]
+    )
     return [{k: r[k] for k in keep} for r in records]
 
 
 def write_trials(out: Path, trials: list[dict[str, Any]], several: bool = False) -> None:
     """trials.csv (what the seeds determine) and timing.csv (what measures the machine)."""
-    fields = list(TRIAL_FIELDS)
+    fields = list(TEAM_TRIAL_FIELDS)
     if several:
         fields.insert(fields.index("planning") + 1, "condition")
     atomic_write_text(Path(out) / "trials.csv", _csv(trials, fields))
-    atomic_write_text(Path(out) / "timing.csv", _csv(trials, TIMING_FIELDS))
+    atomic_write_text(Path(out) / "timing.csv", _csv(trials, TEAM_TIMING_FIELDS))
 
 
 def _normalise_config(old: dict[str, Any]) -> dict[str, Any]:
@@ -343,7 +345,7 @@ def read_trials(path: Path) -> list[dict[str, Any]]:
     return out
 
 
-def write_report(trials: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
+def write_team_report(trials: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
     """Write trials.csv, timing.csv, summary.csv, paired.csv and the figure; the summary."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
