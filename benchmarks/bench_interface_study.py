@@ -17,8 +17,9 @@ import time
 
 import numpy as np
 
-from vlmsearch.study.interface_study import make_study_targets, run_interface_study
-from vlmsearch.vlm.embedded import EmbeddedVLM
+from vlmsearch.study.interface_answers import make_study_targets
+from vlmsearch.study.interface_study import run_interface_study
+from vlmsearch.vlm.embedded.model import EmbeddedVLM
 
 
 def main() -> None:

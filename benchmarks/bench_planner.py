@@ -21,14 +21,16 @@ from typing import Any
 
 import numpy as np
 
-from vlmsearch.agent import Agent, Perception
+from vlmsearch.agent import Agent
 from vlmsearch.config import Preset, VLMConfig, get_preset
-from vlmsearch.env import Declare, SearchEnv
+from vlmsearch.env import SearchEnv
 from vlmsearch.episode import _default_model, default_backend, run_episode
 from vlmsearch.planning import AgentView, make_planner
 from vlmsearch.planning.tree import path_tree
 from vlmsearch.vlm.base import attribute_queries
 from vlmsearch.vlm.interfaces import get_interface
+from vlmsearch.vlm.perception_pipeline import Perception
+from vlmsearch.world.actions import Declare
 
 
 def mid_episode_view(preset: Preset, seed: int, steps: int) -> AgentView:

@@ -22,7 +22,6 @@ import time
 
 import numpy as np
 
-from vlmsearch.agent import Perception
 from vlmsearch.config import VLMConfig, apply_overrides, get_preset
 from vlmsearch.env.team import TeamSearchEnv
 from vlmsearch.episode import _default_model, default_backend
@@ -31,6 +30,7 @@ from vlmsearch.planning.eig import EIGPlanner
 from vlmsearch.team.agent import TeamAgent
 from vlmsearch.vlm.base import attribute_queries
 from vlmsearch.vlm.interfaces import get_interface
+from vlmsearch.vlm.perception_pipeline import Perception
 
 
 def states(seeds: int, warm: int, k: int):  # type: ignore[no-untyped-def]

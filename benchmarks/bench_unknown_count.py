@@ -21,13 +21,15 @@ import time
 
 import numpy as np
 
-from vlmsearch.agent import Agent, Perception
+from vlmsearch.agent import Agent
 from vlmsearch.config import VLMConfig, apply_overrides, get_preset
-from vlmsearch.env import Declare, SearchEnv
+from vlmsearch.env import SearchEnv
 from vlmsearch.episode import _default_model, default_backend, run_episode
 from vlmsearch.planning import make_planner
 from vlmsearch.vlm.base import attribute_queries
 from vlmsearch.vlm.interfaces import get_interface
+from vlmsearch.vlm.perception_pipeline import Perception
+from vlmsearch.world.actions import Declare
 
 MODES = ("known", "assumed:10", "unknown")
 

@@ -189,8 +189,8 @@ def _trajectory_cache(tmp: Path, text: str | None = None, **fields: object) -> P
     """A stop-study folder whose stop/random_trajectories.json is `text`, or the cache of
     the study's very setting with `fields` replaced (so it is read, not recomputed)."""
     from vlmsearch.config import get_preset
+    from vlmsearch.study.backends import BackendSpec
     from vlmsearch.study.conditions import parse_conditions
-    from vlmsearch.study.search_study import BackendSpec
     from vlmsearch.study.stop_calibration import setting_of
 
     out = tmp / "ss"

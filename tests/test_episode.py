@@ -12,18 +12,21 @@ import numpy as np
 import pytest
 
 import vlmsearch.agent as agent_module
-from vlmsearch.agent import Agent, Perception
+from vlmsearch.agent import Agent
 from vlmsearch.belief.observation_model import default_observation_model
 from vlmsearch.config import get_preset
-from vlmsearch.env import MOVES, Move, SearchEnv
-from vlmsearch.episode import EpisodeResult, World, run_episode, write_trace
+from vlmsearch.env import SearchEnv
+from vlmsearch.episode import EpisodeResult, run_episode, write_trace
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning import EIGPlanner, make_planner
 from vlmsearch.planning.paths import move_sequences
 from vlmsearch.vlm.base import Capabilities, Choice, VLMRequest, VLMResponse, attribute_queries
-from vlmsearch.vlm.embedded import EmbeddedVLM
+from vlmsearch.vlm.embedded.model import EmbeddedVLM
 from vlmsearch.vlm.interfaces import get_interface
+from vlmsearch.vlm.perception_pipeline import Perception
+from vlmsearch.world.actions import MOVES, Move
 from vlmsearch.world.scenario import Candidate, Scenario
+from vlmsearch.world.simulator import World
 
 QUICK = get_preset("quick")
 PAPER = get_preset("paper")

@@ -43,7 +43,8 @@ def _describe(name: str, obj: Any) -> str:
         sig = str(inspect.signature(obj))
     except (TypeError, ValueError):  # pragma: no cover - a builtin without a signature
         sig = "(...)"
-    return f"{name}: {kind} {sig}"
+    # a default object's repr carries its address, which changes from run to run
+    return f"{name}: {kind} {re.sub(r' at 0x[0-9a-f]+', '', sig)}"
 
 
 def snapshot() -> str:

@@ -12,19 +12,21 @@ import numpy as np
 import pytest
 
 import vlmsearch.agent as agent_module
-from vlmsearch.agent import Agent, Perception
+from vlmsearch.agent import Agent
 from vlmsearch.belief.observation_model import default_observation_model
 from vlmsearch.cli import main
 from vlmsearch.config import Preset, get_preset
-from vlmsearch.env import Declare, SearchEnv
+from vlmsearch.env import SearchEnv
 from vlmsearch.episode import run_episode
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning import make_planner
 from vlmsearch.planning.query_policy import Selective
-from vlmsearch.planning.semantic_gain import SemanticState
+from vlmsearch.planning.semantic_state import SemanticState
 from vlmsearch.vlm.base import attribute_queries
-from vlmsearch.vlm.embedded import EmbeddedVLM
+from vlmsearch.vlm.embedded.model import EmbeddedVLM
 from vlmsearch.vlm.interfaces import get_interface
+from vlmsearch.vlm.perception_pipeline import Perception
+from vlmsearch.world.actions import Declare
 
 QUICK = get_preset("quick")
 PAPER = get_preset("paper")

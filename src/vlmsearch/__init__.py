@@ -50,13 +50,15 @@ _EXPORTS: dict[str, str] = {
     "SearchEnv": "vlmsearch.env:SearchEnv",
     "TeamSearchEnv": "vlmsearch.env.team:TeamSearchEnv",
     # studies
+    "StudySpec": "vlmsearch.study.engine:StudySpec",
+    "run_study": "vlmsearch.study.engine:run_study",
     "run_search_study": "vlmsearch.study.search_study:run_search_study",
     "Condition": "vlmsearch.study.conditions:Condition",
     "parse_conditions": "vlmsearch.study.conditions:parse_conditions",
     # the registries and their register_* (plugins: entry points, docs/extending.md)
-    "register_planner": "vlmsearch.planning.base:register_planner",
-    "register_backend": "vlmsearch.vlm.query:BACKENDS.register",
-    "register_interface": "vlmsearch.vlm.interfaces.base:INTERFACES.register",
+    "register_planner": "vlmsearch.planning:register_planner",
+    "register_backend": "vlmsearch.vlm:BACKENDS.register",
+    "register_interface": "vlmsearch.vlm:INTERFACES.register",
     "register_stopping_rule": "vlmsearch.planning.stopping:STOPPING_RULES.register",
     "register_query_policy": "vlmsearch.planning.query_policy:QUERY_POLICIES.register",
     "register_executor": "vlmsearch.study.executors:EXECUTORS.register",
@@ -71,6 +73,7 @@ __all__ = [
     "EpisodeResult",
     "Preset",
     "SearchEnv",
+    "StudySpec",
     "TeamSearchEnv",
     "__version__",
     "apply_overrides",
@@ -85,6 +88,7 @@ __all__ = [
     "register_stopping_rule",
     "run_episode",
     "run_search_study",
+    "run_study",
     "write_trace",
 ]
 
@@ -93,8 +97,9 @@ if TYPE_CHECKING:  # the same names for type checkers and IDEs (never run)
     from vlmsearch.env import SearchEnv
     from vlmsearch.env.team import TeamSearchEnv
     from vlmsearch.episode import EpisodeResult, run_episode, write_trace
-    from vlmsearch.planning.base import register_planner
+    from vlmsearch.planning import register_planner
     from vlmsearch.study.conditions import Condition, parse_conditions
+    from vlmsearch.study.engine import StudySpec, run_study
     from vlmsearch.study.search_study import run_search_study
     from vlmsearch.world.colors import register_colors
 

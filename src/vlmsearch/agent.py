@@ -46,22 +46,26 @@ from vlmsearch.belief.semantic import SemanticBelief
 from vlmsearch.belief.spatial import SpatialBelief
 from vlmsearch.config import BlurConfig, SearchConfig, SensorConfig, parse_candidate_count
 from vlmsearch.numerics import argmax_first
-from vlmsearch.planning.base import AgentView, Cell, Planner, PlanResult
+from vlmsearch.planning.base import AgentView, Planner, PlanResult
 from vlmsearch.planning.query_policy import (
     QueryPolicy,
     look_gain_model,
     make_query_policy,
     next_look_gains,
 )
-from vlmsearch.planning.semantic_gain import SemanticGainModel, SemanticState
+from vlmsearch.planning.semantic_gain import SemanticGainModel
+from vlmsearch.planning.semantic_state import SemanticState
 from vlmsearch.planning.stopping import make_stop_rule
 from vlmsearch.vlm.perception_pipeline import Perception, SemanticObservation
 from vlmsearch.world.actions import Action, Declare, Move
-from vlmsearch.world.grid import as_cell
+from vlmsearch.world.grid import Cell, as_cell
 from vlmsearch.world.sensor import OccupancyObservation, footprint_cells
 from vlmsearch.world.simulator import Task
 
-__all__ = ["Agent", "KeptView", "Perception", "SemanticObservation", "Task"]
+__all__ = [
+    "Agent",
+    "KeptView",
+]
 
 
 @dataclass(frozen=True)

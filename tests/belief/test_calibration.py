@@ -10,16 +10,18 @@ from hypothesis import strategies as st
 
 from vlmsearch.belief import SemanticBelief
 from vlmsearch.belief.calibration import (
-    FORMAT_VERSION,
     AttributeAnswers,
-    Calibration,
     fit_calibration,
     fit_weight,
-    load_calibration,
-    load_observation_model,
     quality_edges,
     temper,
     tempered_nll,
+)
+from vlmsearch.belief.calibration_format import (
+    FORMAT_VERSION,
+    Calibration,
+    load_calibration,
+    load_observation_model,
 )
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.belief.semantic import EPS_Q
@@ -27,7 +29,7 @@ from vlmsearch.cli import main
 from vlmsearch.errors import CalibrationError
 from vlmsearch.study.calibration_study import run_calibration
 from vlmsearch.vlm.base import Choice, VLMRequest, VLMResponse
-from vlmsearch.vlm.embedded import EmbeddedVLM
+from vlmsearch.vlm.embedded.model import EmbeddedVLM
 from vlmsearch.world.attributes import DEFAULT_VOCABULARY, PAPER_VOCABULARY, parse_description
 
 # -- the maths ---------------------------------------------------------------------------------

@@ -12,19 +12,16 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from vlmsearch.belief import BeliefError, SemanticBelief
-from vlmsearch.belief.semantic import (
+from vlmsearch.belief.identity import (
     EPS_MU,
-    EPS_Q,
-    as_reliability,
     compatibility,
     compatibility_from_log_evidence,
-    fuse_log_evidence,
     fused_distribution,
-    identity_posterior,
     identity_posterior_batch,
-    semantic_entropy,
     semantic_entropy_batch,
 )
+from vlmsearch.belief.reliability import as_reliability
+from vlmsearch.belief.semantic import EPS_Q, fuse_log_evidence, identity_posterior, semantic_entropy
 from vlmsearch.errors import ConfigError, DescriptionError
 from vlmsearch.world.attributes import PAPER_VOCABULARY, Description, parse_description
 

@@ -5,15 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vlmsearch.agent import Agent, Perception
+from vlmsearch.agent import Agent
 from vlmsearch.belief.observation_model import default_observation_model
 from vlmsearch.config import Preset, get_preset
-from vlmsearch.env import MOVES, Declare, Move, SearchEnv, decode_action, encode_action
+from vlmsearch.env import SearchEnv
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning import make_planner
 from vlmsearch.vlm.base import attribute_queries
-from vlmsearch.vlm.embedded import EmbeddedVLM
+from vlmsearch.vlm.embedded.model import EmbeddedVLM
 from vlmsearch.vlm.interfaces import get_interface
+from vlmsearch.vlm.perception_pipeline import Perception
+from vlmsearch.world.actions import MOVES, Declare, Move, decode_action, encode_action
 
 QUICK = get_preset("quick")
 

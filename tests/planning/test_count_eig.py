@@ -10,7 +10,8 @@ from vlmsearch.belief import SemanticBelief
 from vlmsearch.belief.count import Undiscovered, make_count_prior, undiscovered_mass
 from vlmsearch.belief.spatial import bernoulli_update
 from vlmsearch.planning import SemanticState, enumerate_paths, semantic_eig_path
-from vlmsearch.planning.semantic_eig import SemanticGainModel, semantic_eig_reference
+from vlmsearch.planning.semantic_eig import semantic_eig_reference
+from vlmsearch.planning.semantic_gain import SemanticGainModel
 from vlmsearch.world import PAPER_VOCABULARY, parse_description
 
 DESC = parse_description("red striped triangle", PAPER_VOCABULARY)

@@ -12,7 +12,7 @@ from vlmsearch.planning import (
     semantic_eig_path,
     semantic_eig_reference,
 )
-from vlmsearch.planning.semantic_eig import SemanticGainModel
+from vlmsearch.planning.semantic_gain import SemanticGainModel
 from vlmsearch.world import PAPER_VOCABULARY, parse_description
 
 V = PAPER_VOCABULARY

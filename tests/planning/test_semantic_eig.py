@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from vlmsearch.belief import SemanticBelief, compatibility_from_log_evidence
+from vlmsearch.belief.identity import entropy_from_odds, odds_from_log_evidence
 from vlmsearch.belief.semantic import identity_posterior, semantic_entropy
 from vlmsearch.planning import (
     EIGPlanner,
@@ -16,13 +17,9 @@ from vlmsearch.planning import (
     semantic_eig_path,
     semantic_eig_reference,
 )
+from vlmsearch.planning.gain_sampling import binomial_thinning
 from vlmsearch.planning.paths import move_sequences
-from vlmsearch.planning.semantic_eig import (
-    SemanticGainModel,
-    binomial_thinning,
-    entropy_from_odds,
-    odds_from_log_evidence,
-)
+from vlmsearch.planning.semantic_gain import SemanticGainModel
 from vlmsearch.world import PAPER_VOCABULARY, parse_description
 
 DESC = parse_description("red striped triangle", PAPER_VOCABULARY)

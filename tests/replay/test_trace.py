@@ -12,9 +12,9 @@ import pytest
 
 from vlmsearch.belief.spatial import binary_entropy
 from vlmsearch.episode import EpisodeResult
+from vlmsearch.records._fields import TraceError
 from vlmsearch.replay import (
     Replay,
-    TraceError,
     load_trace,
     query_images,
     replay_from_records,

@@ -21,16 +21,17 @@ import pytest
 from vlmsearch.config import get_preset
 from vlmsearch.episode import EpisodeResult, trace_records
 from vlmsearch.records import encode_occupancy
-from vlmsearch.replay import TraceError, replay_from_records
+from vlmsearch.records._fields import TraceError
+from vlmsearch.replay import replay_from_records
 from vlmsearch.replay.html import fill_template
 from vlmsearch.replay.team import (
     MAX_FRAME_PX,
     MAX_PAGE_PX,
-    is_team_trace,
     team_frames,
     write_team_gif,
     write_team_html,
 )
+from vlmsearch.replay.team_checks import is_team_trace
 
 
 @pytest.fixture(scope="module")

@@ -20,10 +20,11 @@ import pytest
 
 from vlmsearch.config import get_preset
 from vlmsearch.errors import ConfigError
+from vlmsearch.study.backends import BackendSpec
 from vlmsearch.study.concurrency import MAX_CONCURRENCY, ClientLimits
 from vlmsearch.study.conditions import parse_conditions
 from vlmsearch.study.executors import ThreadExecutor, make_executor
-from vlmsearch.study.search_study import BackendSpec, run_search_study
+from vlmsearch.study.search_study import run_search_study
 from vlmsearch.vlm import make_backend
 from vlmsearch.vlm.serve.provider_sim import ProviderSim
 from vlmsearch.vlm.serve.server import Fault, ServerThread, create_app
@@ -247,9 +248,9 @@ class SlowDirect:
 def test_a_steps_queries_go_out_together_and_come_back_in_order() -> None:
     import numpy as np
 
-    from vlmsearch.agent import Perception
     from vlmsearch.study.concurrency import query_pool
     from vlmsearch.vlm.base import AttributeQuery
+    from vlmsearch.vlm.perception_pipeline import Perception
 
     be = SlowDirect()
     attrs = (AttributeQuery("color", ("red", "green", "blue")),)

@@ -12,20 +12,19 @@ import pytest
 
 from vlmsearch.cli import main
 from vlmsearch.errors import ConfigError
-from vlmsearch.study.interface_study import (
+from vlmsearch.study.interface_answers import (
     ANSWER_COLUMNS,
-    InterfaceStudyResult,
     collect_answers,
     load_answers,
     make_study_targets,
     parse_interfaces,
-    plan_study,
-    run_interface_study,
 )
+from vlmsearch.study.interface_plan import plan_study
+from vlmsearch.study.interface_study import InterfaceStudyResult, run_interface_study
 from vlmsearch.study.metrics import compute_metrics
 from vlmsearch.study.targets import make_target_set
 from vlmsearch.vlm.base import Capabilities, CapabilityError, Choice, VLMRequest, VLMResponse
-from vlmsearch.vlm.embedded import EmbeddedVLM
+from vlmsearch.vlm.embedded.model import EmbeddedVLM
 from vlmsearch.vlm.interfaces import interface_names
 
 REQUIRED_METRIC_COLUMNS = {
@@ -405,16 +404,21 @@ def test_cli_openai_backend_over_http_matches_embedded(
     assert cfg["backend"] == "openai" and "api_key" not in json.dumps(cfg).lower()
 
 
-def test_split_modules_keep_the_old_import_paths() -> None:
+def test_split_modules_are_the_one_home_of_their_names() -> None:
+    # issue 26: the study module no longer re-exports what its split modules define
     import vlmsearch.study.interface_answers as answers
     import vlmsearch.study.interface_metrics as metrics
     import vlmsearch.study.interface_plan as plan
     import vlmsearch.study.interface_study as study
     from vlmsearch.vlm import pricing
 
-    assert study.collect_answers is answers.collect_answers
-    assert study.ANSWER_COLUMNS is answers.ANSWER_COLUMNS
-    assert study.summarize_answers is metrics.summarize_answers
-    assert study.plan_study is plan.plan_study and study.StudyPlan is plan.StudyPlan
-    assert study.IMAGE_PROMPT_TOKENS is pricing.IMAGE_PROMPT_TOKENS
+    for module, name in [
+        (answers, "collect_answers"),
+        (answers, "ANSWER_COLUMNS"),
+        (metrics, "summarize_answers"),
+        (plan, "plan_study"),
+        (plan, "StudyPlan"),
+        (pricing, "IMAGE_PROMPT_TOKENS"),
+    ]:
+        assert name in module.__all__ and name not in study.__all__
     assert set(study.__all__) <= set(dir(study))

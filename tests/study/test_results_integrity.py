@@ -10,8 +10,8 @@ import pytest
 
 from vlmsearch.cli import main
 from vlmsearch.config import get_preset
+from vlmsearch.study.backends import BackendSpec, build_backend
 from vlmsearch.study.conditions import parse_condition
-from vlmsearch.study.search_study import BackendSpec, build_backend
 from vlmsearch.study.stop_calibration import (
     StopCalibration,
     load_stop_calibration,

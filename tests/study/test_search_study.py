@@ -258,7 +258,7 @@ def test_search_study_through_openai_client_then_replay_from_cache(tmp_path: Pat
 
 def test_search_study_with_calibration_file(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
     from vlmsearch.study.calibration_study import run_calibration
-    from vlmsearch.vlm.embedded import EmbeddedVLM
+    from vlmsearch.vlm.embedded.model import EmbeddedVLM
 
     cal_path = tmp_path / "calibration.json"
     run_calibration(EmbeddedVLM(), "direct-score", n_targets=120).save(cal_path)

@@ -11,13 +11,8 @@ from pathlib import Path
 import pytest
 
 from vlmsearch.study.executors import LocalExecutor, SerialExecutor, make_executor
-from vlmsearch.study.store import (
-    StudyError,
-    TrialLog,
-    atomic_write_text,
-    check_or_write_config,
-    check_study_kind,
-)
+from vlmsearch.study.store import StudyError, TrialLog, check_or_write_config, check_study_kind
+from vlmsearch.util import atomic_write_text
 
 
 def test_atomic_write_replaces_and_leaves_no_temp(tmp_path: Path) -> None:
@@ -29,7 +24,7 @@ def test_atomic_write_replaces_and_leaves_no_temp(tmp_path: Path) -> None:
 
 
 def test_atomic_write_failure_keeps_old(tmp_path: Path) -> None:
-    from vlmsearch.study.store import atomic_write
+    from vlmsearch.util import atomic_write
 
     p = tmp_path / "a.txt"
     atomic_write_text(p, "old")

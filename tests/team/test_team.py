@@ -124,12 +124,13 @@ def _outcome(r) -> tuple:  # type: ignore[no-untyped-def]
 
 def _lone_agent(preset, seed: int) -> tuple:  # type: ignore[no-untyped-def]
     """The single-robot loop written out: `SearchEnv` and `Agent.act`, no team machinery."""
-    from vlmsearch.agent import Agent, Perception
+    from vlmsearch.agent import Agent
     from vlmsearch.env import SearchEnv
     from vlmsearch.episode import _default_model, default_backend
     from vlmsearch.planning.base import make_planner
     from vlmsearch.vlm.base import attribute_queries
     from vlmsearch.vlm.interfaces import get_interface
+    from vlmsearch.vlm.perception_pipeline import Perception
 
     env = SearchEnv(preset)
     obs, _ = env.reset(seed=seed)
@@ -180,10 +181,10 @@ def test_team_result_carries_the_single_accounting() -> None:
 
 
 def _team_agent(sharing: str, k: int = 2) -> tuple[TeamSearchEnv, TeamAgent, dict]:  # type: ignore[type-arg]
-    from vlmsearch.agent import Perception
     from vlmsearch.episode import _default_model, default_backend
     from vlmsearch.vlm.base import attribute_queries
     from vlmsearch.vlm.interfaces import get_interface
+    from vlmsearch.vlm.perception_pipeline import Perception
 
     p = team(f"team.robots={k}", f"team.sharing={sharing}")
     env = TeamSearchEnv(p)

@@ -27,11 +27,11 @@ def team(*sets: str):  # type: ignore[no-untyped-def]
 
 
 def _team_agent(p, seed: int = 1, **policies):  # type: ignore[no-untyped-def]
-    from vlmsearch.agent import Perception
     from vlmsearch.episode import _default_model, default_backend
     from vlmsearch.planning.base import make_planner
     from vlmsearch.vlm.base import attribute_queries
     from vlmsearch.vlm.interfaces import get_interface
+    from vlmsearch.vlm.perception_pipeline import Perception
 
     env = TeamSearchEnv(p)
     obs, _ = env.reset(seed=seed)

@@ -11,7 +11,7 @@ from vlmsearch.cli import main
 from vlmsearch.config import get_preset
 from vlmsearch.episode import run_episode
 from vlmsearch.errors import ConfigError
-from vlmsearch.study.search_study import BackendSpec, build_backend
+from vlmsearch.study.backends import BackendSpec, build_backend
 from vlmsearch.study.team_study import run_team_study, team_conditions
 
 

@@ -54,14 +54,12 @@ from vlmsearch.vlm.base import (
     is_local,
 )
 from vlmsearch.vlm.client.openai_backend import (
-    DEFAULT_PRICES,
     NO_KEY_PLACEHOLDER,
     OPENAI_CAPABILITIES,
     OpenAIBackend,
-    Pricing,
-    UsageMeter,
-    price_for,
 )
+from vlmsearch.vlm.client.usage import UsageMeter
+from vlmsearch.vlm.pricing import DEFAULT_PRICES, Pricing, price_for
 from vlmsearch.vlm.serve.server import Fault, FaultHook, ServerThread, create_app
 from vlmsearch.world import degrade, get_vocabulary, render
 

@@ -42,7 +42,7 @@ from vlmsearch.vlm import (
     read_question,
     request_key,
 )
-from vlmsearch.vlm.cache import capabilities_from_dict
+from vlmsearch.vlm.cache_codec import capabilities_from_dict
 from vlmsearch.vlm.embedded import (
     ANSWER_WRITERS,
     REFUSAL_TEXT,

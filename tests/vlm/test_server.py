@@ -36,12 +36,8 @@ from vlmsearch.vlm.base import (
     encode_png,
 )
 from vlmsearch.vlm.client.openai_backend import OpenAIBackend
-from vlmsearch.vlm.serve.server import (
-    Fault,
-    ServerThread,
-    create_app,
-    parse_chat_request,
-)
+from vlmsearch.vlm.serve.request_body import parse_chat_request
+from vlmsearch.vlm.serve.server import Fault, ServerThread, create_app
 
 RNG_IMAGE = np.random.default_rng(0).integers(0, 256, (24, 24, 3), dtype=np.uint8)
 

@@ -9,10 +9,10 @@ from vlmsearch.world.attributes import (
     DEFAULT_VOCABULARY,
     PAPER_VOCABULARY,
     Description,
-    Vocabulary,
     get_vocabulary,
     parse_description,
 )
+from vlmsearch.world.vocabulary import Vocabulary
 
 
 def test_default_vocabulary_values() -> None:

@@ -9,8 +9,9 @@ from pathlib import Path
 import pytest
 
 from vlmsearch.errors import DescriptionError
-from vlmsearch.world.attributes import Vocabulary, get_vocabulary
+from vlmsearch.world.attributes import get_vocabulary
 from vlmsearch.world.parser import parse
+from vlmsearch.world.vocabulary import Vocabulary
 
 FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "paraphrases.tsv"
 CATEGORIES = ("synonym", "filler", "order", "negation", "disjunction", "hedge", "typo", "mixed")

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from vlmsearch.errors import ConfigError
-from vlmsearch.world.attributes import COLOR_RGB, DEFAULT_VOCABULARY
+from vlmsearch.world.attributes import DEFAULT_VOCABULARY
+from vlmsearch.world.colors import COLOR_RGB
 from vlmsearch.world.render import (
     BACKGROUND_RGB,
     DEFAULT_STYLE,

@@ -7,20 +7,21 @@ evidence and identity posterior of §III-C. Both measure uncertainty in bits.
 from __future__ import annotations
 
 from vlmsearch.belief.errors import BeliefError
-from vlmsearch.belief.semantic import (
+from vlmsearch.belief.identity import (
     EPS_MU,
-    EPS_Q,
-    ReliabilityFn,
-    SemanticBelief,
-    as_reliability,
     compatibility,
     compatibility_from_log_evidence,
-    fuse_log_evidence,
     fused_distribution,
-    identity_posterior,
     identity_posterior_batch,
-    semantic_entropy,
     semantic_entropy_batch,
+)
+from vlmsearch.belief.reliability import ReliabilityFn, as_reliability
+from vlmsearch.belief.semantic import (
+    EPS_Q,
+    SemanticBelief,
+    fuse_log_evidence,
+    identity_posterior,
+    semantic_entropy,
 )
 from vlmsearch.belief.spatial import (
     SpatialBelief,

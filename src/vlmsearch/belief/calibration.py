@@ -35,12 +35,8 @@ from scipy.special import logsumexp
 # The file format and its loaders, re-exported: `vlmsearch.belief.calibration` stays the one
 # import path for everything calibration.
 from vlmsearch.belief.calibration_format import (
-    CALIBRATION_FORMAT,
-    FORMAT_VERSION,
     BinReport,
     Calibration,
-    load_calibration,
-    load_observation_model,
 )
 from vlmsearch.belief.observation_model import (
     AttributeObservationModel,
@@ -49,22 +45,16 @@ from vlmsearch.belief.observation_model import (
 from vlmsearch.belief.semantic import EPS_Q
 from vlmsearch.errors import CalibrationError, ConfigError
 from vlmsearch.util import package_version
-from vlmsearch.world.attributes import Vocabulary
+from vlmsearch.world.vocabulary import Vocabulary
 
 __all__ = [
-    "CALIBRATION_FORMAT",
     "DEFAULT_HOLDOUT",
     "DEFAULT_N_BINS",
     "DEFAULT_N_SAMPLES",
-    "FORMAT_VERSION",
     "AttributeAnswers",
-    "BinReport",
-    "Calibration",
     "answers_from_table",
     "fit_calibration",
     "fit_weight",
-    "load_calibration",
-    "load_observation_model",
     "quality_edges",
     "temper",
     "tempered_nll",

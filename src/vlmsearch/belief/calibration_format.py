@@ -18,7 +18,8 @@ from typing import Any
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.errors import CalibrationError
 from vlmsearch.util import JSON_ERRORS, atomic_write_json, read_json_file, read_user_text
-from vlmsearch.world.attributes import Vocabulary, get_vocabulary
+from vlmsearch.world.attributes import get_vocabulary
+from vlmsearch.world.vocabulary import Vocabulary
 
 __all__ = [
     "CALIBRATION_FORMAT",

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from vlmsearch.errors import VlmsearchError
 
-__all__ = ["BeliefError"]
+__all__: list[str] = []
 
 
 class BeliefError(VlmsearchError, ValueError):

@@ -37,16 +37,10 @@ from vlmsearch.belief.errors import BeliefError
 from vlmsearch.numerics import fdot
 
 __all__ = [
-    "EPS_MU",
     "add_odds",
     "check_n_total",
-    "compatibility",
-    "compatibility_from_log_evidence",
     "description_compatibility",
     "entropy_from_odds",
-    "fused_distribution",
-    "identity_posterior",
-    "identity_posterior_batch",
     "identity_posterior_from_odds",
     "log_compatibility",
     "log_fused_distribution",
@@ -59,8 +53,6 @@ __all__ = [
     "odds_sums_batch",
     "posterior_from_odds_sums",
     "replace_odds",
-    "semantic_entropy",
-    "semantic_entropy_batch",
 ]
 
 FloatArray = NDArray[np.float64]

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vlmsearch.errors import CalibrationError
-from vlmsearch.world.attributes import Vocabulary
+from vlmsearch.world.vocabulary import Vocabulary
 
 __all__ = [
     "DEFAULT_ACCURACY",

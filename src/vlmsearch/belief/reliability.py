@@ -15,7 +15,9 @@ import numpy as np
 from vlmsearch.belief.errors import BeliefError
 from vlmsearch.errors import ConfigError
 
-__all__ = ["ReliabilityFn", "as_reliability", "check_covers"]
+__all__ = [
+    "check_covers",
+]
 
 
 @runtime_checkable

@@ -38,8 +38,6 @@ from vlmsearch.belief.count import (
 )
 from vlmsearch.belief.errors import BeliefError
 from vlmsearch.belief.identity import (
-    EPS_MU,
-    compatibility,
     compatibility_from_log_evidence,
     fused_distribution,
     identity_posterior,
@@ -50,24 +48,14 @@ from vlmsearch.belief.identity import (
 )
 from vlmsearch.belief.reliability import ReliabilityFn, as_reliability, check_covers
 from vlmsearch.errors import ConfigError
-from vlmsearch.world.attributes import Description, Target, Vocabulary
+from vlmsearch.world.attributes import Description, Target
 from vlmsearch.world.grid import Cell
+from vlmsearch.world.vocabulary import Vocabulary
 
 __all__ = [
-    "EPS_MU",
-    "EPS_Q",
     "SUM_TOLERANCE",
-    "ReliabilityFn",
-    "SemanticBelief",
-    "as_reliability",
-    "compatibility",
-    "compatibility_from_log_evidence",
-    "fuse_log_evidence",
-    "fused_distribution",
     "identity_posterior",
-    "identity_posterior_batch",
     "semantic_entropy",
-    "semantic_entropy_batch",
 ]
 
 FloatArray = NDArray[np.float64]

@@ -16,13 +16,7 @@ from scipy.special import entr
 from vlmsearch.belief.errors import BeliefError
 from vlmsearch.errors import ConfigError
 
-__all__ = [
-    "SpatialBelief",
-    "bernoulli_update",
-    "binary_entropy",
-    "expected_entropy_after_looks",
-    "expected_entropy_table",
-]
+__all__: list[str] = []
 
 _LN2 = math.log(2.0)
 

@@ -93,7 +93,7 @@ def episode(
 
     The embedded VLM takes the preset's `vlm` section; a trace records the effective preset.
     """
-    from vlmsearch.belief.calibration import load_observation_model
+    from vlmsearch.belief.calibration_format import load_observation_model
     from vlmsearch.episode import run_episode, write_trace
     from vlmsearch.planning import PLANNERS, get_params, make_planner
     from vlmsearch.planning.base import parse_planner

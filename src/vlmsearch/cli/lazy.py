@@ -26,7 +26,12 @@ try:  # typer >= 0.26 vendors click; older releases depend on it
 except ImportError:  # pragma: no cover - depends on the installed typer
     import click  # type: ignore[no-redef]
 
-__all__ = ["Command", "Group", "LazyGroup", "aliases_of", "command_app", "load"]
+__all__ = [
+    "LazyGroup",
+    "aliases_of",
+    "command_app",
+    "load",
+]
 
 
 @dataclass(frozen=True)

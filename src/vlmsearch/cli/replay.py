@@ -92,7 +92,7 @@ def replay(
     if frame_stride is not None and stride is not None and frame_stride != stride:
         fail("give the stride once, with --frame-stride")
     check_outputs(html, gif, mp4)
-    from vlmsearch.replay.team import is_team_trace
+    from vlmsearch.replay.team_checks import is_team_trace
 
     if is_team_trace(trace):  # a team episode (docs/team.md)
         from vlmsearch.cli.team import replay_team

@@ -35,7 +35,7 @@ commands = command_app()
 if TYPE_CHECKING:  # pragma: no cover - typing only; imported on use to keep --help fast
     import pandas as pd
 
-    from vlmsearch.study.search_study import BackendSpec
+    from vlmsearch.study.backends import BackendSpec
 
 #: Rough VLM queries per trial for the pre-flight cost estimate of a real VLM
 #: (the paper reports 13-16 per trial for the EIG planners; Random/Coverage query more).
@@ -58,7 +58,7 @@ def backend_spec(
     --base-url, $OPENAI_BASE_URL is resolved here (as the openai client resolves it), so
     config.json records the server the study talked to.
     """
-    from vlmsearch.study.search_study import BackendSpec
+    from vlmsearch.study.backends import BackendSpec
     from vlmsearch.vlm.query import BACKENDS
 
     if replay and cache is None:
@@ -77,7 +77,7 @@ def backend_spec(
     if spec.backend_kind not in BACKENDS:
         fail(f"unknown backend {spec.backend_kind!r}; known: {', '.join(BACKENDS)}")
     if spec.backend_kind == "openai":
-        from vlmsearch.vlm.client.openai_backend import resolve_base_url
+        from vlmsearch.vlm.client.openai_wire import resolve_base_url
 
         spec = dataclasses.replace(spec, base_url=resolve_base_url(spec.base_url))
     return spec
@@ -85,8 +85,8 @@ def backend_spec(
 
 def confirm_cost(spec: BackendSpec, interface: str, n_trials: int, yes: bool) -> None:
     """Print the expected number of VLM queries and their estimated cost; ask unless `yes`."""
-    from vlmsearch.study.interface_study import plan_study
-    from vlmsearch.study.search_study import build_backend
+    from vlmsearch.study.backends import build_backend
+    from vlmsearch.study.interface_plan import plan_study
     from vlmsearch.study.targets import make_target_set
 
     backend = build_backend(spec)
@@ -152,9 +152,10 @@ def search_study(
     different one is refused.
     """
     from vlmsearch.belief.calibration_format import load_observation_model
+    from vlmsearch.study.backends import build_backend
     from vlmsearch.study.executors import make_executor
     from vlmsearch.study.report import usage_line
-    from vlmsearch.study.search_study import build_backend, run_search_study
+    from vlmsearch.study.search_study import run_search_study
     from vlmsearch.study.store import check_study_kind
     from vlmsearch.vlm.base import is_local
     from vlmsearch.vlm.interfaces import get_interface

@@ -87,7 +87,7 @@ def _backend(
     (--concurrency, --rpm, --tpm, --capabilities)."""
     from vlmsearch.cli.client import client_limits
     from vlmsearch.cli.search import backend_spec
-    from vlmsearch.study.search_study import build_backend
+    from vlmsearch.study.backends import build_backend
 
     if workers is not None and workers < 1:
         fail(f"--workers must be >= 1, got {workers}")
@@ -168,12 +168,9 @@ def interface_study(
     """
     from rich.console import Console
 
-    from vlmsearch.study.interface_study import (
-        make_study_targets,
-        parse_interfaces,
-        plan_study,
-        run_interface_study,
-    )
+    from vlmsearch.study.interface_answers import make_study_targets, parse_interfaces
+    from vlmsearch.study.interface_plan import plan_study
+    from vlmsearch.study.interface_study import run_interface_study
     from vlmsearch.study.store import check_study_kind
 
     p = _study_preset(preset, vocabulary, image_size, sets)
@@ -269,7 +266,8 @@ def calibrate(
     effective preset.
     """
     from vlmsearch.study.calibration_study import min_calibration_targets, run_calibration
-    from vlmsearch.study.interface_study import parse_interfaces, plan_study
+    from vlmsearch.study.interface_answers import parse_interfaces
+    from vlmsearch.study.interface_plan import plan_study
     from vlmsearch.study.targets import make_target_set
 
     p = _study_preset(preset, vocabulary, image_size, sets)

@@ -42,7 +42,7 @@ def team_episode(
     from vlmsearch.episode import episode_trace, run_episode, write_trace
     from vlmsearch.records.team_view import team_view
     from vlmsearch.replay.team import write_team_gif, write_team_html
-    from vlmsearch.study.search_study import BackendSpec, build_backend
+    from vlmsearch.study.backends import BackendSpec, build_backend
 
     wants = trace is not None or replay is not None or gif is not None
     r = run_episode(
@@ -148,7 +148,8 @@ def replay_team(
     trace: Path, html: Path | None, gif: Path | None, mp4: Path | None, fps: float
 ) -> None:
     """`vlmsearch replay` of a team trace: the team viewer and/or GIF."""
-    from vlmsearch.replay.team import read_team_trace, write_team_gif, write_team_html
+    from vlmsearch.replay.team import write_team_gif, write_team_html
+    from vlmsearch.replay.team_checks import read_team_trace
 
     if mp4 is not None:
         fail("--mp4 is not available for a team trace (use --html or --gif)")

@@ -17,7 +17,8 @@ from vlmsearch.errors import ConfigError
 from vlmsearch.util import read_user_bytes
 from vlmsearch.vlm.base import AttributeQuery
 from vlmsearch.vlm.cache import CachedBackend, ResponseCache
-from vlmsearch.vlm.interfaces import INTERFACES, get_interface
+from vlmsearch.vlm.interfaces import get_interface
+from vlmsearch.vlm.interfaces.base import INTERFACES
 from vlmsearch.vlm.query import BACKENDS, QueryResult, make_backend, query_vlm
 from vlmsearch.world.attributes import get_vocabulary
 

@@ -20,8 +20,9 @@ from vlmsearch.cli.options import effective_preset, same_as
 from vlmsearch.config import Preset, get_preset
 from vlmsearch.util import atomic_write, atomic_write_text
 from vlmsearch.world import degrade, get_vocabulary, parse_description, render
-from vlmsearch.world.attributes import AttributeFamily, Description
+from vlmsearch.world.attributes import Description
 from vlmsearch.world.scenario import Scenario
+from vlmsearch.world.vocabulary import AttributeFamily
 
 commands = command_app()
 

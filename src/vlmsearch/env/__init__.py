@@ -9,16 +9,8 @@ optional extra ``multi``).
 
 from __future__ import annotations
 
-from vlmsearch.env.core import (
-    MOVES,
-    Action,
-    Declare,
-    Move,
-    SearchEnv,
-    ViewLog,
-    decode_action,
-    encode_action,
-)
+from vlmsearch.env.core import SearchEnv, ViewLog
+from vlmsearch.world.actions import MOVES, Action, Declare, Move, decode_action, encode_action
 
 __all__ = [
     "MOVES",

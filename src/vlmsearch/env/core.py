@@ -41,20 +41,12 @@ import numpy as np
 
 from vlmsearch.config import Preset, get_preset
 from vlmsearch.errors import ConfigError
-from vlmsearch.world.actions import MOVES, Action, Cell, Declare, Move, decode_action, encode_action
+from vlmsearch.world.actions import MOVES, Declare, decode_action
 from vlmsearch.world.attributes import get_vocabulary, parse_description
+from vlmsearch.world.grid import Cell
 from vlmsearch.world.simulator import Task, World
 
-__all__ = [
-    "MOVES",
-    "Action",
-    "Declare",
-    "Move",
-    "SearchEnv",
-    "ViewLog",
-    "decode_action",
-    "encode_action",
-]
+__all__: list[str] = []
 
 
 @dataclass(frozen=True)

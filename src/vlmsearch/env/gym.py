@@ -21,7 +21,8 @@ import numpy as np
 from gymnasium import spaces
 
 from vlmsearch.config import Preset
-from vlmsearch.env.core import MOVES, SearchEnv
+from vlmsearch.env.core import SearchEnv
+from vlmsearch.world.actions import MOVES
 
 __all__ = ["ENV_ID", "TargetSearchEnv", "register_envs", "search_spaces"]
 

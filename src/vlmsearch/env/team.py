@@ -31,7 +31,8 @@ import numpy as np
 from vlmsearch.config import Preset, get_preset
 from vlmsearch.env.core import ViewLog, observe_from
 from vlmsearch.errors import ConfigError
-from vlmsearch.world.actions import Cell, Declare, decode_action
+from vlmsearch.world.actions import Declare, decode_action
+from vlmsearch.world.grid import Cell
 from vlmsearch.world.simulator import Task, World
 from vlmsearch.world.team import resolve_moves, team_starts
 

@@ -36,7 +36,6 @@ from typing import Any
 
 import numpy as np
 
-from vlmsearch.agent import Perception
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.config import Preset
 from vlmsearch.env.team import TeamSearchEnv, robot_name
@@ -51,31 +50,19 @@ from vlmsearch.episode.result import (
     write_trace,
 )
 from vlmsearch.planning.base import check_run_params, make_planner, parse_planner
-from vlmsearch.records import (
-    OCCUPANCY_ENCODING,
-    SINGLE_TRACE_VERSION,
-    TRACE_FORMAT,
-    TRACE_VERSION,
-    TraceHeader,
-    encode_occupancy,
-)
+from vlmsearch.records import SINGLE_TRACE_VERSION, TRACE_VERSION, TraceHeader
 from vlmsearch.team.agent import TeamAgent
 from vlmsearch.vlm.base import attribute_queries
 from vlmsearch.vlm.interfaces import get_interface
+from vlmsearch.vlm.perception_pipeline import Perception
 from vlmsearch.world.actions import Declare
-from vlmsearch.world.simulator import World
 
 __all__ = [
-    "OCCUPANCY_ENCODING",
     "TRACE_DIGEST_DIGITS",
-    "TRACE_FORMAT",
-    "TRACE_VERSION",
     "EpisodeResult",
     "Recorder",
-    "World",
     "check_episode",
     "default_backend",
-    "encode_occupancy",
     "episode_trace",
     "run_episode",
     "trace_records",

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from vlmsearch.agent import Agent, SemanticObservation
+from vlmsearch.agent import Agent
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.env.team import TeamSearchEnv, robot_name
 from vlmsearch.records import (
@@ -25,10 +25,11 @@ from vlmsearch.records import (
 )
 from vlmsearch.team.agent import TeamAgent
 from vlmsearch.util import image_digest
+from vlmsearch.vlm.perception_pipeline import SemanticObservation
 from vlmsearch.world.grid import Cell
 from vlmsearch.world.sensor import footprint_cells
 
-__all__ = ["TRACE_DIGEST_DIGITS", "Recorder"]
+__all__: list[str] = []
 
 #: Hex digits of `util.image_digest` a trace records per view (`image_sha256`).
 TRACE_DIGEST_DIGITS = 16

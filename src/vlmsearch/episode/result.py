@@ -17,7 +17,7 @@ from vlmsearch.records import StepRecord, Trace, TraceHeader
 from vlmsearch.world.attributes import get_vocabulary
 from vlmsearch.world.simulator import Task
 
-__all__ = ["EpisodeResult", "default_backend", "episode_trace", "trace_records", "write_trace"]
+__all__: list[str] = []
 
 
 @dataclass(frozen=True)

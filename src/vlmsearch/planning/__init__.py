@@ -19,16 +19,14 @@ from vlmsearch.planning.base import (
     register_planner,
 )
 from vlmsearch.planning.baselines import CoveragePlanner, RandomPlanner, lawnmower_waypoints
-from vlmsearch.planning.eig import EIGPlanner, PathScores
+from vlmsearch.planning.eig import EIGPlanner
 from vlmsearch.planning.frontier import FrontierPlanner, GreedyPlanner
+from vlmsearch.planning.path_scores import PathScores
 from vlmsearch.planning.paths import MOVE_OFFSETS, enumerate_paths, feasible_moves
 from vlmsearch.planning.pouct import POUCTPlanner
-from vlmsearch.planning.semantic_eig import (
-    SemanticGainModel,
-    SemanticState,
-    semantic_eig_path,
-    semantic_eig_reference,
-)
+from vlmsearch.planning.semantic_eig import semantic_eig_path, semantic_eig_reference
+from vlmsearch.planning.semantic_gain import SemanticGainModel
+from vlmsearch.planning.semantic_state import SemanticState
 from vlmsearch.planning.spatial_eig import look_counts, spatial_eig_exact, spatial_eig_mc
 
 __all__ = [

@@ -23,17 +23,8 @@ from vlmsearch.planning.query_policy import EveryView, QueryPolicy
 from vlmsearch.registry import Registry, parse_spec, signature_params
 
 __all__ = [
-    "PLANNERS",
-    "AgentView",
-    "Cell",
-    "PlanResult",
-    "Planner",
     "check_run_params",
-    "get_params",
-    "make_planner",
     "parse_planner",
-    "planner_names",
-    "register_planner",
 ]
 
 from vlmsearch.world.grid import Cell  # re-exported: the cell type lives in the world layer

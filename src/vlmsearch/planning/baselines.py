@@ -11,10 +11,11 @@ from __future__ import annotations
 import numpy as np
 
 from vlmsearch.errors import ConfigError
-from vlmsearch.planning.base import AgentView, Cell, PlanResult, register_planner
+from vlmsearch.planning.base import AgentView, PlanResult, register_planner
 from vlmsearch.planning.paths import feasible_moves
+from vlmsearch.world.grid import Cell
 
-__all__ = ["CoveragePlanner", "RandomPlanner", "lawnmower_waypoints"]
+__all__: list[str] = []
 
 
 @register_planner("random")

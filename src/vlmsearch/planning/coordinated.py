@@ -31,10 +31,12 @@ from numpy.typing import NDArray
 
 from vlmsearch.belief.spatial import SpatialBelief
 from vlmsearch.numerics import argmax_first
-from vlmsearch.planning.base import AgentView, Cell, Planner, PlanResult, get_params
-from vlmsearch.planning.eig import EIGPlanner, PathScores
+from vlmsearch.planning.base import AgentView, Planner, PlanResult, get_params
+from vlmsearch.planning.eig import EIGPlanner
+from vlmsearch.planning.path_scores import PathScores
 from vlmsearch.planning.paths import MOVE_OFFSETS
 from vlmsearch.planning.spatial_eig import spatial_marginal_table
+from vlmsearch.world.grid import Cell
 
 __all__ = ["ClaimAwareEIG", "Claims", "plan_team", "team_planner"]
 

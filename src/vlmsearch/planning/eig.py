@@ -55,7 +55,7 @@ from vlmsearch.belief.count import grid_weights
 from vlmsearch.belief.spatial import bernoulli_update, binary_entropy
 from vlmsearch.errors import ConfigError
 from vlmsearch.numerics import fdot, quantize
-from vlmsearch.planning.base import AgentView, Cell, PlanResult, register_planner
+from vlmsearch.planning.base import AgentView, PlanResult, register_planner
 from vlmsearch.planning.distance_blur import DistanceBlur
 from vlmsearch.planning.path_scores import (
     CHUNK_BITS,
@@ -67,11 +67,15 @@ from vlmsearch.planning.path_scores import (
 )
 from vlmsearch.planning.paths import MAX_HORIZON, feasible_sequences
 from vlmsearch.planning.query_policy import budget_window_losses, first_look
-from vlmsearch.planning.semantic_eig import SemanticGainModel, SemanticState
+from vlmsearch.planning.semantic_gain import SemanticGainModel
+from vlmsearch.planning.semantic_state import SemanticState
 from vlmsearch.planning.spatial_eig import spatial_marginal_table
 from vlmsearch.planning.tree import path_tree
+from vlmsearch.world.grid import Cell
 
-__all__ = ["EIGPlanner", "PathScores", "expected_entropy_table_mc"]
+__all__ = [
+    "expected_entropy_table_mc",
+]
 
 FloatArray = NDArray[np.float64]
 

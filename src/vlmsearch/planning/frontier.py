@@ -42,13 +42,12 @@ from numpy.typing import NDArray
 from vlmsearch.belief.spatial import binary_entropy
 from vlmsearch.errors import ConfigError
 from vlmsearch.numerics import argmax_first, argsort_desc, quantize
-from vlmsearch.planning.base import AgentView, Cell, PlanResult, register_planner
+from vlmsearch.planning.base import AgentView, PlanResult, register_planner
 from vlmsearch.planning.paths import feasible_moves
+from vlmsearch.world.grid import Cell
 from vlmsearch.world.sensor import footprint_cells
 
 __all__ = [
-    "FrontierPlanner",
-    "GreedyPlanner",
     "frontier_cells",
     "frontier_value_map",
     "unused_viewpoints",

@@ -27,7 +27,13 @@ from vlmsearch.planning.paths import MOVE_OFFSETS, move_sequences
 from vlmsearch.planning.tree import PathTree
 from vlmsearch.world.grid import Cell
 
-__all__ = ["CHUNK_BITS", "PathScores", "PlanTables", "chunk_tables", "field_bits", "max_tracked"]
+__all__ = [
+    "CHUNK_BITS",
+    "PlanTables",
+    "chunk_tables",
+    "field_bits",
+    "max_tracked",
+]
 
 FloatArray = NDArray[np.float64]
 

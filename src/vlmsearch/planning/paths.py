@@ -17,9 +17,6 @@ from vlmsearch.world.actions import MOVES as WORLD_MOVES
 
 __all__ = [
     "MAX_HORIZON",
-    "MOVE_OFFSETS",
-    "enumerate_paths",
-    "feasible_moves",
     "feasible_sequences",
     "move_sequences",
 ]

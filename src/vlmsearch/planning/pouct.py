@@ -33,7 +33,10 @@ import numpy as np
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning.base import AgentView, PlanResult, register_planner
 
-__all__ = ["POUCTPlanner", "pomdp_available", "require_pomdp"]
+__all__ = [
+    "pomdp_available",
+    "require_pomdp",
+]
 
 MISSING = "planner 'pouct' needs the optional extra 'pomdp': pip install 'vlmsearch[pomdp]'"
 

@@ -52,9 +52,10 @@ import pomdp_py
 from vlmsearch.belief.identity import EPS_MU
 from vlmsearch.belief.semantic import EPS_Q
 from vlmsearch.errors import ConfigError
-from vlmsearch.planning.base import AgentView, Cell
+from vlmsearch.planning.base import AgentView
 from vlmsearch.planning.distance_blur import DistanceBlur
 from vlmsearch.planning.paths import MOVE_OFFSETS
+from vlmsearch.world.grid import Cell
 
 __all__ = ["MoveAction", "SearchDomain", "plan_pouct"]
 

@@ -84,7 +84,8 @@ from vlmsearch.config import MAX_BUDGET_K, BlurConfig
 from vlmsearch.errors import ConfigError
 from vlmsearch.numerics import argsort_desc, quantize
 from vlmsearch.planning.distance_blur import DistanceBlur
-from vlmsearch.planning.semantic_gain import SemanticGainModel, SemanticState
+from vlmsearch.planning.semantic_gain import SemanticGainModel
+from vlmsearch.planning.semantic_state import SemanticState
 from vlmsearch.registry import Registry, format_spec, parse_spec
 from vlmsearch.world.attributes import Target
 from vlmsearch.world.grid import Cell

@@ -41,29 +41,14 @@ from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.belief.semantic import EPS_Q
 from vlmsearch.numerics import fdot
 from vlmsearch.planning.semantic_gain import (
-    MAX_ENUMERATED_COMBOS,
-    CommonRandomNumbers,
-    OddsHistogram,
     SemanticGainModel,
-    SemanticState,
-    binomial_thinning,
     target_weights,
 )
+from vlmsearch.planning.semantic_state import SemanticState
 from vlmsearch.world.grid import Cell
 from vlmsearch.world.sensor import footprint_offsets
 
-__all__ = [
-    "MAX_ENUMERATED_COMBOS",
-    "CommonRandomNumbers",
-    "OddsHistogram",
-    "SemanticGainModel",
-    "SemanticState",
-    "binomial_thinning",
-    "entropy_from_odds",
-    "odds_from_log_evidence",
-    "semantic_eig_path",
-    "semantic_eig_reference",
-]
+__all__: list[str] = []
 
 
 # ---------------------------------------------------------------------------------------------

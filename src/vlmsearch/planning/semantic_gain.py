@@ -113,12 +113,6 @@ if TYPE_CHECKING:  # the policy module builds on this one
 
 __all__ = [
     "MAX_ENUMERATED_COMBOS",
-    "CommonRandomNumbers",
-    "OddsHistogram",
-    "SemanticGainModel",
-    "SemanticState",
-    "binomial_thinning",
-    "binomial_thinning_2d",
 ]
 
 FloatArray = NDArray[np.float64]

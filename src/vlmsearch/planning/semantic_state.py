@@ -20,7 +20,10 @@ from vlmsearch.errors import ConfigError
 from vlmsearch.world.attributes import Target
 from vlmsearch.world.grid import Cell, as_cell
 
-__all__ = ["SemanticState", "normalize_targets", "target_weights"]
+__all__ = [
+    "normalize_targets",
+    "target_weights",
+]
 
 FloatArray = NDArray[np.float64]
 

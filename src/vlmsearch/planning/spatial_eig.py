@@ -25,9 +25,6 @@ from vlmsearch.belief.spatial import (
 from vlmsearch.world.sensor import footprint_offsets
 
 __all__ = [
-    "look_counts",
-    "spatial_eig_exact",
-    "spatial_eig_mc",
     "spatial_marginal_table",
 ]
 

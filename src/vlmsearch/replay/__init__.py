@@ -10,10 +10,8 @@ from vlmsearch.replay.animate import ANIMATION_SUFFIXES, frame_steps, write_anim
 from vlmsearch.replay.html import HTML_SUFFIXES, render_html, write_html
 from vlmsearch.replay.images import QueryImages, query_images
 from vlmsearch.replay.trace import (
-    TRACE_SUFFIXES,
     Replay,
     ReplayError,
-    TraceError,
     load_trace,
     replay_from_records,
     replay_from_result,
@@ -22,11 +20,9 @@ from vlmsearch.replay.trace import (
 __all__ = [
     "ANIMATION_SUFFIXES",
     "HTML_SUFFIXES",
-    "TRACE_SUFFIXES",
     "QueryImages",
     "Replay",
     "ReplayError",
-    "TraceError",
     "frame_steps",
     "load_trace",
     "query_images",

@@ -22,7 +22,9 @@ from vlmsearch.replay.html import P_MIN, colormap
 from vlmsearch.replay.images import QueryImages, query_images
 from vlmsearch.replay.trace import Replay, ReplayError
 
-__all__ = ["ANIMATION_SUFFIXES", "DEFAULT_MAX_FRAMES", "frame_steps", "write_animation"]
+__all__ = [
+    "DEFAULT_MAX_FRAMES",
+]
 
 ANIMATION_SUFFIXES = (".gif", ".mp4")
 DEFAULT_MAX_FRAMES = 150

@@ -14,9 +14,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from vlmsearch.records import StepRecord, TraceError, TraceHeader
+from vlmsearch.records import MAX_SIDE, StepRecord, TraceError, TraceHeader
 from vlmsearch.replay.schema import (
-    MAX_SIDE,
     boolean,
     cell,
     integer,

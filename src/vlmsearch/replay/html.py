@@ -22,13 +22,10 @@ from vlmsearch.replay.images import QueryImages, png_data_url, query_images
 from vlmsearch.replay.trace import Replay, ReplayError
 
 __all__ = [
-    "HTML_SUFFIXES",
     "colormap",
     "fill_template",
-    "render_html",
     "script_json",
     "viewer_payload",
-    "write_html",
 ]
 
 HTML_SUFFIXES = (".html", ".htm")

@@ -20,7 +20,9 @@ import numpy as np
 from vlmsearch.errors import VlmsearchError
 from vlmsearch.replay.trace import Replay
 
-__all__ = ["QueryImages", "png_data_url", "query_images"]
+__all__ = [
+    "png_data_url",
+]
 
 
 @dataclass

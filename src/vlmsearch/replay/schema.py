@@ -13,10 +13,9 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from vlmsearch.records import MAX_SIDE, TraceError
+from vlmsearch.records import TraceError
 
 __all__ = [
-    "MAX_SIDE",
     "MAX_TEXT",
     "boolean",
     "cell",

@@ -26,13 +26,11 @@ import numpy as np
 
 from vlmsearch.records import decode_occupancy
 from vlmsearch.replay.html import fill_template, script_json
-from vlmsearch.replay.team_checks import check_team_trace, is_team_trace, read_team_trace
+from vlmsearch.replay.team_checks import check_team_trace
 
 __all__ = [
     "ROBOT_COLOURS",
-    "is_team_trace",
     "occupancy_colours",
-    "read_team_trace",
     "team_frames",
     "write_team_gif",
     "write_team_html",

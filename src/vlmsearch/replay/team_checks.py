@@ -21,11 +21,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from vlmsearch.records import MAX_TRACE_BYTES, TRACE_FORMAT, TraceError, read_trace
+from vlmsearch.records import MAX_SIDE, MAX_TRACE_BYTES, TRACE_FORMAT, TraceError, read_trace
 from vlmsearch.records.team_view import TEAM_FORMAT, team_view
 from vlmsearch.replay.episode_checks import check_scenario
 from vlmsearch.replay.schema import (
-    MAX_SIDE,
     boolean,
     cell,
     integer,
@@ -38,7 +37,11 @@ from vlmsearch.replay.schema import (
 )
 from vlmsearch.util import read_user_text
 
-__all__ = ["TEAM_FORMAT", "check_team_trace", "is_team_trace", "read_team_trace"]
+__all__ = [
+    "check_team_trace",
+    "is_team_trace",
+    "read_team_trace",
+]
 
 #: A team header line holds the preset, the starts and the scenario: a few kB.
 _MAX_HEADER_BYTES = 16 << 20

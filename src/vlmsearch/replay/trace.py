@@ -18,7 +18,6 @@ import numpy as np
 
 from vlmsearch.errors import VlmsearchError
 from vlmsearch.records import (
-    TRACE_SUFFIXES,
     StepRecord,
     Trace,
     TraceError,
@@ -29,15 +28,7 @@ from vlmsearch.records import (
 from vlmsearch.replay.episode_checks import check_header, check_steps
 from vlmsearch.world.attributes import get_vocabulary, parse_description
 
-__all__ = [
-    "TRACE_SUFFIXES",
-    "Replay",
-    "ReplayError",
-    "TraceError",
-    "load_trace",
-    "replay_from_records",
-    "replay_from_result",
-]
+__all__: list[str] = []
 
 
 class ReplayError(VlmsearchError):

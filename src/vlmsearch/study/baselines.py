@@ -37,7 +37,7 @@ from vlmsearch.study.backends import BackendSpec
 from vlmsearch.study.conditions import Condition, parse_conditions
 from vlmsearch.study.engine import StudySpec, run_study
 from vlmsearch.study.stats import bootstrap_mean_ci, mcnemar_exact, time_to_resolution
-from vlmsearch.study.store import atomic_write, atomic_write_text
+from vlmsearch.util import atomic_write, atomic_write_text
 
 __all__ = [
     "FIELD_SPECS",

@@ -15,15 +15,16 @@ from vlmsearch.belief.calibration import (
     DEFAULT_HOLDOUT,
     DEFAULT_N_BINS,
     DEFAULT_N_SAMPLES,
-    Calibration,
     answers_from_table,
     fit_calibration,
 )
+from vlmsearch.belief.calibration_format import Calibration
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.interface_answers import collect_answers
 from vlmsearch.study.targets import BlurSpec, make_target_set
-from vlmsearch.world.attributes import Vocabulary, get_vocabulary
+from vlmsearch.world.attributes import get_vocabulary
+from vlmsearch.world.vocabulary import Vocabulary
 
 __all__ = [
     "MIN_CALIBRATION_TARGETS",

@@ -27,8 +27,8 @@ from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.backends import BackendSpec
 from vlmsearch.study.conditions import Condition, parse_condition
-from vlmsearch.study.store import atomic_write
 from vlmsearch.study.sweep import GridAxis, SweepResult, run_sweep
+from vlmsearch.util import atomic_write
 
 __all__ = [
     "COUNT_MODES",

@@ -14,7 +14,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from vlmsearch.study.store import atomic_write
+from vlmsearch.util import atomic_write
 
 __all__ = [
     "DOUBLE_COLUMN_IN",

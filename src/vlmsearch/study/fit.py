@@ -26,8 +26,8 @@ import pandas as pd
 from vlmsearch.config import Preset, apply_overrides
 from vlmsearch.study.conditions import parse_conditions
 from vlmsearch.study.engine import cell_key, cell_preset
-from vlmsearch.study.store import atomic_write
 from vlmsearch.study.sweep import GridAxis, grid_cells, run_sweep
+from vlmsearch.util import atomic_write
 
 __all__ = [
     "FIT_FIXED",

@@ -19,13 +19,15 @@ import pandas as pd
 
 from vlmsearch.config import BlurConfig
 from vlmsearch.errors import ConfigError
-from vlmsearch.study.store import atomic_write, have_pyarrow
+from vlmsearch.study.store import have_pyarrow
 from vlmsearch.study.targets import BlurSpec, TargetRecord, TargetSet, make_target_set
+from vlmsearch.util import atomic_write
 from vlmsearch.vlm.base import Backend, Usage, attribute_queries
-from vlmsearch.vlm.interfaces import ElicitationInterface, get_interface, interface_names
+from vlmsearch.vlm.interfaces import get_interface, interface_names
+from vlmsearch.vlm.interfaces.base import ElicitationInterface
 from vlmsearch.vlm.quality import image_quality
 from vlmsearch.vlm.query import query_vlm
-from vlmsearch.world.attributes import Vocabulary
+from vlmsearch.world.vocabulary import Vocabulary
 
 __all__ = [
     "ANSWER_COLUMNS",

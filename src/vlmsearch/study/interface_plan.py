@@ -11,10 +11,14 @@ from dataclasses import dataclass, field
 
 from vlmsearch.study.targets import TargetSet
 from vlmsearch.vlm.base import Backend, attribute_queries
-from vlmsearch.vlm.interfaces import ElicitationInterface, get_interface
-from vlmsearch.vlm.pricing import DEFAULT_IMAGE_TOKENS, IMAGE_PROMPT_TOKENS, image_prompt_tokens
+from vlmsearch.vlm.interfaces import get_interface
+from vlmsearch.vlm.interfaces.base import ElicitationInterface
+from vlmsearch.vlm.pricing import image_prompt_tokens
 
-__all__ = ["DEFAULT_IMAGE_TOKENS", "IMAGE_PROMPT_TOKENS", "StudyPlan", "plan_study"]
+__all__ = [
+    "StudyPlan",
+    "plan_study",
+]
 
 
 @dataclass(frozen=True)
@@ -50,7 +54,8 @@ def plan_study(
     the prompt length give the text tokens; each image adds `IMAGE_PROMPT_TOKENS`. The cost
     comes from the backend's `estimate_cost` when it has one (the OpenAI backend does).
     """
-    from vlmsearch.vlm.embedded import IMAGE_TOKENS, EmbeddedVLM
+    from vlmsearch.vlm.embedded import IMAGE_TOKENS
+    from vlmsearch.vlm.embedded.model import EmbeddedVLM
 
     itfs = [get_interface(i) for i in interfaces]
     sets = list(targets.values())

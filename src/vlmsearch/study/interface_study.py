@@ -50,50 +50,27 @@ import pandas as pd
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.interface_answers import (
-    ANSWER_COLUMNS,
     collect_answers,
     condition_name,
-    load_answers,
-    make_study_targets,
     parse_interfaces,
     wrap_cache,
     write_answers,
 )
 from vlmsearch.study.interface_metrics import (
-    METRIC_NAMES,
-    METRICS_COLUMNS,
     N_BOOT,
     failed_answers,
     summarize_answers,
 )
-from vlmsearch.study.interface_plan import IMAGE_PROMPT_TOKENS, StudyPlan, plan_study
-from vlmsearch.study.store import (
-    atomic_write,
-    atomic_write_json,
-    check_study_kind,
-    study_lock,
-)
+from vlmsearch.study.store import check_study_kind, study_lock
 from vlmsearch.study.targets import TargetSet
-from vlmsearch.util import package_version
+from vlmsearch.util import atomic_write, atomic_write_json, package_version
 from vlmsearch.vlm.base import Backend, Usage
-from vlmsearch.vlm.interfaces import ElicitationInterface, get_interface
+from vlmsearch.vlm.interfaces import get_interface
+from vlmsearch.vlm.interfaces.base import ElicitationInterface
 
 __all__ = [
-    "ANSWER_COLUMNS",
-    "IMAGE_PROMPT_TOKENS",
-    "METRICS_COLUMNS",
-    "METRIC_NAMES",
-    "N_BOOT",
     "InterfaceStudyResult",
-    "StudyPlan",
-    "collect_answers",
-    "condition_name",
-    "load_answers",
-    "make_study_targets",
-    "parse_interfaces",
-    "plan_study",
     "run_interface_study",
-    "summarize_answers",
 ]
 
 FORMAT_VERSION = 1

@@ -37,7 +37,7 @@ from vlmsearch.study.conditions import Condition, parse_conditions
 from vlmsearch.study.engine import StudySpec, run_study
 from vlmsearch.study.search_study import write_tables
 from vlmsearch.study.stats import bootstrap_interval, bootstrap_mean_ci, wilson_interval
-from vlmsearch.study.store import atomic_write, atomic_write_text
+from vlmsearch.util import atomic_write, atomic_write_text
 
 __all__ = [
     "EIG_WEIGHTINGS",

@@ -228,7 +228,7 @@ def write_report(
     the paper states in §V-B beside ours with its 95 % interval (`study.paper_table`); with
     `paired_tests` (`search_summary.paired_tests`) the Holm-corrected paired tests.
     """
-    from vlmsearch.study.store import atomic_write_text
+    from vlmsearch.util import atomic_write_text
 
     lines = ["# vlmsearch reproduction report", ""]
     lines += [f"- **{k}**: {v}" for k, v in settings.items()]

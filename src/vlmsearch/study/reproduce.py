@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from vlmsearch.belief.calibration import Calibration
+from vlmsearch.belief.calibration_format import Calibration
 from vlmsearch.config import Preset, get_preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.backends import BackendSpec, build_backend
@@ -23,15 +23,9 @@ from vlmsearch.study.concurrency import ClientLimits
 from vlmsearch.study.conditions import PAPER_CONDITIONS
 from vlmsearch.study.engine import check_seeds, check_single_robot
 from vlmsearch.study.executors import make_executor
-from vlmsearch.study.interface_answers import preset_blur
-from vlmsearch.study.interface_study import (
-    InterfaceStudyResult,
-    StudyPlan,
-    make_study_targets,
-    parse_interfaces,
-    plan_study,
-    run_interface_study,
-)
+from vlmsearch.study.interface_answers import make_study_targets, parse_interfaces, preset_blur
+from vlmsearch.study.interface_plan import StudyPlan, plan_study
+from vlmsearch.study.interface_study import InterfaceStudyResult, run_interface_study
 from vlmsearch.study.preflight import check_runs
 from vlmsearch.study.report import calibration_summary, usage_line, write_report
 from vlmsearch.study.search_study import SearchStudyResult, run_search_study

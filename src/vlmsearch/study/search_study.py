@@ -29,17 +29,16 @@ from typing import Any
 import pandas as pd
 
 from vlmsearch.config import Preset
-from vlmsearch.study.backends import BackendSpec, build_backend
+from vlmsearch.study.backends import BackendSpec
 from vlmsearch.study.conditions import Condition
 from vlmsearch.study.engine import StudySpec, run_study
 from vlmsearch.study.search_summary import paired_tests, summarize, survival_table
-from vlmsearch.study.store import atomic_write, have_pyarrow, normalise_preset
+from vlmsearch.study.store import have_pyarrow, normalise_preset
 from vlmsearch.study.trial import TIMING_FIELDS, TRIAL_FIELDS
+from vlmsearch.util import atomic_write
 
 __all__ = [
-    "BackendSpec",
     "SearchStudyResult",
-    "build_backend",
     "plot_tables",
     "run_search_study",
     "search_spec",

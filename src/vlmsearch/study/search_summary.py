@@ -31,7 +31,6 @@ from vlmsearch.study.stats import (
 from vlmsearch.study.trial import FAILURE_CLASSES
 
 __all__ = [
-    "FAILURE_CLASSES",
     "MEAN_COLUMNS",
     "PAIRED_COLUMNS",
     "RATE_COLUMNS",

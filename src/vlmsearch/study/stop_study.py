@@ -38,13 +38,8 @@ from vlmsearch.study.stop_calibration import (
     setting_of,
     stop_trajectories,
 )
-from vlmsearch.study.store import (
-    atomic_write,
-    atomic_write_text,
-    check_or_write_config,
-    study_lock,
-)
-from vlmsearch.util import package_version, read_json_file
+from vlmsearch.study.store import check_or_write_config, study_lock
+from vlmsearch.util import atomic_write, atomic_write_text, package_version, read_json_file
 
 __all__ = ["run_stop_study", "stop_report_lines"]
 

@@ -27,7 +27,7 @@ from typing import Any
 
 from vlmsearch.config import Preset
 from vlmsearch.errors import VlmsearchError
-from vlmsearch.util import JSON_ERRORS, atomic_write, atomic_write_json, atomic_write_text
+from vlmsearch.util import JSON_ERRORS, atomic_write_json
 
 try:
     import fcntl
@@ -38,9 +38,6 @@ __all__ = [
     "LOCK_NAME",
     "StudyError",
     "TrialLog",
-    "atomic_write",
-    "atomic_write_json",
-    "atomic_write_text",
     "check_or_write_config",
     "check_study_kind",
     "have_pyarrow",

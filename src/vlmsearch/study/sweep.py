@@ -41,8 +41,8 @@ from vlmsearch.study.backends import BackendSpec
 from vlmsearch.study.conditions import Condition
 from vlmsearch.study.engine import StudySpec, cell_key, run_study
 from vlmsearch.study.stats import time_to_resolution, wilson_interval
-from vlmsearch.study.store import atomic_write
 from vlmsearch.study.trial import FAILURE_CLASSES, TIMING_FIELDS, TRIAL_FIELDS
+from vlmsearch.util import atomic_write
 
 __all__ = [
     "MAX_CALIBRATIONS_WITHOUT_CONFIRMATION",
@@ -51,7 +51,6 @@ __all__ = [
     "MAX_RUNS_WITHOUT_CONFIRMATION",
     "GridAxis",
     "SweepResult",
-    "cell_key",
     "check_sweep_size",
     "count_cells",
     "grid_cells",

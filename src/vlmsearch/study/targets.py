@@ -26,8 +26,9 @@ import numpy as np
 
 from vlmsearch.errors import ConfigError
 from vlmsearch.util import image_digest
-from vlmsearch.world.attributes import Vocabulary, get_vocabulary
+from vlmsearch.world.attributes import get_vocabulary
 from vlmsearch.world.render import DEFAULT_STYLE, Style, degrade, draw_style, render
+from vlmsearch.world.vocabulary import Vocabulary
 
 __all__ = [
     "DEFAULT_N_TARGETS",

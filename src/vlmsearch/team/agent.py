@@ -27,7 +27,6 @@ from typing import Any
 
 import numpy as np
 
-from vlmsearch.agent import Perception, SemanticObservation
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.config import BlurConfig, SearchConfig, SensorConfig, TeamConfig
 from vlmsearch.env.team import robot_name
@@ -35,11 +34,14 @@ from vlmsearch.planning.base import Planner, PlanResult
 from vlmsearch.planning.coordinated import plan_team, team_planner
 from vlmsearch.team.budget import QueryBudget, make_budget
 from vlmsearch.team.sharing import Brain, SharingPolicy, make_sharing
+from vlmsearch.vlm.perception_pipeline import Perception, SemanticObservation
 from vlmsearch.world.actions import Action, Declare, Move
 from vlmsearch.world.grid import Cell
 from vlmsearch.world.simulator import Task
 
-__all__ = ["RESOLVED_BELOW", "TeamAgent"]
+__all__ = [
+    "RESOLVED_BELOW",
+]
 
 #: A candidate counts as resolved (ruled out) for a belief once its π falls below this.
 RESOLVED_BELOW = 0.01

@@ -16,11 +16,14 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol
 
-from vlmsearch.agent import Agent, KeptView, SemanticObservation
+from vlmsearch.agent import Agent, KeptView
 from vlmsearch.config import TeamConfig
 from vlmsearch.numerics import quantize
+from vlmsearch.vlm.perception_pipeline import SemanticObservation
 
-__all__ = ["QueryBudget", "SharedBudget", "Unlimited", "make_budget", "observe_with_budget"]
+__all__ = [
+    "observe_with_budget",
+]
 
 
 class QueryBudget(Protocol):

@@ -19,7 +19,10 @@ from vlmsearch.config import Preset
 from vlmsearch.records import Trace
 from vlmsearch.records.team_view import TEAM_FORMAT, team_view
 
-__all__ = ["TEAM_TRACE_FORMAT", "TeamEpisodeResult", "run_team_episode", "write_team_trace"]
+__all__ = [
+    "TEAM_TRACE_FORMAT",
+    "write_team_trace",
+]
 
 TEAM_TRACE_FORMAT = TEAM_FORMAT
 

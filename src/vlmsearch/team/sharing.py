@@ -23,19 +23,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from vlmsearch.agent import Agent, SemanticObservation
+from vlmsearch.agent import Agent
 from vlmsearch.config import TeamConfig
+from vlmsearch.vlm.perception_pipeline import SemanticObservation
 from vlmsearch.world.sensor import footprint_cells
 
-__all__ = [
-    "Brain",
-    "Evidence",
-    "FullSharing",
-    "NoSharing",
-    "PeriodicSharing",
-    "SharingPolicy",
-    "make_sharing",
-]
+__all__: list[str] = []
 
 
 @dataclass(frozen=True)

@@ -47,8 +47,12 @@ from vlmsearch.vlm.base import (
     VLMResponse,
     is_local,
 )
-from vlmsearch.vlm.cache import CachedBackend, ResponseCache, request_key
-from vlmsearch.vlm.embedded import EmbeddedVLM, Percept, PerceptionConfig, read_question
+from vlmsearch.vlm.cache import CachedBackend, ResponseCache
+from vlmsearch.vlm.cache_codec import request_key
+from vlmsearch.vlm.embedded.config import PerceptionConfig
+from vlmsearch.vlm.embedded.model import EmbeddedVLM
+from vlmsearch.vlm.embedded.perception import Percept
+from vlmsearch.vlm.embedded.reading import read_question
 from vlmsearch.vlm.errors import (
     PROBABILITY_SUM_TOLERANCE,
     AllZeroError,
@@ -63,19 +67,12 @@ from vlmsearch.vlm.errors import (
     UnknownInterfaceError,
     UnknownValueError,
 )
-from vlmsearch.vlm.interfaces import (
-    INTERFACES,
-    TOKEN_LOGPROB_EPS,
-    DirectProbability,
-    DirectScore,
-    ElicitationInterface,
-    SamplingConsistency,
-    TokenLogprobInterface,
-    VerbalTop1,
-    VerbalTopK,
-    get_interface,
-    interface_names,
-)
+from vlmsearch.vlm.interfaces import get_interface, interface_names
+from vlmsearch.vlm.interfaces.base import INTERFACES, ElicitationInterface
+from vlmsearch.vlm.interfaces.direct import DirectProbability, DirectScore
+from vlmsearch.vlm.interfaces.sampling import SamplingConsistency
+from vlmsearch.vlm.interfaces.token_logprob import TOKEN_LOGPROB_EPS, TokenLogprobInterface
+from vlmsearch.vlm.interfaces.verbal import VerbalTop1, VerbalTopK
 from vlmsearch.vlm.pixels import segment_object
 from vlmsearch.vlm.pricing import Pricing, price_for
 from vlmsearch.vlm.quality import image_quality

@@ -24,22 +24,10 @@ from vlmsearch.vlm.pricing import Pricing
 
 __all__ = [
     "CAPABILITY_FLAGS",
-    "AttributeQuery",
-    "Backend",
-    "BackendError",
-    "Capabilities",
-    "CapabilityError",
-    "Choice",
-    "SamplingParams",
-    "TokenLogprob",
-    "Usage",
-    "VLMRequest",
-    "VLMResponse",
     "attribute_queries",
     "check_interface",
     "decode_png",
     "encode_png",
-    "is_local",
     "parse_capabilities",
 ]
 

@@ -44,14 +44,7 @@ from vlmsearch.vlm.errors import CacheMissError
 
 __all__ = [
     "CACHE_SCHEMA_VERSION",
-    "CachedBackend",
-    "ResponseCache",
-    "capabilities_from_dict",
-    "capabilities_to_dict",
     "check_cache_file",
-    "request_key",
-    "response_from_dict",
-    "response_to_dict",
 ]
 
 logger = logging.getLogger(__name__)

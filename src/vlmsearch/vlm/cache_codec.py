@@ -18,7 +18,6 @@ from vlmsearch.vlm.pricing import Pricing
 __all__ = [
     "capabilities_from_dict",
     "capabilities_to_dict",
-    "request_key",
     "response_from_dict",
     "response_to_dict",
 ]

@@ -9,20 +9,7 @@ from __future__ import annotations
 
 from vlmsearch.errors import VlmsearchError
 
-__all__ = [
-    "PROBABILITY_SUM_TOLERANCE",
-    "AllZeroError",
-    "CacheMissError",
-    "InvalidScoreError",
-    "MalformedAnswerError",
-    "NotJSONError",
-    "ProbabilitySumError",
-    "RefusalError",
-    "SchemaError",
-    "TruncatedError",
-    "UnknownInterfaceError",
-    "UnknownValueError",
-]
+__all__: list[str] = []
 
 #: Direct-Probability answers whose probabilities for one attribute sum outside
 #: [1 - tol, 1 + tol] are rejected rather than renormalized: a sum of 0.4 or 2.0

@@ -27,7 +27,6 @@ __all__ = [
     "ObjectSegmentation",
     "check_image",
     "sample_rays",
-    "segment_object",
 ]
 
 #: Pixels with chroma magnitude (grey levels) below this are treated as background.

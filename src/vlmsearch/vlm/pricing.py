@@ -15,10 +15,8 @@ __all__ = [
     "DEFAULT_IMAGE_TOKENS",
     "DEFAULT_PRICES",
     "IMAGE_PROMPT_TOKENS",
-    "Pricing",
     "by_model_prefix",
     "image_prompt_tokens",
-    "price_for",
 ]
 
 V = TypeVar("V")

@@ -15,7 +15,9 @@ from vlmsearch.numerics import order_quantile
 from vlmsearch.vlm.pixels import ObjectSegmentation, sample_rays, segment_object
 from vlmsearch.world.render import BLUR_SIGMA_FRACTION
 
-__all__ = ["edge_width", "image_quality"]
+__all__ = [
+    "edge_width",
+]
 
 #: Rays of the edge-width scan.
 N_RAYS = 32

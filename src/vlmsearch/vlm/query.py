@@ -37,15 +37,12 @@ from vlmsearch.vlm.base import (
     check_interface,
 )
 from vlmsearch.vlm.errors import MalformedAnswerError
-from vlmsearch.vlm.interfaces import ElicitationInterface, get_interface
+from vlmsearch.vlm.interfaces import get_interface
+from vlmsearch.vlm.interfaces.base import ElicitationInterface
 
 __all__ = [
-    "BACKENDS",
-    "QueryResult",
     "build_vlm",
-    "make_backend",
     "preset_backend",
-    "query_vlm",
 ]
 
 
@@ -149,7 +146,7 @@ def _embedded(
     **kw: Any,
 ) -> Backend:
     """The embedded VLM; `vlm` gives its profile and the constants set on top of it."""
-    from vlmsearch.vlm.embedded import EmbeddedVLM
+    from vlmsearch.vlm.embedded.model import EmbeddedVLM
 
     if base_url is not None:
         raise ConfigError("the embedded backend runs in-process; --base-url is for openai")

@@ -9,15 +9,14 @@ from __future__ import annotations
 from vlmsearch.world.attributes import (
     DEFAULT_VOCABULARY,
     PAPER_VOCABULARY,
-    AttributeFamily,
     Description,
-    Vocabulary,
     get_vocabulary,
     parse_description,
 )
 from vlmsearch.world.render import blur_sigma, degrade, render
 from vlmsearch.world.scenario import Candidate, Scenario, generate_scenario, is_hard_distractor
 from vlmsearch.world.sensor import OccupancyObservation, footprint_cells, sense
+from vlmsearch.world.vocabulary import AttributeFamily, Vocabulary
 
 __all__ = [
     "DEFAULT_VOCABULARY",

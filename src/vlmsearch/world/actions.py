@@ -14,7 +14,9 @@ import numpy as np
 from vlmsearch.errors import ConfigError
 from vlmsearch.world.grid import Cell
 
-__all__ = ["MOVES", "Action", "Cell", "Declare", "Move", "decode_action", "encode_action"]
+#: The action encoding is part of the environment API: `vlmsearch.env` publishes these names
+#: (their one home); the world defines them because its simulator applies them.
+__all__: list[str] = []
 
 
 #: The 8 motion primitives of eq. 2, in the order of the integer action encoding.

@@ -17,20 +17,11 @@ from functools import lru_cache
 from pathlib import Path
 
 from vlmsearch.errors import DescriptionError
-from vlmsearch.world.colors import COLOR_RGB
 from vlmsearch.world.vocabulary import AttributeFamily, Vocabulary
 from vlmsearch.world.vocabulary_file import builtin_vocabulary, load_vocabulary_file
 
 __all__ = [
-    "COLOR_RGB",
-    "DEFAULT_VOCABULARY",
-    "PAPER_VOCABULARY",
-    "AttributeFamily",
-    "Description",
     "Target",
-    "Vocabulary",
-    "get_vocabulary",
-    "parse_description",
 ]
 
 #: One described attribute's desired value(s) for the maths: the value's index in V_a

@@ -18,8 +18,9 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from vlmsearch.errors import DescriptionError
-from vlmsearch.world.attributes import DEFAULT_VOCABULARY, Description, Vocabulary
+from vlmsearch.world.attributes import DEFAULT_VOCABULARY, Description
 from vlmsearch.world.lexicon import Lexicon, Meaning, build_lexicon, tokenize
+from vlmsearch.world.vocabulary import Vocabulary
 
 __all__ = [
     "HEDGE_WEIGHT",

@@ -42,11 +42,8 @@ __all__ = [
     "SHAPES",
     "SIZE_STYLE",
     "Style",
-    "blur_sigma",
-    "degrade",
     "draw_style",
     "hue_angle",
-    "render",
 ]
 
 #: Neutral grey background (sRGB) before noise.

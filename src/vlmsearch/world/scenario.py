@@ -24,19 +24,11 @@ import numpy as np
 
 from vlmsearch.config import WorldConfig
 from vlmsearch.errors import ScenarioError
-from vlmsearch.world.attributes import (
-    Description,
-    Vocabulary,
-    get_vocabulary,
-    parse_description,
-)
+from vlmsearch.world.attributes import Description, get_vocabulary, parse_description
 from vlmsearch.world.render import DEFAULT_STYLE, Style, draw_style
+from vlmsearch.world.vocabulary import Vocabulary
 
 __all__ = [
-    "Candidate",
-    "Scenario",
-    "generate_scenario",
-    "is_hard_distractor",
     "style_rng",
 ]
 

@@ -17,7 +17,9 @@ import numpy as np
 
 from vlmsearch.config import SensorConfig
 
-__all__ = ["OccupancyObservation", "footprint_cells", "footprint_offsets", "sense"]
+__all__ = [
+    "footprint_offsets",
+]
 
 
 def footprint_offsets(radius: int) -> np.ndarray:

@@ -21,11 +21,12 @@ import numpy as np
 
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
-from vlmsearch.world.attributes import Description, Vocabulary
+from vlmsearch.world.attributes import Description
 from vlmsearch.world.grid import Cell
 from vlmsearch.world.render import degrade, render
 from vlmsearch.world.scenario import Candidate, Scenario, generate_scenario
 from vlmsearch.world.sensor import OccupancyObservation, sense
+from vlmsearch.world.vocabulary import Vocabulary
 
 __all__ = ["STREAMS", "Task", "World"]
 

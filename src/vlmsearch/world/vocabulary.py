@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 from vlmsearch.errors import DescriptionError
 
-__all__ = ["AttributeFamily", "Vocabulary"]
+__all__: list[str] = []
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,6 @@ from vlmsearch.vlm.base import (
     VLMResponse,
 )
 from vlmsearch.vlm.client.openai_wire import (  # the base URL rules live with the wire format
-    BASE_URL_ENV,
     OPENAI_API_BASE,
     cause,
     chat_params,
@@ -42,25 +41,17 @@ from vlmsearch.vlm.client.openai_wire import (  # the base URL rules live with t
     status_message,
 )
 from vlmsearch.vlm.client.ratelimit import RateLimiter, shared_limiter
-from vlmsearch.vlm.client.usage import UsageMeter, UsageSnapshot
-from vlmsearch.vlm.pricing import DEFAULT_PRICES, Pricing, price_for
+from vlmsearch.vlm.client.usage import UsageMeter
+from vlmsearch.vlm.pricing import Pricing, price_for
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from openai import OpenAI
 
 __all__ = [
-    "BASE_URL_ENV",
-    "DEFAULT_PRICES",
     "MAX_RETRY_AFTER_S",
     "NO_KEY_PLACEHOLDER",
-    "OPENAI_API_BASE",
     "OPENAI_CAPABILITIES",
     "OpenAIBackend",
-    "Pricing",
-    "UsageMeter",
-    "UsageSnapshot",
-    "price_for",
-    "resolve_base_url",
 ]
 
 # Kept importable from here (older code and tests): the wire helpers' former private names.

@@ -192,22 +192,16 @@ from vlmsearch.vlm.embedded.answers import (
     REFUSAL_TEXT,
     AnswerContext,
 )
-from vlmsearch.vlm.embedded.config import (
-    DEFAULT_PROFILE,
-    PROFILE_MODELS,
-    PROFILES,
-    PerceptionConfig,
-)
+from vlmsearch.vlm.embedded.config import DEFAULT_PROFILE, PROFILE_MODELS, PROFILES
 from vlmsearch.vlm.embedded.failure import (
     confident_reading,
     degradation,
     lapse_probability,
     misread,
 )
-from vlmsearch.vlm.embedded.model import EMBEDDED_CAPABILITIES, OVERRIDABLE, EmbeddedVLM
-from vlmsearch.vlm.embedded.perception import KNOWN_VALUES, Percept, distribution_from_percept
+from vlmsearch.vlm.embedded.model import EMBEDDED_CAPABILITIES, OVERRIDABLE
+from vlmsearch.vlm.embedded.perception import KNOWN_VALUES, distribution_from_percept
 from vlmsearch.vlm.embedded.persistent import fingerprint, persistent_rate_of, persistent_shift
-from vlmsearch.vlm.embedded.reading import read_question
 from vlmsearch.vlm.embedded.writers import (
     ANSWER_WRITERS,
     AnswerWriter,
@@ -232,11 +226,8 @@ __all__ = [
     "REFUSAL_TEXT",
     "AnswerContext",
     "AnswerWriter",
-    "EmbeddedVLM",
     "JSONAnswerWriter",
     "NoAnswerWriterError",
-    "Percept",
-    "PerceptionConfig",
     "Question",
     "answer_writer",
     "confident_reading",
@@ -247,6 +238,5 @@ __all__ = [
     "misread",
     "persistent_rate_of",
     "persistent_shift",
-    "read_question",
     "register_answer_writer",
 ]

@@ -24,11 +24,6 @@ from vlmsearch.vlm.embedded.config import PerceptionConfig
 from vlmsearch.vlm.embedded.perception import tempered
 
 __all__ = [
-    "FILLER_LOGPROB",
-    "FILLER_TOKENS",
-    "IMAGE_TOKENS",
-    "REFUSAL_TEXT",
-    "AnswerContext",
     "draw",
     "limit_tokens",
     "request_rng",

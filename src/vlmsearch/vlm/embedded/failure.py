@@ -20,11 +20,7 @@ from vlmsearch.vlm.embedded.perception import family_of, tempered
 from vlmsearch.vlm.embedded.persistent import persistent_shift
 
 __all__ = [
-    "confident_reading",
-    "degradation",
-    "lapse_probability",
     "lapse_rng",
-    "misread",
     "reading",
 ]
 

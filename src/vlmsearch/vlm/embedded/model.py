@@ -50,7 +50,9 @@ from vlmsearch.vlm.embedded.reading import recognise
 from vlmsearch.vlm.embedded.writers import Question, answer_writer
 from vlmsearch.vlm.pixels import check_image
 
-__all__ = ["EMBEDDED_CAPABILITIES", "OVERRIDABLE", "EmbeddedVLM", "model_name"]
+__all__ = [
+    "model_name",
+]
 
 #: What the embedded model supports (it is its own server's reference backend); it runs
 #: in-process, so it is `local` (free, CPU-bound) and declares no pricing.

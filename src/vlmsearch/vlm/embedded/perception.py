@@ -33,10 +33,7 @@ from vlmsearch.world.render import (
 
 __all__ = [
     "COLOR_HUE_DEG",
-    "KNOWN_VALUES",
     "N_SHAPE_RAYS",
-    "Percept",
-    "distribution_from_percept",
     "family_of",
     "percept_of",
     "prepare_prototypes",

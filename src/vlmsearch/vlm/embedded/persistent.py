@@ -19,7 +19,7 @@ from vlmsearch.vlm.base import AttributeQuery
 from vlmsearch.vlm.embedded.config import PerceptionConfig
 from vlmsearch.vlm.embedded.perception import COLOR_HUE_DEG, Percept, family_of
 
-__all__ = ["fingerprint", "persistent_rate_of", "persistent_shift"]
+__all__: list[str] = []
 
 _TWO64 = float(2**64)
 

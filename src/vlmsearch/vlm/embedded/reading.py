@@ -17,7 +17,10 @@ from typing import Any
 from vlmsearch.vlm.base import AttributeQuery
 from vlmsearch.vlm.embedded.writers import ANSWER_WRITERS, AnswerWriter, Question
 
-__all__ = ["Question", "answer_writers", "read_question", "recognise"]
+__all__ = [
+    "answer_writers",
+    "recognise",
+]
 
 
 def answer_writers() -> list[AnswerWriter]:

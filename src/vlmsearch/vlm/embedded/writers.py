@@ -25,14 +25,7 @@ from vlmsearch.vlm.base import AttributeQuery, CapabilityError, Choice
 from vlmsearch.vlm.embedded.answers import AnswerContext
 
 __all__ = [
-    "ANSWER_WRITERS",
-    "AnswerWriter",
-    "JSONAnswerWriter",
-    "NoAnswerWriterError",
-    "Question",
-    "answer_writer",
     "attributes_from_prompt",
-    "register_answer_writer",
 ]
 
 W = TypeVar("W", bound="type[AnswerWriter]")

@@ -32,39 +32,23 @@ from typing import Any
 from vlmsearch.errors import ConfigError
 from vlmsearch.registry import parse_spec
 from vlmsearch.vlm.errors import UnknownInterfaceError
+
+# the family modules register their classes on import, in the paper's order (the classes'
+# one home is `vlmsearch.vlm`)
+from vlmsearch.vlm.interfaces import direct, sampling, token_logprob, verbal  # noqa: F401
 from vlmsearch.vlm.interfaces.base import (
     FULL_CAPABILITIES,
     INTERFACES,
     SYSTEM_PROMPT,
     ElicitationInterface,
 )
-
-# the family modules register their classes on import, in the paper's order
-from vlmsearch.vlm.interfaces.direct import DirectProbability, DirectScore
 from vlmsearch.vlm.interfaces.parsing import load_json_answer
-from vlmsearch.vlm.interfaces.sampling import SamplingConsistency
-from vlmsearch.vlm.interfaces.token_logprob import (
-    TOKEN_LOGPROB_EPS,
-    TokenLogprobInterface,
-    option_labels,
-)
-from vlmsearch.vlm.interfaces.verbal import VerbalTop1, VerbalTopK
+from vlmsearch.vlm.interfaces.token_logprob import option_labels
 
 __all__ = [
     "FULL_CAPABILITIES",
-    "INTERFACES",
     "PAPER_INTERFACES",
     "SYSTEM_PROMPT",
-    "TOKEN_LOGPROB_EPS",
-    "DirectProbability",
-    "DirectScore",
-    "ElicitationInterface",
-    "SamplingConsistency",
-    "TokenLogprobInterface",
-    "VerbalTop1",
-    "VerbalTopK",
-    "get_interface",
-    "interface_names",
     "load_json_answer",
     "option_labels",
 ]

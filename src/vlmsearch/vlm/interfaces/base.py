@@ -29,10 +29,6 @@ from vlmsearch.vlm.errors import RefusalError
 from vlmsearch.vlm.interfaces.parsing import attribute_entry, load_json_answer
 
 __all__ = [
-    "FULL_CAPABILITIES",
-    "INTERFACES",
-    "SYSTEM_PROMPT",
-    "ElicitationInterface",
     "attribute_block",
     "check_attributes",
     "object_schema",

@@ -23,7 +23,7 @@ from vlmsearch.vlm.interfaces.base import (
 )
 from vlmsearch.vlm.interfaces.parsing import value_table
 
-__all__ = ["DirectProbability", "DirectScore"]
+__all__: list[str] = []
 
 
 def _table_example(attributes: Sequence[AttributeQuery], placeholder: str) -> str:

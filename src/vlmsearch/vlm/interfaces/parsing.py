@@ -29,7 +29,6 @@ __all__ = [
     "answer_number",
     "as_confidence",
     "attribute_entry",
-    "load_json_answer",
     "value_index",
     "value_table",
 ]

@@ -27,7 +27,7 @@ from vlmsearch.vlm.interfaces.base import (
 )
 from vlmsearch.vlm.interfaces.parsing import attribute_entry, load_json_answer, value_index
 
-__all__ = ["SamplingConsistency"]
+__all__: list[str] = []
 
 
 @INTERFACES.register("sampling")

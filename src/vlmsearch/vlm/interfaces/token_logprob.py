@@ -27,7 +27,9 @@ from vlmsearch.vlm.interfaces.base import (
 )
 from vlmsearch.vlm.interfaces.parsing import REFUSAL_RE
 
-__all__ = ["TOKEN_LOGPROB_EPS", "TokenLogprobInterface", "option_labels", "option_order"]
+__all__ = [
+    "option_order",
+]
 
 #: Token-Logprob: a label whose probability is below this (including a label absent
 #: from `top_logprobs`) is raised to it before renormalizing over the K labels. It is

@@ -19,7 +19,7 @@ from vlmsearch.vlm.interfaces.base import (
 )
 from vlmsearch.vlm.interfaces.parsing import answer_number, as_confidence, value_index
 
-__all__ = ["VerbalTop1", "VerbalTopK"]
+__all__: list[str] = []
 
 
 @INTERFACES.register("verbal-top1")

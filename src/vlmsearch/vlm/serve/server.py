@@ -30,12 +30,7 @@ from vlmsearch.vlm.base import Backend, Choice, VLMRequest, VLMResponse
 from vlmsearch.vlm.description_llm import answer_parser_request, is_parser_request
 from vlmsearch.vlm.serve.provider_sim import ProviderSim
 from vlmsearch.vlm.serve.request_body import (
-    MAX_COMPLETION_TOKENS,
-    MAX_IMAGE_PIXELS,
-    MAX_N,
-    MAX_TOP_LOGPROBS,
     RequestError,
-    decode_image_url,
     is_int,
     is_json_media_type,
     parse_chat_request,
@@ -55,19 +50,12 @@ else:
 
 __all__ = [
     "DEFAULT_MAX_BODY_BYTES",
-    "MAX_COMPLETION_TOKENS",
-    "MAX_IMAGE_PIXELS",
-    "MAX_N",
-    "MAX_TOP_LOGPROBS",
     "Fault",
     "FaultHook",
-    "RequestError",
     "ServerThread",
     "completion_body",
     "create_app",
-    "decode_image_url",
     "error_body",
-    "parse_chat_request",
     "set_nodelay",
 ]
 
@@ -244,7 +232,7 @@ def create_app(
     if not is_int(max_body_bytes) or max_body_bytes < 1:
         raise ConfigError(f"max_body_bytes must be a positive integer, got {max_body_bytes!r}")
     if backend is None:
-        from vlmsearch.vlm.embedded import EmbeddedVLM
+        from vlmsearch.vlm.embedded.model import EmbeddedVLM
 
         backend = EmbeddedVLM()
     served: Backend = backend
