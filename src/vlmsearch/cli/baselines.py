@@ -48,7 +48,7 @@ def baseline_study(
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
     sets: list[str] | None = SET_OPTION,
-    backend: str = BACKEND_OPTION,
+    backend: str | None = BACKEND_OPTION,
     model_name: str | None = MODEL_OPTION,
     base_url: str | None = BASE_URL_OPTION,
     capabilities: str | None = CAPABILITIES_OPTION,
@@ -64,7 +64,14 @@ def baseline_study(
     from vlmsearch.study.baselines import default_groups, run_baseline_study, table_lines
     from vlmsearch.study.executors import make_executor
 
-    p = effective_preset(preset, sets)
+    p = effective_preset(
+        preset,
+        sets,
+        backend=backend,
+        model=model_name,
+        base_url=base_url,
+        capabilities=capabilities,
+    )
     with_pouct = pouct and pomdp_available()
     if pouct and not with_pouct:
         typer.echo(f"POUCT skipped: {MISSING}", err=True)
@@ -75,9 +82,7 @@ def baseline_study(
     make_executor(executor, workers=workers)
     check_workers(workers)
     check_out_dir(out)
-    spec = study_backend(
-        backend, model_name, base_url, capabilities, yes, "the baseline study", p
-    ) or backend_spec("embedded", None, None, None, False, p)  # as before the options
+    spec = study_backend(p, yes, "the baseline study") or backend_spec(p, None, False)
     model = (
         None
         if calibration is None

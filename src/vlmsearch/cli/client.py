@@ -13,6 +13,7 @@ import typer
 
 from vlmsearch.cli import fail
 from vlmsearch.cli.checks import number
+from vlmsearch.cli.options import same_as
 
 if TYPE_CHECKING:  # pragma: no cover - imported on use to keep --help fast
     from vlmsearch.config import Preset
@@ -20,15 +21,19 @@ if TYPE_CHECKING:  # pragma: no cover - imported on use to keep --help fast
     from vlmsearch.study.concurrency import ClientLimits
 
 __all__ = [
+    "BACKEND_HELP",
     "BACKEND_OPTION",
+    "BASE_URL_HELP",
     "BASE_URL_OPTION",
     "CAPABILITIES_OPTION",
     "CONCURRENCY_OPTION",
+    "MODEL_HELP",
     "MODEL_OPTION",
     "RPM_OPTION",
     "TPM_OPTION",
     "YES_OPTION",
     "client_limits",
+    "confirm_remote",
     "study_backend",
 ]
 
@@ -59,57 +64,80 @@ CAPABILITIES_OPTION: Any = typer.Option(
     None,
     "--capabilities",
     help="What the server lacks, comma-separated: no-n, no-logprobs, no-json-schema "
-    "(e.g. Ollama, llama.cpp: no-n,no-logprobs).",
+    "(e.g. Ollama, llama.cpp: no-n,no-logprobs). " + same_as("--capabilities"),
 )
 
 
-#: The VLM options of every study command (`study_backend` reads them).
-BACKEND_OPTION: Any = typer.Option(
-    "embedded",
-    "--backend",
-    help="VLM backend: embedded (offline, default; models a chat VLM's confident mistakes), "
-    "embedded-ideal (its perception alone) or openai (any OpenAI-compatible server).",
+#: The VLM options of every study command: aliases of the preset's `backend.*` keys
+#: (`options.FLAG_KEYS`), None = the preset's, so a `--set backend.kind=...` is not overridden.
+BACKEND_HELP = (
+    "VLM backend (default: the preset's, embedded): embedded (offline; models a chat VLM's "
+    "confident mistakes), embedded-ideal (its perception alone) or openai (any "
+    "OpenAI-compatible server; the key from $OPENAI_API_KEY). " + same_as("--backend")
 )
-MODEL_OPTION: Any = typer.Option(
-    None, "--model", help="Model name (openai default: gpt-4o-mini; embedded: its built-in one)."
+MODEL_HELP = (
+    "Model name (default: the preset's; openai: gpt-4o-mini; embedded: its built-in one). "
+    + same_as("--model")
 )
-BASE_URL_OPTION: Any = typer.Option(
-    None,
-    "--base-url",
-    help="OpenAI-compatible server URL ending in /v1 (vLLM, Ollama, `vlmsearch vlm serve`).",
+BASE_URL_HELP = (
+    "OpenAI-compatible server URL ending in /v1 (vLLM, Ollama, `vlmsearch vlm serve`). "
+    + same_as("--base-url")
 )
+BACKEND_OPTION: Any = typer.Option(None, "--backend", help=BACKEND_HELP)
+MODEL_OPTION: Any = typer.Option(None, "--model", help=MODEL_HELP)
+BASE_URL_OPTION: Any = typer.Option(None, "--base-url", help=BASE_URL_HELP)
 YES_OPTION: Any = typer.Option(False, "--yes", "-y", help="Do not ask before paid requests.")
 
 
 def study_backend(
-    backend: str,
-    model: str | None,
-    base_url: str | None,
-    capabilities: str | None,
-    yes: bool,
-    what: str,
-    preset: Preset | None = None,
+    preset: Preset, yes: bool, what: str, *, with_vlm: bool = True
 ) -> BackendSpec | None:
-    """The study's VLM from the backend options, checked before any file is written.
+    """The study's VLM: `preset`'s `backend` section (where --backend, --model, --base-url
+    and --capabilities have gone, `options.FLAG_KEYS`), checked before any file is written.
 
-    None when they name the default embedded VLM, so the study builds its own, as it did
-    before these options (its config.json, and so its resume, unchanged). With `preset`,
-    the spec carries its `vlm` section. A remote backend asks before `what` sends requests
-    (``--yes`` skips the question).
+    None when it is the default embedded VLM, so the study builds its own, as it did
+    before these options (its config.json, and so its resume, unchanged). With `with_vlm`
+    the spec carries the preset's `vlm` section too. A remote backend asks before `what`
+    sends requests (``--yes`` skips the question).
     """
-    from vlmsearch.cli import confirm
     from vlmsearch.cli.search import backend_spec
-    from vlmsearch.study.backends import BackendSpec, build_backend
+    from vlmsearch.config import BackendConfig
+    from vlmsearch.study.backends import build_backend
     from vlmsearch.vlm.base import is_local
 
-    client_limits(backend, 1, None, None, capabilities)
-    spec = backend_spec(backend, model, base_url, None, False, None, capabilities)
-    if spec == BackendSpec():
+    b = preset.backend
+    client_limits(b.kind, 1, None, None, b.capabilities)
+    if b == BackendConfig():
         return None
+    spec = backend_spec(preset, None, False, with_vlm=with_vlm)
     if not is_local(build_backend(spec)):
-        typer.echo(f"{what} asks {spec.model or 'gpt-4o-mini'} at {spec.base_url}", err=True)
-        confirm("Send these requests?", yes)
-    return spec if preset is None else spec.for_preset(preset)
+        _ask(what, spec.model, spec.base_url, yes)
+    return spec
+
+
+def confirm_remote(preset: Preset, yes: bool, what: str) -> None:
+    """Ask before `what` sends requests to `preset`'s VLM when it is remote (not the
+    in-process embedded ones); ``--yes`` skips the question. The key stays in the
+    environment ($OPENAI_API_KEY), never in the preset."""
+    from vlmsearch.config import IN_PROCESS_BACKENDS
+
+    b = preset.backend
+    client_limits(b.kind, 1, None, None, b.capabilities)
+    if b.kind in IN_PROCESS_BACKENDS:
+        return
+    base_url = b.base_url
+    if b.kind == "openai":
+        from vlmsearch.vlm.client.openai_backend import resolve_base_url
+
+        base_url = resolve_base_url(base_url)
+    _ask(what, b.model, base_url, yes)
+
+
+def _ask(what: str, model: str | None, base_url: str | None, yes: bool) -> None:
+    from vlmsearch.cli import confirm
+
+    typer.echo(f"{what} asks {model or 'gpt-4o-mini'} at {base_url}", err=True)
+    confirm("Send these requests?", yes)
 
 
 def client_limits(
@@ -119,7 +147,8 @@ def client_limits(
     tpm: float | None,
     capabilities: str | None,
 ) -> ClientLimits:
-    """The run's `ClientLimits`, after checking every client option for `backend`."""
+    """The run's `ClientLimits`, after checking every client option for the backend kind
+    `backend` (the preset's `backend.kind`; `capabilities` its `backend.capabilities`)."""
     from vlmsearch.study.concurrency import ClientLimits, backend_options
     from vlmsearch.vlm.base import CAPABILITY_FLAGS, Capabilities, parse_capabilities
 

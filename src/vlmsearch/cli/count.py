@@ -50,7 +50,7 @@ def count_study(
     executor: str = typer.Option("local", help="local (process pool) or serial."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
-    backend: str = BACKEND_OPTION,
+    backend: str | None = BACKEND_OPTION,
     model: str | None = MODEL_OPTION,
     base_url: str | None = BASE_URL_OPTION,
     capabilities: str | None = CAPABILITIES_OPTION,
@@ -63,7 +63,10 @@ def count_study(
     from vlmsearch.study.store import check_study_kind
     from vlmsearch.study.sweep import cell_preset, grid_cells
 
-    base = effective_preset(preset, sets)  # --trials: an argument (options.FLAG_KEYS)
+    # --trials: an argument; the VLM flags: aliases of backend.* (options.FLAG_KEYS)
+    base = effective_preset(
+        preset, sets, backend=backend, model=model, base_url=base_url, capabilities=capabilities
+    )
     if condition is not None and conditions not in (condition, _DEFAULT_CONDITION):
         fail("give the planner once, with --conditions")
     spec_text = condition if condition is not None else conditions
@@ -82,7 +85,7 @@ def count_study(
     check_workers(workers)
     check_out_dir(out)
     check_study_kind(out, "sweep")
-    spec = study_backend(backend, model, base_url, capabilities, yes, "the count study")
+    spec = study_backend(base, yes, "the count study", with_vlm=False)
     res = run_count_study(
         base,
         out,

@@ -10,6 +10,14 @@ import typer
 
 from vlmsearch.cli import fail
 from vlmsearch.cli.checks import check_out_file, number, seed_option
+from vlmsearch.cli.client import (
+    BACKEND_OPTION,
+    BASE_URL_OPTION,
+    CAPABILITIES_OPTION,
+    MODEL_OPTION,
+    YES_OPTION,
+    confirm_remote,
+)
 from vlmsearch.cli.describe import LENIENT_HELP, VOCABULARY_HELP, read_description
 from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset, same_as
@@ -87,6 +95,11 @@ def episode(
         None, help=f"{VOCABULARY_HELP} Default: preset's. {same_as('--vocabulary')}"
     ),
     lenient: bool = typer.Option(False, help=LENIENT_HELP),
+    backend: str | None = BACKEND_OPTION,
+    vlm_model: str | None = MODEL_OPTION,
+    base_url: str | None = BASE_URL_OPTION,
+    capabilities: str | None = CAPABILITIES_OPTION,
+    yes: bool = YES_OPTION,
     sets: list[str] | None = SET_OPTION,
 ) -> None:
     """Run one episode: move, sense, query the VLM, fuse, until max π >= η or T_max.
@@ -101,8 +114,8 @@ def episode(
     if description is not None:
         vocab = vocabulary or effective_preset(preset, sets, world=False).world.vocabulary
         description = read_description(description, vocab, lenient)
-    # --vocabulary, --description, --horizon, --interface, --planner: aliases of their
-    # --set keys
+    # --vocabulary, --description, --horizon, --interface, --planner and the VLM flags:
+    # aliases of their --set keys
     p = effective_preset(
         preset,
         sets,
@@ -111,6 +124,10 @@ def episode(
         horizon=horizon,
         interface=interface,
         planner=planner,
+        backend=backend,
+        model=vlm_model,
+        base_url=base_url,
+        capabilities=capabilities,
     )
     # unknown: one line listing the registered planners
     name, params = parse_planner(p.planner.spec)
@@ -141,6 +158,7 @@ def episode(
 
     check_out_file(trace, "--trace", TRACE_SUFFIXES)
     wants_replay = replay is not None or gif is not None or mp4 is not None
+    confirm_remote(p, yes, "the episode")
     if p.team.robots > 1:  # a team of robots (docs/team.md)
         from vlmsearch.cli.team import team_episode
 

@@ -59,10 +59,12 @@ FLAG_KEYS: dict[str, str] = {
     "--description": "world.description",
     "--hard-fraction": "world.hard_fraction",
     "--planner": "planner.spec",
-    # TODO(issue 26): the study commands' --backend/--model/--base-url/--capabilities are
-    # still overrides of the preset's backend section (`cli.search.backend_spec`), not yet
-    # passed through effective_preset; their keys: backend.kind, backend.model,
-    # backend.base_url, backend.capabilities
+    # the VLM: a study's BackendSpec is then built from the preset alone (`cli.search.
+    # backend_spec`), so `--backend X` and `--set backend.kind=X` write one config.json
+    "--backend": "backend.kind",
+    "--model": "backend.model",
+    "--base-url": "backend.base_url",
+    "--capabilities": "backend.capabilities",
 }
 
 
@@ -145,20 +147,17 @@ def effective_preset(
         _print_keys(base)
         raise typer.Exit(0)
     given = {k: v for k, v in flags.items() if v is not None}
+    flag_items = flag_sets(given)
     try:
-        preset = apply_overrides(base, flag_sets(given))
-        if "vocabulary" in given:  # its own message, not one about a later --set
-            get_vocabulary(preset.world.vocabulary)
-        if "interface" in given:
-            get_interface(preset.search.interface)
-    except VlmsearchError as exc:  # name the flag the user typed, not its key
-        msg = str(exc)
-        if not msg.startswith("--set "):
-            raise
-        shown = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in given.items())
-        raise ConfigError(f"{shown}: {_without_key(msg)}") from None
+        # one application, so a flag and a --set complete each other as two --set items
+        # would (`--base-url URL --set backend.kind=openai`); the --set items still win
+        preset: Preset | None = apply_overrides(base, flag_items + items)
+    except VlmsearchError:
+        preset = None
+    _check_flags(base, flag_items, given, preset)
     try:
-        preset = apply_overrides(preset, items)
+        if preset is None:  # the flags are fine (checked above): a --set item is wrong
+            preset = apply_overrides(apply_overrides(base, flag_items), items)
         _check(preset, world=world)
     except VlmsearchError as exc:
         msg = str(exc)
@@ -166,6 +165,32 @@ def effective_preset(
             raise
         raise ConfigError(f"--set {' '.join(items)}: {msg}") from None
     return preset
+
+
+def _check_flags(
+    base: Preset, flag_items: list[str], given: dict[str, Any], preset: Preset | None
+) -> None:
+    """Raise a mistake in the flags alone, naming the flags the user typed, not their keys.
+
+    `preset` is the preset with the flags and the --set items (None: they fail together).
+    A flag that is wrong only without some --set item is not a mistake (the --set made it
+    right), nor a vocabulary or interface that a --set replaced.
+    """
+    if not given:
+        return
+    shown = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in given.items())
+    try:
+        alone = apply_overrides(base, flag_items)
+    except VlmsearchError as exc:
+        if preset is not None:  # a --set item completed the flags
+            return
+        raise ConfigError(f"{shown}: {_without_key(str(exc))}") from None
+    for name, value_of, lookup in (
+        ("vocabulary", lambda p: p.world.vocabulary, get_vocabulary),
+        ("interface", lambda p: p.search.interface, get_interface),
+    ):  # their own message, not one about a later --set
+        if name in given and (preset is None or value_of(preset) == value_of(alone)):
+            lookup(value_of(alone))
 
 
 def _without_key(msg: str) -> str:

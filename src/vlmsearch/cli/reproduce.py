@@ -9,8 +9,11 @@ import typer
 
 from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
 from vlmsearch.cli.client import (
+    BACKEND_OPTION,
+    BASE_URL_OPTION,
     CAPABILITIES_OPTION,
     CONCURRENCY_OPTION,
+    MODEL_OPTION,
     RPM_OPTION,
     TPM_OPTION,
     client_limits,
@@ -31,11 +34,9 @@ def reproduce(
     trials: int | None = typer.Option(None, min=1, help="Override trials per condition."),
     workers: int | None = typer.Option(None, min=1, help="Search worker processes."),
     executor: str = typer.Option("local", help="local, serial or ray."),
-    backend: str = typer.Option(
-        "embedded", help="VLM backend: embedded (chat profile), embedded-ideal, or openai."
-    ),
-    model: str | None = typer.Option(None, help="Model for --backend openai (gpt-4o-mini)."),
-    base_url: str | None = typer.Option(None, help="OpenAI-compatible server URL."),
+    backend: str | None = BACKEND_OPTION,
+    model: str | None = MODEL_OPTION,
+    base_url: str | None = BASE_URL_OPTION,
     yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before paid requests."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bars."),
     concurrency: int = CONCURRENCY_OPTION,
@@ -55,13 +56,16 @@ def reproduce(
     from vlmsearch.study.reproduce import reproduce as run_reproduce
     from vlmsearch.vlm.interfaces import get_interface
 
-    p = effective_preset(preset, sets)
+    p = effective_preset(
+        preset, sets, backend=backend, model=model, base_url=base_url, capabilities=capabilities
+    )  # FLAG_KEYS
+    b = p.backend
     if trials is None and sets_field(sets, "trials"):
         trials = p.trials
     # every argument of every stage is checked before the first stage spends a query
     get_interface(interface)
     check_seed_range(seed, trials or (QUICK if quick else FULL).trials)
-    limits = client_limits(backend, concurrency, rpm, tpm, capabilities)
+    limits = client_limits(b.kind, concurrency, rpm, tpm, b.capabilities)
     make_executor(executor, workers=workers, concurrency=concurrency)
     check_workers(workers)
     check_out_dir(out)
@@ -79,16 +83,16 @@ def reproduce(
         trials=trials,
         workers=workers,
         executor=executor,
-        backend=backend,
-        model=model,
-        base_url=base_url,
+        backend=b.kind,
+        model=b.model,
+        base_url=b.base_url,
         progress=progress,
-        confirm=confirm if backend == "openai" else None,
+        confirm=confirm if b.kind == "openai" else None,
         on_stage=typer.echo,
         concurrency=limits.concurrency,
         rpm=limits.rpm,
         tpm=limits.tpm,
-        capabilities=capabilities.strip() if capabilities else None,
+        capabilities=b.capabilities,
     )
     print_summary(result.summary)
     typer.echo(result.usage)

@@ -18,8 +18,11 @@ from vlmsearch.cli.checks import (
     seed_option,
 )
 from vlmsearch.cli.client import (
+    BACKEND_OPTION,
+    BASE_URL_OPTION,
     CAPABILITIES_OPTION,
     CONCURRENCY_OPTION,
+    MODEL_OPTION,
     RPM_OPTION,
     TPM_OPTION,
     client_limits,
@@ -43,39 +46,31 @@ EST_QUERIES_PER_TRIAL = 25
 
 
 def backend_spec(
-    backend: str,
-    model: str | None,
-    base_url: str | None,
-    cache: Path | None,
-    replay: bool,
-    preset: Preset | None = None,
-    capabilities: str | None = None,
+    preset: Preset, cache: Path | None, replay: bool, *, with_vlm: bool = True
 ) -> BackendSpec:
-    """The study's `BackendSpec`, with `preset`'s `vlm` and `backend` sections when given.
+    """The study's `BackendSpec`: `preset`'s `backend` section (and with `with_vlm` its
+    `vlm` section), plus where answers come from (--cache, --replay).
 
-    The flags override the preset's ``backend.*`` keys; ``--backend embedded`` (the
-    flag's default) leaves ``backend.kind`` to the preset. For ``openai`` without
-    --base-url, $OPENAI_BASE_URL is resolved here (as the openai client resolves it), so
-    config.json records the server the study talked to.
+    The VLM flags are already in the preset (`options.FLAG_KEYS`), so ``--backend X`` and
+    ``--set backend.kind=X`` make one spec. For ``openai`` without a base URL,
+    $OPENAI_BASE_URL is resolved here (as the openai client resolves it), so config.json
+    records the server the study talked to.
     """
+    from vlmsearch.config import BackendConfig
     from vlmsearch.study.search_study import BackendSpec
-    from vlmsearch.vlm.query import BACKENDS
 
     if replay and cache is None:
         fail("--replay needs --cache PATH")
     check_cache(cache)
-    spec = BackendSpec(
-        kind=None if backend == "embedded" else backend,
-        model=model,
-        base_url=base_url,
-        cache_path=str(cache) if cache else None,
-        replay=replay,
-        capabilities=capabilities.strip() if capabilities else None,
-    )
-    if preset is not None:
+    b = preset.backend
+    spec = BackendSpec(cache_path=str(cache) if cache else None, replay=replay)
+    if with_vlm:
         spec = spec.for_preset(preset)
-    if spec.backend_kind not in BACKENDS:
-        fail(f"unknown backend {spec.backend_kind!r}; known: {', '.join(BACKENDS)}")
+    else:  # the backend section alone (the sweep builds each cell's VLM with its preset)
+        kind = None if b.kind == BackendConfig().kind else b.kind  # as recorded before
+        spec = dataclasses.replace(
+            spec, kind=kind, model=b.model, base_url=b.base_url, capabilities=b.capabilities
+        )
     if spec.backend_kind == "openai":
         from vlmsearch.vlm.client.openai_backend import resolve_base_url
 
@@ -123,11 +118,9 @@ def search_study(
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     address: str | None = typer.Option(None, help="Ray cluster address (default: start local)."),
     save_traces: bool = typer.Option(False, help="Write one JSON-lines trace per trial."),
-    backend: str = typer.Option(
-        "embedded", help="VLM backend: embedded (chat profile), embedded-ideal, or openai."
-    ),
-    model: str | None = typer.Option(None, help="Model name for --backend openai."),
-    base_url: str | None = typer.Option(None, help="OpenAI-compatible server URL."),
+    backend: str | None = BACKEND_OPTION,
+    model: str | None = MODEL_OPTION,
+    base_url: str | None = BASE_URL_OPTION,
     cache: Path | None = typer.Option(None, help="SQLite response cache file."),
     replay: bool = typer.Option(False, help="Answer only from --cache; no backend call."),
     yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before paid queries."),
@@ -159,19 +152,22 @@ def search_study(
     from vlmsearch.vlm.base import is_local
     from vlmsearch.vlm.interfaces import get_interface
 
-    # --trials and --interface stay arguments here, not preset fields (`options.FLAG_KEYS`)
-    p = effective_preset(preset, sets)
+    # --trials and --interface stay arguments here, not preset fields; the VLM flags are
+    # aliases of backend.* (`options.FLAG_KEYS`)
+    p = effective_preset(
+        preset, sets, backend=backend, model=model, base_url=base_url, capabilities=capabilities
+    )
     conds = parse_conditions(conditions)
     iface = interface or p.search.interface
     get_interface(iface)
     check_seed_range(seed, trials or p.trials)
     # before any file or query
-    limits = client_limits(backend, concurrency, rpm, tpm, capabilities)
+    limits = client_limits(p.backend.kind, concurrency, rpm, tpm, p.backend.capabilities)
     make_executor(executor, workers=workers, address=address, concurrency=concurrency)
     check_workers(workers)
     check_out_dir(out)
     check_study_kind(out, "search")
-    spec = backend_spec(backend, model, base_url, cache, replay, p, capabilities)
+    spec = backend_spec(p, cache, replay)
     model_dict = (
         None
         if calibration is None

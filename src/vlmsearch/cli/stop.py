@@ -50,7 +50,7 @@ def calibrate_stop(
     ),
     executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
-    backend: str = BACKEND_OPTION,
+    backend: str | None = BACKEND_OPTION,
     model_name: str | None = MODEL_OPTION,
     base_url: str | None = BASE_URL_OPTION,
     capabilities: str | None = CAPABILITIES_OPTION,
@@ -68,12 +68,19 @@ def calibrate_stop(
     from vlmsearch.study.executors import make_executor
     from vlmsearch.study.stop_calibration import run_stop_calibration
 
-    p = effective_preset(preset, sets)
+    p = effective_preset(
+        preset,
+        sets,
+        backend=backend,
+        model=model_name,
+        base_url=base_url,
+        capabilities=capabilities,
+    )
     cond = parse_condition(planner)
     make_executor(executor, workers=workers)
     check_workers(workers)
     check_out_file(out, "--out")
-    spec = study_backend(backend, model_name, base_url, capabilities, yes, "the calibration")
+    spec = study_backend(p, yes, "the calibration", with_vlm=False)
     model = (
         None
         if calibration is None
@@ -120,7 +127,7 @@ def stop_study(
     out: Path = typer.Option(Path("results/stop-study"), "--out", "-o", help="Output folder."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
-    backend: str = BACKEND_OPTION,
+    backend: str | None = BACKEND_OPTION,
     model_name: str | None = MODEL_OPTION,
     base_url: str | None = BASE_URL_OPTION,
     capabilities: str | None = CAPABILITIES_OPTION,
@@ -132,7 +139,14 @@ def stop_study(
     from vlmsearch.study.conditions import parse_conditions
     from vlmsearch.study.stop_study import run_stop_study
 
-    p = effective_preset(preset, sets)
+    p = effective_preset(
+        preset,
+        sets,
+        backend=backend,
+        model=model_name,
+        base_url=base_url,
+        capabilities=capabilities,
+    )
     conds = parse_conditions(conditions)
     try:
         eps_values = tuple(float(e) for e in eps.split(",") if e.strip())
@@ -142,7 +156,7 @@ def stop_study(
         raise ConfigError("--eps values and --delta must be in (0, 1)")
     check_workers(workers)
     check_out_dir(out)
-    spec = study_backend(backend, model_name, base_url, capabilities, yes, "the stop study")
+    spec = study_backend(p, yes, "the stop study", with_vlm=False)
     model = (
         None
         if calibration is None

@@ -18,7 +18,15 @@ from vlmsearch.cli.checks import (
     number,
     seed_option,
 )
-from vlmsearch.cli.client import CAPABILITIES_OPTION, CONCURRENCY_OPTION, RPM_OPTION, TPM_OPTION
+from vlmsearch.cli.client import (
+    BACKEND_OPTION,
+    BASE_URL_OPTION,
+    CAPABILITIES_OPTION,
+    CONCURRENCY_OPTION,
+    MODEL_OPTION,
+    RPM_OPTION,
+    TPM_OPTION,
+)
 from vlmsearch.cli.lazy import command_app
 from vlmsearch.cli.options import SET_OPTION, effective_preset, same_as
 from vlmsearch.config import Preset
@@ -30,12 +38,6 @@ commands = command_app()
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from vlmsearch.study.targets import BlurSpec
 
-_BACKEND_HELP = (
-    "VLM backend: embedded (offline, default; models a chat VLM's confident mistakes), "
-    "embedded-ideal (its perception alone) or openai (any OpenAI-compatible server)."
-)
-_MODEL_HELP = "Model name (openai default: gpt-4o-mini; embedded: its built-in model)."
-_BASE_URL_HELP = "OpenAI-compatible server URL ending in /v1 (vLLM, Ollama, `vlmsearch vlm serve`)."
 _CACHE_HELP = (
     "SQLite response cache: answers are stored and a rerun replays them for free "
     "(default with --backend openai: a cache file beside the output)."
@@ -51,10 +53,13 @@ _IMAGE_SIZE_HELP = "Image side in pixels (default: the preset's). " + same_as("-
 
 
 def _study_preset(
-    name: str, vocabulary: str | None, image_size: int | None, sets: list[str] | None
+    name: str, vocabulary: str | None, image_size: int | None, sets: list[str] | None, **vlm: Any
 ) -> Preset:
-    """The effective preset: `--vocabulary`/`--image-size` are `--set` aliases (`FLAG_KEYS`)."""
-    return effective_preset(name, sets, world=False, vocabulary=vocabulary, image_size=image_size)
+    """The effective preset: `--vocabulary`/`--image-size` and the VLM flags `vlm`
+    (--backend, --model, --base-url, --capabilities) are `--set` aliases (`FLAG_KEYS`)."""
+    return effective_preset(
+        name, sets, world=False, vocabulary=vocabulary, image_size=image_size, **vlm
+    )
 
 
 def _blur(text: str, preset: Preset) -> BlurSpec:
@@ -76,15 +81,12 @@ def _blur(text: str, preset: Preset) -> BlurSpec:
 
 
 def _backend(
-    backend: str,
-    model: str | None,
-    base_url: str | None,
     workers: int | None,
     preset: Preset,
-    client: tuple[int, float | None, float | None, str | None] = (1, None, None, None),
+    client: tuple[int, float | None, float | None] = (1, None, None),
 ) -> Any:
-    """The VLM backend, the embedded one with `preset`'s `vlm` section; `client` is
-    (--concurrency, --rpm, --tpm, --capabilities)."""
+    """The VLM backend of `preset`'s `backend` and `vlm` sections; `client` is
+    (--concurrency, --rpm, --tpm)."""
     from vlmsearch.cli.client import client_limits
     from vlmsearch.cli.search import backend_spec
     from vlmsearch.study.search_study import build_backend
@@ -92,10 +94,10 @@ def _backend(
     if workers is not None and workers < 1:
         fail(f"--workers must be >= 1, got {workers}")
     check_workers(workers)
-    limits = client_limits(backend, *client)
+    limits = client_limits(preset.backend.kind, *client, preset.backend.capabilities)
     if limits.concurrency > 1 and workers is not None and workers != limits.concurrency:
         fail("--workers and --concurrency both set the requests in flight here: give one")
-    spec = backend_spec(backend, model, base_url, None, False, preset, client[3])
+    spec = backend_spec(preset, None, False)
     return build_backend(spec, limits)
 
 
@@ -123,9 +125,9 @@ def _default_workers(backend: Any, workers: int | None, concurrency: int = 1) ->
 @commands.command("interface")
 def interface_study(
     out: Path = typer.Option(Path("results/interface-study"), "--out", "-o", help="Output folder."),
-    backend: str = typer.Option("embedded", help=_BACKEND_HELP),
-    model: str | None = typer.Option(None, help=_MODEL_HELP),
-    base_url: str | None = typer.Option(None, help=_BASE_URL_HELP),
+    backend: str | None = BACKEND_OPTION,
+    model: str | None = MODEL_OPTION,
+    base_url: str | None = BASE_URL_OPTION,
     n_targets: int = typer.Option(500, min=1, help="Targets per condition (the paper: 500)."),
     interfaces: str = typer.Option(
         "all",
@@ -176,12 +178,15 @@ def interface_study(
     )
     from vlmsearch.study.store import check_study_kind
 
-    p = _study_preset(preset, vocabulary, image_size, sets)
+    p = _study_preset(
+        preset, vocabulary, image_size, sets,
+        backend=backend, model=model, base_url=base_url, capabilities=capabilities,
+    )  # fmt: skip
     names = parse_interfaces(interfaces)
     blur_spec = _blur(blur, p)
-    be = _backend(backend, model, base_url, workers, p, (concurrency, rpm, tpm, capabilities))
+    be = _backend(workers, p, (concurrency, rpm, tpm))
     check_out_dir(out)
-    if cache is None and backend == "openai":
+    if cache is None and p.backend.kind == "openai":
         cache = out / "responses.sqlite"
     check_cache(cache)
     check_study_kind(out, "interface")
@@ -205,7 +210,10 @@ def interface_study(
         workers=_default_workers(be, workers, concurrency),
         progress=progress,
         out=out,
-        extra_config={"cache": None if cache is None else str(cache), "base_url": base_url},
+        extra_config={
+            "cache": None if cache is None else str(cache),
+            "base_url": p.backend.base_url,
+        },
         preset=p,
     )
     console = Console(width=max(100, Console().width))
@@ -226,9 +234,9 @@ def calibrate(
     interface: str = typer.Option(
         "direct-score", "--interface", "-i", help="Elicitation interface to calibrate."
     ),
-    backend: str = typer.Option("embedded", help=_BACKEND_HELP),
-    model: str | None = typer.Option(None, help=_MODEL_HELP),
-    base_url: str | None = typer.Option(None, help=_BASE_URL_HELP),
+    backend: str | None = BACKEND_OPTION,
+    model: str | None = MODEL_OPTION,
+    base_url: str | None = BASE_URL_OPTION,
     n_targets: int = typer.Option(500, min=1, help="Calibration-split targets."),
     seed: int = seed_option(0, "Seed of the calibration targets and the fit."),
     preset: str = typer.Option("paper", help=_PRESET_HELP),
@@ -272,7 +280,10 @@ def calibrate(
     from vlmsearch.study.interface_study import parse_interfaces, plan_study
     from vlmsearch.study.targets import make_target_set
 
-    p = _study_preset(preset, vocabulary, image_size, sets)
+    p = _study_preset(
+        preset, vocabulary, image_size, sets,
+        backend=backend, model=model, base_url=base_url, capabilities=capabilities,
+    )  # fmt: skip
     names = parse_interfaces(interface)
     if len(names) != 1:
         fail(f"--interface takes exactly one interface name, got {interface!r}")
@@ -284,9 +295,9 @@ def calibrate(
             f"least {need}, so that every quality bin has answers to fit and to hold out"
         )
     blur_spec = _blur(blur, p)
-    be = _backend(backend, model, base_url, workers, p, (concurrency, rpm, tpm, capabilities))
+    be = _backend(workers, p, (concurrency, rpm, tpm))
     check_out_file(out, "--out")
-    if cache is None and backend == "openai":
+    if cache is None and p.backend.kind == "openai":
         cache = out.with_name(out.stem + ".responses.sqlite")
     check_cache(cache)
     preview = make_target_set(

@@ -54,7 +54,7 @@ def sweep(
         help="Run more than 10 000 trials or 100 per-cell calibrations; send paid requests.",
     ),
     progress: bool = typer.Option(True, help="Show a progress bar."),
-    backend: str = BACKEND_OPTION,
+    backend: str | None = BACKEND_OPTION,
     model: str | None = MODEL_OPTION,
     base_url: str | None = BASE_URL_OPTION,
     capabilities: str | None = CAPABILITIES_OPTION,
@@ -67,7 +67,9 @@ def sweep(
     from vlmsearch.vlm.interfaces import get_interface
 
     # --trials and --interface stay arguments here, not preset fields (`options.FLAG_KEYS`)
-    base = effective_preset(preset, sets)
+    base = effective_preset(
+        preset, sets, backend=backend, model=model, base_url=base_url, capabilities=capabilities
+    )
     axes = parse_grid(grid)
     conds = parse_conditions(conditions)
     iface = interface or base.search.interface
@@ -77,7 +79,7 @@ def sweep(
     check_workers(workers)
     check_out_dir(out)
     check_study_kind(out, "sweep")
-    spec = study_backend(backend, model, base_url, capabilities, yes, "the sweep")
+    spec = study_backend(base, yes, "the sweep", with_vlm=False)
     res = run_sweep(
         base,
         axes,

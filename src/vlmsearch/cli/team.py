@@ -111,7 +111,7 @@ def team_study(
     seeds: int | None = typer.Option(None, "--seeds", min=1, hidden=True),  # --trials N --seed 0
     out: Path = typer.Option(Path("results/team"), "--out", "-o", help="Output folder."),
     sets: list[str] | None = SET_OPTION,
-    backend: str = BACKEND_OPTION,
+    backend: str | None = BACKEND_OPTION,
     model: str | None = MODEL_OPTION,
     base_url: str | None = BASE_URL_OPTION,
     capabilities: str | None = CAPABILITIES_OPTION,
@@ -127,7 +127,9 @@ def team_study(
         trials = seeds
     n = trials if trials is not None else 20
     check_seed_range(seed, n)
-    p = effective_preset(preset, sets)
+    p = effective_preset(
+        preset, sets, backend=backend, model=model, base_url=base_url, capabilities=capabilities
+    )
     ks = _ints(robots, "--robots")
     shs = [s.strip() for s in sharing.split(",") if s.strip()]
     pls = [s.strip() for s in planning.split(",") if s.strip()]
@@ -136,7 +138,7 @@ def team_study(
         p.with_overrides(team={"robots": k})
     if out.exists() and not out.is_dir():
         fail(f"--out {out}: not a folder")
-    spec = study_backend(backend, model, base_url, capabilities, yes, "the team study", p)
+    spec = study_backend(p, yes, "the team study")
     # TODO(issue 26, P6): the team study takes a built backend, so config.json records its
     # class and model only; with the one study engine it takes the BackendSpec.
     vlm = None if spec is None else build_backend(spec)
