@@ -62,7 +62,7 @@ def test_bad_client_option_is_one_line_exit_2(
     ("argv", "words"),
     [
         (["--rpm", "60"], "remote backends"),
-        (["--capabilities", "no-n"], "remote backends"),
+        (["--capabilities", "no-n"], "remote backend"),
         (["--concurrency", "4", "--executor", "ray"], "threads of one process"),
         (["--concurrency", "4", "--executor", "serial"], "threads of one process"),
     ],

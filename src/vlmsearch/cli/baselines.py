@@ -1,4 +1,7 @@
-"""`vlmsearch baseline-study`: the field's baselines beside EIG on paired seeds."""
+"""`vlmsearch study baselines`: the field's baselines beside EIG on paired seeds.
+
+Formerly `baseline-study` (a hidden alias).
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""`vlmsearch count-study`: true candidate count × what the agent is told about it."""
+"""`vlmsearch study count`: true candidate count × what the agent is told about it.
+
+Formerly `count-study` (a hidden alias).
+"""
 
 from __future__ import annotations
 

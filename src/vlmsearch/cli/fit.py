@@ -1,4 +1,7 @@
-"""`vlmsearch fit-preset`: rerun the fit of the `paper` preset to the paper's baselines."""
+"""`vlmsearch study fit`: rerun the fit of the `paper` preset to the paper's baselines.
+
+Formerly `fit-preset` (a hidden alias).
+"""
 
 from __future__ import annotations
 

@@ -178,6 +178,11 @@ def _check_flags(
     """
     if not given:
         return
+    caps = given.get("capabilities")
+    if caps is not None and not str(caps).strip():  # what to give, not just "a value"
+        from vlmsearch.vlm.base import CAPABILITY_FLAGS
+
+        raise ConfigError("--capabilities needs at least one of " + ", ".join(CAPABILITY_FLAGS))
     shown = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in given.items())
     try:
         alone = apply_overrides(base, flag_items)

@@ -1,4 +1,7 @@
-"""`vlmsearch query-study`: query policies (every, selective, budget) x EIG weightings."""
+"""`vlmsearch study query`: query policies (every, selective, budget) x EIG weightings.
+
+Formerly `query-study` (a hidden alias).
+"""
 
 from __future__ import annotations
 
