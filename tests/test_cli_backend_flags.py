@@ -72,7 +72,10 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 def _config(out: Path) -> dict[str, object]:
     cfg = json.loads((out / "config.json").read_text())
-    cfg.pop("created", None)
+    for key in [k for k in cfg if k == "created" or k.startswith("elapsed")]:
+        cfg.pop(key)  # the wall clock
+    if "calibration_path" in cfg:  # inside the output folder
+        cfg["calibration_path"] = Path(str(cfg["calibration_path"])).name
     return cfg
 
 
@@ -81,6 +84,8 @@ STUDIES = {
     "search": ["study", "search", *_TINY, "--conditions", "random"],
     "sweep": ["study", "sweep", *_TINY, "--conditions", "random", "--grid", "sensor.radius=0",
               "--no-calibrate"],
+    "interface": ["study", "interface", "--preset", "quick", "--n-targets", "6", "--interfaces",
+                  "direct-score", "--n-boot", "20", "--no-progress", "--workers", "1"],
     "team": ["study", "team", "--preset", "quick", "--trials", "1", "--robots", "2",
              "--sharing", "full", "--planning", "coordinated"],
 }  # fmt: skip
@@ -99,8 +104,27 @@ def test_the_flag_and_its_set_write_one_config(
     cfg = _config(flag)
     assert cfg == _config(by_set)
     assert cfg != _config(default)  # the flag did change the study
-    assert "ideal" in json.dumps(cfg["backend"])  # (the team study records the model name)
-    assert _rows(flag / "trials.csv") == _rows(by_set / "trials.csv")
+    # what ran, not only the preset (the team and interface studies record the model name)
+    assert "ideal" in json.dumps({k: v for k, v in cfg.items() if k != "preset"})
+    if study != "interface":
+        assert _rows(flag / "trials.csv") == _rows(by_set / "trials.csv")
+
+
+def test_reproduce_backend_is_backend_kind(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import vlmsearch.study.reproduce as rp
+
+    tiny = rp.ReproduceSize(calibration_targets=60, interface_targets=6, trials=1, n_boot=20)
+    monkeypatch.setattr(rp, "QUICK", tiny)
+    argv = ["reproduce", "--quick", "--executor", "serial", "--no-progress"]
+    flag, by_set = tmp_path / "flag", tmp_path / "set"
+    assert main([*argv, "--backend", "embedded-ideal", "--out", str(flag)]) == 0
+    assert main([*argv, "--set", "backend.kind=embedded-ideal", "--out", str(by_set)]) == 0
+    capsys.readouterr()
+    cfg = _config(flag / "search")
+    assert cfg == _config(by_set / "search") and cfg["backend"]["kind"] == "embedded-ideal"
+    assert cfg["preset"]["backend"]["kind"] == "embedded-ideal"
 
 
 def _episode(argv: list[str], trace: Path, capsys: pytest.CaptureFixture[str]) -> tuple:
