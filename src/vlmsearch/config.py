@@ -594,7 +594,7 @@ _LATE_SECTIONS: dict[str, Any] = {
     "planner": PlannerConfig(),
 }
 
-#: The fitted regime (docs/fit.md, `vlmsearch fit-preset`): three free parameters —
+#: The fitted regime (docs/fit.md, `vlmsearch study fit`): three free parameters —
 #: p_detect 0.6, blur growing with the viewing distance (slope 0.6) and 5 % of object-
 #: attribute pairs persistently misread — fit to the paper's Random (20 %) and Coverage
 #: (72.7 %) convergence and its interface accuracy (0.89–0.93), on top of fixed choices:

@@ -84,7 +84,7 @@ def test_single_robot_studies_refuse_a_team_before_writing(
     out = tmp_path / "o"
     assert main([*argv, "--set", "team.robots=2", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "team-study" in err[0]
+    assert len(err) == 1 and "vlmsearch study team" in err[0]
     assert not out.exists()
 
 

@@ -6,7 +6,7 @@ A rule looks at the identity posterior and says whether to stop and declare its 
 - ``threshold:eta=ETA`` — the paper's rule: stop when max_j π(c_j) ≥ η (default: the
   preset's ``search.eta``, 0.95);
 - ``risk:eps=EPS:lam=LAMBDA`` — stop when max π ≥ λ̂, where λ̂ was chosen on calibration
-  episodes (`select_threshold`, `vlmsearch calibrate-stop`) so that
+  episodes (`select_threshold`, `vlmsearch study calibrate-stop`) so that
   P(wrong declaration | stop) ≤ ε with probability ≥ 1 − δ over the calibration draw.
 
 **What the risk rule guarantees** (Angelopoulos, Bates, Candès, Jordan, Lei, "Learn then
@@ -94,7 +94,7 @@ class ThresholdStop:
 class RiskStop:
     """Stop when max π ≥ λ̂, λ̂ certified for P(wrong | stop) ≤ ε (module docstring).
 
-    `lam` comes from a stop-calibration file (`vlmsearch calibrate-stop`); a spec without
+    `lam` comes from a stop-calibration file (`vlmsearch study calibrate-stop`); a spec without
     it cannot run, so the threshold in force is always recorded with the study.
     """
 
@@ -105,8 +105,8 @@ class RiskStop:
         self.eps = _unit(eps, "eps")
         if lam is None:
             raise ConfigError(
-                f"risk:{self.eps:g} needs a calibrated threshold: run `vlmsearch calibrate-stop` "
-                "and pass its file with --stop-calibration"
+                f"risk:{self.eps:g} needs a calibrated threshold: run "
+                "`vlmsearch study calibrate-stop` and pass its file with --stop-calibration"
             )
         if isinstance(lam, bool) or not isinstance(lam, int | float) or not 0 < lam <= 1:
             raise ConfigError(f"lam must be in (0, 1], got {lam!r}")

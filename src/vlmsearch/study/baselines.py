@@ -308,7 +308,7 @@ def plot_baselines(table: pd.DataFrame, path: Path, *, t_max: int) -> None:
 
 def report_section(report_dir: Path) -> list[str]:
     """The optional report.md section: on when the ``pomdp`` extra is installed and a
-    baseline study sits in REPORT_DIR/baselines (`vlmsearch baseline-study --out ...`)."""
+    baseline study sits in REPORT_DIR/baselines (`vlmsearch study baselines --out ...`)."""
     from vlmsearch.planning.pouct import pomdp_available
 
     csv = Path(report_dir) / "baselines" / "baselines.csv"

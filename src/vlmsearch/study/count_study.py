@@ -1,6 +1,6 @@
 """The candidate-count study: true N × what the agent is told (docs/unknown_count.md).
 
-``vlmsearch count-study`` is a `study.sweep` over two axes — ``world.n_candidates`` (the
+``vlmsearch study count`` is a `study.sweep` over two axes — ``world.n_candidates`` (the
 true N, default 6, 10, 14) and ``search.candidate_count`` (``known``, ``assumed:10``,
 ``unknown``) — for one planner (default the balanced ``eig:alpha=0.5:beta=0.5``) on paired
 seeds: trial i uses environment seed ``seed + i`` in every cell, so the same worlds are

@@ -68,7 +68,7 @@ def check_single_robot(preset: Preset) -> None:
     if preset.team.robots != 1:
         raise ConfigError(
             f"team.robots={preset.team.robots}: this study runs one robot; "
-            "use `vlmsearch team-study` for teams"
+            "use `vlmsearch study team` for teams"
         )
 
 

@@ -1,4 +1,4 @@
-"""Fitting the `paper` preset to the paper's *baseline* numbers (`vlmsearch fit-preset`).
+"""Fitting the `paper` preset to the paper's *baseline* numbers (`vlmsearch study fit`).
 
 The paper leaves the sensor, the camera and the VLM's error model open. We choose at
 most three free parameters (`FIT_GRID`) on top of fixed choices (`FIT_FIXED`) and fit

@@ -100,7 +100,7 @@ def preset_blur(blur: BlurConfig) -> BlurSpec:
     raise ConfigError(
         f"blur range [{blur.low:g}, {blur.high:g}]: the interface-study and calibration targets "
         "draw blur from U[0, 1] or use one level; keep blur at [0, 1] or set blur.low = "
-        "blur.high (interface-study and calibrate also take --blur LEVEL)"
+        "blur.high (`study interface` and `study calibrate` also take --blur LEVEL)"
     )
 
 

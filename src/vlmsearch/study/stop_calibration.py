@@ -1,4 +1,4 @@
-"""Calibrating the risk-controlled stopping rule on episodes (`vlmsearch calibrate-stop`).
+"""Calibrating the risk-controlled stopping rule on episodes (`vlmsearch study calibrate-stop`).
 
 Calibration episodes run the preset, planner, VLM and observation model of the study to
 be controlled, on seeds `CALIBRATION_SEED_BASE` + i — disjoint from every study seed
@@ -267,6 +267,6 @@ def load_stop_calibration(
         if diff:
             raise StopCalibrationError(
                 f"{p} was calibrated for another {', '.join(diff)}{_vlm_diff(setting, expect)}; "
-                "run calibrate-stop for this setting"
+                "run `vlmsearch study calibrate-stop` for this setting"
             )
     return StopCalibration(eps, delta, lam, setting, dict(evidence))

@@ -1,4 +1,4 @@
-"""The stopping-rule study (`vlmsearch stop-study`): threshold:0.95 against risk:EPS.
+"""The stopping-rule study (`vlmsearch study stop`): threshold:0.95 against risk:EPS.
 
 For each planner condition: `run_stop_calibration` on calibration seeds (disjoint from the
 study's), one certified λ̂ per ε; then held-out seeds 0..T−1 with ``threshold:ETA`` and

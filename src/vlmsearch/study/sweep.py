@@ -1,6 +1,6 @@
 """Parameter sweeps: a grid of preset overrides × search conditions on paired seeds.
 
-``vlmsearch sweep --grid sensor.image_radius=0,1 --grid vlm.persistent_rate=0,0.1
+``vlmsearch study sweep --grid sensor.image_radius=0,1 --grid vlm.persistent_rate=0,0.1
 --conditions random,coverage,eig:alpha=0.5:beta=0.5 --trials 40`` runs every grid cell
 (the cartesian product of the ``--grid`` values, applied with `config.apply_overrides` on
 top of the base preset) × every condition × trials 0..T−1 with environment seed
@@ -124,7 +124,7 @@ def parse_grid(items: Sequence[str]) -> tuple[GridAxis, ...]:
             hint = " (--trials sets the trials per cell)" if key == "trials" else ""
             raise ConfigError(
                 f"--grid {key}: not a field a sweep can vary{hint}; sweep a SECTION.FIELD of "
-                f"{', '.join(SWEEP_SECTIONS)} (`vlmsearch sweep --set help` lists them)"
+                f"{', '.join(SWEEP_SECTIONS)} (`vlmsearch study sweep --set help` lists them)"
             )
         if key in {a.key for a in axes}:
             raise ConfigError(f"--grid {key} is given twice; list all its values in one --grid")

@@ -21,7 +21,7 @@ Layout, one role per part:
   (`embedded.NoAnswerWriterError`);
 * `client`: the transport to a remote model (`OpenAIBackend`, its wire format, the rate
   limiter and usage meter);
-* `serve`: an OpenAI-compatible server for any backend (``vlmsearch serve``), request
+* `serve`: an OpenAI-compatible server for any backend (``vlmsearch vlm serve``), request
   validation and the provider simulation (latency, rate limit) behind it;
 * shared: `pixels`, the segmentation both the embedded VLM and `quality` read;
   `description_llm`, the LLM description parser (a client of `OpenAIBackend.complete_json`

@@ -7,7 +7,7 @@ weight in [0, 1] for every value, plus ``problem`` (null, or why the text cannot
 The answer is validated against the vocabulary (`read_parser_answer`); one that fails is an
 `LLMParseError` carrying the raw text, counted on the parser, never guessed or repaired.
 
-`vlmsearch serve` answers such requests itself (`answer_parser_request`) with the embedded
+`vlmsearch vlm serve` answers such requests itself (`answer_parser_request`) with the embedded
 parser on the vocabulary in the prompt, so the LLM path runs over real HTTP in the tests.
 """
 

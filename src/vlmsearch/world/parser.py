@@ -300,7 +300,7 @@ def parse(
 ) -> ParsedDescription:
     """Parse `text` against `vocabulary` into a `ParsedDescription` (module docstring).
 
-    Text starting with "{" is taken as weights in JSON, as `vlmsearch parse --json` prints
+    Text starting with "{" is taken as weights in JSON, as `vlmsearch vlm parse --json` prints
     them (the whole answer or its "weights"), e.g. an LLM parser's reading.
 
     `background`'s value words that `vocabulary` lacks are recognized as values outside

@@ -59,7 +59,7 @@ _retry_after = retry_after
 _convert = convert_completion
 
 #: Sent as the bearer token to a `base_url` server when OPENAI_API_KEY is unset:
-#: local servers (vLLM, Ollama, our `vlmsearch serve`) ignore it, but the client
+#: local servers (vLLM, Ollama, our `vlmsearch vlm serve`) ignore it, but the client
 #: refuses to run without one.
 NO_KEY_PLACEHOLDER = "not-needed"
 

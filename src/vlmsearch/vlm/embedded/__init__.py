@@ -3,7 +3,7 @@
 `EmbeddedVLM` implements the `Backend` protocol. It never sees the scenario or the
 attribute truth: it reads only the image and the words of the request (prompt,
 system prompt, JSON schema, sampling parameters), exactly what an
-OpenAI-compatible server receives, so `vlmsearch serve` wraps it unchanged.
+OpenAI-compatible server receives, so `vlmsearch vlm serve` wraps it unchanged.
 
 Perception (`perceive`): every number comes from the pixels.
 

@@ -1,4 +1,4 @@
-"""Serving a backend over HTTP, as ``vlmsearch serve`` does: an OpenAI-compatible server.
+"""Serving a backend over HTTP, as ``vlmsearch vlm serve`` does: an OpenAI-compatible server.
 
 `server` (the FastAPI app, its responses, fault hooks and `ServerThread`), `request_body`
 (validating a chat-completions request body and rebuilding the `VLMRequest`, pure) and

@@ -1,4 +1,4 @@
-"""What makes `vlmsearch serve` behave like a hosted provider: latency and a rate limit.
+"""What makes `vlmsearch vlm serve` behave like a hosted provider: latency and a rate limit.
 
 `ProviderSim(latency_s, jitter_s, rpm, seed)` is consulted by the server for every chat
 request before the fault hook and the backend: past `rpm` requests per minute it answers
