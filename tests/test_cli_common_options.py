@@ -22,21 +22,17 @@ LACKS = {
     # targets, not trials (--n-targets); its conditions are blur levels; threads, no traces
     "interface": {"--trials", "--conditions", "--executor", "--save-traces"},
     "calibrate": {"--trials", "--conditions", "--executor", "--save-traces"},
-    # the library's run_sweep/run_count_study take neither yet (the one study engine will)
-    "sweep": {"--concurrency", "--save-traces"},
-    "count": {"--concurrency", "--save-traces"},
-    # conditions are --robots x --sharing x --planning; run_team_study runs serially
-    "team": {"--conditions", "--executor", "--workers", "--concurrency", "--save-traces"},
-    # run_query_study builds the embedded VLM itself
-    "query": {"--backend", "--model", "--base-url", "--capabilities", "--concurrency",
-              "--save-traces"},
-    # held-out seeds are fixed by the library (disjoint from calibration's)
-    "stop": {"--seed", "--executor", "--concurrency", "--save-traces"},
-    "baselines": {"--conditions", "--concurrency", "--save-traces"},  # its groups are fixed
-    # the fit's conditions are Random and Coverage; run_fit builds the embedded VLM itself
-    "fit": {"--conditions", "--backend", "--model", "--base-url", "--capabilities",
-            "--executor", "--concurrency", "--save-traces"},
-    # --episodes on seeds 1 000 000 + i, for one --planner
+    "sweep": set(),
+    "count": set(),
+    # conditions are --robots x --sharing x --planning
+    "team": {"--conditions"},
+    "query": set(),
+    # held-out seeds are fixed by the library (disjoint from calibration's); no executor yet
+    "stop": {"--seed", "--executor"},
+    "baselines": {"--conditions"},  # its groups are fixed
+    "fit": {"--conditions"},  # the fit's conditions are Random and Coverage
+    # --episodes on seeds 1 000 000 + i, for one --planner; run_stop_calibration runs
+    # no trial log (no concurrency, no traces)
     "calibrate-stop": {"--trials", "--seed", "--conditions", "--concurrency", "--save-traces"},
 }  # fmt: skip
 
@@ -143,3 +139,96 @@ def test_a_remote_backend_asks_first(
     err = capsys.readouterr().err.strip().splitlines()
     assert "pass --yes" in err[-1] and "127.0.0.1:9" in err[0]
     assert not out.exists()
+
+
+#: A tiny run of each study that takes trials, and the library function it calls.
+TINY = {
+    "sweep": ("vlmsearch.study.sweep.run_sweep",
+              ["--grid", "sensor.radius=0", "--conditions", "random", "--no-calibrate"]),
+    "count": ("vlmsearch.study.count_study.run_count_study",
+              ["--truths", "6", "--modes", "known", "--trials", "1", "--conditions", "random"]),
+    "team": ("vlmsearch.study.team_study.run_team_study",
+             ["--robots", "1", "--sharing", "full", "--planning", "coordinated", "--trials", "1"]),
+    "query": ("vlmsearch.study.query_study.run_query_study",
+              ["--trials", "1", "--policies", "every", "--conditions", "random"]),
+    "stop": ("vlmsearch.study.stop_study.run_stop_study",
+             ["--trials", "1", "--episodes", "1", "--conditions", "random"]),
+    "baselines": ("vlmsearch.study.baselines.run_baseline_study", ["--trials", "1"]),
+    "fit": ("vlmsearch.study.fit.run_fit", ["--trials", "1"]),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("study", sorted(TINY))
+def test_the_common_options_reach_the_library(
+    study: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    target, extra = TINY[study]
+    seen: dict[str, object] = {}
+
+    def spy(*args: object, **kwargs: object) -> None:
+        seen.update(kwargs, args=args)
+        raise typer.Exit(0)
+
+    monkeypatch.setattr(target, spy)
+    argv = ["study", study, "--preset", "quick", *extra, "--out", str(tmp_path / "o")]
+    # threads need a process executor (serial refuses --concurrency > 1)
+    assert main([*argv, "--concurrency", "2", "--save-traces", "--workers", "1"]) == 0, study
+    assert seen["concurrency"] == 2 and seen["save_traces"] is True and seen["workers"] == 1
+    if study != "stop":  # it has no --executor (LACKS)
+        seen.clear()
+        assert main([*argv, "--executor", "serial"]) == 0
+        assert seen["executor"] == "serial" and seen["save_traces"] is False
+
+
+@pytest.mark.parametrize("study", ["query", "fit"])
+def test_query_and_fit_take_the_backend(
+    study: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    target, extra = TINY[study]
+    seen: dict[str, object] = {}
+
+    def spy(*args: object, **kwargs: object) -> None:
+        seen.update(kwargs, args=args)
+        raise typer.Exit(0)
+
+    monkeypatch.setattr(target, spy)
+    argv = ["study", study, "--preset", "quick", *extra, "--backend", "embedded-ideal"]
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 0
+    preset = seen["base"] if study == "fit" else seen["args"][0]  # type: ignore[index]
+    assert preset.backend.kind == "embedded-ideal"  # type: ignore[attr-defined]
+
+
+def _trial_rows(path: Path) -> list[dict[str, str]]:
+    """The rows without their timings (planning milliseconds, wall seconds)."""
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return [{k: v for k, v in r.items() if "_ms" not in k and k != "wall_s"} for r in rows]
+
+
+@pytest.mark.parametrize(
+    ("study", "table"), [("team", "trials.csv"), ("query", "query_trials.csv")]
+)
+def test_concurrency_and_traces_on_a_tiny_run(study: str, table: str, tmp_path: Path) -> None:
+    argv = ["study", study, "--preset", "quick", *TINY[study][1]]
+    argv += [] if study == "team" else ["--no-progress"]
+    assert main([*argv, "--executor", "serial", "--out", str(tmp_path / "one")]) == 0
+    two = ["--concurrency", "2", "--workers", "1", "--save-traces", "--out", str(tmp_path / "two")]
+    assert main([*argv, *two]) == 0
+    assert _trial_rows(tmp_path / "one" / table) == _trial_rows(tmp_path / "two" / table)
+    assert not list((tmp_path / "one").rglob("traces/*"))
+    assert list((tmp_path / "two").rglob("traces/*"))
+
+
+@pytest.mark.parametrize(
+    ("study", "bad"),
+    [(s, ["--concurrency", "0"]) for s in ("team", "fit", "query", "stop", "baselines")]
+    + [(s, ["--executor", "nope"]) for s in ("team", "fit", "query", "baselines")],
+)
+def test_bad_common_options_are_one_line(
+    study: str, bad: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["study", study, "--preset", "quick", *TINY[study][1], *bad]
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("vlmsearch: error:"), err
+    assert not (tmp_path / "o").exists()

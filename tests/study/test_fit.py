@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from vlmsearch.config import apply_overrides, get_preset
 from vlmsearch.study.conditions import parse_conditions
@@ -43,3 +44,19 @@ def test_stop_study_writes_its_table(tmp_path: Path) -> None:
     assert pd.isna(table["stop"].iloc[2])  # far too few episodes for eps = 0.001
     text = (tmp_path / "stop_report.md").read_text()
     assert "not certified" in text and "risk:0.2" in text
+
+
+def test_run_fit_passes_executor_concurrency_and_traces_to_its_sweep(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    seen: dict[str, object] = {}
+
+    def spy(*args: object, **kwargs: object) -> None:
+        seen.update(kwargs)
+        raise KeyboardInterrupt  # stop before the interface studies
+
+    monkeypatch.setattr("vlmsearch.study.fit.run_sweep", spy)
+    with pytest.raises(KeyboardInterrupt):
+        run_fit(tmp_path, base=get_preset("quick"), trials=1, executor="serial",
+                concurrency=3, save_traces=True)  # fmt: skip
+    assert (seen["executor"], seen["concurrency"], seen["save_traces"]) == ("serial", 3, True)

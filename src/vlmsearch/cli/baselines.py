@@ -14,8 +14,11 @@ from vlmsearch.cli.client import (
     BACKEND_OPTION,
     BASE_URL_OPTION,
     CAPABILITIES_OPTION,
+    CONCURRENCY_OPTION,
     MODEL_OPTION,
+    SAVE_TRACES_OPTION,
     YES_OPTION,
+    client_limits,
     study_backend,
 )
 from vlmsearch.cli.lazy import command_app
@@ -50,6 +53,8 @@ def baseline_study(
     executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
+    concurrency: int = CONCURRENCY_OPTION,
+    save_traces: bool = SAVE_TRACES_OPTION,
     sets: list[str] | None = SET_OPTION,
     backend: str | None = BACKEND_OPTION,
     model_name: str | None = MODEL_OPTION,
@@ -82,7 +87,8 @@ def baseline_study(
     for g in groups:
         g.conditions()  # every spec checked before any file is written
     check_seed_range(seed, max(g.trials for g in groups))
-    make_executor(executor, workers=workers)
+    limits = client_limits(p.backend.kind, concurrency, None, None, p.backend.capabilities)
+    make_executor(executor, workers=workers, concurrency=concurrency)
     check_workers(workers)
     check_out_dir(out)
     spec = study_backend(p, yes, "the baseline study") or backend_spec(p, None, False)
@@ -94,7 +100,8 @@ def baseline_study(
     res = run_baseline_study(
         p, out, groups, seed=seed, backend=spec, calibration=model,
         calibration_path=None if calibration is None else str(calibration), executor=executor,
-        workers=workers, progress=progress,
+        workers=workers, progress=progress, concurrency=limits.concurrency,
+        save_traces=save_traces,
     )  # fmt: skip
     typer.echo("\n".join(table_lines(res.table)))
     typer.echo(f"wrote {out}/baselines.csv, baselines.png")

@@ -30,6 +30,7 @@ __all__ = [
     "MODEL_HELP",
     "MODEL_OPTION",
     "RPM_OPTION",
+    "SAVE_TRACES_OPTION",
     "TPM_OPTION",
     "YES_OPTION",
     "client_limits",
@@ -47,6 +48,8 @@ CONCURRENCY_OPTION: Any = typer.Option(
     help=f"Episodes (or targets) in flight at once in this process, 1 to {_CAP}; for a "
     "remote VLM, whose round trips, not the CPU, set the pace. Results do not change.",
 )
+#: --save-traces of every study that runs trials (one JSON-lines trace per trial).
+SAVE_TRACES_OPTION: Any = typer.Option(False, help="Write one JSON-lines trace per trial.")
 RPM_OPTION: Any = typer.Option(
     None,
     "--rpm",

@@ -14,8 +14,11 @@ from vlmsearch.cli.client import (
     BACKEND_OPTION,
     BASE_URL_OPTION,
     CAPABILITIES_OPTION,
+    CONCURRENCY_OPTION,
     MODEL_OPTION,
+    SAVE_TRACES_OPTION,
     YES_OPTION,
+    client_limits,
     study_backend,
 )
 from vlmsearch.cli.lazy import command_app
@@ -53,6 +56,8 @@ def count_study(
     executor: str = typer.Option("local", help="local (process pool) or serial."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
+    concurrency: int = CONCURRENCY_OPTION,
+    save_traces: bool = SAVE_TRACES_OPTION,
     backend: str | None = BACKEND_OPTION,
     model: str | None = MODEL_OPTION,
     base_url: str | None = BASE_URL_OPTION,
@@ -64,6 +69,7 @@ def count_study(
     from vlmsearch.config import parse_candidate_count
     from vlmsearch.study.count_study import count_axes, run_count_study
     from vlmsearch.study.engine import cell_preset
+    from vlmsearch.study.executors import make_executor
     from vlmsearch.study.store import check_study_kind
     from vlmsearch.study.sweep import grid_cells
 
@@ -86,6 +92,8 @@ def count_study(
     for c in grid_cells(count_axes(ns, ms)):
         cell_preset(base, c)  # every cell's preset (N >= 1, the prior holds N), checked now
     check_seed_range(seed, trials or base.trials)
+    limits = client_limits(base.backend.kind, concurrency, None, None, base.backend.capabilities)
+    make_executor(executor, workers=workers, concurrency=concurrency)  # before any file
     check_workers(workers)
     check_out_dir(out)
     check_study_kind(out, "sweep")
@@ -103,6 +111,8 @@ def count_study(
         executor=executor,
         workers=workers,
         progress=progress,
+        concurrency=limits.concurrency,
+        save_traces=save_traces,
         on_stage=lambda line: typer.echo(line, err=True),
     )
     if len(res.cells):

@@ -24,6 +24,7 @@ from vlmsearch.cli.client import (
     CONCURRENCY_OPTION,
     MODEL_OPTION,
     RPM_OPTION,
+    SAVE_TRACES_OPTION,
     TPM_OPTION,
     client_limits,
 )
@@ -117,7 +118,7 @@ def search_study(
     executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     address: str | None = typer.Option(None, help="Ray cluster address (default: start local)."),
-    save_traces: bool = typer.Option(False, help="Write one JSON-lines trace per trial."),
+    save_traces: bool = SAVE_TRACES_OPTION,
     backend: str | None = BACKEND_OPTION,
     model: str | None = MODEL_OPTION,
     base_url: str | None = BASE_URL_OPTION,

@@ -11,8 +11,11 @@ from vlmsearch.cli.client import (
     BACKEND_OPTION,
     BASE_URL_OPTION,
     CAPABILITIES_OPTION,
+    CONCURRENCY_OPTION,
     MODEL_OPTION,
+    SAVE_TRACES_OPTION,
     YES_OPTION,
+    client_limits,
     study_backend,
 )
 from vlmsearch.cli.lazy import command_app
@@ -127,6 +130,8 @@ def stop_study(
     out: Path = typer.Option(Path("results/stop-study"), "--out", "-o", help="Output folder."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
+    concurrency: int = CONCURRENCY_OPTION,
+    save_traces: bool = SAVE_TRACES_OPTION,
     backend: str | None = BACKEND_OPTION,
     model_name: str | None = MODEL_OPTION,
     base_url: str | None = BASE_URL_OPTION,
@@ -154,6 +159,7 @@ def stop_study(
         raise ConfigError(f"--eps {eps!r}: a comma list of numbers in (0, 1)") from None
     if not eps_values or not all(0 < e < 1 for e in eps_values) or not 0 < delta < 1:
         raise ConfigError("--eps values and --delta must be in (0, 1)")
+    limits = client_limits(p.backend.kind, concurrency, None, None, p.backend.capabilities)
     check_workers(workers)
     check_out_dir(out)
     spec = study_backend(p, yes, "the stop study", with_vlm=False)
@@ -165,6 +171,7 @@ def stop_study(
     say = lambda line: typer.echo(line, err=True)  # noqa: E731
     table = run_stop_study(p, conds, out, trials=trials, episodes=episodes, eps_values=eps_values,
                            delta=delta, observation_model=model, backend=spec, workers=workers,
-                           progress=progress, on_stage=say)  # fmt: skip
+                           progress=progress, on_stage=say, concurrency=limits.concurrency,
+                           save_traces=save_traces)  # fmt: skip
     typer.echo((out / "stop_report.md").read_text())
     typer.echo(f"wrote {out}/stop_summary.csv and stop_report.md ({len(table)} rows)")

@@ -11,7 +11,10 @@ from vlmsearch.cli.client import (
     BACKEND_OPTION,
     BASE_URL_OPTION,
     CAPABILITIES_OPTION,
+    CONCURRENCY_OPTION,
     MODEL_OPTION,
+    SAVE_TRACES_OPTION,
+    client_limits,
     study_backend,
 )
 from vlmsearch.cli.lazy import command_app
@@ -54,6 +57,8 @@ def sweep(
         help="Run more than 10 000 trials or 100 per-cell calibrations; send paid requests.",
     ),
     progress: bool = typer.Option(True, help="Show a progress bar."),
+    concurrency: int = CONCURRENCY_OPTION,
+    save_traces: bool = SAVE_TRACES_OPTION,
     backend: str | None = BACKEND_OPTION,
     model: str | None = MODEL_OPTION,
     base_url: str | None = BASE_URL_OPTION,
@@ -75,7 +80,8 @@ def sweep(
     iface = interface or base.search.interface
     get_interface(iface)
     check_seed_range(seed, trials or base.trials)
-    make_executor(executor, workers=workers, address=address)
+    make_executor(executor, workers=workers, address=address, concurrency=concurrency)
+    limits = client_limits(base.backend.kind, concurrency, None, None, base.backend.capabilities)
     check_workers(workers)
     check_out_dir(out)
     check_study_kind(out, "sweep")
@@ -96,6 +102,8 @@ def sweep(
         address=address,
         yes=yes,
         progress=progress,
+        concurrency=limits.concurrency,
+        save_traces=save_traces,
         on_stage=lambda line: typer.echo(line, err=True),
     )
     show = ["cell", "label", "n", "converged", "correct", "accuracy_among_converged"]

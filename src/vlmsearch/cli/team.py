@@ -9,13 +9,16 @@ from typing import Any
 import typer
 
 from vlmsearch.cli import fail
-from vlmsearch.cli.checks import check_seed_range, seed_option
+from vlmsearch.cli.checks import check_seed_range, check_workers, seed_option
 from vlmsearch.cli.client import (
     BACKEND_OPTION,
     BASE_URL_OPTION,
     CAPABILITIES_OPTION,
+    CONCURRENCY_OPTION,
     MODEL_OPTION,
+    SAVE_TRACES_OPTION,
     YES_OPTION,
+    client_limits,
     study_backend,
 )
 from vlmsearch.cli.lazy import command_app
@@ -116,8 +119,14 @@ def team_study(
     base_url: str | None = BASE_URL_OPTION,
     capabilities: str | None = CAPABILITIES_OPTION,
     yes: bool = YES_OPTION,
+    executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
+    workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
+    address: str | None = typer.Option(None, help="Ray cluster address (default: start local)."),
+    concurrency: int = CONCURRENCY_OPTION,
+    save_traces: bool = SAVE_TRACES_OPTION,
 ) -> None:
     """Team study: K robots × sharing × planning on paired seeds (docs/team.md)."""
+    from vlmsearch.study.executors import make_executor
     from vlmsearch.study.team_study import run_team_study, team_conditions
 
     if seeds is not None:  # the old spelling: seeds 0..N-1
@@ -135,13 +144,18 @@ def team_study(
     conds = team_conditions(ks, shs, pls)  # bad specs: one line, before anything is written
     for k in ks:
         p.with_overrides(team={"robots": k})
+    limits = client_limits(p.backend.kind, concurrency, None, None, p.backend.capabilities)
+    make_executor(executor, workers=workers, address=address, concurrency=concurrency)
+    check_workers(workers)
     if out.exists() and not out.is_dir():
         fail(f"--out {out}: not a folder")
     spec = study_backend(p, yes, "the team study")
     typer.echo(f"{len(conds)} conditions x {n} seeds on {p.name}")
     run_team_study(
         p, out, robots=ks, sharings=shs, plannings=pls, seeds=tuple(range(seed, seed + n)),
-        backend=spec, progress=lambda c: typer.echo(f"done {c.label}"),
+        backend=spec, executor=executor, workers=workers, address=address,
+        concurrency=limits.concurrency, save_traces=save_traces,
+        progress=lambda c: typer.echo(f"done {c.label}"),
     )  # fmt: skip
     typer.echo(f"wrote {out}/trials.csv, summary.csv, paired.csv, team_study.png")
 

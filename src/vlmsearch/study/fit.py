@@ -100,6 +100,9 @@ def run_fit(
     workers: int | None = None,
     progress: bool = True,
     on_stage: Callable[[str], None] | None = None,
+    executor: str = "local",
+    concurrency: int = 1,
+    save_traces: bool = False,
 ) -> pd.DataFrame:
     """Run the fit (module docstring); write ``fit.csv`` ranked by the objective and return it."""
     from vlmsearch.study.sweep import parse_grid
@@ -109,8 +112,11 @@ def run_fit(
     start = apply_overrides(base, list(fixed))
     axes: tuple[GridAxis, ...] = parse_grid(list(grid))
     conds = parse_conditions("random,coverage")
+    # the VLM is `base`'s backend section here and in `_interface_accuracy`; executor,
+    # concurrency and traces are the sweep's (OUT/sweep)
     res = run_sweep(start, axes, conds, Path(out) / "sweep", trials=trials, seed=seed,
-                    workers=workers, progress=progress, on_stage=say)  # fmt: skip
+                    executor=executor, workers=workers, progress=progress, on_stage=say,
+                    concurrency=concurrency, save_traces=save_traces)  # fmt: skip
     cells = res.cells.set_index(["cell", "condition"])
     rows: list[dict[str, Any]] = []
     for cell in grid_cells(axes):
