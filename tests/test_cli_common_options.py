@@ -122,7 +122,9 @@ def test_sweep_takes_the_backend_and_keeps_the_default(tmp_path: Path) -> None:
     assert ideal == {**default, "kind": "embedded-ideal"}
 
 
-@pytest.mark.parametrize("study", ["sweep", "count", "team", "stop", "baselines", "calibrate-stop"])
+@pytest.mark.parametrize(
+    "study", ["sweep", "count", "team", "stop", "baselines", "calibrate-stop", "query", "fit"]
+)
 def test_a_remote_backend_asks_first(
     study: str,
     tmp_path: Path,
