@@ -206,7 +206,8 @@ def plot_team_study(summary: list[dict[str, Any]], path: Path) -> Path:
         ax.set_title(title)
         ax.set_xticks(sorted({r["robots"] for r in summary}))
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    if axes[0].get_legend_handles_labels()[0]:  # a study of one group has no lines to name
+        axes[0].legend(fontsize=8)
     atomic_write(path, lambda tmp: fig.savefig(tmp, format="png"))
     return path
 
