@@ -11,6 +11,7 @@ __all__ = [
     "CalibrationError",
     "ConfigError",
     "DescriptionError",
+    "MapError",
     "ScenarioError",
     "VlmsearchError",
 ]
@@ -34,3 +35,7 @@ class ScenarioError(VlmsearchError, ValueError):
 
 class CalibrationError(VlmsearchError, ValueError):
     """A calibration file is missing, corrupt, or made for another vocabulary/interface."""
+
+
+class MapError(ConfigError):
+    """A floor-plan map is missing, malformed, too large, or cannot hold the task."""

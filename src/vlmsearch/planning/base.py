@@ -27,6 +27,7 @@ __all__ = [
     "parse_planner",
 ]
 
+from vlmsearch.world.floorplan import FloorPlan, open_plan
 from vlmsearch.world.grid import Cell  # re-exported: the cell type lives in the world layer
 
 
@@ -51,6 +52,9 @@ class AgentView:
                          far looks by it; default: no distance blur).
     query_policy:        which views the agent queries (`planning.query_policy`, resolved for
                          this step); the semantic EIG counts only the looks it would spend.
+    floor_plan:          the known map (`world.floorplan.FloorPlan`: free cells, motion rule;
+                         its `world.visibility` table says what each pose sees); None: the
+                         open grid of `shape` (every cell free), the paper's world.
     """
 
     position: Cell
@@ -65,6 +69,12 @@ class AgentView:
     requery_same_cell: bool = False
     blur: BlurConfig = field(default_factory=BlurConfig)
     query_policy: QueryPolicy = field(default_factory=EveryView)
+    floor_plan: FloorPlan | None = None
+
+    @property
+    def known_map(self) -> FloorPlan:
+        """The known map: `floor_plan`, or the open grid of `shape`."""
+        return self.floor_plan if self.floor_plan is not None else open_plan(self.shape)
 
 
 @dataclass(frozen=True)
