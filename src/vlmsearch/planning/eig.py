@@ -44,7 +44,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections import OrderedDict
 from collections.abc import Mapping
+from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
@@ -70,8 +72,11 @@ from vlmsearch.planning.query_policy import budget_window_losses, first_look
 from vlmsearch.planning.semantic_gain import SemanticGainModel
 from vlmsearch.planning.semantic_state import SemanticState
 from vlmsearch.planning.spatial_eig import spatial_marginal_table
-from vlmsearch.planning.tree import path_tree
+from vlmsearch.planning.tree import PathTree, path_tree, sighted_codes, window_feasible
+from vlmsearch.world.floorplan import FloorPlan
 from vlmsearch.world.grid import Cell
+from vlmsearch.world.sensor import footprint_offsets
+from vlmsearch.world.visibility import visibility
 
 __all__ = [
     "expected_entropy_table_mc",
@@ -120,6 +125,90 @@ def _feasible(position: tuple[int, int], shape: tuple[int, int], h: int) -> NDAr
     w, hh = shape
     clearance = (min(x, h), min(y, h), min(w - 1 - x, h), min(hh - 1 - y, h))
     return _feasible_cached(clearance, h)
+
+
+def _window(arr: NDArray[Any], origin: Cell, side: int) -> NDArray[Any]:
+    """arr[ox : ox + side, oy : oy + side, ...], zero (False) where that leaves the array."""
+    ox, oy = origin
+    out = np.zeros((side, side, *arr.shape[2:]), dtype=arr.dtype)
+    x_lo, y_lo = max(ox, 0), max(oy, 0)
+    x_hi, y_hi = min(ox + side, arr.shape[0]), min(oy + side, arr.shape[1])
+    if x_lo < x_hi and y_lo < y_hi:
+        out[x_lo - ox : x_hi - ox, y_lo - oy : y_hi - oy] = arr[x_lo:x_hi, y_lo:y_hi]
+    return out
+
+
+@dataclass(frozen=True)
+class MapWindow:
+    """What a known map changes in one plan: the planning window's walls and sight.
+
+    free:      (L, L) free cells of the window (off the map: wall).
+    view:      (L*L, F) footprint offsets each window pose sees (`world.visibility`, THE
+               table; all False from a wall).
+    feasible:  (8^H,) move sequences whose every move the map allows.
+    codes:     line-of-sight tree codes (`tree.sighted_codes`), or None where no free pose a
+               feasible path reaches has a free cell of its footprint out of sight — then
+               the open-grid codes are exact (walls have p = 0 and hold no candidate).
+    """
+
+    free: NDArray[np.bool_]
+    view: NDArray[np.bool_]
+    feasible: NDArray[np.bool_]
+    codes: tuple[NDArray[np.int32], ...] | None
+
+
+#: Feasibility masks and line-of-sight codes per (tree, window free mask), least recently
+#: used first; bounded by `_WINDOW_CACHE_BYTES` (a larger entry is not kept).
+_WINDOW_CACHE: OrderedDict[tuple[object, ...], tuple[Any, ...]] = OrderedDict()
+_WINDOW_CACHE_BYTES = 64 * 2**20
+
+
+def map_window(plan: FloorPlan, position: Cell, tree: PathTree) -> MapWindow:
+    """The `MapWindow` of a plan from `position` on `plan` (cached per window free mask).
+
+    Everything but `view` depends only on the window's free cells within H + R of the robot
+    (visibility of a cell from a pose depends only on the cells between them; off the map
+    is wall), so two windows with the same free mask share their feasibility and codes.
+    """
+    side, c0, r = tree.side, tree.centre, tree.radius
+    x0, y0 = int(position[0]), int(position[1])
+    origin = (x0 - c0, y0 - c0)
+    free = _window(plan.free, origin, side)
+    view = _window(visibility(plan, r).mask, origin, side).reshape(side * side, -1)
+    key = (
+        tree.horizon,
+        r,
+        tree.image_radius,
+        tree.requery_same_cell,
+        tree.by_distance,
+        np.packbits(free).tobytes(),
+    )
+    hit = _WINDOW_CACHE.get(key)
+    if hit is not None:
+        _WINDOW_CACHE.move_to_end(key)
+        return MapWindow(free, view, *hit)
+    moves = _window(plan.move_table, origin, side).reshape(side * side, -1)
+    feasible = window_feasible(tree, moves)
+    pad = _window(plan.free, (origin[0] - r, origin[1] - r), side + 2 * r)
+    fov = footprint_offsets(r)
+    geo = np.stack([pad[r + dx : r + dx + side, r + dy : r + dy + side] for dx, dy in fov], -1)
+    hidden = geo.reshape(side * side, -1) & free.reshape(-1, 1) & ~view
+    hidden_pose: NDArray[np.bool_] = np.asarray(hidden.any(axis=1))
+    needed = any(
+        bool((hidden_pose[lv.pos] & f).any()) for lv, f in zip(tree.levels, feasible, strict=True)
+    )
+    codes = sighted_codes(tree, view, hidden, feasible) if needed else None
+    mask = feasible[-1]
+    mask.flags.writeable = False
+    entry = (mask, codes)
+    size = mask.nbytes + sum(c.nbytes for c in codes or ())
+    if size <= _WINDOW_CACHE_BYTES:
+        _WINDOW_CACHE[key] = entry
+        total = sum(e[0].nbytes + sum(c.nbytes for c in e[1] or ()) for e in _WINDOW_CACHE.values())
+        while total > _WINDOW_CACHE_BYTES:
+            _, old = _WINDOW_CACHE.popitem(last=False)
+            total -= old[0].nbytes + sum(c.nbytes for c in old[1] or ())
+    return MapWindow(free, view, mask, codes)
 
 
 @register_planner("eig")
@@ -274,6 +363,12 @@ class EIGPlanner:
         n_cells = side * side
         x0, y0 = view.position
         p_d, p_fa = view.sensor.p_detect, view.sensor.p_false_alarm
+        plan = view.floor_plan
+        mw: MapWindow | None = None
+        if plan is not None and not plan.is_open:  # walls: feasibility and line of sight
+            if plan.shape != tuple(view.shape):
+                raise ConfigError(f"floor plan {plan.shape} does not match the grid {view.shape}")
+            mw = map_window(plan, view.position, tree)
         t_sp = np.zeros(tree.table_shape)
         t_sem = np.zeros(tree.table_shape)
         if self.alpha > 0:
@@ -284,6 +379,8 @@ class EIGPlanner:
                 win = win[x0 : x0 + side, y0 : y0 + side]
                 e = expected_entropy_table_mc(win, h, p_d, p_fa, self.mc_samples, rng)
                 d_sp = e[:-1] - e[1:]
+            if mw is not None:  # a wall is certainly empty: no look there gains anything
+                d_sp = d_sp * mw.free
             t_sp += d_sp.reshape(h, *(1,) * (t_sp.ndim - 2), n_cells)
         packed = np.zeros(n_cells + 1, dtype=np.uint64)
         g_rows = np.zeros((0, h + 1, h + 1) if split else (0, h + 1))
@@ -300,6 +397,8 @@ class EIGPlanner:
             g_known, g_new = gain.thin(a_known, a_new, p_d)
             disc = np.pad(np.asarray(view.spatial.p, dtype=np.float64), c0)
             disc = disc[x0 : x0 + side, y0 : y0 + side].copy()
+            if mw is not None:
+                disc *= mw.free
             rows = []
             for j, (cx, cy) in enumerate(state.cells):
                 wx, wy = cx - x0 + c0, cy - y0 + c0
@@ -338,7 +437,9 @@ class EIGPlanner:
             if rows:
                 g_rows = g_known[rows]
                 tracked = tuple(state.cells[j] for j in rows)
-                packed[:n_cells] = self._packed_fields(view, state, rows, side, c0, ri, split)
+                packed[:n_cells] = self._packed_fields(
+                    view, state, rows, side, c0, ri, split, None if mw is None else mw.view, r
+                )
             if policy.per_step is not None:  # a per-step cap: the looks it drops, per position
                 lost = budget_window_losses(
                     int(policy.per_step),
@@ -350,12 +451,17 @@ class EIGPlanner:
                     ri,
                     p_d,
                     bool(view.requery_same_cell),
+                    None if mw is None else self._in_camera_view(mw.view, side, r, ri),
                 )
                 t_step = np.append(-lost, 0.0)  # the sentinel slot (a revisit) loses nothing
+        flat_sp, flat_sem = t_sp.ravel(), t_sem.ravel()
+        codes = None if mw is None else mw.codes
+        if codes is not None:  # the sentinel slot a look out of sight points at
+            flat_sp, flat_sem = np.append(flat_sp, 0.0), np.append(flat_sem, 0.0)
         return PlanTables(
             tree,
-            t_sp.ravel(),
-            t_sem.ravel(),
+            flat_sp,
+            flat_sem,
             packed,
             g_rows,
             tracked,
@@ -363,6 +469,9 @@ class EIGPlanner:
             (x0 - c0, y0 - c0),
             view.shape,
             t_step,
+            codes,
+            None if mw is None else mw.feasible,
+            None if plan is None or mw is None else plan.free,
         )
 
     @staticmethod
@@ -393,12 +502,15 @@ class EIGPlanner:
         c0: int,
         ri: int,
         split: bool,
+        seen: NDArray[np.bool_] | None = None,
+        radius: int = 0,
     ) -> NDArray[np.uint64]:
         """(L*L,) packed viewpoint fields: window cells a tracked candidate is queried from.
 
         Field i of candidate rows[i] gets 1 at every window cell within R_img of it that it
         was not queried from (unless re-query) — by distance, in its near bits at its own cell
-        and in its far bits (shifted by 3) elsewhere.
+        and in its far bits (shifted by 3) elsewhere. On a known map (`seen`, the window's
+        (L*L, F) visibility for sensor radius `radius`) only where the pose sees it.
         """
         x0, y0 = view.position
         bits = field_bits(split)
@@ -409,6 +521,11 @@ class EIGPlanner:
             cx, cy = state.cells[j]
             cheb = np.maximum(np.abs(wx_ - cx), np.abs(wy_ - cy))
             v = cheb <= ri
+            if seen is not None:  # line of sight: the camera images only what the pose sees
+                f = (cx - wx_ + radius) * (2 * radius + 1) + (cy - wy_ + radius)
+                f = np.where(cheb <= radius, f, 0)
+                rows_ = np.arange(side * side).reshape(side, side)
+                v &= seen[rows_, f]
             if not view.requery_same_cell:
                 for qx, qy in state.queried_from[j]:
                     ix, iy = qx - x0 + c0, qy - y0 + c0
@@ -421,6 +538,15 @@ class EIGPlanner:
             packed += field << np.uint64(bits * i)
         return packed
 
+    @staticmethod
+    def _in_camera_view(
+        seen: NDArray[np.bool_], side: int, radius: int, ri: int
+    ) -> NDArray[np.bool_]:
+        """(F_img, L, L): whether each window pose sees each camera offset (R_img order)."""
+        fov = footprint_offsets(radius)
+        keep = np.nonzero(np.abs(fov).max(axis=1) <= ri)[0]  # x-major in both radii
+        return np.ascontiguousarray(seen[:, keep].T.reshape(len(keep), side, side))
+
     def score_paths(self, view: AgentView, rng: np.random.Generator) -> PathScores:
         """Score every move sequence from the robot's cell (eq. 15); infeasible ones are masked."""
         h = self.horizon if self.horizon is not None else int(view.horizon)
@@ -432,8 +558,7 @@ class EIGPlanner:
         score = np.zeros(1)
         m = np.zeros(1, dtype=np.uint64)
         step = None if tabs.t_step is None else self.beta * tabs.t_step
-        for level in tabs.tree.levels:
-            code = level.code
+        for level, code in zip(tabs.tree.levels, tabs.level_codes, strict=True):
             contrib = flat.take(code[0])
             for f in range(1, code.shape[0]):
                 contrib += flat.take(code[f])
@@ -447,7 +572,10 @@ class EIGPlanner:
             tables = chunk_tables(self.beta * tabs.g_known, tabs.tree.by_distance)
             for c, table in enumerate(tables):
                 score += table.take((m >> np.uint64(CHUNK_BITS * c)) & mask)
-        return PathScores(score, _feasible(view.position, view.shape, h), h, tabs)
+        feasible = (
+            tabs.feasible if tabs.feasible is not None else _feasible(view.position, view.shape, h)
+        )
+        return PathScores(score, feasible, h, tabs)
 
     def plan(self, view: AgentView, rng: np.random.Generator) -> PlanResult:
         t0 = time.perf_counter()

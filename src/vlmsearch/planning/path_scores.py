@@ -69,6 +69,21 @@ class PlanTables:
     #: (L*L + 1,) semantic gain added at each new position of a path (unweighted; the last
     #: slot, a revisit, 0): minus what a per-step query cap drops there; None without a cap
     t_step: FloatArray | None = None
+    #: per level, the (F, 8^t) codes scored with on a known map with line of sight
+    #: (`tree.sighted_codes`; a hidden look points at the sentinel slot past the table, where
+    #: `t_sp` and `t_sem` hold an extra 0); None: the tree's own codes (the open grid)
+    codes: tuple[NDArray[np.int32], ...] | None = None
+    #: (8^H,) the move sequences a known map allows; None: those that stay on the grid
+    feasible: NDArray[np.bool_] | None = None
+    #: (W, H) the known map's free cells (walls hold no discovery); None: the open grid
+    free: NDArray[np.bool_] | None = None
+
+    @property
+    def level_codes(self) -> tuple[NDArray[np.int32], ...]:
+        """The per-level codes the paths are scored with (the tree's, or line-of-sight ones)."""
+        if self.codes is not None:
+            return self.codes
+        return tuple(level.code for level in self.tree.levels)
 
     @property
     def bits(self) -> int:
@@ -112,7 +127,8 @@ class PathScores:
     """All move sequences' scores from one plan (for inspection, tests and benchmarks).
 
     `score[s]` is α·I_sp + β·I_sem of sequence s (base-8 order of `paths.MOVE_OFFSETS`);
-    `feasible[s]` says whether it stays on the grid.
+    `feasible[s]` says whether it stays on the grid (on a known map: whether every move is
+    allowed, `world.floorplan.FloorPlan.move_table`); infeasible scores are meaningless.
     """
 
     def __init__(
@@ -163,9 +179,10 @@ class PathScores:
         h = self.horizon
         i_sp = i_sem = 0.0
         m = 0
+        codes = tabs.level_codes
         for t, level in enumerate(tabs.tree.levels, start=1):
             node = index // 8 ** (h - t)
-            code = level.code[:, node]
+            code = codes[t - 1][:, node]
             i_sp += float(tabs.t_sp[code].sum())
             i_sem += float(tabs.t_sem[code].sum())
             m += int(tabs.packed[level.pos_new[node]])
@@ -185,9 +202,12 @@ class PathScores:
         kinds = 3 if tree.by_distance else 2
         m = 0
         counts = np.zeros((kinds, n_cells), dtype=np.int64)
+        codes = tabs.level_codes
+        n_slots = int(np.prod(tree.table_shape))
         for t, level in enumerate(tree.levels, start=1):
             node = index // 8 ** (self.horizon - t)
-            code = level.code[:, node].astype(np.int64)
+            code = codes[t - 1][:, node].astype(np.int64)
+            code = code[code < n_slots]  # a look the pose does not see (line of sight)
             kind = (code // n_cells) % kinds
             np.add.at(counts, (kind, code % n_cells), 1)
             m += int(tabs.packed[level.pos_new[node]])
@@ -204,6 +224,8 @@ class PathScores:
         for w in np.nonzero(near + far)[0]:
             cell = (x0 + int(w) // side, y0 + int(w) % side)
             on_grid = 0 <= cell[0] < tabs.shape[0] and 0 <= cell[1] < tabs.shape[1]
+            if on_grid and tabs.free is not None and not tabs.free[cell]:
+                continue  # a wall: what a look there counts is worth nothing
             if on_grid and cell not in skip:
                 new[cell] = (int(near[w]), int(far[w]))
         return known, new

@@ -405,6 +405,7 @@ def budget_window_losses(
     image_radius: int,
     p_detect: float,
     requery_same_cell: bool,
+    in_view: NDArray[np.bool_] | None = None,
 ) -> FloatArray:
     """(L*L,) expected gain a cap of `k` looks per step drops at each window position.
 
@@ -413,7 +414,8 @@ def budget_window_losses(
     of each window cell (0 at known candidates and off the grid); origin: the grid cell of
     window cell (0, 0). A look at a known candidate is there with probability p_d unless the
     position is a viewpoint already used for it (without re-query), a discovery's with
-    p_c · p_d (module docstring, ``budget``).
+    p_c · p_d (module docstring, ``budget``). On a known map, `in_view` (F_img, L, L) says
+    which camera offsets each position sees (line of sight); a look it does not see is none.
     """
     side = disc.shape[0]
     ri = int(image_radius)
@@ -438,6 +440,8 @@ def budget_window_losses(
             px, py = qx - ox, qy - oy
             if max(abs(dx), abs(dy)) <= ri and 0 <= px < side and 0 <= py < side:
                 blocked[(dx + ri) * (2 * ri + 1) + (dy + ri), px, py] = True
+    if in_view is not None:
+        blocked |= ~in_view
     vals = np.empty((len(offs), side, side))
     pres = np.empty((len(offs), side, side))
     for f, (dx, dy) in enumerate(offs):

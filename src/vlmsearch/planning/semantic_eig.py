@@ -47,6 +47,7 @@ from vlmsearch.planning.semantic_gain import (
 from vlmsearch.planning.semantic_state import SemanticState
 from vlmsearch.world.grid import Cell
 from vlmsearch.world.sensor import footprint_offsets
+from vlmsearch.world.visibility import Visibility
 
 __all__: list[str] = []
 
@@ -55,20 +56,55 @@ __all__: list[str] = []
 # per-path evaluation and the brute-force reference
 
 
+def _imaged(vis: Visibility | None, pos: Cell, cells: np.ndarray, radius: int) -> np.ndarray:
+    """(n,) whether the camera at `pos` images each of `cells` (n, 2): within Chebyshev
+    `radius` and, on a known map (`vis`), in line of sight (`Visibility.images`)."""
+    d = cells - np.asarray(pos, dtype=np.int64)
+    ok = np.abs(d).max(axis=1) <= radius if len(cells) else np.zeros(0, dtype=bool)
+    if vis is not None and ok.any():
+        r = vis.radius
+        f = np.where(ok, (d[:, 0] + r) * (2 * r + 1) + (d[:, 1] + r), 0)
+        ok &= vis.mask[pos[0], pos[1], f]
+    return ok
+
+
 def _opportunities(
-    path: np.ndarray, target: Cell, radius: int, excluded: frozenset[Cell], requery: bool
+    path: np.ndarray,
+    target: Cell,
+    radius: int,
+    excluded: frozenset[Cell],
+    requery: bool,
+    vis: Visibility | None = None,
 ) -> int:
     m = 0
     seen: set[Cell] = set()
+    cell = np.array([target], dtype=np.int64)
     for x, y in path:
         pos = (int(x), int(y))
-        if max(abs(pos[0] - target[0]), abs(pos[1] - target[1])) > radius:
+        if not _imaged(vis, pos, cell, radius)[0]:
             continue
         if not requery and (pos in seen or pos in excluded):
             continue
         seen.add(pos)
         m += 1
     return m
+
+
+def _seen_cells(
+    pts: np.ndarray, shape: tuple[int, ...], radius: int, vis: Visibility | None
+) -> set[Cell]:
+    """Grid cells some position of the path images (within `radius`, in line of sight)."""
+    out: set[Cell] = set()
+    offsets = footprint_offsets(radius)
+    for x, y in pts:
+        pos = (int(x), int(y))
+        cells = offsets + np.asarray(pos, dtype=np.int64)
+        on = (cells[:, 0] >= 0) & (cells[:, 0] < shape[0])
+        on &= (cells[:, 1] >= 0) & (cells[:, 1] < shape[1])
+        cells = cells[on]
+        cells = cells[_imaged(vis, pos, cells, radius)]
+        out.update((int(cx), int(cy)) for cx, cy in cells)
+    return out
 
 
 def semantic_eig_path(
@@ -79,31 +115,30 @@ def semantic_eig_path(
     radius: int,
     p_detect: float,
     requery_same_cell: bool = False,
+    visibility: Visibility | None = None,
 ) -> float:
     """The approximate I_sem of one path (the decomposition of `planning.semantic_gain`), bits.
 
     The planner evaluates the same quantity for all paths at once through the path tree;
     this per-path form is its reference and what tests compare to `semantic_eig_reference`.
+    `radius` is the camera's range; with `visibility` (a known map's table, sensor radius
+    >= `radius`) a query opportunity needs line of sight to the candidate.
     """
     p = np.asarray(occupancy, dtype=np.float64)
     pts = np.asarray(path, dtype=np.int64).reshape(-1, 2)
     g_known, g_new = gain.tables(state, p_detect)
     total = 0.0
     for j, cell in enumerate(state.cells):
-        m = _opportunities(pts, cell, radius, state.queried_from[j], requery_same_cell)
+        m = _opportunities(pts, cell, radius, state.queried_from[j], requery_same_cell, visibility)
         total += float(g_known[j, min(m, gain.k_max)])
     known = set(state.cells)
-    cand = {
-        (int(x), int(y))
-        for x, y in (pts[:, None, :] + footprint_offsets(radius)[None]).reshape(-1, 2)
-        if 0 <= x < p.shape[0] and 0 <= y < p.shape[1]
-    } - known
+    cand = _seen_cells(pts, p.shape, radius, visibility) - known
     rows = gain.new_gains_by_cell_p(state)  # an uncertain count: G_new by cell occupancy
     block = state.undiscovered
     if rows is not None and block is not None:
         g_rows = gain.thin(rows[:0], rows, p_detect)[1]
     for cell in cand:
-        m = _opportunities(pts, cell, radius, frozenset(), requery_same_cell)
+        m = _opportunities(pts, cell, radius, frozenset(), requery_same_cell, visibility)
         g_cell = g_new
         if rows is not None and block is not None:
             g_cell = fdot(grid_weights(float(p[cell]), block.p_grid)[:, None], g_rows, 0)
@@ -122,6 +157,7 @@ def semantic_eig_reference(
     rng: np.random.Generator,
     requery_same_cell: bool = False,
     count: tuple[CountPrior, float] | None = None,
+    visibility: Visibility | None = None,
 ) -> tuple[float, float]:
     """Brute-force joint Monte Carlo of eq. 17 for one path: (I_sem, standard error), bits.
 
@@ -141,21 +177,15 @@ def semantic_eig_reference(
     N_t grows by their number; at most n_max − N_t objects are sampled, and a new object is
     the target with probability 1/(Z − m + m_next + 1). The occupancy the path's empty looks
     would teach is not fed back (the decomposition leaves it to the spatial term too).
+
+    With `visibility` (a known map) the camera images only candidates in line of sight.
     """
     p = np.asarray(occupancy, dtype=np.float64)
     pts = np.asarray(path, dtype=np.int64).reshape(-1, 2)
     attrs = [model[a] for a in state.attributes]
     ks = [len(a.values) for a in attrs]
     known_cells = list(state.cells)
-    offsets = footprint_offsets(radius)
-    seen_cells = sorted(
-        {
-            (int(x), int(y))
-            for x, y in (pts[:, None, :] + offsets[None]).reshape(-1, 2)
-            if 0 <= x < p.shape[0] and 0 <= y < p.shape[1]
-        }
-        - set(known_cells)
-    )
+    seen_cells = sorted(_seen_cells(pts, p.shape, radius, visibility) - set(known_cells))
     slots = known_cells + seen_cells
     n_known, n_slots = len(known_cells), len(known_cells) + len(seen_cells)
     ns = n_samples
@@ -220,7 +250,7 @@ def semantic_eig_reference(
     ).reshape(n_slots, len(pts))
     same_pos = (pts[:, None, :] == pts[None, :, :]).all(axis=-1)  # (T, T)
     for t, pos in enumerate(pts):
-        in_view = np.abs(slot_xy - pos).max(axis=1) <= radius if n_slots else np.zeros(0, bool)
+        in_view = _imaged(visibility, (int(pos[0]), int(pos[1])), slot_xy, radius)
         if not in_view.any():
             continue
         det = exists & in_view[None, :] & (rng.random((ns, n_slots)) < p_detect)

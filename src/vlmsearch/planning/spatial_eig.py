@@ -9,6 +9,9 @@ Two estimators of I_sp(τ) = H^sp_t − E[H^sp_{t+H} | τ]:
   how many times k_c the path sees each cell: I_sp = Σ_c [h(p_c) − E_{k_c}(p_c)], with E_k
   the expected entropy after k looks (`belief.spatial.expected_entropy_after_looks`). This is
   the planner's default; `spatial_marginal_table` turns it into per-look marginal gains.
+
+On a known map (a `world.visibility.Visibility` table) a look counts only at the cells the
+pose sees in line of sight; the factorization is unchanged (walls have p = 0).
 """
 
 from __future__ import annotations
@@ -22,17 +25,33 @@ from vlmsearch.belief.spatial import (
     expected_entropy_after_looks,
     expected_entropy_table,
 )
+from vlmsearch.errors import ConfigError
 from vlmsearch.world.sensor import footprint_offsets
+from vlmsearch.world.visibility import Visibility
 
 __all__ = [
     "spatial_marginal_table",
 ]
 
 
-def look_counts(path: ArrayLike, shape: tuple[int, int], radius: int) -> NDArray[np.int64]:
-    """(W, H) count of the steps of `path` ((T, 2) cells, start excluded) that see each cell."""
+def look_counts(
+    path: ArrayLike, shape: tuple[int, int], radius: int, visibility: Visibility | None = None
+) -> NDArray[np.int64]:
+    """(W, H) count of the steps of `path` ((T, 2) cells, start excluded) that see each cell.
+
+    With `visibility` (`world.visibility.visibility(plan, radius)`, a known map) a step sees
+    only the cells in its line of sight (`Visibility.cells`); None: the open grid, the
+    footprint clipped to the grid.
+    """
     pts = np.asarray(path, dtype=np.int64).reshape(-1, 2)
     counts = np.zeros(shape, dtype=np.int64)
+    if visibility is not None:
+        if visibility.radius != radius or visibility.plan.shape != tuple(shape):
+            raise ConfigError("the visibility table is for another radius or map")
+        for pos in pts:
+            cells = visibility.cells((int(pos[0]), int(pos[1])))
+            counts[cells[:, 0], cells[:, 1]] += 1
+        return counts
     cells = (pts[:, None, :] + footprint_offsets(radius)[None]).reshape(-1, 2)
     ok = (
         (cells[:, 0] >= 0)
@@ -45,11 +64,17 @@ def look_counts(path: ArrayLike, shape: tuple[int, int], radius: int) -> NDArray
 
 
 def spatial_eig_exact(
-    p: ArrayLike, path: ArrayLike, radius: int, p_detect: float, p_false_alarm: float
+    p: ArrayLike,
+    path: ArrayLike,
+    radius: int,
+    p_detect: float,
+    p_false_alarm: float,
+    visibility: Visibility | None = None,
 ) -> float:
-    """Exact eq. 13: Σ_c [h(p_c) − E_{k_c}(p_c)] with k_c = `look_counts` of the path, bits."""
+    """Exact eq. 13: Σ_c [h(p_c) − E_{k_c}(p_c)] with k_c = `look_counts` of the path, bits
+    (with `visibility`, on a known map: only the looks in line of sight count)."""
     p_arr = np.asarray(p, dtype=np.float64)
-    k = look_counts(path, p_arr.shape, radius)
+    k = look_counts(path, p_arr.shape, radius, visibility)
     seen = k > 0
     before = binary_entropy(p_arr[seen])
     after = expected_entropy_after_looks(p_arr[seen], k[seen], p_detect, p_false_alarm)

@@ -173,3 +173,108 @@ def _path_tree(h: int, radius: int, requery_same_cell: bool, ri: int, split: boo
             arr.flags.writeable = False
         levels.append(PathLevel(*arrays))
     return PathTree(h, radius, requery_same_cell, tuple(levels), ri, split)
+
+
+# -- a known map: feasible prefixes and line-of-sight codes (issue 27) ---------------------------
+
+
+#: Entries per (prefix, footprint cell) block while line-of-sight codes are built.
+_CHUNK = 1 << 22
+
+
+def window_feasible(tree: PathTree, moves: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], ...]:
+    """Per level, the feasible depth-t prefixes on a map: (8^t,) masks, t = 1..H.
+
+    `moves` (L*L, 8) is the map's `FloorPlan.move_table` over the planning window (False
+    off the map): a prefix is feasible when its parent is and the parent's position allows
+    its last move (the tree's children follow `world.actions.MOVES`, like the move table).
+    """
+    c = tree.centre * tree.side + tree.centre
+    feas = moves[c].copy()
+    out = [feas]
+    for level in tree.levels[:-1]:
+        feas = (feas[:, None] & moves[level.pos]).ravel()
+        out.append(feas)
+    return tuple(out)
+
+
+def _strides(tree: PathTree) -> tuple[int, int]:
+    """Code strides of one more earlier look (n_prev) and one more far query (m_prev)."""
+    h, n = tree.horizon, tree.side * tree.side
+    if tree.by_distance:
+        return tree.near_slots * h * 3 * n, 3 * n
+    return 2 * h * n, 2 * n
+
+
+def sighted_codes(
+    tree: PathTree,
+    view: NDArray[np.bool_],
+    hidden: NDArray[np.bool_],
+    feasible: tuple[NDArray[np.bool_], ...],
+) -> tuple[NDArray[np.int32], ...]:
+    """The tree's `code` arrays with line of sight: per level, (F, 8^t) int32.
+
+    view (L*L, F): window pose × footprint offset in view (`world.visibility`); hidden
+    (L*L, F): in the footprint, free, yet not in view (the pairs where the open-grid counts
+    are wrong); feasible: `window_feasible`. A look at a cell the pose does not see points
+    at the sentinel slot ``prod(table_shape)`` (a per-plan 0), and n_prev / m_prev count
+    only the earlier looks (and query opportunities) that saw the cell: the open-grid code
+    minus one n_prev stride per hidden earlier look and one m_prev stride per hidden earlier
+    query (always far: a pose sees its own cell). Only feasible prefixes with a hidden pair
+    on them are touched (others keep the open-grid code, exact there); infeasible ones are
+    left as they are (their scores are masked).
+    """
+    h, side, n_cells = tree.horizon, tree.side, tree.side * tree.side
+    fov = footprint_offsets(tree.radius).astype(np.int64)
+    n_fov, r = len(fov), tree.radius
+    sentinel = int(np.prod(tree.table_shape))
+    n_step, m_step = _strides(tree)
+    # for a displacement d from an earlier pose a to the later pose and the later footprint
+    # offset f: the cell's offset index from a (n_fov: outside a's footprint), and the code
+    # decrement if a did not see it — one look, plus one query if a queried (q = 1) in R_img
+    span = 2 * h - 1
+    grid = np.arange(span) - (h - 1)
+    disp = np.stack(np.meshgrid(grid, grid, indexing="ij"), -1).reshape(-1, 1, 2)
+    rel = disp + fov[None]  # (D, F, 2)
+    cheb = np.abs(rel).max(axis=2)
+    o_idx = np.where(cheb <= r, (rel[..., 0] + r) * (2 * r + 1) + (rel[..., 1] + r), n_fov)
+    step = np.stack([np.full(cheb.shape, n_step), n_step + m_step * (cheb <= tree.image_radius)])
+    step = step.astype(np.int32)  # (2, D, F)
+    hidden_ext = np.zeros((n_cells, n_fov + 1), dtype=bool)
+    hidden_ext[:, :n_fov] = hidden
+    hidden_pose: NDArray[np.bool_] = np.asarray(hidden.any(axis=1))
+    hp = [hidden_pose[lv.pos] & f for lv, f in zip(tree.levels, feasible, strict=True)]
+    xs = [lv.pos.astype(np.int64) // side for lv in tree.levels]
+    ys = [lv.pos.astype(np.int64) % side for lv in tree.levels]
+    chunk = max(1, _CHUNK // n_fov)
+    out = []
+    for t, level in enumerate(tree.levels, start=1):
+        code = level.code
+        touched = False
+        for s in range(1, t):
+            if not hp[s - 1].any():
+                continue
+            rep = 8 ** (t - s)
+            rows_all = np.nonzero(np.repeat(hp[s - 1], rep) & feasible[t - 1])[0]
+            if rows_all.size and not touched:
+                code, touched = code.copy(), True
+            for b in range(0, rows_all.size, chunk):
+                rows = rows_all[b : b + chunk]
+                anc = rows // rep
+                a = tree.levels[s - 1].pos[anc]
+                q = tree.levels[s - 1].new[anc].astype(np.int64)  # a query step (first visit)
+                dc = (xs[t - 1][rows] - xs[s - 1][anc] + h - 1) * span + (
+                    ys[t - 1][rows] - ys[s - 1][anc] + h - 1
+                )
+                hh = hidden_ext[a[:, None], o_idx[dc]]  # (n, F) earlier look hidden
+                code[:, rows] -= (hh * step[q, dc]).T
+        rows = np.nonzero(hp[t - 1])[0]
+        if rows.size:
+            if not touched:
+                code, touched = code.copy(), True
+            seen = view[level.pos[rows]].T  # (F, n)
+            code[:, rows] = np.where(seen, code[:, rows], sentinel)
+        if touched:
+            code.flags.writeable = False
+        out.append(code)
+    return tuple(out)
