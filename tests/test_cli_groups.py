@@ -57,13 +57,16 @@ def _help(capsys: pytest.CaptureFixture[str], *argv: str) -> str:
 
 
 def test_the_groups_are_the_agreed_ones() -> None:
-    assert list(COMMANDS) == ["reproduce", "study", "episode", "replay", "vlm", "world", "list"]
+    assert list(COMMANDS) == [
+        "reproduce", "study", "episode", "replay", "vlm", "world", "map", "list"
+    ]  # fmt: skip
     groups = {n: list(e.commands) for n, e in COMMANDS.items() if isinstance(e, Group)}
     assert groups == {
         "study": ["search", "interface", "sweep", "team", "count", "query", "stop",
                   "baselines", "fit", "calibrate", "calibrate-stop"],
         "vlm": ["ask", "serve", "parse"],
         "world": ["scenario", "render", "demo"],
+        "map": ["list", "show"],
     }  # fmt: skip
 
 
@@ -123,7 +126,7 @@ def test_unknown_group_or_command_is_one_line_exit_2(
 
 
 def test_a_group_alone_prints_its_help(capsys: pytest.CaptureFixture[str]) -> None:
-    for group in ("study", "vlm", "world"):
+    for group in ("study", "vlm", "world", "map"):
         capsys.readouterr()
         assert main([group]) == 0
         assert f"Usage: vlmsearch {group} [OPTIONS] COMMAND" in capsys.readouterr().out

@@ -96,16 +96,13 @@ def office() -> tuple[Plan, str]:
     w, h = 80, 40
     p = Plan(w, h)
     p.room(1, 1, w - 1, h - 1)
-    # the corridor: rows 18..21; a lobby at the west end (cols 1..8, full height of the
-    # corridor band widened to rows 14..25)
+    # the corridor: rows 18..21; a lobby at the west end (cols 1..8, rows 14..25)
     p.block(9, 17, w - 1, 18)
     p.block(9, 22, w - 1, 23)
     p.block(1, 13, 9, 14)
     p.block(1, 26, 9, 27)
-    p.block(9, 1, 10, 14)
-    p.block(9, 26, 10, h - 1)
-    p.door(9, 17, 10, 18)  # keep the lobby corner open
-    p.door(9, 22, 10, 23)
+    p.block(9, 1, 10, 18)  # the lobby opens onto the corridor only (rows 18..21)
+    p.block(9, 22, 10, h - 1)
     # north side: four offices (cols 10..49) | meeting room (50..78)
     for c in (20, 30, 40, 50):
         p.block(c, 1, c + 1, 17)
@@ -148,10 +145,10 @@ def warehouse() -> tuple[Plan, str]:
     w, h = 64, 48
     p = Plan(w, h)
     p.room(1, 1, w - 1, h - 1)
-    # shelf racks: 2 cells deep, aisles 3 cells; north bank rows 4..20, south bank 26..37
+    # shelf racks: 2 cells deep, aisles 3 cells; north bank rows 4..20, south bank 26..35
     for c0 in range(4, 60, 5):
         p.block(c0, 4, c0 + 2, 21)
-        p.block(c0, 26, c0 + 2, 38)
+        p.block(c0, 26, c0 + 2, 36)
     # loading area (rows 40..46): pallets, and the dock office in the south-east corner
     for c0 in range(4, 40, 7):
         p.block(c0, 41, c0 + 3, 43)

@@ -31,7 +31,7 @@ __all__ = ["COMMANDS", "Command", "Group", "app", "confirm", "fail", "main"]
 
 #: Every command: name -> `Command(module under vlmsearch.cli, short help, old flat name)` or
 #: a `Group` of them. The order is the order of `--help`: the main job first, then the
-#: studies, one episode and its replay, the VLM, the world, the registries.
+#: studies, one episode and its replay, the VLM, the world, the floor plans, the registries.
 COMMANDS: dict[str, Entry] = {
     "reproduce": Command("reproduce", "The paper's three stages in one run; writes report.md."),
     "study": Group(
@@ -104,6 +104,13 @@ COMMANDS: dict[str, Entry] = {
             "demo": Command(
                 "world", "Render every candidate of a scenario to a contact sheet.", "demo"
             ),
+        },
+    ),
+    "map": Group(
+        "Floor plans: list the built-in maps, draw one and summarize it.",
+        {
+            "list": Command("maps", "List the built-in floor plans (builtin:NAME)."),
+            "show": Command("maps", "Draw a floor plan to a PNG and print a summary line."),
         },
     ),
     "list": Command("registries", "List registered planners, backends, interfaces and plugins."),

@@ -48,7 +48,10 @@ __all__ = [
     "MAX_MAP_SIDE",
     "ROS_MODES",
     "RosMap",
+    "builtin_description",
     "builtin_maps",
+    "default_start",
+    "free_regions",
     "image_free",
     "load_map",
     "parse_text_map",
@@ -76,6 +79,44 @@ def builtin_maps() -> tuple[str, ...]:
     folder = resources.files("vlmsearch.world").joinpath("maps")
     names = (p.name.removesuffix(".txt") for p in folder.iterdir() if p.name.endswith(".txt"))
     return tuple(sorted(names))
+
+
+def builtin_description(name: str) -> str:
+    """The one-line description in the header of built-in plan `name` (``; NAME: ...``)."""
+    if name not in builtin_maps():
+        raise MapError(f"unknown built-in map {name!r}; known: {', '.join(builtin_maps())}")
+    text = resources.files("vlmsearch.world").joinpath(f"maps/{name}.txt").read_text()
+    for line in text.splitlines():
+        if line.startswith(f"; {name}:"):
+            return line[len(f"; {name}:") :].strip()
+    return ""
+
+
+def default_start(plan: FloorPlan) -> tuple[int, int]:
+    """The start a map world uses by default: the free cell nearest the centre
+    (W // 2, H // 2), as `FloorPlan.nearest_free` orders them."""
+    w, h = plan.shape
+    return plan.nearest_free((w // 2, h // 2))
+
+
+def free_regions(plan: FloorPlan) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The connected free regions of `plan` under its motion rule.
+
+    Returns (labels, sizes): labels (W, H) gives each free cell its region, numbered by
+    size, largest first (ties: the region holding the first free cell in x-major order
+    first), and −1 on walls; sizes[k] is the number of free cells of region k.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    _, raw = connected_components(plan.move_graph, directed=False)
+    raw = raw.reshape(plan.shape)[plan.free]  # x-major order, as free_cells()
+    uniq, first, counts = np.unique(raw, return_index=True, return_counts=True)
+    order = np.lexsort((first, -counts))  # largest first, then first appearance
+    rank = np.empty(len(uniq), dtype=np.int64)
+    rank[order] = np.arange(len(uniq))
+    labels = np.full(plan.shape, -1, dtype=np.int64)
+    labels[plan.free] = rank[np.searchsorted(uniq, raw)]
+    return labels, counts[order].astype(np.int64)
 
 
 def _checked(plan: FloorPlan) -> FloorPlan:
