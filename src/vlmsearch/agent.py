@@ -59,8 +59,9 @@ from vlmsearch.planning.stopping import make_stop_rule
 from vlmsearch.vlm.perception_pipeline import Perception, SemanticObservation
 from vlmsearch.world.actions import Action, Declare, Move
 from vlmsearch.world.grid import Cell, as_cell
-from vlmsearch.world.sensor import OccupancyObservation, footprint_cells
+from vlmsearch.world.sensor import OccupancyObservation
 from vlmsearch.world.simulator import Task
+from vlmsearch.world.visibility import visibility
 
 __all__ = [
     "Agent",
@@ -133,7 +134,13 @@ class Agent:
         self.perception = perception
         mode, k = parse_candidate_count(search.candidate_count)
         self.count_mode = mode
-        n_cells = task.shape[0] * task.shape[1]
+        #: The known map: candidates lie only on its free cells (walls: p = 0 for certain).
+        self.known_map = task.known_map
+        #: What the sensor sees from each cell (line of sight on a map, `world.visibility`).
+        self.visibility = visibility(self.known_map, sensor.radius)
+        free = None if task.floor_plan is None else self.known_map.free
+        n_cells = task.shape[0] * task.shape[1] if free is None else self.known_map.n_free
+        self._n_cells = n_cells
         #: The count prior under ``unknown`` (docs/unknown_count.md), else None.
         self.count_prior: CountPrior | None = None
         told = task.n_total if k is None else k
@@ -142,10 +149,13 @@ class Agent:
             self.count_prior = make_count_prior(search.count_prior, n_cells)
             told = self.count_prior.n_max
             prior_map = np.full(task.shape, self.count_prior.mean / n_cells)
+        if free is not None:  # the prior spreads N over the free cells; walls are empty
+            rho = (self.count_prior.mean if self.count_prior is not None else told) / n_cells
+            prior_map = np.where(free, min(rho, 1.0), 0.0)
         self.spatial = SpatialBelief(
             task.shape, told, sensor.p_detect, sensor.p_false_alarm, prior=prior_map
         )
-        self._rho0 = float(self.spatial.p[0, 0])
+        self._rho0 = float(self.spatial.p[task.start[0], task.start[1]])
         self.semantic = SemanticBelief(
             task.vocabulary,
             task.description,
@@ -211,7 +221,7 @@ class Agent:
         """
         position = (int(obs["position"][0]), int(obs["position"][1]))
         det = np.asarray(obs["detections"])
-        cells = footprint_cells(position, self.task.shape, self.sensor.radius)
+        cells = self.visibility.cells(position)  # the footprint, in line of sight on a map
         detected = det[cells[:, 0], cells[:, 1]]
         if np.any(detected < 0):
             raise ValueError("the observation's detections do not cover the sensor footprint")
@@ -390,7 +400,7 @@ class Agent:
             return
         p = self._open_occupancy()
         self.semantic.undiscovered = undiscovered_mass(
-            self.count_prior, p, self.semantic.n_discovered, self._rho0, p.size
+            self.count_prior, p, self.semantic.n_discovered, self._rho0, self._n_cells
         )
         self._posterior = None
 
@@ -409,7 +419,7 @@ class Agent:
         p = self._open_occupancy()
         n_t = self.semantic.n_discovered
         pb = poisson_binomial(p, max(self.count_prior.n_max - n_t, 0))
-        n, p_sp = count_posterior(self.count_prior, pb, n_t, self._rho0, p.size)
+        n, p_sp = count_posterior(self.count_prior, pb, n_t, self._rho0, self._n_cells)
         o = odds(self.semantic.compatibilities())
         return n, count_weights(o, n, p_sp)
 
@@ -429,6 +439,7 @@ class Agent:
             requery_same_cell=self.search.requery_same_cell,
             blur=self.blur,
             query_policy=self.policy_now(),
+            floor_plan=self.task.floor_plan,
         )
 
     def plan(self, rng: np.random.Generator) -> PlanResult:

@@ -218,10 +218,20 @@ class WorldConfig:
     #: Candidate count drawn per seed uniformly from LO..HI (inclusive); None: `n_candidates`
     #: for every seed (docs/unknown_count.md).
     n_candidates_range: tuple[int, int] | None = None
+    #: A floor plan (docs/maps.md): ``builtin:NAME``, a ROS map YAML, an image or a text map.
+    #: None: the paper's open grid of width x height. With a map the world's shape is the
+    #: map's (width and height are not read) and the default start is the free cell nearest
+    #: its centre (`world.layout`).
+    map: str | None = None
 
     def __post_init__(self) -> None:
         check_int(self.width, "world.width", 1, MAX_GRID_SIDE)
         check_int(self.height, "world.height", 1, MAX_GRID_SIDE)
+        if self.map is not None:
+            _check(
+                isinstance(self.map, str) and self.map.strip() != "",
+                f"world.map must name a map (builtin:NAME or a file), got {self.map!r}",
+            )
         if self.n_candidates_range is not None:
             lo, hi = self.n_candidates_range
             check_int(lo, "world.n_candidates_range LO", 1)
@@ -235,7 +245,8 @@ class WorldConfig:
             x, y = self.start
             check_int(x, "world.start x", 0)
             check_int(y, "world.start y", 0)
-            _check(0 <= x < self.width and 0 <= y < self.height, "start must lie on the grid")
+            if self.map is None:  # on a map, `world.layout` checks the start against the map
+                _check(0 <= x < self.width and 0 <= y < self.height, "start must lie on the grid")
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -511,17 +522,21 @@ class Preset:
             f"8^{hz} paths x {hz} steps x {(2 * r + 1) ** 2} footprint cells ({plan / 1e6:.0f} M), "
             f"at most {MAX_PLAN_ELEMENTS // 10**6} M fit in memory; lower the horizon or radius",
         )
-        starts = self.team.starts
-        w, h = self.world.shape
-        _check(
-            self.team.robots <= w * h,
-            f"team.robots={self.team.robots}: more robots than the {w * h} free cells",
-        )
-        for x, y in starts or ():
-            _check(0 <= x < w and 0 <= y < h, f"team.starts: cell ({x}, {y}) is off the grid")
+        if self.world.map is None:  # on a map `world.layout` checks these against its cells
+            w, h = self.world.shape
+            for x, y in self.team.starts or ():
+                _check(0 <= x < w and 0 <= y < h, f"team.starts: cell ({x}, {y}) is off the grid")
+            self.check_cells(w * h)
 
+    def check_cells(self, n_cells: int) -> None:
+        """Checks that need the number of (free) cells of the world: robots, the candidate
+        count the agent is told and the count prior's support (`world.layout` calls it with
+        a map's free cells)."""
+        _check(
+            self.team.robots <= n_cells,
+            f"team.robots={self.team.robots}: more robots than the {n_cells} free cells",
+        )
         mode, k = parse_candidate_count(self.search.candidate_count)
-        n_cells = self.world.width * self.world.height
         rng_ = self.world.n_candidates_range
         n_hi = self.world.n_candidates if rng_ is None else rng_[1]
         if mode == "assumed" and k is not None:
@@ -545,6 +560,9 @@ class Preset:
         for name, default in _LATE_SECTIONS.items():
             if getattr(self, name) == default:
                 del d[name]
+        for (section, key), default in _LATE_FIELDS.items():
+            if d[section][key] == default:
+                del d[section][key]
         return d
 
     @classmethod
@@ -588,6 +606,10 @@ class Preset:
 
 
 #: Sections left out of `Preset.to_dict` while at their defaults (see there).
+#: Fields added to a section after files were first written, left out of `Preset.to_dict`
+#: while they hold these defaults (so open-grid config.json and traces stay as before).
+_LATE_FIELDS: dict[tuple[str, str], Any] = {("world", "map"): None}
+
 _LATE_SECTIONS: dict[str, Any] = {
     "team": TeamConfig(),
     "backend": BackendConfig(),

@@ -108,7 +108,6 @@ def _print_keys(preset: Preset) -> None:
 
 def _check(preset: Preset, *, world: bool) -> None:
     """Fail now, before any file is written, on names a study would only trip over later."""
-    import numpy as np
 
     get_vocabulary(preset.world.vocabulary)
     get_interface(preset.search.interface)
@@ -124,10 +123,10 @@ def _check(preset: Preset, *, world: bool) -> None:
     from vlmsearch.planning.query_policy import make_query_policy
 
     make_query_policy(preset.search.query_policy)
-    if world:  # the grid, the candidates and the description must make an environment
-        from vlmsearch.world.scenario import generate_scenario
+    if world:  # the map, the grid, the candidates and the description must make a world
+        from vlmsearch.world.simulator import World
 
-        generate_scenario(preset.world, np.random.default_rng(0))
+        World(preset, 0)
 
 
 def effective_preset(

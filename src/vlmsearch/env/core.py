@@ -11,8 +11,9 @@ was correct.
 **Observation** (a dict, Gymnasium style; `vlmsearch.env.gym` gives the spaces):
 
 - ``position``: int64 (2,), the robot cell (x, y);
-- ``detections``: int8 (W, H) indexed ``[x, y]``: -1 outside the sensor footprint, 0 in
-  view without a detection, 1 a detection (a real object or a false alarm, eq. 3–5);
+- ``detections``: int8 (W, H) indexed ``[x, y]``: -1 outside the sensor footprint (and, on
+  a floor plan, on walls and behind them: `world.visibility`), 0 in view without a
+  detection, 1 a detection (a real object or a false alarm, eq. 3–5);
 - ``views``: a tuple of camera views, one per real object detected in view that lies within
   the camera's range (Chebyshev distance <= ``sensor.imaging_radius`` of the robot; the
   detection ``radius`` unless ``sensor.image_radius`` is shorter) and that the camera has
@@ -22,7 +23,8 @@ was correct.
   view's Uniform[low, high] draw and d its Chebyshev distance from the robot. ``seed``
   seeds the agent's VLM sampling for that view, so paired runs ask identical questions.
 
-**Actions**: `Move(dx, dy)` (an 8-connected step that stays on the grid; ``Move(0, 0)``
+**Actions**: `Move(dx, dy)` (an 8-connected step that stays on the grid and, on a floor
+plan, ends on a free cell without squeezing diagonally between two walls; ``Move(0, 0)``
 only where no step is feasible, a 1×1 grid), or `Declare(cell)` naming a cell the agent
 holds a candidate at (``None`` declares nothing). The Gymnasium adapter encodes them as
 integers: 0–7 the moves of `MOVES`, ``8 + y·W + x`` a declaration of cell (x, y).
@@ -41,9 +43,10 @@ import numpy as np
 
 from vlmsearch.config import Preset, get_preset
 from vlmsearch.errors import ConfigError
-from vlmsearch.world.actions import MOVES, Declare, decode_action
+from vlmsearch.world.actions import Declare, decode_action
 from vlmsearch.world.attributes import get_vocabulary, parse_description
 from vlmsearch.world.grid import Cell
+from vlmsearch.world.layout import world_layout
 from vlmsearch.world.simulator import Task, World
 
 __all__: list[str] = []
@@ -108,7 +111,7 @@ class SearchEnv:
         self.render_mode = render_mode
         self._default_seed = seed
         self._world: World | None = None
-        self.position: Cell = self.preset.world.start_cell
+        self.position: Cell = world_layout(self.preset).start  # a bad map fails here
         self.steps = 0
         self.target_seen = False
         self.declared: Cell | None = None
@@ -214,15 +217,14 @@ class SearchEnv:
         return self._world
 
     def _feasible_moves(self) -> list[Cell]:
-        w, h = self.preset.world.shape
-        x, y = self.position
-        return [(dx, dy) for dx, dy in MOVES if 0 <= x + dx < w and 0 <= y + dy < h]
+        """The moves of `MOVES` the world allows here (on the map, no wall, no squeeze)."""
+        return list(self._require_world().floor_plan.feasible_moves(self.position))
 
     def _info(self) -> dict[str, Any]:
         return {"steps": self.steps}
 
     def _empty_observation(self) -> dict[str, Any]:
-        w, h = self.preset.world.shape
+        w, h = self._require_world().scenario.shape
         return {
             "position": np.asarray(self.position, dtype=np.int64),
             "detections": np.full((w, h), -1, dtype=np.int8),

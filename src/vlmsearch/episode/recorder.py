@@ -27,7 +27,6 @@ from vlmsearch.team.agent import TeamAgent
 from vlmsearch.util import image_digest
 from vlmsearch.vlm.perception_pipeline import SemanticObservation
 from vlmsearch.world.grid import Cell
-from vlmsearch.world.sensor import footprint_cells
 
 __all__: list[str] = []
 
@@ -92,7 +91,7 @@ class Recorder:
         for i in range(self.robots):
             o, brain = obs[robot_name(i)], team.brain_of(i)
             position = (int(o["position"][0]), int(o["position"][1]))
-            cells = footprint_cells(position, brain.task.shape, brain.sensor.radius)
+            cells = brain.visibility.cells(position)  # in view: line of sight on a map
             det = np.asarray(o["detections"])[cells[:, 0], cells[:, 1]] == 1
             views = self._views
             logs = {lg.cell: lg for lg in env.last_views[i]}

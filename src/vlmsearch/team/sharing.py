@@ -26,7 +26,6 @@ import numpy as np
 from vlmsearch.agent import Agent
 from vlmsearch.config import TeamConfig
 from vlmsearch.vlm.perception_pipeline import SemanticObservation
-from vlmsearch.world.sensor import footprint_cells
 
 __all__: list[str] = []
 
@@ -145,7 +144,7 @@ class PeriodicSharing:
     ) -> None:
         for i, (b, o, ans) in enumerate(zip(brains, observations, answers, strict=True)):
             pos = (int(o["position"][0]), int(o["position"][1]))
-            cells = footprint_cells(pos, b.task.shape, b.sensor.radius)
+            cells = b.visibility.cells(pos)  # in view: line of sight on a map
             det = np.asarray(o["detections"])[cells[:, 0], cells[:, 1]] == 1
             b.record_own(Evidence((i, step, 0), cells=cells, detected=det))
             for j, a in enumerate(ans, start=1):

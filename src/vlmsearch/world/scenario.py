@@ -25,6 +25,7 @@ import numpy as np
 from vlmsearch.config import WorldConfig
 from vlmsearch.errors import ScenarioError
 from vlmsearch.world.attributes import Description, get_vocabulary, parse_description
+from vlmsearch.world.floorplan import FloorPlan
 from vlmsearch.world.render import DEFAULT_STYLE, Style, draw_style
 from vlmsearch.world.vocabulary import Vocabulary
 
@@ -155,8 +156,14 @@ def _draw(pool: list[dict[str, str]], n: int, rng: np.random.Generator) -> list[
     return [pool[int(i)] for i in idx]
 
 
-def generate_scenario(config: WorldConfig, rng: np.random.Generator) -> Scenario:
+def generate_scenario(
+    config: WorldConfig, rng: np.random.Generator, plan: FloorPlan | None = None
+) -> Scenario:
     """Draw one environment: distinct cells, one target matching the description, distractors.
+
+    On a floor plan (`plan`, `world.layout`) the candidates lie on distinct free cells of it,
+    drawn like the open grid's cells (one `rng.choice` over the free cells in x-major
+    order), so the open plan draws exactly the cells of before; the grid is the plan's.
 
     With `config.n_candidates_range` = (LO, HI) the count N is drawn uniformly from LO..HI
     first (one draw of `rng`); otherwise N = `config.n_candidates` and no draw is added, so
@@ -171,15 +178,16 @@ def generate_scenario(config: WorldConfig, rng: np.random.Generator) -> Scenario
     `ScenarioError` for impossible requests.
     """
     vocab = get_vocabulary(config.vocabulary)
-    n_cells = config.width * config.height
+    free = None if plan is None or plan.is_open else plan.free_cells()
+    width, height = (config.width, config.height) if plan is None else plan.shape
+    n_cells = width * height if free is None else len(free)
     if config.n_candidates_range is not None:  # N drawn first, from the scenario stream
         lo, hi = config.n_candidates_range
         n_drawn = int(rng.integers(lo, hi + 1))
         config = replace(config, n_candidates=n_drawn, n_candidates_range=None)
     if config.n_candidates > n_cells:
-        raise ScenarioError(
-            f"{config.n_candidates} candidates do not fit on a {config.width}x{config.height} grid"
-        )
+        where = f"a {width}x{height} grid" if free is None else f"{n_cells} free cells"
+        raise ScenarioError(f"{config.n_candidates} candidates do not fit on {where}")
     combos = _combinations(vocab)
     if config.description is None:
         target = combos[int(rng.integers(len(combos)))]
@@ -214,11 +222,15 @@ def generate_scenario(config: WorldConfig, rng: np.random.Generator) -> Scenario
     candidates: list[Candidate | None] = [None] * config.n_candidates
     for obj_index, cand_id in enumerate(order):
         cell = int(cells[obj_index])
+        if free is None:
+            x, y = cell // height, cell % height
+        else:
+            x, y = int(free[cell, 0]), int(free[cell, 1])
         attrs = objects[obj_index]
         candidates[int(cand_id)] = Candidate(
             id=int(cand_id),
-            x=cell // config.height,
-            y=cell % config.height,
+            x=x,
+            y=y,
             attributes=tuple((a, attrs[a]) for a in names),
         )
     final = tuple(c for c in candidates if c is not None)
@@ -228,8 +240,8 @@ def generate_scenario(config: WorldConfig, rng: np.random.Generator) -> Scenario
             for c in final
         )
     return Scenario(
-        width=config.width,
-        height=config.height,
+        width=width,
+        height=height,
         vocabulary=vocab,
         description=description,
         target_id=int(order[0]),

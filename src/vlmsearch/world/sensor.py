@@ -2,10 +2,11 @@
 
 The footprint is the square of Chebyshev radius R around the robot, clipped to
 the grid ((2R+1)^2 cells in the interior; the paper preset uses R = 1, a 3x3
-view). Each occupied cell in view is detected with probability p_d, each empty
-one raises a false alarm with probability p_fa, independently. The sensor
-returns observations only: which cells were seen and which fired, plus the
-cells where a *real* object was detected (the camera can crop an image there;
+view); on a floor plan only its free cells in line of sight (`world.visibility`), so a
+false alarm behind a wall cannot happen. Each occupied cell in view is detected with
+probability p_d, each empty one raises a false alarm with probability p_fa,
+independently. The sensor returns observations only: which cells were seen and which
+fired, plus the cells where a *real* object was detected (the camera can crop an image there;
 a false alarm perturbs the occupancy belief but yields no object view).
 """
 
@@ -56,9 +57,14 @@ def sense(
     pos: tuple[int, int],
     sensor: SensorConfig,
     rng: np.random.Generator,
+    cells: np.ndarray | None = None,
 ) -> OccupancyObservation:
-    """Simulate one occupancy measurement from `pos` on the true (W, H) occupancy map."""
-    cells = footprint_cells(pos, occupancy.shape, sensor.radius)
+    """Simulate one occupancy measurement from `pos` on the true (W, H) occupancy map.
+
+    `cells`: the (M, 2) cells in view (a floor plan's line of sight, `world.visibility`);
+    None: the footprint clipped to the grid (the open grid's view, the same cells)."""
+    if cells is None:
+        cells = footprint_cells(pos, occupancy.shape, sensor.radius)
     occ = occupancy[cells[:, 0], cells[:, 1]]
     u = rng.random(len(cells))
     detected = np.where(occ, u < sensor.p_detect, u < sensor.p_false_alarm)

@@ -22,10 +22,13 @@ import numpy as np
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
 from vlmsearch.world.attributes import Description
+from vlmsearch.world.floorplan import FloorPlan, open_plan
 from vlmsearch.world.grid import Cell
+from vlmsearch.world.layout import Layout, world_layout
 from vlmsearch.world.render import degrade, render
 from vlmsearch.world.scenario import Candidate, Scenario, generate_scenario
 from vlmsearch.world.sensor import OccupancyObservation, sense
+from vlmsearch.world.visibility import Visibility, visibility
 from vlmsearch.world.vocabulary import Vocabulary
 
 __all__ = ["STREAMS", "Task", "World"]
@@ -43,6 +46,14 @@ class Task:
     description: Description
     vocabulary: Vocabulary
     n_total: int
+    #: The known map (free cells, cell size): part of the task, the standard assumption of
+    #: object search. None: the open grid of `shape`.
+    floor_plan: FloorPlan | None = None
+
+    @property
+    def known_map(self) -> FloorPlan:
+        """`floor_plan`, or the open grid of `shape`."""
+        return self.floor_plan if self.floor_plan is not None else open_plan(self.shape)
 
 
 class World:
@@ -54,8 +65,14 @@ class World:
         self.preset = preset
         self.seed = int(seed)
         self.streams = np.random.SeedSequence(self.seed).spawn(len(STREAMS))
+        #: The floor plan (the start's free region) and the start (`world.layout`).
+        self.layout: Layout = world_layout(preset)
+        self.floor_plan: FloorPlan = self.layout.plan
+        self.visibility: Visibility = visibility(self.floor_plan, preset.sensor.radius)
         self.scenario: Scenario = generate_scenario(
-            preset.world, np.random.default_rng(self.streams[STREAMS["scenario"]])
+            preset.world,
+            np.random.default_rng(self.streams[STREAMS["scenario"]]),
+            None if preset.world.map is None else self.floor_plan,
         )
         self.occupancy = self.scenario.occupancy()
         self._by_cell: dict[Cell, Candidate] = {c.cell: c for c in self.scenario.candidates}
@@ -66,15 +83,18 @@ class World:
         s = self.scenario
         return Task(
             shape=s.shape,
-            start=self.preset.world.start_cell,
+            start=self.layout.start,
             description=s.description,
             vocabulary=s.vocabulary,
             n_total=len(s.candidates),
+            floor_plan=None if self.preset.world.map is None else self.floor_plan,
         )
 
     def sense(self, position: Cell) -> OccupancyObservation:
-        """One occupancy measurement from `position` (eq. 3–5's detection model)."""
-        return sense(self.occupancy, position, self.preset.sensor, self._sensor_rng)
+        """One occupancy measurement from `position` (eq. 3–5's detection model) over the
+        cells in view (line of sight on a floor plan, `world.visibility`)."""
+        cells = None if self.preset.world.map is None else self.visibility.cells(position)
+        return sense(self.occupancy, position, self.preset.sensor, self._sensor_rng, cells)
 
     def _stream(self, which: int, cell: Cell, index: int) -> np.random.SeedSequence:
         base = self.streams[which]
@@ -131,4 +151,7 @@ class World:
         w, h = self.scenario.shape
         if not (0 <= nxt[0] < w and 0 <= nxt[1] < h):
             raise ConfigError(f"illegal move {move!r} from {position}: leaves the grid")
+        if not self.floor_plan.can_move(position, (dx, dy)):
+            what = "into a wall" if not self.floor_plan.is_free(nxt) else "between two walls"
+            raise ConfigError(f"illegal move {move!r} from {position}: {what}")
         return nxt

@@ -12,18 +12,28 @@ from collections.abc import Sequence
 
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
+from vlmsearch.world.floorplan import FloorPlan
 from vlmsearch.world.grid import Cell
+from vlmsearch.world.layout import Layout, world_layout
 
 __all__ = ["default_starts", "resolve_moves", "team_starts"]
 
 
-def default_starts(shape: tuple[int, int], centre: Cell, k: int) -> tuple[Cell, ...]:
+def default_starts(
+    shape: tuple[int, int], centre: Cell, k: int, plan: FloorPlan | None = None
+) -> tuple[Cell, ...]:
     """K start cells spread around `centre`: robot 0 at the centre (the single robot's start),
     robots 1..K-1 evenly around a ring of radius max(1, min(W, H) // 6); a ring cell off the
-    grid or taken moves to the nearest free cell (Chebyshev, then row-major)."""
+    grid, taken, or (on a floor plan `plan`) not a free cell of it moves to the nearest
+    free cell (Chebyshev, then row-major)."""
     w, h = shape
-    if not 1 <= k <= w * h:
-        raise ConfigError(f"team.robots={k}: a {w}x{h} grid holds 1..{w * h} robots")
+    n_free = w * h if plan is None else plan.n_free
+    if not 1 <= k <= n_free:
+        raise ConfigError(f"team.robots={k}: a {w}x{h} grid holds 1..{n_free} robots")
+
+    def usable(c: Cell) -> bool:
+        return c not in taken and (plan is None or plan.is_free(c))
+
     radius = max(1, min(w, h) // 6)
     out: list[Cell] = [centre]
     taken = {centre}
@@ -33,20 +43,23 @@ def default_starts(shape: tuple[int, int], centre: Cell, k: int) -> tuple[Cell, 
             min(w - 1, max(0, centre[0] + round(radius * math.cos(theta)))),
             min(h - 1, max(0, centre[1] + round(radius * math.sin(theta)))),
         )
-        if want in taken:
-            free = [(x, y) for x in range(w) for y in range(h) if (x, y) not in taken]
+        if not usable(want):
+            free = [(x, y) for x in range(w) for y in range(h) if usable((x, y))]
             want = min(free, key=lambda c: (max(abs(c[0] - want[0]), abs(c[1] - want[1])), c))
         out.append(want)
         taken.add(want)
     return tuple(out)
 
 
-def team_starts(preset: Preset) -> tuple[Cell, ...]:
-    """The team's start cells: ``team.starts``, or `default_starts` around the start cell."""
+def team_starts(preset: Preset, layout: Layout | None = None) -> tuple[Cell, ...]:
+    """The team's start cells: ``team.starts``, or `default_starts` around the start cell
+    on the world's floor plan (`layout`: the world's, default `world_layout(preset)`)."""
     team = preset.team
     if team.starts is not None:
         return tuple((int(x), int(y)) for x, y in team.starts)
-    return default_starts(preset.world.shape, preset.world.start_cell, team.robots)
+    lay = layout if layout is not None else world_layout(preset)
+    plan = None if preset.world.map is None else lay.plan
+    return default_starts(lay.plan.shape, lay.start, team.robots, plan)
 
 
 def resolve_moves(
