@@ -220,6 +220,18 @@ def episode(
         f"{result.vlm_queries} VLM queries ({result.failed_queries} failed); planning "
         f"median {result.plan_ms_median:.2f} ms, max {result.plan_ms_max:.2f} ms"
     )
+    if p.world.map is not None:  # positions in metres: the map's resolution is kept
+        from vlmsearch.world.layout import world_layout
+
+        plan = world_layout(p).plan
+        w, h = plan.shape
+        where = ""
+        if result.declared_cell is not None:
+            mx, my = plan.to_metres(result.declared_cell)
+            where = f"; declared cell {tuple(result.declared_cell)} at ({mx:.2f} m, {my:.2f} m)"
+        typer.echo(
+            f"map {plan.name}: {w}x{h} cells of {plan.resolution:g} m, {plan.n_free} free{where}"
+        )
     if trace is not None:
         typer.echo(f"wrote trace {trace}")
     for path in written:

@@ -66,6 +66,8 @@ class Scenario:
     description: Description
     target_id: int
     candidates: tuple[Candidate, ...]
+    #: The floor plan's name (``builtin:office``, a path); None on the open grid.
+    map: str | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -89,7 +91,7 @@ class Scenario:
         return None
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        d: dict[str, Any] = {
             "width": self.width,
             "height": self.height,
             "vocabulary": self.vocabulary.name,
@@ -97,6 +99,9 @@ class Scenario:
             "target_id": self.target_id,
             "candidates": [_candidate_dict(c) for c in self.candidates],
         }
+        if self.map is not None:  # only on a map: open-grid scenarios keep their old dict
+            d["map"] = self.map
+        return d
 
     def to_json(self, **kwargs: Any) -> str:
         return json.dumps(self.to_dict(), **kwargs)
@@ -246,4 +251,5 @@ def generate_scenario(
         description=description,
         target_id=int(order[0]),
         candidates=final,
+        map=None if plan is None else plan.name,
     )
