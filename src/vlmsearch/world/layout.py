@@ -27,7 +27,7 @@ from vlmsearch.config import MAX_GRID_SIDE, Preset
 from vlmsearch.errors import ConfigError, MapError
 from vlmsearch.world.floorplan import FloorPlan, open_plan
 from vlmsearch.world.grid import Cell
-from vlmsearch.world.maps import load_map
+from vlmsearch.world.maps import default_start, load_map
 
 __all__ = ["Layout", "world_layout"]
 
