@@ -48,39 +48,39 @@ class Plan:
 
 
 def apartment() -> tuple[Plan, str]:
-    """A two-bedroom flat, 14.4 m x 12 m: living room, kitchen, bathroom above a hall;
-    two bedrooms and a utility room below it. Doors 3 cells (0.9 m), walls 1 cell."""
-    w, h = 48, 40
+    """A two-bedroom flat, 12 m x 12 m: living room, kitchen, bathroom above a hall; two
+    bedrooms and a utility room below it. Doors 3 cells (0.9 m), walls 1 cell (0.3 m)."""
+    w, h = 40, 40
     p = Plan(w, h)
     p.room(1, 1, w - 1, h - 1)
     # the hall: rows 18..21, walls on rows 17 and 22
     p.block(1, 17, w - 1, 18)
     p.block(1, 22, w - 1, 23)
-    # top: living room | kitchen | bathroom
-    p.block(23, 1, 24, 17)
-    p.block(36, 1, 37, 17)
-    # bottom: bedroom 1 | bedroom 2 | utility
-    p.block(17, 23, 18, h - 1)
-    p.block(33, 23, 34, h - 1)
+    # top: living room (cols 1..18) | kitchen (20..29) | bathroom (31..38)
+    p.block(19, 1, 20, 17)
+    p.block(30, 1, 31, 17)
+    # bottom: bedroom 1 (1..14) | bedroom 2 (16..27) | utility (29..38)
+    p.block(15, 23, 16, h - 1)
+    p.block(28, 23, 29, h - 1)
     # doors from the hall (3 cells), and living room <-> kitchen
-    p.door(8, 17, 14, 18)  # the living room opens wide onto the hall (6 cells)
-    p.door(28, 17, 31, 18)
-    p.door(40, 17, 43, 18)
-    p.door(7, 22, 10, 23)
-    p.door(24, 22, 27, 23)
-    p.door(38, 22, 41, 23)
-    p.door(23, 6, 24, 9)
+    p.door(7, 17, 13, 18)  # the living room opens wide onto the hall (6 cells)
+    p.door(23, 17, 26, 18)
+    p.door(33, 17, 36, 18)
+    p.door(6, 22, 9, 23)
+    p.door(20, 22, 23, 23)
+    p.door(32, 22, 35, 23)
+    p.door(19, 6, 20, 9)
     # furniture: sofa and coffee table, kitchen counter and dining table, bath, beds, desk
-    p.block(3, 3, 13, 5)  # sofa against the top wall
-    p.block(6, 8, 11, 10)  # coffee table
-    p.block(24, 1, 36, 3)  # kitchen counter along the top wall
-    p.block(28, 8, 33, 12)  # dining table
-    p.block(41, 1, 47, 6)  # bath tub
-    p.block(2, 30, 10, 39)  # double bed in bedroom 1
-    p.block(14, 34, 17, 39)  # wardrobe
-    p.block(26, 32, 32, 39)  # bed in bedroom 2
-    p.block(18, 23, 22, 26)  # desk
-    p.block(42, 33, 47, 39)  # washing machine and shelves
+    p.block(3, 3, 12, 5)  # sofa against the top wall
+    p.block(5, 8, 10, 10)  # coffee table
+    p.block(20, 1, 30, 3)  # kitchen counter along the top wall
+    p.block(23, 8, 27, 12)  # dining table
+    p.block(34, 1, 39, 6)  # bath tub
+    p.block(2, 30, 9, 39)  # double bed in bedroom 1
+    p.block(12, 34, 15, 39)  # wardrobe
+    p.block(21, 32, 27, 39)  # bed in bedroom 2
+    p.block(16, 23, 19, 26)  # desk
+    p.block(34, 33, 39, 39)  # washing machine and shelves
     header = [
         "apartment: a two-bedroom flat: living room, kitchen, bathroom, two bedrooms "
         "and a utility room off a hall",
@@ -91,9 +91,9 @@ def apartment() -> tuple[Plan, str]:
 
 
 def office() -> tuple[Plan, str]:
-    """An office floor, 40 m x 20 m: a long corridor (2 m) with offices, a meeting room,
-    an open-plan room and a kitchenette off it. Doors 2 cells (1 m), walls 1 cell."""
-    w, h = 80, 40
+    """An office floor, 30 m x 20 m: a long corridor (2 m) with offices, a meeting room, an
+    open-plan room and a kitchenette off it. Doors 2 cells (1 m), walls 1 cell (0.5 m)."""
+    w, h = 60, 40
     p = Plan(w, h)
     p.room(1, 1, w - 1, h - 1)
     # the corridor: rows 18..21; a lobby at the west end (cols 1..8, rows 14..25)
@@ -103,29 +103,28 @@ def office() -> tuple[Plan, str]:
     p.block(1, 26, 9, 27)
     p.block(9, 1, 10, 18)  # the lobby opens onto the corridor only (rows 18..21)
     p.block(9, 22, 10, h - 1)
-    # north side: four offices (cols 10..49) | meeting room (50..78)
-    for c in (20, 30, 40, 50):
+    # north side: three offices (cols 10..39) | meeting room (41..58)
+    for c in (20, 30, 40):
         p.block(c, 1, c + 1, 17)
-    for c0 in (10, 21, 31, 41):
+    for c0 in (10, 21, 31):
         p.door(c0 + 3, 17, c0 + 5, 18)
         p.block(c0 + 1, 2, c0 + 5, 5)  # a desk by the window
-    p.door(56, 17, 58, 18)
-    p.door(70, 17, 72, 18)
-    p.block(57, 6, 72, 11)  # the meeting table
-    # south side: open-plan room (10..44) | kitchenette (45..58) | two offices (59..78)
-    for c in (45, 59, 69):
+    p.door(44, 17, 46, 18)
+    p.door(54, 17, 56, 18)
+    p.block(44, 6, 55, 11)  # the meeting table
+    # south side: open-plan room (10..33) | kitchenette (35..46) | an office (48..58)
+    for c in (34, 47):
         p.block(c, 23, c + 1, h - 1)
-    p.door(16, 22, 18, 23)
-    p.door(36, 22, 38, 23)
-    for c0 in range(13, 41, 8):  # desk islands in the open-plan room
-        p.block(c0, 27, c0 + 4, 29)
-        p.block(c0, 33, c0 + 4, 35)
-    p.door(50, 22, 52, 23)
-    p.block(46, 36, 59, 39)  # the kitchen counter
-    p.block(50, 28, 54, 31)  # the kitchen table
-    for c0 in (60, 70):
-        p.door(c0 + 3, 22, c0 + 5, 23)
-        p.block(c0 + 1, 34, c0 + 6, 38)
+    p.door(14, 22, 16, 23)
+    p.door(28, 22, 30, 23)
+    for c0 in range(13, 31, 6):  # desk islands in the open-plan room
+        p.block(c0, 27, c0 + 3, 29)
+        p.block(c0, 33, c0 + 3, 35)
+    p.door(39, 22, 41, 23)
+    p.block(35, 36, 47, 39)  # the kitchen counter
+    p.block(39, 28, 43, 31)  # the kitchen table
+    p.door(51, 22, 53, 23)
+    p.block(50, 34, 56, 38)  # a desk
     # lobby: a reception desk, and two small rooms off it (a store room and the toilets)
     p.block(3, 16, 5, 24)
     p.door(4, 13, 6, 14)
@@ -140,24 +139,24 @@ def office() -> tuple[Plan, str]:
 
 
 def warehouse() -> tuple[Plan, str]:
-    """A warehouse hall, 32 m x 24 m: twelve shelf rows (1 m deep, 1.5 m aisles) in two
+    """A warehouse hall, 30 m x 24 m: eleven shelf rows (1 m deep, 1.5 m aisles) in two
     banks split by a cross aisle, a loading area with pallets and a dock office."""
-    w, h = 64, 48
+    w, h = 60, 48
     p = Plan(w, h)
     p.room(1, 1, w - 1, h - 1)
     # shelf racks: 2 cells deep, aisles 3 cells; north bank rows 4..20, south bank 26..35
-    for c0 in range(4, 60, 5):
+    for c0 in range(4, 56, 5):
         p.block(c0, 4, c0 + 2, 21)
         p.block(c0, 26, c0 + 2, 36)
-    # loading area (rows 40..46): pallets, and the dock office in the south-east corner
-    for c0 in range(4, 40, 7):
+    # loading area (rows 38..46): pallets, and the dock office in the south-east corner
+    for c0 in range(4, 38, 7):
         p.block(c0, 41, c0 + 3, 43)
-    p.block(48, 38, 49, h - 1)
-    p.block(49, 38, w - 1, 39)
-    p.door(48, 42, 49, 44)
-    p.block(52, 43, 56, 46)  # the office desk
+    p.block(45, 38, 46, h - 1)
+    p.block(46, 38, w - 1, 39)
+    p.door(45, 42, 46, 44)
+    p.block(49, 43, 53, 46)  # the office desk
     header = [
-        "warehouse: a warehouse hall: twelve shelf rows in two banks with aisles and a "
+        "warehouse: a warehouse hall: eleven shelf rows in two banks with aisles and a "
         "cross aisle, a loading area with pallets and a dock office",
         f"size: {w}x{h} cells = {w * 0.5:.0f} m x {h * 0.5:.0f} m",
         "resolution: 0.5",

@@ -417,7 +417,7 @@ def test_cli_map_show_writes_a_png_and_one_summary_line(
     line = capsys.readouterr().out.strip()
     plan = load_map("builtin:office")
     assert "\n" not in line
-    assert line.startswith("builtin:office: 80x40 cells, 40 m x 20 m at 0.5 m/cell, ")
+    assert line.startswith("builtin:office: 60x40 cells, 30 m x 20 m at 0.5 m/cell, ")
     assert f"{plan.n_free} free cells, 1 free region" in line and str(out) in line
     img = Image.open(out)
     assert img.format == "PNG" and img.size[0] > 300
@@ -438,7 +438,7 @@ def test_cli_map_list(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["map", "list"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert [ln.split()[0] for ln in lines] == [f"builtin:{n}" for n in builtin_maps()]
-    assert any("48x40 cells, 14.4 m x 12 m" in ln and "flat" in ln for ln in lines)
+    assert any("40x40 cells, 12 m x 12 m" in ln and "flat" in ln for ln in lines)
 
 
 @pytest.mark.parametrize(
