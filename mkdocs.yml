@@ -79,6 +79,7 @@ nav:
       - Free-form descriptions: descriptions.md
       - Baselines from the field: baselines.md
       - Teams of robots: team.md
+      - Floor plans: maps.md
       - Same results on every machine: reproducibility.md
       - Development: development.md
   - CLI reference: cli.md
