@@ -206,7 +206,7 @@ def _read_image(path: Path, what: str) -> tuple[NDArray[np.float64], NDArray[np.
                 return np.clip(grey, 0.0, 255.0), None
             if mode == "F":
                 raise MapError(f"{what} {str(path)!r}: floating-point images are not maps")
-            has_alpha = "A" in mode or "transparency" in img.info
+            has_alpha = mode in ("RGBA", "RGBa", "LA", "La", "PA") or "transparency" in img.info
             if mode in ("1", "L", "LA", "La") or (mode == "P" and _grey_palette(img)):
                 arr = np.asarray(img.convert("LA" if has_alpha else "L"))
                 grey = arr[..., 0].astype(np.float64) if has_alpha else arr.astype(np.float64)
