@@ -84,7 +84,7 @@ def _checked(
     if loaded.n_free == 0:
         raise MapError(f"map {spec!r} has no free cell")
     if start is None:
-        cell = loaded.nearest_free((w // 2, h // 2))
+        cell = default_start(loaded)
     else:
         cell = (int(start[0]), int(start[1]))
         if not loaded.on_map(cell):
