@@ -269,6 +269,28 @@ def test_spatial_scores_and_choice_equal_brute_force(obs_model, r, seed, requery
     assert result.info["I_sp"] == pytest.approx(brute[best], abs=1e-10)
 
 
+@pytest.mark.parametrize(("table", "chunk"), [(0, 1 << 22), (1 << 23, 64), (0, 64)])
+def test_every_way_of_building_the_sighted_codes_agrees(  # type: ignore[no-untyped-def]
+    obs_model, monkeypatch, table, chunk
+) -> None:
+    """The decrement table or per-prefix gathers, dense or in blocks: the same codes."""
+    import vlmsearch.planning.eig as eig_module
+    import vlmsearch.planning.tree as tree_module
+
+    rng = np.random.default_rng(8)
+    plan = random_plan(rng, (12, 12), 0.3)
+    sensor = SensorConfig(radius=2, image_radius=1)
+    view = map_view(obs_model, 8, plan, horizon=4, sensor=sensor, n_known=4)
+    base = EIGPlanner().score_paths(view, np.random.default_rng(0))
+    monkeypatch.setattr(tree_module, "_TABLE", table)
+    monkeypatch.setattr(tree_module, "_CHUNK", chunk)
+    eig_module._WINDOW_CACHE.clear()
+    other = EIGPlanner().score_paths(view, np.random.default_rng(0))
+    eig_module._WINDOW_CACHE.clear()
+    assert other._tables.codes is not None
+    np.testing.assert_array_equal(other.score, base.score)
+
+
 def test_walls_hide_cells_the_open_grid_would_count(obs_model) -> None:  # type: ignore[no-untyped-def]
     """R = 2 behind a wall: the open-grid count is wrong and the map's codes differ."""
     free = np.ones((12, 12), dtype=bool)

@@ -180,6 +180,8 @@ def _path_tree(h: int, radius: int, requery_same_cell: bool, ri: int, split: boo
 
 #: Entries per (prefix, footprint cell) block while line-of-sight codes are built.
 _CHUNK = 1 << 22
+#: Largest per-plan decrement table (2 × hidden poses × displacements × footprint cells).
+_TABLE = 1 << 23
 
 
 def window_feasible(tree: PathTree, moves: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], ...]:
@@ -240,24 +242,49 @@ def sighted_codes(
     o_idx = np.where(cheb <= r, (rel[..., 0] + r) * (2 * r + 1) + (rel[..., 1] + r), n_fov)
     step = np.stack([np.full(cheb.shape, n_step), n_step + m_step * (cheb <= tree.image_radius)])
     step = step.astype(np.int32)  # (2, D, F)
-    hidden_ext = np.zeros((n_cells, n_fov + 1), dtype=bool)
-    hidden_ext[:, :n_fov] = hidden
     hidden_pose: NDArray[np.bool_] = np.asarray(hidden.any(axis=1))
     hp = [hidden_pose[lv.pos] & f for lv, f in zip(tree.levels, feasible, strict=True)]
+    # the earlier poses (steps 1..H-1) of feasible prefixes that have a hidden pair
+    earlier = [lv.pos[m] for lv, m in zip(tree.levels[:-1], hp[:-1], strict=True)]
+    poses = np.unique(np.concatenate([np.zeros(0, dtype=np.int32), *earlier]))
+    n_disp = span * span
+    ar = np.arange(n_fov)
+    n_k = len(poses) + 1
+    table = 2 * n_k * n_disp * n_fov <= _TABLE
+    if table:  # dec[q, k, d, f], hidden pose k (0: none): one gather per step and prefix
+        kmap = np.zeros(n_cells, dtype=np.int64)
+        kmap[poses] = np.arange(1, n_k)
+        hid = np.zeros((n_k, n_disp, n_fov), dtype=bool)
+        hid[1:] = np.concatenate([hidden[poses], np.zeros((n_k - 1, 1), bool)], axis=1)[:, o_idx]
+        dec_flat = (hid[None] * step[:, None]).astype(np.int32).ravel()
+    else:  # too large a table (long horizon, wide footprint): gather per prefix instead
+        hidden_ext = np.zeros((n_cells, n_fov + 1), dtype=bool)
+        hidden_ext[:, :n_fov] = hidden
     xs = [lv.pos.astype(np.int64) // side for lv in tree.levels]
     ys = [lv.pos.astype(np.int64) % side for lv in tree.levels]
     chunk = max(1, _CHUNK // n_fov)
     out = []
     for t, level in enumerate(tree.levels, start=1):
         code = level.code
-        touched = False
+        acc: NDArray[np.int32] | None = None  # (8^t, F) decrements of the earlier looks
         for s in range(1, t):
             if not hp[s - 1].any():
                 continue
             rep = 8 ** (t - s)
             rows_all = np.nonzero(np.repeat(hp[s - 1], rep) & feasible[t - 1])[0]
-            if rows_all.size and not touched:
-                code, touched = code.copy(), True
+            if rows_all.size and acc is None:
+                acc = np.zeros((code.shape[1], n_fov), dtype=np.int32)
+            dense = 2 * rows_all.size > code.shape[1] and code.size <= _CHUNK
+            if table and dense and acc is not None:
+                # most prefixes touched: every one at once (pose 0 of the table adds 0)
+                a = np.repeat(tree.levels[s - 1].pos, rep)
+                q = np.repeat(tree.levels[s - 1].new, rep).astype(np.int64)
+                dc = (xs[t - 1] - np.repeat(xs[s - 1], rep) + h - 1) * span + (
+                    ys[t - 1] - np.repeat(ys[s - 1], rep) + h - 1
+                )
+                base = ((q * n_k + kmap[a]) * n_disp + dc) * n_fov
+                acc += dec_flat.take(base[:, None] + ar)
+                continue
             for b in range(0, rows_all.size, chunk):
                 rows = rows_all[b : b + chunk]
                 anc = rows // rep
@@ -266,8 +293,16 @@ def sighted_codes(
                 dc = (xs[t - 1][rows] - xs[s - 1][anc] + h - 1) * span + (
                     ys[t - 1][rows] - ys[s - 1][anc] + h - 1
                 )
-                hh = hidden_ext[a[:, None], o_idx[dc]]  # (n, F) earlier look hidden
-                code[:, rows] -= (hh * step[q, dc]).T
+                if table:
+                    base = ((q * n_k + kmap[a]) * n_disp + dc) * n_fov
+                    vals = dec_flat.take(base[:, None] + ar)
+                else:
+                    vals = hidden_ext[a[:, None], o_idx[dc]] * step[q, dc]
+                assert acc is not None
+                acc[rows] += vals
+        touched = acc is not None
+        if acc is not None:
+            code = code - acc.T
         rows = np.nonzero(hp[t - 1])[0]
         if rows.size:
             if not touched:
@@ -275,6 +310,7 @@ def sighted_codes(
             seen = view[level.pos[rows]].T  # (F, n)
             code[:, rows] = np.where(seen, code[:, rows], sentinel)
         if touched:
+            code = np.ascontiguousarray(code, dtype=np.int32)
             code.flags.writeable = False
         out.append(code)
     return tuple(out)
