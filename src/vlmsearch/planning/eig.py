@@ -38,6 +38,19 @@ tables count only the answers the policy would spend (``selective`` truncates th
 marginal gain falls below τ) before they are thinned, and a per-step cap (``budget``) adds,
 at every new position, minus the expected value of the looks it would drop there. Under
 ``every`` both are the identity: the plan is bit for bit the one above.
+
+Known map (``AgentView.floor_plan``, issue 27; None or an open plan: everything above, bit
+for bit). Motion: only the move sequences the map allows are feasible — every position
+free, on the map, no diagonal between two walls (`FloorPlan.move_table`, checked level by
+level down the tree). Line of sight, from THE visibility table (`world.visibility`): a
+look at a cell counts only where the pose sees it (n_prev counts only the earlier looks
+that saw it), and a query opportunity — for a known candidate (its packed field) or a
+discovery (the tree's opportunity flag and m_prev) — only where the camera sees the
+candidate within R_img; walls gain nothing (p = 0 is enforced on the window). Inside the
+planning window this depends only on the window's free cells, so per window free mask
+(cached, `map_window`): if no free pose a feasible path reaches has a free cell of its
+footprint out of sight (straight walls at R = 1), the open-grid codes are exact and used
+as they are; else `tree.sighted_codes` rewrites them (hidden looks point at a zero slot).
 """
 
 from __future__ import annotations

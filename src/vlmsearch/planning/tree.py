@@ -17,6 +17,13 @@ By viewing distance (``by_distance``, for blur that grows with distance): query 
 are split into *near* ones (from the cell itself, d = 0) and *far* ones (1 <= d <= R_img),
 counted separately before step t, and step t's opportunity says which kind it is — the
 counts the distance-aware semantic gain tables (`planning.distance_blur`) are indexed by.
+
+On a known map (issue 27) the codes depend on the walls: `window_feasible` masks the
+prefixes the map's motion rule allows, and `sighted_codes` rewrites a window's codes with
+line of sight — per plan, a gather of the hidden (pose, cell) pairs' decrements over the
+prefixes that pass a hidden pose (a per-plan table over the hidden poses, or per-prefix
+gathers in blocks when that table would be large), so the memory stays one copy of the
+tree's codes. `planning.eig.map_window` caches both per window free mask.
 """
 
 from __future__ import annotations
@@ -200,6 +207,19 @@ def window_feasible(tree: PathTree, moves: NDArray[np.bool_]) -> tuple[NDArray[n
     return tuple(out)
 
 
+@lru_cache(maxsize=16)
+def _level_xy(
+    h: int, radius: int, requery: bool, ri: int, split: bool
+) -> tuple[tuple[NDArray[np.int64], ...], tuple[NDArray[np.int64], ...]]:
+    """Per level, the window (x, y) of each prefix's position (int64), cached per tree."""
+    tree = _path_tree(h, radius, requery, ri, split)
+    xs = tuple(lv.pos.astype(np.int64) // tree.side for lv in tree.levels)
+    ys = tuple(lv.pos.astype(np.int64) % tree.side for lv in tree.levels)
+    for arr in (*xs, *ys):
+        arr.flags.writeable = False
+    return xs, ys
+
+
 def _strides(tree: PathTree) -> tuple[int, int]:
     """Code strides of one more earlier look (n_prev) and one more far query (m_prev)."""
     h, n = tree.horizon, tree.side * tree.side
@@ -226,7 +246,7 @@ def sighted_codes(
     on them are touched (others keep the open-grid code, exact there); infeasible ones are
     left as they are (their scores are masked).
     """
-    h, side, n_cells = tree.horizon, tree.side, tree.side * tree.side
+    h, n_cells = tree.horizon, tree.side * tree.side
     fov = footprint_offsets(tree.radius).astype(np.int64)
     n_fov, r = len(fov), tree.radius
     sentinel = int(np.prod(tree.table_shape))
@@ -260,8 +280,9 @@ def sighted_codes(
     else:  # too large a table (long horizon, wide footprint): gather per prefix instead
         hidden_ext = np.zeros((n_cells, n_fov + 1), dtype=bool)
         hidden_ext[:, :n_fov] = hidden
-    xs = [lv.pos.astype(np.int64) // side for lv in tree.levels]
-    ys = [lv.pos.astype(np.int64) % side for lv in tree.levels]
+    xs, ys = _level_xy(
+        tree.horizon, tree.radius, tree.requery_same_cell, tree.image_radius, tree.by_distance
+    )
     chunk = max(1, _CHUNK // n_fov)
     out = []
     for t, level in enumerate(tree.levels, start=1):
