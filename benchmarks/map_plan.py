@@ -134,7 +134,7 @@ def main() -> None:
             t0 = time.perf_counter()
             visibility(fresh, r)
             hits.append(time.perf_counter() - t0)
-        print(f"| R = {r} | {np.median(firsts) * 1e3:.0f} ms | {np.median(hits) * 1e6:.1f} µs |")
+        print(f"| R = {r} | {np.median(firsts) * 1e3:.1f} ms | {np.median(hits) * 1e6:.1f} µs |")
 
     paper = get_preset("paper")
     for h in (5,):
