@@ -23,3 +23,50 @@ def episode() -> EpisodeResult:
 @pytest.fixture(scope="session")
 def trace_file(episode: EpisodeResult, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_trace(episode, tmp_path_factory.mktemp("trace") / "episode.jsonl")
+
+
+def used_cells(records: list[dict]) -> set[tuple[int, int]]:
+    """Every cell a trace's records place something on (start, candidates, robot, paths...)."""
+    head, steps = records[0], records[1:]
+    used = {(c["x"], c["y"]) for c in head["scenario"]["candidates"]}
+    for s in steps:
+        cells = [s["position"], *s["detections"], *s["object_cells"], *(s["path"] or [])]
+        cells += [q["cell"] for q in s["queries"]] + [c["cell"] for c in s["posterior"]["candidates"]]
+        for r in s.get("robots") or []:
+            cells += [r["position"], *r["detections"], *(r["path"] or [])]
+        used |= {(int(c[0]), int(c[1])) for c in cells}
+    return used
+
+
+def walled_records(records: list[dict], name: str = "test:walled") -> list[dict]:
+    """The trace `records` on a floor plan whose walls avoid every cell the trace uses (a
+    wall on every third untouched cell), with the header's ``map`` entry."""
+    import numpy as np
+
+    from vlmsearch.records import map_entry
+    from vlmsearch.world.floorplan import FloorPlan
+
+    head = dict(records[0])
+    w, h = head["preset"]["world"]["width"], head["preset"]["world"]["height"]
+    used = used_cells(records)
+    free = np.ones((w, h), dtype=bool)
+    for x in range(w):
+        for y in range(h):
+            if (x, y) not in used and (2 * x + y) % 3 == 0:
+                free[x, y] = False
+    assert not free.all()
+    head["map"] = map_entry(FloorPlan(free, 0.25, (-1.0, 2.0, 0.0), name))
+    return [head, *records[1:]]
+
+
+@pytest.fixture(scope="session")
+def walled_trace(episode: EpisodeResult, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The quick episode's trace on a floor plan with walls it never touches."""
+    import json
+
+    from vlmsearch.episode import trace_records
+
+    records = walled_records(json.loads(json.dumps(trace_records(episode))))
+    out = tmp_path_factory.mktemp("walled") / "walled.jsonl"
+    out.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
+    return out

@@ -17,6 +17,11 @@ validates and raises a one-line `TraceError`). Version history of the JSON layou
   its beliefs those of the belief that declared (or robot 0's). A one-robot trace has no
   robots dimension and is written as version 2 (its layout unchanged).
 
+Within versions 2 and 3, the header's ``map`` (`records._map`) carries the floor plan of an
+episode on a map (``world.map``): its free cells, resolution, origin and digest, so a replay
+draws the walls without the map file. The open grid writes no ``map`` (its bytes unchanged);
+a trace without one is an open-grid episode, and its grid is the preset's.
+
 Every version loads; fields a version lacks are None (a missing query distance is 0).
 `TRACE_VERSION` is the newest, what a team trace is written as.
 """
@@ -27,6 +32,7 @@ import base64
 import json
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -43,9 +49,12 @@ from vlmsearch.records._fields import (
     _opt_str,
     _parse_lines,
 )
+from vlmsearch.records._map import MAP_ENCODING, decode_map, map_entry
 from vlmsearch.util import read_user_text
+from vlmsearch.world.floorplan import FloorPlan
 
 __all__ = [
+    "MAP_ENCODING",
     "MAX_SIDE",
     "MAX_TRACE_BYTES",
     "OCCUPANCY_ENCODING",
@@ -60,8 +69,10 @@ __all__ = [
     "Trace",
     "TraceError",
     "TraceHeader",
+    "decode_map",
     "decode_occupancy",
     "encode_occupancy",
+    "map_entry",
     "read_trace",
 ]
 
@@ -339,11 +350,22 @@ class TraceHeader:
     version: int = SINGLE_TRACE_VERSION
     format: str = TRACE_FORMAT
     occupancy_encoding: str = OCCUPANCY_ENCODING
+    #: The floor plan (`map_entry`; None: the open grid, nothing written).
+    map: dict[str, Any] | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
+        """The grid (W, H): the map's on a map, else the preset's."""
+        if self.map is not None:
+            w, h = self.map["shape"]
+            return int(w), int(h)
         world = self.preset["world"]
         return int(world["width"]), int(world["height"])
+
+    @cached_property
+    def floor_plan(self) -> FloorPlan | None:
+        """The `FloorPlan` of `map` (checked; None on the open grid)."""
+        return None if self.map is None else decode_map(self.map, MAX_SIDE)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -355,6 +377,8 @@ class TraceHeader:
         if self.robots == 1 and self.team is None:  # a one-robot trace: version 2's layout
             out.pop("robots")
             out.pop("team")
+        if self.map is None:  # the open grid: no map entry, the bytes of before
+            out.pop("map")
         return out
 
     @classmethod
@@ -397,7 +421,8 @@ class TraceHeader:
         team = d.get("team")
         if robots < 1 or (team is not None and not isinstance(team, dict)):
             raise TraceError("the header's robots or team is malformed")
-        return cls(
+        plan = None if d.get("map") is None else decode_map(d["map"], MAX_SIDE)
+        header = cls(
             preset=dict(preset),  # type: ignore[arg-type]
             seed=_int(d.get("seed", 0), "seed"),
             planner=strings["planner"],
@@ -413,7 +438,10 @@ class TraceHeader:
             format=fmt,
             occupancy_encoding=_opt_str(d.get("occupancy_encoding"), "occupancy_encoding")
             or OCCUPANCY_ENCODING,
+            map=None if plan is None else dict(d["map"]),
         )
+        header.__dict__["floor_plan"] = plan  # checked once, here
+        return header
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,9 @@ Each frame (matplotlib, Agg) shows what the HTML viewer shows, condensed: the ma
 (occupancy belief, trail, field of view, chosen path, discovered candidates), the
 latest VLM image and answer, the identity posterior with η, the chosen path's
 α·I_sp + β·I_sem, and the entropies over time with the current step and the step of
-convergence marked. Long episodes are thinned to at most `max_frames` frames
+convergence marked. On a map (the trace header's ``map``) the walls are drawn dark
+(`WALL_COLOUR`, the HTML viewer's) and the cells in line of sight are shaded inside the
+dashed sensor reach; on the open grid the frames are those of before. Long episodes are thinned to at most `max_frames` frames
 (`frame_steps`); the last frame is always included and held for two seconds.
 """
 
@@ -21,9 +23,11 @@ from vlmsearch.records import StepRecord
 from vlmsearch.replay.html import P_MIN, colormap
 from vlmsearch.replay.images import QueryImages, query_images
 from vlmsearch.replay.trace import Replay, ReplayError
+from vlmsearch.world.visibility import visibility
 
 __all__ = [
     "DEFAULT_MAX_FRAMES",
+    "WALL_COLOUR",
 ]
 
 ANIMATION_SUFFIXES = (".gif", ".mp4")
@@ -32,6 +36,10 @@ DEFAULT_MAX_FRAMES = 150
 _FIGSIZE, _DPI = (10.0, 5.625), 96
 _HOLD_LAST_MS = 2000
 _RECENT = 25  # moves drawn at full strength in the trail
+#: Wall cells of a floor plan (the HTML viewer's colour).
+WALL_COLOUR = "#1f2937"
+#: The cells in view on a map: the field of view's blue, a little stronger.
+_VIEW_RGBA = (0.11, 0.31, 0.85, 0.22)
 
 
 def frame_steps(
@@ -127,9 +135,15 @@ class _Painter:
         ax = fig.add_axes((0.01, 0.03, 0.50, 0.84))
         self.ax_map = ax
         occ0 = replay.occupancy(0)
+        plan = replay.floor_plan
+        # (H, W) row y, as the occupancy image; None on the open grid (nothing masked)
+        self.walls = None if plan is None else ~plan.free.T
+        self.vis = None if plan is None else visibility(plan, replay.sensor_radius)
+        if self.walls is not None:
+            cmap = cmap.with_extremes(bad=WALL_COLOUR)  # masked cells = walls
         self.im = animated(
             ax.imshow(
-                occ0 if occ0 is not None else np.full((h, w), prior),
+                self._masked(occ0 if occ0 is not None else np.full((h, w), prior)),
                 cmap=cmap,
                 norm=LogNorm(P_MIN, 1.0, clip=True),
                 origin="upper",
@@ -137,6 +151,16 @@ class _Painter:
                 interpolation="nearest",
             )
         )
+        self.view = None
+        if self.vis is not None:
+            self.view = animated(
+                ax.imshow(
+                    np.zeros((h, w, 4)),
+                    origin="upper",
+                    extent=(-0.5, w - 0.5, h - 0.5, -0.5),
+                    interpolation="nearest",
+                )
+            )
         ax.set_xticks(range(0, w, 5 if w > 12 else 2))
         ax.set_yticks(range(0, h, 5 if h > 12 else 2))
         ax.tick_params(labelsize=7, length=2)
@@ -246,12 +270,21 @@ class _Painter:
         self.canvas.draw()
         self.background = self.canvas.copy_from_bbox(fig.bbox)
 
+    def _masked(self, occ: np.ndarray) -> np.ndarray:
+        """The occupancy image with the walls masked (drawn `WALL_COLOUR`) on a map."""
+        return occ if self.walls is None else np.ma.masked_array(occ, mask=self.walls)
+
     def draw(self, t: int) -> np.ndarray:
         r, rec = self.r, self.r.steps[t]
         occ = r.occupancy(t)
         if occ is not None:
-            self.im.set_data(occ)
+            self.im.set_data(self._masked(occ))
         pos = rec.position
+        if self.view is not None and self.vis is not None:
+            rgba = np.zeros((*r.shape[::-1], 4))
+            seen = self.vis.cells(pos)
+            rgba[seen[:, 1], seen[:, 0]] = _VIEW_RGBA
+            self.view.set_data(rgba)
         cut = max(0, t - _RECENT)  # older moves faded, as in the HTML viewer
         self.old_trail.set_data(
             [s.position[0] for s in r.steps[: cut + 1]],

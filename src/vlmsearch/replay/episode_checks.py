@@ -7,6 +7,11 @@ parameters, the task, the ground truth, the result) and every step value's range
 distributions in [0, 1], moves of one cell, distributions shaped like the vocabulary).
 Fields no consumer reads (other preset settings, extra result entries) are only carried
 into the page's configuration dump, where they are text.
+
+On a map (the header's ``map``, checked and decoded by `records`), the grid is the map's and
+every cell the trace places something on — the start, the candidates, the robot's cells,
+detections, queried and posterior cells, the chosen paths, the declared cell — must be a
+free cell of the plan: a robot inside a wall is a corrupt trace.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from vlmsearch.records import MAX_SIDE, StepRecord, TraceError, TraceHeader
+from vlmsearch.world.floorplan import FloorPlan
 from vlmsearch.replay.schema import (
     boolean,
     cell,
@@ -27,7 +33,7 @@ from vlmsearch.replay.schema import (
     trace_number,
 )
 
-__all__ = ["check_header", "check_scenario", "check_steps"]
+__all__ = ["check_header", "check_on_free", "check_scenario", "check_steps"]
 
 _RESULT_BOOLS = ("converged", "correct", "target_seen")
 _RESULT_COUNTS = (
@@ -46,27 +52,46 @@ _RESULT_TEXTS = ("planner", "preset", "interface")
 
 def check_header(h: TraceHeader) -> tuple[int, int]:
     """Check the header's fields (see the module docstring); returns the grid (W, H)."""
-    shape = _check_preset(h.preset)
+    shape = _check_preset(h.preset, h.shape)
     _check_params(h.planner_params)
     n_cells = shape[0] * shape[1]
+    plan = h.floor_plan
     task = h.task
     if task is not None:
         _check_task(task, shape, n_cells)
+        if task.get("start") is not None:
+            check_on_free(plan, [task["start"]], "task.start")
     if h.scenario is not None:
         check_scenario(h.scenario, shape, n_cells)
+        cands = h.scenario["candidates"]
+        check_on_free(plan, [[c["x"], c["y"]] for c in cands], "a scenario candidate")
     if h.result is not None:
         _check_result(h.result, shape)
+        if h.result.get("declared_cell") is not None:
+            check_on_free(plan, [h.result["declared_cell"]], "result.declared_cell")
     return shape
 
 
-def _check_preset(preset: Mapping[str, Any]) -> tuple[int, int]:
+def check_on_free(plan: FloorPlan | None, cells: Sequence[Any], what: str) -> None:
+    """Every cell of `cells` (already checked on the grid) is free on `plan` (None: the
+    open grid, nothing to check)."""
+    if plan is None:
+        return
+    for c in cells:
+        if not plan.free[int(c[0]), int(c[1])]:
+            raise TraceError(f"{what} ({int(c[0])}, {int(c[1])}) is a wall of map {plan.name!r}")
+
+
+def _check_preset(preset: Mapping[str, Any], grid: tuple[int, int]) -> tuple[int, int]:
     optional(preset, "name", text, "preset.name")
     for section in ("world", "sensor", "blur", "search", "vlm", "team"):
         optional(preset, section, mapping, f"preset.{section}")
     world = preset["world"]
-    w = integer(world["width"], "preset.world.width", 1, MAX_SIDE)
-    h = integer(world["height"], "preset.world.height", 1, MAX_SIDE)
+    integer(world["width"], "preset.world.width", 1, MAX_SIDE)
+    integer(world["height"], "preset.world.height", 1, MAX_SIDE)
+    w, h = grid  # the preset's, or the map's on a map
     optional(world, "n_candidates", integer, "preset.world.n_candidates", 1, w * h)
+    optional(world, "map", text, "preset.world.map")
     optional(world, "vocabulary", text, "preset.world.vocabulary")
     optional(world, "description", text, "preset.world.description")
     optional(world, "image_size", integer, "preset.world.image_size", 16, 512)
@@ -168,13 +193,33 @@ def _check_result(res: Mapping[str, Any], shape: tuple[int, int]) -> None:
     optional(res, "planner_params", mapping, "result.planner_params")
 
 
-def check_steps(steps: Sequence[StepRecord], families: Mapping[str, Sequence[str]]) -> None:
-    """Ranges of every step (the layout `records` checked); `TraceError` names the line."""
+def check_steps(
+    steps: Sequence[StepRecord],
+    families: Mapping[str, Sequence[str]],
+    plan: FloorPlan | None = None,
+) -> None:
+    """Ranges of every step (the layout `records` checked), and on a map every cell free;
+    `TraceError` names the line."""
     for t, s in enumerate(steps):
         try:
             _check_step(s, families)
+            if plan is not None:
+                _check_free(s, plan)
         except TraceError as exc:
             raise TraceError(f"line {t + 2}: {exc}") from None
+
+
+def _check_free(s: StepRecord, plan: FloorPlan) -> None:
+    check_on_free(plan, [s.position], "position")
+    check_on_free(plan, s.detections, "detection")
+    check_on_free(plan, s.object_cells, "object cell")
+    check_on_free(plan, [q.cell for q in s.queries], "query cell")
+    check_on_free(plan, [c for c, _ in s.posterior.candidates], "posterior cell")
+    check_on_free(plan, s.path or (), "path cell")
+    for r in s.robots or ():
+        check_on_free(plan, [r.position], "a robot position")
+        check_on_free(plan, r.detections, "a robot detection")
+        check_on_free(plan, r.path or (), "a robot path cell")
 
 
 def _check_step(s: StepRecord, families: Mapping[str, Sequence[str]]) -> None:

@@ -3,7 +3,11 @@
 The page (template `viewer.html` beside this module) embeds two JSON blocks: ``replay-data``
 — what the agent saw and did (the trace steps, with each query's re-rendered image as a
 PNG data URL) — and ``replay-truth`` — the scenario and result, shown only behind the
-"show ground truth" toggle. The viewer reads ``#step=N`` (and ``&truth=1``) from the URL
+"show ground truth" toggle. On a map (the trace header's ``map``) the data also holds the
+floor plan (``meta.map``: its bit-packed free cells) and each step's cells in view
+(``steps[t].view``, line of sight from `world.visibility`): the page draws walls dark and
+shades the cells the sensor actually saw; on the open grid neither key exists and the page
+draws what it drew before. The viewer reads ``#step=N`` (and ``&truth=1``) from the URL
 and mirrors its state in the DOM (``body[data-step]``, ``body[data-frame]``,
 ``#posterior [data-cell][data-pi]``) so a headless browser can check it.
 """
@@ -20,6 +24,7 @@ from typing import Any
 
 from vlmsearch.replay.images import QueryImages, png_data_url, query_images
 from vlmsearch.replay.trace import Replay, ReplayError
+from vlmsearch.world.visibility import visibility
 
 __all__ = [
     "colormap",
@@ -94,6 +99,12 @@ def viewer_payload(
     sensor = preset.get("sensor", {})
     n_total = replay.n_total
     config = {k: v for k, v in head.to_dict().items() if k not in ("scenario", "result")}
+    plan = replay.floor_plan
+    if plan is not None:  # the free-cell bits go in meta.map, not in the text dump
+        config["map"] = {k: v for k, v in config["map"].items() if k != "free"}
+        vis = visibility(plan, replay.sensor_radius)
+        for rec, step in zip(replay.steps, steps, strict=True):
+            step["view"] = vis.cells(rec.position).tolist()
     notes = images.note if images is not None else "images not embedded (--no-images)"
     if images is not None and images.n_queries == 0:
         notes = None
@@ -123,6 +134,13 @@ def viewer_payload(
         "colormap": colormap(n_total / (w * h) if n_total else 0.01),
         "config": config,
     }
+    if plan is not None and head.map is not None:
+        meta["map"] = {
+            "name": plan.name,
+            "free": head.map["free"],
+            "n_free": plan.n_free,
+            "resolution": plan.resolution,
+        }
     data = {"meta": meta, "steps": steps, "images": urls}
     truth = None
     if replay.ground_truth is not None:

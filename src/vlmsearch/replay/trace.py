@@ -27,6 +27,7 @@ from vlmsearch.records import (
 )
 from vlmsearch.replay.episode_checks import check_header, check_steps
 from vlmsearch.world.attributes import get_vocabulary, parse_description
+from vlmsearch.world.floorplan import FloorPlan
 
 __all__: list[str] = []
 
@@ -53,7 +54,7 @@ class Replay:
         except VlmsearchError as exc:
             raise TraceError(f"{self.source}: line 1: {exc}") from None
         try:
-            check_steps(self.steps, families)
+            check_steps(self.steps, families, self.floor_plan)
         except TraceError as exc:
             raise TraceError(f"{self.source}: {exc}") from None
 
@@ -70,6 +71,11 @@ class Replay:
     @property
     def shape(self) -> tuple[int, int]:
         return self.header.shape
+
+    @property
+    def floor_plan(self) -> FloorPlan | None:
+        """The map the episode ran on (from the header's ``map``); None: the open grid."""
+        return self.header.floor_plan
 
     @property
     def eta(self) -> float:
