@@ -2,7 +2,10 @@
 
 For people watching an episode (the render is never an observation): each candidate is
 drawn as a tile in its true colour (the target with a gold frame), the robot's trail as
-grey cells, its sensor footprint as a blue outline and the robot as a black disc.
+grey cells, its sensor footprint as a blue outline and the robot as a black disc. On a
+map (`World.floor_plan` with walls) the walls are dark (`WALL_RGB`) and the cells the sensor
+sees from the robot's cell (line of sight, `world.visibility`) are tinted blue inside the
+outline; on the open grid the picture is the one of before, pixel for pixel.
 """
 
 from __future__ import annotations
@@ -11,12 +14,19 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from vlmsearch.world.floorplan import FloorPlan
 from vlmsearch.world.simulator import World
+from vlmsearch.world.visibility import visibility
 
-__all__ = ["CELL_PX", "render_map"]
+__all__ = ["CELL_PX", "WALL_RGB", "render_map"]
 
 #: Pixels per grid cell.
 CELL_PX = 16
+
+#: Wall cells of a floor plan.
+WALL_RGB = (45, 45, 52)
+#: The cells in view on a map.
+_VIEW_RGB = (205, 220, 245)
 
 _COLOURS = {
     "red": (220, 50, 47),
@@ -29,12 +39,26 @@ _COLOURS = {
 
 
 def render_map(
-    world: World, position: tuple[int, int], trail: Sequence[tuple[int, int]], radius: int
+    world: World,
+    position: tuple[int, int],
+    trail: Sequence[tuple[int, int]],
+    radius: int,
+    floor_plan: FloorPlan | None = None,
 ) -> np.ndarray:
-    """(H·16, W·16, 3) uint8 image; row 0 is y = 0 (top), column 0 is x = 0."""
+    """(H·16, W·16, 3) uint8 image; row 0 is y = 0 (top), column 0 is x = 0.
+
+    `floor_plan` (default: the world's) draws the walls and the cells in view.
+    """
     w, h = world.scenario.shape
     c = CELL_PX
+    plan = floor_plan if floor_plan is not None else _world_plan(world)
     img = np.full((h * c, w * c, 3), 245, dtype=np.uint8)
+    if plan is not None and not plan.is_open:
+        seen = visibility(plan, radius).cells(position)
+        cells = np.zeros((h, w), dtype=bool)
+        cells[seen[:, 1], seen[:, 0]] = True
+        img[np.kron(cells, np.ones((c, c), dtype=bool))] = _VIEW_RGB
+        img[np.kron(~plan.free.T, np.ones((c, c), dtype=bool))] = WALL_RGB
     img[::c, :, :] = 215  # grid lines
     img[:, ::c, :] = 215
     for x, y in set(trail):
@@ -61,3 +85,7 @@ def render_map(
     tile = img[py * c : (py + 1) * c, px * c : (px + 1) * c]
     tile[disc] = (20, 20, 20)
     return img
+
+
+def _world_plan(world: World) -> FloorPlan | None:
+    return getattr(world, "floor_plan", None)  # until World carries its plan

@@ -5,7 +5,8 @@ seed, planner, starts, scenario, result) and per step every robot's cell, path a
 cells, the shown belief's occupancy, entropies and posterior, and the team's queries so
 far. A team trace is now a versioned trace (`vlmsearch.records`, version 3, the robots
 dimension); `team_view` turns one into that layout, which the team viewer and GIF draw and
-older files still have (they load as before).
+older files still have (they load as before). An episode on a map keeps the header's
+``map`` (the floor plan) in this layout too.
 """
 
 from __future__ import annotations
@@ -54,6 +55,8 @@ def team_view(trace: Trace) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         "scenario": h.scenario,
         "result": h.result or {},
     }
+    if h.map is not None:  # the floor plan (`records._map`); the open grid has none
+        header["map"] = h.map
     steps, asked = [], 0
     for s in trace.steps:
         asked += len(s.queries)

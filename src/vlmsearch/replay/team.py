@@ -5,7 +5,10 @@ footprint (field of view, Chebyshev radius R) and the H-step path it chose at th
 The map underneath is the occupancy belief the trace recorded (the shared one under full
 sharing, else the declaring — or first — robot's); the identity posterior is listed beside
 it. Ground truth (the candidates, the target ringed) is drawn only behind a toggle in the
-HTML and always in the GIF's legend-free frames, faintly. No network: data and script
+HTML and always in the GIF's legend-free frames, faintly. On a map (the header's ``map``)
+the walls are drawn dark (`WALL_RGB`) and each robot's field of view is the cells it sees
+(line of sight, `world.visibility`) inside its dashed sensor reach; on the open grid the
+page and the frames are those of before. No network: data and script
 are inline. The page mirrors its state in ``body[data-step]`` and ``[data-robot]``
 elements so a test (or a headless browser) can check it.
 
@@ -26,10 +29,12 @@ import numpy as np
 
 from vlmsearch.records import decode_occupancy
 from vlmsearch.replay.html import fill_template, script_json
-from vlmsearch.replay.team_checks import check_team_trace
+from vlmsearch.replay.team_checks import check_team_trace, team_floor_plan
+from vlmsearch.world.visibility import visibility
 
 __all__ = [
     "ROBOT_COLOURS",
+    "WALL_RGB",
     "occupancy_colours",
     "team_frames",
     "write_team_gif",
@@ -40,6 +45,9 @@ __all__ = [
 #: the cells shrink (to 1 px at least) instead of the picture growing without bound.
 MAX_PAGE_PX = 2400
 MAX_FRAME_PX = 1200
+
+#: Wall cells of a floor plan (the episode viewer's colour, #1f2937).
+WALL_RGB = (31, 41, 55)
 
 #: One colour per robot (cycled beyond eight).
 ROBOT_COLOURS = (
@@ -60,6 +68,14 @@ def _data(
     w, h = check_team_trace(header, steps)  # every consumer reads a checked trace
     preset = header["preset"]
     truth = header["scenario"]
+    plan = team_floor_plan(header)
+    extra: dict[str, Any] = {}
+    if plan is not None:  # only on a map: the open grid's data (and page) stay as before
+        vis = visibility(plan, int(preset["sensor"]["radius"]))
+        extra = {
+            "map": {"name": plan.name, "free": header["map"]["free"], "n_free": plan.n_free},
+            "views": [[vis.cells(tuple(p)).tolist() for p in s["positions"]] for s in steps],
+        }
     return {
         "width": w,
         "height": h,
@@ -69,7 +85,7 @@ def _data(
         "steps": steps,
         "prior": float(preset["world"]["n_candidates"]) / (w * h),
         "truth": {"target_id": truth["target_id"], "candidates": truth["candidates"]},
-    }
+    } | extra
 
 
 def write_team_html(
@@ -137,11 +153,19 @@ def team_frames(
 
     d = _data(header, steps, cell, MAX_FRAME_PX)
     w, h, r, cell = d["width"], d["height"], d["radius"], d["cell"]
+    plan = team_floor_plan(header)
+    walls = None if plan is None else ~plan.free.T[::-1]  # (H, W), top row y = H - 1
     frames = []
     for k in range(len(steps)) if which is None else which:
         s = steps[k]
         occ = decode_occupancy(s["occupancy"], (w, h))  # (H, W), row y
         rgb = occupancy_colours(occ[::-1], d["prior"])
+        if walls is not None:
+            for i, cells in enumerate(d["views"][k]):  # each robot's cells in view, tinted
+                colour = np.array(_rgb(ROBOT_COLOURS[i % len(ROBOT_COLOURS)]), dtype=float)
+                at = (h - 1 - np.asarray(cells)[:, 1], np.asarray(cells)[:, 0])
+                rgb[at] = np.rint(0.7 * rgb[at] + 0.3 * colour).astype(np.uint8)
+            rgb[walls] = WALL_RGB
         img = Image.fromarray(rgb).resize((w * cell, h * cell), Image.Resampling.NEAREST)
         dr = ImageDraw.Draw(img)
 

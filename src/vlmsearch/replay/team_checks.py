@@ -9,7 +9,9 @@ GIF (`replay.team._data`) and `read_team_trace` — so each reads only what it p
 grid (bounded by `schema.MAX_SIDE`), the sensor radius, the robots' starts, the ground
 truth, the result fields the title shows, and per step every robot's cell and path, the
 occupancy map's exact size, the entropies and the identity posterior (cells on the grid,
-π in [0, 1]). A trace is untrusted input; a failed check is one `TraceError` line.
+π in [0, 1]). On a map (the header's ``map``, `records.decode_map`: digest checked) the
+grid is the map's and every start, robot cell, path cell, queried and posterior cell must
+be free. A trace is untrusted input; a failed check is one `TraceError` line.
 """
 
 from __future__ import annotations
@@ -21,9 +23,16 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from vlmsearch.records import MAX_SIDE, MAX_TRACE_BYTES, TRACE_FORMAT, TraceError, read_trace
+from vlmsearch.records import (
+    MAX_SIDE,
+    MAX_TRACE_BYTES,
+    TRACE_FORMAT,
+    TraceError,
+    decode_map,
+    read_trace,
+)
 from vlmsearch.records.team_view import TEAM_FORMAT, team_view
-from vlmsearch.replay.episode_checks import check_scenario
+from vlmsearch.replay.episode_checks import check_on_free, check_scenario
 from vlmsearch.replay.schema import (
     boolean,
     cell,
@@ -36,9 +45,11 @@ from vlmsearch.replay.schema import (
     trace_number,
 )
 from vlmsearch.util import read_user_text
+from vlmsearch.world.floorplan import FloorPlan
 
 __all__ = [
     "check_team_trace",
+    "team_floor_plan",
     "is_team_trace",
     "read_team_trace",
 ]
@@ -51,6 +62,7 @@ def check_team_trace(header: Any, steps: Any) -> tuple[int, int]:
     """Check a team trace's header and steps; returns the grid (W, H)."""
     try:
         shape, k = _check_header(mapping(header, "the header"))
+        plan = team_floor_plan(header)
     except TraceError as exc:
         raise TraceError(f"line 1: {exc}") from None
     if not sequence(steps, "steps"):
@@ -58,9 +70,26 @@ def check_team_trace(header: Any, steps: Any) -> tuple[int, int]:
     for n, s in enumerate(steps):
         try:
             _check_step(mapping(s, "the step"), shape, k)
+            if plan is not None:
+                _check_free(s, plan)
         except TraceError as exc:
             raise TraceError(f"line {n + 2}: {exc}") from None
     return shape
+
+
+def team_floor_plan(header: Mapping[str, Any]) -> FloorPlan | None:
+    """The floor plan of a team trace's header (its ``map``, checked); None: the open grid."""
+    entry = header.get("map")
+    return None if entry is None else decode_map(entry, MAX_SIDE)
+
+
+def _check_free(s: Mapping[str, Any], plan: FloorPlan) -> None:
+    check_on_free(plan, s["positions"], "a robot position")
+    for p in s["paths"]:
+        check_on_free(plan, p or [], "a path cell")
+    for q in s.get("queries") or []:
+        check_on_free(plan, q, "a queried cell")
+    check_on_free(plan, [e[0] for e in s["posterior"]], "a posterior cell")
 
 
 def _check_header(h: Mapping[str, Any]) -> tuple[tuple[int, int], int]:
@@ -73,9 +102,13 @@ def _check_header(h: Mapping[str, Any]) -> tuple[tuple[int, int], int]:
     hh = integer(truth.get("height"), "scenario.height", 1, MAX_SIDE)
     shape, n_cells = (w, hh), w * hh
     world = mapping(preset.get("world"), "preset.world")
+    plan = team_floor_plan(h)
+    if plan is not None and plan.shape != shape:
+        raise TraceError(f"map shape {list(plan.shape)} is not the scenario's grid")
     for key, side in (("width", w), ("height", hh)):
         if world.get(key) is not None and integer(world[key], f"preset.world.{key}") != side:
-            raise TraceError(f"preset.world.{key} {world[key]} is not the scenario's grid")
+            if plan is None:  # on a map the grid is the map's, whatever the preset says
+                raise TraceError(f"preset.world.{key} {world[key]} is not the scenario's grid")
     integer(world.get("n_candidates"), "preset.world.n_candidates", 1, n_cells)
     sensor = mapping(preset.get("sensor"), "preset.sensor")
     integer(sensor.get("radius"), "preset.sensor.radius", 0, MAX_SIDE)
@@ -87,6 +120,8 @@ def _check_header(h: Mapping[str, Any]) -> tuple[tuple[int, int], int]:
         raise TraceError("starts: a team has at least one robot")
     for c in starts:
         cell(c, "a start", shape)
+    check_on_free(plan, starts, "a start")
+    check_on_free(plan, [[c["x"], c["y"]] for c in truth["candidates"]], "a scenario candidate")
     res = mapping(h.get("result", {}), "result")
     for key in ("sharing", "planning"):
         optional(res, key, text, f"result.{key}")
