@@ -6,7 +6,10 @@ Needs the optional extra ``gym`` (``pip install 'vlmsearch[gym]'``). Spaces:
   the declaration of the candidate at cell (x, y);
 - observation: ``Dict(position=Box(int64, (2,)), detections=Box(int8, (W, H), -1..1),
   views=Sequence(Dict(cell=Box(int64, (2,)), image=Box(uint8, (S, S, 3)),
-  seed=Box(int64, ()))))``.
+  seed=Box(int64, ()))))``, and on a map (``world.map``) ``free_map=MultiBinary((W, H))``:
+  the known floor plan, int8 ``[x, y]``, 1 = free cell, 0 = wall (the same cells every
+  step: the standard assumption of object search is a known map). (W, H) is the map's
+  shape there. On the open grid there is no ``free_map`` key (the spaces of before).
 
 ``gymnasium.make("vlmsearch/TargetSearch-v0", preset="quick")`` after ``import
 vlmsearch.env``, or ``gymnasium.make("vlmsearch.env:vlmsearch/TargetSearch-v0")``.
@@ -23,15 +26,16 @@ from gymnasium import spaces
 from vlmsearch.config import Preset
 from vlmsearch.env.core import SearchEnv
 from vlmsearch.world.actions import MOVES
+from vlmsearch.world.layout import world_layout
 
-__all__ = ["ENV_ID", "TargetSearchEnv", "register_envs", "search_spaces"]
+__all__ = ["ENV_ID", "TargetSearchEnv", "free_map", "register_envs", "search_spaces"]
 
 ENV_ID = "vlmsearch/TargetSearch-v0"
 
 
 def search_spaces(preset: Preset) -> tuple[spaces.Dict, spaces.Discrete]:
     """One robot's (observation, action) spaces on a preset's grid (module docstring)."""
-    w, h = preset.world.shape
+    w, h = world_layout(preset).plan.shape  # the map's shape on a map
     side = preset.world.image_size
     cell = spaces.Box(low=0, high=max(w, h) - 1, shape=(2,), dtype=np.int64)
     view = spaces.Dict(
@@ -41,14 +45,22 @@ def search_spaces(preset: Preset) -> tuple[spaces.Dict, spaces.Discrete]:
             "seed": spaces.Box(0, 2**31 - 1, shape=(), dtype=np.int64),
         }
     )
-    observation = spaces.Dict(
-        {
-            "position": cell,
-            "detections": spaces.Box(-1, 1, shape=(w, h), dtype=np.int8),
-            "views": spaces.Sequence(view),
-        }
-    )
-    return observation, spaces.Discrete(len(MOVES) + w * h)
+    keys: dict[str, spaces.Space[Any]] = {
+        "position": cell,
+        "detections": spaces.Box(-1, 1, shape=(w, h), dtype=np.int8),
+        "views": spaces.Sequence(view),
+    }
+    if preset.world.map is not None:
+        keys["free_map"] = spaces.MultiBinary([w, h])
+    return spaces.Dict(keys), spaces.Discrete(len(MOVES) + w * h)
+
+
+def free_map(preset: Preset) -> np.ndarray | None:
+    """The observation's ``free_map`` of `preset` (int8 (W, H), 1 = free; the start's region
+    of the map, `world.layout`); None on the open grid."""
+    if preset.world.map is None:
+        return None
+    return world_layout(preset).plan.free.astype(np.int8)
 
 
 class TargetSearchEnv(gymnasium.Env):  # type: ignore[misc]
@@ -68,6 +80,7 @@ class TargetSearchEnv(gymnasium.Env):  # type: ignore[misc]
         )
         self.render_mode = render_mode
         self.observation_space, self.action_space = search_spaces(self.core.preset)
+        self._free_map = free_map(self.core.preset)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -76,10 +89,16 @@ class TargetSearchEnv(gymnasium.Env):  # type: ignore[misc]
         if seed is None:
             # no seed given: draw one from Gymnasium's np_random so runs differ but repeat
             seed = int(self.np_random.integers(0, 2**31 - 1))
-        return self.core.reset(seed=seed, options=options)
+        obs, info = self.core.reset(seed=seed, options=options)
+        return self._with_map(obs), info
 
     def step(self, action: Any) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
-        return self.core.step(action)
+        obs, reward, terminated, truncated, info = self.core.step(action)
+        return self._with_map(obs), reward, terminated, truncated, info
+
+    def _with_map(self, obs: dict[str, Any]) -> dict[str, Any]:
+        # a fresh copy each call: the caller may keep (or change) what it was given
+        return obs if self._free_map is None else {**obs, "free_map": self._free_map.copy()}
 
     def render(self) -> np.ndarray | None:  # type: ignore[override]
         return self.core.render()

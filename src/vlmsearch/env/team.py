@@ -9,7 +9,8 @@ own ``pettingzoo.test.parallel_api_test``. With the optional extra ``multi`` (``
 alone (the spaces need gymnasium, the extra ``gym``). Each robot's observation is exactly
 `SearchEnv`'s (its cell, its sensor's detections, its camera's views; the spaces of
 `env.gym.search_spaces`); its action is a `Move`, a `Declare` or the same integer encoding
-(``Discrete(8 + W·H)``). `Move(0, 0)` (wait) is allowed in a team: a robot may be hemmed in.
+(``Discrete(8 + W·H)``); on a map every robot's observation also holds ``free_map``, the
+known floor plan (`env.gym.search_spaces`). `Move(0, 0)` (wait) is allowed in a team: a robot may be hemmed in.
 ``reset``'s `options` are accepted (PettingZoo's API) and unused.
 
 **A team step**: the robots' moves are simultaneous; a robot whose target cell another
@@ -76,6 +77,7 @@ class TeamSearchEnv(_ParallelBase):  # type: ignore[misc,valid-type]
         self.last_views: list[tuple[ViewLog, ...]] = []
         self.last_object_cells: list[tuple[Cell, ...]] = []
         self._spaces: tuple[Any, Any] | None = None
+        self._free_map: np.ndarray | None = None
 
     @property
     def n_robots(self) -> int:
@@ -198,11 +200,13 @@ class TeamSearchEnv(_ParallelBase):  # type: ignore[misc,valid-type]
         self.agents = []
         w, h = world.scenario.shape
         empty = {
-            a: {
-                "position": np.asarray(self.positions[j], dtype=np.int64),
-                "detections": np.full((w, h), -1, dtype=np.int8),
-                "views": (),
-            }
+            a: self._with_map(
+                {
+                    "position": np.asarray(self.positions[j], dtype=np.int64),
+                    "detections": np.full((w, h), -1, dtype=np.int8),
+                    "views": (),
+                }
+            )
             for j, a in enumerate(names)
         }
         reward = 1.0 if correct else -1.0
@@ -222,4 +226,12 @@ class TeamSearchEnv(_ParallelBase):  # type: ignore[misc,valid-type]
         self.target_seen |= seen
         self.last_views[i] = logs
         self.last_object_cells[i] = objects
-        return obs
+        return self._with_map(obs)
+
+    def _with_map(self, obs: dict[str, Any]) -> dict[str, Any]:
+        """On a map, `obs` with the known floor plan (``free_map``, int8 [x, y], 1 = free)."""
+        if self.preset.world.map is None:
+            return obs
+        if self._free_map is None:
+            self._free_map = self.world.floor_plan.free.astype(np.int8)
+        return {**obs, "free_map": self._free_map.copy()}  # fresh: a caller may keep it

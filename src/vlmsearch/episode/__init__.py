@@ -50,7 +50,7 @@ from vlmsearch.episode.result import (
     write_trace,
 )
 from vlmsearch.planning.base import check_run_params, make_planner, parse_planner
-from vlmsearch.records import SINGLE_TRACE_VERSION, TRACE_VERSION, TraceHeader
+from vlmsearch.records import SINGLE_TRACE_VERSION, TRACE_VERSION, TraceHeader, map_entry
 from vlmsearch.team.agent import TeamAgent
 from vlmsearch.vlm.base import attribute_queries
 from vlmsearch.vlm.interfaces import get_interface
@@ -229,6 +229,7 @@ def _result(
             interface=interface,
             observation_model=model.source,
             task=task_entry(team.brain_of(0).task),  # what the agent was told ...
+            map=map_entry(team.brain_of(0).task.floor_plan),  # ... its map (None: open grid)
             scenario=world.scenario.to_dict(),  # ... and the truth, for evaluation only
             robots=k,
             team=None

@@ -1,7 +1,9 @@
 """The floor plan in a trace header: ``header.map``, so a replay draws the walls without the map file.
 
-An episode on a map (``world.map``) records the plan it ran on (`map_entry`); the open grid
-records nothing (its traces keep their bytes). The entry is
+An episode on a map (``world.map``) records the plan it ran on (`map_entry` of
+`Task.floor_plan`, even a map without a wall: the trace's grid is the map's, not the
+preset's width and height); the open grid records nothing (its traces keep their bytes).
+The entry is
 
     {"name", "shape": [W, H], "resolution", "origin": [x, y, yaw], "digest",
      "encoding": MAP_ENCODING, "free": "<base64>"}
@@ -36,8 +38,8 @@ _MAX_NAME = 4096
 
 
 def map_entry(plan: FloorPlan | None) -> dict[str, Any] | None:
-    """The header's ``map`` for an episode on `plan`; None on the open grid (or no plan)."""
-    if plan is None or plan.is_open:
+    """The header's ``map`` for an episode on `plan`; None for no plan (the open grid)."""
+    if plan is None:
         return None
     w, h = plan.shape
     return {
