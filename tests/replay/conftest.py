@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -31,7 +32,9 @@ def used_cells(records: list[dict]) -> set[tuple[int, int]]:
     used = {(c["x"], c["y"]) for c in head["scenario"]["candidates"]}
     for s in steps:
         cells = [s["position"], *s["detections"], *s["object_cells"], *(s["path"] or [])]
-        cells += [q["cell"] for q in s["queries"]] + [c["cell"] for c in s["posterior"]["candidates"]]
+        cells += [q["cell"] for q in s["queries"]] + [
+            c["cell"] for c in s["posterior"]["candidates"]
+        ]
         for r in s.get("robots") or []:
             cells += [r["position"], *r["detections"], *(r["path"] or [])]
         used |= {(int(c[0]), int(c[1])) for c in cells}
@@ -70,3 +73,69 @@ def walled_trace(episode: EpisodeResult, tmp_path_factory: pytest.TempPathFactor
     out = tmp_path_factory.mktemp("walled") / "walled.jsonl"
     out.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
     return out
+
+
+#: A floor plan of four rooms joined by doors (text map: '#' wall, '.' free, top row first).
+ROOMS = """\
+##############
+#......#.....#
+#......#.....#
+#............#
+#......#.....#
+####.#####.###
+#......#.....#
+#......#.....#
+#............#
+#......#.....#
+##############
+"""
+
+
+@pytest.fixture(scope="session")
+def rooms_preset(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    """The quick preset on the four-room text map."""
+    path = tmp_path_factory.mktemp("maps") / "rooms.txt"
+    path.write_text(ROOMS, encoding="utf-8")
+    return QUICK.with_overrides(world={"map": str(path)})
+
+
+def _wall_aware_random(self: Any, view: Any, rng: Any) -> Any:
+    from vlmsearch.planning.base import PlanResult
+
+    moves = view.known_map.feasible_moves(view.position)
+    return PlanResult(moves[int(rng.integers(len(moves)))] if moves else (0, 0))
+
+
+def run_on_map(preset: Any, seed: int) -> EpisodeResult:
+    """A recorded random-walk episode on `preset`'s map. The random planner is made to
+    draw among the map's feasible moves here (what the wall-aware planners of issue 27 do):
+    these tests are about recording and drawing a map episode, not about a planner."""
+    from vlmsearch.planning.baselines import RandomPlanner
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(RandomPlanner, "plan", _wall_aware_random)
+        return run_episode(preset, "random", {}, seed, record_trace=True)
+
+
+@pytest.fixture(scope="session")
+def map_episode(rooms_preset: Any) -> EpisodeResult:
+    res = run_on_map(rooms_preset, 3)
+    assert res.trace is not None and res.steps > 20 and res.candidates_discovered >= 2
+    return res
+
+
+@pytest.fixture(scope="session")
+def map_trace(map_episode: EpisodeResult, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_trace(map_episode, tmp_path_factory.mktemp("maptrace") / "episode.jsonl")
+
+
+@pytest.fixture(scope="session")
+def walled_team_records() -> list[dict]:
+    """A recorded two-robot quick episode's trace records on a plan with walls around the
+    cells the team used (`walled_records`)."""
+    import json
+
+    from vlmsearch.episode import trace_records
+
+    res = run_episode(QUICK.with_overrides(team={"robots": 2}), "eig", {}, 1, record_trace=True)
+    return walled_records(json.loads(json.dumps(trace_records(res))))

@@ -1,7 +1,10 @@
 """World commands: `vlmsearch world scenario|render|demo`.
 
 `scenario --seed S` and `demo --seed S` show the world `episode --seed S` runs in: all three
-take it from `World(preset, S)`, so one seed means one environment everywhere.
+take it from `World(preset, S)`, so one seed means one environment everywhere. On a map
+(``demo --set world.map=builtin:office``) the demo also draws the world: ``map.png``, the
+walls dark, the candidates in their colours (the target framed gold), the robot at its
+start and the cells its sensor sees from there.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from vlmsearch.cli import fail
 from vlmsearch.cli.checks import check_out_dir, check_out_file, number, seed_option
 from vlmsearch.cli.describe import LENIENT_HELP, VOCABULARY_HELP, read_description
 from vlmsearch.cli.lazy import command_app
-from vlmsearch.cli.options import effective_preset, same_as
+from vlmsearch.cli.options import SET_OPTION, effective_preset, same_as
 from vlmsearch.config import Preset, get_preset
 from vlmsearch.util import atomic_write, atomic_write_text
 from vlmsearch.world import degrade, get_vocabulary, parse_description, render
@@ -132,13 +135,19 @@ def demo(
     preset: str = typer.Option("paper", help="Preset name."),
     seed: int = seed_option(0, _SEED_HELP),
     out: Path = typer.Option(Path("results/demo"), "--out", "-o", help="Output folder."),
+    sets: list[str] | None = SET_OPTION,
 ) -> None:
-    """World demo: generate a scenario, render every candidate, write a contact sheet."""
+    """World demo: generate a scenario, render every candidate, write a contact sheet (and,
+    on a map, map.png: the walls, the candidates and the robot's start)."""
     from PIL import Image
 
-    p = get_preset(preset)
+    from vlmsearch.env.render import render_map
+    from vlmsearch.world.simulator import World
+
+    p = effective_preset(preset, sets) if sets else get_preset(preset)
     check_out_dir(out)
-    scen = _scenario(p, seed)
+    world = World(p, seed)
+    scen = world.scenario
     rng = np.random.default_rng(seed)
     tiles = [
         render(c.attribute_dict(), rng, size=p.world.image_size, style=c.style)
@@ -147,4 +156,10 @@ def demo(
     sheet = np.concatenate(tiles, axis=1)
     atomic_write(out / "candidates.png", lambda f: Image.fromarray(sheet).save(f, format="PNG"))
     atomic_write_text(out / "scenario.json", json.dumps(scen.to_dict(), indent=2))
-    typer.echo(f"target: {scen.description.text()} (id {scen.target_id}); wrote {out}/")
+    where = ""
+    if p.world.map is not None:
+        plan, start = world.floor_plan, world.layout.start
+        img = render_map(world, start, [start], p.sensor.radius)
+        atomic_write(out / "map.png", lambda f: Image.fromarray(img).save(f, format="PNG"))
+        where = f"map {plan.name} ({plan.shape[0]}x{plan.shape[1]}, {plan.n_free} free cells), "
+    typer.echo(f"{where}target: {scen.description.text()} (id {scen.target_id}); wrote {out}/")

@@ -5,7 +5,8 @@ drawn as a tile in its true colour (the target with a gold frame), the robot's t
 grey cells, its sensor footprint as a blue outline and the robot as a black disc. On a
 map (`World.floor_plan` with walls) the walls are dark (`WALL_RGB`) and the cells the sensor
 sees from the robot's cell (line of sight, `world.visibility`) are tinted blue inside the
-outline; on the open grid the picture is the one of before, pixel for pixel.
+outline, and the picture is the map's image (ROS: row y = H − 1 on top); on the open grid
+the picture is the one of before (row 0 is y = 0), pixel for pixel.
 """
 
 from __future__ import annotations
@@ -45,13 +46,14 @@ def render_map(
     radius: int,
     floor_plan: FloorPlan | None = None,
 ) -> np.ndarray:
-    """(H·16, W·16, 3) uint8 image; row 0 is y = 0 (top), column 0 is x = 0.
+    """(H·16, W·16, 3) uint8 image; column 0 is x = 0, row 0 is y = 0 (top) on the open grid
+    and y = H − 1 on a map (the map's image, as `vlmsearch map show` draws it).
 
     `floor_plan` (default: the world's) draws the walls and the cells in view.
     """
     w, h = world.scenario.shape
     c = CELL_PX
-    plan = floor_plan if floor_plan is not None else _world_plan(world)
+    plan = floor_plan if floor_plan is not None else world.floor_plan
     img = np.full((h * c, w * c, 3), 245, dtype=np.uint8)
     if plan is not None and not plan.is_open:
         seen = visibility(plan, radius).cells(position)
@@ -84,8 +86,6 @@ def render_map(
     px, py = position
     tile = img[py * c : (py + 1) * c, px * c : (px + 1) * c]
     tile[disc] = (20, 20, 20)
+    if plan is not None and not plan.is_open:
+        return np.ascontiguousarray(img[::-1])
     return img
-
-
-def _world_plan(world: World) -> FloorPlan | None:
-    return getattr(world, "floor_plan", None)  # until World carries its plan

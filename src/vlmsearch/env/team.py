@@ -10,7 +10,8 @@ alone (the spaces need gymnasium, the extra ``gym``). Each robot's observation i
 `SearchEnv`'s (its cell, its sensor's detections, its camera's views; the spaces of
 `env.gym.search_spaces`); its action is a `Move`, a `Declare` or the same integer encoding
 (``Discrete(8 + W·H)``); on a map every robot's observation also holds ``free_map``, the
-known floor plan (`env.gym.search_spaces`). `Move(0, 0)` (wait) is allowed in a team: a robot may be hemmed in.
+known floor plan (`env.gym.search_spaces`).
+`Move(0, 0)` (wait) is allowed in a team: a robot may be hemmed in.
 ``reset``'s `options` are accepted (PettingZoo's API) and unused.
 
 **A team step**: the robots' moves are simultaneous; a robot whose target cell another

@@ -1,4 +1,4 @@
-"""The floor plan in a trace header: ``header.map``, so a replay draws the walls without the map file.
+"""The floor plan in a trace header (``map``): a replay draws the walls without the map file.
 
 An episode on a map (``world.map``) records the plan it ran on (`map_entry` of
 `Task.floor_plan`, even a map without a wall: the trace's grid is the map's, not the
@@ -61,7 +61,9 @@ def decode_map(entry: Any, max_side: int) -> FloorPlan:
     if not (
         isinstance(shape, list)
         and len(shape) == 2
-        and all(isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= max_side for v in shape)
+        and all(
+            isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= max_side for v in shape
+        )
     ):
         raise TraceError(f"map shape {shape!r:.40} is not two integers in [1, {max_side}]")
     w, h = int(shape[0]), int(shape[1])

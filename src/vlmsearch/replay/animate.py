@@ -6,7 +6,8 @@ latest VLM image and answer, the identity posterior with η, the chosen path's
 α·I_sp + β·I_sem, and the entropies over time with the current step and the step of
 convergence marked. On a map (the trace header's ``map``) the walls are drawn dark
 (`WALL_COLOUR`, the HTML viewer's) and the cells in line of sight are shaded inside the
-dashed sensor reach; on the open grid the frames are those of before. Long episodes are thinned to at most `max_frames` frames
+dashed sensor reach, y up as in the map's image; on the open grid the frames are those of
+before. Long episodes are thinned to at most `max_frames` frames
 (`frame_steps`); the last frame is always included and held for two seconds.
 """
 
@@ -15,7 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -76,7 +77,7 @@ class _Painter:
 
     def __init__(self, replay: Replay, images: QueryImages) -> None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.colors import LinearSegmentedColormap, LogNorm
+        from matplotlib.colors import Colormap, LinearSegmentedColormap, LogNorm
         from matplotlib.figure import Figure
         from matplotlib.patches import Rectangle
 
@@ -87,7 +88,7 @@ class _Painter:
         n = replay.n_total
         prior = n / (w * h) if n else 0.01
         cm = colormap(prior)
-        cmap = LinearSegmentedColormap.from_list(
+        cmap: Colormap = LinearSegmentedColormap.from_list(
             "occupancy", [(float(a), c) for a, c in cm["stops"]]
         )
         # discovery order -> c1, c2, ... (the viewer's labels)
@@ -139,6 +140,9 @@ class _Painter:
         # (H, W) row y, as the occupancy image; None on the open grid (nothing masked)
         self.walls = None if plan is None else ~plan.free.T
         self.vis = None if plan is None else visibility(plan, replay.sensor_radius)
+        # a map is drawn as its image (ROS: y up); the open grid y down, as before
+        origin: Literal["upper", "lower"] = "upper" if plan is None else "lower"
+        extent = (-0.5, w - 0.5, h - 0.5, -0.5) if plan is None else (-0.5, w - 0.5, -0.5, h - 0.5)
         if self.walls is not None:
             cmap = cmap.with_extremes(bad=WALL_COLOUR)  # masked cells = walls
         self.im = animated(
@@ -146,8 +150,8 @@ class _Painter:
                 self._masked(occ0 if occ0 is not None else np.full((h, w), prior)),
                 cmap=cmap,
                 norm=LogNorm(P_MIN, 1.0, clip=True),
-                origin="upper",
-                extent=(-0.5, w - 0.5, h - 0.5, -0.5),
+                origin=origin,
+                extent=extent,
                 interpolation="nearest",
             )
         )
@@ -156,8 +160,8 @@ class _Painter:
             self.view = animated(
                 ax.imshow(
                     np.zeros((h, w, 4)),
-                    origin="upper",
-                    extent=(-0.5, w - 0.5, h - 0.5, -0.5),
+                    origin=origin,
+                    extent=extent,
                     interpolation="nearest",
                 )
             )

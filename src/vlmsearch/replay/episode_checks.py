@@ -20,7 +20,6 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from vlmsearch.records import MAX_SIDE, StepRecord, TraceError, TraceHeader
-from vlmsearch.world.floorplan import FloorPlan
 from vlmsearch.replay.schema import (
     boolean,
     cell,
@@ -32,6 +31,7 @@ from vlmsearch.replay.schema import (
     text,
     trace_number,
 )
+from vlmsearch.world.floorplan import FloorPlan
 
 __all__ = ["check_header", "check_on_free", "check_scenario", "check_steps"]
 

@@ -162,9 +162,9 @@ def team_frames(
         rgb = occupancy_colours(occ[::-1], d["prior"])
         if walls is not None:
             for i, cells in enumerate(d["views"][k]):  # each robot's cells in view, tinted
-                colour = np.array(_rgb(ROBOT_COLOURS[i % len(ROBOT_COLOURS)]), dtype=float)
+                tint = np.array(_rgb(ROBOT_COLOURS[i % len(ROBOT_COLOURS)]), dtype=float)
                 at = (h - 1 - np.asarray(cells)[:, 1], np.asarray(cells)[:, 0])
-                rgb[at] = np.rint(0.7 * rgb[at] + 0.3 * colour).astype(np.uint8)
+                rgb[at] = np.rint(0.7 * rgb[at] + 0.3 * tint).astype(np.uint8)
             rgb[walls] = WALL_RGB
         img = Image.fromarray(rgb).resize((w * cell, h * cell), Image.Resampling.NEAREST)
         dr = ImageDraw.Draw(img)

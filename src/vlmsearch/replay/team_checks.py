@@ -49,9 +49,9 @@ from vlmsearch.world.floorplan import FloorPlan
 
 __all__ = [
     "check_team_trace",
-    "team_floor_plan",
     "is_team_trace",
     "read_team_trace",
+    "team_floor_plan",
 ]
 
 #: A team header line holds the preset, the starts and the scenario: a few kB.
@@ -106,9 +106,10 @@ def _check_header(h: Mapping[str, Any]) -> tuple[tuple[int, int], int]:
     if plan is not None and plan.shape != shape:
         raise TraceError(f"map shape {list(plan.shape)} is not the scenario's grid")
     for key, side in (("width", w), ("height", hh)):
-        if world.get(key) is not None and integer(world[key], f"preset.world.{key}") != side:
-            if plan is None:  # on a map the grid is the map's, whatever the preset says
-                raise TraceError(f"preset.world.{key} {world[key]} is not the scenario's grid")
+        given = world.get(key)
+        # on a map the grid is the map's, whatever the preset says
+        if given is not None and integer(given, f"preset.world.{key}") != side and plan is None:
+            raise TraceError(f"preset.world.{key} {world[key]} is not the scenario's grid")
     integer(world.get("n_candidates"), "preset.world.n_candidates", 1, n_cells)
     sensor = mapping(preset.get("sensor"), "preset.sensor")
     integer(sensor.get("radius"), "preset.sensor.radius", 0, MAX_SIDE)
