@@ -30,6 +30,16 @@ of "j is the target", eq. 10) at any of its unused viewpoints. It is myopic by d
 path, no expectation over observations.
 
 Both are deterministic given the view (and the positions seen so far); ties break by order.
+
+**On a floor plan** (`AgentView.floor_plan` with walls; the open grid keeps the code above,
+bit for bit): "seen" is the union of the cells *in view* (`world.visibility`, line of
+sight) from the positions planned from, and only free cells can be unseen, so a wall is
+never a frontier; an unused viewpoint of a candidate is a free cell from which the camera
+images it (in view, within R_img). Every distance is the number of feasible moves on the
+map (`planning.navigation`: csgraph shortest paths; it is the Chebyshev distance on the
+open grid), a goal the robot cannot reach is never chosen, and the robot travels to its
+goal along a shortest path on the motion graph (ties by a fixed rule). On a connected free
+region the frontier is empty only when every free cell has been seen.
 """
 
 from __future__ import annotations
@@ -43,7 +53,9 @@ from vlmsearch.belief.spatial import binary_entropy
 from vlmsearch.errors import ConfigError
 from vlmsearch.numerics import argmax_first, argsort_desc, quantize
 from vlmsearch.planning.base import AgentView, PlanResult, register_planner
+from vlmsearch.planning.navigation import hops_from, sensor_visibility, step_towards, walled_plan
 from vlmsearch.planning.paths import feasible_moves
+from vlmsearch.world.floorplan import FloorPlan
 from vlmsearch.world.grid import Cell
 from vlmsearch.world.sensor import footprint_cells
 
@@ -76,8 +88,11 @@ def frontier_value_map(
     return value
 
 
-def frontier_cells(seen: BoolArray) -> BoolArray:
-    """Unseen cells 8-adjacent to a seen cell (all unseen cells when nothing is seen)."""
+def frontier_cells(seen: BoolArray, free: BoolArray | None = None) -> BoolArray:
+    """Unseen cells 8-adjacent to a seen cell (all unseen cells when nothing is seen);
+    with a map's `free` mask, only free cells are unseen (a wall is never a frontier)."""
+    if free is not None:
+        return frontier_cells(seen | ~free) & free
     if not seen.any():
         return ~seen
     pad = np.pad(seen, 1)
@@ -96,6 +111,10 @@ def unused_viewpoints(view: AgentView, cell: Cell) -> list[Cell]:
     used = frozenset() if view.requery_same_cell else view.queried_from.get(cell, frozenset())
     cells = footprint_cells(cell, view.shape, r)
     out = [(int(x), int(y)) for x, y in cells]
+    plan = walled_plan(view)
+    if plan is not None:  # on a map: a free cell from which the camera images `cell`
+        vis = sensor_visibility(view, plan)
+        out = [v for v in out if vis.images(v, cell, r)]
     return [c for c in out if c not in used and c != view.position]
 
 
@@ -108,6 +127,12 @@ def _step_towards(pos: Cell, goal: Cell) -> Cell:
 
 
 def _random_move(view: AgentView, rng: np.random.Generator) -> PlanResult:
+    plan = walled_plan(view)
+    if plan is not None:
+        options = plan.feasible_moves(view.position)
+        if not options:
+            return PlanResult((0, 0))
+        return PlanResult(options[int(rng.integers(len(options)))], info={"mode": 2.0})
     moves = feasible_moves(view.position, view.shape)
     if len(moves) == 0:
         return PlanResult((0, 0))
@@ -116,13 +141,18 @@ def _random_move(view: AgentView, rng: np.random.Generator) -> PlanResult:
 
 
 def _go(view: AgentView, goal: Cell, mode: float, value: float) -> PlanResult:
-    move = _step_towards(view.position, goal)
+    plan = walled_plan(view)
+    if plan is None:
+        move = _step_towards(view.position, goal)
+    else:  # the first move of a shortest path on the map
+        move = step_towards(plan, view.position, goal)
     info = {"goal_x": float(goal[0]), "goal_y": float(goal[1]), "mode": mode, "value": value}
     return PlanResult(move, info=info)
 
 
 class _SeenCells:
-    """The union of the sensor footprints the planner has planned from (reset per episode)."""
+    """The union of the sensor footprints the planner has planned from (reset per episode);
+    on a map, of the cells in view (the visibility table)."""
 
     def __init__(self) -> None:
         self.seen: BoolArray | None = None
@@ -130,9 +160,18 @@ class _SeenCells:
     def mark(self, view: AgentView) -> BoolArray:
         if self.seen is None or self.seen.shape != view.shape:
             self.seen = np.zeros(view.shape, dtype=bool)
-        cells = footprint_cells(view.position, view.shape, view.sensor.radius)
+        plan = walled_plan(view)
+        if plan is None:
+            cells = footprint_cells(view.position, view.shape, view.sensor.radius)
+        else:
+            cells = sensor_visibility(view, plan).cells(view.position)
         self.seen[cells[:, 0], cells[:, 1]] = True
         return self.seen
+
+
+def _moves_to(view: AgentView, plan: FloorPlan | None) -> FloatArray | None:
+    """On a map, the number of moves from the robot to every cell (inf: unreachable)."""
+    return None if plan is None else hops_from(plan, view.position)
 
 
 @register_planner("frontier")
@@ -170,7 +209,9 @@ class FrontierPlanner:
         sem = view.semantic
         return float(np.prod([1.0 / sem.vocabulary[a].k for a in sem.described_attributes]))
 
-    def _relook_goal(self, view: AgentView, reach: int) -> tuple[Cell, float] | None:
+    def _relook_goal(
+        self, view: AgentView, reach: float, moves: FloatArray | None = None
+    ) -> tuple[Cell, float] | None:
         sem = view.semantic
         if sem.n_discovered == 0:
             return None
@@ -181,39 +222,50 @@ class FrontierPlanner:
         best_q = quantize(best)
         if best <= (self._prior(view) if self.relook is None else self.relook):
             return None
+
+        def dist(v: Cell) -> float:  # moves on a map; Chebyshev on the open grid
+            return float(_cheb(view.position, v)) if moves is None else float(moves[v])
+
         for j in order:
             if quantize(mu[j]) < best_q:
                 break  # only the most compatible candidate(s)
-            vps = [
-                v for v in unused_viewpoints(view, ids[int(j)]) if _cheb(view.position, v) <= reach
-            ]
+            vps = [v for v in unused_viewpoints(view, ids[int(j)]) if dist(v) <= reach]
             if vps:
-                return min(vps, key=lambda v: _cheb(view.position, v)), best
+                return min(vps, key=dist), best
         return None
 
     def plan(self, view: AgentView, rng: np.random.Generator) -> PlanResult:
         if view.shape[0] * view.shape[1] == 1:
             return PlanResult((0, 0))
+        plan = walled_plan(view)
+        moves = _moves_to(view, plan)
         seen = self._seen.mark(view)
-        relook = self._relook_goal(view, self.reach)
+        relook = self._relook_goal(view, self.reach, moves)
         if relook is not None:
             return _go(view, relook[0], 1.0, relook[1])
         sem = view.semantic
         value = frontier_value_map(
             seen, list(sem.candidate_ids), sem.compatibilities(), self._prior(view)
         )
-        front = frontier_cells(seen)
+        if plan is None:
+            front = frontier_cells(seen)
+        else:  # free cells only, and only those the robot can reach
+            front = frontier_cells(seen, plan.free) & np.isfinite(moves)  # type: ignore[arg-type]
         if front.any():
             xs, ys = np.nonzero(front)
             vals = value[xs, ys]
             q = quantize(vals)
             top = q == q.max()
             x0, y0 = view.position
-            dist = np.maximum(np.abs(xs - x0), np.abs(ys - y0))
+            if moves is None:
+                dist = np.maximum(np.abs(xs - x0), np.abs(ys - y0))
+            else:
+                dist = moves[xs, ys].astype(np.int64)
             dist = np.where(top, dist, np.iinfo(np.int64).max)
             k = int(np.argmin(dist))  # first of the nearest best (x-major order)
             return _go(view, (int(xs[k]), int(ys[k])), 0.0, float(vals[k]))
-        anywhere = self._relook_goal(view, view.shape[0] + view.shape[1])
+        far = float(view.shape[0] + view.shape[1]) if moves is None else math.inf
+        anywhere = self._relook_goal(view, far, moves)
         if anywhere is not None:
             return _go(view, anywhere[0], 1.0, anywhere[1])
         return _random_move(view, rng)
@@ -232,6 +284,7 @@ class GreedyPlanner:
         w, h = view.shape
         if w * h == 1:
             return PlanResult((0, 0))
+        plan = walled_plan(view)
         value = np.asarray(view.spatial.probabilities, dtype=np.float64).copy()
         sem = view.semantic
         ids, pi, _ = sem.posterior()
@@ -243,8 +296,15 @@ class GreedyPlanner:
                 value[v[0], v[1]] = max(value[v[0], v[1]], u)
         x0, y0 = view.position
         value[x0, y0] = -1.0  # the robot must move
-        gx, gy = np.meshgrid(np.arange(w), np.arange(h), indexing="ij")
-        score = value / (1.0 + np.maximum(np.abs(gx - x0), np.abs(gy - y0)))
+        if plan is None:
+            gx, gy = np.meshgrid(np.arange(w), np.arange(h), indexing="ij")
+            score = value / (1.0 + np.maximum(np.abs(gx - x0), np.abs(gy - y0)))
+        else:  # moves on the map; a wall or a cell out of reach is worth nothing
+            moves = hops_from(plan, view.position)
+            reach = np.isfinite(moves)
+            value = np.where(reach, value, 0.0)
+            value[x0, y0] = -1.0
+            score = value / (1.0 + np.where(reach, moves, 0.0))
         k = argmax_first(score.ravel())  # quantized; ties: first in x-major order
         goal = (k // h, k % h)
         if score.flat[k] <= 0.0:

@@ -3,7 +3,8 @@
 A baseline from the field: pomdp-py's POUCT, the planner of its multi-object-search example,
 run on a POMDP of our task (`planning.pouct_domain`: state = object cells, which one is the
 target and the agent's belief along the history; actions = the 8 moves; observations = the
-occupancy sensor and the calibrated semantic observation model; reward = the realized drop
+occupancy sensor and the calibrated semantic observation model; on a floor plan, the
+map's feasible moves and the cells in line of sight; reward = the realized drop
 of α·H^sp + β·H^sem, whose expectation is eq. 15's objective). Particles are drawn from our
 spatial and semantic beliefs at every simulation; the tree is rebuilt every step (the agent
 keeps its own beliefs, as for `eig`), and the shared stopping rule declares.
@@ -32,6 +33,7 @@ import numpy as np
 
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning.base import AgentView, PlanResult, register_planner
+from vlmsearch.planning.navigation import walled_plan
 
 __all__ = [
     "pomdp_available",
@@ -112,6 +114,9 @@ class POUCTPlanner:
     def plan(self, view: AgentView, rng: np.random.Generator) -> PlanResult:
         if view.shape[0] * view.shape[1] == 1:
             return PlanResult((0, 0))
+        plan = walled_plan(view)
+        if plan is not None and not plan.feasible_moves(view.position):
+            return PlanResult((0, 0))  # boxed in (the world refuses such a start)
         from vlmsearch.planning.pouct_domain import plan_pouct
 
         child = np.random.default_rng(int(rng.integers(2**63)))

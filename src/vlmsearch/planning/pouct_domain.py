@@ -18,16 +18,24 @@ distributions (eq. 8) conditioned on not matching the whole description, an undi
 non-target's uniformly (same condition); the target has the described values.
 
 **Actions**: the 8 moves of eq. 2 that stay on the grid (the declaration is the shared
-stopping rule: the planner never declares). **Transition + observation** (one
-`pomdp_py.BlackboxModel` draw): the robot moves; every cell of the occupancy footprint
-fires with p_d if it holds an object, p_fa if not (eq. 3–5 update of the overlay); every
-object detected within the camera's range, from a robot cell it was not imaged from (unless
-``requery_same_cell``), gets one VLM answer from the semantic observation model of the
-calibration — one quality quantile per view, shifted by distance blur exactly as the EIG
-planner models it (`planning.distance_blur`), its bin, the bin's weight w, and per described
-attribute an answer q drawn from the bin's answers for the true value — fused by eq. 7. The
+stopping rule: the planner never declares); on a floor plan, the moves
+`FloorPlan.feasible_moves` allows (no wall, no corner cutting), in the tree and in rollouts.
+**Transition + observation** (one `pomdp_py.BlackboxModel` draw): the robot moves; every
+cell of the occupancy footprint fires with p_d if it holds an object, p_fa if not (eq. 3–5
+update of the overlay); every object detected within the camera's range, from a robot cell
+it was not imaged from (unless ``requery_same_cell``), gets one VLM answer from the semantic
+observation model of the calibration — one quality quantile per view, shifted by distance
+blur exactly as the EIG planner models it (`planning.distance_blur`), its bin, the bin's
+weight w, and per described attribute an answer q drawn from the bin's answers for the true
+value — fused by eq. 7. The
 observation that keys the tree is coarse: the footprint's detection bits, and per answer
 the object cell and which described attributes it reads as the target's value.
+
+**On a floor plan** (`AgentView.floor_plan` with walls; the open grid is unchanged, bit for
+bit, the same random draws included): the footprint is the cells *in view* of the
+visibility table (line of sight; a cell behind a wall neither fires nor is imaged — its
+uniform draw is still taken, so the stream does not depend on the map), and the sampled
+undiscovered objects lie on free cells only.
 
 The query policy modelled is the paper's ``every`` (a view is always asked about).
 
@@ -54,6 +62,7 @@ from vlmsearch.belief.semantic import EPS_Q
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning.base import AgentView
 from vlmsearch.planning.distance_blur import DistanceBlur
+from vlmsearch.planning.navigation import sensor_visibility, walled_plan
 from vlmsearch.planning.paths import MOVE_OFFSETS
 from vlmsearch.world.grid import Cell
 
@@ -208,13 +217,19 @@ class SearchDomain:
         }
         self.root_used = frozenset(used)
         self.candidate_flat = {c[0] * h + c[1] for c in self.ids}
-        free = np.ones(w * h, dtype=bool)
+        plan = walled_plan(view)
+        # on a map, objects lie on free cells only (walls are certainly empty)
+        free = np.ones(w * h, dtype=bool) if plan is None else plan.free.ravel().copy()
         free[list(self.candidate_flat)] = False
         self.free_cells = np.flatnonzero(free)
         # undiscovered objects lie on distinct cells drawn ∝ p without replacement (Gumbel
         # top-k; a floor keeps every cell possible, so enough cells are left)
         self.free_logp = np.log(np.asarray(self.p0)[self.free_cells] + 1e-12)
         self._moves: dict[Cell, tuple[MoveAction, ...]] = {}
+        # on a map: the motion rule and, per robot cell, which footprint offsets are in view
+        # (THE visibility table, `world.visibility`; offsets in `footprint_offsets` order)
+        self.plan = plan
+        self.in_view = None if plan is None else sensor_visibility(view, plan).mask
 
     # -- actions ---------------------------------------------------------------------------
 
@@ -223,11 +238,15 @@ class SearchDomain:
         got = self._moves.get(pos)
         if got is None:
             w, h = self.shape
-            got = tuple(
-                m
-                for m in ALL_MOVES
-                if 0 <= pos[0] + m.delta[0] < w and 0 <= pos[1] + m.delta[1] < h
-            )
+            if self.plan is not None:
+                ok = self.plan.move_table[pos[0], pos[1]]
+                got = tuple(m for m, f in zip(ALL_MOVES, ok, strict=True) if f)
+            else:
+                got = tuple(
+                    m
+                    for m in ALL_MOVES
+                    if 0 <= pos[0] + m.delta[0] < w and 0 <= pos[1] + m.delta[1] < h
+                )
             self._moves[pos] = got
         return got
 
@@ -297,10 +316,13 @@ class SearchDomain:
         bits = 0
         r_sp = 0.0
         views: list[tuple[int, int, int]] = []
+        seen = None if self.in_view is None else self.in_view[x, y]
         for b, (dx, dy) in enumerate(self.offsets):
             cx, cy = x + dx, y + dy
             if not (0 <= cx < w and 0 <= cy < h):
                 continue
+            if seen is not None and not seen[b]:
+                continue  # behind a wall (or a wall): not sensed, never imaged
             i = cx * h + cy
             obj = truth.objects.get(i)
             fired = bool(u[b] < (p_d if obj is not None else p_fa))
