@@ -18,6 +18,14 @@ of robots i+1..K-1, so the team never plans two robots into one cell (a robot he
 waits, ``Move(0, 0)``). ``independent`` planning is the baseline: every robot plans as if
 alone (the same collision rule). With no claims, `ClaimAwareEIG` is `EIGPlanner` bit for
 bit (a one-robot team plans as the single robot does).
+
+**On a floor plan** (the views' `floor_plan` with walls; the open grid is unchanged, bit for
+bit): a claimed look is a cell *in view* of a claimed path cell (THE visibility table,
+`world.visibility`, line of sight), a claimed viewpoint of a candidate is one from which
+the camera images it, and a possible discovery is missed by the claimed viewpoints that
+image its cell. Moves stay those `FloorPlan.feasible_moves` allows: the claim-aware EIG
+keeps the feasible paths of `EIGPlanner.score_paths`, the other planners plan on the map
+themselves, and a wait is always feasible.
 """
 
 from __future__ import annotations
@@ -33,32 +41,53 @@ from vlmsearch.belief.spatial import SpatialBelief
 from vlmsearch.numerics import argmax_first
 from vlmsearch.planning.base import AgentView, Planner, PlanResult, get_params
 from vlmsearch.planning.eig import EIGPlanner
+from vlmsearch.planning.navigation import walled_plan
 from vlmsearch.planning.path_scores import PathScores
 from vlmsearch.planning.paths import MOVE_OFFSETS
 from vlmsearch.planning.spatial_eig import spatial_marginal_table
+from vlmsearch.world.floorplan import FloorPlan
 from vlmsearch.world.grid import Cell
+from vlmsearch.world.visibility import Visibility, visibility
 
 __all__ = ["ClaimAwareEIG", "Claims", "plan_team", "team_planner"]
 
 
 @dataclass
 class Claims:
-    """What the paths chosen so far this step will gather: looks per cell, viewpoints."""
+    """What the paths chosen so far this step will gather: looks per cell, viewpoints.
+
+    plan: the known map with walls (None: the open grid); its visibility table of radius
+    `radius` says what a claimed path cell looks at.
+    """
 
     shape: tuple[int, int]
     radius: int
     looks: NDArray[np.int64] = field(init=False)
     viewpoints: set[Cell] = field(default_factory=set)
+    plan: FloorPlan | None = None
 
     def __post_init__(self) -> None:
         self.looks = np.zeros(self.shape, dtype=np.int64)
 
+    @property
+    def visibility(self) -> Visibility | None:
+        """THE visibility table of the map (None on the open grid)."""
+        return None if self.plan is None else visibility(self.plan, self.radius)
+
     def add_path(self, path: Sequence[Cell]) -> None:
-        """Claim the looks (the footprint of radius R at every path cell) and viewpoints."""
+        """Claim the looks (the footprint of radius R at every path cell; on a map, the cells
+        in view) and viewpoints."""
         w, h = self.shape
         r = self.radius
+        vis = self.visibility
         for x, y in path:
-            self.looks[max(0, x - r) : min(w, x + r + 1), max(0, y - r) : min(h, y + r + 1)] += 1
+            if vis is None:
+                self.looks[
+                    max(0, x - r) : min(w, x + r + 1), max(0, y - r) : min(h, y + r + 1)
+                ] += 1
+            else:
+                cells = vis.cells((x, y))
+                self.looks[cells[:, 0], cells[:, 1]] += 1
             self.viewpoints.add((int(x), int(y)))
 
     @property
@@ -84,10 +113,14 @@ class ClaimAwareEIG(EIGPlanner):
         self._true = view
         ri = int(view.sensor.imaging_radius)
         merged = dict(view.queried_from)
+        vis = claims.visibility
         for c in view.semantic.candidate_ids:
             cell = (int(c[0]), int(c[1]))
             near = {
-                v for v in claims.viewpoints if max(abs(v[0] - cell[0]), abs(v[1] - cell[1])) <= ri
+                v
+                for v in claims.viewpoints
+                if max(abs(v[0] - cell[0]), abs(v[1] - cell[1])) <= ri
+                and (vis is None or vis.images(v, cell, ri))
             }
             if near:
                 merged[cell] = merged.get(cell, frozenset()) | near
@@ -135,11 +168,19 @@ def team_planner(planner: Planner) -> Planner:
 
 
 def _camera_looks(claims: Claims, ri: int) -> NDArray[np.int64]:
-    """Per cell, how many claimed viewpoints have it within the camera's range R_img."""
+    """Per cell, how many claimed viewpoints have it within the camera's range R_img (on a
+    map: image it, in line of sight)."""
     w, h = claims.shape
     out = np.zeros((w, h), dtype=np.int64)
+    vis = claims.visibility
+    near = None if vis is None else np.abs(vis.offsets).max(axis=1) <= ri
     for x, y in claims.viewpoints:
-        out[max(0, x - ri) : min(w, x + ri + 1), max(0, y - ri) : min(h, y + ri + 1)] += 1
+        if vis is None or near is None:
+            out[max(0, x - ri) : min(w, x + ri + 1), max(0, y - ri) : min(h, y + ri + 1)] += 1
+        else:
+            row = vis.mask[x, y] & near
+            cells = vis.offsets[row] + np.array([x, y], dtype=np.int64)
+            out[cells[:, 0], cells[:, 1]] += 1
     return out
 
 
@@ -177,7 +218,11 @@ def plan_team(
     act = list(active) if active is not None else [True] * k
     next_cells: list[Cell] = []
     results: list[PlanResult | None] = []
-    claims = Claims(views[0].shape, int(views[0].sensor.radius)) if coordinated else None
+    claims = (
+        Claims(views[0].shape, int(views[0].sensor.radius), plan=walled_plan(views[0]))
+        if coordinated
+        else None
+    )
     for i, (planner, view) in enumerate(zip(planners, views, strict=True)):
         pos = (int(view.position[0]), int(view.position[1]))
         if not act[i]:

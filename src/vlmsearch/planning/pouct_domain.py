@@ -27,9 +27,9 @@ it was not imaged from (unless ``requery_same_cell``), gets one VLM answer from 
 observation model of the calibration — one quality quantile per view, shifted by distance
 blur exactly as the EIG planner models it (`planning.distance_blur`), its bin, the bin's
 weight w, and per described attribute an answer q drawn from the bin's answers for the true
-value — fused by eq. 7. The
-observation that keys the tree is coarse: the footprint's detection bits, and per answer
-the object cell and which described attributes it reads as the target's value.
+value — fused by eq. 7. The observation that keys the tree is coarse: the footprint's
+detection bits, and per answer the object cell and which described attributes it reads as
+the target's value.
 
 **On a floor plan** (`AgentView.floor_plan` with walls; the open grid is unchanged, bit for
 bit, the same random draws included): the footprint is the cells *in view* of the
