@@ -13,35 +13,29 @@ order, and consecutive waypoints are joined by shortest paths on the motion grap
 (`planning.navigation`). The route is then completed so the first sweep images every free
 cell of the region: walking the route (start leg included) with the same steps the robot
 will take, the first free cell (x-major) the camera never sees along it — through the
-visibility table, within R_img — is inserted where it lengthens the route least (cheapest
-insertion in numbers of moves, ties to the earliest place), until none is left. Every
-inserted cell is stood on, so this ends after at most one insertion per free cell.
+visibility table, within R_img — and the unseen run above it in its column are inserted as
+a pair of waypoints where they lengthen the route least (cheapest insertion in numbers of
+moves), until no cell is left. Every inserted cell is a new waypoint the robot stands on,
+so this ends. The route is cached per map, start and sensor (`map_coverage_route`).
 """
 
 from __future__ import annotations
 
 import itertools
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
 from vlmsearch.errors import ConfigError
 from vlmsearch.planning.base import AgentView, PlanResult, register_planner
-from vlmsearch.planning.navigation import (
-    hops_from,
-    sensor_visibility,
-    step_towards,
-    walk,
-    walled_plan,
-)
+from vlmsearch.planning.navigation import hops_from, step_towards, walk, walled_plan
 from vlmsearch.planning.paths import feasible_moves
 from vlmsearch.world.floorplan import FloorPlan
 from vlmsearch.world.grid import Cell
-from vlmsearch.world.visibility import Visibility
+from vlmsearch.world.visibility import Visibility, visibility
 
 __all__: list[str] = []
-
-BoolArray = NDArray[np.bool_]
 
 
 @register_planner("random")
@@ -132,46 +126,105 @@ def map_lane_waypoints(region: NDArray[np.bool_], spacing: int) -> list[Cell]:
     return _dedup(points)
 
 
-def _imaged(plan: FloorPlan, vis: Visibility, cells: NDArray[np.int64], r_img: int) -> BoolArray:
-    """(W, H) cells the camera images (in view, Chebyshev <= r_img) from any of `cells`."""
-    seen = np.zeros(plan.shape, dtype=bool)
+def _imaged(vis: Visibility, cells: NDArray[np.int64], r_img: int) -> NDArray[np.int64]:
+    """Flat indices (x·H + y, sorted, unique) of the cells the camera images (in view,
+    Chebyshev <= r_img) from any of `cells` (M, 2)."""
     near = np.abs(vis.offsets).max(axis=1) <= r_img
     rows = vis.mask[cells[:, 0], cells[:, 1]][:, near]  # (M, F')
     who, f = np.nonzero(rows)
     tgt = cells[who] + vis.offsets[near][f]
-    seen[tgt[:, 0], tgt[:, 1]] = True
-    return seen
+    return np.unique(tgt[:, 0] * vis.plan.shape[1] + tgt[:, 1])
 
 
 def complete_route(
     plan: FloorPlan, start: Cell, waypoints: list[Cell], vis: Visibility, r_img: int
 ) -> list[Cell]:
-    """`waypoints` with free cells inserted until walking start → waypoints images every
-    free cell reachable from `start` (cheapest insertion; module docstring)."""
-    region = plan.component_of(start)
-    route = [c for c in waypoints if region[c[0], c[1]]]
-    legs: dict[tuple[Cell, Cell], list[Cell]] = {}
+    """`waypoints` with free cells inserted until walking start → waypoints (`walk`) images
+    every free cell reachable from `start`.
 
-    def leg(a: Cell, b: Cell) -> list[Cell]:
-        if (a, b) not in legs:
-            legs[(a, b)] = walk(plan, a, b)
-        return legs[(a, b)]
+    While a cell is left unimaged, the first one u (x-major) and the run of unimaged cells
+    above it in its column, u..q, are inserted as a pair (walked straight along the column)
+    where they lengthen the route least — cheapest insertion in numbers of moves over every
+    place and both directions, ties to the earliest place, then u first. A place is between
+    two waypoints joined by a path (or after the last one), never inside a lane: a leg
+    along one free run of a column (a lane run, an inserted pair) is kept whole, so an
+    insertion does not undo what the lanes image. Every inserted cell is a new waypoint,
+    and waypoints are stood on, so this ends.
+    """
+    w, h = plan.shape
+    region = plan.component_of(start).ravel()
+    route = [(int(c[0]), int(c[1])) for c in waypoints if region[c[0] * h + c[1]]]
+    looks: dict[tuple[Cell, Cell], NDArray[np.int64]] = {}
 
+    def leg(a: Cell, b: Cell) -> NDArray[np.int64]:  # what walking a -> b images
+        got = looks.get((a, b))
+        if got is None:
+            cells = np.asarray([a, *walk(plan, a, b)], dtype=np.int64)
+            got = looks[(a, b)] = _imaged(vis, cells, r_img)
+        return got
+
+    count = np.zeros(w * h, dtype=np.int64)
+    nodes = [(int(start[0]), int(start[1])), *route]
+    count[leg(nodes[0], nodes[0])] += 1
+    for a, b in itertools.pairwise(nodes):
+        count[leg(a, b)] += 1
+    lengths = [int(hops_from(plan, b)[a]) for a, b in itertools.pairwise(nodes)]
+    free_col = region.reshape(w, h)
+
+    def along_run(a: Cell, b: Cell) -> bool:  # a, b on one free run of a column
+        lo, hi = sorted((a[1], b[1]))
+        return a[0] == b[0] and bool(free_col[a[0], lo : hi + 1].all())
+
+    whole = [along_run(a, b) for a, b in itertools.pairwise(nodes)]
     while True:
-        nodes = [start, *route]
-        cells = [start]
-        for a, b in itertools.pairwise(nodes):
-            cells.extend(leg(a, b))
-        left = region & ~_imaged(plan, vis, np.asarray(cells, dtype=np.int64), r_img)
+        left = region & (count == 0)
         if not left.any():
-            return route
-        ux, uy = np.argwhere(left)[0]
-        u = (int(ux), int(uy))
-        d_u = hops_from(plan, u)
-        cost = [d_u[a] + d_u[b] - len(leg(a, b)) for a, b in itertools.pairwise(nodes)]
-        cost.append(d_u[nodes[-1]])  # or after the last waypoint
-        k = int(np.argmin(cost))  # integer move counts: exact, ties to the earliest place
-        route.insert(k, u)
+            return nodes[1:]
+        k0 = int(np.argmax(left))
+        ux, uy = divmod(k0, h)
+        uy_end = uy
+        while uy_end + 1 < h and left[ux * h + uy_end + 1]:
+            uy_end += 1
+        p, q = (ux, uy), (ux, uy_end)
+        d_p, d_q = hops_from(plan, p), hops_from(plan, q)
+        seg = int(d_p[q])
+        flat = np.asarray([c[0] * h + c[1] for c in nodes], dtype=np.int64)
+        dp, dq = d_p.ravel()[flat], d_q.ravel()[flat]
+        ln = np.where(whole, np.inf, np.asarray(lengths, dtype=np.float64))
+        # place i: between nodes i and i+1 (a final place after the last node), forward
+        # (p then q) or backward; integer move counts, so the argmin is exact
+        fwd = np.append(dp[:-1] + dq[1:] - ln, dp[-1]) + seg
+        bwd = np.append(dq[:-1] + dp[1:] - ln, dq[-1]) + seg
+        both = np.stack([fwd, bwd], axis=1).ravel()  # (place, direction), place-major
+        i, back = divmod(int(np.argmin(both)), 2)
+        first, second = (q, p) if back else (p, q)
+        new = [first] if first == second else [first, second]
+        a = nodes[i]
+        chain = [a, *new] + ([nodes[i + 1]] if i + 1 < len(nodes) else [])
+        if i + 1 < len(nodes):
+            count[leg(a, nodes[i + 1])] -= 1
+            del lengths[i], whole[i]
+        for j, (c, d) in enumerate(itertools.pairwise(chain)):
+            count[leg(c, d)] += 1
+            lengths.insert(i + j, int(hops_from(plan, d)[c]))
+            whole.insert(i + j, (c, d) == (first, second) and first != second)
+        nodes[i + 1 : i + 1] = new
+
+
+@lru_cache(maxsize=32)
+def map_coverage_route(
+    plan: FloorPlan, start: Cell, spacing: int, radius: int, image_radius: int
+) -> tuple[Cell, ...]:
+    """Coverage's first sweep on a map from `start` (module docstring), cached per map,
+    start and sensor: the lane waypoints (`map_lane_waypoints`) over the start's free
+    region, begun from the end nearer the start (in moves), completed (`complete_route`)."""
+    route = map_lane_waypoints(plan.component_of(start), spacing)
+    if route:
+        hops = hops_from(plan, start)
+        if hops[route[-1]] < hops[route[0]]:
+            route = route[::-1]
+    route = complete_route(plan, start, route, visibility(plan, radius), image_radius)
+    return tuple(route) if route else (start,)
 
 
 def _step_towards(pos: Cell, goal: Cell) -> Cell:
@@ -215,14 +268,9 @@ class CoveragePlanner:
     @staticmethod
     def _map_route(view: AgentView, plan: FloorPlan, spacing: int) -> list[Cell]:
         start = (int(view.position[0]), int(view.position[1]))
-        route = map_lane_waypoints(plan.component_of(start), spacing)
-        if route:
-            hops = hops_from(plan, start)
-            if hops[route[-1]] < hops[route[0]]:
-                route = route[::-1]
-        vis = sensor_visibility(view, plan)
-        route = complete_route(plan, start, route, vis, int(view.sensor.imaging_radius))
-        return route if route else [start]
+        sensor = view.sensor
+        r, ri = int(sensor.radius), int(sensor.imaging_radius)
+        return list(map_coverage_route(plan, start, int(spacing), r, ri))
 
     def plan(self, view: AgentView, rng: np.random.Generator) -> PlanResult:
         if self._route is None:

@@ -90,9 +90,10 @@ def frontier_value_map(
 
 def frontier_cells(seen: BoolArray, free: BoolArray | None = None) -> BoolArray:
     """Unseen cells 8-adjacent to a seen cell (all unseen cells when nothing is seen);
-    with a map's `free` mask, only free cells are unseen (a wall is never a frontier)."""
+    with a map's `free` mask, only free cells count, seen or unseen (a wall is never a
+    frontier, nor does it make its neighbours one)."""
     if free is not None:
-        return frontier_cells(seen | ~free) & free
+        return frontier_cells(seen & free) & free
     if not seen.any():
         return ~seen
     pad = np.pad(seen, 1)

@@ -5,19 +5,19 @@ first move of a shortest path on the free-cell motion graph (`FloorPlan.move_gra
 ``csgraph``); distances are *numbers of moves*, so on the open grid they equal the Chebyshev
 distance the planners use there (they keep their open-grid code, bit for bit).
 
-**Distance fields.** `distance_fields(plan, cell)` runs ``scipy.sparse.csgraph.dijkstra``
-from `cell` twice — unweighted (moves) and weighted (path length, 1 per orthogonal and
-√2 per diagonal step) — and caches the two (W, H) fields per map and cell. The motion
+**Distance field.** `hops_from(plan, cell)` runs ``scipy.sparse.csgraph.dijkstra`` (unweighted:
+numbers of moves) from `cell` and caches the (W, H) field per map and cell. The motion
 graph is symmetric (a move is feasible both ways), so a field *from* the goal is the
-distance *to* it from every cell.
+number of moves *to* it from every cell.
 
-**The step** (`step_towards`): among the feasible moves from the robot's cell, the one whose
-end is fewest moves from the goal; ties go to the shorter remaining length (quantized, so a
-tie never depends on summation order), then to the first in `world.actions.MOVES` order.
-Each step lowers the number of moves left by exactly one, so a robot following it reaches
-any goal of its free region in that many steps. A distance field plus an explicit tie-break
-is used instead of scipy's predecessor array, whose choice among equal paths is an
-implementation detail.
+**The step** (`step_towards`): among the feasible moves from the robot's cell, one whose
+end is fewest moves from the goal; ties go to the end nearest the goal in straight-line
+distance (squared, in integers: exact), then to the first in `world.actions.MOVES` order —
+so among shortest paths the robot heads straight at the goal (along a free column it
+walks the column). Each step lowers the number of moves left by exactly one, so a robot
+following it reaches any goal of its free region in that many steps. A distance field plus
+an explicit tie-break is used instead of scipy's predecessor array, whose choice among
+equal paths is an implementation detail.
 """
 
 from __future__ import annotations
@@ -29,14 +29,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.sparse.csgraph import dijkstra
 
-from vlmsearch.numerics import quantize
 from vlmsearch.planning.base import AgentView
 from vlmsearch.world.floorplan import FloorPlan
 from vlmsearch.world.grid import Cell
 from vlmsearch.world.visibility import Visibility, visibility
 
 __all__ = [
-    "distance_fields",
     "hops_from",
     "sensor_visibility",
     "step_towards",
@@ -61,29 +59,19 @@ def sensor_visibility(view: AgentView, plan: FloorPlan) -> Visibility:
     return visibility(plan, int(view.sensor.radius))
 
 
-@lru_cache(maxsize=128)
-def _fields(plan: FloorPlan, x: int, y: int) -> tuple[FloatArray, FloatArray]:
-    node = x * plan.shape[1] + y
-    graph = plan.move_graph
-    src = np.array([node], dtype=np.int64)
-    hops = np.asarray(dijkstra(graph, directed=True, indices=src, unweighted=True)[0])
-    length = np.asarray(dijkstra(graph, directed=True, indices=src)[0])
+@lru_cache(maxsize=256)
+def _hops(plan: FloorPlan, x: int, y: int) -> FloatArray:
+    src = np.array([x * plan.shape[1] + y], dtype=np.int64)
+    hops = np.asarray(dijkstra(plan.move_graph, directed=True, indices=src, unweighted=True)[0])
     hops = hops.astype(np.float64).reshape(plan.shape)
-    length = length.astype(np.float64).reshape(plan.shape)
     hops.flags.writeable = False
-    length.flags.writeable = False
-    return hops, length
-
-
-def distance_fields(plan: FloorPlan, cell: Cell) -> tuple[FloatArray, FloatArray]:
-    """(moves, length) from `cell` to every cell of `plan`, each (W, H); inf where no path
-    (a wall, another free region). Cached per map and cell; read-only."""
-    return _fields(plan, int(cell[0]), int(cell[1]))
+    return hops
 
 
 def hops_from(plan: FloorPlan, cell: Cell) -> FloatArray:
-    """(W, H) number of feasible moves from `cell` to each cell (inf: unreachable)."""
-    return distance_fields(plan, cell)[0]
+    """(W, H) number of feasible moves from `cell` to each cell of `plan` (inf: a wall or
+    another free region). Cached per map and cell; read-only."""
+    return _hops(plan, int(cell[0]), int(cell[1]))
 
 
 def step_towards(plan: FloorPlan, position: Cell, goal: Cell) -> Cell:
@@ -95,15 +83,14 @@ def step_towards(plan: FloorPlan, position: Cell, goal: Cell) -> Cell:
     gx, gy = int(goal[0]), int(goal[1])
     if (x, y) == (gx, gy) or not plan.is_free((gx, gy)):
         return (0, 0)
-    hops, length = distance_fields(plan, (gx, gy))
-    best: tuple[float, float] | None = None
+    hops = hops_from(plan, (gx, gy))
+    best: tuple[float, int] | None = None
     move: Cell = (0, 0)
     for dx, dy in plan.feasible_moves((x, y)):
-        n = hops[x + dx, y + dy]
+        n = float(hops[x + dx, y + dy])
         if not math.isfinite(n):
             continue
-        step = math.sqrt(2.0) if dx and dy else 1.0
-        key = (float(n), float(quantize(step + length[x + dx, y + dy])))
+        key = (n, (x + dx - gx) ** 2 + (y + dy - gy) ** 2)
         if best is None or key < best:
             best, move = key, (int(dx), int(dy))
     return move
