@@ -82,6 +82,7 @@ def test_agent_view_holds_no_world_types() -> None:
         "requery_same_cell",
         "blur",  # the agent's camera model (blur range, distance slope), not the world's
         "query_policy",  # which views the agent asks its VLM about (its own choice)
+        "floor_plan",  # the known map (free cells, motion rule): known to the agent (§9)
     }
     text = " ".join(str(f.type) for f in dataclasses.fields(AgentView))
     assert "Scenario" not in text and "Candidate" not in text

@@ -10,6 +10,7 @@ explicitly plans exactly as ``floor_plan=None`` (same moves, same random draws).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from collections.abc import Callable
 
 import numpy as np
@@ -467,8 +468,43 @@ def test_open_plan_team_bit_for_bit(obs_model) -> None:  # type: ignore[no-untyp
             res = plan_team(planners, views, rng)
             out.append([(r.move, r.path) for r in res if r is not None])
             positions = [
-                (p[0] + r.move[0], p[1] + r.move[1]) for p, r in zip(positions, res, strict=True) if r
+                (p[0] + r.move[0], p[1] + r.move[1])
+                for p, r in zip(positions, res, strict=True)
+                if r
             ]
         return out, rng.random()
 
     assert team(None) == team(FloorPlan.open(12, 9))
+
+
+# -- a real episode on a built-in map (the world refuses any infeasible move) -----------------
+
+
+@pytest.mark.parametrize(
+    ("name", "params"),
+    [
+        ("random", {}),
+        ("coverage", {}),
+        ("frontier", {}),
+        ("greedy", {}),
+        ("pouct", {"num_sims": 15}),
+    ],
+)
+def test_an_episode_on_a_map(name: str, params: dict) -> None:  # type: ignore[type-arg]
+    if name == "pouct":
+        pytest.importorskip("pomdp_py")
+    from vlmsearch import run_episode
+    from vlmsearch.config import get_preset
+    from vlmsearch.world.layout import world_layout
+
+    preset = get_preset("quick").with_overrides(
+        world={"map": "builtin:apartment"}, search={"t_max": 40}
+    )
+    plan = world_layout(preset).plan
+    res = run_episode(preset, name, params, seed=1, record_trace=True)
+    assert res.trace is not None and res.steps > 0
+    cells = [tuple(int(v) for v in s.position) for s in res.trace]
+    assert all(plan.is_free(c) for c in cells)
+    for a, b in itertools.pairwise(cells):
+        assert a == b or plan.can_move(a, (b[0] - a[0], b[1] - a[1]))
+    assert len(set(cells)) > 10  # it searched, not stalled
