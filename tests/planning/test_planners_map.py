@@ -508,3 +508,18 @@ def test_an_episode_on_a_map(name: str, params: dict) -> None:  # type: ignore[t
     for a, b in itertools.pairwise(cells):
         assert a == b or plan.can_move(a, (b[0] - a[0], b[1] - a[1]))
     assert len(set(cells)) > 10  # it searched, not stalled
+
+
+@pytest.mark.parametrize("world", [{"map": "builtin:apartment"}, {}], ids=["map", "open"])
+@pytest.mark.parametrize("name", ["coverage", "frontier", "greedy", "random"])
+def test_a_team_episode_waits_instead_of_colliding(name: str, world: dict) -> None:  # type: ignore[type-arg]
+    """Three robots plan alone; a move into a teammate's next cell becomes a wait, which
+    the world accepts (a wait is always feasible), on a map and on the open grid."""
+    from vlmsearch import run_episode
+    from vlmsearch.config import get_preset
+
+    preset = get_preset("quick").with_overrides(
+        world=world, search={"t_max": 40}, team={"robots": 3}
+    )
+    res = run_episode(preset, name, {}, seed=0)
+    assert res.steps > 0

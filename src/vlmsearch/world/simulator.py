@@ -151,7 +151,7 @@ class World:
         w, h = self.scenario.shape
         if not (0 <= nxt[0] < w and 0 <= nxt[1] < h):
             raise ConfigError(f"illegal move {move!r} from {position}: leaves the grid")
-        if not self.floor_plan.can_move(position, (dx, dy)):
+        if (dx, dy) != (0, 0) and not self.floor_plan.can_move(position, (dx, dy)):
             what = "into a wall" if not self.floor_plan.is_free(nxt) else "between two walls"
             raise ConfigError(f"illegal move {move!r} from {position}: {what}")
         return nxt
