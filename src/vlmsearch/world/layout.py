@@ -27,7 +27,7 @@ from vlmsearch.config import MAX_GRID_SIDE, Preset
 from vlmsearch.errors import ConfigError, MapError
 from vlmsearch.world.floorplan import FloorPlan, open_plan
 from vlmsearch.world.grid import Cell
-from vlmsearch.world.maps import load_map
+from vlmsearch.world.maps import default_start, load_map
 
 __all__ = ["Layout", "world_layout"]
 
@@ -84,7 +84,7 @@ def _checked(
     if loaded.n_free == 0:
         raise MapError(f"map {spec!r} has no free cell")
     if start is None:
-        cell = loaded.nearest_free((w // 2, h // 2))
+        cell = default_start(loaded)
     else:
         cell = (int(start[0]), int(start[1]))
         if not loaded.on_map(cell):
