@@ -100,3 +100,41 @@ def test_demo_on_a_map_draws_the_walls(hall: Preset, tmp_path: Path) -> None:
     assert tuple(img[8, 8]) == (45, 45, 52)  # the top-left corner is a wall
     assert main(["demo", "--out", str(tmp_path / "open")]) == 0
     assert not (tmp_path / "open" / "map.png").exists()  # the open grid: as before
+
+
+def test_gym_moves_into_walls_are_no_ops_and_say_so(hall: Preset) -> None:
+    gymnasium = pytest.importorskip("gymnasium")
+    from gymnasium.utils.env_checker import check_env
+
+    import vlmsearch.env  # noqa: F401 - registers the id
+    from vlmsearch.world.actions import MOVES
+
+    # start next to a wall: (1, 1) has walls left and below
+    preset = hall.with_overrides(world={"start": (1, 1)})
+    env = gymnasium.make("vlmsearch/TargetSearch-v0", preset=preset)
+    check_env(env.unwrapped)
+    obs, _ = env.reset(seed=0)
+    obs, _, term, trunc, info = env.step(MOVES.index((-1, 0)))
+    assert info["blocked"] and tuple(obs["position"]) == (1, 1) and info["steps"] == 1
+    obs, _, _, _, info = env.step(MOVES.index((0, 1)))
+    assert not info["blocked"] and tuple(obs["position"]) == (1, 2)
+    # random actions never raise: a learner's bumps are no-ops
+    for a in np.random.default_rng(0).integers(0, 8, 60):
+        obs, _, term, trunc, info = env.step(int(a))
+        assert env.unwrapped.core.world.floor_plan.is_free(tuple(obs["position"]))
+        if term or trunc:
+            break
+    env.close()
+
+
+def test_the_library_env_still_refuses_a_move_into_a_wall(hall: Preset) -> None:
+    from vlmsearch.env.core import SearchEnv
+    from vlmsearch.errors import ConfigError
+    from vlmsearch.world.actions import Move
+
+    env = SearchEnv(hall.with_overrides(world={"start": (1, 1)}), seed=0)
+    env.reset()
+    with pytest.raises(ConfigError, match="into a wall"):
+        env.step(Move(-1, 0))
+    with pytest.raises(ConfigError, match="blocked_moves"):
+        SearchEnv(hall, blocked_moves="bounce")

@@ -91,6 +91,11 @@ class SearchEnv:
     description, vocabulary: a free-form target description ("a reddish star that is not
              dotted") and a vocabulary (name or .toml file) replacing the preset's; checked
              here, so a bad one fails at construction.
+    blocked_moves: what a move the world does not allow (off the grid, into a wall, between
+             two walls) does: ``"raise"`` (default: `ConfigError`, our agents never make one)
+             or ``"stay"`` (the robot stays, the step counts, it senses again and ``info``
+             says ``"blocked": True`` — the Gymnasium adapter's choice, where a learner's
+             random action may bump into a wall).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -103,7 +108,11 @@ class SearchEnv:
         render_mode: str | None = None,
         description: str | None = None,
         vocabulary: str | None = None,
+        blocked_moves: str = "raise",
     ) -> None:
+        if blocked_moves not in ("raise", "stay"):
+            raise ConfigError(f"blocked_moves must be 'raise' or 'stay', got {blocked_moves!r}")
+        self.blocked_moves = blocked_moves
         self.preset = get_preset(preset) if isinstance(preset, str) else preset
         self.preset = with_description(self.preset, description, vocabulary)
         if render_mode not in (None, "rgb_array"):
@@ -163,9 +172,12 @@ class SearchEnv:
                 {**self._info(), "correct": correct},
             )
         move = (int(act.dx), int(act.dy))
+        blocked = False
         if move == (0, 0):
             if self._feasible_moves():
                 raise ConfigError("Move(0, 0) is allowed only where no move is feasible")
+        elif self.blocked_moves == "stay" and move not in self._feasible_moves():
+            blocked = True  # the robot stays where it is; the step still counts
         else:
             self.position = world.move(self.position, move)
         self.steps += 1
@@ -173,7 +185,10 @@ class SearchEnv:
         obs = self._observe()
         truncated = self.steps >= self.preset.search.t_max
         self.done = truncated
-        return obs, 0.0, False, truncated, self._info()
+        info = self._info()
+        if self.blocked_moves == "stay":
+            info["blocked"] = blocked
+        return obs, 0.0, False, truncated, info
 
     def render(self) -> np.ndarray | None:
         """An RGB picture of the map (``render_mode="rgb_array"``), else None."""

@@ -3,7 +3,9 @@
 Needs the optional extra ``gym`` (``pip install 'vlmsearch[gym]'``). Spaces:
 
 - action: ``Discrete(8 + W·H)`` — 0–7 the moves of `vlmsearch.env.MOVES`, ``8 + y·W + x``
-  the declaration of the candidate at cell (x, y);
+  the declaration of the candidate at cell (x, y); a move the world does not allow (off
+  the grid, into a wall, between two walls) leaves the robot where it is, the step counts,
+  and ``info["blocked"]`` is True (every step's info has the key);
 - observation: ``Dict(position=Box(int64, (2,)), detections=Box(int8, (W, H), -1..1),
   views=Sequence(Dict(cell=Box(int64, (2,)), image=Box(uint8, (S, S, 3)),
   seed=Box(int64, ()))))``, and on a map (``world.map``) ``free_map=MultiBinary((W, H))``:
@@ -75,8 +77,12 @@ class TargetSearchEnv(gymnasium.Env):  # type: ignore[misc]
         description: str | None = None,
         vocabulary: str | None = None,
     ) -> None:
-        self.core = SearchEnv(
-            preset, render_mode=render_mode, description=description, vocabulary=vocabulary
+        self.core = SearchEnv(  # a move into a wall (or off the grid) is a no-op, as usual
+            preset,
+            render_mode=render_mode,
+            description=description,
+            vocabulary=vocabulary,
+            blocked_moves="stay",
         )
         self.render_mode = render_mode
         self.observation_space, self.action_space = search_spaces(self.core.preset)
