@@ -99,22 +99,10 @@ def rooms_preset(tmp_path_factory: pytest.TempPathFactory) -> Any:
     return QUICK.with_overrides(world={"map": str(path)})
 
 
-def _wall_aware_random(self: Any, view: Any, rng: Any) -> Any:
-    from vlmsearch.planning.base import PlanResult
-
-    moves = view.known_map.feasible_moves(view.position)
-    return PlanResult(moves[int(rng.integers(len(moves)))] if moves else (0, 0))
-
-
 def run_on_map(preset: Any, seed: int) -> EpisodeResult:
-    """A recorded random-walk episode on `preset`'s map. The random planner is made to
-    draw among the map's feasible moves here (what the wall-aware planners of issue 27 do):
-    these tests are about recording and drawing a map episode, not about a planner."""
-    from vlmsearch.planning.baselines import RandomPlanner
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(RandomPlanner, "plan", _wall_aware_random)
-        return run_episode(preset, "random", {}, seed, record_trace=True)
+    """A recorded episode of the (wall-aware) random planner on `preset`'s map: these tests
+    are about recording and drawing a map episode, not about a planner."""
+    return run_episode(preset, "random", {}, seed, record_trace=True)
 
 
 @pytest.fixture(scope="session")
