@@ -228,7 +228,8 @@ def episode(
         where = ""
         if result.declared_cell is not None:
             mx, my = plan.to_metres(result.declared_cell)
-            where = f"; declared cell {tuple(result.declared_cell)} at ({mx:.2f} m, {my:.2f} m)"
+            what = "declared" if result.converged else "best candidate at"
+            where = f"; {what} cell {tuple(result.declared_cell)} = ({mx:.2f} m, {my:.2f} m)"
         typer.echo(
             f"map {plan.name}: {w}x{h} cells of {plan.resolution:g} m, {plan.n_free} free{where}"
         )
