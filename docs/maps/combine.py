@@ -1,0 +1,72 @@
+"""Combine the map study's `vlmsearch study search` folders into one table and one figure.
+
+Usage (after `bash docs/maps/run.sh OUT`): ``python docs/maps/combine.py OUT`` writes
+``docs/maps/map_study.csv`` and ``docs/maps/map_study.png`` from OUT/<world>/summary.csv,
+where <world> is each built-in map and its open grid of the same free area
+(``open-<map>``). Reads only the study folders; computes nothing the studies did not.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import pandas as pd  # noqa: E402
+
+MAPS = ("apartment", "office", "warehouse")
+COLUMNS = {
+    "converged_rate": "converged",
+    "correct_rate": "correct",
+    "mean_time": "steps (restricted mean)",
+    "mean_candidates_discovered": "candidates",
+    "mean_vlm_queries": "VLM queries",
+}
+
+
+def main(out: Path, dest: Path) -> None:
+    rows = []
+    for name in MAPS:
+        for world in (name, f"open-{name}"):
+            s = pd.read_csv(out / world / "summary.csv")
+            s.insert(0, "world", world)
+            rows.append(s)
+    table = pd.concat(rows, ignore_index=True)
+    keep = ["world", "label", "n_trials"]
+    for col in COLUMNS:
+        keep.append(col)
+        if f"{col}_lo" in table:
+            keep += [f"{col}_lo", f"{col}_hi"]
+        elif col == "mean_time":
+            keep += ["time_ci_low", "time_ci_high", "time_restricted_at"]
+    table[keep].to_csv(dest / "map_study.csv", index=False, float_format="%.4g")
+
+    labels = list(dict.fromkeys(table["label"]))
+    fig, axes = plt.subplots(2, len(MAPS), figsize=(4.2 * len(MAPS), 6.4), sharey="row")
+    for j, name in enumerate(MAPS):
+        for i, (col, title) in enumerate((("correct_rate", "correct"), ("mean_time", "steps"))):
+            ax = axes[i, j]
+            for k, (world, colour) in enumerate(((name, "#444"), (f"open-{name}", "#8ab"))):
+                sub = table[table["world"] == world].set_index("label").reindex(labels)
+                xs = [x + (k - 0.5) * 0.4 for x in range(len(labels))]
+                if col == "mean_time":
+                    err = [sub[col] - sub["time_ci_low"], sub["time_ci_high"] - sub[col]]
+                else:
+                    err = [sub[col] - sub[f"{col}_lo"], sub[f"{col}_hi"] - sub[col]]
+                ax.bar(xs, sub[col], 0.4, yerr=err, color=colour, capsize=2,
+                       label="walls" if k == 0 else "open grid, same free area")
+            ax.set_xticks(range(len(labels)), labels, rotation=60, ha="right", fontsize=7)
+            if i == 0:
+                ax.set_title(f"builtin:{name}")
+            if j == 0:
+                ax.set_ylabel(title)
+    axes[0, 0].legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(dest / "map_study.png", dpi=110)
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1]), Path(__file__).resolve().parent)
