@@ -11,6 +11,7 @@ import pytest
 import typer
 
 from vlmsearch.cli import COMMANDS, Group, app, main
+from vlmsearch.cli.common import StudyOptions, study_command  # at the top: typer reads hints
 
 COMMON = ("--preset", "--set", "--trials", "--seed", "--conditions", "--out", "--backend",
           "--model", "--base-url", "--capabilities", "--executor", "--workers",
@@ -47,6 +48,54 @@ def test_every_study_has_the_common_options_it_can_take() -> None:
     for name, lacks in LACKS.items():
         shown = {o for p in _study(name).params for o in p.opts if not getattr(p, "hidden", 0)}
         assert {o for o in COMMON if o not in shown} == lacks, name
+
+
+#: Every flag of `cli.common.COMMON`; of them, the ones whose default and help are the
+#: study's own (its size, seeds, axes and output) are declared by each study (`OWN`).
+COMMON_FLAGS = {"--preset", "--set", "--backend", "--model", "--base-url", "--capabilities",
+                "--executor", "--workers", "--address", "--concurrency", "--save-traces",
+                "--progress", "--rpm", "--tpm", "--yes", "-y"}  # fmt: skip
+OWN = {"--trials", "--seed", "--conditions", "--out"}
+
+
+def test_the_shared_options_have_one_definition() -> None:
+    """No study declares a shared option itself: they all come from `COMMON`."""
+    from vlmsearch.cli.common import COMMON
+
+    for name in LACKS:
+        for p in _study(name).params:
+            if p.name not in COMMON:
+                assert not set(p.opts) & COMMON_FLAGS, (name, p.opts)
+
+
+def test_study_command_adds_the_shared_options_and_refuses_unknown_ones() -> None:
+    from typer.testing import CliRunner
+
+    from vlmsearch.cli.lazy import command_app
+    from vlmsearch.config import get_preset
+
+    with pytest.raises(KeyError, match="nope"):
+        study_command(command_app(), "x", without={"nope"})
+
+    def no_opts(*, out: Path = Path("x")) -> None: ...
+
+    with pytest.raises(TypeError, match="opts"):
+        study_command(command_app(), "x")(no_opts)
+
+    seen: list[StudyOptions] = []
+
+    def tiny(*, n: int = typer.Option(1), opts: StudyOptions) -> None:
+        seen.append(opts)
+
+    app = command_app()
+    study_command(app, "tiny", without={"address"}, defaults={"preset": "quick"})(tiny)
+    assert CliRunner().invoke(app, ["--n", "2", "--workers", "1", "--yes"]).exit_code == 0
+    opts = seen[0]
+    assert (opts.preset, opts.workers, opts.yes, opts.executor) == ("quick", 1, True, "local")
+    assert "address" not in opts.declared
+    engine = opts.engine(opts.limits(get_preset("quick")))
+    assert engine == {"executor": "local", "workers": 1, "concurrency": 1,
+                      "save_traces": False, "progress": True}  # fmt: skip
 
 
 def _rows(path: Path) -> list[dict[str, str]]:

@@ -9,20 +9,9 @@ from pathlib import Path
 
 import typer
 
-from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
-from vlmsearch.cli.client import (
-    BACKEND_OPTION,
-    BASE_URL_OPTION,
-    CAPABILITIES_OPTION,
-    CONCURRENCY_OPTION,
-    MODEL_OPTION,
-    SAVE_TRACES_OPTION,
-    YES_OPTION,
-    client_limits,
-    study_backend,
-)
+from vlmsearch.cli.checks import check_seed_range, seed_option
+from vlmsearch.cli.common import StudyOptions, study_command
 from vlmsearch.cli.lazy import command_app
-from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["baseline_study"]
 
@@ -30,9 +19,12 @@ __all__ = ["baseline_study"]
 commands = command_app()
 
 
-@commands.command("baselines")
+@study_command(
+    commands, "baselines", without={"rpm", "tpm", "address"},
+    helps={"executor": "local (process pool), serial, or ray."},
+)  # fmt: skip
 def baseline_study(
-    preset: str = typer.Option("paper", help="Preset name (paper, quick, ...)."),
+    *,
     trials: int = typer.Option(
         40, min=1, help="Trials of Random, Coverage, Frontier, Greedy, EIG."
     ),
@@ -50,17 +42,7 @@ def baseline_study(
     out: Path = typer.Option(
         Path("results/baselines"), "--out", "-o", help="Output folder (resumable)."
     ),
-    executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
-    workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
-    progress: bool = typer.Option(True, help="Show a progress bar."),
-    concurrency: int = CONCURRENCY_OPTION,
-    save_traces: bool = SAVE_TRACES_OPTION,
-    sets: list[str] | None = SET_OPTION,
-    backend: str | None = BACKEND_OPTION,
-    model_name: str | None = MODEL_OPTION,
-    base_url: str | None = BASE_URL_OPTION,
-    capabilities: str | None = CAPABILITIES_OPTION,
-    yes: bool = YES_OPTION,
+    opts: StudyOptions,
 ) -> None:
     """Run (or resume) the side-by-side study of docs/baselines.md; write baselines.csv/.png.
 
@@ -70,16 +52,8 @@ def baseline_study(
     from vlmsearch.cli.search import backend_spec
     from vlmsearch.planning.pouct import MISSING, pomdp_available
     from vlmsearch.study.baselines import default_groups, run_baseline_study, table_lines
-    from vlmsearch.study.executors import make_executor
 
-    p = effective_preset(
-        preset,
-        sets,
-        backend=backend,
-        model=model_name,
-        base_url=base_url,
-        capabilities=capabilities,
-    )
+    p = opts.effective()
     with_pouct = pouct and pomdp_available()
     if pouct and not with_pouct:
         typer.echo(f"POUCT skipped: {MISSING}", err=True)
@@ -87,11 +61,8 @@ def baseline_study(
     for g in groups:
         g.conditions()  # every spec checked before any file is written
     check_seed_range(seed, max(g.trials for g in groups))
-    limits = client_limits(p.backend.kind, concurrency, None, None, p.backend.capabilities)
-    make_executor(executor, workers=workers, concurrency=concurrency)
-    check_workers(workers)
-    check_out_dir(out)
-    spec = study_backend(p, yes, "the baseline study") or backend_spec(p, None, False)
+    ready = opts.prepare(p, "the baseline study", out=out)
+    spec = ready.backend or backend_spec(p, None, False)
     model = (
         None
         if calibration is None
@@ -99,9 +70,8 @@ def baseline_study(
     )
     res = run_baseline_study(
         p, out, groups, seed=seed, backend=spec, calibration=model,
-        calibration_path=None if calibration is None else str(calibration), executor=executor,
-        workers=workers, progress=progress, concurrency=limits.concurrency,
-        save_traces=save_traces,
+        calibration_path=None if calibration is None else str(calibration),
+        **opts.engine(ready.limits),
     )  # fmt: skip
     typer.echo("\n".join(table_lines(res.table)))
     typer.echo(f"wrote {out}/baselines.csv, baselines.png")

@@ -9,20 +9,9 @@ from pathlib import Path
 
 import typer
 
-from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
-from vlmsearch.cli.client import (
-    BACKEND_OPTION,
-    BASE_URL_OPTION,
-    CAPABILITIES_OPTION,
-    CONCURRENCY_OPTION,
-    MODEL_OPTION,
-    SAVE_TRACES_OPTION,
-    YES_OPTION,
-    client_limits,
-    study_backend,
-)
+from vlmsearch.cli.checks import check_seed_range, seed_option
+from vlmsearch.cli.common import StudyOptions, study_command
 from vlmsearch.cli.lazy import command_app
-from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["count_study"]
 
@@ -32,10 +21,9 @@ _DEFAULT_CONDITION = "eig:alpha=0.5:beta=0.5"
 commands = command_app()
 
 
-@commands.command("count")
+@study_command(commands, "count", without={"address", "rpm", "tpm"})
 def count_study(
-    preset: str = typer.Option("paper", help="Base preset (paper, quick, ...)."),
-    sets: list[str] | None = SET_OPTION,
+    *,
     truths: str = typer.Option("6,10,14", help="Comma list of true candidate counts N."),
     modes: str = typer.Option(
         "known,assumed:10,unknown",
@@ -53,30 +41,16 @@ def count_study(
         Path("results/count_study"), "--out", "-o", help="Output folder (resumable)."
     ),
     calibration_targets: int = typer.Option(500, min=50, help="Calibration targets (once)."),
-    executor: str = typer.Option("local", help="local (process pool) or serial."),
-    workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
-    progress: bool = typer.Option(True, help="Show a progress bar."),
-    concurrency: int = CONCURRENCY_OPTION,
-    save_traces: bool = SAVE_TRACES_OPTION,
-    backend: str | None = BACKEND_OPTION,
-    model: str | None = MODEL_OPTION,
-    base_url: str | None = BASE_URL_OPTION,
-    capabilities: str | None = CAPABILITIES_OPTION,
-    yes: bool = YES_OPTION,
+    opts: StudyOptions,
 ) -> None:
     """Run (or resume) the candidate-count study; write report.md and count_study.png."""
     from vlmsearch.cli import fail
     from vlmsearch.config import parse_candidate_count
     from vlmsearch.study.count_study import count_axes, run_count_study
     from vlmsearch.study.engine import cell_preset
-    from vlmsearch.study.executors import make_executor
-    from vlmsearch.study.store import check_study_kind
     from vlmsearch.study.sweep import grid_cells
 
-    # --trials: an argument; the VLM flags: aliases of backend.* (options.FLAG_KEYS)
-    base = effective_preset(
-        preset, sets, backend=backend, model=model, base_url=base_url, capabilities=capabilities
-    )
+    base = opts.effective()
     if condition is not None and conditions not in (condition, _DEFAULT_CONDITION):
         fail("give the planner once, with --conditions")
     spec_text = condition if condition is not None else conditions
@@ -92,27 +66,18 @@ def count_study(
     for c in grid_cells(count_axes(ns, ms)):
         cell_preset(base, c)  # every cell's preset (N >= 1, the prior holds N), checked now
     check_seed_range(seed, trials or base.trials)
-    limits = client_limits(base.backend.kind, concurrency, None, None, base.backend.capabilities)
-    make_executor(executor, workers=workers, concurrency=concurrency)  # before any file
-    check_workers(workers)
-    check_out_dir(out)
-    check_study_kind(out, "sweep")
-    spec = study_backend(base, yes, "the count study", with_vlm=False)
+    ready = opts.prepare(base, "the count study", out=out, kind="sweep", with_vlm=False)
     res = run_count_study(
         base,
         out,
         truths=ns,
         modes=ms,
         condition=spec_text.strip(),
-        backend=spec,
+        backend=ready.backend,
         trials=trials,
         seed=seed,
         calibration_targets=calibration_targets,
-        executor=executor,
-        workers=workers,
-        progress=progress,
-        concurrency=limits.concurrency,
-        save_traces=save_traces,
+        **opts.engine(ready.limits),
         on_stage=lambda line: typer.echo(line, err=True),
     )
     if len(res.cells):

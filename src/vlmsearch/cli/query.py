@@ -9,20 +9,9 @@ from pathlib import Path
 
 import typer
 
-from vlmsearch.cli.checks import check_out_dir, check_seed_range, check_workers, seed_option
-from vlmsearch.cli.client import (
-    BACKEND_OPTION,
-    BASE_URL_OPTION,
-    CAPABILITIES_OPTION,
-    CONCURRENCY_OPTION,
-    MODEL_OPTION,
-    SAVE_TRACES_OPTION,
-    YES_OPTION,
-    client_limits,
-    study_backend,
-)
+from vlmsearch.cli.checks import check_seed_range, seed_option
+from vlmsearch.cli.common import StudyOptions, study_command
 from vlmsearch.cli.lazy import command_app
-from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["query_study"]
 
@@ -30,10 +19,9 @@ __all__ = ["query_study"]
 commands = command_app()
 
 
-@commands.command("query")
+@study_command(commands, "query", without={"address", "rpm", "tpm"})
 def query_study(
-    preset: str = typer.Option("paper", help="Preset name."),
-    sets: list[str] | None = SET_OPTION,
+    *,
     trials: int = typer.Option(40, min=1, help="Paired trials per weighting and policy."),
     out: Path = typer.Option(
         Path("results/query-study"), "--out", "-o", help="Output folder (resumable)."
@@ -51,16 +39,7 @@ def query_study(
         help="Planner specs (comma list); default the five EIG weightings.",
     ),
     seed: int = seed_option(0, "Base seed; trial i uses seed + i in every arm."),
-    executor: str = typer.Option("local", help="local (process pool) or serial."),
-    workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
-    progress: bool = typer.Option(True, help="Show a progress bar."),
-    concurrency: int = CONCURRENCY_OPTION,
-    save_traces: bool = SAVE_TRACES_OPTION,
-    backend: str | None = BACKEND_OPTION,
-    model: str | None = MODEL_OPTION,
-    base_url: str | None = BASE_URL_OPTION,
-    capabilities: str | None = CAPABILITIES_OPTION,
-    yes: bool = YES_OPTION,
+    opts: StudyOptions,
 ) -> None:
     """Compare query policies on paired seeds: queries, tokens, cost, convergence, accuracy.
 
@@ -69,14 +48,11 @@ def query_study(
     """
     from vlmsearch.planning.query_policy import make_query_policy
     from vlmsearch.study.conditions import parse_conditions
-    from vlmsearch.study.executors import make_executor
     from vlmsearch.study.query_study import QUERY_POLICIES_STUDIED, run_query_study
 
     # the VLM flags are aliases of backend.* (options.FLAG_KEYS); the study's VLM is the
     # preset's backend section (`query_spec` builds its BackendSpec from the preset)
-    p = effective_preset(
-        preset, sets, backend=backend, model=model, base_url=base_url, capabilities=capabilities
-    )
+    p = opts.effective()
     specs = (
         list(QUERY_POLICIES_STUDIED)
         if policies is None
@@ -86,11 +62,7 @@ def query_study(
         make_query_policy(s)  # a bad spec fails here, before any file
     conds = parse_conditions(conditions)
     check_seed_range(seed, trials)
-    limits = client_limits(p.backend.kind, concurrency, None, None, p.backend.capabilities)
-    make_executor(executor, workers=workers, concurrency=concurrency)
-    check_workers(workers)
-    check_out_dir(out)
-    study_backend(p, yes, "the query study")  # checked, and a remote VLM asks first
+    ready = opts.prepare(p, "the query study", out=out)  # a remote VLM asks first
     res = run_query_study(
         p,
         out,
@@ -98,11 +70,7 @@ def query_study(
         seed=seed,
         policies=specs,
         conditions=conds,
-        executor=executor,
-        workers=workers,
-        progress=progress,
-        concurrency=limits.concurrency,
-        save_traces=save_traces,
+        **opts.engine(ready.limits),
     )
     typer.echo((out / "query_report.md").read_text(encoding="utf-8"))
     typer.echo(

@@ -10,26 +10,9 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from vlmsearch.cli import confirm, fail
-from vlmsearch.cli.checks import (
-    check_cache,
-    check_out_dir,
-    check_seed_range,
-    check_workers,
-    seed_option,
-)
-from vlmsearch.cli.client import (
-    BACKEND_OPTION,
-    BASE_URL_OPTION,
-    CAPABILITIES_OPTION,
-    CONCURRENCY_OPTION,
-    MODEL_OPTION,
-    RPM_OPTION,
-    SAVE_TRACES_OPTION,
-    TPM_OPTION,
-    client_limits,
-)
+from vlmsearch.cli.checks import check_cache, check_out_dir, check_seed_range, seed_option
+from vlmsearch.cli.common import StudyOptions, study_command
 from vlmsearch.cli.lazy import command_app
-from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.config import Preset
 from vlmsearch.study.conditions import Condition, parse_conditions
 
@@ -98,9 +81,9 @@ def confirm_cost(spec: BackendSpec, interface: str, n_trials: int, yes: bool) ->
     confirm("Send these requests?", yes)
 
 
-@commands.command("search")
+@study_command(commands, "search")
 def search_study(
-    preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
+    *,
     trials: int | None = typer.Option(None, min=1, help="Trials per condition (default: preset)."),
     out: Path = typer.Option(
         Path("results/search"), "--out", "-o", help="Output folder (resumable)."
@@ -115,22 +98,8 @@ def search_study(
     calibration: Path | None = typer.Option(
         None, help="Calibration JSON from `vlmsearch study calibrate`."
     ),
-    executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
-    workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
-    address: str | None = typer.Option(None, help="Ray cluster address (default: start local)."),
-    save_traces: bool = SAVE_TRACES_OPTION,
-    backend: str | None = BACKEND_OPTION,
-    model: str | None = MODEL_OPTION,
-    base_url: str | None = BASE_URL_OPTION,
     cache: Path | None = typer.Option(None, help="SQLite response cache file."),
     replay: bool = typer.Option(False, help="Answer only from --cache; no backend call."),
-    yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before paid queries."),
-    progress: bool = typer.Option(True, help="Show a progress bar."),
-    concurrency: int = CONCURRENCY_OPTION,
-    rpm: float | None = RPM_OPTION,
-    tpm: float | None = TPM_OPTION,
-    capabilities: str | None = CAPABILITIES_OPTION,
-    sets: list[str] | None = SET_OPTION,
     stop: str | None = typer.Option(
         None,
         help="Stopping rule: threshold:ETA (the paper's, default threshold at search.eta) or "
@@ -139,6 +108,7 @@ def search_study(
     stop_calibration: Path | None = typer.Option(
         None, help="Threshold file from `vlmsearch study calibrate-stop` for --stop risk:EPS."
     ),
+    opts: StudyOptions,
 ) -> None:
     """Run (or resume) the search-and-identify study; write trials, summary and figure.
 
@@ -147,7 +117,6 @@ def search_study(
     """
     from vlmsearch.belief.calibration_format import load_observation_model
     from vlmsearch.study.backends import build_backend
-    from vlmsearch.study.executors import make_executor
     from vlmsearch.study.report import usage_line
     from vlmsearch.study.search_study import run_search_study
     from vlmsearch.study.store import check_study_kind
@@ -156,17 +125,13 @@ def search_study(
 
     # --trials and --interface stay arguments here, not preset fields; the VLM flags are
     # aliases of backend.* (`options.FLAG_KEYS`)
-    p = effective_preset(
-        preset, sets, backend=backend, model=model, base_url=base_url, capabilities=capabilities
-    )
+    p = opts.effective()
     conds = parse_conditions(conditions)
     iface = interface or p.search.interface
     get_interface(iface)
     check_seed_range(seed, trials or p.trials)
     # before any file or query
-    limits = client_limits(p.backend.kind, concurrency, rpm, tpm, p.backend.capabilities)
-    make_executor(executor, workers=workers, address=address, concurrency=concurrency)
-    check_workers(workers)
+    limits = opts.limits(p)
     check_out_dir(out)
     check_study_kind(out, "search")
     spec = backend_spec(p, cache, replay)
@@ -178,7 +143,7 @@ def search_study(
     p = resolve_stop(p, stop, stop_calibration, conds, iface, spec, model_dict)
     n = trials or p.trials
     if not replay and not is_local(build_backend(spec)):
-        confirm_cost(spec, iface, n * len(conds), yes)
+        confirm_cost(spec, iface, n * len(conds), opts.yes)
     res = run_search_study(
         p,
         conds,
@@ -189,12 +154,7 @@ def search_study(
         backend=spec,
         calibration=model_dict,
         calibration_path=str(calibration) if calibration else None,
-        executor=executor,
-        workers=workers,
-        address=address,
-        save_traces=save_traces,
-        progress=progress,
-        concurrency=limits.concurrency,
+        **opts.engine(limits),
         rpm=limits.rpm,
         tpm=limits.tpm,
     )

@@ -6,20 +6,9 @@ from pathlib import Path
 
 import typer
 
-from vlmsearch.cli.checks import check_out_dir, check_out_file, check_workers, number
-from vlmsearch.cli.client import (
-    BACKEND_OPTION,
-    BASE_URL_OPTION,
-    CAPABILITIES_OPTION,
-    CONCURRENCY_OPTION,
-    MODEL_OPTION,
-    SAVE_TRACES_OPTION,
-    YES_OPTION,
-    client_limits,
-    study_backend,
-)
+from vlmsearch.cli.checks import number
+from vlmsearch.cli.common import StudyOptions, study_command
 from vlmsearch.cli.lazy import command_app
-from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["calibrate_stop"]
 
@@ -27,10 +16,12 @@ __all__ = ["calibrate_stop"]
 commands = command_app()
 
 
-@commands.command("calibrate-stop")
+@study_command(
+    commands, "calibrate-stop",
+    without={"rpm", "tpm", "concurrency", "save_traces", "progress"},
+)  # fmt: skip
 def calibrate_stop(
-    preset: str = typer.Option("paper", help="Preset name."),
-    sets: list[str] | None = SET_OPTION,
+    *,
     planner: str = typer.Option(
         "eig:alpha=0.5:beta=0.5", help="Planner spec the threshold is certified for."
     ),
@@ -51,13 +42,7 @@ def calibrate_stop(
     out: Path = typer.Option(
         Path("stop.json"), "--out", "-o", help="Where to write the threshold."
     ),
-    executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
-    workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
-    backend: str | None = BACKEND_OPTION,
-    model_name: str | None = MODEL_OPTION,
-    base_url: str | None = BASE_URL_OPTION,
-    capabilities: str | None = CAPABILITIES_OPTION,
-    yes: bool = YES_OPTION,
+    opts: StudyOptions,
 ) -> None:
     """Choose λ̂ so that P(wrong declaration | stop) ≤ eps with probability ≥ 1 − delta.
 
@@ -68,22 +53,11 @@ def calibrate_stop(
     """
     from vlmsearch.belief.calibration_format import load_observation_model
     from vlmsearch.study.conditions import parse_condition
-    from vlmsearch.study.executors import make_executor
     from vlmsearch.study.stop_calibration import run_stop_calibration
 
-    p = effective_preset(
-        preset,
-        sets,
-        backend=backend,
-        model=model_name,
-        base_url=base_url,
-        capabilities=capabilities,
-    )
+    p = opts.effective()
     cond = parse_condition(planner)
-    make_executor(executor, workers=workers)
-    check_workers(workers)
-    check_out_file(out, "--out")
-    spec = study_backend(p, yes, "the calibration", with_vlm=False)
+    ready = opts.prepare(p, "the calibration", out=out, out_file=True, with_vlm=False)
     model = (
         None
         if calibration is None
@@ -96,9 +70,8 @@ def calibrate_stop(
         eps=eps,
         delta=delta,
         observation_model=model,
-        backend=spec,
-        executor=executor,
-        workers=workers,
+        backend=ready.backend,
+        **opts.engine(ready.limits),
     )
     res.save(out)
     at = res.evidence["at_lam"]
@@ -109,10 +82,9 @@ def calibrate_stop(
     )
 
 
-@commands.command("stop")
+@study_command(commands, "stop", without={"rpm", "tpm", "executor", "address"})
 def stop_study(
-    preset: str = typer.Option("paper", help="Preset name."),
-    sets: list[str] | None = SET_OPTION,
+    *,
     conditions: str = typer.Option(
         "eig:alpha=1:beta=0,eig:alpha=0.75:beta=0.25,eig:alpha=0.5:beta=0.5,"
         "eig:alpha=0.25:beta=0.75,eig:alpha=0:beta=1",
@@ -128,15 +100,7 @@ def stop_study(
     ),
     calibration: Path | None = typer.Option(None, help="Calibration JSON (observation model)."),
     out: Path = typer.Option(Path("results/stop-study"), "--out", "-o", help="Output folder."),
-    workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
-    progress: bool = typer.Option(True, help="Show a progress bar."),
-    concurrency: int = CONCURRENCY_OPTION,
-    save_traces: bool = SAVE_TRACES_OPTION,
-    backend: str | None = BACKEND_OPTION,
-    model_name: str | None = MODEL_OPTION,
-    base_url: str | None = BASE_URL_OPTION,
-    capabilities: str | None = CAPABILITIES_OPTION,
-    yes: bool = YES_OPTION,
+    opts: StudyOptions,
 ) -> None:
     """threshold:η against certified risk:EPS on held-out seeds, per planner condition."""
     from vlmsearch.belief.calibration_format import load_observation_model
@@ -144,14 +108,7 @@ def stop_study(
     from vlmsearch.study.conditions import parse_conditions
     from vlmsearch.study.stop_study import run_stop_study
 
-    p = effective_preset(
-        preset,
-        sets,
-        backend=backend,
-        model=model_name,
-        base_url=base_url,
-        capabilities=capabilities,
-    )
+    p = opts.effective()
     conds = parse_conditions(conditions)
     try:
         eps_values = tuple(float(e) for e in eps.split(",") if e.strip())
@@ -159,10 +116,7 @@ def stop_study(
         raise ConfigError(f"--eps {eps!r}: a comma list of numbers in (0, 1)") from None
     if not eps_values or not all(0 < e < 1 for e in eps_values) or not 0 < delta < 1:
         raise ConfigError("--eps values and --delta must be in (0, 1)")
-    limits = client_limits(p.backend.kind, concurrency, None, None, p.backend.capabilities)
-    check_workers(workers)
-    check_out_dir(out)
-    spec = study_backend(p, yes, "the stop study", with_vlm=False)
+    ready = opts.prepare(p, "the stop study", out=out, with_vlm=False)
     model = (
         None
         if calibration is None
@@ -170,8 +124,7 @@ def stop_study(
     )
     say = lambda line: typer.echo(line, err=True)  # noqa: E731
     table = run_stop_study(p, conds, out, trials=trials, episodes=episodes, eps_values=eps_values,
-                           delta=delta, observation_model=model, backend=spec, workers=workers,
-                           progress=progress, on_stage=say, concurrency=limits.concurrency,
-                           save_traces=save_traces)  # fmt: skip
+                           delta=delta, observation_model=model, backend=ready.backend,
+                           on_stage=say, **opts.engine(ready.limits))  # fmt: skip
     typer.echo((out / "stop_report.md").read_text())
     typer.echo(f"wrote {out}/stop_summary.csv and stop_report.md ({len(table)} rows)")

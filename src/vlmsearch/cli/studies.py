@@ -10,25 +10,10 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from vlmsearch.cli import confirm, fail
-from vlmsearch.cli.checks import (
-    check_cache,
-    check_out_dir,
-    check_out_file,
-    check_workers,
-    number,
-    seed_option,
-)
-from vlmsearch.cli.client import (
-    BACKEND_OPTION,
-    BASE_URL_OPTION,
-    CAPABILITIES_OPTION,
-    CONCURRENCY_OPTION,
-    MODEL_OPTION,
-    RPM_OPTION,
-    TPM_OPTION,
-)
+from vlmsearch.cli.checks import check_cache, check_out_dir, check_out_file, number, seed_option
+from vlmsearch.cli.common import StudyOptions, study_command
 from vlmsearch.cli.lazy import command_app
-from vlmsearch.cli.options import SET_OPTION, effective_preset, same_as
+from vlmsearch.cli.options import same_as
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
 
@@ -52,14 +37,15 @@ _VOCABULARY_HELP = "Attribute vocabulary (default: the preset's). " + same_as("-
 _IMAGE_SIZE_HELP = "Image side in pixels (default: the preset's). " + same_as("--image-size")
 
 
-def _study_preset(
-    name: str, vocabulary: str | None, image_size: int | None, sets: list[str] | None, **vlm: Any
-) -> Preset:
-    """The effective preset: `--vocabulary`/`--image-size` and the VLM flags `vlm`
-    (--backend, --model, --base-url, --capabilities) are `--set` aliases (`FLAG_KEYS`)."""
-    return effective_preset(
-        name, sets, world=False, vocabulary=vocabulary, image_size=image_size, **vlm
-    )
+#: What the elicitation studies share with the trial studies; they run no episodes, so no
+#: executor or traces, and --workers is the requests in flight.
+_ELICIT: dict[str, Any] = {
+    "without": {"executor", "address", "save_traces"},
+    "helps": {
+        "preset": _PRESET_HELP,
+        "workers": "Concurrent requests (default: 1 embedded, 8 openai).",
+    },
+}
 
 
 def _blur(text: str, preset: Preset) -> BlurSpec:
@@ -80,21 +66,14 @@ def _blur(text: str, preset: Preset) -> BlurSpec:
     return level
 
 
-def _backend(
-    workers: int | None,
-    preset: Preset,
-    client: tuple[int, float | None, float | None] = (1, None, None),
-) -> Any:
-    """The VLM backend of `preset`'s `backend` and `vlm` sections; `client` is
-    (--concurrency, --rpm, --tpm)."""
-    from vlmsearch.cli.client import client_limits
+def _backend(opts: StudyOptions, preset: Preset) -> Any:
+    """The VLM backend of `preset`'s `backend` and `vlm` sections, with the client limits
+    of `opts` (--concurrency, --rpm, --tpm)."""
     from vlmsearch.cli.search import backend_spec
     from vlmsearch.study.backends import build_backend
 
-    if workers is not None and workers < 1:
-        fail(f"--workers must be >= 1, got {workers}")
-    check_workers(workers)
-    limits = client_limits(preset.backend.kind, *client, preset.backend.capabilities)
+    limits = opts.limits(preset)
+    workers = opts.workers
     if limits.concurrency > 1 and workers is not None and workers != limits.concurrency:
         fail("--workers and --concurrency both set the requests in flight here: give one")
     spec = backend_spec(preset, None, False)
@@ -122,12 +101,10 @@ def _default_workers(backend: Any, workers: int | None, concurrency: int = 1) ->
     return 1 if is_local(backend) else 8
 
 
-@commands.command("interface")
+@study_command(commands, "interface", **_ELICIT)
 def interface_study(
+    *,
     out: Path = typer.Option(Path("results/interface-study"), "--out", "-o", help="Output folder."),
-    backend: str | None = BACKEND_OPTION,
-    model: str | None = MODEL_OPTION,
-    base_url: str | None = BASE_URL_OPTION,
     n_targets: int = typer.Option(500, min=1, help="Targets per condition (the paper: 500)."),
     interfaces: str = typer.Option(
         "all",
@@ -145,21 +122,11 @@ def interface_study(
         help="Also run the 'sharp' condition: the same targets unblurred (paired design).",
     ),
     seed: int = seed_option(0, "Seed of targets, queries and bootstrap."),
-    preset: str = typer.Option("paper", help=_PRESET_HELP),
     vocabulary: str | None = typer.Option(None, help=_VOCABULARY_HELP),
     image_size: int | None = typer.Option(None, min=16, max=512, help=_IMAGE_SIZE_HELP),
     cache: Path | None = typer.Option(None, help=_CACHE_HELP),
-    workers: int | None = typer.Option(
-        None, help="Concurrent requests (default: 1 embedded, 8 openai)."
-    ),
-    concurrency: int = CONCURRENCY_OPTION,
-    rpm: float | None = RPM_OPTION,
-    tpm: float | None = TPM_OPTION,
-    capabilities: str | None = CAPABILITIES_OPTION,
     n_boot: int = typer.Option(1000, min=10, help="Bootstrap resamples per CI."),
-    yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before paid requests."),
-    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
-    sets: list[str] | None = SET_OPTION,
+    opts: StudyOptions,
 ) -> None:
     """Compare the six uncertainty-elicitation interfaces (paper Fig. 2).
 
@@ -175,13 +142,10 @@ def interface_study(
     from vlmsearch.study.interface_study import run_interface_study
     from vlmsearch.study.store import check_study_kind
 
-    p = _study_preset(
-        preset, vocabulary, image_size, sets,
-        backend=backend, model=model, base_url=base_url, capabilities=capabilities,
-    )  # fmt: skip
+    p = opts.effective(world=False, vocabulary=vocabulary, image_size=image_size)
     names = parse_interfaces(interfaces)
     blur_spec = _blur(blur, p)
-    be = _backend(workers, p, (concurrency, rpm, tpm))
+    be = _backend(opts, p)
     check_out_dir(out)
     if cache is None and p.backend.kind == "openai":
         cache = out / "responses.sqlite"
@@ -196,7 +160,7 @@ def interface_study(
         appearance_jitter=p.world.appearance_jitter,
         sharp_twin=sharp_twin,
     )
-    _confirm(be, plan_study(be, names, targets), yes)
+    _confirm(be, plan_study(be, names, targets), opts.yes)
     result = run_interface_study(
         be,
         names,
@@ -204,8 +168,8 @@ def interface_study(
         seed=seed,
         n_boot=n_boot,
         cache=cache,
-        workers=_default_workers(be, workers, concurrency),
-        progress=progress,
+        workers=_default_workers(be, opts.workers, opts.concurrency),
+        progress=opts.progress,
         out=out,
         extra_config={
             "cache": None if cache is None else str(cache),
@@ -223,20 +187,17 @@ def interface_study(
     )
 
 
-@commands.command("calibrate")
+@study_command(commands, "calibrate", **_ELICIT)
 def calibrate(
+    *,
     out: Path = typer.Option(
         Path("calibration.json"), "--out", "-o", help="Calibration JSON file to write."
     ),
     interface: str = typer.Option(
         "direct-score", "--interface", "-i", help="Elicitation interface to calibrate."
     ),
-    backend: str | None = BACKEND_OPTION,
-    model: str | None = MODEL_OPTION,
-    base_url: str | None = BASE_URL_OPTION,
     n_targets: int = typer.Option(500, min=1, help="Calibration-split targets."),
     seed: int = seed_option(0, "Seed of the calibration targets and the fit."),
-    preset: str = typer.Option("paper", help=_PRESET_HELP),
     vocabulary: str | None = typer.Option(None, help=_VOCABULARY_HELP),
     blur: str = typer.Option(
         "uniform",
@@ -254,16 +215,7 @@ def calibrate(
     ),
     image_size: int | None = typer.Option(None, min=16, max=512, help=_IMAGE_SIZE_HELP),
     cache: Path | None = typer.Option(None, help=_CACHE_HELP),
-    workers: int | None = typer.Option(
-        None, help="Concurrent requests (default: 1 embedded, 8 openai)."
-    ),
-    concurrency: int = CONCURRENCY_OPTION,
-    rpm: float | None = RPM_OPTION,
-    tpm: float | None = TPM_OPTION,
-    capabilities: str | None = CAPABILITIES_OPTION,
-    yes: bool = typer.Option(False, "--yes", "-y", help="Do not ask before paid requests."),
-    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
-    sets: list[str] | None = SET_OPTION,
+    opts: StudyOptions,
 ) -> None:
     """Fit reliability weights w(attribute, image quality) and the observation model.
 
@@ -278,10 +230,7 @@ def calibrate(
     from vlmsearch.study.interface_plan import plan_study
     from vlmsearch.study.targets import make_target_set
 
-    p = _study_preset(
-        preset, vocabulary, image_size, sets,
-        backend=backend, model=model, base_url=base_url, capabilities=capabilities,
-    )  # fmt: skip
+    p = opts.effective(world=False, vocabulary=vocabulary, image_size=image_size)
     names = parse_interfaces(interface)
     if len(names) != 1:
         fail(f"--interface takes exactly one interface name, got {interface!r}")
@@ -293,7 +242,7 @@ def calibrate(
             f"least {need}, so that every quality bin has answers to fit and to hold out"
         )
     blur_spec = _blur(blur, p)
-    be = _backend(workers, p, (concurrency, rpm, tpm))
+    be = _backend(opts, p)
     check_out_file(out, "--out")
     if cache is None and p.backend.kind == "openai":
         cache = out.with_name(out.stem + ".responses.sqlite")
@@ -307,7 +256,7 @@ def calibrate(
         image_size=p.world.image_size,
         appearance_jitter=p.world.appearance_jitter,
     )
-    _confirm(be, plan_study(be, [name], {"calibration": preview}), yes)
+    _confirm(be, plan_study(be, [name], {"calibration": preview}), opts.yes)
     try:
         cal = run_calibration(
             be,
@@ -323,8 +272,8 @@ def calibrate(
             n_samples=n_samples,
             holdout=holdout,
             cache=cache,
-            workers=_default_workers(be, workers, concurrency),
-            progress=progress,
+            workers=_default_workers(be, opts.workers, opts.concurrency),
+            progress=opts.progress,
         )
     except ConfigError as exc:
         fail(str(exc))

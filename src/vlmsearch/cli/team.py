@@ -9,20 +9,9 @@ from typing import Any
 import typer
 
 from vlmsearch.cli import fail
-from vlmsearch.cli.checks import check_seed_range, check_workers, seed_option
-from vlmsearch.cli.client import (
-    BACKEND_OPTION,
-    BASE_URL_OPTION,
-    CAPABILITIES_OPTION,
-    CONCURRENCY_OPTION,
-    MODEL_OPTION,
-    SAVE_TRACES_OPTION,
-    YES_OPTION,
-    client_limits,
-    study_backend,
-)
+from vlmsearch.cli.checks import check_seed_range, seed_option
+from vlmsearch.cli.common import StudyOptions, study_command
 from vlmsearch.cli.lazy import command_app
-from vlmsearch.cli.options import SET_OPTION, effective_preset
 from vlmsearch.config import Preset
 
 commands = command_app()
@@ -101,9 +90,9 @@ def _ints(text: str, flag: str) -> list[int]:
     return vals
 
 
-@commands.command("team")
+@study_command(commands, "team", without={"rpm", "tpm", "progress"})
 def team_study(
-    preset: str = typer.Option("paper", help="Preset name (paper, quick)."),
+    *,
     robots: str = typer.Option("1,2,3,4", help="Team sizes K, comma-separated."),
     sharing: str = typer.Option("full,none,periodic:5", help="Sharing modes, comma-separated."),
     planning: str = typer.Option("coordinated,independent", help="Planning modes."),
@@ -113,20 +102,9 @@ def team_study(
     seed: int = seed_option(0, "Base seed S; trial i uses seed S + i in every condition."),
     seeds: int | None = typer.Option(None, "--seeds", min=1, hidden=True),  # --trials N --seed 0
     out: Path = typer.Option(Path("results/team"), "--out", "-o", help="Output folder."),
-    sets: list[str] | None = SET_OPTION,
-    backend: str | None = BACKEND_OPTION,
-    model: str | None = MODEL_OPTION,
-    base_url: str | None = BASE_URL_OPTION,
-    capabilities: str | None = CAPABILITIES_OPTION,
-    yes: bool = YES_OPTION,
-    executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
-    workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
-    address: str | None = typer.Option(None, help="Ray cluster address (default: start local)."),
-    concurrency: int = CONCURRENCY_OPTION,
-    save_traces: bool = SAVE_TRACES_OPTION,
+    opts: StudyOptions,
 ) -> None:
     """Team study: K robots × sharing × planning on paired seeds (docs/team.md)."""
-    from vlmsearch.study.executors import make_executor
     from vlmsearch.study.team_study import run_team_study, team_conditions
 
     if seeds is not None:  # the old spelling: seeds 0..N-1
@@ -135,27 +113,19 @@ def team_study(
         trials = seeds
     n = trials if trials is not None else 20
     check_seed_range(seed, n)
-    p = effective_preset(
-        preset, sets, backend=backend, model=model, base_url=base_url, capabilities=capabilities
-    )
+    p = opts.effective()
     ks = _ints(robots, "--robots")
     shs = [s.strip() for s in sharing.split(",") if s.strip()]
     pls = [s.strip() for s in planning.split(",") if s.strip()]
     conds = team_conditions(ks, shs, pls)  # bad specs: one line, before anything is written
     for k in ks:
         p.with_overrides(team={"robots": k})
-    limits = client_limits(p.backend.kind, concurrency, None, None, p.backend.capabilities)
-    make_executor(executor, workers=workers, address=address, concurrency=concurrency)
-    check_workers(workers)
-    if out.exists() and not out.is_dir():
-        fail(f"--out {out}: not a folder")
-    spec = study_backend(p, yes, "the team study")
+    ready = opts.prepare(p, "the team study", out=out)
     typer.echo(f"{len(conds)} conditions x {n} seeds on {p.name}")
     run_team_study(
         p, out, robots=ks, sharings=shs, plannings=pls, seeds=tuple(range(seed, seed + n)),
-        backend=spec, executor=executor, workers=workers, address=address,
-        concurrency=limits.concurrency, save_traces=save_traces,
-        progress=lambda c: typer.echo(f"done {c.label}"),
+        backend=ready.backend, progress=lambda c: typer.echo(f"done {c.label}"),
+        **opts.engine(ready.limits),
     )  # fmt: skip
     typer.echo(f"wrote {out}/trials.csv, summary.csv, paired.csv, team_study.png")
 
