@@ -25,16 +25,15 @@ LACKS = {
     "calibrate": {"--trials", "--conditions", "--executor", "--save-traces"},
     "sweep": set(),
     "count": set(),
-    # conditions are --robots x --sharing x --planning
-    "team": {"--conditions"},
+    "team": set(),  # --conditions: the planners run in every --robots x --sharing x --planning
     "query": set(),
-    # held-out seeds are fixed by the library (disjoint from calibration's); no executor yet
-    "stop": {"--seed", "--executor"},
-    "baselines": {"--conditions"},  # its groups are fixed
-    "fit": {"--conditions"},  # the fit's conditions are Random and Coverage
-    # --episodes on seeds 1 000 000 + i, for one --planner; run_stop_calibration runs
-    # no trial log (no concurrency, no traces)
-    "calibrate-stop": {"--trials", "--seed", "--conditions", "--concurrency", "--save-traces"},
+    # held-out seeds are fixed by the library (disjoint from calibration's, seeds 0 + i)
+    "stop": {"--seed"},
+    "baselines": {"--conditions"},  # each group (field, pouct, pouct-1s) fixes its planners
+    "fit": {"--conditions"},  # its objective is Random's and Coverage's: the planners are fixed
+    # --episodes on the fixed seeds 1 000 000 + i (no --trials, --seed), for one --planner
+    # (the threshold certifies one planner: no --conditions)
+    "calibrate-stop": {"--trials", "--seed", "--conditions"},
 }  # fmt: skip
 
 
@@ -225,10 +224,51 @@ def test_the_common_options_reach_the_library(
     # threads need a process executor (serial refuses --concurrency > 1)
     assert main([*argv, "--concurrency", "2", "--save-traces", "--workers", "1"]) == 0, study
     assert seen["concurrency"] == 2 and seen["save_traces"] is True and seen["workers"] == 1
-    if study != "stop":  # it has no --executor (LACKS)
-        seen.clear()
-        assert main([*argv, "--executor", "serial"]) == 0
-        assert seen["executor"] == "serial" and seen["save_traces"] is False
+    seen.clear()
+    assert main([*argv, "--executor", "serial"]) == 0
+    assert seen["executor"] == "serial" and seen["save_traces"] is False
+
+
+@pytest.mark.parametrize("study", sorted(TINY))
+def test_trials_is_an_alias_of_set_trials(
+    study: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`--trials N` and `--set trials=N` run the same study (one preset, one count); with
+    neither, the study's own default count (query, stop, baselines, fit: 40; team: 20)."""
+    target = TINY[study][0]
+    runs: list[dict[str, object]] = []
+
+    def spy(*args: object, **kwargs: object) -> None:  # callbacks (on_stage) differ per run
+        runs.append({k: v for k, v in {**kwargs, "args": args}.items() if not callable(v)})
+        raise typer.Exit(0)
+
+    monkeypatch.setattr(target, spy)
+    argv = ["study", study, "--preset", "quick", *_without_trials(TINY[study][1])]
+    for given in (["--trials", "3"], ["--set", "trials=3"], []):
+        assert main([*argv, *given, "--out", str(tmp_path / "o")]) == 0
+    flag, key, default = runs
+    assert flag == key and flag != default
+    want = {"team": 20, "sweep": 6, "count": 6}.get(study, 40)  # quick's own count is 6
+    assert _count(study, default) == want and _count(study, flag) == 3
+
+
+def _without_trials(args: list[str]) -> list[str]:
+    out, skip = [], False
+    for a in args:
+        if skip or a == "--trials":
+            skip = not skip
+            continue
+        out.append(a)
+    return out
+
+
+def _count(study: str, run: dict[str, object]) -> object:
+    """The trial count a study's library function was given."""
+    if study == "team":
+        return len(run["seeds"])  # type: ignore[arg-type]
+    if study == "baselines":  # the field group's trials (POUCT's have their own flags)
+        return run["args"][2][0].trials  # type: ignore[index]
+    return run["trials"]
 
 
 @pytest.mark.parametrize("study", ["query", "fit"])
@@ -247,6 +287,58 @@ def test_query_and_fit_take_the_backend(
     assert main([*argv, "--out", str(tmp_path / "o")]) == 0
     preset = seen["base"] if study == "fit" else seen["args"][0]  # type: ignore[index]
     assert preset.backend.kind == "embedded-ideal"  # type: ignore[attr-defined]
+
+
+def test_team_conditions_are_its_planners(tmp_path: Path) -> None:
+    argv = ["study", "team", "--preset", "quick", "--robots", "2", "--sharing", "full",
+            "--planning", "coordinated", "--trials", "1", "--executor", "serial"]  # fmt: skip
+    assert main([*argv, "--out", str(tmp_path / "d")]) == 0
+    assert main([*argv, "--conditions", "eig", "--out", str(tmp_path / "e")]) == 0
+    default, given = ((tmp_path / d / "trials.csv").read_bytes() for d in ("d", "e"))
+    assert default == given
+    two = ["--conditions", "eig,eig:alpha=1:beta=0", "--out", str(tmp_path / "two")]
+    assert main([*argv, *two]) == 0
+    rows = list(csv.DictReader((tmp_path / "two" / "trials.csv").open()))
+    assert [r["condition"] for r in rows] == ["eig-0.5-0.5", "eig-1-0"]
+
+
+def test_stop_study_runs_on_the_executor_it_is_given(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`study stop --executor serial` reaches both stages: calibration episodes and trials."""
+    import vlmsearch.study.executors as executors
+
+    asked: list[str] = []
+    real = executors.make_executor
+
+    def spy(name: str, **kw: object):  # type: ignore[no-untyped-def]
+        asked.append(name)
+        return real(name, **kw)  # type: ignore[arg-type]
+
+    for mod in ("vlmsearch.study.engine", "vlmsearch.study.stop_calibration",
+                "vlmsearch.study.executors"):  # fmt: skip
+        monkeypatch.setattr(f"{mod}.make_executor", spy)
+    argv = ["study", "stop", "--preset", "quick", "--conditions", "random", "--trials", "1",
+            "--episodes", "1", "--eps", "0.5", "--executor", "serial", "--no-progress"]  # fmt: skip
+    assert main([*argv, "--out", str(tmp_path / "s")]) == 0
+    assert asked and set(asked) == {"serial"}
+
+
+def test_calibrate_stop_takes_concurrency_and_traces(tmp_path: Path) -> None:
+    argv = ["study", "calibrate-stop", "--preset", "quick-wide-view", "--set", "search.t_max=80",
+            "--planner", "coverage", "--episodes", "24", "--eps", "0.2", "--delta", "0.2",
+            "--executor", "serial"]  # fmt: skip
+    assert main([*argv, "--out", str(tmp_path / "one.json")]) == 0
+    two = ["--concurrency", "2", "--workers", "1", "--executor", "local", "--save-traces"]
+    assert main([*argv, *two, "--out", str(tmp_path / "two.json")]) == 0
+    one, other = (json.loads((tmp_path / f).read_text()) for f in ("one.json", "two.json"))
+
+    def untimed(cal: dict) -> dict:  # type: ignore[type-arg]
+        return {k: v for k, v in cal["evidence"].items() if k != "wall_s"}
+
+    assert one["lam"] == other["lam"] and untimed(one) == untimed(other)
+    assert len(list((tmp_path / "two.traces").glob("*.jsonl"))) == 24
+    assert not (tmp_path / "one.traces").exists()
 
 
 def _trial_rows(path: Path) -> list[dict[str, str]]:
@@ -273,7 +365,7 @@ def test_concurrency_and_traces_on_a_tiny_run(study: str, table: str, tmp_path: 
 @pytest.mark.parametrize(
     ("study", "bad"),
     [(s, ["--concurrency", "0"]) for s in ("team", "fit", "query", "stop", "baselines")]
-    + [(s, ["--executor", "nope"]) for s in ("team", "fit", "query", "baselines")],
+    + [(s, ["--executor", "nope"]) for s in ("team", "fit", "query", "stop", "baselines")],
 )
 def test_bad_common_options_are_one_line(
     study: str, bad: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]

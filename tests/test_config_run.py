@@ -189,12 +189,43 @@ def test_a_study_folder_written_before_the_sections_resumes(
     assert main(_fixture_argv(new)) == 0
     capsys.readouterr()
     old_cfg, new_cfg = (json.loads((d / "config.json").read_text()) for d in (out, new))
-    for key in ("preset", "backend", "conditions"):
+    for key in ("backend", "conditions"):
         assert new_cfg[key] == old_cfg[key]
+    # the preset too, but for the trial count: --trials is --set trials now, and the count
+    # is how many trials a folder holds, not what they are (`study.store.identity`)
+    assert {**new_cfg["preset"], "trials": 6} == old_cfg["preset"]
+    assert new_cfg["preset"]["trials"] == new_cfg["trials"] == old_cfg["trials"] == 1
     assert (new / "trials.csv").read_bytes() == before
     # another backend is another study
     assert main([*_fixture_argv(out), "--set", "backend.kind=embedded-ideal"]) == 2
     assert "holds a different study" in (err := capsys.readouterr().err) and "embedded-ideal" in err
+
+
+def test_more_trials_extend_a_study_folder_made_before(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "old"
+    shutil.copytree(FIXTURE, out)
+    before = (out / "trials.csv").read_text().splitlines()
+    argv = [*_fixture_argv(out)]
+    argv[argv.index("--trials") + 1] = "2"
+    assert main(argv) == 0
+    assert "resumed; 2 new trials" in capsys.readouterr().out  # one more per condition
+    after = (out / "trials.csv").read_text().splitlines()
+    assert len(after) == len(before) + 2 and set(before) <= set(after)
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["trials"] == cfg["preset"]["trials"] == 2  # what the folder holds now
+    assert cfg["created"] == json.loads((FIXTURE / "config.json").read_text())["created"]
+    fresh = tmp_path / "fresh"  # the same as a run of two trials from the start
+    argv[argv.index("--out") + 1] = str(fresh)
+    assert main(argv) == 0
+    capsys.readouterr()
+    assert sorted((fresh / "trials.csv").read_text().splitlines()) == sorted(after)
+    # fewer trials than it holds: nothing runs, nothing is refused, the count stays
+    argv[argv.index("--out") + 1] = str(out)
+    argv[argv.index("--trials") + 1] = "1"
+    assert main(argv) == 0 and "resumed; 0 new trials" in capsys.readouterr().out
+    assert json.loads((out / "config.json").read_text())["trials"] == 2
 
 
 # -- the horizon's one home is search.horizon ------------------------------------------------

@@ -156,8 +156,10 @@ def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path: Path) -> Non
 
 
 def test_rerun_with_other_arguments_is_refused(serial_study: Path, capsys) -> None:  # type: ignore[no-untyped-def]
-    args = ["search-study", "--preset", "quick", "--trials", "5", "--out", str(serial_study),
-            "--conditions", "random,coverage,eig:0.5:0.5", "--no-progress"]  # fmt: skip
+    # another seed (more --trials would extend the folder: tests/test_config_run.py)
+    args = ["search-study", "--preset", "quick", "--trials", "4", "--seed", "1", "--out",
+            str(serial_study), "--conditions", "random,coverage,eig:0.5:0.5",
+            "--no-progress"]  # fmt: skip
     assert main(args) == 2
     assert "different study" in capsys.readouterr().err
 

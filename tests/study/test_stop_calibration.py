@@ -50,6 +50,22 @@ def test_study_uses_the_certified_threshold(stop_file: Path, tmp_path: Path) -> 
     assert stop == load_stop_calibration(stop_file).spec
 
 
+def test_a_certificate_holds_for_any_trial_count(stop_file: Path, tmp_path: Path) -> None:
+    """A certificate is for a setting, not for a study's size: one written before the trial
+    count left its setting (its preset records ``trials``) still matches any --trials."""
+    data = json.loads(stop_file.read_text())
+    assert "trials" not in data["setting"]["preset"]  # written today
+    data["setting"]["preset"]["trials"] = QUICK.trials  # as every file written before did
+    old = tmp_path / "old-stop.json"
+    old.write_text(json.dumps(data))
+    for i, extra in enumerate((["--trials", "2"], ["--set", "trials=1"], [])):
+        out = tmp_path / f"s{i}"
+        args = ["study", "search", "--preset", "quick-wide-view", "--set", "search.t_max=80",
+                "--conditions", "coverage", "--stop", "risk:0.2", "--stop-calibration", str(old),
+                "--out", str(out), "--no-progress", "--executor", "serial", *extra]  # fmt: skip
+        assert main(args) == 0, extra
+
+
 @pytest.mark.parametrize(
     "extra",
     [

@@ -61,10 +61,29 @@ def test_trial_log_cuts_torn_last_line(tmp_path: Path) -> None:
 
 
 def test_config_mismatch_is_an_error(tmp_path: Path) -> None:
-    assert check_or_write_config(tmp_path, {"trials": 3, "v": "x"}, key_fields=["trials"]) is False
-    assert check_or_write_config(tmp_path, {"trials": 3, "v": "y"}, key_fields=["trials"]) is True
+    assert check_or_write_config(tmp_path, {"seed": 3, "v": "x"}, key_fields=["seed"]) is False
+    assert check_or_write_config(tmp_path, {"seed": 3, "v": "y"}, key_fields=["seed"]) is True
     with pytest.raises(StudyError, match="different study"):
-        check_or_write_config(tmp_path, {"trials": 4}, key_fields=["trials"])
+        check_or_write_config(tmp_path, {"seed": 4}, key_fields=["seed"])
+
+
+def test_the_trial_count_is_no_part_of_a_study_identity(tmp_path: Path) -> None:
+    """More trials extend a folder (config.json then says how many it holds); fewer run
+    nothing new and leave the count; the preset's own ``trials`` is not compared either."""
+    import json
+
+    def cfg(n: int, preset_n: int = 6, seed: int = 0) -> dict[str, object]:
+        return {"trials": n, "seed": seed, "preset": {"trials": preset_n, "search": {"a": 1}}}
+
+    keys = ["trials", "seed", "preset"]
+    assert check_or_write_config(tmp_path, cfg(3), key_fields=keys, normalise=None) is False
+    assert check_or_write_config(tmp_path, cfg(5, 5), key_fields=keys, normalise=None) is True
+    stored = json.loads((tmp_path / "config.json").read_text())
+    assert stored["trials"] == stored["preset"]["trials"] == 5
+    assert check_or_write_config(tmp_path, cfg(2, 2), key_fields=keys, normalise=None) is True
+    assert json.loads((tmp_path / "config.json").read_text()) == stored
+    with pytest.raises(StudyError, match="differs in seed"):
+        check_or_write_config(tmp_path, cfg(5, seed=1), key_fields=keys, normalise=None)
 
 
 _WRITER = """

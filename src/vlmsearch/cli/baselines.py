@@ -10,7 +10,7 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli.checks import check_seed_range, seed_option
-from vlmsearch.cli.common import StudyOptions, study_command
+from vlmsearch.cli.common import StudyOptions, study_command, trials_option
 from vlmsearch.cli.lazy import command_app
 
 __all__ = ["baseline_study"]
@@ -25,8 +25,8 @@ commands = command_app()
 )  # fmt: skip
 def baseline_study(
     *,
-    trials: int = typer.Option(
-        40, min=1, help="Trials of Random, Coverage, Frontier, Greedy, EIG."
+    trials: int | None = trials_option(
+        "Trials of Random, Coverage, Frontier, Greedy, EIG (default 40)."
     ),
     pouct_trials: int = typer.Option(20, min=1, help="Trials of POUCT at 10 and 100 ms."),
     pouct_slow_trials: int = typer.Option(
@@ -53,11 +53,11 @@ def baseline_study(
     from vlmsearch.planning.pouct import MISSING, pomdp_available
     from vlmsearch.study.baselines import default_groups, run_baseline_study, table_lines
 
-    p = opts.effective()
+    p = opts.effective(trials=trials, default_trials=40)
     with_pouct = pouct and pomdp_available()
     if pouct and not with_pouct:
         typer.echo(f"POUCT skipped: {MISSING}", err=True)
-    groups = default_groups(trials, pouct_trials, pouct_slow_trials, pouct=with_pouct)
+    groups = default_groups(p.trials, pouct_trials, pouct_slow_trials, pouct=with_pouct)
     for g in groups:
         g.conditions()  # every spec checked before any file is written
     check_seed_range(seed, max(g.trials for g in groups))

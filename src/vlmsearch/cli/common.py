@@ -7,6 +7,7 @@ adds the shared ones (`COMMON`) to its typer signature and `StudyOptions.preset`
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import inspect
 from collections.abc import Callable, Collection, Mapping
@@ -29,14 +30,14 @@ from vlmsearch.cli.client import (
     client_limits,
     study_backend,
 )
-from vlmsearch.cli.options import SET_OPTION, effective_preset
+from vlmsearch.cli.options import SET_OPTION, effective_preset, same_as, sets_field
 
 if TYPE_CHECKING:  # pragma: no cover - imported on use to keep --help fast
     from vlmsearch.config import Preset
     from vlmsearch.study.backends import BackendSpec
     from vlmsearch.study.concurrency import ClientLimits
 
-__all__ = ["COMMON", "Prepared", "StudyOptions", "study_command"]
+__all__ = ["COMMON", "Prepared", "StudyOptions", "study_command", "trials_option"]
 
 _EXECUTOR_HELP = "local (process pool), serial, or ray."
 
@@ -73,6 +74,12 @@ COMMON: dict[str, tuple[Any, Any]] = {
 _FIRST = ("preset", "sets")
 
 
+def trials_option(help: str) -> Any:
+    """A study's ``--trials`` (None: its default, which `help` names): an alias of
+    ``--set trials`` (`StudyOptions.effective`)."""
+    return typer.Option(None, "--trials", min=1, help=f"{help} {same_as('--trials')}")
+
+
 @dataclass(frozen=True)
 class Prepared:
     """What `StudyOptions.prepare` checked and built: the client limits and the study's VLM
@@ -104,16 +111,30 @@ class StudyOptions:
     progress: bool = True
     yes: bool = False
 
-    def effective(self, *, world: bool = True, **flags: Any) -> Preset:
-        """The effective preset: --preset, the VLM flags and `flags` (both `--set` aliases,
-        `options.FLAG_KEYS`), then every --set; checked (one-line errors, exit 2)."""
+    def effective(
+        self,
+        *,
+        world: bool = True,
+        trials: int | None = None,
+        default_trials: int | None = None,
+        **flags: Any,
+    ) -> Preset:
+        """The effective preset: --preset, the VLM flags, --trials and `flags` (all `--set`
+        aliases, `options.FLAG_KEYS`), then every --set; checked (one-line errors, exit 2).
+
+        Its ``trials`` is the study's trial count: --trials (or ``--set trials``), else the
+        study's own `default_trials` (None: the preset's).
+        """
         vlm = {
             "backend": self.backend,
             "model": self.model,
             "base_url": self.base_url,
             "capabilities": self.capabilities,
         }
-        return effective_preset(self.preset, self.sets, world=world, **vlm, **flags)
+        p = effective_preset(self.preset, self.sets, world=world, trials=trials, **vlm, **flags)
+        if default_trials is not None and trials is None and not sets_field(self.sets, "trials"):
+            p = dataclasses.replace(p, trials=default_trials)
+        return p
 
     def limits(self, preset: Preset) -> ClientLimits:
         """The client limits for `preset`'s backend, after checking every client option and
@@ -219,7 +240,7 @@ def study_command(
         params = first + own_params + rest
         command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
         command.__annotations__ = {p.name: p.annotation for p in params} | {"return": None}
-        del command.__wrapped__  # typer reads this signature, not the function's
+        # typer reads `__signature__` (inspect stops unwrapping there), not `func`'s
         app.command(name)(command)
         return command
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli.checks import check_seed_range, seed_option
-from vlmsearch.cli.common import StudyOptions, study_command
+from vlmsearch.cli.common import StudyOptions, study_command, trials_option
 from vlmsearch.cli.lazy import command_app
 
 __all__ = ["count_study"]
@@ -35,7 +35,7 @@ def count_study(
         help="Planner spec (one: the study varies the count, not the planner).",
     ),
     condition: str | None = typer.Option(None, "--condition", hidden=True),  # the old spelling
-    trials: int | None = typer.Option(None, min=1, help="Trials per cell (default: preset)."),
+    trials: int | None = trials_option("Trials per cell (default: the preset's)."),
     seed: int = seed_option(0, "Base seed; trial i uses seed + i in every cell."),
     out: Path = typer.Option(
         Path("results/count_study"), "--out", "-o", help="Output folder (resumable)."
@@ -50,7 +50,7 @@ def count_study(
     from vlmsearch.study.engine import cell_preset
     from vlmsearch.study.sweep import grid_cells
 
-    base = opts.effective()
+    base = opts.effective(trials=trials)
     if condition is not None and conditions not in (condition, _DEFAULT_CONDITION):
         fail("give the planner once, with --conditions")
     spec_text = condition if condition is not None else conditions
@@ -65,7 +65,7 @@ def count_study(
         parse_candidate_count(m)
     for c in grid_cells(count_axes(ns, ms)):
         cell_preset(base, c)  # every cell's preset (N >= 1, the prior holds N), checked now
-    check_seed_range(seed, trials or base.trials)
+    check_seed_range(seed, base.trials)
     ready = opts.prepare(base, "the count study", out=out, kind="sweep", with_vlm=False)
     res = run_count_study(
         base,
@@ -74,7 +74,7 @@ def count_study(
         modes=ms,
         condition=spec_text.strip(),
         backend=ready.backend,
-        trials=trials,
+        trials=base.trials,
         seed=seed,
         calibration_targets=calibration_targets,
         **opts.engine(ready.limits),

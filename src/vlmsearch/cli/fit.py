@@ -10,7 +10,7 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli.checks import seed_option
-from vlmsearch.cli.common import StudyOptions, study_command
+from vlmsearch.cli.common import StudyOptions, study_command, trials_option
 from vlmsearch.cli.lazy import command_app
 
 __all__ = ["fit_preset"]
@@ -27,7 +27,7 @@ commands = command_app()
 def fit_preset(
     *,
     out: Path = typer.Option(Path("results/fit"), "--out", "-o", help="Output folder (resumable)."),
-    trials: int = typer.Option(40, min=1, help="Paired trials per cell and baseline."),
+    trials: int | None = trials_option("Paired trials per cell and baseline (default 40)."),
     interface_targets: int = typer.Option(500, min=50, help="Interface-study targets per cell."),
     seed: int = seed_option(0, "Base seed."),
     opts: StudyOptions,
@@ -42,9 +42,9 @@ def fit_preset(
 
     # the VLM flags are aliases of backend.* (options.FLAG_KEYS); run_fit's sweep and
     # interface studies build their VLM from the preset's backend section
-    base = opts.effective()
+    base = opts.effective(trials=trials, default_trials=40)
     ready = opts.prepare(base, "the fit", out=out)  # a remote VLM asks first
-    table = run_fit(out, base=base, trials=trials, interface_targets=interface_targets,
+    table = run_fit(out, base=base, trials=base.trials, interface_targets=interface_targets,
                     seed=seed, on_stage=lambda line: typer.echo(line, err=True),
                     **opts.engine(ready.limits))  # fmt: skip
     cols = ["cell", "random_converged_pp", "coverage_converged_pp", "interface_accuracy_pp",

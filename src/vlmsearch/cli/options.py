@@ -46,12 +46,11 @@ _HELP_WORDS = ("help", "list", "?")
 #: (which therefore wins), through the one `config.apply_overrides`, so `--horizon 3` and
 #: `--set search.horizon=3` make the same preset (and config.json records it). A command
 #: passes its flags by parameter name to `effective_preset` / `flag_sets`.
-#: Not here yet: the studies' `--trials` and `--interface` (search, sweep, count), whose
-#: values are study arguments, not preset fields: a study's config.json and a stop
-#: certificate compare the whole preset, so writing them into it would refuse resuming a
-#: folder and a certificate made before (TODO(issue 26, P6): keep them out of a setting's
-#: identity, then add "--trials": "trials" and pass --interface to `effective_preset`).
+#: `--trials` is `trials`: a study folder's identity and a stop certificate leave the trial
+#: count out (`study.store.identity`), so a folder made before, with the count only in its
+#: `trials` entry, still resumes, and a rerun with more trials extends it.
 FLAG_KEYS: dict[str, str] = {
+    "--trials": "trials",
     "--horizon": "search.horizon",
     "--interface": "search.interface",
     "--vocabulary": "world.vocabulary",

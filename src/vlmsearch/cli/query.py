@@ -10,7 +10,7 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli.checks import check_seed_range, seed_option
-from vlmsearch.cli.common import StudyOptions, study_command
+from vlmsearch.cli.common import StudyOptions, study_command, trials_option
 from vlmsearch.cli.lazy import command_app
 
 __all__ = ["query_study"]
@@ -22,7 +22,7 @@ commands = command_app()
 @study_command(commands, "query", without={"address", "rpm", "tpm"})
 def query_study(
     *,
-    trials: int = typer.Option(40, min=1, help="Paired trials per weighting and policy."),
+    trials: int | None = trials_option("Paired trials per weighting and policy (default 40)."),
     out: Path = typer.Option(
         Path("results/query-study"), "--out", "-o", help="Output folder (resumable)."
     ),
@@ -52,7 +52,7 @@ def query_study(
 
     # the VLM flags are aliases of backend.* (options.FLAG_KEYS); the study's VLM is the
     # preset's backend section (`query_spec` builds its BackendSpec from the preset)
-    p = opts.effective()
+    p = opts.effective(trials=trials, default_trials=40)
     specs = (
         list(QUERY_POLICIES_STUDIED)
         if policies is None
@@ -61,12 +61,12 @@ def query_study(
     for s in specs:
         make_query_policy(s)  # a bad spec fails here, before any file
     conds = parse_conditions(conditions)
-    check_seed_range(seed, trials)
+    check_seed_range(seed, p.trials)
     ready = opts.prepare(p, "the query study", out=out)  # a remote VLM asks first
     res = run_query_study(
         p,
         out,
-        trials=trials,
+        trials=p.trials,
         seed=seed,
         policies=specs,
         conditions=conds,

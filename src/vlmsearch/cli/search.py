@@ -11,7 +11,7 @@ import typer
 
 from vlmsearch.cli import confirm, fail
 from vlmsearch.cli.checks import check_cache, check_out_dir, check_seed_range, seed_option
-from vlmsearch.cli.common import StudyOptions, study_command
+from vlmsearch.cli.common import StudyOptions, study_command, trials_option
 from vlmsearch.cli.lazy import command_app
 from vlmsearch.config import Preset
 from vlmsearch.study.conditions import Condition, parse_conditions
@@ -84,7 +84,7 @@ def confirm_cost(spec: BackendSpec, interface: str, n_trials: int, yes: bool) ->
 @study_command(commands, "search")
 def search_study(
     *,
-    trials: int | None = typer.Option(None, min=1, help="Trials per condition (default: preset)."),
+    trials: int | None = trials_option("Trials per condition (default: the preset's)."),
     out: Path = typer.Option(
         Path("results/search"), "--out", "-o", help="Output folder (resumable)."
     ),
@@ -123,13 +123,13 @@ def search_study(
     from vlmsearch.vlm.base import is_local
     from vlmsearch.vlm.interfaces import get_interface
 
-    # --trials and --interface stay arguments here, not preset fields; the VLM flags are
-    # aliases of backend.* (`options.FLAG_KEYS`)
-    p = opts.effective()
+    # --trials and the VLM flags are --set aliases (`options.FLAG_KEYS`); --interface stays
+    # an argument (a stop certificate and config.json record it beside the preset)
+    p = opts.effective(trials=trials)
     conds = parse_conditions(conditions)
     iface = interface or p.search.interface
     get_interface(iface)
-    check_seed_range(seed, trials or p.trials)
+    check_seed_range(seed, p.trials)
     # before any file or query
     limits = opts.limits(p)
     check_out_dir(out)
@@ -141,7 +141,7 @@ def search_study(
         else load_observation_model(calibration, iface, p.world.vocabulary).to_dict()
     )
     p = resolve_stop(p, stop, stop_calibration, conds, iface, spec, model_dict)
-    n = trials or p.trials
+    n = p.trials
     if not replay and not is_local(build_backend(spec)):
         confirm_cost(spec, iface, n * len(conds), opts.yes)
     res = run_search_study(

@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli.checks import number
-from vlmsearch.cli.common import StudyOptions, study_command
+from vlmsearch.cli.common import StudyOptions, study_command, trials_option
 from vlmsearch.cli.lazy import command_app
 
 __all__ = ["calibrate_stop"]
@@ -17,9 +17,11 @@ commands = command_app()
 
 
 @study_command(
-    commands, "calibrate-stop",
-    without={"rpm", "tpm", "concurrency", "save_traces", "progress"},
-)  # fmt: skip
+    commands,
+    "calibrate-stop",
+    without={"rpm", "tpm", "address", "progress"},
+    helps={"executor": "local (process pool), serial, or ray."},
+)
 def calibrate_stop(
     *,
     planner: str = typer.Option(
@@ -49,7 +51,8 @@ def calibrate_stop(
     Runs calibration episodes of the preset and planner on seeds disjoint from every study
     seed, records each posterior trajectory, and selects the threshold by Learn-then-Test
     (binomial tail p-values, fixed-sequence testing). Use the file with
-    `vlmsearch study search --stop risk:EPS --stop-calibration FILE`.
+    `vlmsearch study search --stop risk:EPS --stop-calibration FILE`. With --save-traces,
+    each episode's trace goes to OUT's folder, in STEM.traces/.
     """
     from vlmsearch.belief.calibration_format import load_observation_model
     from vlmsearch.study.conditions import parse_condition
@@ -71,7 +74,10 @@ def calibrate_stop(
         delta=delta,
         observation_model=model,
         backend=ready.backend,
-        **opts.engine(ready.limits),
+        executor=opts.executor,
+        workers=opts.workers,
+        concurrency=ready.limits.concurrency,
+        save_traces=str(_traces_dir(out)) if opts.save_traces else None,
     )
     res.save(out)
     at = res.evidence["at_lam"]
@@ -82,7 +88,17 @@ def calibrate_stop(
     )
 
 
-@study_command(commands, "stop", without={"rpm", "tpm", "executor", "address"})
+def _traces_dir(out: Path) -> Path:
+    """Where `calibrate-stop --save-traces` writes its episodes' traces: beside the file."""
+    return out.with_name(f"{out.stem}.traces")
+
+
+@study_command(
+    commands,
+    "stop",
+    without={"rpm", "tpm", "address"},
+    helps={"executor": "local (process pool), serial, or ray."},
+)
 def stop_study(
     *,
     conditions: str = typer.Option(
@@ -90,7 +106,7 @@ def stop_study(
         "eig:alpha=0.25:beta=0.75,eig:alpha=0:beta=1",
         help="Planner specs (comma list); default the five EIG weightings.",
     ),
-    trials: int = typer.Option(40, min=1, help="Held-out trials per condition and rule."),
+    trials: int | None = trials_option("Held-out trials per condition and rule (default 40)."),
     episodes: int = typer.Option(200, min=1, help="Calibration episodes per condition."),
     eps: str = typer.Option("0.05,0.1", help="Comma list of target error rates for risk:EPS."),
     delta: float = typer.Option(
@@ -108,7 +124,7 @@ def stop_study(
     from vlmsearch.study.conditions import parse_conditions
     from vlmsearch.study.stop_study import run_stop_study
 
-    p = opts.effective()
+    p = opts.effective(trials=trials, default_trials=40)
     conds = parse_conditions(conditions)
     try:
         eps_values = tuple(float(e) for e in eps.split(",") if e.strip())
@@ -123,7 +139,7 @@ def stop_study(
         else load_observation_model(calibration, p.search.interface, p.world.vocabulary).to_dict()
     )
     say = lambda line: typer.echo(line, err=True)  # noqa: E731
-    table = run_stop_study(p, conds, out, trials=trials, episodes=episodes, eps_values=eps_values,
+    table = run_stop_study(p, conds, out, trials=p.trials, episodes=episodes, eps_values=eps_values,
                            delta=delta, observation_model=model, backend=ready.backend,
                            on_stage=say, **opts.engine(ready.limits))  # fmt: skip
     typer.echo((out / "stop_report.md").read_text())

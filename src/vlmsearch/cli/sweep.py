@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from vlmsearch.cli.checks import check_seed_range, seed_option
-from vlmsearch.cli.common import StudyOptions, study_command
+from vlmsearch.cli.common import StudyOptions, study_command, trials_option
 from vlmsearch.cli.lazy import command_app
 
 __all__ = ["sweep"]
@@ -29,7 +29,7 @@ def sweep(
         "random,coverage,eig:alpha=0.5:beta=0.5",
         help="Comma list of planner specs (see `vlmsearch list planners`); 'paper' = the seven.",
     ),
-    trials: int | None = typer.Option(None, min=1, help="Trials per cell and condition."),
+    trials: int | None = trials_option("Trials per cell and condition (default: the preset's)."),
     seed: int = seed_option(0, "Base seed; trial i uses seed + i everywhere."),
     out: Path = typer.Option(
         Path("results/sweep"), "--out", "-o", help="Output folder (resumable)."
@@ -46,20 +46,19 @@ def sweep(
     from vlmsearch.study.sweep import parse_grid, run_sweep
     from vlmsearch.vlm.interfaces import get_interface
 
-    # --trials and --interface stay arguments here, not preset fields (`options.FLAG_KEYS`)
-    base = opts.effective()
+    base = opts.effective(trials=trials)  # --trials is --set trials (`options.FLAG_KEYS`)
     axes = parse_grid(grid)
     conds = parse_conditions(conditions)
     iface = interface or base.search.interface
     get_interface(iface)
-    check_seed_range(seed, trials or base.trials)
+    check_seed_range(seed, base.trials)
     ready = opts.prepare(base, "the sweep", out=out, kind="sweep", with_vlm=False)
     res = run_sweep(
         base,
         axes,
         conds,
         out,
-        trials=trials,
+        trials=base.trials,
         seed=seed,
         interface=iface,
         backend=ready.backend,

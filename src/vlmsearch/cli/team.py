@@ -10,7 +10,7 @@ import typer
 
 from vlmsearch.cli import fail
 from vlmsearch.cli.checks import check_seed_range, seed_option
-from vlmsearch.cli.common import StudyOptions, study_command
+from vlmsearch.cli.common import StudyOptions, study_command, trials_option
 from vlmsearch.cli.lazy import command_app
 from vlmsearch.config import Preset
 
@@ -96,34 +96,40 @@ def team_study(
     robots: str = typer.Option("1,2,3,4", help="Team sizes K, comma-separated."),
     sharing: str = typer.Option("full,none,periodic:5", help="Sharing modes, comma-separated."),
     planning: str = typer.Option("coordinated,independent", help="Planning modes."),
-    trials: int | None = typer.Option(
-        None, min=1, help="Paired trials per condition (default 20): seeds S..S+N-1."
+    conditions: str = typer.Option(
+        "eig",
+        help="Planner specs (comma list) each run in every team condition; default eig "
+        "(claim-aware EIG for a team; see `vlmsearch list planners`).",
     ),
+    trials: int | None = trials_option("Paired trials per condition (default 20): seeds S..S+N-1."),
     seed: int = seed_option(0, "Base seed S; trial i uses seed S + i in every condition."),
     seeds: int | None = typer.Option(None, "--seeds", min=1, hidden=True),  # --trials N --seed 0
     out: Path = typer.Option(Path("results/team"), "--out", "-o", help="Output folder."),
     opts: StudyOptions,
 ) -> None:
     """Team study: K robots × sharing × planning on paired seeds (docs/team.md)."""
+    from vlmsearch.study.conditions import parse_conditions
     from vlmsearch.study.team_study import run_team_study, team_conditions
 
     if seeds is not None:  # the old spelling: seeds 0..N-1
         if (trials is not None and trials != seeds) or seed != 0:
             fail("--seeds N is --trials N --seed 0: give --trials and --seed instead")
         trials = seeds
-    n = trials if trials is not None else 20
+    p = opts.effective(trials=trials, default_trials=20)
+    n = p.trials
     check_seed_range(seed, n)
-    p = opts.effective()
     ks = _ints(robots, "--robots")
     shs = [s.strip() for s in sharing.split(",") if s.strip()]
     pls = [s.strip() for s in planning.split(",") if s.strip()]
     conds = team_conditions(ks, shs, pls)  # bad specs: one line, before anything is written
+    planners = parse_conditions(conditions)
     for k in ks:
         p.with_overrides(team={"robots": k})
     ready = opts.prepare(p, "the team study", out=out)
-    typer.echo(f"{len(conds)} conditions x {n} seeds on {p.name}")
+    typer.echo(f"{len(conds) * len(planners)} conditions x {n} seeds on {p.name}")
     run_team_study(
         p, out, robots=ks, sharings=shs, plannings=pls, seeds=tuple(range(seed, seed + n)),
+        conditions=planners,
         backend=ready.backend, progress=lambda c: typer.echo(f"done {c.label}"),
         **opts.engine(ready.limits),
     )  # fmt: skip

@@ -31,6 +31,7 @@ from vlmsearch.planning.stopping import (
 from vlmsearch.study.backends import BackendSpec
 from vlmsearch.study.conditions import Condition
 from vlmsearch.study.executors import make_executor
+from vlmsearch.study.store import identity
 from vlmsearch.study.trial import TrialTask, run_trial
 from vlmsearch.util import atomic_write_json, package_version, read_json_file
 
@@ -89,7 +90,8 @@ class StopCalibration:
 def setting_of(
     preset: Preset, condition: Condition, interface: str, backend: BackendSpec, model: Any
 ) -> dict[str, Any]:
-    """What a stop calibration is valid for: preset (minus the stop rule), planner, VLM.
+    """What a stop calibration is valid for: preset (minus the stop rule and the trial
+    count, `store.identity`), planner, VLM.
 
     The VLM is `backend` with `preset`'s `vlm` section (`BackendSpec.for_preset`), the one
     the episodes run, recorded by its `BackendSpec.identity`: a certificate computed for
@@ -102,7 +104,7 @@ def setting_of(
         else hashlib.sha256(json.dumps(model, sort_keys=True).encode()).hexdigest()[:16]
     )
     return {
-        "preset": p.to_dict(),
+        "preset": identity({"preset": p.to_dict()})["preset"],  # any trial count
         "planner": condition.spec,
         "interface": interface,
         "backend": backend.for_preset(preset).identity(),
@@ -120,8 +122,13 @@ def stop_trajectories(
     observation_model: dict[str, Any] | None = None,
     executor: str = "local",
     workers: int | None = None,
+    concurrency: int = 1,
+    trace_dir: str | None = None,
 ) -> tuple[list[list[float]], list[list[bool]]]:
-    """Run the calibration episodes: per episode, max π and correctness after every step."""
+    """Run the calibration episodes: per episode, max π and correctness after every step
+    (`concurrency` episodes in flight per process; with `trace_dir`, one trace each)."""
+    from vlmsearch.study.concurrency import ClientLimits
+
     interface = interface or preset.search.interface
     backend = (backend or BackendSpec()).for_preset(preset)  # the VLM the study runs
     run = dataclasses.replace(
@@ -136,12 +143,15 @@ def stop_trajectories(
             interface=interface,
             backend=backend,
             observation_model=observation_model,
+            trace_dir=trace_dir,
+            client=ClientLimits(concurrency),
             trajectory=True,
         )
         for i in range(episodes)
     ]
     results: list[Any] = [None] * len(tasks)
-    for idx, rec in make_executor(executor, workers=workers).run(run_trial, tasks):
+    ex = make_executor(executor, workers=workers, concurrency=concurrency)
+    for idx, rec in ex.run(run_trial, tasks):
         results[idx] = rec
     return [r["max_pi"] for r in results], [r["top_correct"] for r in results]
 
@@ -159,11 +169,14 @@ def run_stop_calibration(
     executor: str = "local",
     workers: int | None = None,
     trajectories: tuple[list[list[float]], list[list[bool]]] | None = None,
+    concurrency: int = 1,
+    save_traces: str | None = None,
 ) -> StopCalibration:
     """Run the calibration episodes and select λ̂ (raises a one-line error if none is certified).
 
     `trajectories` (from `stop_trajectories` with the same arguments) skips the episodes,
-    so one set of calibration episodes serves several ε.
+    so one set of calibration episodes serves several ε. `concurrency` and `save_traces`
+    (a folder for one trace per episode) change how the episodes run, never λ̂.
     """
     for name, v in (("eps", eps), ("delta", delta)):
         if isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v < 1:
@@ -184,6 +197,7 @@ def run_stop_calibration(
         trajectories = stop_trajectories(
             preset, condition, episodes=episodes, interface=interface, backend=backend,
             observation_model=observation_model, executor=executor, workers=workers,
+            concurrency=concurrency, trace_dir=save_traces,
         )  # fmt: skip
     pis, oks = trajectories
     if len(pis) != episodes:
@@ -263,7 +277,9 @@ def load_stop_calibration(
     if not isinstance(evidence.get("at_lam", {}), dict):
         raise StopCalibrationError(f"{p}: the evidence's at_lam is not an object")
     if expect is not None:
-        diff = [k for k in expect if setting.get(k) != json.loads(json.dumps(expect[k]))]
+        # a certificate written before the trial count left the setting still matches
+        have, want = identity(setting), identity(json.loads(json.dumps(dict(expect))))
+        diff = [k for k in expect if have.get(k) != want.get(k)]
         if diff:
             raise StopCalibrationError(
                 f"{p} was calibrated for another {', '.join(diff)}{_vlm_diff(setting, expect)}; "

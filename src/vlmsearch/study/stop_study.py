@@ -38,7 +38,7 @@ from vlmsearch.study.stop_calibration import (
     setting_of,
     stop_trajectories,
 )
-from vlmsearch.study.store import check_or_write_config, study_lock
+from vlmsearch.study.store import check_or_write_config, identity, study_lock
 from vlmsearch.util import atomic_write, atomic_write_text, package_version, read_json_file
 
 __all__ = ["run_stop_study", "stop_report_lines"]
@@ -71,7 +71,10 @@ def _cached_trajectories(
     if not isinstance(data, dict):
         raise bad("not a JSON object")
     n = data.get("n")
-    if data.get("setting") != json.loads(json.dumps(setting)) or type(n) is not int:
+    stored = data.get("setting")
+    want = identity(json.loads(json.dumps(setting)))
+    same = isinstance(stored, dict) and identity(stored) == want
+    if not same or type(n) is not int:
         return None
     if n != episodes:
         return None
@@ -96,6 +99,7 @@ def _trajectories(
     backend: BackendSpec,
     model: dict[str, Any] | None,
     workers: int | None,
+    executor: str = "local",
 ) -> tuple[list[list[float]], list[list[bool]]]:
     """The condition's calibration trajectories, cached beside the threshold files.
 
@@ -110,7 +114,8 @@ def _trajectories(
     if cached is not None:
         return cached
     pis, oks = stop_trajectories(preset, cond, episodes=episodes, backend=backend,
-                                 observation_model=model, workers=workers)  # fmt: skip
+                                 observation_model=model, executor=executor,
+                                 workers=workers)  # fmt: skip
     atomic_write_text(path, json.dumps({"setting": setting, "n": episodes, "max_pi": pis,
                                         "correct": oks}))  # fmt: skip
     return pis, oks
@@ -150,6 +155,7 @@ def _rules(
     backend: BackendSpec,
     workers: int | None,
     say: Callable[[str], None],
+    executor: str = "local",
 ) -> list[tuple[str, str | None, str]]:
     """(rule label, stop spec or None when not certified, note) for one condition."""
     rules: list[tuple[str, str | None, str]] = [
@@ -164,7 +170,8 @@ def _rules(
         if cal is None:
             say(f"calibrating {label} for {cond.label} on {episodes} episodes")
             if trajectories is None:
-                trajectories = _trajectories(out, preset, cond, episodes, backend, model, workers)
+                trajectories = _trajectories(out, preset, cond, episodes, backend, model,
+                                             workers, executor)  # fmt: skip
             try:
                 cal = run_stop_calibration(preset, cond, episodes=episodes, eps=eps, delta=delta,
                                            backend=backend, observation_model=model,
@@ -195,6 +202,7 @@ def run_stop_study(
     on_stage: Callable[[str], None] | None = None,
     concurrency: int = 1,
     save_traces: bool = False,
+    executor: str = "local",
 ) -> pd.DataFrame:
     """Run the study (module docstring); write stop_summary.csv and stop_report.md.
 
@@ -223,7 +231,7 @@ def run_stop_study(
     }
     from vlmsearch.study.executors import make_executor
 
-    make_executor("local", workers=workers, concurrency=concurrency)  # before any file
+    make_executor(executor, workers=workers, concurrency=concurrency)  # before any file
     keys = ("study", "preset", "conditions", "trials", "episodes", "eps", "delta")
     for cond in conditions:  # a corrupt cache fails before the first file is written
         setting = setting_of(preset, cond, preset.search.interface, backend, observation_model)
@@ -232,7 +240,8 @@ def run_stop_study(
         check_or_write_config(out, config, key_fields=(*keys, "observation_model", "backend"))
         table = _run(out, preset, conditions, trials, episodes, eps_values, delta,
                      observation_model, backend, workers, progress, say,
-                     concurrency=concurrency, save_traces=save_traces)  # fmt: skip
+                     concurrency=concurrency, save_traces=save_traces,
+                     executor=executor)  # fmt: skip
     say(f"stop study in {time.perf_counter() - t0:.0f} s")
     return table
 
@@ -248,8 +257,6 @@ def _check(
     model: dict[str, Any] | None,
 ) -> tuple[float, ...]:
     """Every argument checked (`ConfigError`) before the folder is touched; the ε values."""
-    from vlmsearch.study.executors import make_executor
-
     eps = tuple(float(e) for e in eps_values)
     for name, v in (*(("eps", e) for e in eps), ("delta", delta)):
         if isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v < 1:
@@ -262,7 +269,6 @@ def _check(
     check_seeds(0, trials)
     check_seeds(CALIBRATION_SEED_BASE, episodes)
     check_single_robot(preset)
-    make_executor("local", workers=workers)
     run = dataclasses.replace(preset, search=dataclasses.replace(preset.search, stop=None))
     check_runs([run], conditions, interface=preset.search.interface, observation_model=model)
     return eps
@@ -284,9 +290,10 @@ def _run(
     *,
     concurrency: int = 1,
     save_traces: bool = False,
+    executor: str = "local",
 ) -> pd.DataFrame:
     rules = {c.key: _rules(out, preset, c, eps_values, delta, episodes, observation_model,
-                           backend, workers, say) for c in conditions}  # fmt: skip
+                           backend, workers, say, executor) for c in conditions}  # fmt: skip
     spec = _runs_spec(preset, conditions, rules, trials, backend, observation_model)
     t_max = preset.search.t_max  # a stopping rule changes no horizon
     by_cond = {c.key: [c] for c in conditions}
@@ -300,7 +307,8 @@ def _run(
             made[name] = write_tables(out / "runs" / name, mine, conds, t_max)[0]
         return made
 
-    run = run_study(spec, out, tables, workers=workers, progress=progress, desc="stop study",
+    run = run_study(spec, out, tables, executor=executor, workers=workers, progress=progress,
+                    desc="stop study",
                     concurrency=concurrency, save_traces=save_traces, held=True)  # fmt: skip
     rows = []
     for cond in conditions:

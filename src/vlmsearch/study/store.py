@@ -41,6 +41,7 @@ __all__ = [
     "check_or_write_config",
     "check_study_kind",
     "have_pyarrow",
+    "identity",
     "normalise_preset",
     "read_config",
     "study_lock",
@@ -69,6 +70,22 @@ def normalise_preset(config: dict[str, Any]) -> dict[str, Any]:
             return config
         config = {**config, "preset": json.loads(json.dumps(full))}
     return config
+
+
+#: The field, of a config and of its preset, that counts a folder's trials: how many it
+#: holds, not what they are, so it is no part of the study's identity.
+COUNT = "trials"
+
+
+def identity(setting: Mapping[str, Any]) -> dict[str, Any]:
+    """`setting` (a config, a preset dict or a stop certificate's setting) without the trial
+    count, at its top and in its ``preset``: what two runs must agree on to share a folder
+    or a certificate. A run with more trials extends a folder; a certificate holds for any."""
+    out = {k: v for k, v in setting.items() if k != COUNT}
+    preset = out.get("preset")
+    if isinstance(preset, Mapping):
+        out["preset"] = {k: v for k, v in preset.items() if k != COUNT}
+    return out
 
 
 @contextlib.contextmanager
@@ -212,17 +229,44 @@ def check_or_write_config(
             check_study_kind(out_dir, str(study))
         if normalise is not None:
             old = normalise(old)
-        fields = list(key_fields)
+        fields = [k for k in key_fields if k != COUNT]
         norm = json.loads(json.dumps(dict(config), default=str))
-        diff = [_differs(k, old.get(k), norm.get(k)) for k in fields if old.get(k) != norm.get(k)]
+        a, b = identity(old), identity(norm)
+        diff = [_differs(k, a.get(k), b.get(k)) for k in fields if a.get(k) != b.get(k)]
         if diff:
             raise StudyError(
                 f"{out_dir} holds a different study (differs in {'; '.join(diff)}); "
                 "use another --out or remove the folder"
             )
+        grown = _extended(read_config(out_dir) or {}, norm)
+        if grown is not None:  # more trials than it held: config.json says how many now
+            atomic_write_json(path, grown)
         return True
     atomic_write_json(path, dict(config))
     return False
+
+
+def _extended(stored: dict[str, Any], new: Mapping[str, Any]) -> dict[str, Any] | None:
+    """`stored` saying it holds `new`'s trial count, when that is larger; else None.
+
+    The count is a config's ``trials`` entry, or (a config without one) its preset's; a
+    preset stored before ``--trials`` was ``--set trials`` may hold another number.
+    """
+
+    def count(config: Mapping[str, Any]) -> Any:
+        preset = config.get("preset")
+        inner = preset.get(COUNT) if isinstance(preset, Mapping) else None
+        return config.get(COUNT, inner)
+
+    was, want = count(stored), count(new)
+    if type(want) is not int or (type(was) is int and want <= was):
+        return None
+    grown = json.loads(json.dumps(stored))
+    if COUNT in grown:
+        grown[COUNT] = want
+    if isinstance(grown.get("preset"), dict):
+        grown["preset"][COUNT] = want
+    return grown
 
 
 def _differs(key: str, old: Any, new: Any, limit: int = 3) -> str:
