@@ -6,20 +6,9 @@ from pathlib import Path
 
 import typer
 
-from vlmsearch.cli.checks import check_out_dir, check_out_file, check_workers, number
-from vlmsearch.cli.client import (
-    BACKEND_OPTION,
-    BASE_URL_OPTION,
-    CAPABILITIES_OPTION,
-    CONCURRENCY_OPTION,
-    MODEL_OPTION,
-    SAVE_TRACES_OPTION,
-    YES_OPTION,
-    client_limits,
-    study_backend,
-)
+from vlmsearch.cli.checks import number
+from vlmsearch.cli.common import StudyOptions, study_command, trials_option
 from vlmsearch.cli.lazy import command_app
-from vlmsearch.cli.options import SET_OPTION, effective_preset
 
 __all__ = ["calibrate_stop"]
 
@@ -27,10 +16,14 @@ __all__ = ["calibrate_stop"]
 commands = command_app()
 
 
-@commands.command("calibrate-stop")
+@study_command(
+    commands,
+    "calibrate-stop",
+    without={"rpm", "tpm", "address", "progress"},
+    helps={"executor": "local (process pool), serial, or ray."},
+)
 def calibrate_stop(
-    preset: str = typer.Option("paper", help="Preset name."),
-    sets: list[str] | None = SET_OPTION,
+    *,
     planner: str = typer.Option(
         "eig:alpha=0.5:beta=0.5", help="Planner spec the threshold is certified for."
     ),
@@ -51,39 +44,23 @@ def calibrate_stop(
     out: Path = typer.Option(
         Path("stop.json"), "--out", "-o", help="Where to write the threshold."
     ),
-    executor: str = typer.Option("local", help="local (process pool), serial, or ray."),
-    workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
-    backend: str | None = BACKEND_OPTION,
-    model_name: str | None = MODEL_OPTION,
-    base_url: str | None = BASE_URL_OPTION,
-    capabilities: str | None = CAPABILITIES_OPTION,
-    yes: bool = YES_OPTION,
+    opts: StudyOptions,
 ) -> None:
     """Choose λ̂ so that P(wrong declaration | stop) ≤ eps with probability ≥ 1 − delta.
 
     Runs calibration episodes of the preset and planner on seeds disjoint from every study
     seed, records each posterior trajectory, and selects the threshold by Learn-then-Test
     (binomial tail p-values, fixed-sequence testing). Use the file with
-    `vlmsearch study search --stop risk:EPS --stop-calibration FILE`.
+    `vlmsearch study search --stop risk:EPS --stop-calibration FILE`. With --save-traces,
+    each episode's trace goes to OUT's folder, in STEM.traces/.
     """
     from vlmsearch.belief.calibration_format import load_observation_model
     from vlmsearch.study.conditions import parse_condition
-    from vlmsearch.study.executors import make_executor
     from vlmsearch.study.stop_calibration import run_stop_calibration
 
-    p = effective_preset(
-        preset,
-        sets,
-        backend=backend,
-        model=model_name,
-        base_url=base_url,
-        capabilities=capabilities,
-    )
+    p = opts.effective()
     cond = parse_condition(planner)
-    make_executor(executor, workers=workers)
-    check_workers(workers)
-    check_out_file(out, "--out")
-    spec = study_backend(p, yes, "the calibration", with_vlm=False)
+    ready = opts.prepare(p, "the calibration", out=out, out_file=True, with_vlm=False)
     model = (
         None
         if calibration is None
@@ -96,9 +73,11 @@ def calibrate_stop(
         eps=eps,
         delta=delta,
         observation_model=model,
-        backend=spec,
-        executor=executor,
-        workers=workers,
+        backend=ready.backend,
+        executor=opts.executor,
+        workers=opts.workers,
+        concurrency=ready.limits.concurrency,
+        save_traces=str(_traces_dir(out)) if opts.save_traces else None,
     )
     res.save(out)
     at = res.evidence["at_lam"]
@@ -109,16 +88,25 @@ def calibrate_stop(
     )
 
 
-@commands.command("stop")
+def _traces_dir(out: Path) -> Path:
+    """Where `calibrate-stop --save-traces` writes its episodes' traces: beside the file."""
+    return out.with_name(f"{out.stem}.traces")
+
+
+@study_command(
+    commands,
+    "stop",
+    without={"rpm", "tpm", "address"},
+    helps={"executor": "local (process pool), serial, or ray."},
+)
 def stop_study(
-    preset: str = typer.Option("paper", help="Preset name."),
-    sets: list[str] | None = SET_OPTION,
+    *,
     conditions: str = typer.Option(
         "eig:alpha=1:beta=0,eig:alpha=0.75:beta=0.25,eig:alpha=0.5:beta=0.5,"
         "eig:alpha=0.25:beta=0.75,eig:alpha=0:beta=1",
         help="Planner specs (comma list); default the five EIG weightings.",
     ),
-    trials: int = typer.Option(40, min=1, help="Held-out trials per condition and rule."),
+    trials: int | None = trials_option("Held-out trials per condition and rule (default 40)."),
     episodes: int = typer.Option(200, min=1, help="Calibration episodes per condition."),
     eps: str = typer.Option("0.05,0.1", help="Comma list of target error rates for risk:EPS."),
     delta: float = typer.Option(
@@ -128,15 +116,7 @@ def stop_study(
     ),
     calibration: Path | None = typer.Option(None, help="Calibration JSON (observation model)."),
     out: Path = typer.Option(Path("results/stop-study"), "--out", "-o", help="Output folder."),
-    workers: int | None = typer.Option(None, min=1, help="Worker processes (default: all CPUs)."),
-    progress: bool = typer.Option(True, help="Show a progress bar."),
-    concurrency: int = CONCURRENCY_OPTION,
-    save_traces: bool = SAVE_TRACES_OPTION,
-    backend: str | None = BACKEND_OPTION,
-    model_name: str | None = MODEL_OPTION,
-    base_url: str | None = BASE_URL_OPTION,
-    capabilities: str | None = CAPABILITIES_OPTION,
-    yes: bool = YES_OPTION,
+    opts: StudyOptions,
 ) -> None:
     """threshold:η against certified risk:EPS on held-out seeds, per planner condition."""
     from vlmsearch.belief.calibration_format import load_observation_model
@@ -144,14 +124,7 @@ def stop_study(
     from vlmsearch.study.conditions import parse_conditions
     from vlmsearch.study.stop_study import run_stop_study
 
-    p = effective_preset(
-        preset,
-        sets,
-        backend=backend,
-        model=model_name,
-        base_url=base_url,
-        capabilities=capabilities,
-    )
+    p = opts.effective(trials=trials, default_trials=40)
     conds = parse_conditions(conditions)
     try:
         eps_values = tuple(float(e) for e in eps.split(",") if e.strip())
@@ -159,19 +132,15 @@ def stop_study(
         raise ConfigError(f"--eps {eps!r}: a comma list of numbers in (0, 1)") from None
     if not eps_values or not all(0 < e < 1 for e in eps_values) or not 0 < delta < 1:
         raise ConfigError("--eps values and --delta must be in (0, 1)")
-    limits = client_limits(p.backend.kind, concurrency, None, None, p.backend.capabilities)
-    check_workers(workers)
-    check_out_dir(out)
-    spec = study_backend(p, yes, "the stop study", with_vlm=False)
+    ready = opts.prepare(p, "the stop study", out=out, with_vlm=False)
     model = (
         None
         if calibration is None
         else load_observation_model(calibration, p.search.interface, p.world.vocabulary).to_dict()
     )
     say = lambda line: typer.echo(line, err=True)  # noqa: E731
-    table = run_stop_study(p, conds, out, trials=trials, episodes=episodes, eps_values=eps_values,
-                           delta=delta, observation_model=model, backend=spec, workers=workers,
-                           progress=progress, on_stage=say, concurrency=limits.concurrency,
-                           save_traces=save_traces)  # fmt: skip
+    table = run_stop_study(p, conds, out, trials=p.trials, episodes=episodes, eps_values=eps_values,
+                           delta=delta, observation_model=model, backend=ready.backend,
+                           on_stage=say, **opts.engine(ready.limits))  # fmt: skip
     typer.echo((out / "stop_report.md").read_text())
     typer.echo(f"wrote {out}/stop_summary.csv and stop_report.md ({len(table)} rows)")
