@@ -3,6 +3,7 @@ and teams on a map, through the library and the command line (issue 27)."""
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import pytest
@@ -22,7 +23,7 @@ def _walk_is_legal(result, preset) -> None:
     assert result.trace is not None
     cells = [tuple(s.position) for s in result.trace]
     assert all(plan.is_free(c) for c in cells)
-    for a, b in zip(cells, cells[1:], strict=False):
+    for a, b in itertools.pairwise(cells):
         move = (b[0] - a[0], b[1] - a[1])
         assert move == (0, 0) or plan.can_move(a, move), (a, b)
 
