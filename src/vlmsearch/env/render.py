@@ -25,7 +25,7 @@ __all__ = ["CELL_PX", "WALL_RGB", "render_map"]
 CELL_PX = 16
 
 #: Wall cells of a floor plan.
-WALL_RGB = (45, 45, 52)
+WALL_RGB = (31, 41, 55)  # #1f2937: the replay page's, the GIF's and the team viewer's
 #: The cells in view on a map.
 _VIEW_RGB = (205, 220, 245)
 

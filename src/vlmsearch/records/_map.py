@@ -28,7 +28,8 @@ from vlmsearch.errors import MapError
 from vlmsearch.records._fields import TraceError
 from vlmsearch.world.floorplan import FloorPlan
 
-__all__ = ["MAP_ENCODING", "decode_map", "map_entry"]
+#: Published by `vlmsearch.records` (their one home).
+__all__: list[str] = []
 
 #: How `map_entry`'s ``free`` is stored.
 MAP_ENCODING = "base64 of numpy.packbits of free[x, y], x-major (bit x*H + y), MSB first"

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from vlmsearch.env.render import WALL_RGB
 from vlmsearch.records import decode_occupancy
 from vlmsearch.replay.html import fill_template, script_json
 from vlmsearch.replay.team_checks import check_team_trace, team_floor_plan
@@ -34,7 +35,6 @@ from vlmsearch.world.visibility import visibility
 
 __all__ = [
     "ROBOT_COLOURS",
-    "WALL_RGB",
     "occupancy_colours",
     "team_frames",
     "write_team_gif",
@@ -46,8 +46,6 @@ __all__ = [
 MAX_PAGE_PX = 2400
 MAX_FRAME_PX = 1200
 
-#: Wall cells of a floor plan (the episode viewer's colour, #1f2937).
-WALL_RGB = (31, 41, 55)
 
 #: One colour per robot (cycled beyond eight).
 ROBOT_COLOURS = (
