@@ -18,16 +18,23 @@ walks the column). Each step lowers the number of moves left by exactly one, so 
 following it reaches any goal of its free region in that many steps. A distance field plus
 an explicit tie-break is used instead of scipy's predecessor array, whose choice among
 equal paths is an implementation detail.
+
+**Shortest-path trees** (`path_tree`, for the macro-actions of ``eig-global``): one
+``scipy.sparse.csgraph.breadth_first_order`` from the robot's cell gives every reachable
+cell's number of moves and one shortest path to it (the BFS predecessors), cached per map
+and cell. Which of several equal paths the tree holds is a function of the graph alone (its
+CSR order), the same on every run; its paths are what a macro-action values and starts.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import breadth_first_order, dijkstra
 
 from vlmsearch.planning.base import AgentView
 from vlmsearch.world.floorplan import FloorPlan
@@ -35,7 +42,9 @@ from vlmsearch.world.grid import Cell
 from vlmsearch.world.visibility import Visibility, visibility
 
 __all__ = [
+    "ShortestPathTree",
     "hops_from",
+    "path_tree",
     "sensor_visibility",
     "step_towards",
     "walk",
@@ -111,3 +120,69 @@ def walk(plan: FloorPlan, start: Cell, goal: Cell) -> list[Cell]:
         pos = (pos[0] + dx, pos[1] + dy)
         out.append(pos)
     return out
+
+
+@dataclass(frozen=True, eq=False)
+class ShortestPathTree:
+    """Shortest paths (numbers of moves) from `root` to every cell of a plan it can reach.
+
+    hops: (W, H) moves from `root` (inf: a wall or another free region), read-only.
+    pred: (W·H,) BFS predecessor of each node (node ``x·H + y``) on its shortest path;
+          negative for the root and for unreached nodes.
+    order: the reached nodes in BFS order (non-decreasing `hops`).
+    """
+
+    root: Cell
+    hops: FloatArray
+    pred: NDArray[np.int32]
+    order: NDArray[np.int32]
+
+    def path_to(self, goal: Cell) -> NDArray[np.int64]:
+        """(L, 2) cells of the tree's shortest path from `root` to `goal`, root excluded,
+        goal included (L = hops[goal]); empty for the root or an unreachable goal."""
+        h = self.hops.shape[1]
+        gx, gy = int(goal[0]), int(goal[1])
+        if not math.isfinite(float(self.hops[gx, gy])):
+            return np.zeros((0, 2), dtype=np.int64)
+        root = self.root[0] * h + self.root[1]
+        node, nodes = gx * h + gy, []
+        pred = self.pred
+        while node != root:
+            nodes.append(node)
+            node = int(pred[node])
+        flat = np.array(nodes[::-1], dtype=np.int64)
+        return np.stack([flat // h, flat % h], axis=1)
+
+
+@lru_cache(maxsize=64)
+def _tree(plan: FloorPlan, x: int, y: int) -> ShortestPathTree:
+    w, h = plan.shape
+    root = x * h + y
+    order, pred = breadth_first_order(plan.move_graph, root, directed=True, return_predecessors=True)
+    order = order.astype(np.int32)
+    pred = pred.astype(np.int32)
+    if plan.is_open:  # the open grid: the number of moves is the Chebyshev distance
+        gx, gy = np.meshgrid(np.arange(w) - x, np.arange(h) - y, indexing="ij")
+        hops = np.maximum(np.abs(gx), np.abs(gy)).astype(np.float64).ravel()
+    else:
+        # level by level: BFS order is level order, and the positions of the nodes'
+        # predecessors in it never decrease, so level k + 1 starts at the first node whose
+        # predecessor lies at or past the start of level k (one search per level)
+        pos = np.empty(w * h, dtype=np.int64)
+        pos[order] = np.arange(len(order))
+        parent = pos[pred[order[1:]]]
+        bounds = [0, 1]
+        while bounds[-1] < len(order):
+            bounds.append(1 + int(parent.searchsorted(bounds[-1])))
+        sizes = np.diff(np.asarray(bounds))
+        hops = np.full(w * h, np.inf)
+        hops[order] = np.repeat(np.arange(len(sizes), dtype=np.float64), sizes)
+    hops = hops.reshape(w, h)
+    for a in (hops, pred, order):
+        a.flags.writeable = False
+    return ShortestPathTree((x, y), hops, pred, order)
+
+
+def path_tree(plan: FloorPlan, cell: Cell) -> ShortestPathTree:
+    """The (cached) `ShortestPathTree` of `plan` from free `cell` (module docstring)."""
+    return _tree(plan, int(cell[0]), int(cell[1]))
