@@ -2,8 +2,9 @@
 
 `enumerate_paths` lists every H-step 8-connected path (eq. 1–2); `spatial_eig` and
 `semantic_eig` compute eq. 13/16 and eq. 14/17; `make_planner("eig", alpha=, beta=)`,
-`"random"` and `"coverage"` build the study's planners; `"frontier"`, `"greedy"` and
-`"pouct"` (optional extra ``pomdp``) are baselines from the field (docs/baselines.md).
+`"random"` and `"coverage"` build the study's planners; `"eig-global"` adds macro-actions
+past the horizon (docs/long_horizon.md); `"frontier"`, `"greedy"` and `"pouct"` (optional
+extra ``pomdp``) are baselines from the field (docs/baselines.md).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from vlmsearch.planning.base import (
 )
 from vlmsearch.planning.baselines import CoveragePlanner, RandomPlanner, lawnmower_waypoints
 from vlmsearch.planning.eig import EIGPlanner
+from vlmsearch.planning.eig_global import GlobalEIGPlanner
 from vlmsearch.planning.frontier import FrontierPlanner, GreedyPlanner
 from vlmsearch.planning.path_scores import PathScores
 from vlmsearch.planning.paths import MOVE_OFFSETS, enumerate_paths, feasible_moves
@@ -36,6 +38,7 @@ __all__ = [
     "CoveragePlanner",
     "EIGPlanner",
     "FrontierPlanner",
+    "GlobalEIGPlanner",
     "GreedyPlanner",
     "POUCTPlanner",
     "PathScores",

@@ -312,6 +312,8 @@ class EIGPlanner:
         self._sp_key: tuple[object, ...] | None = None
         self._sp_p: FloatArray | None = None
         self._sp_table: FloatArray | None = None
+        #: the last plan's semantic state and thinned tables (read by `eig_global`)
+        self._sem_last: tuple[Any, ...] | None = None
 
     # -- cached pieces ------------------------------------------------------------------------
 
@@ -422,6 +424,7 @@ class EIGPlanner:
             # an uncertain count: G_new depends on the cell's occupancy (`belief.count`), so
             # tables on a grid of it are interpolated per window cell; else one for all
             g_cells, weights = self._new_by_cell(gain, state, policy, split, p_d, disc)
+            self._sem_last = (state, g_known, g_new, g_cells)
             if split:  # marginal value of one more near / far opportunity after (m_n, m_f)
                 nn = tree.near_slots
                 if g_cells is None:

@@ -158,7 +158,9 @@ class ShortestPathTree:
 def _tree(plan: FloorPlan, x: int, y: int) -> ShortestPathTree:
     w, h = plan.shape
     root = x * h + y
-    order, pred = breadth_first_order(plan.move_graph, root, directed=True, return_predecessors=True)
+    order, pred = breadth_first_order(
+        plan.move_graph, root, directed=True, return_predecessors=True
+    )
     order = order.astype(np.int32)
     pred = pred.astype(np.int32)
     if plan.is_open:  # the open grid: the number of moves is the Chebyshev distance

@@ -1,0 +1,316 @@
+"""Macro-actions past the horizon: goals on the free-cell graph and the EIG of the paths there.
+
+The pure functions behind ``eig-global`` (`planning.eig_global`, DESIGN §9 "Long horizons").
+A macro-action is a shortest path on the known map's motion graph (`planning.navigation`'s
+`ShortestPathTree`, scipy ``csgraph``) from the robot to one *goal* cell; it is valued by the
+same two terms as the local H-step paths, over the whole path:
+
+* spatial EIG, exact (eq. 13): Σ_c h(p_c) − E_{k_c}(p_c), k_c the number of path cells that
+  see c in line of sight (THE visibility table, `world.visibility`) — as
+  `spatial_eig.spatial_eig_exact` counts it;
+* semantic EIG, the per-candidate decomposition of `planning.semantic_gain` (eq. 17): every
+  known candidate j gets G_j(m_j) for its query opportunities m_j along the path (the
+  distinct path cells that image it, in line of sight, within R_img, not already used) —
+  by distance (near: its own cell; far: 1 <= d <= R_img) under distance blur — and every
+  other free cell c the path images adds p_c · G_new(m_c), the discovery value, as
+  `semantic_eig.semantic_eig_path` sums it. Counts past the tables' k_max = H are clipped
+  there (the gains have saturated by then; a lower bound otherwise).
+
+Goals (`candidate_goals`, `cluster_goals`): a known candidate's own cell where its sharp
+look (d = 0, no distance blur on it) is still to be had — else its nearest unused viewpoint
+— valued by that one look; and, for each 8-connected cluster of *uncertain* free cells (a
+cell's one-look value α·Δ_sp + β·p·G_new at least the mean over the open free cells:
+`look_value_map`), its entry (the cluster cell fewest moves away: the frontier) and its
+centre (the cluster cell nearest its value-weighted centroid: the region). The proxies
+(one-look or cluster value per move) only pick the few goals valued exactly (`pick_goals`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from vlmsearch.belief.count import grid_weights
+from vlmsearch.belief.spatial import binary_entropy, expected_entropy_after_looks
+from vlmsearch.numerics import fdot, quantize
+from vlmsearch.planning.navigation import ShortestPathTree
+from vlmsearch.world.grid import Cell
+from vlmsearch.world.visibility import Visibility
+
+__all__ = [
+    "GOAL_KINDS",
+    "MacroGoal",
+    "candidate_goals",
+    "cluster_goals",
+    "look_value_map",
+    "path_gains",
+    "pick_goals",
+    "viewpoints",
+]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+#: Goal kinds, in tie-break order.
+GOAL_KINDS = ("candidate", "frontier", "region")
+
+
+@dataclass(frozen=True)
+class MacroGoal:
+    """A goal cell of a macro-action, its kind (`GOAL_KINDS`) and its ranking proxy."""
+
+    cell: Cell
+    kind: str
+    proxy: float  # value of the look (candidate) or of the cluster, bits, before / moves
+
+
+def _offset_index(dx: IntArray, dy: IntArray, radius: int) -> IntArray:
+    """Index of offset (dx, dy) in `world.sensor.footprint_offsets(radius)` (x-major)."""
+    return (dx + radius) * (2 * radius + 1) + (dy + radius)
+
+
+def viewpoints(
+    vis: Visibility, cell: Cell, image_radius: int, used: frozenset[Cell]
+) -> tuple[IntArray, NDArray[np.bool_]]:
+    """(n, 2) free cells from which the camera images `cell` (in view, within R_img), not
+    in `used`, x-major; and whether each is the cell itself (a near, sharp look)."""
+    r = vis.radius
+    w, h = vis.plan.shape
+    span = np.arange(-image_radius, image_radius + 1)
+    dx, dy = (a.ravel() for a in np.meshgrid(span, span, indexing="ij"))
+    vx, vy = int(cell[0]) - dx, int(cell[1]) - dy  # the viewpoint sees offset (dx, dy)
+    on = (vx >= 0) & (vx < w) & (vy >= 0) & (vy < h)
+    vx, vy, dx, dy = vx[on], vy[on], dx[on], dy[on]
+    ok = vis.mask[vx, vy, _offset_index(dx, dy, r)]
+    if used:
+        ok &= np.array([(int(a), int(b)) not in used for a, b in zip(vx, vy, strict=True)])
+    cells = np.stack([vx[ok], vy[ok]], axis=1).astype(np.int64)
+    return cells, (dx[ok] == 0) & (dy[ok] == 0)
+
+
+def look_value_map(
+    d_sp: FloatArray | None,
+    p: FloatArray,
+    g_new_first: float,
+    alpha: float,
+    beta: float,
+    open_cells: NDArray[np.bool_],
+) -> FloatArray:
+    """(W, H) value of one more look at each open cell: α·Δ_sp (the exact gain of a first
+    look, `spatial_eig.spatial_marginal_table` row 0) + β·p·G_new(one look); 0 elsewhere."""
+    v = beta * g_new_first * p
+    if d_sp is not None and alpha > 0:
+        v = v + alpha * d_sp
+    return np.where(open_cells, v, 0.0)
+
+
+def uncertain_cells(value: FloatArray, open_cells: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """Open cells whose one-look value is at least the mean over the open cells (quantized
+    comparison: at the start every cell ties and all are uncertain)."""
+    n = int(open_cells.sum())
+    if n == 0:
+        return np.zeros_like(open_cells)
+    mean = float(value[open_cells].sum()) / n
+    return open_cells & (quantize(value) >= quantize(mean)) & (value > 0)
+
+
+def candidate_goals(
+    cells: Sequence[Cell],
+    views: Sequence[tuple[IntArray, NDArray[np.bool_]]],
+    look_gain: FloatArray,
+    tree: ShortestPathTree,
+) -> list[MacroGoal]:
+    """One goal per known candidate with a look to be had: its own cell when unused (the
+    sharp look), else its nearest unused viewpoint (first in BFS order). `views[j]` are
+    candidate j's unused viewpoints (`viewpoints`); `look_gain[j]` = (value of a near look,
+    of a far look), already weighted."""
+    out = []
+    h = tree.hops.shape[1]
+    rank: NDArray[np.int64] | None = None
+    for j, c in enumerate(cells):
+        vp, near = views[j]
+        if len(vp) == 0:
+            continue
+        if near.any():
+            goal, value = (int(c[0]), int(c[1])), float(look_gain[j, 0])
+        else:
+            if rank is None:
+                rank = np.full(tree.hops.size, np.iinfo(np.int64).max, dtype=np.int64)
+                rank[tree.order] = np.arange(len(tree.order))
+            k = int(np.argmin(rank[vp[:, 0] * h + vp[:, 1]]))
+            goal, value = (int(vp[k, 0]), int(vp[k, 1])), float(look_gain[j, 1])
+        if np.isfinite(tree.hops[goal]) and quantize(value) > 0:
+            out.append(MacroGoal(goal, "candidate", value))
+    return out
+
+
+def cluster_goals(
+    value: FloatArray, uncertain: NDArray[np.bool_], tree: ShortestPathTree
+) -> list[MacroGoal]:
+    """Entry and centre of every 8-connected cluster of uncertain cells (module docstring).
+
+    Entry: the cluster's reachable cell first in BFS order (fewest moves); centre: its
+    reachable cell nearest the value-weighted centroid (Euclidean; ties x-major). Both
+    carry the cluster's value mass Σ value as their proxy; a centre equal to the entry is
+    listed once (as the entry).
+    """
+    reach = uncertain & np.isfinite(tree.hops)
+    labels, n = ndimage.label(reach, structure=np.ones((3, 3), dtype=bool))
+    if n == 0:
+        return []
+    flat = labels.ravel()
+    xs, ys = np.nonzero(reach)
+    lab = labels[xs, ys]
+    val = value[xs, ys]
+    mass = np.bincount(lab, weights=val, minlength=n + 1)
+    cx = np.bincount(lab, weights=val * xs, minlength=n + 1) / np.where(mass > 0, mass, 1.0)
+    cy = np.bincount(lab, weights=val * ys, minlength=n + 1) / np.where(mass > 0, mass, 1.0)
+    d2 = (xs - cx[lab]) ** 2 + (ys - cy[lab]) ** 2
+    centre = np.lexsort((d2, lab))  # per label: nearest the centroid, ties x-major (stable)
+    first_c = centre[np.flatnonzero(np.r_[True, np.diff(lab[centre]) != 0])]
+    in_order = flat[tree.order]
+    seen_lab, first = np.unique(in_order, return_index=True)
+    entry_node = {int(lb): int(tree.order[i]) for lb, i in zip(seen_lab, first, strict=True)}
+    h = value.shape[1]
+    out = []
+    for i in first_c:
+        lb = int(lab[i])
+        node = entry_node[lb]
+        entry = (node // h, node % h)
+        m = float(mass[lb])
+        out.append(MacroGoal(entry, "frontier", m))
+        c = (int(xs[i]), int(ys[i]))
+        if c != entry:
+            out.append(MacroGoal(c, "region", m))
+    return out
+
+
+def pick_goals(
+    candidates: list[MacroGoal],
+    clusters: list[MacroGoal],
+    tree: ShortestPathTree,
+    k: int,
+    min_moves: int,
+) -> list[MacroGoal]:
+    """The `k` goals valued exactly: reachable, more than `min_moves` moves away (past the
+    horizon), ranked by proxy per move (quantized; ties by kind, then cell). Candidates get
+    up to max(1, k // 2) slots, clusters the rest; a kind that has fewer passes its slots on.
+    """
+
+    def ranked(goals: list[MacroGoal]) -> list[MacroGoal]:
+        keep = [g for g in goals if tree.hops[g.cell] > min_moves]
+        uniq: dict[Cell, MacroGoal] = {}
+        for g in keep:
+            uniq.setdefault(g.cell, g)
+        keep = list(uniq.values())
+        if not keep:
+            return []
+        rate = quantize(np.array([g.proxy / float(tree.hops[g.cell]) for g in keep]))
+        kind = np.array([GOAL_KINDS.index(g.kind) for g in keep])
+        gx = np.array([g.cell[0] for g in keep])
+        gy = np.array([g.cell[1] for g in keep])
+        order = np.lexsort((gy, gx, kind, -rate))
+        return [keep[i] for i in order]
+
+    a, b = ranked(candidates), ranked(clusters)
+    n_a = min(len(a), max(1, k // 2) if b else k)
+    n_b = min(len(b), k - n_a)
+    n_a = min(len(a), k - n_b)
+    chosen = a[:n_a] + [g for g in b[:n_b] if g.cell not in {c.cell for c in a[:n_a]}]
+    return chosen
+
+
+def path_gains(
+    paths: Sequence[IntArray],
+    p: FloatArray,
+    vis: Visibility,
+    image_radius: int,
+    p_detect: float,
+    p_false_alarm: float,
+    known: Sequence[Cell],
+    known_views: Sequence[tuple[IntArray, NDArray[np.bool_]]],
+    g_known: FloatArray,
+    g_new: FloatArray,
+    near_max: int,
+    new_rows: tuple[FloatArray, tuple[float, ...]] | None = None,
+    spatial: bool = True,
+) -> tuple[FloatArray, FloatArray]:
+    """(I_sp, I_sem) of each path ((L_i, 2) cells, start excluded), bits (module docstring).
+
+    `known_views[j]` = candidate j's unused viewpoints and near flags (`viewpoints`);
+    `g_known` (N_t, k+1[, k+1]) and `g_new` (k+1[, k+1]) the thinned per-opportunity
+    tables (`SemanticGainModel.tables`), 2-D (near, far) under distance blur; `new_rows` =
+    (thinned G_new rows per grid occupancy, the grid) under an uncertain count. Sums run in
+    a fixed order (``np.bincount``, `numerics.fdot`): no BLAS.
+    """
+    n_paths = len(paths)
+    w, h = p.shape
+    n_cells = w * h
+    i_sp = np.zeros(n_paths)
+    i_sem = np.zeros(n_paths)
+    if n_paths == 0:
+        return i_sp, i_sem
+    lens = np.array([len(q) for q in paths], dtype=np.int64)
+    if lens.sum() == 0:
+        return i_sp, i_sem
+    pos = np.concatenate([np.asarray(q, dtype=np.int64).reshape(-1, 2) for q in paths])
+    pid = np.repeat(np.arange(n_paths), lens)
+    offsets = vis.offsets
+    rows = vis.mask[pos[:, 0], pos[:, 1]]  # (M, F) in view, line of sight
+    cells = pos[:, None, :] + offsets[None]
+    flat = cells[..., 0] * h + cells[..., 1]
+    key = pid[:, None] * n_cells + flat
+    pf = p.ravel()
+    if spatial:
+        counts = np.bincount(key[rows], minlength=n_paths * n_cells)
+        nz = np.flatnonzero(counts)
+        pk = pf[nz % n_cells]
+        after = expected_entropy_after_looks(pk, counts[nz], p_detect, p_false_alarm)
+        gain = binary_entropy(pk) - after
+        i_sp = np.bincount(nz // n_cells, weights=gain, minlength=n_paths)
+    split = g_new.ndim == 2
+    k_max = g_new.shape[0] - 1
+    # semantic, known candidates: opportunities at their unused viewpoints along each path
+    pos_key = pid * n_cells + pos[:, 0] * h + pos[:, 1]
+    on_path = np.zeros(n_paths * n_cells, dtype=bool)
+    on_path[pos_key] = True
+    for j, (vp, near) in enumerate(known_views):
+        if len(vp) == 0:
+            continue
+        hit = on_path.reshape(n_paths, n_cells)[:, vp[:, 0] * h + vp[:, 1]]  # (P, n_vp)
+        n_near = (hit & near[None]).sum(axis=1)
+        n_far = (hit & ~near[None]).sum(axis=1)
+        if split:
+            nn = np.minimum(n_near, near_max)
+            i_sem += g_known[j][nn, np.minimum(n_far, k_max - nn)]
+        else:
+            i_sem += g_known[j][np.minimum(n_near + n_far, k_max)]
+    # semantic, discoveries: every other free cell the camera images along the path
+    cam = np.abs(offsets).max(axis=1) <= image_radius
+    ckey = key[:, cam][rows[:, cam]]
+    looks = np.bincount(ckey, minlength=n_paths * n_cells)
+    if known:
+        kc = np.array([int(c[0]) * h + int(c[1]) for c in known], dtype=np.int64)
+        looks.reshape(n_paths, n_cells)[:, kc] = 0  # a known candidate is not a discovery
+    nz = np.flatnonzero(looks)
+    if nz.size:
+        c = nz % n_cells
+        n_near = on_path[nz].astype(np.int64)  # the path passes the cell itself (once)
+        n_far = looks[nz] - n_near
+        if split:
+            nn = np.minimum(n_near, near_max)
+            idx: tuple[IntArray, ...] = (nn, np.minimum(n_far, k_max - nn))
+        else:
+            idx = (np.minimum(n_near + n_far, k_max),)
+        if new_rows is None:
+            g = g_new[idx]
+        else:
+            table, grid = new_rows
+            wts = grid_weights(pf[c], grid)  # (n, G)
+            g = fdot(wts, table[(slice(None), *idx)].T, -1)
+        i_sem += np.bincount(nz // n_cells, weights=pf[c] * g, minlength=n_paths)
+    return i_sp, i_sem
