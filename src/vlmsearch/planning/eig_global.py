@@ -7,9 +7,10 @@ a shortest path on the known map's free-cell graph (`navigation.path_tree`, scip
 a cluster of uncertain cells (a frontier) or its centre (a region), `planning.macro` —
 each valued by the same α·I_sp + β·I_sem over the whole path (exact spatial EIG with line
 of sight, the semantic decomposition of `planning.semantic_gain`), per move of travel. A
-macro-action whose rate beats the local rate (quantized; ties: local, then the first goal
-in `macro.pick_goals` order) gives the move: the first cell of its path. It replans every
-step, so a goal is only followed while it stays the best use of the next moves.
+macro-action whose rate beats (1 + ``margin``) × the local rate (quantized; ties: local,
+then the first goal in `macro.pick_goals` order) gives the move: the first cell of its
+path. It replans every step; the goal being followed stays valued (even within H) and
+needs only to match the local rate, so the robot does not dither at the switch.
 
 When no macro-action is worth the trip (or none exists: nothing uncertain past the
 horizon, the robot's free region smaller than H + 1 moves) the move is ``eig``'s, bit for
@@ -26,6 +27,7 @@ counts past the tables' k_max = H are clipped (a lower bound). In a team (``team
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -68,6 +70,10 @@ class GlobalEIGPlanner(EIGPlanner):
     goals:
         Goals valued exactly per step, K in [1, 64] (candidates' sharp looks, frontier
         and region goals; `macro.pick_goals`).
+    margin:
+        A macro-action replaces the local move only when its rate exceeds (1 + margin) ×
+        the local rate; the goal being followed needs only to match the local rate
+        (hysteresis: no dithering at the switch). Finite, >= 0.
     horizon:
         The local search's H; None (always, in a run) reads ``search.horizon``.
     semantic_samples:
@@ -104,6 +110,7 @@ class GlobalEIGPlanner(EIGPlanner):
             "alpha": self.alpha,
             "beta": self.beta,
             "goals": self.goals,
+            "margin": self.margin,
             "horizon": self.horizon,
             "semantic_samples": self.semantic_samples,
         }
@@ -113,17 +120,23 @@ class GlobalEIGPlanner(EIGPlanner):
         alpha: float = 0.5,
         beta: float = 0.5,
         goals: int = 8,
+        margin: float = 0.25,
         horizon: int | None = None,
         semantic_samples: int = 2048,
     ) -> None:
         if isinstance(goals, bool) or not isinstance(goals, int) or not 1 <= goals <= MAX_GOALS:
             raise ConfigError(f"goals must be an integer in [1, {MAX_GOALS}], got {goals!r}")
+        bad = isinstance(margin, bool) or not isinstance(margin, int | float)
+        if bad or not math.isfinite(margin) or margin < 0:
+            raise ConfigError(f"margin must be a finite number >= 0, got {margin!r}")
         super().__init__(alpha, beta, horizon, "exact", 64, semantic_samples)
         self.goals = int(goals)
+        self.margin = float(margin)
 
     def reset(self) -> None:
         super().reset()
         self._views: dict[tuple[object, ...], tuple[Any, Any]] = {}
+        self._goal: Cell | None = None  # the goal being followed (hysteresis)
 
     # -- macro-actions --------------------------------------------------------------------
 
@@ -189,7 +202,7 @@ class GlobalEIGPlanner(EIGPlanner):
             for c, u in zip(known, used, strict=True)
         ]
         cands = candidate_goals(known, views, look, tree)
-        goals = pick_goals(cands, clusters, tree, self.goals, h)
+        goals = pick_goals(cands, clusters, tree, self.goals, h, self._goal)
         if not goals:
             return [], [], empty, empty, empty
         paths = [tree.path_to(g.cell) for g in goals]
@@ -224,9 +237,22 @@ class GlobalEIGPlanner(EIGPlanner):
         if goals:
             lens = np.array([len(q) for q in paths], dtype=np.float64)
             rate = value / lens
+            need = np.array(
+                [
+                    rate_local
+                    if g.cell == self._goal
+                    else rate_local + self.margin * abs(rate_local)
+                    for g in goals
+                ]
+            )
+            ok = quantize(rate) > quantize(need)
+            ok |= np.array([g.cell == self._goal for g in goals]) & (
+                quantize(rate) >= quantize(need)
+            )
             k = argmax_first(rate)
             info["rate_global"] = float(rate[k])
-            if quantize(rate[k]) > quantize(rate_local):
+            if ok.any():
+                k = argmax_first(rate, ok)
                 path = paths[k]
                 x0, y0 = view.position
                 move = (int(path[0, 0]) - int(x0), int(path[0, 1]) - int(y0))
@@ -245,7 +271,9 @@ class GlobalEIGPlanner(EIGPlanner):
                     }
                 )
                 shown = tuple((int(a), int(b)) for a, b in path[:h])
+                self._goal = g.cell if len(path) > 1 else None
                 return PlanResult(move, shown, info)
+        self._goal = None
         res = scores.plan_result(view.position, best, t0)
         info.update(res.info)
         info["mode"] = 0.0

@@ -172,9 +172,12 @@ def cluster_goals(
     d2 = (xs - cx[lab]) ** 2 + (ys - cy[lab]) ** 2
     centre = np.lexsort((d2, lab))  # per label: nearest the centroid, ties x-major (stable)
     first_c = centre[np.flatnonzero(np.r_[True, np.diff(lab[centre]) != 0])]
-    in_order = flat[tree.order]
-    seen_lab, first = np.unique(in_order, return_index=True)
-    entry_node = {int(lb): int(tree.order[i]) for lb, i in zip(seen_lab, first, strict=True)}
+    first = np.full(n + 1, np.iinfo(np.int64).max, dtype=np.int64)
+    rank = np.empty(flat.size, dtype=np.int64)
+    rank[tree.order] = np.arange(len(tree.order))
+    cell_flat = xs * value.shape[1] + ys
+    np.minimum.at(first, lab, rank[cell_flat])  # the cluster's cell first in BFS order
+    entry_node = {int(lb): int(tree.order[first[lb]]) for lb in np.unique(lab)}
     h = value.shape[1]
     out = []
     for i in first_c:
@@ -195,11 +198,19 @@ def pick_goals(
     tree: ShortestPathTree,
     k: int,
     min_moves: int,
+    keep: Cell | None = None,
 ) -> list[MacroGoal]:
     """The `k` goals valued exactly: reachable, more than `min_moves` moves away (past the
     horizon), ranked by proxy per move (quantized; ties by kind, then cell). Candidates get
     up to max(1, k // 2) slots, clusters the rest; a kind that has fewer passes its slots on.
+    The goal at `keep` (the one being followed), while still in the pool and at least one
+    move away, is listed first whatever its distance, and takes one of the `k` slots.
     """
+    kept = [g for g in (*candidates, *clusters) if g.cell == keep and tree.hops[g.cell] >= 1]
+    if kept:
+        k -= 1
+        candidates = [g for g in candidates if g.cell != keep]
+        clusters = [g for g in clusters if g.cell != keep]
 
     def ranked(goals: list[MacroGoal]) -> list[MacroGoal]:
         keep = [g for g in goals if tree.hops[g.cell] > min_moves]
@@ -221,7 +232,7 @@ def pick_goals(
     n_b = min(len(b), k - n_a)
     n_a = min(len(a), k - n_b)
     chosen = a[:n_a] + [g for g in b[:n_b] if g.cell not in {c.cell for c in a[:n_a]}]
-    return chosen
+    return kept[:1] + chosen
 
 
 def path_gains(
