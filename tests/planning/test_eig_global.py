@@ -1,0 +1,317 @@
+"""``eig-global``: the EIG planner plus macro-actions past the horizon (issue 28).
+
+It is ``eig`` whenever no macro-action beats the local rate; it heads for a far candidate
+whose sharp look is worth the trip, along a csgraph shortest path on a map with walls;
+its macro-actions are valued by the exact references (`spatial_eig_exact`,
+`semantic_eig_path`, both with line of sight); it moves only as the map allows, is
+deterministic, refuses bad parameters in one line and runs in a study and in a team.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vlmsearch.belief import SemanticBelief, SpatialBelief
+from vlmsearch.cli import main
+from vlmsearch.config import BlurConfig, SensorConfig, get_preset
+from vlmsearch.episode import run_episode
+from vlmsearch.errors import ConfigError
+from vlmsearch.planning import (
+    AgentView,
+    EIGPlanner,
+    GlobalEIGPlanner,
+    SemanticState,
+    make_planner,
+    semantic_eig_path,
+    spatial_eig_exact,
+)
+from vlmsearch.planning.macro import path_gains, viewpoints
+from vlmsearch.planning.navigation import hops_from, path_tree
+from vlmsearch.planning.semantic_gain import SemanticGainModel
+from vlmsearch.study.conditions import parse_condition
+from vlmsearch.world import PAPER_VOCABULARY, parse_description
+from vlmsearch.world.floorplan import FloorPlan
+from vlmsearch.world.visibility import visibility
+
+DESC = parse_description("red striped triangle", PAPER_VOCABULARY)
+PAPER_SENSOR = SensorConfig(p_detect=0.6)
+PAPER_BLUR = BlurConfig(distance_slope=0.6)
+
+
+def explored_view(  # type: ignore[no-untyped-def]
+    model,
+    shape: tuple[int, int],
+    position: tuple[int, int],
+    candidate: tuple[int, int] | None,
+    *,
+    plan: FloorPlan | None = None,
+    p_rest: float = 1e-6,
+    horizon: int = 5,
+) -> AgentView:
+    """Everything explored (p = `p_rest`); one ambiguous known candidate (flat answers),
+    imaged once from a neighbouring cell, never from its own."""
+    free = np.ones(shape, dtype=bool) if plan is None else plan.free
+    prior = np.where(free, p_rest, 0.0)
+    queried = {}
+    sem = SemanticBelief(PAPER_VOCABULARY, DESC, 10, model.weight)
+    if candidate is not None:
+        prior[candidate] = 0.99
+        flat = {f.name: np.full(f.k, 1.0 / f.k) for f in PAPER_VOCABULARY}
+        sem.update(candidate, flat, 0.5)
+        queried[candidate] = frozenset({(candidate[0] + 1, candidate[1])})
+    return AgentView(
+        position=position,
+        shape=shape,
+        step=100,
+        spatial=SpatialBelief(shape, 10, 0.6, 0.02, prior=prior),
+        semantic=sem,
+        queried_from=queried,
+        sensor=PAPER_SENSOR,
+        observation_model=model,
+        horizon=horizon,
+        blur=PAPER_BLUR,
+        floor_plan=plan,
+    )
+
+
+def door_plan() -> FloorPlan:
+    """30 × 20: a wall at x = 10 with one door at y = 2."""
+    free = np.ones((30, 20), dtype=bool)
+    free[10, :] = False
+    free[10, 2] = True
+    return FloorPlan(free, name="door")
+
+
+# -- reduces to eig ----------------------------------------------------------------------------
+
+
+def test_is_eig_when_nothing_far_beats_the_local_rate(obs_model) -> None:  # type: ignore[no-untyped-def]
+    """Unexplored mass only within reach of the local search, nothing beyond: eig's move."""
+    shape = (30, 30)
+    view = explored_view(obs_model, shape, (15, 15), None)
+    p = np.full(shape, 1e-6)
+    p[13:20, 12:19] = 0.03  # worth looking at, all within H = 5 moves
+    view = dataclasses.replace(view, spatial=SpatialBelief(shape, 10, 0.6, 0.02, prior=p))
+    glob = GlobalEIGPlanner().plan(view, np.random.default_rng(0))
+    local = EIGPlanner().plan(view, np.random.default_rng(0))
+    assert glob.info["mode"] == 0.0
+    assert glob.move == local.move and glob.path == local.path
+    assert glob.info["score"] == local.info["score"]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_local_mode_is_eigs_move(obs_model, make_view, seed: int) -> None:  # type: ignore[no-untyped-def]
+    """On mid-episode beliefs: either the move is eig's, or a macro-action beat the local
+    rate by the margin."""
+    view = dataclasses.replace(make_view(obs_model, seed, shape=(24, 24)), blur=PAPER_BLUR)
+    glob = GlobalEIGPlanner().plan(view, np.random.default_rng(0))
+    local = EIGPlanner().plan(view, np.random.default_rng(0))
+    if glob.info["mode"] == 0.0:
+        assert glob.move == local.move and glob.path == local.path
+    else:
+        assert glob.info["rate_global"] > 1.25 * glob.info["rate_local"]
+
+
+def test_default_eig_is_untouched(obs_model, make_view) -> None:  # type: ignore[no-untyped-def]
+    """Planning with eig-global leaves eig's own plans as they were (shared caches)."""
+    view = make_view(obs_model, 3)
+    before = EIGPlanner().plan(view, np.random.default_rng(0))
+    GlobalEIGPlanner().plan(view, np.random.default_rng(0))
+    after = EIGPlanner().plan(view, np.random.default_rng(0))
+    assert before.move == after.move and before.info["score"] == after.info["score"]
+
+
+# -- past the horizon --------------------------------------------------------------------------
+
+
+def test_goes_for_a_far_ambiguous_candidate(obs_model) -> None:  # type: ignore[no-untyped-def]
+    """One ambiguous candidate 15 cells away, nothing nearby: eig sees nothing worth a move;
+    eig-global walks to the candidate's own cell for the sharp look."""
+    shape = (40, 30)
+    cand = (25, 15)
+    pos = (10, 15)
+    view = explored_view(obs_model, shape, pos, cand)
+    local = EIGPlanner().plan(view, np.random.default_rng(0))
+    assert local.info["score"] < 1e-3  # past eig's horizon
+    planner = GlobalEIGPlanner()
+    moves = 0
+    while True:
+        res = planner.plan(view, np.random.default_rng(0))
+        if res.info["mode"] == 0.0:
+            break
+        assert res.info["goal_kind"] == 0.0 and (res.info["goal_x"], res.info["goal_y"]) == cand
+        assert res.info["rate_global"] > 0.0
+        pos = (pos[0] + res.move[0], pos[1] + res.move[1])
+        view = dataclasses.replace(view, position=pos)
+        moves += 1
+        assert moves < 30
+    # followed to the end: the goal being followed keeps its macro-action within H
+    assert pos == cand or max(abs(pos[0] - cand[0]), abs(pos[1] - cand[1])) <= 5
+    assert moves >= 10
+
+
+def test_macro_path_is_a_shortest_path_through_the_door(obs_model) -> None:  # type: ignore[no-untyped-def]
+    plan = door_plan()
+    cand, start = (15, 15), (5, 15)
+    view = explored_view(obs_model, plan.shape, start, cand, plan=plan)
+    hops = hops_from(plan, start)
+    planner = GlobalEIGPlanner()
+    res = planner.plan(view, np.random.default_rng(0))
+    assert res.info["mode"] == 1.0 and res.info["goal_moves"] == hops[cand]
+    path = path_tree(plan, start).path_to(cand)
+    assert len(path) == hops[cand] > 5 + max(abs(cand[0] - start[0]), abs(cand[1] - start[1]))
+    prev = start
+    for c in map(tuple, path.tolist()):
+        assert plan.can_move(prev, (c[0] - prev[0], c[1] - prev[1]))
+        prev = c
+    assert prev == cand and res.path[0] == tuple(path[0]) and res.move == (
+        path[0][0] - start[0],
+        path[0][1] - start[1],
+    )
+    # each replanned step is one move closer along a shortest path
+    pos, d = start, hops[cand]
+    for _ in range(6):
+        res = planner.plan(dataclasses.replace(view, position=pos), np.random.default_rng(0))
+        pos = (pos[0] + res.move[0], pos[1] + res.move[1])
+        assert hops_from(plan, cand)[pos] == d - 1
+        d -= 1
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_macro_values_are_the_exact_references(obs_model, seed: int) -> None:  # type: ignore[no-untyped-def]
+    """path_gains = spatial_eig_exact and semantic_eig_path (line of sight, no blur)."""
+    rng = np.random.default_rng(seed)
+    free = rng.random((16, 14)) > 0.25
+    plan0 = FloorPlan(free)
+    start = plan0.nearest_free((8, 7))
+    plan = plan0.reachable_from(start)
+    sensor = SensorConfig()
+    p = rng.beta(0.6, 4.0, size=plan.shape) * plan.free
+    sem = SemanticBelief(PAPER_VOCABULARY, DESC, 12, obs_model.weight)
+    cells = [tuple(int(v) for v in c) for c in plan.free_cells()[rng.choice(plan.n_free, 3, False)]]
+    for c in cells:
+        sem.update(c, {f.name: rng.dirichlet(np.ones(f.k) * 2.0) for f in PAPER_VOCABULARY}, 0.6)
+    state = SemanticState.from_belief(sem, {c: frozenset({c}) for c in cells[:1]})
+    gain = SemanticGainModel.create(
+        obs_model, state.attributes, state.targets, 5, np.random.default_rng(0), n_samples=256
+    )
+    g_known, g_new = gain.tables(state, sensor.p_detect)
+    vis = visibility(plan, 1)
+    tree = path_tree(plan, start)
+    goals = [tuple(int(v) for v in c) for c in plan.free_cells()[:: max(1, plan.n_free // 6)]]
+    paths = [tree.path_to(g) for g in goals if np.isfinite(tree.hops[g]) and g != start]
+    views = [viewpoints(vis, c, 1, u) for c, u in zip(state.cells, state.queried_from, strict=True)]
+    i_sp, i_sem = path_gains(
+        paths, p, vis, 1, 0.9, 0.02, state.cells, views, g_known, g_new, 1, None
+    )
+    for k, path in enumerate(paths):
+        assert i_sp[k] == pytest.approx(spatial_eig_exact(p, path, 1, 0.9, 0.02, vis), abs=1e-9)
+        ref = semantic_eig_path(gain, state, p, path, 1, 0.9, False, vis)
+        assert i_sem[k] == pytest.approx(ref, abs=1e-9)
+
+
+# -- always feasible, deterministic -----------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_moves_are_feasible_on_random_maps(obs_model, seed: int) -> None:  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(seed)
+    plan0 = FloorPlan(rng.random((22, 18)) > 0.3)
+    pos = plan0.nearest_free((11, 9))
+    plan = plan0.reachable_from(pos)
+    cand = tuple(int(v) for v in plan.free_cells()[-1])
+    view = explored_view(obs_model, plan.shape, pos, cand, plan=plan, p_rest=0.02, horizon=3)
+    planner = GlobalEIGPlanner(goals=4)
+    vis = visibility(plan, 1)
+    for step in range(20):
+        view = dataclasses.replace(view, position=pos, step=step)
+        res = planner.plan(view, np.random.default_rng(step))
+        assert res.move != (0, 0) and plan.can_move(pos, res.move)
+        pos = (pos[0] + res.move[0], pos[1] + res.move[1])
+        cells = vis.cells(pos)
+        view.spatial.update(cells, np.zeros(len(cells), dtype=bool))
+
+
+def test_deterministic(obs_model, make_view) -> None:  # type: ignore[no-untyped-def]
+    view = dataclasses.replace(make_view(obs_model, 7, shape=(30, 30)), blur=PAPER_BLUR)
+    """Same view and seed, same plan (the answer draws are the planner's common random
+    numbers, drawn from its rng once, as eig's); same episode seed, same trajectory."""
+    a = GlobalEIGPlanner().plan(view, np.random.default_rng(1))
+    b = GlobalEIGPlanner().plan(view, np.random.default_rng(1))
+    strip = lambda r: {k: v for k, v in r.info.items() if k != "plan_ms"}  # noqa: E731
+    assert a.move == b.move and a.path == b.path and strip(a) == strip(b)
+    preset = get_preset("quick").with_overrides(search={"t_max": 40})
+    runs = [run_episode(preset, "eig-global", {}, 5, record_trace=True) for _ in range(2)]
+    assert [s.position for s in runs[0].trace or ()] == [s.position for s in runs[1].trace or ()]
+    assert runs[0].steps == runs[1].steps
+
+
+def test_no_goal_falls_back_to_local(obs_model) -> None:  # type: ignore[no-untyped-def]
+    """A free region smaller than the horizon: no goal past it; eig's move, said in info."""
+    free = np.zeros((12, 12), dtype=bool)
+    free[4:7, 4:7] = True
+    plan = FloorPlan(free)
+    view = explored_view(obs_model, plan.shape, (5, 5), None, plan=plan, p_rest=0.03)
+    res = GlobalEIGPlanner().plan(view, np.random.default_rng(0))
+    assert res.info["global_goals"] == 0.0 and res.info["mode"] == 0.0
+    assert res.move == EIGPlanner().plan(view, np.random.default_rng(0)).move
+
+
+# -- bad input, registry, studies, teams -------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "params",
+    [{"goals": 0}, {"goals": -2}, {"goals": 1.5}, {"goals": True}, {"goals": 65},
+     {"margin": -0.1}, {"margin": float("nan")}, {"alpha": 0, "beta": 0}, {"alpha": -1}],
+)  # fmt: skip
+def test_bad_parameters(params) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ConfigError):
+        make_planner("eig-global", **params)
+
+
+def test_condition_key_label_params() -> None:
+    c = parse_condition("eig-global")
+    assert (c.key, c.label) == ("eig-global-0.5-0.5", "EIG-Global (.5,.5)")
+    c = parse_condition("eig-global:0.25:0.75:goals=4")
+    assert c.key == "eig-global-0.25-0.75-goals=4" and c.label == "EIG-Global (.25,.75, goals=4)"
+    assert c.planner_params() == {
+        "alpha": 0.25,
+        "beta": 0.75,
+        "goals": 4,
+        "margin": 0.25,
+        "horizon": None,
+        "semantic_samples": 2048,
+    }
+    with pytest.raises(ConfigError):
+        parse_condition("eig-global:goals=0")
+
+
+def test_cli_bad_goal_budget_exits_2(capsys) -> None:  # type: ignore[no-untyped-def]
+    assert main(["episode", "--planner", "eig-global:goals=0", "--preset", "quick"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("vlmsearch: error:") and len(err.splitlines()) == 1
+
+
+def test_runs_in_a_study(tmp_path: Path) -> None:
+    out = tmp_path / "s"
+    args = ["study", "search", "--preset", "quick", "--set", "trials=1", "--set",
+            "search.t_max=30", "--conditions", "eig-global", "--out", str(out), "--no-progress"]  # fmt: skip
+    assert main(args) == 0
+    import pandas as pd
+
+    trials = pd.read_csv(out / "trials.csv")
+    assert set(trials["condition"]) == {"eig-global-0.5-0.5"} and len(trials) == 1
+
+
+@pytest.mark.parametrize("planning", ["coordinated", "independent"])
+def test_runs_in_a_team(planning: str) -> None:
+    preset = get_preset("quick").with_overrides(
+        team={"robots": 2, "planning": planning}, search={"t_max": 15}
+    )
+    res = run_episode(preset, "eig-global", {}, 3)
+    assert res.robots == 2 and res.steps <= 15
