@@ -13,6 +13,7 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from vlmsearch.belief import SemanticBelief, SpatialBelief
@@ -168,9 +169,14 @@ def test_macro_path_is_a_shortest_path_through_the_door(obs_model) -> None:  # t
     for c in map(tuple, path.tolist()):
         assert plan.can_move(prev, (c[0] - prev[0], c[1] - prev[1]))
         prev = c
-    assert prev == cand and res.path[0] == tuple(path[0]) and res.move == (
-        path[0][0] - start[0],
-        path[0][1] - start[1],
+    assert (
+        prev == cand
+        and res.path[0] == tuple(path[0])
+        and res.move
+        == (
+            path[0][0] - start[0],
+            path[0][1] - start[1],
+        )
     )
     # each replanned step is one move closer along a shortest path
     pos, d = start, hops[cand]
@@ -300,10 +306,9 @@ def test_cli_bad_goal_budget_exits_2(capsys) -> None:  # type: ignore[no-untyped
 def test_runs_in_a_study(tmp_path: Path) -> None:
     out = tmp_path / "s"
     args = ["study", "search", "--preset", "quick", "--set", "trials=1", "--set",
-            "search.t_max=30", "--conditions", "eig-global", "--out", str(out), "--no-progress"]  # fmt: skip
+            "search.t_max=30", "--conditions", "eig-global", "--out", str(out),
+            "--no-progress"]  # fmt: skip
     assert main(args) == 0
-    import pandas as pd
-
     trials = pd.read_csv(out / "trials.csv")
     assert set(trials["condition"]) == {"eig-global-0.5-0.5"} and len(trials) == 1
 

@@ -144,7 +144,7 @@ class GlobalEIGPlanner(EIGPlanner):
         """Δ_sp of a first look at every cell: row 0 of the cached eq. 13 table (`eig`)."""
         if self.alpha <= 0 or self._sp_table is None or self._sp_key is None:
             return None
-        pad = int(self._sp_key[2])
+        pad = int(self._sp_key[2])  # type: ignore[call-overload]
         w, hh = view.shape
         return self._sp_table[0, pad : pad + w, pad : pad + hh]
 

@@ -282,7 +282,7 @@ def path_gains(
         pk = pf[nz % n_cells]
         after = expected_entropy_after_looks(pk, counts[nz], p_detect, p_false_alarm)
         gain = binary_entropy(pk) - after
-        i_sp = np.bincount(nz // n_cells, weights=gain, minlength=n_paths)
+        i_sp = np.bincount(nz // n_cells, weights=gain, minlength=n_paths).astype(np.float64)
     split = g_new.ndim == 2
     k_max = g_new.shape[0] - 1
     # semantic, known candidates: opportunities at their unused viewpoints along each path
@@ -322,6 +322,6 @@ def path_gains(
         else:
             table, grid = new_rows
             wts = grid_weights(pf[c], grid)  # (n, G)
-            g = fdot(wts, table[(slice(None), *idx)].T, -1)
+            g = fdot(wts, np.moveaxis(table, 0, -1)[idx], -1)
         i_sem += np.bincount(nz // n_cells, weights=pf[c] * g, minlength=n_paths)
     return i_sp, i_sem

@@ -179,10 +179,10 @@ def _tree(plan: FloorPlan, x: int, y: int) -> ShortestPathTree:
         sizes = np.diff(np.asarray(bounds))
         hops = np.full(w * h, np.inf)
         hops[order] = np.repeat(np.arange(len(sizes), dtype=np.float64), sizes)
-    hops = hops.reshape(w, h)
-    for a in (hops, pred, order):
+    field: FloatArray = hops.reshape(w, h)
+    for a in (field, pred, order):
         a.flags.writeable = False
-    return ShortestPathTree((x, y), hops, pred, order)
+    return ShortestPathTree((x, y), field, pred, order)
 
 
 def path_tree(plan: FloorPlan, cell: Cell) -> ShortestPathTree:
