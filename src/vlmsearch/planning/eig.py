@@ -71,6 +71,7 @@ from vlmsearch.belief.spatial import bernoulli_update, binary_entropy
 from vlmsearch.errors import ConfigError
 from vlmsearch.numerics import fdot, quantize
 from vlmsearch.planning.base import AgentView, PlanResult, register_planner
+from vlmsearch.planning.bnb import BNB_MAX_HORIZON, BnBResult, best_sequence
 from vlmsearch.planning.distance_blur import DistanceBlur
 from vlmsearch.planning.path_scores import (
     CHUNK_BITS,
@@ -80,7 +81,7 @@ from vlmsearch.planning.path_scores import (
     field_bits,
     max_tracked,
 )
-from vlmsearch.planning.paths import MAX_HORIZON, feasible_sequences
+from vlmsearch.planning.paths import MAX_HORIZON, MOVE_OFFSETS, feasible_sequences
 from vlmsearch.planning.query_policy import budget_window_losses, first_look
 from vlmsearch.planning.semantic_gain import SemanticGainModel
 from vlmsearch.planning.semantic_state import SemanticState
@@ -96,6 +97,9 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+
+#: The path searches of `EIGPlanner` and the largest horizon each plans with.
+SEARCHES = {"enumerate": MAX_HORIZON, "bnb": BNB_MAX_HORIZON}
 
 
 def expected_entropy_table_mc(
@@ -151,6 +155,21 @@ def _window(arr: NDArray[Any], origin: Cell, side: int) -> NDArray[Any]:
     return out
 
 
+def _padded(table: FloatArray) -> FloatArray:
+    """`table` with the sentinel slot (0) a look out of sight points at."""
+    return np.append(table, 0.0)
+
+
+def _open_moves(origin: Cell, side: int, shape: tuple[int, int]) -> NDArray[np.bool_]:
+    """(L*L, 8) the moves of `MOVE_OFFSETS` that stay on an open grid, per window cell."""
+    gx = np.arange(side)[:, None] + origin[0]
+    gy = np.arange(side)[None, :] + origin[1]
+    out = np.empty((side, side, 8), dtype=bool)
+    for m, (dx, dy) in enumerate(MOVE_OFFSETS):
+        out[:, :, m] = (gx + dx >= 0) & (gx + dx < shape[0]) & (gy + dy >= 0) & (gy + dy < shape[1])
+    return out.reshape(side * side, 8)
+
+
 @dataclass(frozen=True)
 class MapWindow:
     """What a known map changes in one plan: the planning window's walls and sight.
@@ -176,6 +195,31 @@ _WINDOW_CACHE: OrderedDict[tuple[object, ...], tuple[Any, ...]] = OrderedDict()
 _WINDOW_CACHE_BYTES = 64 * 2**20
 
 
+def _window_sight(
+    plan: FloorPlan, origin: Cell, side: int, r: int
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """(free (L, L), view (L*L, F)) of the planning window at `origin` (off the map: wall)."""
+    free = _window(plan.free, origin, side)
+    view = _window(visibility(plan, r).mask, origin, side).reshape(side * side, -1)
+    return free, view
+
+
+def _window_hidden(
+    plan: FloorPlan,
+    origin: Cell,
+    side: int,
+    r: int,
+    free: NDArray[np.bool_],
+    view: NDArray[np.bool_],
+) -> NDArray[np.bool_]:
+    """(L*L, F): free footprint cells of a free window pose that the pose does not see."""
+    pad = _window(plan.free, (origin[0] - r, origin[1] - r), side + 2 * r)
+    fov = footprint_offsets(r)
+    geo = np.stack([pad[r + dx : r + dx + side, r + dy : r + dy + side] for dx, dy in fov], -1)
+    hidden: NDArray[np.bool_] = geo.reshape(side * side, -1) & free.reshape(-1, 1) & ~view
+    return hidden
+
+
 def map_window(plan: FloorPlan, position: Cell, tree: PathTree) -> MapWindow:
     """The `MapWindow` of a plan from `position` on `plan` (cached per window free mask).
 
@@ -186,8 +230,7 @@ def map_window(plan: FloorPlan, position: Cell, tree: PathTree) -> MapWindow:
     side, c0, r = tree.side, tree.centre, tree.radius
     x0, y0 = int(position[0]), int(position[1])
     origin = (x0 - c0, y0 - c0)
-    free = _window(plan.free, origin, side)
-    view = _window(visibility(plan, r).mask, origin, side).reshape(side * side, -1)
+    free, view = _window_sight(plan, origin, side, r)
     key = (
         tree.horizon,
         r,
@@ -202,10 +245,7 @@ def map_window(plan: FloorPlan, position: Cell, tree: PathTree) -> MapWindow:
         return MapWindow(free, view, *hit)
     moves = _window(plan.move_table, origin, side).reshape(side * side, -1)
     feasible = window_feasible(tree, moves)
-    pad = _window(plan.free, (origin[0] - r, origin[1] - r), side + 2 * r)
-    fov = footprint_offsets(r)
-    geo = np.stack([pad[r + dx : r + dx + side, r + dy : r + dy + side] for dx, dy in fov], -1)
-    hidden = geo.reshape(side * side, -1) & free.reshape(-1, 1) & ~view
+    hidden = _window_hidden(plan, origin, side, r, free, view)
     hidden_pose: NDArray[np.bool_] = np.asarray(hidden.any(axis=1))
     needed = any(
         bool((hidden_pose[lv.pos] & f).any()) for lv, f in zip(tree.levels, feasible, strict=True)
@@ -240,6 +280,11 @@ class EIGPlanner:
         "exact" (default, closed-form eq. 13) or "mc" (eq. 16 rollouts, `mc_samples` maps).
     semantic_samples:
         Monte Carlo samples of future VLM answers per candidate (common random numbers).
+    search:
+        "enumerate" (default): score all 8^H sequences through the prefix tree, H <= 7;
+        "bnb": branch and bound over prefixes (`planning.bnb`), the same path and score
+        wherever enumeration runs, H <= 10 (docs/long_horizon.md). A team's claim-aware
+        twin (`planning.coordinated`) enumerates only.
     """
 
     name = "eig"
@@ -274,6 +319,7 @@ class EIGPlanner:
             "spatial": self.spatial,
             "mc_samples": self.mc_samples,
             "semantic_samples": self.semantic_samples,
+            "search": self.search,
         }
 
     def __init__(
@@ -284,6 +330,7 @@ class EIGPlanner:
         spatial: str = "exact",
         mc_samples: int = 64,
         semantic_samples: int = 2048,
+        search: str = "enumerate",
     ) -> None:
         for label, v in (("alpha", alpha), ("beta", beta)):
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
@@ -294,8 +341,13 @@ class EIGPlanner:
             raise ConfigError("alpha and beta cannot both be 0")
         if spatial not in ("exact", "mc"):
             raise ConfigError(f"spatial must be 'exact' or 'mc', got {spatial!r}")
-        if horizon is not None and not (isinstance(horizon, int) and 1 <= horizon <= MAX_HORIZON):
-            raise ConfigError(f"horizon must be an integer in [1, {MAX_HORIZON}], got {horizon!r}")
+        if search not in SEARCHES:
+            raise ConfigError(f"search must be 'enumerate' or 'bnb', got {search!r}")
+        top = SEARCHES[search]
+        if horizon is not None and not (isinstance(horizon, int) and 1 <= horizon <= top):
+            raise ConfigError(
+                f"horizon must be an integer in [1, {top}] for search={search}, got {horizon!r}"
+            )
         if mc_samples < 1 or semantic_samples < 2:
             raise ConfigError("mc_samples must be >= 1 and semantic_samples >= 2")
         self.alpha = float(alpha)
@@ -304,7 +356,13 @@ class EIGPlanner:
         self.spatial = spatial
         self.mc_samples = int(mc_samples)
         self.semantic_samples = int(semantic_samples)
+        self.search = search
         self.reset()
+
+    @property
+    def max_horizon(self) -> int:
+        """Largest H this planner plans with (`planning.base.check_horizon`)."""
+        return SEARCHES[self.search]
 
     def reset(self) -> None:
         self._gain: SemanticGainModel | None = None
@@ -366,22 +424,30 @@ class EIGPlanner:
 
     # -- scoring ------------------------------------------------------------------------------
 
-    def _tables(self, view: AgentView, h: int, rng: np.random.Generator) -> PlanTables:
+    def _tables(
+        self,
+        view: AgentView,
+        h: int,
+        rng: np.random.Generator,
+        tree: PathTree | None = None,
+        mw: MapWindow | None = None,
+    ) -> PlanTables:
+        """The plan's gain tables; `tree` and `mw` given (the branch-and-bound search): a
+        tree without levels and the map window's free cells and sight (None: the open grid)."""
         r = int(view.sensor.radius)
         ri = int(view.sensor.imaging_radius)
         dist = DistanceBlur.from_config(view.blur, ri) if self.beta > 0 else None
         split = dist is not None
-        tree = path_tree(h, r, bool(view.requery_same_cell), ri, by_distance=split)
+        plan = view.floor_plan
+        if tree is None:
+            tree = path_tree(h, r, bool(view.requery_same_cell), ri, by_distance=split)
+            if plan is not None and not plan.is_open:  # walls: feasibility and line of sight
+                self._check_plan(view)
+                mw = map_window(plan, view.position, tree)
         side, c0 = tree.side, tree.centre
         n_cells = side * side
         x0, y0 = view.position
         p_d, p_fa = view.sensor.p_detect, view.sensor.p_false_alarm
-        plan = view.floor_plan
-        mw: MapWindow | None = None
-        if plan is not None and not plan.is_open:  # walls: feasibility and line of sight
-            if plan.shape != tuple(view.shape):
-                raise ConfigError(f"floor plan {plan.shape} does not match the grid {view.shape}")
-            mw = map_window(plan, view.position, tree)
         t_sp = np.zeros(tree.table_shape)
         t_sem = np.zeros(tree.table_shape)
         if self.alpha > 0:
@@ -488,6 +554,12 @@ class EIGPlanner:
         )
 
     @staticmethod
+    def _check_plan(view: AgentView) -> None:
+        plan = view.floor_plan
+        if plan is not None and plan.shape != tuple(view.shape):
+            raise ConfigError(f"floor plan {plan.shape} does not match the grid {view.shape}")
+
+    @staticmethod
     def _new_by_cell(
         gain: SemanticGainModel,
         state: SemanticState,
@@ -563,8 +635,13 @@ class EIGPlanner:
     def score_paths(self, view: AgentView, rng: np.random.Generator) -> PathScores:
         """Score every move sequence from the robot's cell (eq. 15); infeasible ones are masked."""
         h = self.horizon if self.horizon is not None else int(view.horizon)
+        if self.search != "enumerate":
+            raise ConfigError("score_paths scores every path: it needs search='enumerate'")
         if h > MAX_HORIZON:
-            raise ConfigError(f"the EIG planner enumerates paths up to H = {MAX_HORIZON}")
+            raise ConfigError(
+                f"H = {h} is out of range for the chosen search: enumeration plans up to "
+                f"H = {MAX_HORIZON}; use eig:search=bnb (up to H = {BNB_MAX_HORIZON})"
+            )
         tabs = self._tables(view, h, rng)
         flat = self.alpha * tabs.t_sp + self.beta * tabs.t_sem
         n_k = tabs.g_known.shape[0]
@@ -590,8 +667,69 @@ class EIGPlanner:
         )
         return PathScores(score, feasible, h, tabs)
 
+    def search_best(
+        self, view: AgentView, rng: np.random.Generator
+    ) -> tuple[BnBResult, PlanTables]:
+        """The best sequence by branch and bound (`planning.bnb`) and the plan's tables."""
+        h = self.horizon if self.horizon is not None else int(view.horizon)
+        if not 1 <= h <= BNB_MAX_HORIZON:
+            raise ConfigError(
+                f"H = {h} is out of range for the chosen search: bnb plans up to "
+                f"H = {BNB_MAX_HORIZON}"
+            )
+        r = int(view.sensor.radius)
+        ri = int(view.sensor.imaging_radius)
+        split = self.beta > 0 and DistanceBlur.from_config(view.blur, ri) is not None
+        tree = PathTree(h, r, bool(view.requery_same_cell), (), ri, split)  # no levels
+        side, c0 = tree.side, tree.centre
+        x0, y0 = view.position
+        origin = (x0 - c0, y0 - c0)
+        plan = view.floor_plan
+        mw: MapWindow | None = None
+        hidden: NDArray[np.bool_] | None = None
+        if plan is not None and not plan.is_open:
+            self._check_plan(view)
+            free, seen = _window_sight(plan, origin, side, r)
+            hidden = _window_hidden(plan, origin, side, r, free, seen)
+            moves = _window(plan.move_table, origin, side).reshape(side * side, -1)
+            mw = MapWindow(free, seen, np.ones(0, dtype=bool), None)
+        else:
+            moves = _open_moves(origin, side, tuple(view.shape))
+        tabs = self._tables(view, h, rng, tree, mw)
+        return best_sequence(tabs, self.alpha, self.beta, moves, hidden), tabs
+
+    def _plan_bnb(self, view: AgentView, rng: np.random.Generator, t0: float) -> PlanResult:
+        res, tabs = self.search_best(view, rng)
+        if res.index is None:
+            return PlanResult((0, 0), info={"plan_ms": (time.perf_counter() - t0) * 1e3})
+        i_sp = i_sem = 0.0
+        t_sp, t_sem = _padded(tabs.t_sp), _padded(tabs.t_sem)  # a hidden look: the sentinel
+        for code, pn in zip(res.codes, res.pos_new, strict=True):  # as `PathScores.components`
+            i_sp += float(t_sp[code].sum())
+            i_sem += float(t_sem[code].sum())
+            if tabs.t_step is not None:
+                i_sem += float(tabs.t_step[pn])
+        for j in range(tabs.g_known.shape[0]):
+            c = res.counts[j]
+            i_sem += float(
+                tabs.g_known[j, c[0], c[1]] if tabs.tree.by_distance else tabs.g_known[j, c]
+            )
+        x0, y0 = view.position
+        path = tuple((int(x0 + dx), int(y0 + dy)) for dx, dy in res.offsets)
+        first = MOVE_OFFSETS[res.index // 8 ** (tabs.tree.horizon - 1)]
+        info = {
+            "I_sp": i_sp,
+            "I_sem": i_sem,
+            "score": res.score,
+            "plan_ms": (time.perf_counter() - t0) * 1e3,
+            "bnb_nodes": float(res.nodes),
+        }
+        return PlanResult((int(first[0]), int(first[1])), path, info)
+
     def plan(self, view: AgentView, rng: np.random.Generator) -> PlanResult:
         t0 = time.perf_counter()
+        if self.search == "bnb":
+            return self._plan_bnb(view, rng, t0)
         scores = self.score_paths(view, rng)
         if not scores.feasible.any():
             return PlanResult((0, 0), info={"plan_ms": (time.perf_counter() - t0) * 1e3})
