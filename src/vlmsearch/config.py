@@ -90,6 +90,9 @@ MAX_ROBOTS = 64
 #: Most (path, step, footprint cell) entries the EIG planner scores at once, 8^H · H ·
 #: (2R + 1)^2 (~20 bytes each: 200 M ≈ 4 GB; horizon 7 with radius 4 needed over 11 GB).
 MAX_PLAN_ELEMENTS = 200_000_000
+#: Largest ``search.horizon``: the branch-and-bound search's (`planning.bnb`); enumeration
+#: plans up to 7 (a run with a planner that cannot plan that far stops at its start).
+MAX_SEARCH_HORIZON = 10
 
 
 def check_int(value: Any, name: str, lo: int, hi: int | None = None) -> None:
@@ -327,9 +330,10 @@ class SearchConfig:
 
     def __post_init__(self) -> None:
         check_count_specs(self.candidate_count, self.count_prior)
-        # 8^7 paths is the planner's limit (planning.paths.MAX_HORIZON; H = 7 needs ~2 GB
-        # and ~75 ms per plan, H = 5 ~1.5 ms).
-        check_int(self.horizon, "search.horizon", 1, 7)
+        # 8^7 paths is enumeration's limit (planning.paths.MAX_HORIZON; H = 7 needs ~2 GB
+        # and ~75 ms per plan, H = 5 ~1.5 ms); H = 8..10 only with a planner that plans
+        # that far (eig:search=bnb, `planning.base.check_horizon` when a run starts).
+        check_int(self.horizon, "search.horizon", 1, MAX_SEARCH_HORIZON)
         _check(0.0 < self.eta < 1.0, "eta must be in (0, 1)")
         check_int(self.t_max, "search.t_max", 1, MAX_STEPS)
 
@@ -516,8 +520,8 @@ class Preset:
         check_int(self.trials, "trials", 1)
         hz, r = self.search.horizon, self.sensor.radius
         plan = 8**hz * hz * (2 * r + 1) ** 2  # the EIG planner's (path, step, footprint) scores
-        _check(
-            plan <= MAX_PLAN_ELEMENTS,
+        _check(  # enumeration only (H <= 7); the branch and bound keeps O(H · block) nodes
+            hz > 7 or plan <= MAX_PLAN_ELEMENTS,
             f"search.horizon={hz} with sensor.radius={r}: the EIG planner would score "
             f"8^{hz} paths x {hz} steps x {(2 * r + 1) ** 2} footprint cells ({plan / 1e6:.0f} M), "
             f"at most {MAX_PLAN_ELEMENTS // 10**6} M fit in memory; lower the horizon or radius",

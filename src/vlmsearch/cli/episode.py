@@ -65,7 +65,7 @@ def episode(
         None, callback=number(0.0), help="EIG semantic weight >= 0 (default 0.5)."
     ),
     horizon: int | None = typer.Option(
-        None, min=1, max=7, help="Planning horizon (default: preset). " + same_as("--horizon")
+        None, min=1, max=10, help="Planning horizon (default: preset). " + same_as("--horizon")
     ),
     seed: int = seed_option(0, "Episode seed (environment, sensor, images)."),
     interface: str | None = typer.Option(

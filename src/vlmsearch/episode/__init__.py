@@ -49,7 +49,12 @@ from vlmsearch.episode.result import (
     trace_records,
     write_trace,
 )
-from vlmsearch.planning.base import check_run_params, make_planner, parse_planner
+from vlmsearch.planning.base import (
+    check_horizon,
+    check_run_params,
+    make_planner,
+    parse_planner,
+)
 from vlmsearch.records import SINGLE_TRACE_VERSION, TRACE_VERSION, TraceHeader, map_entry
 from vlmsearch.team.agent import TeamAgent
 from vlmsearch.vlm.base import attribute_queries
@@ -95,9 +100,12 @@ def _start(
     def perception() -> Perception | None:
         return None if backend is None else Perception(backend, iface, queries, pool=query_pool)
 
+    planners = [make_planner(planner_name, **params) for _ in tasks]
+    for p in planners[:1]:  # every robot plans with the same planner
+        check_horizon(p, preset.search.horizon)
     team = TeamAgent(
         tasks,
-        [make_planner(planner_name, **params) for _ in tasks],
+        planners,
         team=preset.team,
         sensor=preset.sensor,
         search=preset.search,

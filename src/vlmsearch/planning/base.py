@@ -23,6 +23,7 @@ from vlmsearch.planning.query_policy import EveryView, QueryPolicy
 from vlmsearch.registry import Registry, parse_spec, signature_params
 
 __all__ = [
+    "check_horizon",
     "check_run_params",
     "parse_planner",
 ]
@@ -157,6 +158,32 @@ def check_run_params(params: Mapping[str, Any], where: str) -> None:
             f"{where}: the horizon is the preset's; use --set search.horizon="
             f"{params['horizon']} (search.horizon) instead of horizon= in a planner spec"
         )
+
+
+#: The horizon a planner plans with when it declares no ``max_horizon`` (enumeration's).
+DEFAULT_MAX_HORIZON = 7
+
+
+def check_horizon(planner: Any, horizon: int, where: str = "search.horizon") -> None:
+    """Refuse a horizon the planner cannot plan with (`ConfigError`, one line).
+
+    A planner declares the largest H it plans with as ``max_horizon`` (`EIGPlanner`: 7 by
+    enumeration, 10 with ``search=bnb``); one that declares none is held to 7, the limit
+    every planner was written for.
+    """
+    top = int(getattr(planner, "max_horizon", DEFAULT_MAX_HORIZON))
+    if int(horizon) > top:
+        name = getattr(planner, "name", type(planner).__name__)
+        hint = "; eig:search=bnb plans up to H = 10" if top < 10 else ""
+        raise ConfigError(
+            f"{where}={horizon} is out of range for the chosen search: {name} "
+            f"({_search_label(planner)}) plans up to H = {top}{hint}"
+        )
+
+
+def _search_label(planner: Any) -> str:
+    search = getattr(planner, "search", None)
+    return f"search={search}" if search is not None else "its own search"
 
 
 def get_params(planner: Any) -> dict[str, Any]:

@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vlmsearch.belief.spatial import SpatialBelief
+from vlmsearch.errors import ConfigError
 from vlmsearch.numerics import argmax_first
 from vlmsearch.planning.base import AgentView, Planner, PlanResult, get_params
 from vlmsearch.planning.eig import EIGPlanner
@@ -163,6 +164,11 @@ def team_planner(planner: Planner) -> Planner:
     claim-aware twin with the same parameters (it plans around the paths and next cells
     of the robots before it, `plan_team`); any other planner plans alone, as given."""
     if type(planner) is EIGPlanner:
+        if planner.search != "enumerate":  # claims re-score every path (`_masked_plan`)
+            raise ConfigError(
+                "a team plans with the claim-aware EIG, which enumerates paths: use "
+                "eig (search=enumerate, H <= 7) with team.robots > 1, not eig:search=bnb"
+            )
         return ClaimAwareEIG(**get_params(planner))
     return planner
 

@@ -102,7 +102,7 @@ def _check_preset(preset: Mapping[str, Any], grid: tuple[int, int]) -> tuple[int
     search = preset.get("search") or {}
     optional(search, "eta", trace_number, "preset.search.eta", 0.0, 1.0)
     optional(search, "t_max", integer, "preset.search.t_max", 1)
-    optional(search, "horizon", integer, "preset.search.horizon", 1, 7)
+    optional(search, "horizon", integer, "preset.search.horizon", 1, 10)
     optional(search, "interface", text, "preset.search.interface")
     return (w, h)
 
