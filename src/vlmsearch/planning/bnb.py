@@ -124,7 +124,42 @@ class _Search:
         cells = np.array(tabs.tracked, dtype=np.int64).reshape(-1, 2)
         self.known_win = cells - np.asarray(tabs.origin, dtype=np.int64)  # window coordinates
         self.known_max = self._known_bounds()
+        self._code_tables()
         self.future, self.future_known = self._future_bounds(n_cells)
+
+    def _code_tables(self) -> None:
+        """The tree's codes (`planning.tree`) as sums over a prefix's earlier steps.
+
+        A look's slot is (n_prev, m_prev, opportunity) — by distance (n_prev, near m_prev, far
+        m_prev, kind) — so its flat code is the code with no earlier look plus, per earlier
+        step, that step's strides: one n_prev if it saw the cell, one m_prev (near or far)
+        if it also queried it. Those depend only on the earlier step's displacement d from
+        this one, whether it was a query step, and the footprint cell f: `look_code[2d + q,
+        f]`. `look_offset[d, f]` is the cell's footprint index from the earlier pose (for
+        line of sight); `base_code[f]` and `opp_code[f]` the code's rest.
+        """
+        h, r, ri, n = self.h, self.r, self.ri, self.n_cells
+        span = 2 * h + 1
+        g = np.arange(span) - h
+        disp = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 1, 2)  # (D, 1, 2)
+        rel = self.fov[None] - disp  # the cell relative to the earlier pose: (D, F, 2)
+        cheb = np.abs(rel).max(axis=2)
+        sees = cheb <= r
+        queried = cheb <= ri
+        if self.split:
+            n_stride, near_stride, far_stride = self.nn * h * 3, h * 3, 3
+            near = cheb == 0
+            q_inc = queried * np.where(near, near_stride, far_stride)
+            opp = np.where(self.imaged, np.where(self.at_cell, 1, 2), 0)
+        else:
+            n_stride = 2 * h
+            q_inc = queried * 2
+            opp = self.imaged.astype(np.int64)
+        look = np.stack([sees * n_stride, sees * n_stride + q_inc], axis=1)  # (D, 2, F)
+        self.look_code = (look.reshape(-1, len(self.fov)) * n).astype(np.int64)
+        self.look_offset = np.where(sees, (rel[..., 0] + r) * (2 * r + 1) + (rel[..., 1] + r), 0)
+        self.base_code = (self.fov[:, 0] * self.side + self.fov[:, 1]).astype(np.int64)
+        self.opp_code = (opp * n).astype(np.int64)
 
     # -- bounds -------------------------------------------------------------------------------
 
@@ -208,11 +243,11 @@ class _Search:
                 seen &= ~self.hidden[s_w, o]
             return seen
 
-        n = seen_from(px[:, None, None, None], py[:, None, None, None]).astype(np.int64)
         ax = px[:, None, None, None] - moves[None, :, None, None, 0]
         ay = py[:, None, None, None] - moves[None, :, None, None, 1]
-        n = n + seen_from(ax, ay) * (np.arange(9) < 8)[None, :, None, None]  # (p, i, m, f)
-        val = b[n, c]
+        looks = seen_from(px[:, None, None, None], py[:, None, None, None]).astype(np.int64)
+        looks = looks + seen_from(ax, ay) * (np.arange(9) < 8)[None, :, None, None]  # (p,i,m,f)
+        val = b[looks, c]
         if self.hidden is not None:
             q = np.where(ok, qx[..., 0] * side + qy[..., 0], 0)  # (p, 1, m)
             val = np.where(self.hidden[q][:, :, :, :], 0.0, val)
@@ -288,36 +323,25 @@ class _Search:
         ok = self.moves[self._win(last)]  # (P, 8)
         parent, move = np.nonzero(ok)
         pos = last[parent] + MOVE_OFFSETS[move]  # (C, 2)
-        earlier = blk.hist[parent].astype(np.int64)  # (C, t, 2)
         qprev = blk.query[parent]  # (C, t)
-        if t and not self.requery:
-            new = ~(earlier == pos[:, None, :]).all(axis=2).any(axis=1)
+        pos_w = self._win(pos)
+        code = self.base_code[None, :] + pos_w[:, None]  # (C, F): no earlier look, no query
+        if t:
+            span = 2 * self.h + 1
+            disp = blk.hist[parent].astype(np.int64) - pos[:, None, :] + self.h  # (C, t, 2)
+            didx = disp[..., 0] * span + disp[..., 1]  # earlier step relative to this one
+            if not self.requery:
+                new = ~(didx == self.h * span + self.h).any(axis=1)
+            else:
+                new = np.ones(len(pos), dtype=bool)
+            inc = self.look_code[didx * 2 + qprev]  # (C, t, F): what each earlier step adds
+            if self.hidden is not None:  # an earlier look out of its sight adds nothing
+                a_w = self._win(blk.hist[parent].astype(np.int64))
+                inc = inc * ~self.hidden[a_w[..., None], self.look_offset[didx]]
+            code = code + inc.sum(axis=1)
         else:
             new = np.ones(len(pos), dtype=bool)
-        cells = pos[:, None, :] + self.fov[None]  # (C, F, 2)
-        dx = np.abs(earlier[:, :, None, 0] - cells[:, None, :, 0])  # (C, t, F)
-        dy = np.abs(earlier[:, :, None, 1] - cells[:, None, :, 1])
-        sees = (dx <= self.r) & (dy <= self.r)
-        pos_w = self._win(pos)
-        if self.hidden is not None and t:
-            r = self.r
-            o = (cells[:, None, :, 0] - earlier[:, :, None, 0] + r) * (2 * r + 1) + (
-                cells[:, None, :, 1] - earlier[:, :, None, 1] + r
-            )
-            o = np.where(sees, o, 0)
-            sees &= ~self.hidden[self._win(earlier)[:, :, None], o]
-        n_prev = sees.sum(axis=1)
-        images = sees & (dx <= self.ri) & (dy <= self.ri)
-        queries = images & qprev[:, :, None]
-        opportunity = new[:, None] & self.imaged[None, :]  # (C, F)
-        if self.split:
-            near = (queries & (dx == 0) & (dy == 0)).sum(axis=1)
-            far = queries.sum(axis=1) - near
-            kind = np.where(opportunity, np.where(self.at_cell[None, :], 1, 2), 0)
-            slot = ((n_prev * self.nn + near) * self.h + far) * 3 + kind
-        else:
-            slot = (n_prev * self.h + queries.sum(axis=1)) * 2 + opportunity
-        code = slot * self.n_cells + self._win(cells)
+        code = code + np.where(new[:, None], self.opp_code[None, :], 0)
         if self.hidden is not None:
             code = np.where(self.hidden[pos_w], self.sentinel, code)
         code_t = np.ascontiguousarray(code.T)

@@ -694,7 +694,7 @@ class EIGPlanner:
             moves = _window(plan.move_table, origin, side).reshape(side * side, -1)
             mw = MapWindow(free, seen, np.ones(0, dtype=bool), None)
         else:
-            moves = _open_moves(origin, side, tuple(view.shape))
+            moves = _open_moves(origin, side, (int(view.shape[0]), int(view.shape[1])))
         tabs = self._tables(view, h, rng, tree, mw)
         return best_sequence(tabs, self.alpha, self.beta, moves, hidden), tabs
 
