@@ -119,6 +119,16 @@ def test_map_with_a_dead_end_and_no_feasible_path(obs_model) -> None:  # type: i
     assert EIGPlanner(search="bnb", horizon=3).plan(view, np.random.default_rng(0)).move == (0, 0)
 
 
+def test_spatial_mc_equals_enumeration(make_view, obs_model) -> None:  # type: ignore[no-untyped-def]
+    """eq. 16 rollout tables: the same generator gives the same tables, so the same path."""
+    view = make_view(obs_model, 4, horizon=4)
+    enum = EIGPlanner(0.5, 0.5, horizon=4, spatial="mc")
+    bnb = EIGPlanner(0.5, 0.5, horizon=4, spatial="mc", search="bnb")
+    a = enum.plan(view, np.random.default_rng(7))
+    b = bnb.plan(view, np.random.default_rng(7))
+    assert (a.move, a.path, a.info["score"]) == (b.move, b.path, b.info["score"])
+
+
 def test_h7_equals_enumeration(make_view, obs_model) -> None:  # type: ignore[no-untyped-def]
     """The largest enumerable horizon (8^7 paths, ~2 GB for enumeration): one belief."""
     _same(make_view(obs_model, 3, position=(4, 15), horizon=7), 1.0, 0.0, 7)
