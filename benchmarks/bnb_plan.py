@@ -67,10 +67,21 @@ def cold_rss(world: str, search: str, h: int) -> str:
 def _cold(world: str, search: str, h: int) -> None:
     preset, seed = WORLDS[world]
     view = AgentView(**{**mid_episode_view(preset(), seed, 30).__dict__, "horizon": h})
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    before = _peak_rss_kib()
     EIGPlanner(0.5, 0.5, search=search).plan(view, np.random.default_rng(0))
-    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    print(before / 1024, after / 1024)  # ru_maxrss is in KiB on Linux
+    print(before / 1024, _peak_rss_kib() / 1024)
+
+
+def _peak_rss_kib() -> float:
+    """This process's peak RSS: VmHWM (Linux; ru_maxrss survives fork + exec, so a child of
+    a large parent would report the parent's), else ru_maxrss."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1])
+    except OSError:
+        pass
+    return float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 
 
 def _big() -> Preset:
