@@ -43,6 +43,7 @@ def main(out: Path, dest: Path) -> None:
         elif col == "mean_time":
             keep += ["time_ci_low", "time_ci_high", "time_restricted_at"]
     table[keep].to_csv(dest / "map_study.csv", index=False, float_format="%.4g")
+    print(markdown(table))
 
     labels = list(dict.fromkeys(table["label"]))
     fig, axes = plt.subplots(2, len(MAPS), figsize=(4.2 * len(MAPS), 6.4), sharey="row")
@@ -66,6 +67,29 @@ def main(out: Path, dest: Path) -> None:
     axes[0, 0].legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(dest / "map_study.png", dpi=110)
+
+
+def markdown(table: pd.DataFrame) -> str:
+    """The docs page's table: one row per condition, walls | open grid per built-in map."""
+    lines = [
+        "| condition | " + " | ".join(f"{m}: walls | open" for m in MAPS) + " |",
+        "|---|" + "---|---|" * len(MAPS),
+    ]
+    labels = list(dict.fromkeys(table["label"]))
+    for what, col, fmt in (
+        ("correct", "correct_rate", "{:.0%}"),
+        ("steps", "mean_time", "{:.0f}"),
+        ("VLM queries", "mean_vlm_queries", "{:.1f}"),
+    ):
+        lines.append(f"| **{what}** |" + " |" * (2 * len(MAPS)))
+        for label in labels:
+            cells = []
+            for m in MAPS:
+                for world in (m, f"open-{m}"):
+                    row = table[(table["world"] == world) & (table["label"] == label)]
+                    cells.append(fmt.format(float(row[col].iloc[0])) if len(row) else "—")
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines).replace("%", " %")
 
 
 if __name__ == "__main__":
