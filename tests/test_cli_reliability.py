@@ -1050,24 +1050,23 @@ XSS = '<img src=x onerror="window.__pwned=1"></script><script>window.__pwned=1</
 _TRACES: dict[str, list[dict]] = {}
 
 
-def _records(kind: str) -> list[dict]:
-    """The records of a short episode (or 2-robot team episode) trace, made once."""
-    if kind not in _TRACES:
-        from vlmsearch.config import get_preset
-        from vlmsearch.episode import run_episode, trace_records
-        from vlmsearch.team.episode import run_team_episode
+#: A trace in the former unversioned team layout, as the former team loop wrote it.
+LEGACY_TEAM_TRACE = Path(__file__).parent / "fixtures" / "legacy" / "team_trace_unversioned.jsonl"
 
-        quick = get_preset("quick")
+
+def _records(kind: str) -> list[dict]:
+    """The records of a short episode trace (made once) or of the legacy team trace."""
+    if kind not in _TRACES:
         if kind == "episode":
+            from vlmsearch.config import get_preset
+            from vlmsearch.episode import run_episode, trace_records
+
+            quick = get_preset("quick")
             r = run_episode(quick, "eig", {"alpha": 0.5, "beta": 0.5}, 2, record_trace=True)
             _TRACES[kind] = json.loads(json.dumps(trace_records(r)))
         else:
-            tr = run_team_episode(
-                quick.with_overrides(team={"robots": 2}), seed=1, record_trace=True
-            )
-            assert tr.trace is not None and tr.header is not None
-            head = {**tr.header, "result": tr.to_dict()}
-            _TRACES[kind] = json.loads(json.dumps([head, *tr.trace]))
+            text = LEGACY_TEAM_TRACE.read_text(encoding="utf-8")
+            _TRACES[kind] = [json.loads(line) for line in text.splitlines()]
     return json.loads(json.dumps(_TRACES[kind]))  # a fresh copy to mutate
 
 

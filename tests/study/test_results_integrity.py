@@ -125,7 +125,7 @@ def test_library_and_command_line_run_one_vlm_for_a_team(
     from vlmsearch.episode import run_episode
 
     p = get_preset("quick").with_overrides(team={"robots": 2})
-    lib = run_episode(p, "eig", {}, 1)  # the one loop (run_team_episode is deprecated)
+    lib = run_episode(p, "eig", {}, 1)  # the one loop, any K
     argv = ["episode", "--preset", "quick", "--set", "team.robots=2", "--seed", "1", "--json"]
     cli = _cli_json(argv, capsys)
     for key in ("steps", "vlm_queries", "declared_id", "declared_by"):

@@ -4,7 +4,6 @@ the versioned team trace (and older unversioned ones), and the PettingZoo enviro
 from __future__ import annotations
 
 import json
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -127,15 +126,17 @@ def test_team_trace_is_the_versioned_format_and_round_trips(tmp_path: Path) -> N
     assert head["version"] == 2 and "robots" not in head  # a lone robot: version 2's layout
 
 
+LEGACY_TEAM_TRACE = Path(__file__).parents[1] / "fixtures/legacy/team_trace_unversioned.jsonl"
+
+
 def test_an_older_unversioned_team_trace_still_replays(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from vlmsearch.team.episode import run_team_episode, write_team_trace
-
-    with pytest.warns(DeprecationWarning):
-        old = run_team_episode(team("team.robots=2"), seed=1, record_trace=True)
-    path = write_team_trace(old, tmp_path / "old.jsonl")
-    assert json.loads(path.read_text().splitlines()[0])["format"] == "vlmsearch-team-trace"
+    """A trace the former team loop wrote (fixture, tests/fixtures/legacy/README.md)."""
+    path = tmp_path / "old.jsonl"
+    path.write_text(LEGACY_TEAM_TRACE.read_text(encoding="utf-8"), encoding="utf-8")
+    head = json.loads(path.read_text().splitlines()[0])
+    assert head["format"] == "vlmsearch-team-trace" and "version" not in head
     page = tmp_path / "old.html"
     assert main(["replay", str(path), "--html", str(page)]) == 0
     assert 'data-robot="1"' in page.read_text(encoding="utf-8")
@@ -147,13 +148,18 @@ def test_an_older_unversioned_team_trace_still_replays(
     assert len(err) == 1 and err[0].startswith("vlmsearch: error:") and "line 2" in err[0]
 
 
-def test_the_deprecated_team_wrapper_keeps_a_lone_robots_trace() -> None:
-    from vlmsearch.team.episode import run_team_episode
+def test_the_team_viewer_layout_is_the_legacy_one() -> None:
+    """`records.team_view` of a versioned team trace has the former layout's fields, so
+    the viewer draws both alike."""
+    from vlmsearch.episode import episode_trace
+    from vlmsearch.records.team_view import team_view
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        r = run_team_episode(QUICK, seed=1, record_trace=True)
-    assert r.trace is not None and r.header is not None and len(r.trace[0]["positions"]) == 1
+    lines = [json.loads(x) for x in LEGACY_TEAM_TRACE.read_text().splitlines()]
+    r = run_episode(team("team.robots=2"), "eig", {}, 1, record_trace=True)
+    header, steps = team_view(episode_trace(r))
+    assert set(header) == set(lines[0])
+    assert set(steps[0]) == set(lines[1]) and len(steps) == len(lines) - 1
+    assert steps[0]["positions"] == lines[1]["positions"]
 
 
 # -- PettingZoo ---------------------------------------------------------------------------------

@@ -91,7 +91,7 @@ def _data(
 def write_team_html(
     header: dict[str, Any], steps: list[dict[str, Any]], path: Path | str, *, cell: int = 24
 ) -> Path:
-    """Write the team viewer for a team trace (`team.episode` header and step records)."""
+    """Write the team viewer for a team trace (header and steps as `records.team_view` lays out)."""
     data = _data(header, steps, cell, MAX_PAGE_PX)
     cell = data["cell"]
     k = len(steps[0]["positions"])

@@ -8,8 +8,6 @@ and acts on `env.team.TeamSearchEnv`; the episode loop is `episode.run_episode` 
 
 from __future__ import annotations
 
-from typing import Any
-
 from vlmsearch.team.agent import TeamAgent
 from vlmsearch.team.budget import QueryBudget, SharedBudget, Unlimited, make_budget
 from vlmsearch.team.sharing import (
@@ -32,18 +30,7 @@ __all__ = [
     "SharedBudget",
     "SharingPolicy",
     "TeamAgent",
-    "TeamEpisodeResult",
     "Unlimited",
     "make_budget",
     "make_sharing",
-    "run_team_episode",
 ]
-
-
-def __getattr__(name: str) -> Any:
-    # the deprecated wrapper imports the episode loop, which imports this package: lazily
-    if name in ("run_team_episode", "TeamEpisodeResult"):
-        from vlmsearch.team import episode
-
-        return getattr(episode, name)
-    raise AttributeError(f"module 'vlmsearch.team' has no attribute {name!r}")
