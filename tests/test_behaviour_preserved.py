@@ -36,6 +36,19 @@ def test_interface_study_metrics_are_byte_identical(tmp_path: Path) -> None:
     assert got == (FIXTURES / "interface_metrics.csv").read_text()
 
 
+def test_calibration_file_is_identical(tmp_path: Path) -> None:
+    """`calibrate` on the study engine writes the file it wrote before (fixture recorded on
+    the commit before the elicitation studies moved onto the engine), bar its timestamp."""
+    import json
+
+    out = tmp_path / "cal.json"
+    args = ["--preset", "quick", "--n-targets", "24", "--n-bins", "2", "--no-progress"]
+    assert main(["study", "calibrate", *args, "--out", str(out)]) == 0
+    got = json.loads(out.read_text())
+    got.pop("created")
+    assert got == json.loads((FIXTURES / "calibration.json").read_text())
+
+
 def test_team_study_is_byte_identical(tmp_path: Path) -> None:
     out = tmp_path / "team"
     args = ["--preset", "quick", "--robots", "1,2", "--sharing", "full,none"]

@@ -20,9 +20,12 @@ COMMON = ("--preset", "--set", "--trials", "--seed", "--conditions", "--out", "-
 #: What each study lacks of `COMMON`, and why; a study that gains one updates this table.
 LACKS = {
     "search": set(),
-    # targets, not trials (--n-targets); its conditions are blur levels; threads, no traces
-    "interface": {"--trials", "--conditions", "--executor", "--save-traces"},
-    "calibrate": {"--trials", "--conditions", "--executor", "--save-traces"},
+    # one trial is one interface asked about one target: --n-targets, not --trials (the
+    # preset's trials count episodes and go to config.json and the calibration file as
+    # they are); its conditions are blur levels (--blur, --sharp-twin), its arms --interfaces
+    "interface": {"--trials", "--conditions"},
+    # the same, for the one interface it fits (--interface)
+    "calibrate": {"--trials", "--conditions"},
     "sweep": set(),
     "count": set(),
     "team": set(),  # --conditions: the planners run in every --robots x --sharing x --planning

@@ -37,13 +37,16 @@ _VOCABULARY_HELP = "Attribute vocabulary (default: the preset's). " + same_as("-
 _IMAGE_SIZE_HELP = "Image side in pixels (default: the preset's). " + same_as("--image-size")
 
 
-#: What the elicitation studies share with the trial studies; they run no episodes, so no
-#: executor or traces, and --workers is the requests in flight.
+#: What the elicitation studies share with the trial studies: they run on the study engine
+#: (one trial = one interface asked about one target), so they take its executor, workers,
+#: concurrency and traces (the raw answers of each item).
 _ELICIT: dict[str, Any] = {
-    "without": {"executor", "address", "save_traces"},
     "helps": {
         "preset": _PRESET_HELP,
-        "workers": "Concurrent requests (default: 1 embedded, 8 openai).",
+        "workers": "Worker processes (default: 1, this process; the embedded VLM is fast).",
+        "concurrency": "Requests in flight, in threads (default: 1 embedded, 8 openai).",
+        "save_traces": "Write each item's raw VLM answers and parsed distributions "
+        "(traces/CONDITION/INTERFACE_targetNNNN.json).",
     },
 }
 
@@ -66,18 +69,26 @@ def _blur(text: str, preset: Preset) -> BlurSpec:
     return level
 
 
-def _backend(opts: StudyOptions, preset: Preset) -> Any:
-    """The VLM backend of `preset`'s `backend` and `vlm` sections, with the client limits
-    of `opts` (--concurrency, --rpm, --tpm)."""
+def _backend(opts: StudyOptions, preset: Preset) -> tuple[Any, Any, Any]:
+    """The study's `BackendSpec`, its backend built here (for the cost estimate) and the
+    client limits of `opts` (--concurrency, --rpm, --tpm)."""
     from vlmsearch.cli.search import backend_spec
     from vlmsearch.study.backends import build_backend
 
     limits = opts.limits(preset)
-    workers = opts.workers
-    if limits.concurrency > 1 and workers is not None and workers != limits.concurrency:
-        fail("--workers and --concurrency both set the requests in flight here: give one")
     spec = backend_spec(preset, None, False)
-    return build_backend(spec, limits)
+    return spec, build_backend(spec, limits), limits
+
+
+def _engine(opts: StudyOptions, limits: Any, backend: Any) -> dict[str, Any]:
+    """The engine's run options; a remote VLM keeps 8 requests in flight unless told."""
+    from vlmsearch.vlm.base import is_local
+
+    run = opts.engine(limits)
+    default = run["concurrency"] == 1 and opts.executor == "local" and opts.workers is None
+    if default and not is_local(backend):  # remote servers wait on I/O
+        run["concurrency"] = 8
+    return run
 
 
 def _confirm(backend: Any, plan: Any, yes: bool) -> None:
@@ -87,18 +98,6 @@ def _confirm(backend: Any, plan: Any, yes: bool) -> None:
     typer.echo(f"{backend!r}: {plan.describe()}", err=True)
     if not is_local(backend):
         confirm("Send these requests?", yes)
-
-
-def _default_workers(backend: Any, workers: int | None, concurrency: int = 1) -> int:
-    from vlmsearch.vlm.base import is_local
-
-    if concurrency > 1:
-        return concurrency
-    if workers is not None:
-        return workers
-    # a local backend (the embedded VLM) is CPU-bound, threads would not help; remote
-    # servers wait on I/O
-    return 1 if is_local(backend) else 8
 
 
 @study_command(commands, "interface", **_ELICIT)
@@ -145,11 +144,11 @@ def interface_study(
     p = opts.effective(world=False, vocabulary=vocabulary, image_size=image_size)
     names = parse_interfaces(interfaces)
     blur_spec = _blur(blur, p)
-    be = _backend(opts, p)
     check_out_dir(out)
     if cache is None and p.backend.kind == "openai":
         cache = out / "responses.sqlite"
     check_cache(cache)
+    spec, be, limits = _backend(opts, p)
     check_study_kind(out, "interface")
     targets = make_study_targets(
         n_targets,
@@ -162,15 +161,15 @@ def interface_study(
     )
     _confirm(be, plan_study(be, names, targets), opts.yes)
     result = run_interface_study(
-        be,
+        spec,
         names,
         targets,
         seed=seed,
         n_boot=n_boot,
-        cache=cache,
-        workers=_default_workers(be, opts.workers, opts.concurrency),
         progress=opts.progress,
+        cache=cache,
         out=out,
+        engine=_engine(opts, limits, be),
         extra_config={
             "cache": None if cache is None else str(cache),
             "base_url": p.backend.base_url,
@@ -223,11 +222,13 @@ def calibrate(
     (image_quality quantiles), w in [0, 1] minimizes the NLL of q^w / sum q^w. Prints the
     weights and the held-out NLL before/after tempering; use the file with `search`/`episode`.
     Targets and the embedded VLM come from the preset and --set; the file records the
-    effective preset.
+    effective preset. The answers are kept in the study folder beside OUT (OUT's stem +
+    .study/: trial log, lock): a killed run resumes, a refit reuses them.
     """
     from vlmsearch.study.calibration_study import min_calibration_targets, run_calibration
     from vlmsearch.study.interface_answers import parse_interfaces
     from vlmsearch.study.interface_plan import plan_study
+    from vlmsearch.study.store import check_study_kind
     from vlmsearch.study.targets import make_target_set
 
     p = opts.effective(world=False, vocabulary=vocabulary, image_size=image_size)
@@ -242,11 +243,14 @@ def calibrate(
             f"least {need}, so that every quality bin has answers to fit and to hold out"
         )
     blur_spec = _blur(blur, p)
-    be = _backend(opts, p)
     check_out_file(out, "--out")
+    folder = out.with_name(out.stem + ".study")
+    check_out_dir(folder)
     if cache is None and p.backend.kind == "openai":
         cache = out.with_name(out.stem + ".responses.sqlite")
     check_cache(cache)
+    spec, be, limits = _backend(opts, p)
+    check_study_kind(folder, "calibrate")
     preview = make_target_set(
         n_targets,
         p.world.vocabulary,
@@ -259,7 +263,7 @@ def calibrate(
     _confirm(be, plan_study(be, [name], {"calibration": preview}), opts.yes)
     try:
         cal = run_calibration(
-            be,
+            spec,
             name,
             n_targets=n_targets,
             vocabulary=p.world.vocabulary,
@@ -272,8 +276,9 @@ def calibrate(
             n_samples=n_samples,
             holdout=holdout,
             cache=cache,
-            workers=_default_workers(be, opts.workers, opts.concurrency),
             progress=opts.progress,
+            out=folder,
+            engine=_engine(opts, limits, be),
         )
     except ConfigError as exc:
         fail(str(exc))

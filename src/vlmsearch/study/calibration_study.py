@@ -7,9 +7,12 @@ never an evaluation image), collects one interface's answers and hands them to
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from vlmsearch.belief.calibration import (
     DEFAULT_HOLDOUT,
@@ -21,8 +24,9 @@ from vlmsearch.belief.calibration import (
 from vlmsearch.belief.calibration_format import Calibration
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
-from vlmsearch.study.interface_answers import collect_answers
-from vlmsearch.study.targets import BlurSpec, make_target_set
+from vlmsearch.study.elicitation import answer_rows, elicit_on_engine, live_backend
+from vlmsearch.study.interface_answers import ANSWER_COLUMNS, collect_answers
+from vlmsearch.study.targets import BlurSpec, TargetSet, make_target_set
 from vlmsearch.world.attributes import get_vocabulary
 from vlmsearch.world.vocabulary import Vocabulary
 
@@ -61,13 +65,20 @@ def run_calibration(
     workers: int = 1,
     progress: bool = False,
     preset: Preset | None = None,
+    out: Path | str | None = None,
+    engine: Mapping[str, Any] | None = None,
 ) -> Calibration:
     """Query `backend` with `interface` on the calibration split and fit (`fit_calibration`).
 
     The calibration split (`make_target_set(split="calibration")`) shares no image with the
     evaluation split of any study. Failed answers are left out of the fit and counted in
     ``metadata["failures"]``. `preset` (the effective preset the targets and the backend
-    were built from) is recorded in the metadata.
+    were built from) is recorded in the metadata. `backend`: a backend object or a
+    `BackendSpec` (built in each worker). With `out` (a folder) the answers are collected
+    on the study engine (`elicitation.elicit_on_engine`: one trial is one target; lock,
+    kind check, a trial log a killed run resumes from, `engine`'s executor, workers,
+    concurrency and traces); the fit's own settings (bins, samples, holdout) are not part
+    of that folder's identity, so a refit reuses its answers.
     """
     if n_targets < min_calibration_targets(n_bins):
         raise ConfigError(
@@ -84,16 +95,23 @@ def run_calibration(
         image_size=image_size,
         appearance_jitter=appearance_jitter,
     )
-    table = collect_answers(
-        backend,
-        [interface],
-        targets,
-        seed=seed,
-        cache=cache,
-        workers=workers,
-        progress=progress,
-        condition=targets.blur,
-    )
+    if out is None:
+        table = collect_answers(
+            live_backend(backend),
+            [interface],
+            targets,
+            seed=seed,
+            cache=cache,
+            workers=workers,
+            progress=progress,
+            condition=targets.blur,
+        )
+    else:
+        table = _on_engine(
+            backend, interface, targets, Path(out), seed=seed, preset=preset, cache=cache,
+            workers=workers, progress=progress, engine=engine,
+        )  # fmt: skip
+    backend = live_backend(backend)
     per_image = table.drop_duplicates("target_id")["quality"].to_numpy(dtype=np.float64)
     failures = {
         fam.name: int(((table["attribute"] == fam.name) & (table["error"].fillna("") != "")).sum())
@@ -123,3 +141,43 @@ def run_calibration(
         image_quality=per_image,
         metadata=meta,
     )
+
+
+def _on_engine(
+    backend: Any,
+    interface: str,
+    targets: TargetSet,
+    out: Path,
+    *,
+    seed: int,
+    preset: Preset | None,
+    cache: Any,
+    workers: int,
+    progress: bool,
+    engine: Mapping[str, Any] | None,
+) -> pd.DataFrame:
+    """The calibration answers collected on the study engine in `out` (see `run_calibration`)."""
+    from vlmsearch.vlm.interfaces import get_interface
+
+    itf = get_interface(interface)
+    be = live_backend(backend)
+
+    def table(_out: Path, records: list[dict[str, Any]]) -> pd.DataFrame:
+        rows = answer_rows(records, [targets.blur], [itf.name])
+        return pd.DataFrame(rows, columns=list(ANSWER_COLUMNS))
+
+    record = {
+        "backend": getattr(be, "name", type(be).__name__),
+        "model": getattr(be, "model", None),
+        "interface": itf.name,
+        "targets": targets.describe(),
+        "n_targets": len(targets),
+        "vocabulary": targets.vocabulary.to_dict(),
+        "seed": int(seed),
+    }
+    answers: pd.DataFrame = elicit_on_engine(
+        "calibrate", backend, [itf], {targets.blur: targets}, out, table, seed=seed,
+        preset=preset, record=record, cache=cache, workers=workers, progress=progress,
+        engine=engine,
+    )  # fmt: skip
+    return answers

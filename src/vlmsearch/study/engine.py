@@ -3,7 +3,9 @@
 A study is a preset, its cells (preset overrides: the sweep's grid, the count study's N ×
 mode, the team study's K × sharing × planning; none for the search study), conditions
 (planners), trial seeds, an interface, a VLM backend and an optional observation model.
-`run_study` runs every cell × condition × trial that the trial log has not got yet —
+A study's trial is an episode (`study.trial.run_trial`) unless its spec names another `unit`:
+the interface study and the calibration run elicitation items (`study.elicitation`) on the
+same runner. `run_study` runs every cell × condition × trial that the trial log has not got yet —
 trial i of every cell and condition on seed ``seed + i`` (or ``seeds[i]``), so every
 comparison is paired — on any executor (serial, local processes, Ray; ``concurrency``
 episodes in threads), with the folder's lock, the kind and same-arguments check of
@@ -20,7 +22,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Generic, TypeVar
+from typing import Any, Generic, Protocol, TypeVar
 
 import numpy as np
 
@@ -29,7 +31,6 @@ from vlmsearch.config import SEED_MAX, Preset, apply_overrides
 from vlmsearch.errors import ConfigError
 from vlmsearch.study.backends import BackendSpec, build_backend
 from vlmsearch.study.concurrency import ClientLimits, backend_options, process_share
-from vlmsearch.study.conditions import Condition
 from vlmsearch.study.executors import make_executor
 from vlmsearch.study.pending import PendingTrials
 from vlmsearch.study.preflight import check_runs
@@ -40,13 +41,35 @@ __all__ = [
     "StudyCell",
     "StudyRun",
     "StudySpec",
+    "TrialUnit",
     "cell_key",
     "cell_preset",
     "check_seeds",
     "check_single_robot",
     "run_study",
+    "run_task",
     "run_trial_tasks",
 ]
+
+
+class TrialUnit(Protocol):
+    """A study's trial when it is not an episode (`study.elicitation.ElicitationUnit`).
+
+    `required`: the fields every record of its trial log holds; `check(arms)`: refuse
+    what cannot run before any file is written; `templates(arms, out, save_traces,
+    client)`: one frozen task per cell (with ``condition``, ``trial`` and ``seed`` fields
+    the engine fills and a ``run()`` that returns the trial's record).
+    """
+
+    @property
+    def required(self) -> tuple[str, ...]: ...
+
+    def check(self, arms: Sequence[Any]) -> None: ...
+
+    def templates(
+        self, arms: Sequence[Any], out: Path, save_traces: bool, client: ClientLimits
+    ) -> Sequence[Any]: ...
+
 
 #: One cell of a study: the preset overrides ((SECTION.FIELD, value as written), ...).
 StudyCell = tuple[tuple[str, str], ...]
@@ -104,11 +127,13 @@ class StudySpec:
     `cell_trials`: per cell, the condition keys it runs and its number of trials (None:
     all of them), for studies whose cells are not a full grid (the stop study's rules are
     certified per condition; the baseline groups run their own planners and trials).
+    `unit`: the trial when it is not an episode (then `conditions` are the unit's arms, as
+    the interfaces of an elicitation study, and there is no calibration stage).
     """
 
     kind: str
     preset: Preset
-    conditions: tuple[Condition, ...]
+    conditions: tuple[Any, ...]  # `Condition`s, or the `unit`'s arms
     cells: tuple[StudyCell, ...] = ((),)
     trials: int | None = None
     seed: int = 0
@@ -123,6 +148,7 @@ class StudySpec:
     names: tuple[str, ...] | None = None
     cell_conditions: tuple[tuple[str, ...] | None, ...] | None = None
     cell_trials: tuple[int | None, ...] | None = None
+    unit: TrialUnit | None = None
     record: Mapping[str, Any] = field(default_factory=dict)
     unkeyed: tuple[str, ...] = ()
     normalise: Callable[[dict[str, Any]], dict[str, Any]] | None = normalise_preset
@@ -178,6 +204,12 @@ class StudyRun(Generic[T]):
     wall_s: float
 
 
+def run_task(task: Any) -> dict[str, Any]:
+    """Run one task of any study (module-level: picklable for workers): an episode
+    (`TrialTask`, `run_trial`) or a unit's task (its ``run()``)."""
+    return run_trial(task) if isinstance(task, TrialTask) else task.run()
+
+
 def run_trial_tasks(
     ex: Any,
     tasks: Sequence[Any],
@@ -196,7 +228,7 @@ def run_trial_tasks(
     n_new = 0
     last_flush = time.monotonic()
     try:
-        for idx, rec in ex.run(run_trial, tasks):
+        for idx, rec in ex.run(run_task, tasks):
             log.append(record(idx, rec))
             n_new += 1
             if bar is not None:
@@ -276,7 +308,8 @@ def run_study(
     t0 = time.perf_counter()
     out = Path(out_dir)
     presets = spec.presets()
-    _check(spec, presets)
+    if spec.unit is None:
+        _check(spec, presets)
     n_trials = spec.n_trials
     seeds = _check_seed_list(spec.seeds) if spec.seeds is not None else None
     if seeds is None:
@@ -289,13 +322,16 @@ def run_study(
     backend = spec.backend.for_preset(spec.preset)
     backend_options(backend.backend_kind, backend.capabilities, client)
     interface = spec.interface or spec.preset.search.interface
-    check_runs(
-        presets.values(),
-        spec.conditions,
-        seed=first_seed,
-        interface=interface,
-        observation_model=spec.calibration,
-    )
+    if spec.unit is not None:
+        spec.unit.check(spec.conditions)
+    else:
+        check_runs(
+            presets.values(),
+            spec.conditions,
+            seed=first_seed,
+            interface=interface,
+            observation_model=spec.calibration,
+        )
     config = {
         "study": spec.kind,
         "preset": spec.preset.to_dict(),
@@ -309,15 +345,16 @@ def run_study(
             out, config, key_fields=keys, normalise=spec.normalise
         )
         models: dict[str, dict[str, Any] | None] = dict.fromkeys(presets, spec.calibration)
-        if spec.calibrate:
+        if spec.calibrate and spec.unit is None:
             say = on_stage or (lambda _line: None)
             models.update(_calibrations(out, presets, spec, interface, say))
         by_cell = spec.keyed_by_cell
         key = ("cell", "condition", "trial") if by_cell else ("condition", "trial")
-        log = TrialLog(out / "trials.jsonl", key, required=TRIAL_FIELDS)
+        required = TRIAL_FIELDS if spec.unit is None else spec.unit.required
+        log = TrialLog(out / "trials.jsonl", key, required=required)
         cell_keys = list(presets)
-        templates = [  # one per cell; each pending task gets its condition, trial and seed
-            TrialTask(
+        templates: Sequence[Any] = [  # one per cell; each pending task gets its condition,
+            TrialTask(  # trial and seed
                 preset=p.to_dict(),
                 condition=spec.conditions[0],
                 trial=0,
@@ -331,6 +368,8 @@ def run_study(
             for g, (k, p) in enumerate(presets.items())
             if spec.conditions
         ]
+        if spec.unit is not None and spec.conditions:
+            templates = spec.unit.templates(spec.conditions, out, save_traces, client)
         cell_of = {k: g for g, k in enumerate(cell_keys)}
         logged = (
             (cell_of.get(r.get("cell", ""), -1), r["condition"], r["trial"]) for r in log.records()

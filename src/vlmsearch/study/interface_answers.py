@@ -7,10 +7,10 @@ interface and returns the table (`ANSWER_COLUMNS`, failed answers included);
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import zlib
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +38,7 @@ __all__ = [
     "parse_interfaces",
     "preset_blur",
     "stable_hash",
+    "target_rows",
     "wrap_cache",
     "write_answers",
 ]
@@ -140,7 +141,7 @@ def _query_seed(seed: int, condition: str, index: int, interface: str) -> int:
     return int(ss.generate_state(1, dtype=np.uint32)[0])
 
 
-def _target_rows(
+def target_rows(
     backend: Backend,
     interfaces: Sequence[ElicitationInterface],
     record: TargetRecord,
@@ -149,6 +150,7 @@ def _target_rows(
     condition: str,
     seed: int,
 ) -> tuple[list[dict[str, Any]], Usage]:
+    """The answer rows (one per attribute) of each interface asked about `record`."""
     attrs = attribute_queries(vocabulary)
     quality = image_quality(record.image)
     truth = record.attribute_dict()
@@ -207,7 +209,7 @@ def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
         return None
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, desc=desc, unit="target", leave=False, dynamic_ncols=True)
+    return tqdm(total=total, desc=desc, unit="query", leave=False, dynamic_ncols=True)
 
 
 def wrap_cache(backend: Backend, cache: Any) -> Backend:
@@ -247,35 +249,28 @@ def collect_answers(
     for itf in itfs:
         itf.check(be.capabilities)
     cond = condition if condition is not None else condition_name(targets.blur)
-    vocab = targets.vocabulary
-    bar = _progress_bar(len(targets), progress, f"{cond}: {len(itfs)} interface(s)")
-    usage = Usage()
+    from vlmsearch.study.elicitation import ElicitTask, InterfaceArm, collect_items
 
-    def one(i: int) -> tuple[list[dict[str, Any]], Usage]:
-        return _target_rows(be, itfs, targets[i], i, vocab, cond, seed)
-
-    per_target: list[list[dict[str, Any]]] = []
+    template = ElicitTask(targets=targets, label=cond, study_seed=seed, backend=be)
+    tasks = [
+        dataclasses.replace(template, condition=InterfaceArm(itf.name, itf), trial=i)
+        for i in range(len(targets))
+        for itf in itfs
+    ]
+    bar = _progress_bar(len(tasks), progress, f"{cond}: {len(itfs)} interface(s)")
     try:
-        if workers == 1:
-            for i in range(len(targets)):
-                rows, u = one(i)
-                per_target.append(rows)
-                usage = usage + u
-                if bar is not None:
-                    bar.update(1)
-        else:
-            with ThreadPoolExecutor(max_workers=workers) as pool:
-                for rows, u in pool.map(one, range(len(targets))):
-                    per_target.append(rows)
-                    usage = usage + u
-                    if bar is not None:
-                        bar.update(1)
+        items = collect_items(tasks, workers, on_done=None if bar is None else bar.update)
     finally:
         if bar is not None:
             bar.close()
     if usage_sink is not None:
-        usage_sink.append(usage)
-    flat = [r for rows in per_target for r in rows]
+        usage_sink.append(
+            Usage(
+                prompt_tokens=sum(r["prompt_tokens"] for r in items),
+                completion_tokens=sum(r["completion_tokens"] for r in items),
+            )
+        )
+    flat = [row for r in items for row in r["rows"]]
     return pd.DataFrame(flat, columns=list(ANSWER_COLUMNS))
 
 

@@ -49,7 +49,9 @@ import pandas as pd
 
 from vlmsearch.config import Preset
 from vlmsearch.errors import ConfigError
+from vlmsearch.study.backends import BackendSpec
 from vlmsearch.study.interface_answers import (
+    ANSWER_COLUMNS,
     collect_answers,
     condition_name,
     parse_interfaces,
@@ -61,7 +63,7 @@ from vlmsearch.study.interface_metrics import (
     failed_answers,
     summarize_answers,
 )
-from vlmsearch.study.store import check_study_kind, study_lock
+from vlmsearch.study.store import read_config
 from vlmsearch.study.targets import TargetSet
 from vlmsearch.util import atomic_write, atomic_write_json, package_version
 from vlmsearch.vlm.base import Backend, Usage
@@ -191,7 +193,7 @@ def _figure_title(config: Mapping[str, Any]) -> str:
 
 
 def run_interface_study(
-    backend: Backend,
+    backend: Backend | BackendSpec,
     interfaces: Sequence[str | ElicitationInterface] | str,
     targets: TargetSet | Mapping[str, TargetSet],
     *,
@@ -205,6 +207,7 @@ def run_interface_study(
     extra_config: Mapping[str, Any] | None = None,
     on_condition: Callable[[str], None] | None = None,
     preset: Preset | None = None,
+    engine: Mapping[str, Any] | None = None,
 ) -> InterfaceStudyResult:
     """Run the interface study and (if `out` is given) write its files.
 
@@ -214,9 +217,21 @@ def run_interface_study(
     docstring for conditions, failures and pooling. `preset` (the effective preset the
     targets and the backend were built from) is recorded in config.json.
 
-    With `out`, the folder is locked for the run (`study_lock`) and must not hold another
-    kind of study (a search study's config.json is never overwritten).
+    `backend`: a backend object, or a `BackendSpec` (built in each worker: what process
+    executors need). Without `out` the items run in this process (`workers` threads). With
+    `out` the study runs on the study engine (`engine.run_study`; one trial is one
+    interface asked about one target, `study.elicitation`): the folder's lock, kind and
+    same-study check, the trial log ``trials.jsonl`` a killed run resumes from (to the
+    same files), and `engine`'s run options (``executor``, ``workers``, ``address``,
+    ``concurrency``, ``save_traces``: the raw answers of each item under ``traces/``;
+    default: `workers` threads in this process).
     """
+    if out is not None:
+        return _on_engine(
+            backend, interfaces, targets, out, seed=seed, n_boot=n_boot, cache=cache,
+            workers=workers, progress=progress, figure=figure, extra_config=extra_config,
+            on_condition=on_condition, preset=preset, engine=engine,
+        )  # fmt: skip
     run = functools.partial(
         _run_interface_study,
         backend,
@@ -227,21 +242,15 @@ def run_interface_study(
         cache=cache,
         workers=workers,
         progress=progress,
-        figure=figure,
         extra_config=extra_config,
         on_condition=on_condition,
         preset=preset,
     )
-    if out is None:
-        return run(out=None)
-    check_study_kind(out, "interface")  # before any query
-    with study_lock(out):
-        check_study_kind(out, "interface")
-        return run(out=out)
+    return run()
 
 
 def _run_interface_study(
-    backend: Backend,
+    backend: Backend | BackendSpec,
     interfaces: Sequence[str | ElicitationInterface] | str,
     targets: TargetSet | Mapping[str, TargetSet],
     *,
@@ -250,21 +259,18 @@ def _run_interface_study(
     cache: Any = None,
     workers: int = 1,
     progress: bool = True,
-    out: Path | str | None = None,
-    figure: bool = True,
     extra_config: Mapping[str, Any] | None = None,
     on_condition: Callable[[str], None] | None = None,
     preset: Preset | None = None,
 ) -> InterfaceStudyResult:
+    from vlmsearch.study.elicitation import live_backend
+
+    be = live_backend(backend)
     if isinstance(interfaces, str):
         interfaces = parse_interfaces(interfaces)
     itfs = [get_interface(i) for i in interfaces]
-    sets = (
-        {condition_name(targets.blur): targets} if isinstance(targets, TargetSet) else dict(targets)
-    )
-    if not sets:
-        raise ConfigError("no target set given")
-    be = wrap_cache(backend, cache)
+    sets = _target_sets(targets)
+    be = wrap_cache(be, cache)
     for itf in itfs:
         itf.check(be.capabilities)
     t0 = time.perf_counter()
@@ -287,17 +293,33 @@ def _run_interface_study(
         )
     answers = pd.concat(frames, ignore_index=True)
     query_s = time.perf_counter() - t0
-    metrics = summarize_answers(answers, seed=seed, n_boot=n_boot)
-    usage = Usage()
-    for u in usages:
-        usage = usage + u
-    first = next(iter(sets.values()))
-    failed = failed_answers(answers)
-    config: dict[str, Any] = {
+    config = {
         "study": "interface",
-        "format_version": FORMAT_VERSION,
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "package_version": package_version(),
+        **_identity(be, itfs, sets, seed),
+        "preset": None if preset is None else preset.to_dict(),
+        "n_boot": int(n_boot),
+    }
+    return _result(answers, config, usages, be, seed, n_boot, query_s, t0, extra_config)
+
+
+def _target_sets(targets: TargetSet | Mapping[str, TargetSet]) -> dict[str, TargetSet]:
+    sets = (
+        {condition_name(targets.blur): targets} if isinstance(targets, TargetSet) else dict(targets)
+    )
+    if not sets:
+        raise ConfigError("no target set given")
+    return sets
+
+
+def _identity(
+    backend: Any, itfs: Sequence[ElicitationInterface], sets: Mapping[str, TargetSet], seed: int
+) -> dict[str, Any]:
+    """What decides the study's answers (config.json; a rerun must agree to resume)."""
+    first = next(iter(sets.values()))
+    return {
+        "format_version": FORMAT_VERSION,
         "backend": getattr(backend, "name", type(backend).__name__),
         "model": getattr(backend, "model", None),
         "interfaces": [i.name for i in itfs],
@@ -307,9 +329,29 @@ def _run_interface_study(
         "n_targets": len(first),
         "vocabulary": first.vocabulary.to_dict(),
         "split": first.split,
-        "preset": None if preset is None else preset.to_dict(),
         "seed": int(seed),
-        "n_boot": int(n_boot),
+    }
+
+
+def _result(
+    answers: pd.DataFrame,
+    config: dict[str, Any],
+    usages: Sequence[Usage],
+    backend: Any,
+    seed: int,
+    n_boot: int,
+    query_s: float,
+    t0: float,
+    extra_config: Mapping[str, Any] | None,
+) -> InterfaceStudyResult:
+    """The metrics of `answers` and the full config.json (`config` plus the run's counts)."""
+    metrics = summarize_answers(answers, seed=seed, n_boot=n_boot)
+    usage = Usage()
+    for u in usages:
+        usage = usage + u
+    failed = failed_answers(answers)
+    config = {
+        **config,
         "n_queries": len(answers.drop_duplicates(["condition", "target_id", "interface"])),
         "n_answers": len(answers),
         "n_failed_answers": int(failed.sum()),
@@ -338,9 +380,63 @@ def _run_interface_study(
         config["backend_retries"] = snap.retries
     if extra_config:
         config.update(extra_config)
-    result = InterfaceStudyResult(answers=answers, metrics=metrics, config=config)
-    if out is not None:
-        result.save(out, figure=figure)
+    return InterfaceStudyResult(answers=answers, metrics=metrics, config=config)
+
+
+def _on_engine(
+    backend: Any,
+    interfaces: Sequence[str | ElicitationInterface] | str,
+    targets: TargetSet | Mapping[str, TargetSet],
+    out: Path | str,
+    *,
+    seed: int,
+    n_boot: int,
+    cache: Any,
+    workers: int,
+    progress: bool,
+    figure: bool,
+    extra_config: Mapping[str, Any] | None,
+    on_condition: Callable[[str], None] | None,
+    preset: Preset | None,
+    engine: Mapping[str, Any] | None,
+) -> InterfaceStudyResult:
+    """The study on `engine.run_study` (`elicitation.elicit_on_engine`): cells are the
+    conditions, arms the interfaces, trial i is target i; the tables are made at the end."""
+    from vlmsearch.study.elicitation import answer_rows, elicit_on_engine, live_backend
+
+    t0 = time.perf_counter()
+    if workers < 1:
+        raise ConfigError(f"workers must be >= 1, got {workers}")
+    names = parse_interfaces(interfaces) if isinstance(interfaces, str) else interfaces
+    itfs = [get_interface(i) for i in names]
+    sets = _target_sets(targets)
+    be = live_backend(backend)  # unwrapped: its name, model and meter go to config.json
+    extra = dict(extra_config or {})
+    expected = len(sets) * len(itfs) * len(next(iter(sets.values())))
+    keys = [i.name for i in itfs]
+
+    def tables(folder: Path, records: list[dict[str, Any]]) -> InterfaceStudyResult | None:
+        """The answer table, metrics and files, once every item is in."""
+        if len(records) < expected:
+            return None
+        rows = answer_rows(records, list(sets), keys)
+        answers = pd.DataFrame(rows, columns=list(ANSWER_COLUMNS))
+        usages = [Usage(int(r["prompt_tokens"]), int(r["completion_tokens"])) for r in records]
+        config = read_config(folder) or {}
+        query_s = time.perf_counter() - t0
+        result = _result(answers, config, usages, be, seed, n_boot, query_s, t0, extra)
+        result.save(folder, figure=figure)
+        return result
+
+    for cond in sets:
+        if on_condition is not None:
+            on_condition(cond)
+    result: InterfaceStudyResult = elicit_on_engine(
+        "interface", backend, itfs, sets, out, tables, seed=seed, preset=preset,
+        record={**_identity(be, itfs, sets, seed), "n_boot": int(n_boot), **extra},
+        unkeyed=("n_boot", *extra), cache=cache, workers=workers, progress=progress,
+        engine=engine,
+    )  # fmt: skip
     return result
 
 
