@@ -43,7 +43,10 @@ def main(out: Path, dest: Path) -> None:
         elif col == "mean_time":
             keep += ["time_ci_low", "time_ci_high", "time_restricted_at"]
     table[keep].to_csv(dest / "map_study.csv", index=False, float_format="%.4g")
+    paired = paired_vs_baselines(out)
+    paired.to_csv(dest / "map_study_paired.csv", index=False, float_format="%.4g")
     print(markdown(table))
+    print(paired.to_string(index=False))
 
     labels = list(dict.fromkeys(table["label"]))
     fig, axes = plt.subplots(2, len(MAPS), figsize=(4.2 * len(MAPS), 6.4), sharey="row")
@@ -67,6 +70,50 @@ def main(out: Path, dest: Path) -> None:
     axes[0, 0].legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(dest / "map_study.png", dpi=110)
+
+
+#: Balanced EIG against the field's baselines, paired by seed within each world.
+PAIRS = (("eig-0.5-0.5", "frontier"), ("eig-0.5-0.5", "greedy"), ("eig-0.5-0.5", "coverage"))
+
+
+def paired_vs_baselines(out: Path) -> pd.DataFrame:
+    """Exact McNemar (correct) and Wilcoxon signed-rank (time to resolution, censored at
+    T_max) of Balanced against each baseline, per world, with the study's own tests."""
+    import json
+
+    from vlmsearch.study.stats import mcnemar_exact, time_to_resolution, wilcoxon_signed_rank
+
+    rows = []
+    for name in MAPS:
+        for world in (name, f"open-{name}"):
+            trials = pd.read_csv(out / world / "trials.csv")
+            t_max = json.loads((out / world / "config.json").read_text())["preset"]["search"][
+                "t_max"
+            ]
+            by = {k: d.set_index("seed").sort_index() for k, d in trials.groupby("condition")}
+            for a, b in PAIRS:
+                da, db = by[a], by[b]
+                for outcome in ("correct", "time"):
+                    if outcome == "correct":
+                        res = mcnemar_exact(da["correct"].to_numpy(bool), db["correct"].to_numpy(bool))
+                    else:
+                        ta = time_to_resolution(da["steps"], da["converged"], t_max)
+                        tb = time_to_resolution(db["steps"], db["converged"], t_max)
+                        res = wilcoxon_signed_rank(ta, tb)
+                    rows.append(
+                        {
+                            "world": world,
+                            "a": a,
+                            "b": b,
+                            "outcome": outcome,
+                            "test": res.test,
+                            "n_pairs": res.n_pairs,
+                            "a_better": res.a_better,
+                            "b_better": res.b_better,
+                            "p_value": res.p,
+                        }
+                    )
+    return pd.DataFrame(rows)
 
 
 def markdown(table: pd.DataFrame) -> str:

@@ -31,7 +31,7 @@ from vlmsearch.planning import (
     spatial_eig_exact,
 )
 from vlmsearch.planning.macro import path_gains, viewpoints
-from vlmsearch.planning.navigation import hops_from, path_tree
+from vlmsearch.planning.navigation import hops_from, shortest_path_tree
 from vlmsearch.planning.semantic_gain import SemanticGainModel
 from vlmsearch.study.conditions import parse_condition
 from vlmsearch.world import PAPER_VOCABULARY, parse_description
@@ -163,7 +163,7 @@ def test_macro_path_is_a_shortest_path_through_the_door(obs_model) -> None:  # t
     planner = GlobalEIGPlanner()
     res = planner.plan(view, np.random.default_rng(0))
     assert res.info["mode"] == 1.0 and res.info["goal_moves"] == hops[cand]
-    path = path_tree(plan, start).path_to(cand)
+    path = shortest_path_tree(plan, start).path_to(cand)
     assert len(path) == hops[cand] > 5 + max(abs(cand[0] - start[0]), abs(cand[1] - start[1]))
     prev = start
     for c in map(tuple, path.tolist()):
@@ -207,7 +207,7 @@ def test_macro_values_are_the_exact_references(obs_model, seed: int) -> None:  #
     )
     g_known, g_new = gain.tables(state, sensor.p_detect)
     vis = visibility(plan, 1)
-    tree = path_tree(plan, start)
+    tree = shortest_path_tree(plan, start)
     goals = [tuple(int(v) for v in c) for c in plan.free_cells()[:: max(1, plan.n_free // 6)]]
     paths = [tree.path_to(g) for g in goals if np.isfinite(tree.hops[g]) and g != start]
     views = [viewpoints(vis, c, 1, u) for c, u in zip(state.cells, state.queried_from, strict=True)]

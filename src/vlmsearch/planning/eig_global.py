@@ -2,7 +2,7 @@
 
 Every step it scores (a) the local H-step paths exactly as ``eig`` does
 (`EIGPlanner.score_paths`; rate = best score / H) and (b) up to ``goals`` macro-actions —
-a shortest path on the known map's free-cell graph (`navigation.path_tree`, scipy
+a shortest path on the known map's free-cell graph (`navigation.shortest_path_tree`, scipy
 ``csgraph``) to a goal more than H moves away: a known candidate's sharp look, the entry of
 a cluster of uncertain cells (a frontier) or its centre (a region), `planning.macro` —
 each valued by the same α·I_sp + β·I_sem over the whole path (exact spatial EIG with line
@@ -49,11 +49,12 @@ from vlmsearch.planning.macro import (
     uncertain_cells,
     viewpoints,
 )
-from vlmsearch.planning.navigation import path_tree
+from vlmsearch.planning.navigation import shortest_path_tree
 from vlmsearch.world.grid import Cell
 from vlmsearch.world.visibility import visibility
 
-__all__ = ["GlobalEIGPlanner"]
+#: `GlobalEIGPlanner` is published by `vlmsearch.planning` (its one home).
+__all__: list[str] = []
 
 #: Most goals valued per step (`goals`).
 MAX_GOALS = 64
@@ -168,7 +169,7 @@ class GlobalEIGPlanner(EIGPlanner):
         empty = np.zeros(0)
         if not plan.is_free(view.position):
             return [], [], empty, empty, empty
-        tree = path_tree(plan, view.position)
+        tree = shortest_path_tree(plan, view.position)
         r, ri = int(view.sensor.radius), int(view.sensor.imaging_radius)
         vis = visibility(plan, r)
         p = np.asarray(view.spatial.p, dtype=np.float64)

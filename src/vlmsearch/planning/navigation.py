@@ -19,7 +19,7 @@ following it reaches any goal of its free region in that many steps. A distance 
 an explicit tie-break is used instead of scipy's predecessor array, whose choice among
 equal paths is an implementation detail.
 
-**Shortest-path trees** (`path_tree`, for the macro-actions of ``eig-global``): one
+**Shortest-path trees** (`shortest_path_tree`, for the macro-actions of ``eig-global``): one
 ``scipy.sparse.csgraph.breadth_first_order`` from the robot's cell gives every reachable
 cell's number of moves and one shortest path to it (the BFS predecessors), cached per map
 and cell. Which of several equal paths the tree holds is a function of the graph alone (its
@@ -44,8 +44,8 @@ from vlmsearch.world.visibility import Visibility, visibility
 __all__ = [
     "ShortestPathTree",
     "hops_from",
-    "path_tree",
     "sensor_visibility",
+    "shortest_path_tree",
     "step_towards",
     "walk",
     "walled_plan",
@@ -185,6 +185,6 @@ def _tree(plan: FloorPlan, x: int, y: int) -> ShortestPathTree:
     return ShortestPathTree((x, y), field, pred, order)
 
 
-def path_tree(plan: FloorPlan, cell: Cell) -> ShortestPathTree:
+def shortest_path_tree(plan: FloorPlan, cell: Cell) -> ShortestPathTree:
     """The (cached) `ShortestPathTree` of `plan` from free `cell` (module docstring)."""
     return _tree(plan, int(cell[0]), int(cell[1]))
