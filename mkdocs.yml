@@ -80,6 +80,7 @@ nav:
       - Baselines from the field: baselines.md
       - Teams of robots: team.md
       - Floor plans: maps.md
+      - The map study: map_study.md
       - Long horizons (eig-global, branch and bound): long_horizon.md
       - Same results on every machine: reproducibility.md
       - Development: development.md
