@@ -49,6 +49,20 @@ def test_calibration_file_is_identical(tmp_path: Path) -> None:
     assert got == json.loads((FIXTURES / "calibration.json").read_text())
 
 
+def test_stop_certificate_is_identical(tmp_path: Path) -> None:
+    """`calibrate-stop` on the study engine writes the certificate it wrote before (fixture
+    recorded on the commit before its episodes moved onto the engine), bar its wall clock."""
+    import json
+
+    out = tmp_path / "stop.json"
+    args = ["--preset", "quick-wide-view", "--set", "search.t_max=80", "--planner", "coverage"]
+    args += ["--episodes", "24", "--eps", "0.2", "--delta", "0.2", "--executor", "serial"]
+    assert main(["study", "calibrate-stop", *args, "--out", str(out)]) == 0
+    got = json.loads(out.read_text())
+    got["evidence"].pop("wall_s")
+    assert got == json.loads((FIXTURES / "stop_calibration.json").read_text())
+
+
 def test_team_study_is_byte_identical(tmp_path: Path) -> None:
     out = tmp_path / "team"
     args = ["--preset", "quick", "--robots", "1,2", "--sharing", "full,none"]
