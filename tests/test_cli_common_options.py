@@ -340,8 +340,8 @@ def test_calibrate_stop_takes_concurrency_and_traces(tmp_path: Path) -> None:
         return {k: v for k, v in cal["evidence"].items() if k != "wall_s"}
 
     assert one["lam"] == other["lam"] and untimed(one) == untimed(other)
-    assert len(list((tmp_path / "two.traces").glob("*.jsonl"))) == 24
-    assert not (tmp_path / "one.traces").exists()
+    assert len(list((tmp_path / "two.study" / "traces").glob("*.jsonl"))) == 24
+    assert not (tmp_path / "one.study" / "traces").exists()
 
 
 def _trial_rows(path: Path) -> list[dict[str, str]]:

@@ -185,23 +185,13 @@ STOP_STUDY = ["stop-study", "--preset", "quick", "--conditions", "random", "--tr
 STOP_STUDY += ["--episodes", "20", "--no-progress"]
 
 
-def _trajectory_cache(tmp: Path, text: str | None = None, **fields: object) -> Path:
-    """A stop-study folder whose stop/random_trajectories.json is `text`, or the cache of
-    the study's very setting with `fields` replaced (so it is read, not recomputed)."""
-    from vlmsearch.config import get_preset
-    from vlmsearch.study.backends import BackendSpec
-    from vlmsearch.study.conditions import parse_conditions
-    from vlmsearch.study.stop_calibration import setting_of
-
+def _foreign_calibration_folder(tmp: Path) -> Path:
+    """A stop-study folder whose calibration study folder (stop/random.study/) is another
+    kind of study's."""
     out = tmp / "ss"
-    (out / "stop").mkdir(parents=True)
-    if text is None:
-        p = get_preset("quick")
-        cond = parse_conditions("random")[0]
-        setting = setting_of(p, cond, p.search.interface, BackendSpec().for_preset(p), None)
-        data = {"setting": setting, "n": 20, "max_pi": [[0.5]] * 20, "correct": [[True]] * 20}
-        text = json.dumps({**data, **fields})
-    (out / "stop" / "random_trajectories.json").write_text(text)
+    (out / "stop" / "random.study").mkdir(parents=True)
+    config = {"study": "search", "preset": None}
+    (out / "stop" / "random.study" / "config.json").write_text(json.dumps(config))
     return out
 
 
@@ -787,29 +777,9 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
         "world.width must be at most 1024",
     ),
     # 4b
-    "stop-study trajectory cache not JSON": (
-        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, '{"setting": {'))],
-        "trajectory cache",
-    ),
-    "stop-study trajectory cache not an object": (
-        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, "[1, 2]"))],
-        "delete it to recompute",
-    ),
-    "stop-study trajectory cache max_pi a string": (
-        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, max_pi="x"))],
-        "delete it to recompute",
-    ),
-    "stop-study trajectory cache max_pi out of range": (
-        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, max_pi=[[7]] * 20))],
-        "[0, 1]",
-    ),
-    "stop-study trajectory cache correct not booleans": (
-        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, correct=[[1]] * 20))],
-        "true or false",
-    ),
-    "stop-study trajectory cache episodes of unequal length": (
-        lambda t: [*STOP_STUDY, "--out", str(_trajectory_cache(t, correct=[[True, True]] * 20))],
-        "one length",
+    "stop-study calibration folder of another study": (
+        lambda t: [*STOP_STUDY, "--out", str(_foreign_calibration_folder(t))],
+        "calibrate-stop",
     ),
     "stop calibration evidence a list": (
         lambda t: _search_with_stop_file(t, "risk:0.05", evidence=[1, 2]),

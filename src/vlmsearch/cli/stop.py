@@ -19,7 +19,7 @@ commands = command_app()
 @study_command(
     commands,
     "calibrate-stop",
-    without={"rpm", "tpm", "address", "progress"},
+    without={"rpm", "tpm", "address"},
     helps={"executor": "local (process pool), serial, or ray."},
 )
 def calibrate_stop(
@@ -51,16 +51,23 @@ def calibrate_stop(
     Runs calibration episodes of the preset and planner on seeds disjoint from every study
     seed, records each posterior trajectory, and selects the threshold by Learn-then-Test
     (binomial tail p-values, fixed-sequence testing). Use the file with
-    `vlmsearch study search --stop risk:EPS --stop-calibration FILE`. With --save-traces,
-    each episode's trace goes to OUT's folder, in STEM.traces/.
+    `vlmsearch study search --stop risk:EPS --stop-calibration FILE`. The episodes run on
+    the study engine in the folder beside OUT (OUT's stem + .study/: trial log, lock): a
+    killed run resumes, a rerun for another --eps or --delta reuses them. With
+    --save-traces, each episode's trace goes to STEM.study/traces/.
     """
     from vlmsearch.belief.calibration_format import load_observation_model
+    from vlmsearch.cli.checks import check_out_dir
     from vlmsearch.study.conditions import parse_condition
-    from vlmsearch.study.stop_calibration import run_stop_calibration
+    from vlmsearch.study.stop_calibration import run_stop_calibration, study_folder
+    from vlmsearch.study.store import check_study_kind
 
     p = opts.effective()
     cond = parse_condition(planner)
     ready = opts.prepare(p, "the calibration", out=out, out_file=True, with_vlm=False)
+    folder = study_folder(out)
+    check_out_dir(folder)
+    check_study_kind(folder, "calibrate-stop")
     model = (
         None
         if calibration is None
@@ -77,7 +84,9 @@ def calibrate_stop(
         executor=opts.executor,
         workers=opts.workers,
         concurrency=ready.limits.concurrency,
-        save_traces=str(_traces_dir(out)) if opts.save_traces else None,
+        save_traces=str(folder / "traces") if opts.save_traces else None,
+        out=folder,
+        progress=opts.progress,
     )
     res.save(out)
     at = res.evidence["at_lam"]
@@ -86,11 +95,6 @@ def calibrate_stop(
         f"{episodes} calibration episodes stop there, {at['n_wrong']} wrong (p = {at['p']:.3g}); "
         f"wrote {out} — use --stop {res.spec}"
     )
-
-
-def _traces_dir(out: Path) -> Path:
-    """Where `calibrate-stop --save-traces` writes its episodes' traces: beside the file."""
-    return out.with_name(f"{out.stem}.traces")
 
 
 @study_command(

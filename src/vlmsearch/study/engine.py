@@ -129,6 +129,8 @@ class StudySpec:
     certified per condition; the baseline groups run their own planners and trials).
     `unit`: the trial when it is not an episode (then `conditions` are the unit's arms, as
     the interfaces of an elicitation study, and there is no calibration stage).
+    `trajectory`: each episode's record also holds its posterior trajectory (``max_pi``,
+    ``top_correct`` per step: the stop rule's calibration episodes, `calibrate-stop`).
     """
 
     kind: str
@@ -149,6 +151,7 @@ class StudySpec:
     cell_conditions: tuple[tuple[str, ...] | None, ...] | None = None
     cell_trials: tuple[int | None, ...] | None = None
     unit: TrialUnit | None = None
+    trajectory: bool = False
     record: Mapping[str, Any] = field(default_factory=dict)
     unkeyed: tuple[str, ...] = ()
     normalise: Callable[[dict[str, Any]], dict[str, Any]] | None = normalise_preset
@@ -364,6 +367,7 @@ def run_study(
                 observation_model=models[k],
                 trace_dir=_trace_dir(out, g, by_cell) if save_traces else None,
                 client=client,
+                trajectory=spec.trajectory,
             )
             for g, (k, p) in enumerate(presets.items())
             if spec.conditions

@@ -43,6 +43,7 @@ __all__ = [
     "load_stop_calibration",
     "run_stop_calibration",
     "stop_trajectories",
+    "study_folder",
 ]
 
 STOP_FORMAT = "vlmsearch.stop-calibration"
@@ -112,6 +113,12 @@ def setting_of(
     }
 
 
+def study_folder(out: Path | str) -> Path:
+    """The study folder of a certificate file: ``F.study/`` beside ``F.json``."""
+    p = Path(out)
+    return p.with_name(f"{p.stem}.study")
+
+
 def stop_trajectories(
     preset: Preset,
     condition: Condition,
@@ -124,9 +131,19 @@ def stop_trajectories(
     workers: int | None = None,
     concurrency: int = 1,
     trace_dir: str | None = None,
+    out: Path | str | None = None,
+    progress: bool = False,
 ) -> tuple[list[list[float]], list[list[bool]]]:
     """Run the calibration episodes: per episode, max π and correctness after every step
-    (`concurrency` episodes in flight per process; with `trace_dir`, one trace each)."""
+    (`concurrency` episodes in flight per process).
+
+    With `out` (a folder) they run on the study engine (`engine.run_study`, kind
+    ``calibrate-stop``): its lock, kind and same-arguments check, and a trial log a run
+    killed at any point resumes from (the trajectories are in the log); `trace_dir` then
+    only asks for traces, written to ``out/traces/``. Without `out` the same trials run in
+    memory, with `trace_dir` a folder for one trace per episode. ε and δ are not the
+    episodes' identity: one folder serves every ε.
+    """
     from vlmsearch.study.concurrency import ClientLimits
 
     interface = interface or preset.search.interface
@@ -134,6 +151,12 @@ def stop_trajectories(
     run = dataclasses.replace(
         preset, search=dataclasses.replace(preset.search, stop=f"threshold:{RUN_TO}")
     )
+    if out is not None:
+        results = _on_engine(run, condition, episodes, interface, backend, observation_model,
+                             Path(out), executor=executor, workers=workers,
+                             concurrency=concurrency, save_traces=trace_dir is not None,
+                             progress=progress)  # fmt: skip
+        return [r["max_pi"] for r in results], [r["top_correct"] for r in results]
     tasks = [  # the one trial of every study, asked for its trajectory
         TrialTask(
             preset=run.to_dict(),
@@ -156,6 +179,46 @@ def stop_trajectories(
     return [r["max_pi"] for r in results], [r["top_correct"] for r in results]
 
 
+def _on_engine(
+    run: Preset,
+    condition: Condition,
+    episodes: int,
+    interface: str,
+    backend: BackendSpec,
+    observation_model: dict[str, Any] | None,
+    out: Path,
+    **engine: Any,
+) -> list[dict[str, Any]]:
+    """The calibration episodes as a study of the engine in `out`: one condition, trial i
+    on seed `CALIBRATION_SEED_BASE` + i; their records in trial order."""
+    from vlmsearch.study.engine import StudySpec, run_study
+
+    record = {
+        "condition": dataclasses.asdict(condition),
+        "episodes": episodes,
+        "seed": CALIBRATION_SEED_BASE,
+        "interface": interface,
+        "backend": backend.to_dict(),
+        "observation_model": observation_model,
+    }
+    spec = StudySpec(
+        kind="calibrate-stop",
+        preset=run,
+        conditions=(condition,),
+        trials=episodes,
+        seed=CALIBRATION_SEED_BASE,
+        interface=interface,
+        backend=backend,
+        calibration=observation_model,
+        teams=True,  # as before: the episodes run whatever team the preset has
+        trajectory=True,
+        record=record,
+    )
+    done = run_study(spec, out, lambda _out, _records: None, desc="calibration episodes",
+                     **engine)  # fmt: skip
+    return done.records
+
+
 def run_stop_calibration(
     preset: Preset,
     condition: Condition,
@@ -171,12 +234,18 @@ def run_stop_calibration(
     trajectories: tuple[list[list[float]], list[list[bool]]] | None = None,
     concurrency: int = 1,
     save_traces: str | None = None,
+    out: Path | str | None = None,
+    progress: bool = False,
 ) -> StopCalibration:
     """Run the calibration episodes and select λ̂ (raises a one-line error if none is certified).
 
     `trajectories` (from `stop_trajectories` with the same arguments) skips the episodes,
-    so one set of calibration episodes serves several ε. `concurrency` and `save_traces`
-    (a folder for one trace per episode) change how the episodes run, never λ̂.
+    so one set of calibration episodes serves several ε. With `out` (a folder, ``F.study/``
+    beside the certificate ``F.json`` on the CLI: `study_folder`) the episodes run on the
+    study engine there (`stop_trajectories`): a killed run resumes, a rerun for another ε
+    or δ reuses them. `concurrency`, `save_traces` (a folder for one trace per episode; with
+    `out`, any value writes them to ``out/traces/``) and `progress` change how the episodes
+    run, never λ̂.
     """
     for name, v in (("eps", eps), ("delta", delta)):
         if isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v < 1:
@@ -197,7 +266,7 @@ def run_stop_calibration(
         trajectories = stop_trajectories(
             preset, condition, episodes=episodes, interface=interface, backend=backend,
             observation_model=observation_model, executor=executor, workers=workers,
-            concurrency=concurrency, trace_dir=save_traces,
+            concurrency=concurrency, trace_dir=save_traces, out=out, progress=progress,
         )  # fmt: skip
     pis, oks = trajectories
     if len(pis) != episodes:

@@ -38,57 +38,15 @@ from vlmsearch.study.stop_calibration import (
     setting_of,
     stop_trajectories,
 )
-from vlmsearch.study.store import check_or_write_config, identity, study_lock
-from vlmsearch.util import atomic_write, atomic_write_text, package_version, read_json_file
+from vlmsearch.study.store import check_or_write_config, check_study_kind, study_lock
+from vlmsearch.util import atomic_write, atomic_write_text, package_version
 
 __all__ = ["run_stop_study", "stop_report_lines"]
 
 
-def _trajectory_path(out: Path, cond: Condition) -> Path:
-    return out / "stop" / f"{cond.key}_trajectories.json"
-
-
-def _cached_trajectories(
-    path: Path, setting: dict[str, Any], episodes: int
-) -> tuple[list[list[float]], list[list[bool]]] | None:
-    """The cached trajectories, None when absent or made for other inputs (then recomputed).
-
-    A cache that is not one (unreadable, wrong shapes, max π outside [0, 1], correctness
-    not booleans) is refused with one line naming the file, rather than trusted or silently
-    overwritten: it was written atomically, so something else changed it.
-    """
-    import json
-
-    if not path.exists():
-        return None
-    data = read_json_file(path, "trajectory cache", StopCalibrationError)
-
-    def bad(why: str) -> StopCalibrationError:
-        return StopCalibrationError(
-            f"{path} is not a calibration trajectory cache ({why}); delete it to recompute"
-        )
-
-    if not isinstance(data, dict):
-        raise bad("not a JSON object")
-    n = data.get("n")
-    stored = data.get("setting")
-    want = identity(json.loads(json.dumps(setting)))
-    same = isinstance(stored, dict) and identity(stored) == want
-    if not same or type(n) is not int:
-        return None
-    if n != episodes:
-        return None
-    pis, oks = data.get("max_pi"), data.get("correct")
-    if not (isinstance(pis, list) and isinstance(oks, list) and len(pis) == len(oks) == n):
-        raise bad(f"max_pi and correct must be lists of {n} episodes")
-    for pi, ok in zip(pis, oks, strict=True):
-        if not (isinstance(pi, list) and isinstance(ok, list) and len(pi) == len(ok)):
-            raise bad("an episode's max_pi and correct must be lists of one length")
-        if not all(type(x) in (int, float) and 0.0 <= x <= 1.0 for x in pi):
-            raise bad("a max_pi is not a number in [0, 1]")
-        if not all(type(x) is bool for x in ok):
-            raise bad("a correct flag is not true or false")
-    return [[float(x) for x in pi] for pi in pis], oks
+def _calibration_dir(out: Path, cond: Condition) -> Path:
+    """The study folder of one condition's calibration episodes."""
+    return out / "stop" / f"{cond.key}.study"
 
 
 def _trajectories(
@@ -100,25 +58,18 @@ def _trajectories(
     model: dict[str, Any] | None,
     workers: int | None,
     executor: str = "local",
+    progress: bool = False,
 ) -> tuple[list[list[float]], list[list[bool]]]:
-    """The condition's calibration trajectories, cached beside the threshold files.
+    """The condition's calibration trajectories: a study of the engine in
+    ``stop/<condition>.study/`` (kind ``calibrate-stop``, as `calibrate-stop`'s folder).
 
-    The cache is keyed by the setting (`setting_of`) and the episode count, so a rerun
-    after a crash or for another ε does not repeat the episodes.
+    Its trial log is what a rerun after a crash, or for another ε, reads back instead of
+    repeating the episodes; its config.json keys it by the setting and the episode count.
     """
-    import json
-
-    setting = setting_of(preset, cond, preset.search.interface, backend, model)
-    path = _trajectory_path(out, cond)
-    cached = _cached_trajectories(path, setting, episodes)
-    if cached is not None:
-        return cached
-    pis, oks = stop_trajectories(preset, cond, episodes=episodes, backend=backend,
-                                 observation_model=model, executor=executor,
-                                 workers=workers)  # fmt: skip
-    atomic_write_text(path, json.dumps({"setting": setting, "n": episodes, "max_pi": pis,
-                                        "correct": oks}))  # fmt: skip
-    return pis, oks
+    return stop_trajectories(preset, cond, episodes=episodes, backend=backend,
+                             observation_model=model, executor=executor, workers=workers,
+                             out=_calibration_dir(out, cond),
+                             progress=progress)  # fmt: skip
 
 
 def _cached(
@@ -156,6 +107,7 @@ def _rules(
     workers: int | None,
     say: Callable[[str], None],
     executor: str = "local",
+    progress: bool = False,
 ) -> list[tuple[str, str | None, str]]:
     """(rule label, stop spec or None when not certified, note) for one condition."""
     rules: list[tuple[str, str | None, str]] = [
@@ -171,7 +123,7 @@ def _rules(
             say(f"calibrating {label} for {cond.label} on {episodes} episodes")
             if trajectories is None:
                 trajectories = _trajectories(out, preset, cond, episodes, backend, model,
-                                             workers, executor)  # fmt: skip
+                                             workers, executor, progress)  # fmt: skip
             try:
                 cal = run_stop_calibration(preset, cond, episodes=episodes, eps=eps, delta=delta,
                                            backend=backend, observation_model=model,
@@ -233,9 +185,8 @@ def run_stop_study(
 
     make_executor(executor, workers=workers, concurrency=concurrency)  # before any file
     keys = ("study", "preset", "conditions", "trials", "episodes", "eps", "delta")
-    for cond in conditions:  # a corrupt cache fails before the first file is written
-        setting = setting_of(preset, cond, preset.search.interface, backend, observation_model)
-        _cached_trajectories(_trajectory_path(out, cond), setting, episodes)
+    for cond in conditions:  # a calibration folder of another kind fails before any file
+        check_study_kind(_calibration_dir(out, cond), "calibrate-stop")
     with study_lock(out):
         check_or_write_config(out, config, key_fields=(*keys, "observation_model", "backend"))
         table = _run(out, preset, conditions, trials, episodes, eps_values, delta,
@@ -293,7 +244,8 @@ def _run(
     executor: str = "local",
 ) -> pd.DataFrame:
     rules = {c.key: _rules(out, preset, c, eps_values, delta, episodes, observation_model,
-                           backend, workers, say, executor) for c in conditions}  # fmt: skip
+                           backend, workers, say, executor, progress)
+             for c in conditions}  # fmt: skip
     spec = _runs_spec(preset, conditions, rules, trials, backend, observation_model)
     t_max = preset.search.t_max  # a stopping rule changes no horizon
     by_cond = {c.key: [c] for c in conditions}
