@@ -90,8 +90,8 @@ def test_a_calibrate_stop_folder_holds_one_study(
 
 def test_the_stop_study_keeps_its_calibration_episodes_in_a_study_folder(tmp_path: Path) -> None:
     out = tmp_path / "ss"
-    argv = ["study", "stop", "--preset", "quick", "--conditions", "random", "--trials", "1",
-            "--episodes", "20", "--eps", "0.5", "--executor", "serial", "--no-progress"]  # fmt: skip
+    argv = ["study", "stop", "--preset", "quick", "--conditions", "random", "--trials", "1"]
+    argv += ["--episodes", "20", "--eps", "0.5", "--executor", "serial", "--no-progress"]
     assert main([*argv, "--out", str(out)]) == 0
     log = out / "stop" / "random.study" / "trials.jsonl"
     before = log.read_bytes()
