@@ -152,11 +152,11 @@ def stop_trajectories(
         preset, search=dataclasses.replace(preset.search, stop=f"threshold:{RUN_TO}")
     )
     if out is not None:
-        results = _on_engine(run, condition, episodes, interface, backend, observation_model,
+        logged = _on_engine(run, condition, episodes, interface, backend, observation_model,
                              Path(out), executor=executor, workers=workers,
                              concurrency=concurrency, save_traces=trace_dir is not None,
                              progress=progress)  # fmt: skip
-        return [r["max_pi"] for r in results], [r["top_correct"] for r in results]
+        return [r["max_pi"] for r in logged], [r["top_correct"] for r in logged]
     tasks = [  # the one trial of every study, asked for its trajectory
         TrialTask(
             preset=run.to_dict(),
