@@ -188,7 +188,8 @@ def test_stop_study_of_an_older_version_recalibrates_for_new_numbers(
 
     out = tmp_path / "old"
     shutil.copytree(stop_study, out)
-    (out / "config.json").unlink()  # as written before stop studies had one
+    (out / "config.json").unlink()  # as written before stop studies had one,
+    shutil.rmtree(out / "stop" / "coverage.study")  # or their calibration a study folder
     old = load_stop_calibration(out / "stop" / "coverage_eps0.2.json")
     assert (old.delta, old.evidence["n_episodes"]) == (0.2, 24)
     assert main([*STOP, "--episodes", "30", "--delta", "0.15", "--out", str(out)]) == 0
@@ -196,8 +197,8 @@ def test_stop_study_of_an_older_version_recalibrates_for_new_numbers(
     assert "certified on 30 calibration episodes" in report and "δ = 0.15" in report
     new = load_stop_calibration(out / "stop" / "coverage_eps0.2.json")
     assert (new.delta, new.evidence["n_episodes"]) == (0.15, 30)  # before: the old file
-    trajectories = json.loads((out / "stop" / "coverage_trajectories.json").read_text())
-    assert trajectories["n"] == 30
+    log = out / "stop" / "coverage.study" / "trials.jsonl"
+    assert log.read_bytes().count(b"\n") == 30
 
 
 # -- team-study: kind check, lock, same-arguments rule, resume --------------------------------
