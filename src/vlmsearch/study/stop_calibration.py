@@ -6,7 +6,10 @@ be controlled, on seeds `CALIBRATION_SEED_BASE` + i — disjoint from every stud
 record per step the posterior's max π and whether declaring its argmax would be right.
 `planning.stopping.select_threshold` then picks λ̂ by Learn-then-Test; the result is a
 versioned JSON file, validated on load, that `search-study --stop risk:EPS
---stop-calibration FILE` turns into the rule ``risk:eps=EPS:lam=λ̂``.
+--stop-calibration FILE` turns into the rule ``risk:eps=EPS:lam=λ̂``. With a folder the
+episodes are a study of the engine (`engine.run_study`, kind ``calibrate-stop``; the CLI's
+``F.study/`` beside ``F.json``, `study_folder`): lock, kind check, a trial log holding each
+episode's trajectory, resume after a kill.
 """
 
 from __future__ import annotations

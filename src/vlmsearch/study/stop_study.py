@@ -1,7 +1,8 @@
 """The stopping-rule study (`vlmsearch study stop`): threshold:0.95 against risk:EPS.
 
 For each planner condition: `run_stop_calibration` on calibration seeds (disjoint from the
-study's), one certified λ̂ per ε; then held-out seeds 0..T−1 with ``threshold:ETA`` and
+study's; the episodes a ``calibrate-stop`` study of the engine in ``stop/<condition>.study/``),
+one certified λ̂ per ε; then held-out seeds 0..T−1 with ``threshold:ETA`` and
 every certified ``risk:eps=ε:lam=λ̂`` — one study of the engine (`study.engine`), a cell per
 condition and rule, each run's search-study tables in ``runs/<run>/``. `stop_summary.csv` has, per
 condition and rule: the threshold in force, n, declared (converged) rate, error among
