@@ -85,3 +85,25 @@ def test_episode_cli_on_a_builtin_map_writes_a_replay_with_walls(
     assert "map builtin:apartment: 40x40 cells of 0.3 m" in text
     page = out.read_text(encoding="utf-8")
     assert "builtin:apartment" in page
+
+
+def test_a_study_on_a_map_file_refuses_to_resume_after_the_map_changed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    room = tmp_path / "room.txt"
+    room.write_text("#" * 12 + "\n" + ("#" + "." * 10 + "#\n") * 8 + "#" * 12 + "\n")
+    out = tmp_path / "study"
+    args = ["study", "search", "--preset", "quick", "--set", f"world.map={room}"]
+    args += ["--set", "search.t_max=20", "--conditions", "random", "--trials", "1"]
+    args += ["--executor", "serial", "--out", str(out)]
+    assert main(args) == 0
+    import json
+
+    config = json.loads((out / "config.json").read_text())
+    assert list(config["maps"]) == [str(room)] and len(config["maps"][str(room)]) == 64
+    assert main(args) == 0  # the same map: resumes (nothing to run)
+    capsys.readouterr()
+    room.write_text(room.read_text().replace("#.", "##", 1))  # one more wall
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "maps" in err and len(err.splitlines()) == 1

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -84,6 +84,16 @@ def cell_key(cell: Sequence[tuple[str, str]]) -> str:
 def cell_preset(base: Preset, cell: Sequence[tuple[str, str]]) -> Preset:
     """The base preset with the cell's overrides applied (the dataclasses check the values)."""
     return apply_overrides(base, [f"{k}={v}" for k, v in cell])
+
+
+def map_digests(presets: Iterable[Preset]) -> dict[str, str]:
+    """``world.map`` spec -> the loaded map's digest, for every preset on a map: part of a
+    study's identity, so a map file edited between two runs is not resumed into one folder
+    (the spec alone names a file, not its content). Empty on the open grid."""
+    from vlmsearch.world.maps import load_map
+
+    specs = sorted({p.world.map.strip() for p in presets if p.world.map is not None})
+    return {spec: load_map(spec).digest for spec in specs}
 
 
 def check_single_robot(preset: Preset) -> None:
@@ -335,14 +345,21 @@ def run_study(
             interface=interface,
             observation_model=spec.calibration,
         )
+    maps = map_digests(presets.values())
     config = {
         "study": spec.kind,
         "preset": spec.preset.to_dict(),
         **spec.record,
+        **({"maps": maps} if maps else {}),  # open-grid studies: config.json as before
         "package_version": __version__,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    keys = ("study", "preset", *(k for k in spec.record if k not in spec.unkeyed))
+    keys = (
+        "study",
+        "preset",
+        *(k for k in spec.record if k not in spec.unkeyed),
+        *(("maps",) if maps else ()),
+    )
     with nullcontext(out) if held else study_lock(out):
         resumed = held or check_or_write_config(
             out, config, key_fields=keys, normalise=spec.normalise
