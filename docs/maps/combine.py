@@ -14,8 +14,8 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import pandas as pd  # noqa: E402
+import matplotlib.pyplot as plt
+import pandas as pd
 
 MAPS = ("apartment", "office", "warehouse")
 COLUMNS = {
@@ -60,8 +60,15 @@ def main(out: Path, dest: Path) -> None:
                     err = [sub[col] - sub["time_ci_low"], sub["time_ci_high"] - sub[col]]
                 else:
                     err = [sub[col] - sub[f"{col}_lo"], sub[f"{col}_hi"] - sub[col]]
-                ax.bar(xs, sub[col], 0.4, yerr=err, color=colour, capsize=2,
-                       label="walls" if k == 0 else "open grid, same free area")
+                ax.bar(
+                    xs,
+                    sub[col],
+                    0.4,
+                    yerr=err,
+                    color=colour,
+                    capsize=2,
+                    label="walls" if k == 0 else "open grid, same free area",
+                )
             ax.set_xticks(range(len(labels)), labels, rotation=60, ha="right", fontsize=7)
             if i == 0:
                 ax.set_title(f"builtin:{name}")
@@ -95,7 +102,9 @@ def paired_vs_baselines(out: Path) -> pd.DataFrame:
                 da, db = by[a], by[b]
                 for outcome in ("correct", "time"):
                     if outcome == "correct":
-                        res = mcnemar_exact(da["correct"].to_numpy(bool), db["correct"].to_numpy(bool))
+                        res = mcnemar_exact(
+                            da["correct"].to_numpy(bool), db["correct"].to_numpy(bool)
+                        )
                     else:
                         ta = time_to_resolution(da["steps"], da["converged"], t_max)
                         tb = time_to_resolution(db["steps"], db["converged"], t_max)
