@@ -97,7 +97,9 @@ def test_demo_on_a_map_draws_the_walls(hall: Preset, tmp_path: Path) -> None:
                  "--out", str(out)]) == 0  # fmt: skip
     img = np.asarray(Image.open(out / "map.png").convert("RGB"))
     assert img.shape == (12 * 16, 16 * 16, 3)
-    assert tuple(img[8, 8]) == (45, 45, 52)  # the top-left corner is a wall
+    from vlmsearch.env.render import WALL_RGB
+
+    assert tuple(img[8, 8]) == WALL_RGB  # the top-left corner is a wall
     assert main(["demo", "--out", str(tmp_path / "open")]) == 0
     assert not (tmp_path / "open" / "map.png").exists()  # the open grid: as before
 
