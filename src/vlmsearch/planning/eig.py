@@ -264,6 +264,28 @@ def map_window(plan: FloorPlan, position: Cell, tree: PathTree) -> MapWindow:
     return MapWindow(free, view, mask, codes)
 
 
+def weighting_key(prefix: str, params: Mapping[str, Any], full: Mapping[str, Any]) -> str:
+    """A weighted planner's study key ``PREFIX-ALPHA-BETA``, then ``-k=v`` for every other
+    parameter set (`EIGPlanner`, `GlobalEIGPlanner`)."""
+    extra = "".join(
+        f"-{k}={v:g}" if isinstance(v, float) else f"-{k}={v}"
+        for k, v in params.items()
+        if k not in ("alpha", "beta")
+    )
+    return f"{prefix}-{full['alpha']:g}-{full['beta']:g}{extra}"
+
+
+def weighting_label(name: str, params: Mapping[str, Any], full: Mapping[str, Any]) -> str:
+    """A weighted planner's label ``NAME (.5,.5)``, then ``, k=v`` for every other parameter
+    set (`EIGPlanner`, `GlobalEIGPlanner`)."""
+    short = [
+        f"{x:g}"[1:] if f"{x:g}".startswith("0.") else f"{x:g}"
+        for x in (float(full["alpha"]), float(full["beta"]))
+    ]
+    extra = "".join(f", {k}={v}" for k, v in params.items() if k not in ("alpha", "beta"))
+    return f"{name} ({short[0]},{short[1]}{extra})"
+
+
 @register_planner("eig")
 class EIGPlanner:
     """Receding-horizon EIG planner of eq. 15.
@@ -294,21 +316,14 @@ class EIGPlanner:
     @staticmethod
     def condition_key(params: Mapping[str, Any], full: Mapping[str, Any]) -> str:
         """Study key ``eig-ALPHA-BETA`` (then ``-k=v`` for any other parameter set)."""
-        extra = "".join(
-            f"-{k}={v:g}" if isinstance(v, float) else f"-{k}={v}"
-            for k, v in params.items()
-            if k not in ("alpha", "beta")
-        )
-        return f"eig-{full['alpha']:g}-{full['beta']:g}{extra}"
+        return weighting_key("eig", params, full)
 
     @staticmethod
     def condition_label(params: Mapping[str, Any], full: Mapping[str, Any]) -> str:
         """``Balanced (.5,.5)``, ``Spatial-EIG (1,0)``, ``Pure-Identity (0,1)``, else ``EIG``."""
         a, b = float(full["alpha"]), float(full["beta"])
         name = {(1.0, 0.0): "Spatial-EIG", (0.5, 0.5): "Balanced", (0.0, 1.0): "Pure-Identity"}
-        short = [f"{x:g}"[1:] if f"{x:g}".startswith("0.") else f"{x:g}" for x in (a, b)]
-        extra = "".join(f", {k}={v}" for k, v in params.items() if k not in ("alpha", "beta"))
-        return f"{name.get((a, b), 'EIG')} ({short[0]},{short[1]}{extra})"
+        return weighting_label(name.get((a, b), "EIG"), params, full)
 
     def get_params(self) -> dict[str, Any]:
         """Constructor parameters and values (scikit-learn style)."""

@@ -37,7 +37,7 @@ import numpy as np
 from vlmsearch.errors import ConfigError
 from vlmsearch.numerics import argmax_first, quantize
 from vlmsearch.planning.base import AgentView, PlanResult, register_planner
-from vlmsearch.planning.eig import EIGPlanner
+from vlmsearch.planning.eig import EIGPlanner, weighting_key, weighting_label
 from vlmsearch.planning.macro import (
     GOAL_KINDS,
     MacroGoal,
@@ -88,22 +88,12 @@ class GlobalEIGPlanner(EIGPlanner):
     @staticmethod
     def condition_key(params: Mapping[str, Any], full: Mapping[str, Any]) -> str:
         """Study key ``eig-global-ALPHA-BETA`` (then ``-k=v`` for any other parameter set)."""
-        extra = "".join(
-            f"-{k}={v:g}" if isinstance(v, float) else f"-{k}={v}"
-            for k, v in params.items()
-            if k not in ("alpha", "beta")
-        )
-        return f"eig-global-{full['alpha']:g}-{full['beta']:g}{extra}"
+        return weighting_key("eig-global", params, full)
 
     @staticmethod
     def condition_label(params: Mapping[str, Any], full: Mapping[str, Any]) -> str:
         """``EIG-Global (.5,.5)`` (then ``, k=v`` for any other parameter set)."""
-        short = [
-            f"{x:g}"[1:] if f"{x:g}".startswith("0.") else f"{x:g}"
-            for x in (float(full["alpha"]), float(full["beta"]))
-        ]
-        extra = "".join(f", {k}={v}" for k, v in params.items() if k not in ("alpha", "beta"))
-        return f"EIG-Global ({short[0]},{short[1]}{extra})"
+        return weighting_label("EIG-Global", params, full)
 
     def get_params(self) -> dict[str, Any]:
         """Constructor parameters and values (scikit-learn style)."""
