@@ -30,7 +30,7 @@ from vlmsearch.planning import (
     semantic_eig_path,
     spatial_eig_exact,
 )
-from vlmsearch.planning.macro import path_gains, viewpoints
+from vlmsearch.planning.macro import cluster_goals, path_gains, viewpoints
 from vlmsearch.planning.navigation import hops_from, shortest_path_tree
 from vlmsearch.planning.semantic_gain import SemanticGainModel
 from vlmsearch.study.conditions import parse_condition
@@ -218,6 +218,65 @@ def test_macro_values_are_the_exact_references(obs_model, seed: int) -> None:  #
         assert i_sp[k] == pytest.approx(spatial_eig_exact(p, path, 1, 0.9, 0.02, vis), abs=1e-9)
         ref = semantic_eig_path(gain, state, p, path, 1, 0.9, False, vis)
         assert i_sem[k] == pytest.approx(ref, abs=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_cluster_goals_equal_a_brute_force_reference(seed: int) -> None:
+    """Entry = the cluster's cell first in BFS order; centre = its cell nearest the
+    value-weighted centroid, ties x-major; both carry the cluster's value mass."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(seed)
+    plan = FloorPlan(rng.random((18, 15)) > 0.2)
+    start = plan.nearest_free((9, 7))
+    tree = shortest_path_tree(plan, start)
+    value = np.where(plan.free, rng.integers(0, 4, plan.shape) / 4.0, 0.0)
+    uncertain = plan.free & (rng.random(plan.shape) < 0.5) & (value > 0)
+    got = [(g.cell, g.kind, g.proxy) for g in cluster_goals(value, uncertain, tree)]
+    reach = uncertain & np.isfinite(tree.hops)
+    labels, n = ndimage.label(reach, structure=np.ones((3, 3), dtype=bool))
+    want = []
+    for lb in range(1, n + 1):
+        cells = [
+            (x, y) for x in range(plan.shape[0]) for y in range(plan.shape[1]) if labels[x, y] == lb
+        ]  # x-major
+        mass = sum(float(value[c]) for c in cells)
+        cx = sum(float(value[c]) * c[0] for c in cells) / mass
+        cy = sum(float(value[c]) * c[1] for c in cells) / mass
+        entry = min(cells, key=lambda c: int(tree.rank[c[0] * plan.shape[1] + c[1]]))
+        centre = min(cells, key=lambda c: (c[0] - cx) ** 2 + (c[1] - cy) ** 2)
+        want.append((entry, "frontier", pytest.approx(mass)))
+        if centre != entry:
+            want.append((centre, "region", pytest.approx(mass)))
+    assert n > 1 and got == want
+
+
+def test_semantic_gains_are_reused_until_an_answer_changes_them(obs_model) -> None:  # type: ignore[no-untyped-def]
+    """`gains_by_answers` memoizes its last state (read-only tables, the same numbers)."""
+    sem = SemanticBelief(PAPER_VOCABULARY, DESC, 10, obs_model.weight)
+    rng = np.random.default_rng(3)
+    for c in ((1, 2), (4, 4)):
+        sem.update(c, {f.name: rng.dirichlet(np.ones(f.k)) for f in PAPER_VOCABULARY}, 0.6)
+    gain = SemanticGainModel.create(
+        obs_model,
+        sem.described_attributes,
+        sem.described_targets,
+        4,
+        np.random.default_rng(0),
+        n_samples=128,
+    )
+    first = gain.gains_by_answers(SemanticState.from_belief(sem))
+    again = gain.gains_by_answers(SemanticState.from_belief(sem))
+    assert again[0] is first[0] and not first[0].flags.writeable
+    fresh = gain._gains_by_answers(SemanticState.from_belief(sem))
+    np.testing.assert_array_equal(first[0], fresh[0])
+    np.testing.assert_array_equal(first[1], fresh[1])
+    sem.update((1, 2), {f.name: rng.dirichlet(np.ones(f.k)) for f in PAPER_VOCABULARY}, 0.6)
+    changed = gain.gains_by_answers(SemanticState.from_belief(sem))
+    assert changed[0] is not first[0]
+    np.testing.assert_array_equal(
+        changed[0], gain._gains_by_answers(SemanticState.from_belief(sem))[0]
+    )
 
 
 # -- always feasible, deterministic -----------------------------------------------------------

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,6 +55,9 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+#: 8-connectivity of `cluster_goals`' clusters.
+_EIGHT = np.ones((3, 3), dtype=bool)
 
 #: Goal kinds, in tie-break order.
 GOAL_KINDS = ("candidate", "frontier", "region")
@@ -130,7 +134,6 @@ def candidate_goals(
     of a far look), already weighted."""
     out = []
     h = tree.hops.shape[1]
-    rank: NDArray[np.int64] | None = None
     for j, c in enumerate(cells):
         vp, near = views[j]
         if len(vp) == 0:
@@ -138,14 +141,21 @@ def candidate_goals(
         if near.any():
             goal, value = (int(c[0]), int(c[1])), float(look_gain[j, 0])
         else:
-            if rank is None:
-                rank = np.full(tree.hops.size, np.iinfo(np.int64).max, dtype=np.int64)
-                rank[tree.order] = np.arange(len(tree.order))
-            k = int(np.argmin(rank[vp[:, 0] * h + vp[:, 1]]))
+            k = int(np.argmin(tree.rank[vp[:, 0] * h + vp[:, 1]]))
             goal, value = (int(vp[k, 0]), int(vp[k, 1])), float(look_gain[j, 1])
         if np.isfinite(tree.hops[goal]) and quantize(value) > 0:
             out.append(MacroGoal(goal, "candidate", value))
     return out
+
+
+@lru_cache(maxsize=8)
+def _coordinates(w: int, h: int) -> tuple[FloatArray, FloatArray]:
+    """(x, y) of every cell of a (w, h) map, flattened x-major, as floats (read-only)."""
+    xs = np.repeat(np.arange(w, dtype=np.float64), h)
+    ys = np.tile(np.arange(h, dtype=np.float64), w)
+    for a in (xs, ys):
+        a.flags.writeable = False
+    return xs, ys
 
 
 def cluster_goals(
@@ -159,35 +169,37 @@ def cluster_goals(
     listed once (as the entry).
     """
     reach = uncertain & np.isfinite(tree.hops)
-    labels, n = ndimage.label(reach, structure=np.ones((3, 3), dtype=bool))
+    labels = np.zeros(reach.shape, dtype=np.intp)
+    n = ndimage.label(reach, structure=_EIGHT, output=labels)
     if n == 0:
         return []
-    flat = labels.ravel()
-    xs, ys = np.nonzero(reach)
-    lab = labels[xs, ys]
-    val = value[xs, ys]
+    w, h = reach.shape
+    lab = labels.ravel()  # whole-map arrays (label 0: not in a cluster), x-major order
+    val = value.ravel()
+    xs, ys = _coordinates(w, h)
     mass = np.bincount(lab, weights=val, minlength=n + 1)
     cx = np.bincount(lab, weights=val * xs, minlength=n + 1) / np.where(mass > 0, mass, 1.0)
     cy = np.bincount(lab, weights=val * ys, minlength=n + 1) / np.where(mass > 0, mass, 1.0)
     d2 = (xs - cx[lab]) ** 2 + (ys - cy[lab]) ** 2
-    centre = np.lexsort((d2, lab))  # per label: nearest the centroid, ties x-major (stable)
-    first_c = centre[np.flatnonzero(np.r_[True, np.diff(lab[centre]) != 0])]
-    first = np.full(n + 1, np.iinfo(np.int64).max, dtype=np.int64)
-    rank = np.empty(flat.size, dtype=np.int64)
-    rank[tree.order] = np.arange(len(tree.order))
-    cell_flat = xs * value.shape[1] + ys
-    np.minimum.at(first, lab, rank[cell_flat])  # the cluster's cell first in BFS order
-    entry_node = {int(lb): int(tree.order[first[lb]]) for lb in np.unique(lab)}
-    h = value.shape[1]
+    # per label, without a sort (ufunc.at is O(n)): the cells nearest the centroid, then the
+    # first of them in x-major order; and the cell first in BFS order (fewest moves)
+    big = np.iinfo(np.int64).max
+    near = np.full(n + 1, np.inf)
+    np.minimum.at(near, lab, d2)
+    tie = np.flatnonzero((d2 == near[lab]) & (lab > 0))
+    centre = np.full(n + 1, big, dtype=np.int64)
+    np.minimum.at(centre, lab[tie], tie)
+    first = np.full(n + 1, big, dtype=np.int64)
+    np.minimum.at(first, lab, tree.rank)
+    entry = tree.order[first[1:]].astype(np.int64)
     out = []
-    for i in first_c:
-        lb = int(lab[i])
-        node = entry_node[lb]
-        entry = (node // h, node % h)
+    for lb in range(1, n + 1):  # every label 1..n has cells
+        node, i = int(entry[lb - 1]), int(centre[lb])
+        e = (node // h, node % h)
         m = float(mass[lb])
-        out.append(MacroGoal(entry, "frontier", m))
-        c = (int(xs[i]), int(ys[i]))
-        if c != entry:
+        out.append(MacroGoal(e, "frontier", m))
+        c = (i // h, i % h)
+        if c != e:
             out.append(MacroGoal(c, "region", m))
     return out
 
@@ -235,6 +247,17 @@ def pick_goals(
     return kept[:1] + chosen
 
 
+def _look_gains(p: FloatArray, k: IntArray, p_d: float, p_fa: float) -> FloatArray:
+    """h(p) − E[h(p') | k looks] (eq. 13) per entry, computed once per distinct (p, k): most
+    cells of a path's view share the prior's p."""
+    up, inv = np.unique(p, return_inverse=True)
+    code = inv * (int(k.max()) + 1) + k
+    uc, cinv = np.unique(code, return_inverse=True)
+    pk, kk = up[uc // (int(k.max()) + 1)], uc % (int(k.max()) + 1)
+    gain = binary_entropy(pk) - expected_entropy_after_looks(pk, kk, p_d, p_fa)
+    return gain[cinv]
+
+
 def path_gains(
     paths: Sequence[IntArray],
     p: FloatArray,
@@ -274,44 +297,47 @@ def path_gains(
     rows = vis.mask[pos[:, 0], pos[:, 1]]  # (M, F) in view, line of sight
     cells = pos[:, None, :] + offsets[None]
     flat = cells[..., 0] * h + cells[..., 1]
-    key = pid[:, None] * n_cells + flat
-    pf = p.ravel()
+    key = pid[:, None] * n_cells + flat  # (path, cell) pairs; np.unique sorts them, so the
+    pf = p.ravel()  # sums below run in (path, cell) order whatever the paths' overlaps
     if spatial:
-        counts = np.bincount(key[rows], minlength=n_paths * n_cells)
-        nz = np.flatnonzero(counts)
-        pk = pf[nz % n_cells]
-        after = expected_entropy_after_looks(pk, counts[nz], p_detect, p_false_alarm)
-        gain = binary_entropy(pk) - after
-        i_sp = np.bincount(nz // n_cells, weights=gain, minlength=n_paths).astype(np.float64)
+        nz, counts = np.unique(key[rows], return_counts=True)
+        i_sp = np.bincount(
+            nz // n_cells,
+            weights=_look_gains(pf[nz % n_cells], counts, p_detect, p_false_alarm),
+            minlength=n_paths,
+        ).astype(np.float64)
     split = g_new.ndim == 2
     k_max = g_new.shape[0] - 1
     # semantic, known candidates: opportunities at their unused viewpoints along each path
     pos_key = pid * n_cells + pos[:, 0] * h + pos[:, 1]
     on_path = np.zeros(n_paths * n_cells, dtype=bool)
     on_path[pos_key] = True
-    for j, (vp, near) in enumerate(known_views):
-        if len(vp) == 0:
-            continue
-        hit = on_path.reshape(n_paths, n_cells)[:, vp[:, 0] * h + vp[:, 1]]  # (P, n_vp)
-        n_near = (hit & near[None]).sum(axis=1)
-        n_far = (hit & ~near[None]).sum(axis=1)
+    owner = [j for j, (vp, _) in enumerate(known_views) if len(vp)]
+    if owner:
+        vps = np.concatenate([known_views[j][0] for j in owner])
+        nears = np.concatenate([known_views[j][1] for j in owner])
+        starts = np.cumsum([0] + [len(known_views[j][0]) for j in owner[:-1]])
+        hit = on_path.reshape(n_paths, n_cells)[:, vps[:, 0] * h + vps[:, 1]]  # (P, V)
+        n_near = np.add.reduceat((hit & nears[None]).astype(np.int64), starts, axis=1)
+        n_far = np.add.reduceat((hit & ~nears[None]).astype(np.int64), starts, axis=1)
+        jj = np.asarray(owner)[None, :]
         if split:
             nn = np.minimum(n_near, near_max)
-            i_sem += g_known[j][nn, np.minimum(n_far, k_max - nn)]
+            gk = g_known[jj, nn, np.minimum(n_far, k_max - nn)]  # (P, J)
         else:
-            i_sem += g_known[j][np.minimum(n_near + n_far, k_max)]
+            gk = g_known[jj, np.minimum(n_near + n_far, k_max)]
+        i_sem += np.cumsum(gk, axis=1)[:, -1]  # sequential, candidate order: no BLAS
     # semantic, discoveries: every other free cell the camera images along the path
     cam = np.abs(offsets).max(axis=1) <= image_radius
-    ckey = key[:, cam][rows[:, cam]]
-    looks = np.bincount(ckey, minlength=n_paths * n_cells)
+    nz, looks = np.unique(key[:, cam][rows[:, cam]], return_counts=True)
     if known:
         kc = np.array([int(c[0]) * h + int(c[1]) for c in known], dtype=np.int64)
-        looks.reshape(n_paths, n_cells)[:, kc] = 0  # a known candidate is not a discovery
-    nz = np.flatnonzero(looks)
+        keep = ~np.isin(nz % n_cells, kc)  # a known candidate is not a discovery
+        nz, looks = nz[keep], looks[keep]
     if nz.size:
         c = nz % n_cells
         n_near = on_path[nz].astype(np.int64)  # the path passes the cell itself (once)
-        n_far = looks[nz] - n_near
+        n_far = looks - n_near
         if split:
             nn = np.minimum(n_near, near_max)
             idx: tuple[IntArray, ...] = (nn, np.minimum(n_far, k_max - nn))

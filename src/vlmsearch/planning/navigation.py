@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -136,6 +136,15 @@ class ShortestPathTree:
     hops: FloatArray
     pred: NDArray[np.int32]
     order: NDArray[np.int32]
+
+    @cached_property
+    def rank(self) -> NDArray[np.int64]:
+        """(W·H,) each node's position in `order` (BFS rank; int64 max for unreached nodes),
+        read-only — the tie-break "first in BFS order" of `planning.macro`'s goals."""
+        out = np.full(self.hops.size, np.iinfo(np.int64).max, dtype=np.int64)
+        out[self.order] = np.arange(len(self.order))
+        out.flags.writeable = False
+        return out
 
     def path_to(self, goal: Cell) -> NDArray[np.int64]:
         """(L, 2) cells of the tree's shortest path from `root` to `goal`, root excluded,

@@ -152,6 +152,11 @@ class SemanticGainModel:
     _stacked: tuple[tuple[bytes, ...], OddsHistogram] | None = field(
         init=False, repr=False, default=None
     )
+    #: the last `gains_by_answers` (its inputs, its read-only tables): between two VLM
+    #: answers the state does not change and a plan reuses them (the same numbers)
+    _last_gains: tuple[tuple[object, ...], tuple[FloatArray, FloatArray]] | None = field(
+        init=False, repr=False, default=None
+    )
 
     @classmethod
     def create(
@@ -208,6 +213,7 @@ class SemanticGainModel:
         self._combos = np.array(list(itertools.product(*(range(k) for k in ks))), dtype=np.int64)
         self._cache = {}
         self._stacked = None
+        self._last_gains = None
         self._new = self._new_candidate()
 
     @property
@@ -362,7 +368,27 @@ class SemanticGainModel:
         target, probability ρ = π(∅)/(N − N_t) = 1/Z — uncertain count: 1/(Z − m + m_next
         + 1) — and distractor). With a distance model both are indexed by (k_near, k_far):
         (N_t, k_max+1, k_max+1) and (k_max+1, k_max+1), impossible counts holding clipped ones.
+
+        The last state's tables are kept (read-only): a plan between two VLM answers reads the
+        same numbers without recomputing them (most steps of a long episode ask nothing).
         """
+        key = (
+            state.n_discovered,
+            normalize_targets(state.targets),
+            state.n_total,
+            state.undiscovered,
+            tuple((a.shape, np.asarray(a, dtype=np.float64).tobytes()) for a in state.log_evidence),
+        )
+        if self._last_gains is not None and self._last_gains[0] == key:
+            return self._last_gains[1]
+        out = self._gains_by_answers(state)
+        for a in out:
+            a.flags.writeable = False
+        self._last_gains = (key, out)
+        return out
+
+    def _gains_by_answers(self, state: SemanticState) -> tuple[FloatArray, FloatArray]:
+        """`gains_by_answers` without its one-entry cache."""
         o = state.odds()
         z, y = odds_sums(o, state.n_total)
         block = state.undiscovered
