@@ -30,7 +30,7 @@ from vlmsearch.planning import (
     semantic_eig_path,
     spatial_eig_exact,
 )
-from vlmsearch.planning.macro import cluster_goals, path_gains, viewpoints
+from vlmsearch.planning.macro import MacroGoal, cluster_goals, path_gains, pick_goals, viewpoints
 from vlmsearch.planning.navigation import hops_from, shortest_path_tree
 from vlmsearch.planning.semantic_gain import SemanticGainModel
 from vlmsearch.study.conditions import parse_condition
@@ -249,6 +249,32 @@ def test_cluster_goals_equal_a_brute_force_reference(seed: int) -> None:
         if centre != entry:
             want.append((centre, "region", pytest.approx(mass)))
     assert n > 1 and got == want
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_cluster_goals_limit_gives_pick_goals_the_same_choice(seed: int) -> None:
+    """`limit` only drops cluster goals `pick_goals` would not choose (keep included)."""
+    rng = np.random.default_rng(seed)
+    plan = FloorPlan(rng.random((30, 24)) > 0.15)
+    start = plan.nearest_free((15, 12))
+    tree = shortest_path_tree(plan, start)
+    value = np.where(plan.free, rng.random(plan.shape), 0.0)
+    uncertain = plan.free & (rng.random(plan.shape) < 0.3)
+    full = cluster_goals(value, uncertain, tree)
+    cells = [g.cell for g in full]
+    keep = cells[int(rng.integers(len(cells)))] if seed % 2 else None
+    free = [tuple(int(v) for v in c) for c in plan.free_cells()]
+    cands = [
+        MacroGoal(free[int(i)], "candidate", float(rng.random()))
+        for i in rng.choice(len(free), 5, replace=False)
+    ]
+    for k, min_moves in ((1, 0), (4, 3), (8, 5), (16, 2)):
+        cut = cluster_goals(value, uncertain, tree, (k, min_moves, keep))
+        assert len(cut) <= k + 1 and all(g in full for g in cut)
+        for pool in (cands, []):
+            want = pick_goals(pool, full, tree, k, min_moves, keep)
+            assert len(want) <= k  # the budget holds with a kept goal (k = 1 once listed 80)
+            assert pick_goals(pool, cut, tree, k, min_moves, keep) == want
 
 
 def test_semantic_gains_are_reused_until_an_answer_changes_them(obs_model) -> None:  # type: ignore[no-untyped-def]

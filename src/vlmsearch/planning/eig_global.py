@@ -187,7 +187,8 @@ class GlobalEIGPlanner(EIGPlanner):
             open_cells[c] = False
         d_sp = self._look_map(view, h)
         value = look_value_map(d_sp, p, first_new, self.alpha, self.beta, open_cells)
-        clusters = cluster_goals(value, uncertain_cells(value, open_cells), tree)
+        limit = (self.goals, h, self._goal)
+        clusters = cluster_goals(value, uncertain_cells(value, open_cells), tree, limit)
         views = [
             self._viewpoints(vis, c, ri, frozenset() if requery else u)
             for c, u in zip(known, used, strict=True)

@@ -132,20 +132,29 @@ def candidate_goals(
     sharp look), else its nearest unused viewpoint (first in BFS order). `views[j]` are
     candidate j's unused viewpoints (`viewpoints`); `look_gain[j]` = (value of a near look,
     of a far look), already weighted."""
-    out = []
+    owners = [j for j in range(len(cells)) if len(views[j][0])]
+    if not owners:
+        return []
     h = tree.hops.shape[1]
-    for j, c in enumerate(cells):
-        vp, near = views[j]
-        if len(vp) == 0:
-            continue
-        if near.any():
-            goal, value = (int(c[0]), int(c[1])), float(look_gain[j, 0])
-        else:
-            k = int(np.argmin(tree.rank[vp[:, 0] * h + vp[:, 1]]))
-            goal, value = (int(vp[k, 0]), int(vp[k, 1])), float(look_gain[j, 1])
-        if np.isfinite(tree.hops[goal]) and quantize(value) > 0:
-            out.append(MacroGoal(goal, "candidate", value))
-    return out
+    big = np.iinfo(np.int64).max
+    sizes = [len(views[j][0]) for j in owners]
+    vps = np.concatenate([views[j][0] for j in owners])
+    own = np.repeat(np.arange(len(owners)), sizes)
+    nodes = vps[:, 0] * h + vps[:, 1]
+    first = np.full(len(owners), big, dtype=np.int64)  # nearest viewpoint, first in BFS order
+    np.minimum.at(first, own, tree.rank[nodes])
+    has_near = np.zeros(len(owners), dtype=bool)
+    np.logical_or.at(has_near, own, np.concatenate([views[j][1] for j in owners]))
+    own_cell = np.array([int(cells[j][0]) * h + int(cells[j][1]) for j in owners])
+    far_node = tree.order[np.where(first < big, first, 0)].astype(np.int64)
+    goal = np.where(has_near, own_cell, far_node)
+    gains = np.asarray(look_gain, dtype=np.float64)[owners]
+    value = np.where(has_near, gains[:, 0], gains[:, 1])
+    ok = (has_near | (first < big)) & np.isfinite(tree.hops.ravel()[goal]) & (quantize(value) > 0)
+    return [
+        MacroGoal((int(goal[i]) // h, int(goal[i]) % h), "candidate", float(value[i]))
+        for i in np.flatnonzero(ok)
+    ]
 
 
 @lru_cache(maxsize=8)
@@ -159,14 +168,20 @@ def _coordinates(w: int, h: int) -> tuple[FloatArray, FloatArray]:
 
 
 def cluster_goals(
-    value: FloatArray, uncertain: NDArray[np.bool_], tree: ShortestPathTree
+    value: FloatArray,
+    uncertain: NDArray[np.bool_],
+    tree: ShortestPathTree,
+    limit: tuple[int, int, Cell | None] | None = None,
 ) -> list[MacroGoal]:
     """Entry and centre of every 8-connected cluster of uncertain cells (module docstring).
 
     Entry: the cluster's reachable cell first in BFS order (fewest moves); centre: its
     reachable cell nearest the value-weighted centroid (Euclidean; ties x-major). Both
     carry the cluster's value mass Σ value as their proxy; a centre equal to the entry is
-    listed once (as the entry).
+    listed once (as the entry). `limit` = (k, min_moves, keep) lists only what `pick_goals`
+    can choose from them with those arguments: the k best past `min_moves` by its ranking,
+    and the goal at `keep` (at least one move away) — the same goals, without building
+    hundreds of them on a large map.
     """
     reach = uncertain & np.isfinite(tree.hops)
     labels = np.zeros(reach.shape, dtype=np.intp)
@@ -192,16 +207,29 @@ def cluster_goals(
     first = np.full(n + 1, big, dtype=np.int64)
     np.minimum.at(first, lab, tree.rank)
     entry = tree.order[first[1:]].astype(np.int64)
-    out = []
-    for lb in range(1, n + 1):  # every label 1..n has cells
-        node, i = int(entry[lb - 1]), int(centre[lb])
-        e = (node // h, node % h)
-        m = float(mass[lb])
-        out.append(MacroGoal(e, "frontier", m))
-        c = (i // h, i % h)
-        if c != e:
-            out.append(MacroGoal(c, "region", m))
-    return out
+    centre_node = centre[1:]  # flat index = node (x-major)
+    flat = np.stack([entry, centre_node], axis=1).ravel()  # per cluster: entry, then centre
+    kind = np.tile(np.array([1, 2]), n)
+    proxy = np.repeat(mass[1:], 2)
+    listed = np.ones(2 * n, dtype=bool)
+    listed[1::2] = centre_node != entry  # a centre equal to the entry is listed once
+    idx = np.flatnonzero(listed)
+    if limit is not None:
+        k, min_moves, keep = limit
+        hops = tree.hops.ravel()[flat[idx]]
+        past = idx[hops > min_moves]
+        rate = quantize(proxy[past] / tree.hops.ravel()[flat[past]])
+        gx, gy = flat[past] // h, flat[past] % h
+        top = past[np.lexsort((gy, gx, kind[past], -rate))[:k]]  # `pick_goals`' ranking
+        chosen = set(top.tolist())
+        if keep is not None:
+            at = idx[flat[idx] == int(keep[0]) * h + int(keep[1])]
+            chosen.update(int(i) for i in at if tree.hops.ravel()[flat[i]] >= 1)
+        idx = np.array(sorted(chosen), dtype=np.int64)
+    return [
+        MacroGoal((int(flat[i]) // h, int(flat[i]) % h), GOAL_KINDS[int(kind[i])], float(proxy[i]))
+        for i in idx
+    ]
 
 
 def pick_goals(
@@ -223,6 +251,8 @@ def pick_goals(
         k -= 1
         candidates = [g for g in candidates if g.cell != keep]
         clusters = [g for g in clusters if g.cell != keep]
+        if k == 0:  # goals = 1: the kept goal is the budget
+            return kept[:1]
 
     def ranked(goals: list[MacroGoal]) -> list[MacroGoal]:
         keep = [g for g in goals if tree.hops[g.cell] > min_moves]
