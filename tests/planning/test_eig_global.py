@@ -388,6 +388,42 @@ def test_cli_bad_goal_budget_exits_2(capsys) -> None:  # type: ignore[no-untyped
     assert err.startswith("vlmsearch: error:") and len(err.splitlines()) == 1
 
 
+def test_a_map_without_a_goal_past_the_horizon_exits_2(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """A 5x3 room: every free cell within H = 5 moves, so no macro-action is ever possible."""
+    room = tmp_path / "room.txt"
+    room.write_text("#######\n#.....#\n#.....#\n#.....#\n#######\n")
+    args = [
+        "--set",
+        f"world.map={room}",
+        "--set",
+        "world.n_candidates=1",
+        "--set",
+        "search.t_max=5",
+    ]
+    assert main(["episode", "--planner", "eig-global", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no goal is reachable" in err
+    assert (
+        main(
+            [
+                "study",
+                "search",
+                "--conditions",
+                "eig-global",
+                "--trials",
+                "1",
+                "--out",
+                str(tmp_path / "s"),
+                *args,
+            ]
+        )
+        == 2
+    )
+    assert "no goal is reachable" in capsys.readouterr().err
+    assert not (tmp_path / "s" / "config.json").exists()
+    assert main(["episode", "--planner", "eig", *args]) == 0  # eig plans there
+
+
 def test_runs_in_a_study(tmp_path: Path) -> None:
     out = tmp_path / "s"
     args = ["study", "search", "--preset", "quick", "--set", "trials=1", "--set",

@@ -103,6 +103,10 @@ def _start(
     planners = [make_planner(planner_name, **params) for _ in tasks]
     for p in planners[:1]:  # every robot plans with the same planner
         check_horizon(p, preset.search.horizon)
+        check_world = getattr(p, "check_world", None)  # optional: the map can rule it out
+        if callable(check_world):
+            for task in tasks:
+                check_world(task.known_map, task.start, preset.search.horizon)
     team = TeamAgent(
         tasks,
         planners,

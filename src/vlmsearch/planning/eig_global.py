@@ -50,6 +50,7 @@ from vlmsearch.planning.macro import (
     viewpoints,
 )
 from vlmsearch.planning.navigation import shortest_path_tree
+from vlmsearch.world.floorplan import FloorPlan
 from vlmsearch.world.grid import Cell
 from vlmsearch.world.visibility import visibility
 
@@ -123,6 +124,26 @@ class GlobalEIGPlanner(EIGPlanner):
         super().__init__(alpha, beta, horizon, "exact", 64, semantic_samples)
         self.goals = int(goals)
         self.margin = float(margin)
+
+    def check_world(self, plan: FloorPlan, start: Cell, horizon: int) -> None:
+        """Refuse a map where no goal can ever be reachable past the horizon (one line).
+
+        Macro-actions go to goals more than H moves away; when no free cell of the start's
+        region is that far, every plan is `eig`'s local one. Late in an episode "no goal" is
+        normal (all resolved: `info["global_goals"] = 0`), but a map that never has one is
+        a configuration mistake. Called when a run starts (`episode`), before any step.
+        """
+        h = int(self.horizon if self.horizon is not None else horizon)
+        if not plan.is_free(start):
+            return  # the layout refuses a start in a wall first
+        hops = shortest_path_tree(plan, start).hops
+        far = float(hops[np.isfinite(hops)].max())
+        if far <= h:
+            raise ConfigError(
+                f"eig-global: no goal is reachable on this map: every free cell of the "
+                f"start's region is within H = {h} moves of {tuple(start)} (the farthest is "
+                f"{far:.0f}), so no macro-action can be taken; use eig (its local search)"
+            )
 
     def reset(self) -> None:
         super().reset()
