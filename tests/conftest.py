@@ -11,3 +11,7 @@ settings.register_profile(
 )
 settings.register_profile("dev", max_examples=40, deadline=None)
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
+
+# Figures in PNG only (the study figures' PDF and SVG copies take as long to draw as the PNG
+# and no test but tests/study/test_figures.py reads them; that one sets all formats back).
+os.environ.setdefault("VLMSEARCH_FIGURES", "png")

@@ -9,11 +9,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from vlmsearch.errors import ConfigError
 from vlmsearch.study.conditions import PAPER_CONDITIONS
 from vlmsearch.study.figures import (
     DOUBLE_COLUMN_IN,
+    FORMATS,
     MIN_FONT_PT,
     SINGLE_COLUMN_IN,
+    figure_formats,
     small_texts,
 )
 from vlmsearch.study.plots import MIN_BIN_ANSWERS, plot_interface_study, plot_reliability
@@ -21,6 +24,38 @@ from vlmsearch.study.report import findings
 from vlmsearch.study.report_tables import fmt_range, interface_table_lines
 from vlmsearch.study.search_plots import plot_beta_trend, plot_search_outcomes
 from vlmsearch.study.search_summary import summarize, survival_table
+
+
+@pytest.fixture(autouse=True)
+def _every_format(monkeypatch: pytest.MonkeyPatch) -> None:
+    """This module checks the PDF and SVG copies the suite otherwise skips (conftest.py)."""
+    monkeypatch.delenv("VLMSEARCH_FIGURES", raising=False)
+
+
+@pytest.mark.parametrize(
+    ("value", "want"),
+    [(None, FORMATS), ("", FORMATS), ("png", ("png",)), ("SVG, png", ("png", "svg"))],
+)
+def test_figure_formats_from_the_environment(
+    monkeypatch: pytest.MonkeyPatch, value: str | None, want: tuple[str, ...]
+) -> None:
+    if value is not None:
+        monkeypatch.setenv("VLMSEARCH_FIGURES", value)
+    assert figure_formats() == want
+
+
+@pytest.mark.parametrize("value", ["pdf", "png,jpg", ","])
+def test_bad_figure_formats_are_one_line_and_exit_2(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], value: str
+) -> None:
+    from vlmsearch.cli import main
+
+    monkeypatch.setenv("VLMSEARCH_FIGURES", value)
+    with pytest.raises(ConfigError, match="png among them"):
+        figure_formats()
+    assert main(["list", "planners"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "VLMSEARCH_FIGURES" in err
 
 
 def _check(fig, path: Path, width: float) -> None:  # type: ignore[no-untyped-def]

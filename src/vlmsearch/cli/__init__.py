@@ -12,6 +12,7 @@ no traceback reaches the user.
 
 from __future__ import annotations
 
+import os
 import sys
 import warnings
 from typing import NoReturn
@@ -199,6 +200,10 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(argv: list[str] | None) -> int:
     try:
+        if os.environ.get("VLMSEARCH_FIGURES"):  # a bad value fails before any work
+            from vlmsearch.study.figures import figure_formats
+
+            figure_formats()
         rv = app(args=argv, prog_name="vlmsearch", standalone_mode=False)
     except _cx.NoArgsIsHelpError as exc:
         print(exc.format_message())

@@ -3,17 +3,21 @@
 Every study figure is built with `new_figure` (a bare `matplotlib.figure.Figure` on the
 Agg canvas, so the user's pyplot state stays untouched, at one IEEE column — 3.5 in — or
 two — 7.16 in — wide, drawn under `STYLE`) and written with `save_figure`, which writes
-the PNG and a PDF and an SVG beside it, each atomically.
+the PNG and a PDF and an SVG beside it, each atomically. ``VLMSEARCH_FIGURES=png`` (a comma
+list of these formats, PNG among them) writes fewer: the vector copies take about as long
+to draw as the PNG, and a quick run or the test suite (tests/conftest.py) has no use for them.
 """
 
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from vlmsearch.errors import ConfigError
 from vlmsearch.util import atomic_write
 
 __all__ = [
@@ -22,6 +26,7 @@ __all__ = [
     "MIN_FONT_PT",
     "SINGLE_COLUMN_IN",
     "STYLE",
+    "figure_formats",
     "new_figure",
     "save_figure",
     "small_texts",
@@ -35,6 +40,23 @@ DOUBLE_COLUMN_IN = 7.16
 MIN_FONT_PT = 7.0
 #: The formats `save_figure` writes (PNG first: the file the reports embed).
 FORMATS = ("png", "pdf", "svg")
+#: The environment variable that writes a subset of `FORMATS` (`figure_formats`).
+FORMATS_ENV = "VLMSEARCH_FIGURES"
+
+
+def figure_formats() -> tuple[str, ...]:
+    """The formats `save_figure` writes: `FORMATS`, or the subset ``$VLMSEARCH_FIGURES``
+    names (comma-separated, PNG among them: the reports embed it); `ConfigError` else."""
+    raw = os.environ.get(FORMATS_ENV)
+    if raw is None or not raw.strip():
+        return FORMATS
+    names = {x.strip().lower() for x in raw.split(",") if x.strip()}
+    if not names <= set(FORMATS) or "png" not in names:
+        raise ConfigError(
+            f"{FORMATS_ENV}={raw!r}: name formats among {', '.join(FORMATS)}, png among them"
+        )
+    return tuple(f for f in FORMATS if f in names)
+
 
 STYLE: Any = {  # rcParams (Any: matplotlib types the keys as literals)
     "font.size": 8,
@@ -78,13 +100,14 @@ def new_figure(width: float, height: float, **kwargs: Any) -> Any:
 
 
 def save_figure(fig: Any, path: Path | str, *, dpi: int = 300) -> list[Path]:
-    """Write `fig` as `path` (a .png) and the same stem as .pdf and .svg; return the paths."""
+    """Write `fig` as `path` (a .png) and the same stem as .pdf and .svg (`figure_formats`);
+    return the paths."""
     import matplotlib as mpl
 
     png = Path(path).with_suffix(".png")
     written = []
     with mpl.rc_context(STYLE):
-        for fmt in FORMATS:
+        for fmt in figure_formats():
             target = png.with_suffix(f".{fmt}")
             atomic_write(target, functools.partial(_save, fig, fmt=fmt, dpi=dpi))
             written.append(target)
