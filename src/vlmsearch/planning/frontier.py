@@ -110,8 +110,10 @@ def unused_viewpoints(view: AgentView, cell: Cell) -> list[Cell]:
     (every one under ``requery_same_cell``), the robot's own cell excluded, x-major order."""
     r = view.sensor.imaging_radius
     used = frozenset() if view.requery_same_cell else view.queried_from.get(cell, frozenset())
-    cells = footprint_cells(cell, view.shape, r)
-    out = [(int(x), int(y)) for x, y in cells]
+    x, y = int(cell[0]), int(cell[1])
+    w, h = view.shape
+    span = range(-r, r + 1)  # `footprint_cells` in Python: called per candidate and step
+    out = [(x + a, y + b) for a in span if 0 <= x + a < w for b in span if 0 <= y + b < h]
     plan = walled_plan(view)
     if plan is not None:  # on a map: a free cell from which the camera images `cell`
         vis = sensor_visibility(view, plan)
@@ -291,8 +293,9 @@ class GreedyPlanner:
         ids, pi, _ = sem.posterior()
         for c in ids:
             value[c[0], c[1]] = 0.0  # a known object's cell holds no undiscovered mass
-        for c, p in zip(ids, pi, strict=True):
-            u = float(binary_entropy(p))
+        for c, u in zip(
+            ids, binary_entropy(np.asarray(pi, dtype=np.float64)).tolist(), strict=True
+        ):
             for v in unused_viewpoints(view, c):
                 value[v[0], v[1]] = max(value[v[0], v[1]], u)
         x0, y0 = view.position

@@ -13,6 +13,7 @@ a false alarm perturbs the occupancy belief but yields no object view).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -24,10 +25,18 @@ __all__ = [
 
 
 def footprint_offsets(radius: int) -> np.ndarray:
-    """(M, 2) integer offsets of the Chebyshev-radius footprint, row-major, centre included."""
+    """(M, 2) integer offsets of the Chebyshev-radius footprint, row-major, centre included
+    (read-only, one array per radius: planners ask for it per candidate and step)."""
+    return _offsets(int(radius))
+
+
+@lru_cache(maxsize=16)
+def _offsets(radius: int) -> np.ndarray:
     r = np.arange(-radius, radius + 1)
     dx, dy = np.meshgrid(r, r, indexing="ij")
-    return np.stack([dx.ravel(), dy.ravel()], axis=1)
+    out = np.stack([dx.ravel(), dy.ravel()], axis=1)
+    out.flags.writeable = False
+    return out
 
 
 def footprint_cells(pos: tuple[int, int], shape: tuple[int, int], radius: int) -> np.ndarray:
