@@ -40,6 +40,7 @@ from vlmsearch.study.stats import (
 PLANNERS = ("random", "coverage", "frontier", "greedy", "eig", "eig-global")
 OPEN = ("open20", "open40", "open60", "open100")
 SPARSE = ("sparse60",)  # issue 28's own case: 60x60, N = 30
+REQUERY = ("requery60",)  # open60 with search.requery_same_cell=true (table only)
 MAPS = ("apartment", "office", "warehouse")
 KEEP = (
     "converged_rate",
@@ -62,7 +63,7 @@ def area(folder: Path) -> int:
 
 def load(out: Path) -> tuple[pd.DataFrame, dict[str, dict[str, pd.DataFrame]]]:
     rows, trials = [], {}
-    for world in (*OPEN, *SPARSE, *MAPS):
+    for world in (*OPEN, *SPARSE, *REQUERY, *MAPS):
         for planner in PLANNERS:
             folder = out / world / planner
             if not (folder / "summary.csv").exists():
@@ -198,7 +199,7 @@ def main(out: Path, dest: Path) -> None:
     pairs = paired(trials, cells)
     pairs.to_csv(dest / "scale_study_paired.csv", index=False, float_format="%.4g")
     figure(tab, dest)
-    print(markdown(tab, (*OPEN, *SPARSE)))
+    print(markdown(tab, (*OPEN, *SPARSE, *REQUERY)))
     print()
     print(markdown(tab, MAPS))
     print()

@@ -5,12 +5,14 @@
 # cells with T_max = their free cells; Random, Coverage, Frontier, Greedy, `eig` (balanced) and
 # `eig-global` on paired seeds (trial i uses seed i in every condition), through the normal
 # study runner, one folder per world and planner: OUT/<world>/<planner>. `sparse60` is issue 28's
-# own case beside them: 60x60 with N = 30 (0.83 %), T_max = 3600.
+# own case beside them: 60x60 with N = 30 (0.83 %), T_max = 3600; `requery60` is open60 with
+# search.requery_same_cell=true (a candidate may be asked again from a cell already used, so a
+# second sharp look from its own cell exists: the ablation of the identity stalemate).
 # Usage: bash docs/scale/run.sh OUT [PLANNERS] [WORLDS]   e.g. run.sh out "eig eig-global" "open20"
 set -euo pipefail
 out=${1:?usage: run.sh OUT [PLANNERS] [WORLDS]}
 planners=${2:-random coverage frontier greedy eig eig-global}
-worlds=${3:-open20 open40 open60 open100 sparse60 apartment office warehouse}
+worlds=${3:-open20 open40 open60 open100 sparse60 requery60 apartment office warehouse}
 py=${PYTHON:-python}
 # trials per world: the paper's 40 on its 20x20; 20 on 40x40 and 60x60; 10 on 100x100, on the
 # sparse 60x60 and on the floor plans (the two shared cores this session had)
@@ -21,6 +23,10 @@ for world in $worlds; do
       cells=3600
       n=30
       sets=(--set "world.width=60" --set "world.height=60") ;;
+    requery60)
+      cells=3600
+      n=90
+      sets=(--set "world.width=60" --set "world.height=60" --set "search.requery_same_cell=true") ;;
     open*)
       side=${world#open}
       cells=$((side * side))
