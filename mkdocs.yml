@@ -82,6 +82,7 @@ nav:
       - Floor plans: maps.md
       - The map study: map_study.md
       - Long horizons (eig-global, branch and bound): long_horizon.md
+      - The scale study: scale_study.md
       - Same results on every machine: reproducibility.md
       - Development: development.md
   - CLI reference: cli.md

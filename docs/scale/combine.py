@@ -168,20 +168,20 @@ def figure(tab: pd.DataFrame, dest: Path) -> None:
             sub["cells"], sub["mean_time"], yerr=err, marker="o", capsize=2, label=planner, **style
         )
         axes[1].plot(sub["cells"], sub["converged_rate"], marker="o", label=planner, **style)
-        maps = tab[(tab["planner"] == planner) & tab["world"].isin(MAPS)]
-        if not maps.empty:
-            colour = axes[1].lines[-1].get_color()
-            axes[0].scatter(
-                maps["cells"], maps["mean_time"], marker="s", color=colour, facecolors="none"
-            )
-            axes[1].scatter(
-                maps["cells"], maps["converged_rate"], marker="s", color=colour, facecolors="none"
-            )
+        colour = axes[1].lines[-1].get_color()
+        for worlds, marker in ((MAPS, "s"), (SPARSE, "^")):
+            pts = tab[(tab["planner"] == planner) & tab["world"].isin(worlds)]
+            for ax, col in ((axes[0], "mean_time"), (axes[1], "converged_rate")):
+                ax.scatter(pts["cells"], pts[col], marker=marker, color=colour, facecolors="none")
     cells = sorted(set(tab["cells"]))
     axes[0].plot(cells, cells, color="#999", ls=":", lw=1, label="T_max = cells")
     for ax in axes:
         ax.set_xscale("log")
-        ax.set_xlabel("cells (o open grid 2.5 %; ^ 60x60 at 0.83 %; squares: floor plans)")
+        ax.set_xlabel("cells")
+    fig.suptitle(
+        "circles: open grids at 2.5 %; triangles: 60x60 at 0.83 %; squares: floor plans",
+        fontsize=9,
+    )
     axes[0].set_yscale("log")
     axes[0].set_ylabel("steps to resolution (restricted mean)")
     axes[1].set_ylabel("converged")
