@@ -17,6 +17,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import pandas as pd
 
+from vlmsearch.study.search_summary import with_intervals
+
 MAPS = ("apartment", "office", "warehouse")
 COLUMNS = {
     "converged_rate": "converged",
@@ -35,13 +37,7 @@ def main(out: Path, dest: Path) -> None:
             s.insert(0, "world", world)
             rows.append(s)
     table = pd.concat(rows, ignore_index=True)
-    keep = ["world", "label", "n_trials"]
-    for col in COLUMNS:
-        keep.append(col)
-        if f"{col}_lo" in table:
-            keep += [f"{col}_lo", f"{col}_hi"]
-        elif col == "mean_time":
-            keep += ["time_ci_low", "time_ci_high", "time_restricted_at"]
+    keep = ["world", "label", "n_trials", *with_intervals(list(COLUMNS), table)]
     table[keep].to_csv(dest / "map_study.csv", index=False, float_format="%.4g")
     paired = paired_vs_baselines(out)
     paired.to_csv(dest / "map_study_paired.csv", index=False, float_format="%.4g")

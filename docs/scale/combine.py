@@ -30,6 +30,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from vlmsearch.study.search_summary import with_intervals
 from vlmsearch.study.stats import (
     bootstrap_mean_ci,
     mcnemar_exact,
@@ -52,15 +53,6 @@ KEEP = (
 )
 
 
-def _config(folder: Path) -> dict:
-    return json.loads((folder / "config.json").read_text())
-
-
-def area(folder: Path) -> int:
-    """Free cells of the study's world (T_max is set to it)."""
-    return int(_config(folder)["preset"]["search"]["t_max"])
-
-
 def load(out: Path) -> tuple[pd.DataFrame, dict[str, dict[str, pd.DataFrame]]]:
     rows, trials = [], {}
     for world in (*OPEN, *SPARSE, *REQUERY, *MAPS):
@@ -71,8 +63,9 @@ def load(out: Path) -> tuple[pd.DataFrame, dict[str, dict[str, pd.DataFrame]]]:
             s = pd.read_csv(folder / "summary.csv")
             s["planner"] = planner  # the folder's name (the summary's is the registry name)
             s.insert(0, "world", world)
-            s["cells"] = area(folder)
-            s["n_candidates"] = int(_config(folder)["preset"]["world"]["n_candidates"])
+            preset = json.loads((folder / "config.json").read_text())["preset"]
+            s["cells"] = int(preset["search"]["t_max"])  # T_max is set to the free cells
+            s["n_candidates"] = int(preset["world"]["n_candidates"])
             rows.append(s)
             t = pd.read_csv(folder / "trials.csv").set_index("seed").sort_index()
             trials.setdefault(world, {})[planner] = t
@@ -81,13 +74,7 @@ def load(out: Path) -> tuple[pd.DataFrame, dict[str, dict[str, pd.DataFrame]]]:
 
 def table(summary: pd.DataFrame) -> pd.DataFrame:
     cols = ["world", "cells", "n_candidates", "planner", "label", "n_trials"]
-    for c in KEEP:
-        cols.append(c)
-        if f"{c}_lo" in summary:
-            cols += [f"{c}_lo", f"{c}_hi"]
-        elif c == "mean_time":
-            cols += ["time_ci_low", "time_ci_high", "time_restricted_at"]
-    return summary[cols]
+    return summary[cols + with_intervals(KEEP, summary)]
 
 
 def paired(trials: dict[str, dict[str, pd.DataFrame]], cells: dict[str, int]) -> pd.DataFrame:

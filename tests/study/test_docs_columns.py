@@ -12,7 +12,12 @@ from vlmsearch.study.conditions import PAPER_CONDITIONS
 from vlmsearch.study.engine import cell_key
 from vlmsearch.study.interface_answers import ANSWER_COLUMNS
 from vlmsearch.study.interface_metrics import METRICS_COLUMNS
-from vlmsearch.study.search_summary import PAIRED_COLUMNS, SURVIVAL_COLUMNS, summarize
+from vlmsearch.study.search_summary import (
+    PAIRED_COLUMNS,
+    SURVIVAL_COLUMNS,
+    summarize,
+    with_intervals,
+)
 from vlmsearch.study.sweep import parse_grid, summarize_cells
 from vlmsearch.study.trial import TIMING_FIELDS, TRIAL_FIELDS
 
@@ -48,6 +53,19 @@ def test_search_study_columns(synthetic_trials: pd.DataFrame) -> None:
     assert doc["summary.csv"] == list(summary.columns)
     assert doc["survival.csv"] == list(SURVIVAL_COLUMNS)
     assert doc["paired_tests.csv"] == list(PAIRED_COLUMNS)
+
+
+def test_with_intervals_follows_each_summary_column_with_its_interval(
+    synthetic_trials: pd.DataFrame,
+) -> None:
+    summary = summarize(synthetic_trials, PAPER_CONDITIONS, 400)
+    cols = with_intervals(["correct_rate", "mean_time", "plan_ms_median"], summary)
+    assert cols == [
+        "correct_rate", "correct_rate_lo", "correct_rate_hi",
+        "mean_time", "time_ci_low", "time_ci_high", "time_restricted_at",
+        "plan_ms_median",
+    ]  # fmt: skip
+    assert set(cols) <= set(summary.columns)
 
 
 def test_interface_study_columns() -> None:

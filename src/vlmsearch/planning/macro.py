@@ -216,15 +216,15 @@ def cluster_goals(
     idx = np.flatnonzero(listed)
     if limit is not None:
         k, min_moves, keep = limit
-        hops = tree.hops.ravel()[flat[idx]]
-        past = idx[hops > min_moves]
-        rate = quantize(proxy[past] / tree.hops.ravel()[flat[past]])
+        hops = tree.hops.ravel()[flat]  # moves to each listed goal
+        past = idx[hops[idx] > min_moves]
+        rate = quantize(proxy[past] / hops[past])
         gx, gy = flat[past] // h, flat[past] % h
         top = past[np.lexsort((gy, gx, kind[past], -rate))[:k]]  # `pick_goals`' ranking
         chosen = set(top.tolist())
         if keep is not None:
             at = idx[flat[idx] == int(keep[0]) * h + int(keep[1])]
-            chosen.update(int(i) for i in at if tree.hops.ravel()[flat[i]] >= 1)
+            chosen.update(int(i) for i in at if hops[i] >= 1)
         idx = np.array(sorted(chosen), dtype=np.int64)
     return [
         MacroGoal((int(flat[i]) // h, int(flat[i]) % h), GOAL_KINDS[int(kind[i])], float(proxy[i]))
@@ -281,9 +281,9 @@ def _look_gains(p: FloatArray, k: IntArray, p_d: float, p_fa: float) -> FloatArr
     """h(p) − E[h(p') | k looks] (eq. 13) per entry, computed once per distinct (p, k): most
     cells of a path's view share the prior's p."""
     up, inv = np.unique(p, return_inverse=True)
-    code = inv * (int(k.max()) + 1) + k
-    uc, cinv = np.unique(code, return_inverse=True)
-    pk, kk = up[uc // (int(k.max()) + 1)], uc % (int(k.max()) + 1)
+    span = int(k.max()) + 1
+    uc, cinv = np.unique(inv * span + k, return_inverse=True)
+    pk, kk = up[uc // span], uc % span
     gain = binary_entropy(pk) - expected_entropy_after_looks(pk, kk, p_d, p_fa)
     return gain[cinv]
 

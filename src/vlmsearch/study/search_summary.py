@@ -40,6 +40,7 @@ __all__ = [
     "paired_tests",
     "summarize",
     "survival_table",
+    "with_intervals",
 ]
 
 
@@ -161,6 +162,20 @@ def summarize(
         )
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def with_intervals(columns: Sequence[str], summary: pd.DataFrame) -> list[str]:
+    """`columns` of a `summarize` table, each followed by its interval's columns: ``_lo`` /
+    ``_hi`` where it has them, the restricted mean's ``time_ci_low``, ``time_ci_high`` and
+    ``time_restricted_at`` after ``mean_time`` (what a table built from summary.csv keeps)."""
+    out: list[str] = []
+    for col in columns:
+        out.append(col)
+        if f"{col}_lo" in summary:
+            out += [f"{col}_lo", f"{col}_hi"]
+        elif col == "mean_time":
+            out += ["time_ci_low", "time_ci_high", "time_restricted_at"]
+    return out
 
 
 def survival_table(
