@@ -386,3 +386,43 @@ def test_planned_query_opportunities_are_the_views_delivered(
                     n = near.get(c, 0)
                     assert got == (n, delivered[c] - n), (seed, int(index), c)
     assert checked > 0
+
+
+# -- stepping an episode from a script (start_episode / drive_episode, look_from) -----------
+
+
+@pytest.mark.parametrize(("planner", "seed"), [("eig", 1), ("eig-global", 2), ("frontier", 3)])
+def test_start_and_drive_episode_is_run_episode(planner: str, seed: int) -> None:
+    from vlmsearch.episode import drive_episode, start_episode
+
+    res = run_episode(QUICK, planner, {}, seed)
+    env, obs, team = start_episode(QUICK, planner, {}, seed)
+    drive_episode(env, obs, team)
+    brain = team.brain_of(0)
+    assert team.steps == res.steps
+    assert team.vlm_queries == res.vlm_queries
+    assert team.declaration() == (res.declared_cell, res.declared_probability)
+    assert brain.semantic.n_discovered == res.candidates_discovered
+
+
+def test_look_from_is_an_oracle_look_that_the_belief_fuses() -> None:
+    from vlmsearch.env.team import robot_name
+    from vlmsearch.episode import start_episode
+
+    preset = QUICK.with_overrides(search={"t_max": 3})
+    env, _, team = start_episode(preset, "eig", {}, 0)
+    target = env.world.scenario.target.cell
+    brain = team.brain_of(0)
+    before = team.vlm_queries
+    for _ in range(20):  # the sensor detects with p_d < 1: look until the camera images it
+        o = env.look_from(0, target)
+        assert tuple(o["position"]) == target and env.positions[0] == target
+        team.observe({robot_name(0): o})
+        if target in brain.queried_from.get(target, frozenset()):
+            break
+    assert target in brain.queried_from[target]
+    assert team.vlm_queries > before and env.steps == 0  # a look, not a move
+    with pytest.raises(ConfigError, match="not a free cell"):
+        env.look_from(0, (-1, 0))
+    with pytest.raises(ConfigError, match="unknown robot"):
+        env.look_from(1, target)

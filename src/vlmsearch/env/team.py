@@ -170,6 +170,26 @@ class TeamSearchEnv(_ParallelBase):  # type: ignore[misc,valid-type]
     def close(self) -> None:
         self._world = None
 
+    def look_from(self, robot: int, cell: Cell) -> dict[str, Any]:
+        """Put robot `robot` on `cell` and return its observation there: an *oracle* look.
+
+        Not a move of the task (no step is counted, no path is walked, T_max does not
+        apply): a diagnostic for experimenters, e.g. what the looks an episode left untaken
+        could still have told its belief (``docs/scale/ceiling.py``). The observation is
+        built as `step` builds one — occupancy detections, camera views of the objects not
+        yet imaged from `cell` — and the camera memory is updated. `cell` must be a free cell
+        of the world.
+        """
+        world = self.world
+        if not 0 <= robot < self.n_robots:
+            raise ConfigError(f"unknown robot {robot}; this team has {self.n_robots}")
+        c = (int(cell[0]), int(cell[1]))
+        w, h = world.scenario.shape
+        if not (0 <= c[0] < w and 0 <= c[1] < h) or not world.floor_plan.is_free(c):
+            raise ConfigError(f"look_from: {c} is not a free cell of the {w}x{h} world")
+        self.positions[robot] = c
+        return self._observe(robot)
+
     # -- what the agents are told and what evaluation may read ----------------------------------
 
     @property

@@ -68,8 +68,10 @@ __all__ = [
     "Recorder",
     "check_episode",
     "default_backend",
+    "drive_episode",
     "episode_trace",
     "run_episode",
+    "start_episode",
     "trace_records",
     "write_trace",
 ]
@@ -189,6 +191,40 @@ def run_episode(
         preset, planner_name, params, seed, backend, interface, observation_model, query_pool
     )
     recorder = Recorder(model, env.n_robots) if record_trace else None
+    drive_episode(env, obs, team, recorder)
+    return _result(env, team, preset, planner_name, params, iface.name, model, seed, recorder)
+
+
+def start_episode(
+    preset: Preset,
+    planner_name: str | None = None,
+    planner_params: Mapping[str, Any] | None = None,
+    seed: int = 0,
+    *,
+    backend: Any = None,
+    interface: Any = None,
+    observation_model: SemanticObservationModel | None = None,
+) -> tuple[TeamSearchEnv, Any, TeamAgent]:
+    """(environment, first observations, team) of the episode `run_episode` would run.
+
+    For scripts that step an episode themselves and then look at its state (the beliefs in
+    ``team.brain_of(0)``, the truth in ``env.world``): `drive_episode` runs it to its end
+    exactly as `run_episode` does, so the state it leaves is that of the trial a study
+    records for the same preset, planner and seed (``docs/scale/ceiling.py`` uses it).
+    Arguments as `run_episode`'s.
+    """
+    name, params = _planner(preset, planner_name, planner_params)
+    backend = backend if backend is not None else default_backend(preset.vlm, preset.backend)
+    env, obs, team, _, _ = _start(
+        preset, name, params, seed, backend, interface, observation_model, None
+    )
+    return env, obs, team
+
+
+def drive_episode(
+    env: TeamSearchEnv, obs: Any, team: TeamAgent, recorder: Recorder | None = None
+) -> None:
+    """Step an episode (`start_episode`) until a declaration or T_max, as `run_episode` does."""
     lead = robot_name(0)
     while True:
         actions = team.act(obs)
@@ -203,7 +239,6 @@ def run_episode(
             if recorder is not None:
                 recorder.record(env, team, obs)
             break
-    return _result(env, team, preset, planner_name, params, iface.name, model, seed, recorder)
 
 
 def _result(
