@@ -30,7 +30,15 @@ from vlmsearch.planning import (
     semantic_eig_path,
     spatial_eig_exact,
 )
-from vlmsearch.planning.macro import MacroGoal, cluster_goals, path_gains, pick_goals, viewpoints
+from vlmsearch.planning.macro import (
+    MacroGoal,
+    candidate_goals,
+    cluster_goals,
+    path_gains,
+    pick_goals,
+    stack_views,
+    viewpoints,
+)
 from vlmsearch.planning.navigation import hops_from, shortest_path_tree
 from vlmsearch.planning.semantic_gain import SemanticGainModel
 from vlmsearch.study.conditions import parse_condition
@@ -218,6 +226,34 @@ def test_macro_values_are_the_exact_references(obs_model, seed: int) -> None:  #
         assert i_sp[k] == pytest.approx(spatial_eig_exact(p, path, 1, 0.9, 0.02, vis), abs=1e-9)
         ref = semantic_eig_path(gain, state, p, path, 1, 0.9, False, vis)
         assert i_sem[k] == pytest.approx(ref, abs=1e-9)
+    # the viewpoints stacked once (what the planner passes while they do not change): the
+    # same values and the same candidate goals, bit for bit
+    stacked = stack_views(views)
+    same = path_gains(paths, p, vis, 1, 0.9, 0.02, state.cells, stacked, g_known, g_new, 1, None)
+    assert np.array_equal(same[0], i_sp) and np.array_equal(same[1], i_sem)
+    look = np.stack([g_known[:, 1], g_known[:, 1]], axis=1)
+    assert candidate_goals(state.cells, stacked, look, tree) == candidate_goals(
+        state.cells, views, look, tree
+    )
+    assert stack_views([]).owners.size == 0 and not stacked.vps.flags.writeable
+
+
+def test_planner_reuses_the_stacked_viewpoints_until_an_answer_changes_them(obs_model) -> None:  # type: ignore[no-untyped-def]
+    """Between answers the plan reuses one `StackedViews`; a new used cell rebuilds it, and
+    every plan equals a fresh planner's."""
+    cand, start = (16, 16), (2, 2)
+    view = explored_view(obs_model, (20, 20), start, cand)
+    planner = GlobalEIGPlanner()
+    a = planner.plan(view, np.random.default_rng(0))
+    first = planner._stack
+    b = planner.plan(dataclasses.replace(view, position=(3, 3)), np.random.default_rng(0))
+    assert first is not None and planner._stack is first  # nothing changed: reused
+    used = dataclasses.replace(view, position=(3, 3), queried_from={cand: frozenset({(15, 15)})})
+    c = planner.plan(used, np.random.default_rng(0))
+    assert planner._stack is not first  # a used set changed: rebuilt
+    for got, v in ((a, view), (b, dataclasses.replace(view, position=(3, 3))), (c, used)):
+        fresh = GlobalEIGPlanner().plan(v, np.random.default_rng(0))
+        assert (got.move, got.path) == (fresh.move, fresh.path)
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -41,11 +41,13 @@ from vlmsearch.planning.eig import EIGPlanner, weighting_key, weighting_label
 from vlmsearch.planning.macro import (
     GOAL_KINDS,
     MacroGoal,
+    StackedViews,
     candidate_goals,
     cluster_goals,
     look_value_map,
     path_gains,
     pick_goals,
+    stack_views,
     uncertain_cells,
     viewpoints,
 )
@@ -149,6 +151,7 @@ class GlobalEIGPlanner(EIGPlanner):
         super().reset()
         self._views: dict[tuple[object, ...], tuple[Any, Any]] = {}
         self._goal: Cell | None = None  # the goal being followed (hysteresis)
+        self._stack: tuple[Any, ...] | None = None  # `_stacked_views`' last
 
     # -- macro-actions --------------------------------------------------------------------
 
@@ -169,6 +172,34 @@ class GlobalEIGPlanner(EIGPlanner):
             hit = viewpoints(vis, cell, ri, used)
             self._views[key] = hit
         return hit
+
+    def _stacked_views(
+        self,
+        vis: Any,
+        ri: int,
+        known: tuple[Cell, ...],
+        used: tuple[frozenset[Cell], ...],
+        requery: bool,
+    ) -> StackedViews:
+        """The known candidates' unused viewpoints, stacked (`macro.stack_views`); rebuilt
+        only when the candidates or a used set change (a new answer), else the last one."""
+        last = self._stack
+        if (
+            last is not None
+            and last[0] is vis
+            and last[1] == (ri, requery)
+            and last[2] == known
+            and len(last[3]) == len(used)
+            and all(a is b for a, b in zip(last[3], used, strict=True))
+        ):
+            return last[4]
+        views = [
+            self._viewpoints(vis, c, ri, frozenset() if requery else u)
+            for c, u in zip(known, used, strict=True)
+        ]
+        stacked = stack_views(views)
+        self._stack = (vis, (ri, requery), known, used, stacked)
+        return stacked
 
     def _macro(
         self, view: AgentView, h: int
@@ -210,10 +241,7 @@ class GlobalEIGPlanner(EIGPlanner):
         value = look_value_map(d_sp, p, first_new, self.alpha, self.beta, open_cells)
         limit = (self.goals, h, self._goal)
         clusters = cluster_goals(value, uncertain_cells(value, open_cells), tree, limit)
-        views = [
-            self._viewpoints(vis, c, ri, frozenset() if requery else u)
-            for c, u in zip(known, used, strict=True)
-        ]
+        views = self._stacked_views(vis, ri, known, used, requery)
         cands = candidate_goals(known, views, look, tree)
         goals = pick_goals(cands, clusters, tree, self.goals, h, self._goal)
         if not goals:

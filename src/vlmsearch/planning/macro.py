@@ -45,11 +45,13 @@ from vlmsearch.world.visibility import Visibility
 __all__ = [
     "GOAL_KINDS",
     "MacroGoal",
+    "StackedViews",
     "candidate_goals",
     "cluster_goals",
     "look_value_map",
     "path_gains",
     "pick_goals",
+    "stack_views",
     "viewpoints",
 ]
 
@@ -96,6 +98,51 @@ def viewpoints(
     return cells, (dx[ok] == 0) & (dy[ok] == 0)
 
 
+@dataclass(frozen=True, eq=False)
+class StackedViews:
+    """The known candidates' unused viewpoints (`viewpoints`, one pair per candidate) in one
+    set of arrays, built once while they do not change (most steps ask nothing).
+
+    owners: the candidates (indices into the known list) with at least one viewpoint;
+    vps (V, 2), near (V,): their viewpoints, owner after owner; own (V,): each viewpoint's
+    position in `owners`; starts: where each owner's run begins (`np.add.reduceat`).
+    """
+
+    n_known: int
+    owners: IntArray
+    vps: IntArray
+    near: NDArray[np.bool_]
+    own: IntArray
+    starts: IntArray
+
+
+def stack_views(views: Sequence[tuple[IntArray, NDArray[np.bool_]]]) -> StackedViews:
+    """`StackedViews` of per-candidate `viewpoints` pairs (read-only arrays)."""
+    owners = [j for j in range(len(views)) if len(views[j][0])]
+    sizes = np.array([len(views[j][0]) for j in owners], dtype=np.int64)
+    if owners:
+        vps = np.concatenate([views[j][0] for j in owners]).astype(np.int64)
+        near = np.concatenate([views[j][1] for j in owners])
+    else:
+        vps, near = np.zeros((0, 2), dtype=np.int64), np.zeros(0, dtype=bool)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+    out = StackedViews(
+        len(views),
+        np.asarray(owners, dtype=np.int64),
+        vps,
+        near,
+        np.repeat(np.arange(len(owners), dtype=np.int64), sizes),
+        starts,
+    )
+    for a in (out.owners, out.vps, out.near, out.own, out.starts):
+        a.flags.writeable = False
+    return out
+
+
+def _stacked(views: Sequence[tuple[IntArray, NDArray[np.bool_]]] | StackedViews) -> StackedViews:
+    return views if isinstance(views, StackedViews) else stack_views(views)
+
+
 def look_value_map(
     d_sp: FloatArray | None,
     p: FloatArray,
@@ -124,28 +171,27 @@ def uncertain_cells(value: FloatArray, open_cells: NDArray[np.bool_]) -> NDArray
 
 def candidate_goals(
     cells: Sequence[Cell],
-    views: Sequence[tuple[IntArray, NDArray[np.bool_]]],
+    views: Sequence[tuple[IntArray, NDArray[np.bool_]]] | StackedViews,
     look_gain: FloatArray,
     tree: ShortestPathTree,
 ) -> list[MacroGoal]:
     """One goal per known candidate with a look to be had: its own cell when unused (the
     sharp look), else its nearest unused viewpoint (first in BFS order). `views[j]` are
-    candidate j's unused viewpoints (`viewpoints`); `look_gain[j]` = (value of a near look,
-    of a far look), already weighted."""
-    owners = [j for j in range(len(cells)) if len(views[j][0])]
-    if not owners:
+    candidate j's unused viewpoints (`viewpoints`, or all of them stacked: `stack_views`);
+    `look_gain[j]` = (value of a near look, of a far look), already weighted."""
+    sv = _stacked(views)
+    owners = sv.owners
+    if not len(owners):
         return []
     h = tree.hops.shape[1]
     big = np.iinfo(np.int64).max
-    sizes = [len(views[j][0]) for j in owners]
-    vps = np.concatenate([views[j][0] for j in owners])
-    own = np.repeat(np.arange(len(owners)), sizes)
+    own, vps = sv.own, sv.vps
     nodes = vps[:, 0] * h + vps[:, 1]
     first = np.full(len(owners), big, dtype=np.int64)  # nearest viewpoint, first in BFS order
     np.minimum.at(first, own, tree.rank[nodes])
     has_near = np.zeros(len(owners), dtype=bool)
-    np.logical_or.at(has_near, own, np.concatenate([views[j][1] for j in owners]))
-    own_cell = np.array([int(cells[j][0]) * h + int(cells[j][1]) for j in owners])
+    np.logical_or.at(has_near, own, sv.near)
+    own_cell = np.array([int(cells[j][0]) * h + int(cells[j][1]) for j in owners.tolist()])
     far_node = tree.order[np.where(first < big, first, 0)].astype(np.int64)
     goal = np.where(has_near, own_cell, far_node)
     gains = np.asarray(look_gain, dtype=np.float64)[owners]
@@ -189,9 +235,10 @@ def cluster_goals(
     if n == 0:
         return []
     w, h = reach.shape
-    lab = labels.ravel()  # whole-map arrays (label 0: not in a cluster), x-major order
-    val = value.ravel()
-    xs, ys = _coordinates(w, h)
+    cell = np.flatnonzero(reach.ravel())  # the clusters' cells (node = flat index), x-major
+    lab = labels.ravel()[cell]  # per-label sums below add the same values in the same order
+    val = value.ravel()[cell]  # as over the whole map: bincount accumulates in input order
+    xs, ys = (a[cell] for a in _coordinates(w, h))
     mass = np.bincount(lab, weights=val, minlength=n + 1)
     cx = np.bincount(lab, weights=val * xs, minlength=n + 1) / np.where(mass > 0, mass, 1.0)
     cy = np.bincount(lab, weights=val * ys, minlength=n + 1) / np.where(mass > 0, mass, 1.0)
@@ -201,11 +248,11 @@ def cluster_goals(
     big = np.iinfo(np.int64).max
     near = np.full(n + 1, np.inf)
     np.minimum.at(near, lab, d2)
-    tie = np.flatnonzero((d2 == near[lab]) & (lab > 0))
+    tie = np.flatnonzero(d2 == near[lab])
     centre = np.full(n + 1, big, dtype=np.int64)
-    np.minimum.at(centre, lab[tie], tie)
+    np.minimum.at(centre, lab[tie], cell[tie])
     first = np.full(n + 1, big, dtype=np.int64)
-    np.minimum.at(first, lab, tree.rank)
+    np.minimum.at(first, lab, tree.rank[cell])
     entry = tree.order[first[1:]].astype(np.int64)
     centre_node = centre[1:]  # flat index = node (x-major)
     flat = np.stack([entry, centre_node], axis=1).ravel()  # per cluster: entry, then centre
@@ -296,7 +343,7 @@ def path_gains(
     p_detect: float,
     p_false_alarm: float,
     known: Sequence[Cell],
-    known_views: Sequence[tuple[IntArray, NDArray[np.bool_]]],
+    known_views: Sequence[tuple[IntArray, NDArray[np.bool_]]] | StackedViews,
     g_known: FloatArray,
     g_new: FloatArray,
     near_max: int,
@@ -305,7 +352,8 @@ def path_gains(
 ) -> tuple[FloatArray, FloatArray]:
     """(I_sp, I_sem) of each path ((L_i, 2) cells, start excluded), bits (module docstring).
 
-    `known_views[j]` = candidate j's unused viewpoints and near flags (`viewpoints`);
+    `known_views[j]` = candidate j's unused viewpoints and near flags (`viewpoints`; or all
+    of them stacked, `stack_views`);
     `g_known` (N_t, k+1[, k+1]) and `g_new` (k+1[, k+1]) the thinned per-opportunity
     tables (`SemanticGainModel.tables`), 2-D (near, far) under distance blur; `new_rows` =
     (thinned G_new rows per grid occupancy, the grid) under an uncertain count. Sums run in
@@ -329,8 +377,10 @@ def path_gains(
     flat = cells[..., 0] * h + cells[..., 1]
     key = pid[:, None] * n_cells + flat  # (path, cell) pairs; np.unique sorts them, so the
     pf = p.ravel()  # sums below run in (path, cell) order whatever the paths' overlaps
+    cam = np.abs(offsets).max(axis=1) <= image_radius
+    seen: tuple[IntArray, IntArray] | None = None  # (path, cell) pairs in view, and looks
     if spatial:
-        nz, counts = np.unique(key[rows], return_counts=True)
+        nz, counts = seen = np.unique(key[rows], return_counts=True)
         i_sp = np.bincount(
             nz // n_cells,
             weights=_look_gains(pf[nz % n_cells], counts, p_detect, p_false_alarm),
@@ -342,15 +392,13 @@ def path_gains(
     pos_key = pid * n_cells + pos[:, 0] * h + pos[:, 1]
     on_path = np.zeros(n_paths * n_cells, dtype=bool)
     on_path[pos_key] = True
-    owner = [j for j, (vp, _) in enumerate(known_views) if len(vp)]
-    if owner:
-        vps = np.concatenate([known_views[j][0] for j in owner])
-        nears = np.concatenate([known_views[j][1] for j in owner])
-        starts = np.cumsum([0] + [len(known_views[j][0]) for j in owner[:-1]])
+    sv = _stacked(known_views)
+    if len(sv.owners):
+        vps, nears, starts = sv.vps, sv.near, sv.starts
         hit = on_path.reshape(n_paths, n_cells)[:, vps[:, 0] * h + vps[:, 1]]  # (P, V)
         n_near = np.add.reduceat((hit & nears[None]).astype(np.int64), starts, axis=1)
         n_far = np.add.reduceat((hit & ~nears[None]).astype(np.int64), starts, axis=1)
-        jj = np.asarray(owner)[None, :]
+        jj = sv.owners[None, :]
         if split:
             nn = np.minimum(n_near, near_max)
             gk = g_known[jj, nn, np.minimum(n_far, k_max - nn)]  # (P, J)
@@ -358,11 +406,14 @@ def path_gains(
             gk = g_known[jj, np.minimum(n_near + n_far, k_max)]
         i_sem += np.cumsum(gk, axis=1)[:, -1]  # sequential, candidate order: no BLAS
     # semantic, discoveries: every other free cell the camera images along the path
-    cam = np.abs(offsets).max(axis=1) <= image_radius
-    nz, looks = np.unique(key[:, cam][rows[:, cam]], return_counts=True)
+    if seen is not None and cam.all():  # the camera images the whole view: same pairs
+        nz, looks = seen
+    else:
+        nz, looks = np.unique(key[:, cam][rows[:, cam]], return_counts=True)
     if known:
-        kc = np.array([int(c[0]) * h + int(c[1]) for c in known], dtype=np.int64)
-        keep = ~np.isin(nz % n_cells, kc)  # a known candidate is not a discovery
+        is_known = np.zeros(n_cells, dtype=bool)
+        is_known[[int(c[0]) * h + int(c[1]) for c in known]] = True
+        keep = ~is_known[nz % n_cells]  # a known candidate is not a discovery
         nz, looks = nz[keep], looks[keep]
     if nz.size:
         c = nz % n_cells
