@@ -495,13 +495,14 @@ class EIGPlanner:
             disc = disc[x0 : x0 + side, y0 : y0 + side].copy()
             if mw is not None:
                 disc *= mw.free
-            rows = []
-            for j, (cx, cy) in enumerate(state.cells):
-                wx, wy = cx - x0 + c0, cy - y0 + c0
-                if 0 <= wx < side and 0 <= wy < side:
-                    disc[wx, wy] = 0.0  # a known candidate is not a discovery
-                if max(abs(cx - x0), abs(cy - y0)) <= h + ri and np.abs(g_known[j]).max() > 0:
-                    rows.append(j)
+            rows: list[int] = []
+            if state.cells:
+                known = np.array(state.cells, dtype=np.int64).reshape(-1, 2)
+                wx, wy = known[:, 0] - x0 + c0, known[:, 1] - y0 + c0
+                inside = (wx >= 0) & (wx < side) & (wy >= 0) & (wy < side)
+                disc[wx[inside], wy[inside]] = 0.0  # a known candidate is not a discovery
+                reach = np.maximum(np.abs(known[:, 0] - x0), np.abs(known[:, 1] - y0)) <= h + ri
+                rows = [j for j in np.flatnonzero(reach).tolist() if np.abs(g_known[j]).max() > 0]
             # an uncertain count: G_new depends on the cell's occupancy (`belief.count`), so
             # tables on a grid of it are interpolated per window cell; else one for all
             g_cells, weights = self._new_by_cell(gain, state, policy, split, p_d, disc)

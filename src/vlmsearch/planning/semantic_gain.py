@@ -157,6 +157,8 @@ class SemanticGainModel:
     _last_gains: tuple[tuple[object, ...], tuple[FloatArray, FloatArray]] | None = field(
         init=False, repr=False, default=None
     )
+    #: the last `thin` (its input arrays, by identity, and p_d; its read-only tables)
+    _last_thin: tuple[object, ...] | None = field(init=False, repr=False, default=None)
 
     @classmethod
     def create(
@@ -214,6 +216,7 @@ class SemanticGainModel:
         self._cache = {}
         self._stacked = None
         self._last_gains = None
+        self._last_thin = None
         self._new = self._new_candidate()
 
     @property
@@ -476,7 +479,19 @@ class SemanticGainModel:
     def thin(
         self, g_known: FloatArray, g_new: FloatArray, p_detect: float
     ) -> tuple[FloatArray, FloatArray]:
-        """Per-answer tables (`gains_by_answers`) → per query opportunity (binomial thinning)."""
+        """Per-answer tables (`gains_by_answers`) → per query opportunity (binomial thinning).
+
+        The last result is kept (read-only) for the same input arrays — the read-only tables
+        `gains_by_answers` returns between two answers — and the same p_d."""
+        last = self._last_thin
+        if last is not None and last[0] is g_known and last[1] is g_new and last[2] == p_detect:
+            return last[3]  # type: ignore[return-value]
         if self._grid is not None:
-            return binomial_thinning_2d(g_known, p_detect), binomial_thinning_2d(g_new, p_detect)
-        return binomial_thinning(g_known, p_detect), binomial_thinning(g_new, p_detect)
+            out = binomial_thinning_2d(g_known, p_detect), binomial_thinning_2d(g_new, p_detect)
+        else:
+            out = binomial_thinning(g_known, p_detect), binomial_thinning(g_new, p_detect)
+        if not (g_known.flags.writeable or g_new.flags.writeable):  # inputs that cannot change
+            for a in out:
+                a.flags.writeable = False
+            self._last_thin = (g_known, g_new, float(p_detect), out)
+        return out
