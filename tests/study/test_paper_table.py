@@ -45,3 +45,21 @@ def test_rows_intervals_and_roles() -> None:
     text = "\n".join(paper_table_lines(list(rows.values())))
     assert "**outside**" in text and "fit target" in text and "prediction" in text
     assert set(rows) >= FIT_TARGETS
+
+
+def test_the_strict_rule_refuses_what_only_a_skewed_interval_reaches() -> None:
+    """40/40 against 75-92.5 %: the Wilson interval [91.2, 100] overlaps the range (inside),
+    but the point estimate is 7.5 points past it, more than the half-width (4.4): not
+    strictly inside. A symmetric case agrees under both rules."""
+    n = 40
+    conv = {"eig-0.5-0.5": [True] * n, "eig-1-0": [i < 34 for i in range(n)]}
+    rows = {r.name: r for r in paper_rows(_trials(conv, {k: list(v) for k, v in conv.items()}))}
+    full = rows["Balanced (.5,.5) converged"]
+    assert full.ours == 1.0 and full.inside and full.inside_strict is False
+    assert np.isclose(full.gap, 1.0 - 0.925) and full.gap > (full.ci_high - full.ci_low) / 2
+    mid = rows["Spatial-EIG (1,0) converged"]  # 85 %: inside the range itself
+    assert mid.inside and mid.inside_strict and mid.gap == 0.0
+    assert rows["Balanced (.5,.5) correct"].inside is False  # 100 % vs 85 %: out either way
+    assert rows["Balanced (.5,.5) correct"].inside_strict is False
+    text = "\n".join(paper_table_lines(list(rows.values())))
+    assert "| strictly? |" in text and "strictly)" in text

@@ -44,6 +44,11 @@ def reproduce(
     tpm: float | None = TPM_OPTION,
     capabilities: str | None = CAPABILITIES_OPTION,
     sets: list[str] | None = SET_OPTION,
+    blocks: int = typer.Option(
+        0,
+        help="Also run the search study on N held-out seed blocks (block b: seeds "
+        "SEED + b*TRIALS on) and report the §V-B numbers per block and pooled.",
+    ),
 ) -> None:
     """Run calibration, the interface study and the search study; write DIR/report.md.
 
@@ -52,6 +57,7 @@ def reproduce(
     """
     from vlmsearch.cli.search import confirm_cost, print_summary
     from vlmsearch.study.executors import make_executor
+    from vlmsearch.study.fidelity import check_blocks
     from vlmsearch.study.reproduce import FULL, QUICK
     from vlmsearch.study.reproduce import reproduce as run_reproduce
     from vlmsearch.vlm.interfaces import get_interface
@@ -64,7 +70,8 @@ def reproduce(
         trials = p.trials
     # every argument of every stage is checked before the first stage spends a query
     get_interface(interface)
-    check_seed_range(seed, trials or (QUICK if quick else FULL).trials)
+    check_blocks(blocks)
+    check_seed_range(seed, (trials or (QUICK if quick else FULL).trials) * (blocks + 1))
     limits = client_limits(b.kind, concurrency, rpm, tpm, b.capabilities)
     make_executor(executor, workers=workers, concurrency=concurrency)
     check_workers(workers)
@@ -93,7 +100,10 @@ def reproduce(
         rpm=limits.rpm,
         tpm=limits.tpm,
         capabilities=b.capabilities,
+        blocks=blocks,
     )
     print_summary(result.summary)
     typer.echo(result.usage)
+    if result.fidelity is not None:
+        typer.echo(f"wrote {out}/fidelity.csv ({blocks} held-out blocks)")
     typer.echo(f"wrote {out}/report.md (total {result.timings['total']:.1f} s)")

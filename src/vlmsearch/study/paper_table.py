@@ -2,7 +2,15 @@
 
 A row is *inside* when the paper's number (or range) overlaps our 95 % interval: Wilson
 intervals for rates, BCa bootstrap (paired by seed where two conditions are
-compared) for means and differences. Each row says whether the number was a *fit target*
+compared) for means and differences. That rule is lenient where the interval is skewed: at
+40/40 the Wilson interval is [91.2, 100] %, so 100 % counts as inside a paper range of
+75–92.5 % though the point estimate is 7.5 points past it. A row is *strictly inside*
+(`PaperRow.inside_strict`) when it is inside and, besides, the gap from our point estimate
+to the paper's range is at most the interval's half-width, (high − low) / 2: the paper's
+number lies within the symmetric interval around our estimate, so a skewed interval's long
+tail no longer reaches it for us. For a symmetric interval the two rules agree; 40/40
+against 75–92.5 % is outside under the strict one (gap 7.5 > half-width 4.4). Each row says
+whether the number was a *fit target*
 of the preset (`FIT_TARGETS`: what the `paper` preset's free parameters were chosen to
 match) or a *prediction* (everything else, never used in the fit).
 """
@@ -50,6 +58,19 @@ class PaperRow:
         if not np.isfinite(self.ci_low) or not np.isfinite(self.ci_high):
             return None
         return self.ci_low <= self.paper_high and self.paper_low <= self.ci_high
+
+    @property
+    def gap(self) -> float:
+        """How far our point estimate lies outside the paper's range (0 inside it)."""
+        return max(0.0, self.paper_low - self.ours, self.ours - self.paper_high)
+
+    @property
+    def inside_strict(self) -> bool | None:
+        """Inside, and the point estimate within the interval's half-width of the range."""
+        inside = self.inside
+        if inside is None or not np.isfinite(self.ours):
+            return None
+        return inside and self.gap <= (self.ci_high - self.ci_low) / 2
 
     @property
     def role(self) -> str:
@@ -114,10 +135,10 @@ def _pct(x: float, pct: bool) -> str:
 
 
 def paper_table_lines(rows: Sequence[PaperRow]) -> list[str]:
-    """Markdown: number | paper | ours [95 % CI] | n | inside? | fit target or prediction."""
+    """Markdown: number | paper | ours [95 % CI] | n | inside? | strictly? | role."""
     out = [
-        "| number (§V-B) | paper | ours [95 % CI] | n | inside? | role |",
-        "|---|---|---|---|---|---|",
+        "| number (§V-B) | paper | ours [95 % CI] | n | inside? | strictly? | role |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         paper = (
@@ -126,16 +147,19 @@ def paper_table_lines(rows: Sequence[PaperRow]) -> list[str]:
             else f"{_pct(r.paper_low, r.pct)}–{_pct(r.paper_high, r.pct)}"
         )
         verdict = {True: "inside", False: "**outside**", None: "—"}[r.inside]
+        strict = {True: "yes", False: "**no**", None: "—"}[r.inside_strict]
         out.append(
             f"| {r.name} | {paper} | {_pct(r.ours, r.pct)} [{_pct(r.ci_low, r.pct)}, "
-            f"{_pct(r.ci_high, r.pct)}] | {r.n} | {verdict} | {r.role} |"
+            f"{_pct(r.ci_high, r.pct)}] | {r.n} | {verdict} | {strict} | {r.role} |"
         )
     n_in = sum(1 for r in rows if r.inside)
+    n_strict = sum(1 for r in rows if r.inside_strict)
     pred = [r for r in rows if r.role == "prediction"]
     out += [
         "",
-        f"{n_in} of {len(rows)} numbers inside our 95 % interval; of the "
-        f"{len(pred)} predictions (not fit), {sum(1 for r in pred if r.inside)} inside. "
-        "A paper range counts as inside when it overlaps the interval.",
+        f"{n_in} of {len(rows)} numbers inside our 95 % interval ({n_strict} strictly); of "
+        f"the {len(pred)} predictions (not fit), {sum(1 for r in pred if r.inside)} inside. "
+        "A paper range counts as inside when it overlaps the interval, and strictly inside "
+        "when, besides, our point estimate is within the interval's half-width of it.",
     ]
     return out

@@ -221,12 +221,14 @@ def write_report(
     calibration_summary: str = "",
     search_trials: pd.DataFrame | None = None,
     paired_tests: pd.DataFrame | None = None,
+    fidelity: Sequence[str] | None = None,
 ) -> str:
     """Render the report as Markdown, write it atomically, and return it.
 
     With `search_trials` (the search study's trials), the report also lists every number
     the paper states in §V-B beside ours with its 95 % interval (`study.paper_table`); with
-    `paired_tests` (`search_summary.paired_tests`) the Holm-corrected paired tests.
+    `paired_tests` (`search_summary.paired_tests`) the Holm-corrected paired tests; with
+    `fidelity` (`study.fidelity.fidelity_lines`) the held-out seed blocks.
     """
     from vlmsearch.util import atomic_write_text
 
@@ -291,6 +293,16 @@ def write_report(
 
         lines += ["## Every number of §V-B: ours beside the paper's", ""]
         lines += paper_table_lines(paper_rows(search_trials))
+        lines.append("")
+    if fidelity:
+        lines += [
+            "## Held-out seed blocks",
+            "",
+            "The search study again on disjoint blocks of seeds (block 0: this run's own; "
+            "`fidelity.csv` has every row; `study.fidelity`):",
+            "",
+        ]
+        lines += list(fidelity)
         lines.append("")
     notes = differences(search_summary)
     if notes:

@@ -23,6 +23,7 @@ from vlmsearch.study.concurrency import ClientLimits
 from vlmsearch.study.conditions import PAPER_CONDITIONS
 from vlmsearch.study.engine import check_seeds, check_single_robot
 from vlmsearch.study.executors import make_executor
+from vlmsearch.study.fidelity import block_seed, check_blocks, fidelity_frame, fidelity_lines
 from vlmsearch.study.interface_answers import make_study_targets, parse_interfaces, preset_blur
 from vlmsearch.study.interface_plan import StudyPlan, plan_study
 from vlmsearch.study.interface_study import InterfaceStudyResult, run_interface_study
@@ -31,7 +32,7 @@ from vlmsearch.study.report import calibration_summary, usage_line, write_report
 from vlmsearch.study.search_study import SearchStudyResult, run_search_study
 from vlmsearch.study.search_summary import paired_tests
 from vlmsearch.study.store import study_lock
-from vlmsearch.util import package_version
+from vlmsearch.util import atomic_write_text, package_version
 from vlmsearch.vlm.base import is_local
 from vlmsearch.vlm.interfaces import get_interface
 
@@ -85,6 +86,10 @@ class ReproduceResult:
     search_study: SearchStudyResult
     usage: str
     timings: Mapping[str, float]
+    #: the held-out blocks' search studies (``blocks``; empty without) and the §V-B table
+    #: per block and pooled (`study.fidelity.fidelity_frame`; None without blocks)
+    blocks: tuple[SearchStudyResult, ...] = ()
+    fidelity: Any = None
 
     @property
     def summary(self) -> Any:
@@ -113,8 +118,14 @@ def reproduce(
     rpm: float | None = None,
     tpm: float | None = None,
     capabilities: str | None = None,
+    blocks: int = 0,
 ) -> ReproduceResult:
     """Run calibration, the interface study and the search study; write `out`/report.md.
+
+    `blocks` = K > 0 also runs the search study on K held-out seed blocks (block b: seeds
+    ``seed + b·trials`` on, `study.fidelity`) into ``blocks/blockB/``, with the same
+    calibration, and writes ``fidelity.csv`` and the report's held-out section: the §V-B
+    numbers per block and pooled, under the lenient and the strict rule.
 
     Files: ``calibration.json``, ``interface/`` (metrics.csv, answers.parquet, config.json,
     interfaces, reliability), ``search/`` (trials.csv, summary.csv, survival.csv,
@@ -151,7 +162,8 @@ def reproduce(
     be = build_backend(spec, limits)  # a bad model or URL fails before the folder exists
     # every argument of the last stage too, before the first stage spends a query
     make_executor(executor, workers=workers, concurrency=concurrency)
-    check_seeds(seed, n_trials)
+    n_blocks = check_blocks(blocks)
+    check_seeds(seed, n_trials * (n_blocks + 1))
     check_single_robot(p)
     check_runs([p], PAPER_CONDITIONS, seed=seed, interface=interface)
     with study_lock(out):  # also makes the folder
@@ -174,7 +186,7 @@ def reproduce(
                     spec=spec,
                     interface=interface,
                     interface_plan=plan_study(be, names, targets),
-                    search_trials=n_trials * len(PAPER_CONDITIONS),
+                    search_trials=n_trials * len(PAPER_CONDITIONS) * (n_blocks + 1),
                 )
             )
 
@@ -231,6 +243,34 @@ def reproduce(
             rpm=rpm,
             tpm=tpm,
         )
+        held: list[SearchStudyResult] = []
+        for b in range(1, n_blocks + 1):
+            first = block_seed(seed, b, n_trials)
+            say(f"[3/3] held-out block {b} of {n_blocks} (seeds {first}–{first + n_trials - 1})")
+            held.append(
+                run_search_study(
+                    p,
+                    PAPER_CONDITIONS,
+                    out / "blocks" / f"block{b}",
+                    trials=n_trials,
+                    seed=first,
+                    interface=interface,
+                    backend=spec,
+                    calibration=cal.observation_model.to_dict(),
+                    calibration_path=str(cal_path),
+                    executor=executor,
+                    workers=workers,
+                    progress=progress,
+                    concurrency=concurrency,
+                    rpm=rpm,
+                    tpm=tpm,
+                )
+            )
+        fidelity = None
+        if held:
+            per_block = {0: res.trials, **{b: h.trials for b, h in enumerate(held, 1)}}
+            fidelity = fidelity_frame(per_block)
+            atomic_write_text(out / "fidelity.csv", fidelity.to_csv(index=False))
         t_search = time.perf_counter() - t2
         usage = usage_line(res.summary, getattr(be, "capabilities", None))
 
@@ -260,6 +300,7 @@ def reproduce(
             calibration_summary=calibration_summary(
                 cal, n_targets=size.calibration_targets, interface=interface
             ),
+            fidelity=None if fidelity is None else fidelity_lines(fidelity),
         )
         return ReproduceResult(
             out=out,
@@ -275,6 +316,8 @@ def reproduce(
                 "search_study": t_search,
                 "total": time.perf_counter() - t0,
             },
+            blocks=tuple(held),
+            fidelity=fidelity,
         )
 
 
