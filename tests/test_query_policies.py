@@ -228,3 +228,113 @@ def test_set_query_policy_in_episode_search_study_and_sweep(
                  "--no-calibrate", "--executor", "serial", "--no-progress", "--out", str(sweep),
                  "--grid", "search.query_policy=every,budget:k=1", *sel]) == 0  # fmt: skip
     assert (sweep / "trials.csv").exists()
+
+
+# -- decisive: the decision-aware value of a look (issue 30) ----------------------------------
+
+
+def test_decisive_zero_threshold_is_every() -> None:
+    base = run_episode(QUICK, "eig", BALANCED, 3, record_trace=True)
+    got = run_episode(_with(QUICK, "decisive:tau=0"), "eig", BALANCED, 3, record_trace=True)
+    assert _strip(got.to_dict(include_trace=True)) == _strip(base.to_dict(include_trace=True))
+
+
+def test_decisive_asks_exactly_the_views_worth_tau(monkeypatch: pytest.MonkeyPatch) -> None:
+    every = run_episode(PAPER, "eig", BALANCED, 1)
+    seen: list[tuple[Any, np.ndarray, np.ndarray, np.ndarray]] = []
+    original = agent_module.Agent.choose_views
+
+    def spy(self: Agent, looks: Any, policy: Any = None) -> list[bool]:
+        new = np.array([c not in self.semantic for c, _ in looks], dtype=bool)
+        values = self.look_values(looks, self.policy_now()) if looks else np.zeros(0)
+        chosen = original(self, looks, policy)
+        if looks:
+            seen.append((looks, values, np.array(chosen), new))
+        return chosen
+
+    monkeypatch.setattr(agent_module.Agent, "choose_views", spy)
+    res = run_episode(_with(PAPER, "decisive:tau=0.005"), "eig", BALANCED, 1)
+    assert res.vlm_queries == sum(int(c.sum()) for _, _, c, _ in seen) > 0
+    for _, values, asked, new in seen:
+        assert np.all((values[asked] >= 0.005) | new[asked])  # worth it, or a first look
+    assert any((~c).any() for _, _, c, _ in seen)  # something was declined
+    assert res.vlm_queries < every.vlm_queries
+
+
+def test_decision_values_are_the_expected_rise_of_max_pi() -> None:
+    """One known candidate and one undiscovered (N = 2): max π = o / (o + 1), and the value
+    of k answers is E[o'/(o'+1)] − o/(o+1) over the model's odds histogram, exactly."""
+    env, agent, obs = _agent(PAPER, 4)
+    for _ in range(80):
+        action = agent.act(obs)
+        if isinstance(action, Declare) or agent.semantic.n_discovered >= 3:
+            break
+        obs, *_ = env.step(action)
+    gain = agent._look_gain_model()
+    state = SemanticState.from_belief(agent.semantic, agent.queried_from)
+    assert state.n_discovered >= 2
+    v_known, v_new = gain.decision_by_answers(state)
+    g_known, g_new = gain.gains_by_answers(state)
+    assert v_known.shape == g_known.shape and v_known[:, 0, 0].tolist() == [0.0] * len(v_known)
+    assert v_new.shape == g_new.shape and v_new[0, 0] == 0.0
+    _, pi, _ = agent.semantic.posterior()
+    leader = int(np.argmax(pi))
+    low = int(np.argmin(pi))
+    # the leader's own answers can move max π most; a candidate far behind moves it little
+    assert v_known[leader, 1, 0] > 0 and v_known[leader, 1, 0] >= v_known[low, 1, 0] - 1e-12
+    one = dataclasses.replace(
+        state,
+        cells=state.cells[:1],
+        log_evidence=tuple(a[:1] for a in state.log_evidence),
+        queried_from=state.queried_from[:1],
+        n_total=2,
+    )
+    v1, _ = gain.decision_by_answers(one)
+    hist = gain.known_histograms(one.log_evidence)
+    o = float(one.odds()[0])
+    ref = (hist.weight[0] * (hist.odds[0] / (hist.odds[0] + 1.0))).sum(axis=1) - o / (o + 1.0)
+    ref[0] = 0.0
+    want = ref[gain._grid] if gain._grid is not None else ref  # type: ignore[attr-defined]
+    np.testing.assert_allclose(v1[0], want, rtol=0, atol=1e-15)
+
+
+def test_decisive_spec_and_bad_values() -> None:
+    from vlmsearch.planning.query_policy import Decisive, make_query_policy
+
+    p = make_query_policy("decisive:tau=0.01")
+    assert isinstance(p, Decisive) and p.tau == 0.01 and p.discover and p.keeps_skipped
+    assert p.spec == "decisive:tau=0.01"
+    assert make_query_policy("decisive:tau=0.01:discover=false").spec.endswith("discover=false")
+    for bad in ("decisive:tau=-1", "decisive:tau=nan", "decisive:discover=2"):
+        with pytest.raises(ConfigError):
+            make_query_policy(bad)
+    sel = p.select(np.array([0.02, 0.001, 0.0]), np.array([False, False, True]))
+    assert sel.tolist() == [True, False, True]
+
+
+def test_best_per_answer_is_the_first_look_at_one_answer_and_a_run_beyond() -> None:
+    from vlmsearch.planning.query_policy import best_per_answer, first_look
+
+    v1 = np.array([[0.0, 0.2]])  # k_max = 1, no distance model
+    assert best_per_answer(v1, False).tolist() == first_look(v1, False).tolist()
+    split = np.array([[[0.0, 0.01], [0.3, 0.0]]])  # (k_n, k_f) with k_max = 1
+    assert best_per_answer(split, True).tolist() == first_look(split, True).tolist()
+    run = np.array([[[0.0, 0.001, 0.03, 0.04], [0.1, 0.2, 0.21, 0.22]]])  # k_max = 3
+    near, far = best_per_answer(run, True)[0]
+    assert np.isclose(far, 0.03 / 2) and np.isclose(near, 0.1)  # two far answers pay off
+
+
+def test_decisive_lookahead_builds_a_longer_look_model() -> None:
+    env, agent, obs = _agent(_with(PAPER, "decisive:tau=0.002:lookahead=4"), 0)
+    for _ in range(30):
+        action = agent.act(obs)
+        if isinstance(action, Declare):
+            break
+        obs, *_ = env.step(action)
+    gain = agent._look_gain_model()
+    assert gain.k_max == 4
+    from vlmsearch.planning.query_policy import make_query_policy
+
+    for bad in ("decisive:lookahead=0", "decisive:lookahead=9", "decisive:lookahead=1.5"):
+        with pytest.raises(ConfigError, match="lookahead"):
+            make_query_policy(bad)

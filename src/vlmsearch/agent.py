@@ -51,6 +51,7 @@ from vlmsearch.planning.query_policy import (
     QueryPolicy,
     look_gain_model,
     make_query_policy,
+    next_look_decision_values,
     next_look_gains,
 )
 from vlmsearch.planning.semantic_gain import SemanticGainModel
@@ -277,9 +278,8 @@ class Agent:
             tokens = (p.prompt_tokens + p.completion_tokens) / self.stats.vlm_queries
         return self.query_policy.resolved(tokens)
 
-    def look_gains(self, looks: list[tuple[Cell, int]]) -> np.ndarray:
-        """Expected eq. 12 drop (bits) of one more answer per look (object cell, viewing
-        distance) on the current beliefs (`planning.query_policy.next_look_gains`)."""
+    def _look_gain_model(self) -> Any:
+        """The agent's own one-look gain model (built at the first use, its own stream)."""
         if self._look_gain is None:
             sem = self.semantic
             self._look_gain = look_gain_model(
@@ -289,9 +289,24 @@ class Agent:
                 self.blur,
                 self.sensor.imaging_radius,
                 _child_stream(self._rng),
+                k_max=int(getattr(self.query_policy, "lookahead", 1)),
             )
+        return self._look_gain
+
+    def look_gains(self, looks: list[tuple[Cell, int]]) -> np.ndarray:
+        """Expected eq. 12 drop (bits) of one more answer per look (object cell, viewing
+        distance) on the current beliefs (`planning.query_policy.next_look_gains`)."""
         state = SemanticState.from_belief(self.semantic, self.queried_from)
-        return next_look_gains(self._look_gain, state, looks)
+        return next_look_gains(self._look_gain_model(), state, looks)
+
+    def look_values(self, looks: list[tuple[Cell, int]], policy: QueryPolicy) -> np.ndarray:
+        """What `policy` judges the looks by: the expected eq. 12 drop (`look_gains`), or
+        for a decision-aware policy (``value = "decision"``: ``decisive``) the expected rise
+        of max π (`planning.query_policy.next_look_decision_values`)."""
+        if getattr(policy, "value", "entropy") != "decision":
+            return self.look_gains(looks)
+        state = SemanticState.from_belief(self.semantic, self.queried_from)
+        return next_look_decision_values(self._look_gain_model(), state, looks)
 
     def choose_views(
         self, looks: list[tuple[Cell, int]], policy: QueryPolicy | None = None
@@ -304,7 +319,7 @@ class Agent:
         discovery = np.array([room and c not in self.semantic for c, _ in looks], dtype=bool)
         if not policy.wants_gains(len(looks)):
             return [bool(x) for x in policy.select(np.zeros(len(looks)), discovery)]
-        gains = self.look_gains(looks)
+        gains = self.look_values(looks, policy)
         best: dict[Cell, int] = {}  # one question per object and step: its most valuable look
         for i in np.flatnonzero(policy.select(gains, discovery)):
             cell = looks[int(i)][0]

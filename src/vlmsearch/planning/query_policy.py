@@ -8,6 +8,10 @@ group ``vlmsearch.query_policies``):
   to lower the eq. 12 identity entropy by at least T bits (T = 0 is ``every``);
   ``selective:tau=T:discover=true`` asks about every object not discovered yet regardless
   (its later answers face the threshold);
+- ``decisive:tau=T`` — query a view only when one more answer is expected to raise the
+  declaration's probability of being right, max π (eq. 18–19), by at least T: a
+  decision-aware value of information (`next_look_decision_values`); the first view of an
+  object not discovered yet is always asked (``discover=false`` judges it too);
 - ``budget:k=K`` — at most K queries per step, given to the views of largest expected gain;
 - ``cost:bits_per_1k_tokens=C`` — ``selective`` at T = C · (tokens per query) / 1000, the
   tokens per query being the backend's own running account (prompt + completion tokens
@@ -33,6 +37,16 @@ tentatively; g_new(k) is then negative for every k, the threshold refuses the vi
 target, and the search stalls at T_max (docs/querying.md measures it). With ``discover``
 the first answer about a new object is always taken (the planner's discovery table is
 truncated from its second answer on).
+
+**The decision value of a view** (`next_look_decision_values`, ``decisive``) is read from
+the same model: the expected rise of max_i π_i after one more answer about the object
+(`SemanticGainModel.decision_by_answers`). Entropy counts every bit alike; the stop rule
+only cares whether the leader's π moves. An answer about a candidate already ruled out
+(π_j ≈ 0) or one so blurred that its weight is tiny cannot move it and is not asked, while
+an answer about the leader or a close contender is. Unlike eq. 12's expected drop it is
+never negative for a look that can only confirm or refute (max π is convex in the odds),
+so a look at the leader is not refused when the leader is already ahead (the case where the
+entropy drop can be negative).
 
 **A view not queried** fuses nothing, and its viewpoint counts as used (as a failed answer's
 does): the camera does not image an object again from a robot cell it already imaged it
@@ -66,6 +80,10 @@ per-answer tables before binomial thinning; `budget_losses`):
   subtracted. It is exact for a position whose objects have not been seen earlier on the
   path; a later look's true marginal (g(k+1) − g(k)) may be smaller than the g(1) it is
   valued at, so the planner is then a little pessimistic.
+- ``decisive``: every look is counted, as under ``every`` (the planner's semantic EIG
+  already gives little to the looks it declines: a candidate whose answer cannot move max π
+  has little identity entropy left to remove); so its paths may include a look the agent
+  then does not ask for.
 - ``every``, ``selective:tau=0`` and ``cost`` before its first answer: nothing changes (bit
   for bit).
 """
@@ -93,17 +111,21 @@ from vlmsearch.world.sensor import footprint_offsets
 
 __all__ = [
     "LOOK_SAMPLES",
+    "MAX_LOOKAHEAD",
     "QUERY_POLICIES",
     "Budget",
     "CostAware",
+    "Decisive",
     "EveryView",
     "QueryPolicy",
     "Selective",
+    "best_per_answer",
     "budget_losses",
     "budget_window_losses",
     "first_look",
     "look_gain_model",
     "make_query_policy",
+    "next_look_decision_values",
     "next_look_gains",
     "query_policy_names",
     "truncate_gains",
@@ -113,6 +135,9 @@ FloatArray = NDArray[np.float64]
 
 #: Answer sequences of the agent's own next-look gain model (as the planner's default).
 LOOK_SAMPLES = 2048
+
+#: Most answers `decisive` looks ahead (`lookahead`).
+MAX_LOOKAHEAD = 8
 
 
 class QueryPolicy(Protocol):
@@ -244,6 +269,55 @@ class Selective(_Policy):
 
     def get_params(self) -> dict[str, Any]:
         return {"tau": self.tau, **({"discover": True} if self.discover else {})}
+
+
+@QUERY_POLICIES.register("decisive")
+class Decisive(_Policy):
+    """Query a view when one more answer is expected to raise max π by >= `tau` (the
+    declaration's chance of being right, eq. 18–19; `next_look_decision_values`).
+
+    `discover` (default true): the first answer about an object not discovered yet is
+    always asked (its later ones face the threshold); false judges it by its value too.
+    `lookahead` K: a look is valued by the best mean rise per answer of the next up to K
+    answers it starts (`best_per_answer`; 1: this answer alone).
+    """
+
+    name = "decisive"
+    spec_positional = ("tau",)
+    keeps_skipped = True
+    value = "decision"
+
+    def __init__(self, tau: float = 0.002, discover: bool = True, lookahead: int = 1) -> None:
+        self.tau = _finite_nonneg(tau, "decisive: tau")
+        if not isinstance(discover, bool):
+            raise ConfigError(f"decisive: discover must be true or false, got {discover!r}")
+        self.discover = discover
+        bad = isinstance(lookahead, bool) or not isinstance(lookahead, int)
+        if bad or not 1 <= lookahead <= MAX_LOOKAHEAD:
+            raise ConfigError(
+                f"decisive: lookahead must be an integer in [1, {MAX_LOOKAHEAD}], got {lookahead!r}"
+            )
+        self.lookahead = int(lookahead)
+
+    def wants_gains(self, n_views: int) -> bool:
+        return self.tau > 0 and n_views > 0
+
+    def select(
+        self, gains: FloatArray, discovery: NDArray[np.bool_] | None = None
+    ) -> NDArray[np.bool_]:
+        v = np.asarray(gains, dtype=np.float64)
+        if self.tau <= 0:
+            return np.ones(v.shape, dtype=bool)
+        keep = v >= self.tau
+        if self.discover and discovery is not None:
+            keep |= np.asarray(discovery, dtype=bool)
+        return keep
+
+    def get_params(self) -> dict[str, Any]:
+        extra: dict[str, Any] = {} if self.discover else {"discover": False}
+        if self.lookahead != 1:
+            extra["lookahead"] = self.lookahead
+        return {"tau": self.tau, **extra}
 
 
 @QUERY_POLICIES.register("budget")
@@ -395,6 +469,24 @@ def first_look(g: FloatArray, by_distance: bool) -> FloatArray:
     return np.stack([g[..., 1], g[..., 1]], axis=-1)
 
 
+def best_per_answer(v: FloatArray, by_distance: bool) -> FloatArray:
+    """(..., 2) the best mean value per answer of the next answers, starting with a near
+    (own-cell) or a far look: max over k of v(k) / k, by distance max over a_f of
+    v(1, a_f) / (1 + a_f) (near first) and of v(0, a_f) / a_f (far only). With k_max = 1
+    this is `first_look`. A look worth little alone but much as the first of several (a far
+    look at a contender under blur) is valued by the run it starts (`decisive`'s lookahead).
+    """
+    v = np.asarray(v, dtype=np.float64)
+    if not by_distance:
+        k = np.arange(1, v.shape[-1])
+        per = v[..., 1:] / k
+        return np.stack([per.max(axis=-1), per.max(axis=-1)], axis=-1)
+    k_f = np.arange(v.shape[-1])
+    near = (v[..., 1, :] / (1 + k_f)).max(axis=-1)
+    far = (v[..., 0, 1:] / k_f[1:]).max(axis=-1)
+    return np.stack([near, far], axis=-1)
+
+
 def budget_window_losses(
     k: int,
     known_first: FloatArray,
@@ -462,19 +554,41 @@ def look_gain_model(
     image_radius: int,
     rng: np.random.Generator,
     n_samples: int = LOOK_SAMPLES,
+    k_max: int = 1,
 ) -> SemanticGainModel:
-    """A one-look `SemanticGainModel` (k_max = 1; (near, far) classes under distance blur)."""
+    """A next-look `SemanticGainModel` (k_max = 1 unless a policy looks further ahead;
+    (near, far) classes under distance blur, at most one near answer)."""
     dist = DistanceBlur.from_config(blur, int(image_radius))
     return SemanticGainModel.create(
         model,
         attributes,
         targets,
-        k_max=1,
+        k_max=int(k_max),
         rng=rng,
         n_samples=n_samples,
         distance=dist,
         near_max=None if dist is None else 1,
     )
+
+
+def next_look_decision_values(
+    gain: SemanticGainModel, state: SemanticState, looks: Sequence[tuple[Cell, int]]
+) -> FloatArray:
+    """Expected rise of max π (eq. 18–19) per answer of the run of answers a look starts
+    (object cell, viewing distance): `SemanticGainModel.decision_by_answers` read by
+    `best_per_answer` (near / far class under distance blur); with a one-look model
+    (k_max = 1) the rise after this one answer."""
+    if not looks:
+        return np.zeros(0)
+    v_known, v_new = gain.decision_by_answers(state)
+    split = gain.distance is not None
+    known, new = best_per_answer(v_known, split), best_per_answer(v_new, split)
+    row = {c: j for j, c in enumerate(state.cells)}
+    out = np.empty(len(looks))
+    for i, (cell, distance) in enumerate(looks):
+        j = row.get((int(cell[0]), int(cell[1])))
+        out[i] = (new if j is None else known[j])[0 if int(distance) == 0 else 1]
+    return out
 
 
 def next_look_gains(

@@ -421,6 +421,53 @@ class SemanticGainModel:
             return g_known[:, self._grid], g_new[self._grid]
         return g_known, g_new
 
+    def decision_by_answers(self, state: SemanticState) -> tuple[FloatArray, FloatArray]:
+        """(v_known (N_t, k_max+1), v_new (k_max+1,)): expected rise of max_i π_i after k answers.
+
+        max_i π_i over the discovered candidates is the posterior probability that declaring
+        the argmax now (eq. 19) is right, the quantity the stop rule (eq. 18) compares with η;
+        its expected rise after an answer is the answer's value of information for that
+        decision (0-1 loss: the expected drop of the probability of declaring wrongly). With
+        odds o (eq. 10) and Z = Σ o + (N − N_t), π_i = o_i / Z; when candidate j's odds become
+        o'_j, max π = max(o'_j, max_{i≠j} o_i) / (Z − o_j + o'_j), averaged over the same
+        odds histograms as `gains_by_answers` (each bin at its mean odds). v_new: an
+        undiscovered object is discovered (one unit of the undiscovered mass, odds 1, becomes
+        its odds) and gets k answers, target with probability 1/Z. Shapes and the (k_near,
+        k_far) indexing under a distance model as `gains_by_answers`; column 0 is 0. An
+        uncertain count (`belief.count`) replaces N − N_t by its mass m (its discovery value
+        is not modelled: v_new = 0 there; `decisive`'s ``discover`` asks about new objects).
+        """
+        o = state.odds()
+        block = state.undiscovered
+        z = float(o.sum()) + (block.m if block is not None else state.n_total - len(o))
+        top = float(o.max()) if len(o) else 0.0
+        now = top / z if z > 0 else 0.0
+        cols = self.n_columns + 1
+        if len(o):
+            hist = self.known_histograms(state.log_evidence)
+            j_top = int(np.argmax(o))
+            second = float(np.max(np.delete(o, j_top))) if len(o) > 1 else 0.0
+            others = np.full(len(o), top)
+            others[j_top] = second  # the best of the other candidates
+            after = np.maximum(hist.odds, others[:, None, None]) / (
+                z - o[:, None, None] + hist.odds
+            )
+            v_known = (hist.weight * after).sum(axis=2) - now
+            v_known[:, 0] = 0.0
+        else:
+            v_known = np.zeros((0, cols))
+        v_new = np.zeros(cols)
+        if block is None and state.n_total - len(o) > 0:
+            new = self._new
+            after = np.maximum(new.odds, top) / (z - 1.0 + new.odds)  # (2, cols, bins)
+            e = (new.weight * after).sum(axis=2)
+            rho = 1.0 / z
+            v_new = rho * e[0] + (1.0 - rho) * e[1] - now
+            v_new[0] = 0.0
+        if self._grid is not None:
+            return v_known[:, self._grid], v_new[self._grid]
+        return v_known, v_new
+
     def _count_new_gain(
         self, h_now: float, z: float, y: float, block: Undiscovered, m1: float, c1: float
     ) -> FloatArray:
