@@ -43,10 +43,9 @@ the same model: the expected rise of max_i π_i after one more answer about the 
 (`SemanticGainModel.decision_by_answers`). Entropy counts every bit alike; the stop rule
 only cares whether the leader's π moves. An answer about a candidate already ruled out
 (π_j ≈ 0) or one so blurred that its weight is tiny cannot move it and is not asked, while
-an answer about the leader or a close contender is. Unlike eq. 12's expected drop it is
-never negative for a look that can only confirm or refute (max π is convex in the odds),
-so a look at the leader is not refused when the leader is already ahead (the case where the
-entropy drop can be negative).
+an answer about the leader or a close contender is. Like eq. 12's expected drop it can be
+negative: the tempered, calibrated fusion of eq. 7 is not a Bayesian martingale, so an
+answer may be expected to lower max π (docs/querying.md measures one such state).
 
 **A view not queried** fuses nothing, and its viewpoint counts as used (as a failed answer's
 does): the camera does not image an object again from a robot cell it already imaged it
