@@ -320,7 +320,7 @@ class SearchConfig:
     #: `eta`; e.g. "threshold:0.9" or "risk:eps=0.05:lam=0.993" (from `calibrate-stop`).
     stop: str | None = None
     #: Which camera views the agent sends to its VLM (`vlmsearch.planning.query_policy`):
-    #: "every" (each view, the paper's), "selective:tau=T", "budget:k=K", ...
+    #: "every" (each view, the paper's), "selective:tau=T", "decisive:tau=T", "budget:k=K", ...
     query_policy: str = "every"
     #: What the agent is told about N (docs/unknown_count.md): "known" (the true N, the
     #: paper's), "assumed:K" (K whatever the truth) or "unknown" (inferred, `count_prior`).

@@ -1,4 +1,4 @@
-"""`vlmsearch study query`: query policies (every, selective, budget) x EIG weightings.
+"""`vlmsearch study query`: query policies (every, selective, decisive, budget) x EIG weightings.
 
 Formerly `query-study` (a hidden alias).
 """
@@ -29,7 +29,8 @@ def query_study(
     policies: str | None = typer.Option(
         None,
         help="Comma list of query policy specs (every, selective:tau=T[:discover=true], "
-        "budget:k=K, cost:bits_per_1k_tokens=C); the first is the reference. Default: "
+        "decisive:tau=T[:lookahead=K], budget:k=K, cost:bits_per_1k_tokens=C); the first is "
+        "the reference. Default: "
         "study.query_study.QUERY_POLICIES_STUDIED (every, the issue's thresholds and cap, "
         "then the discover variants).",
     ),
