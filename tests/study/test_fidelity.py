@@ -91,6 +91,10 @@ def test_reproduce_blocks_runs_held_out_seeds_and_reports_them(
     assert list(dict.fromkeys(frame["block"])) == ["0", "1", "2", POOLED]
     report = (out / "report.md").read_text(encoding="utf-8")
     assert "## Held-out seed blocks" in report and "| 0 (the run's own seeds) | 5–6 |" in report
+    folders = [out / "search", out / "blocks/block1", out / "blocks/block2"]
+    requests = sum(int(pd.read_csv(f / "summary.csv")["total_vlm_requests"].sum()) for f in folders)
+    assert f"**search-study VLM usage (and the held-out blocks)**: {requests} requests" in report
+    assert "**held-out seed blocks**: 2 of 2 seeds (seeds 7–10)" in report
 
 
 def test_reproduce_refuses_bad_blocks_in_one_line(

@@ -272,7 +272,10 @@ def reproduce(
             fidelity = fidelity_frame(per_block)
             atomic_write_text(out / "fidelity.csv", fidelity.to_csv(index=False))
         t_search = time.perf_counter() - t2
-        usage = usage_line(res.summary, getattr(be, "capabilities", None))
+        import pandas as pd  # the one-time join of the blocks' summaries (pandas is loaded)
+
+        every_summary = pd.concat([res.summary, *(h.summary for h in held)], ignore_index=True)
+        usage = usage_line(every_summary, getattr(be, "capabilities", None))  # all blocks
 
         report_path = out / "report.md"
         write_report(
@@ -296,6 +299,7 @@ def reproduce(
                 seed=seed,
                 usage=usage,
                 wall=(t_cal, t_if, t_search),
+                blocks=n_blocks,
             ),
             calibration_summary=calibration_summary(
                 cal, n_targets=size.calibration_targets, interface=interface
@@ -346,6 +350,7 @@ def _settings(
     seed: int,
     usage: str,
     wall: tuple[float, float, float],
+    blocks: int = 0,
 ) -> dict[str, Any]:
     """The report's settings lines: what ran, on what, and how long each stage took."""
     t_cal, t_if, t_search = wall
@@ -371,7 +376,17 @@ def _settings(
         "search interface": interface,
         "trials per condition": n_trials,
         "seed": seed,
-        "search-study VLM usage": usage.removeprefix("VLM usage: "),
+        **(
+            {
+                "held-out seed blocks": f"{blocks} of {n_trials} seeds (seeds "
+                f"{seed + n_trials}–{seed + (blocks + 1) * n_trials - 1})"
+            }
+            if blocks
+            else {}
+        ),
+        ("search-study VLM usage" + (" (and the held-out blocks)" if blocks else "")): (
+            usage.removeprefix("VLM usage: ")
+        ),
         "wall time": f"calibration {t_cal:.1f} s, interface study {t_if:.1f} s, "
-        f"search study {t_search:.1f} s",
+        f"search study {t_search:.1f} s" + (" (with the held-out blocks)" if blocks else ""),
     }
