@@ -185,10 +185,15 @@ def run_episode(
     quality, answer, image digest, weights and fused belief, the occupancy map, entropies,
     the identity posterior, and the plan chosen from there; a team's every robot too).
     """
-    planner_name, params = _planner(preset, planner_name, planner_params)
-    backend = backend if backend is not None else default_backend(preset.vlm, preset.backend)
-    env, obs, team, iface, model = _start(
-        preset, planner_name, params, seed, backend, interface, observation_model, query_pool
+    planner_name, params, (env, obs, team, iface, model) = _open(
+        preset,
+        planner_name,
+        planner_params,
+        seed,
+        backend,
+        interface,
+        observation_model,
+        query_pool,
     )
     recorder = Recorder(model, env.n_robots) if record_trace else None
     drive_episode(env, obs, team, recorder)
@@ -213,12 +218,30 @@ def start_episode(
     records for the same preset, planner and seed (``docs/scale/ceiling.py`` uses it).
     Arguments as `run_episode`'s.
     """
-    name, params = _planner(preset, planner_name, planner_params)
-    backend = backend if backend is not None else default_backend(preset.vlm, preset.backend)
-    env, obs, team, _, _ = _start(
-        preset, name, params, seed, backend, interface, observation_model, None
+    _, _, (env, obs, team, _, _) = _open(
+        preset, planner_name, planner_params, seed, backend, interface, observation_model, None
     )
     return env, obs, team
+
+
+def _open(
+    preset: Preset,
+    planner_name: str | None,
+    planner_params: Mapping[str, Any] | None,
+    seed: int,
+    backend: Any,
+    interface: Any,
+    observation_model: SemanticObservationModel | None,
+    query_pool: Any,
+) -> tuple[
+    str, dict[str, Any], tuple[TeamSearchEnv, Any, TeamAgent, Any, SemanticObservationModel]
+]:
+    """(planner name, params, `_start`'s world and team) with the preset's defaults filled
+    in (planner spec, VLM backend): what `run_episode` and `start_episode` both build."""
+    name, params = _planner(preset, planner_name, planner_params)
+    backend = backend if backend is not None else default_backend(preset.vlm, preset.backend)
+    started = _start(preset, name, params, seed, backend, interface, observation_model, query_pool)
+    return name, params, started
 
 
 def drive_episode(

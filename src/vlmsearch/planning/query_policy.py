@@ -581,13 +581,7 @@ def next_look_decision_values(
         return np.zeros(0)
     v_known, v_new = gain.decision_by_answers(state)
     split = gain.distance is not None
-    known, new = best_per_answer(v_known, split), best_per_answer(v_new, split)
-    row = {c: j for j, c in enumerate(state.cells)}
-    out = np.empty(len(looks))
-    for i, (cell, distance) in enumerate(looks):
-        j = row.get((int(cell[0]), int(cell[1])))
-        out[i] = (new if j is None else known[j])[0 if int(distance) == 0 else 1]
-    return out
+    return _per_look(best_per_answer(v_known, split), best_per_answer(v_new, split), state, looks)
 
 
 def next_look_gains(
@@ -602,7 +596,17 @@ def next_look_gains(
         return np.zeros(0)
     g_known, g_new = gain.gains_by_answers(state)
     split = gain.distance is not None
-    known, new = first_look(g_known, split), first_look(g_new, split)
+    return _per_look(first_look(g_known, split), first_look(g_new, split), state, looks)
+
+
+def _per_look(
+    known: FloatArray,
+    new: FloatArray,
+    state: SemanticState,
+    looks: Sequence[tuple[Cell, int]],
+) -> FloatArray:
+    """Each look's value: its object's (near, far) pair — `known` (N_t, 2) for a discovered
+    candidate, `new` (2,) otherwise — at its class (own cell: near; farther: far)."""
     row = {c: j for j, c in enumerate(state.cells)}
     out = np.empty(len(looks))
     for i, (cell, distance) in enumerate(looks):

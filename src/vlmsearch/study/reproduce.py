@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
+
 from vlmsearch.belief.calibration_format import Calibration
 from vlmsearch.config import Preset, get_preset
 from vlmsearch.errors import ConfigError
@@ -226,54 +228,40 @@ def reproduce(
 
         say(f"[3/3] search study ({len(PAPER_CONDITIONS)} conditions x {n_trials} trials)")
         t2 = time.perf_counter()
-        res = run_search_study(
-            p,
-            PAPER_CONDITIONS,
-            out / "search",
-            trials=n_trials,
-            seed=seed,
-            interface=interface,
-            backend=spec,
-            calibration=cal.observation_model.to_dict(),
-            calibration_path=str(cal_path),
-            executor=executor,
-            workers=workers,
-            progress=progress,
-            concurrency=concurrency,
-            rpm=rpm,
-            tpm=tpm,
-        )
+        fitted = cal.observation_model.to_dict()
+
+        def search(folder: Path, first_seed: int) -> SearchStudyResult:
+            """The paper's search study on seeds first_seed.. (the run's own or a block)."""
+            return run_search_study(
+                p,
+                PAPER_CONDITIONS,
+                folder,
+                trials=n_trials,
+                seed=first_seed,
+                interface=interface,
+                backend=spec,
+                calibration=fitted,
+                calibration_path=str(cal_path),
+                executor=executor,
+                workers=workers,
+                progress=progress,
+                concurrency=concurrency,
+                rpm=rpm,
+                tpm=tpm,
+            )
+
+        res = search(out / "search", seed)
         held: list[SearchStudyResult] = []
         for b in range(1, n_blocks + 1):
             first = block_seed(seed, b, n_trials)
             say(f"[3/3] held-out block {b} of {n_blocks} (seeds {first}–{first + n_trials - 1})")
-            held.append(
-                run_search_study(
-                    p,
-                    PAPER_CONDITIONS,
-                    out / "blocks" / f"block{b}",
-                    trials=n_trials,
-                    seed=first,
-                    interface=interface,
-                    backend=spec,
-                    calibration=cal.observation_model.to_dict(),
-                    calibration_path=str(cal_path),
-                    executor=executor,
-                    workers=workers,
-                    progress=progress,
-                    concurrency=concurrency,
-                    rpm=rpm,
-                    tpm=tpm,
-                )
-            )
+            held.append(search(out / "blocks" / f"block{b}", first))
         fidelity = None
         if held:
             per_block = {0: res.trials, **{b: h.trials for b, h in enumerate(held, 1)}}
             fidelity = fidelity_frame(per_block)
             atomic_write_text(out / "fidelity.csv", fidelity.to_csv(index=False))
         t_search = time.perf_counter() - t2
-        import pandas as pd  # the one-time join of the blocks' summaries (pandas is loaded)
-
         every_summary = pd.concat([res.summary, *(h.summary for h in held)], ignore_index=True)
         usage = usage_line(every_summary, getattr(be, "capabilities", None))  # all blocks
 
