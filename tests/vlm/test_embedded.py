@@ -102,8 +102,10 @@ def test_unknown_words_and_empty_images(vlm: EmbeddedVLM) -> None:
     red = render({"color": "red", "shape": "circle", "pattern": "solid"}, rng)
     q = vlm.perceive(red, [AttributeQuery("color", ("pink", "red", "teal"))])["color"]
     assert q.argmax() == 1
-    q = vlm.perceive(red, [AttributeQuery("size", ("small", "large"))])["size"]
+    q = vlm.perceive(red, [AttributeQuery("material", ("wooden", "metallic"))])["material"]
     np.testing.assert_allclose(q, [0.5, 0.5])  # cannot perceive: uniform
+    q = vlm.perceive(red, [AttributeQuery("size", ("small", "large"))])["size"]
+    assert q.argmax() == 1  # drawn at today's (the large) radius
     grey = np.full((64, 64, 3), 128, np.uint8)
     for q in vlm.perceive(grey, ATTRS).values():
         np.testing.assert_allclose(q, np.full(q.size, 1.0 / q.size))

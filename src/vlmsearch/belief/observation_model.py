@@ -54,11 +54,17 @@ DEFAULT_QUALITY_EDGES: tuple[float, ...] = (0.24, 0.47, 0.70)
 
 #: Expected probability the default model's answer puts on the true value, per attribute
 #: family and quality bin (blurriest bin first). Blur hurts texture first, then shape, colour
-#: last (DESIGN §5); families not listed use the "default" row.
+#: last (DESIGN §5); families not listed use the "default" row. Size and outline are the
+#: embedded VLM's measured mean probability on the true value per bin (`docs/families`:
+#: the blur levels bounding each bin averaged), capped at the colour row's 0.97: size,
+#: read from the object's area through the shape posterior, suffers when shape does; the
+#: rim's coverage excess survives blur nearly intact.
 DEFAULT_ACCURACY: dict[str, tuple[float, ...]] = {
     "color": (0.85, 0.92, 0.95, 0.97),
     "shape": (0.45, 0.70, 0.88, 0.95),
     "pattern": (0.38, 0.50, 0.80, 0.93),
+    "size": (0.84, 0.90, 0.92, 0.93),
+    "outline": (0.97, 0.97, 0.97, 0.97),
     "default": (0.50, 0.70, 0.85, 0.93),
 }
 

@@ -35,11 +35,15 @@ from vlmsearch.world.colors import COLOR_RGB, color_rgb
 
 __all__ = [
     "BACKGROUND_RGB",
+    "DEFAULT_APPEARANCE",
     "DEFAULT_STYLE",
     "HUE_STYLE_FRACTION",
     "MIN_HUE_SPACING_DEG",
+    "OUTLINES",
     "PATTERNS",
+    "RIM_WIDTH_FRACTION",
     "SHAPES",
+    "SIZES",
     "SIZE_STYLE",
     "Style",
     "draw_style",
@@ -60,6 +64,32 @@ SCALE_JITTER = (0.85, 1.0)
 #: Max centre offset (fraction of side) and rotation (degrees) of the jitter.
 OFFSET_FRACTION = 0.05
 ROTATION_DEG = 10.0
+#: Size value -> nominal radius as a fraction of the image side. "large" is RADIUS_FRACTION,
+#: so an image without a size attribute is drawn as before sizes existed. The steps (x0.78,
+#: about 0.25 in log radius) exceed the log-width of SCALE_JITTER (ln(1/0.85) = 0.16) with
+#: room for the measurement, and about equal it with the style's size factor on top
+#: (ln(1.05/0.95 / 0.85) = 0.26): with appearance jitter at most the extreme corners of two
+#: neighbours touch. A smaller "small" would starve the texture reading (a small object's
+#: radius is 11-15 px at 64 px, under two pattern periods).
+SIZES: dict[str, float] = {"small": 0.22, "medium": 0.28, "large": RADIUS_FRACTION}
+#: Outline value -> the grey level of a rim drawn just outside the silhouette (None: no rim).
+#: The rim is achromatic, so it adds no chroma: colour and the chroma-based silhouette stay
+#: the object's own, and the rim shows only in the grey (coverage) channel of
+#: `vlm.pixels.segment_object`: black reads as extra coverage, white as negative coverage.
+OUTLINES: dict[str, float | None] = {"black-rimmed": 0.0, "white-rimmed": 255.0, "rimless": None}
+#: Rim width as a fraction of the object's radius (2.3 px on a large object at 64 px): the
+#: rimmed silhouette is the same shape at every size.
+RIM_WIDTH_FRACTION = 0.1
+#: The appearance of an attribute the object does not have (a vocabulary without that
+#: family): the drawing before sizes and rims existed; a chromatic colour, because the
+#: segmentation finds the object by its chroma.
+DEFAULT_APPEARANCE: dict[str, str] = {
+    "color": "blue",
+    "shape": "circle",
+    "pattern": "solid",
+    "size": "large",
+    "outline": "rimless",
+}
 #: Pattern period as a fraction of the side (8 px at 64x64).
 PATTERN_PERIOD_FRACTION = 1.0 / 8.0
 #: sigma_max = image_size * BLUR_SIGMA_FRACTION at blur level 1.0.
@@ -223,21 +253,31 @@ def render(
 ) -> np.ndarray:
     """Render one candidate as an RGB uint8 image of shape (size, size, 3).
 
-    `attributes` needs `color`, `shape` and `pattern` (other keys are ignored).
-    Jitter: scale in SCALE_JITTER x RADIUS_FRACTION, centre offset up to
-    OFFSET_FRACTION of the side, rotation up to +/-ROTATION_DEG, random pattern
-    phase, background noise of BACKGROUND_NOISE grey levels. `style` is the object's
-    persistent appearance (`draw_style`): its colour turned by style[0] degrees of hue and
-    its size scaled by style[1]; None or `DEFAULT_STYLE` leaves both as they are (and the
-    pixels identical to an unstyled render). The style draws nothing from `rng`.
+    `attributes` may hold `color`, `shape`, `pattern`, `size` (`SIZES`) and `outline`
+    (`OUTLINES`); a missing one takes `DEFAULT_APPEARANCE` (other keys are ignored), so an
+    object without size and outline is drawn, draw for draw and pixel for pixel, as before
+    those families existed. Jitter: scale in SCALE_JITTER x SIZES[size], centre offset up
+    to OFFSET_FRACTION of the side, rotation up to +/-ROTATION_DEG, random pattern phase,
+    background noise of BACKGROUND_NOISE grey levels. A rim is a band RIM_WIDTH_FRACTION of
+    the radius wide just outside the silhouette, painted in the outline's grey. `style` is
+    the object's persistent appearance (`draw_style`): its colour turned by style[0]
+    degrees of hue and its size scaled by style[1]; None or `DEFAULT_STYLE` leaves both as
+    they are (and the pixels identical to an unstyled render). Neither the style, the size
+    nor the outline draws anything from `rng`.
     """
+
+    def value(family: str) -> str:
+        return attributes.get(family, DEFAULT_APPEARANCE[family])
+
     try:
-        known = color_rgb(attributes["color"])
+        known = color_rgb(value("color"))
         if known is None:
-            raise KeyError(attributes["color"])
+            raise KeyError(value("color"))
         rgb = np.asarray(known, dtype=np.float32)
-        shape_fn = SHAPES[attributes["shape"]]
-        pattern_fn = PATTERNS[attributes["pattern"]]
+        shape_fn = SHAPES[value("shape")]
+        pattern_fn = PATTERNS[value("pattern")]
+        radius_fraction = SIZES[value("size")]
+        rim = OUTLINES[value("outline")]
     except KeyError as exc:
         raise ConfigError(f"cannot render attribute value {exc.args[0]!r}") from None
     if not 16 <= size <= 512:
@@ -249,7 +289,7 @@ def render(
         rgb = _turn_hue(rgb, float(hue_turn))
     x, y = _grid(size)
     scale, dx, dy, rot, phase_u, phase_v = rng.random(6)
-    r = size * RADIUS_FRACTION * (SCALE_JITTER[0] + (SCALE_JITTER[1] - SCALE_JITTER[0]) * scale)
+    r = size * radius_fraction * (SCALE_JITTER[0] + (SCALE_JITTER[1] - SCALE_JITTER[0]) * scale)
     if size_factor != 1.0:
         r *= float(size_factor)
     cx = size / 2.0 + (2.0 * dx - 1.0) * OFFSET_FRACTION * size
@@ -259,13 +299,20 @@ def render(
     xs, ys = x - cx, y - cy
     u = ca * xs + sa * ys
     v = -sa * xs + ca * ys
-    alpha = np.clip(0.5 - shape_fn(u, v, r), 0.0, 1.0)[..., None]
+    sd = shape_fn(u, v, r)
+    alpha = np.clip(0.5 - sd, 0.0, 1.0)[..., None]
     period = size * PATTERN_PERIOD_FRACTION
     second = pattern_fn(u + phase_u * period, v + phase_v * period, period)[..., None]
     fill = np.where(second, rgb * PATTERN_SHADE, rgb)
     bg = np.asarray(BACKGROUND_RGB, dtype=np.float32)
     noise = rng.standard_normal((size, size, 1), dtype=np.float32) * BACKGROUND_NOISE
-    img = alpha * fill + (1.0 - alpha) * (bg + noise)
+    if rim is None:  # today's expression, bit for bit
+        img = alpha * fill + (1.0 - alpha) * (bg + noise)
+    else:
+        # rim coverage: the silhouette grown by the rim width, less the object's own
+        grown = np.clip(0.5 - sd + np.float32(RIM_WIDTH_FRACTION * r), 0.0, 1.0)[..., None]
+        band = grown - alpha
+        img = alpha * fill + band * np.float32(rim) + (1.0 - grown) * (bg + noise)
     return np.clip(img + 0.5, 0, 255).astype(np.uint8)
 
 

@@ -39,6 +39,12 @@ class PerceptionConfig:
     #: Pattern: sd of the log contrast around its prediction, and the template error.
     pattern_contrast_sd: float = 1.5
     pattern_template_error: float = 0.25
+    #: Size: sd of the measured log radius around a size word's jitter range (a sharp view;
+    #: widened like the shape tolerance by the measured edge width, `shape_edge_scale`).
+    size_sigma: float = 0.04
+    #: Outline: sd of the rim's measured coverage excess, in units of the excess a black
+    #: rim predicts (a sharp view; widened with the edge width like the shape tolerance).
+    outline_sigma: float = 0.2
     #: The edge width a perfectly sharp anti-aliased edge reads (px at 64 px).
     sharp_edge_width: float = 0.55
     #: Logit penalty of a value word the model does not know, below the least likely known one.

@@ -23,12 +23,15 @@ from vlmsearch.vlm.pixels import CHROMA_MIN, sample_rays, segment_object
 from vlmsearch.world.colors import COLOR_RGB, extra_colors
 from vlmsearch.world.render import (
     BLUR_SIGMA_FRACTION,
+    OUTLINES,
     PATTERN_PERIOD_FRACTION,
     PATTERN_SHADE,
     PATTERNS,
     RADIUS_FRACTION,
+    RIM_WIDTH_FRACTION,
     SCALE_JITTER,
     SHAPES,
+    SIZES,
 )
 
 __all__ = [
@@ -46,12 +49,30 @@ KNOWN_VALUES: dict[str, tuple[str, ...]] = {
     "color": tuple(COLOR_RGB),
     "shape": tuple(SHAPES),
     "pattern": tuple(PATTERNS),
+    "size": tuple(SIZES),
+    "outline": tuple(OUTLINES),
 }
 _B1 = np.array([2.0, -1.0, -1.0]) / math.sqrt(6.0)
 _B2 = np.array([0.0, 1.0, -1.0]) / math.sqrt(2.0)
 _LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 N_SHAPE_RAYS = 48
 _PATTERN_BLURS = np.arange(0.0, 5.01, 0.5)  # template edge blurs, px at 64 px
+#: Rim pixels (`_without_rim`): coverage below this is a white rim (the coverage noise of
+#: a rimless view is ~0.035, so it is never that low); coverage above _BLACK_RIM_ALPHA with
+#: chroma below _BLACK_RIM_CHROMA of the object's full chroma is a black rim (a rimless
+#: pixel that covered has chroma >= 0.45 * PATTERN_SHADE of it, the darkest tone).
+_WHITE_RIM_ALPHA = -0.25
+_BLACK_RIM_ALPHA = 0.5
+_BLACK_RIM_CHROMA = 0.1
+#: Size: the model's allowance (a fraction either way) for objects of one size word
+#: differing in size, on top of the drawing's scale jitter: its own prior, not the world's
+#: per-object style (which it is never told).
+_SIZE_SLACK = 0.05
+#: The log-radius range of one size word, relative to its nominal radius.
+_SIZE_JITTER_LOG = (
+    math.log(SCALE_JITTER[0] * (1.0 - _SIZE_SLACK)),
+    math.log(SCALE_JITTER[1] * (1.0 + _SIZE_SLACK)),
+)
 
 
 def _hue_direction(v: np.ndarray) -> np.ndarray:
@@ -186,6 +207,141 @@ def _pattern_templates(size: int) -> tuple[tuple[str, ...], np.ndarray]:
     return names, out
 
 
+def _without_rim(alpha: np.ndarray, chroma: np.ndarray, full_chroma: float) -> np.ndarray:
+    """The coverage map with the strongest rim pixels set to 0 (`alpha` itself if none).
+
+    An achromatic rim shows only in the grey channel of the segmentation: a black one as
+    coverage without chroma, a white one as negative coverage. Those pixels would widen
+    the silhouette, break the edge-width reading and ring in the texture; a rimless view
+    has none (the thresholds sit many noise sds away), so its readings are unchanged.
+    """
+    rim = (alpha < np.float32(_WHITE_RIM_ALPHA)) | (
+        (alpha > np.float32(_BLACK_RIM_ALPHA))
+        & (chroma < np.float32(_BLACK_RIM_CHROMA * full_chroma))
+    )
+    if not rim.any():
+        return alpha
+    # the pixels a black rim shares with the object's anti-aliased edge read as fully
+    # covered and dark: one pixel more of the covered rim goes too
+    black = rim & (alpha > np.float32(_BLACK_RIM_ALPHA))
+    if black.any():
+        rim |= ndimage.binary_dilation(black) & (alpha > np.float32(_BLACK_RIM_ALPHA))
+    return np.where(rim, np.float32(0.0), alpha)
+
+
+@lru_cache(maxsize=1)
+def _shape_areas() -> tuple[np.ndarray, np.ndarray]:
+    """(area / r^2, rim band area / area) of every SHAPES entry, drawn by the model.
+
+    Drawn once on a 256-px canvas at radius 80 px with the renderer's shape functions and
+    rim width: the model's prior knowledge of how much of the view each shape fills.
+    """
+    n, radius = 256, 80.0
+    c = np.arange(n, dtype=np.float32) + np.float32(0.5 - n / 2.0)
+    x, y = np.meshgrid(c, c, indexing="xy")
+    area, rim = np.empty(len(SHAPES)), np.empty(len(SHAPES))
+    for i, fn in enumerate(SHAPES.values()):
+        sd = fn(x, y, radius)
+        inside = float(np.clip(0.5 - sd, 0.0, 1.0).sum(dtype=np.float64))
+        grown = float(np.clip(0.5 - sd + np.float32(RIM_WIDTH_FRACTION * radius), 0.0, 1.0).sum())
+        area[i] = inside / radius**2
+        rim[i] = (grown - inside) / inside
+    area.setflags(write=False)
+    rim.setflags(write=False)
+    return area, rim
+
+
+def _frame(a: np.ndarray) -> np.ndarray:
+    """The 2-px border of a square image (where `segment_object` reads the background)."""
+    return np.concatenate(
+        [a[:2].ravel(), a[-2:].ravel(), a[2:-2, :2].ravel(), a[2:-2, -2:].ravel()]
+    )
+
+
+def _log_uniform_blur(x: float, lo: float, hi: float, sd: float) -> float:
+    """log density at x of Uniform[lo, hi] convolved with N(0, sd^2) (scalar `math`)."""
+    k = 1.0 / (sd * math.sqrt(2.0))
+    p = 0.5 * (math.erf((x - lo) * k) - math.erf((x - hi) * k)) / (hi - lo)
+    return math.log(max(p, 1e-300))
+
+
+def _log_normal_pdf(x: float, mu: float, sd: float) -> float:
+    return -0.5 * ((x - mu) / sd) ** 2 - math.log(sd)
+
+
+def _log_mix(log_w: Sequence[float], ll: Sequence[float]) -> float:
+    """log sum_i exp(log_w_i + ll_i), with scalar `math` (the same on every CPU)."""
+    terms = [a + b for a, b in zip(log_w, ll, strict=True)]
+    top = max(terms)
+    return top + math.log(sum(math.exp(t - top) for t in terms))
+
+
+def _size_and_outline(
+    seg_alpha: np.ndarray,
+    alpha: np.ndarray,
+    chroma: np.ndarray,
+    full_chroma: float,
+    background: float,
+    shape_logits: np.ndarray,
+    width: float,
+    cfg: PerceptionConfig,
+) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:
+    """Size and outline log-likelihoods, and their evidence, from blur-invariant areas.
+
+    Blur moves coverage and chroma about but keeps their sums, so both readings rest on
+    totals over the view (less the background's, read on the frame). The object's own
+    area is its total chroma over the chroma of its fully covered interior (the mean over
+    the eroded core: patterned objects included); the rim adds grey coverage without
+    chroma, so the grey total less that area is the rim's signed area. Size: each shape's
+    radius from the area (`_shape_areas`), against each size word's jitter range in log
+    radius, mixed over the shape posterior. Outline: the rim's area over the object's,
+    against what each shape's rim would add (black +1, white 1 - 255 / background grey,
+    rimless 0 times it), mixed over the shape posterior likewise.
+    """
+    side = alpha.shape[0]
+    n = alpha.size
+    fg = chroma > np.float32(CHROMA_MIN)
+    core = ndimage.binary_erosion((alpha > 0.95) & fg, iterations=2)
+    if np.count_nonzero(core) < 16:
+        core = (alpha > 0.95) & fg
+    m_core = float(chroma[core].mean(dtype=np.float64)) if np.count_nonzero(core) >= 16 else 0.0
+    m_core = m_core if m_core > CHROMA_MIN else full_chroma
+    m_bg = order_quantile(_frame(chroma), 0.5)
+    a_bg = order_quantile(_frame(seg_alpha), 0.5)
+    area = max((float(chroma.sum(dtype=np.float64)) - n * m_bg) / m_core, 1.0)
+    rim_area = float(seg_alpha.sum(dtype=np.float64)) - n * a_bg - area
+    k_area, k_rim = _shape_areas()
+    top = float(shape_logits.max())
+    log_w = [float(v) - top for v in shape_logits]  # the shape posterior, unnormalized
+    widen = math.sqrt(1.0 + (width / cfg.shape_edge_scale) ** 2)
+    size_sd = cfg.size_sigma * widen
+    radius = [0.5 * math.log(area / (float(k) * side * side)) for k in k_area]
+    size_ll = {
+        name: _log_mix(
+            log_w,
+            [
+                _log_uniform_blur(
+                    r,
+                    math.log(frac) + _SIZE_JITTER_LOG[0],
+                    math.log(frac) + _SIZE_JITTER_LOG[1],
+                    size_sd,
+                )
+                for r in radius
+            ],
+        )
+        for name, frac in SIZES.items()
+    }
+    excess = rim_area / area
+    out_sd = cfg.outline_sigma * widen
+    outline_ll = {}
+    for name, grey in OUTLINES.items():
+        gain = 0.0 if grey is None else 1.0 - grey / max(background, 1.0)
+        ll = [_log_normal_pdf(excess / float(k), gain, out_sd) for k in k_rim]
+        outline_ll[name] = _log_mix(log_w, ll)
+    evidence = {"object_area_px": area, "rim_excess": excess}
+    return size_ll, outline_ll, evidence
+
+
 def prepare_prototypes(size: int, cfg: PerceptionConfig) -> None:
     """Draw (and cache, shared by all instances) the shape and texture prototypes for `size`."""
     _shape_prototypes(size, cfg.shape_rotations, cfg.shape_blurs)
@@ -219,7 +375,8 @@ def percept_of(image: np.ndarray, cfg: PerceptionConfig) -> Percept:
     seg = segment_object(img)
     if not seg.found:
         return Percept({}, {"reason": "no coloured object", "quality": 0.0}, found=False)
-    alpha = seg.alpha
+    full_chroma = order_quantile(seg.chroma[seg.chroma > CHROMA_MIN], 0.95)
+    alpha = _without_rim(seg.alpha, seg.chroma, full_chroma)
     unit = 64.0 / size
     width = _edge_width(alpha) * unit
     blur = math.sqrt(max(width * width - cfg.sharp_edge_width**2, 0.0))
@@ -295,11 +452,17 @@ def percept_of(image: np.ndarray, cfg: PerceptionConfig) -> Percept:
         evidence.update(
             texture_excess=excess, texture_predicted=dict(zip(pattern_names, mu, strict=True))
         )
+    size_ll, outline_ll, area_evidence = _size_and_outline(
+        seg.alpha, alpha, seg.chroma, full_chroma, seg.background, shape, width, cfg
+    )
+    evidence.update(area_evidence)
     return Percept(
         {
             "color": colour_table,
             "shape": dict(zip(SHAPES, map(float, shape), strict=True)),
             "pattern": dict(zip(PATTERNS, map(float, pattern), strict=True)),
+            "size": size_ll,
+            "outline": outline_ll,
         },
         evidence,
     )
