@@ -70,7 +70,7 @@ def test_repeated_same_word_is_fine() -> None:
 
 
 def test_unknown_vocabulary() -> None:
-    with pytest.raises(DescriptionError, match="known: default, paper"):
+    with pytest.raises(DescriptionError, match="known: default, paper, paper4, paper5"):
         get_vocabulary("huge")
 
 

@@ -92,8 +92,20 @@ def _write(tmp_path: Path, text: str) -> str:
             "cannot draw shape 'pentagon'",
         ),
         (GOOD.replace('["solid", "dotted"]', '["solid", "wavy"]'), "cannot draw pattern 'wavy'"),
-        (GOOD + '[size]\nvalues = ["big", "small"]\n', "cannot draw attribute 'size'"),
-        (GOOD.replace('[pattern]\nvalues = ["solid", "dotted"]\n', ""), "missing: pattern"),
+        (GOOD + '[size]\nvalues = ["big", "small"]\n', "cannot draw size 'big'"),
+        (GOOD + '[material]\nvalues = ["wood"]\n', "needs at least two values"),
+        (GOOD + '[Material]\nvalues = ["wood", "metal"]\n', "bad attribute name"),
+        (GOOD + '[material]\nvalues = ["wood", "red"]\n', "belongs to two attributes"),
+        (GOOD + '[material]\nvalues = ["wood", "color"]\n', "name of another attribute"),
+        (
+            GOOD + "[material]\nvalues = [" + ", ".join(f'"m{i}"' for i in range(17)) + "]\n",
+            "at most 16",
+        ),
+        (
+            "name = 't'\n" + "".join(f'[f{i}]\nvalues = ["a{i}", "b{i}"]\n' for i in range(9)),
+            "at most 8",
+        ),
+        ("name = 't'\n", "at least one attribute family"),
         (GOOD + '[color.synonyms]\nteal = ["aqua"]\n', "not one of its values"),
         (GOOD + '[color.synonyms]\nred = ["blue"]\n', "is itself a value"),
         (
@@ -143,3 +155,22 @@ def test_taught_colours_leave_built_in_answers_and_fingerprints_alone() -> None:
     for (qa, fa), (qb, fb) in zip(before, after, strict=True):
         np.testing.assert_array_equal(qa, qb)
         assert fa == fb
+
+
+def test_any_families_load_and_undrawn_ones_are_named(tmp_path: Path) -> None:
+    """Families are data: a missing drawn family, a fourth and a fifth, one not drawn."""
+    from vlmsearch.world.vocabulary_file import undrawn_families
+
+    text = GOOD.replace('[pattern]\nvalues = ["solid", "dotted"]\n', "") + (
+        '[size]\nvalues = ["small", "large"]\n'
+        '["lid colour"]\nvalues = ["red lid", "blue lid"]\n'
+        '[material]\nvalues = ["wooden", "metal", "plastic"]\n'
+        '[material.synonyms]\nwooden = ["wood", "oak"]\n'
+    )
+    path = tmp_path / "five.toml"
+    path.write_text(text)
+    vocab = load_vocabulary_file(path)
+    assert vocab.attribute_names[-3:] == ("size", "lid colour", "material")
+    assert "pattern" not in vocab.attribute_names
+    assert undrawn_families(vocab) == ("lid colour", "material")
+    assert vocab["material"].words("wooden") == ("wood", "oak")

@@ -14,6 +14,7 @@ the attribute truth ever is.
 from __future__ import annotations
 
 import io
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol, runtime_checkable
 
@@ -205,6 +206,15 @@ def check_interface(backend: object, interface: str) -> None:
     check = getattr(backend, "check_interface", None)
     if callable(check):
         check(interface)
+
+
+def check_attributes(backend: object, attributes: Sequence[AttributeQuery]) -> None:
+    """Raise `CapabilityError` if `backend` declares (``check_attributes``) that it cannot
+    perceive one of `attributes` (the embedded VLM and a family it does not read); a backend
+    without the hook is asked about any family by its name and values."""
+    check = getattr(backend, "check_attributes", None)
+    if callable(check):
+        check(tuple(attributes))
 
 
 def is_local(backend: object) -> bool:

@@ -28,11 +28,20 @@ import stat
 import threading
 import time
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from vlmsearch.errors import ConfigError
-from vlmsearch.vlm.base import Backend, Capabilities, VLMRequest, VLMResponse, check_interface
+from vlmsearch.vlm.base import (
+    AttributeQuery,
+    Backend,
+    Capabilities,
+    VLMRequest,
+    VLMResponse,
+    check_attributes,
+    check_interface,
+)
 from vlmsearch.vlm.cache_codec import (
     capabilities_from_dict,
     capabilities_to_dict,
@@ -429,6 +438,11 @@ class CachedBackend:
         """The inner backend's `check_interface` (a replay answers whatever was recorded)."""
         if self.backend is not None and not self.replay:
             check_interface(self.backend, interface)
+
+    def check_attributes(self, attributes: Sequence[AttributeQuery]) -> None:
+        """The inner backend's `check_attributes` (a replay answers whatever was recorded)."""
+        if self.backend is not None and not self.replay:
+            check_attributes(self.backend, attributes)
 
     def complete(self, request: VLMRequest) -> VLMResponse:
         key = request_key(self.name, self.model, request)

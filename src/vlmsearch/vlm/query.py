@@ -34,6 +34,7 @@ from vlmsearch.vlm.base import (
     BackendError,
     Usage,
     VLMResponse,
+    check_attributes,
     check_interface,
 )
 from vlmsearch.vlm.errors import MalformedAnswerError
@@ -93,12 +94,15 @@ def query_vlm(
     """Ask `backend` about `attributes` of `image` through `interface` (a name or an instance).
 
     A backend that cannot answer the interface at all (`vlm.base.check_interface`: the
-    embedded VLM without an answer writer for it) raises `CapabilityError` before any request.
+    embedded VLM without an answer writer for it) or cannot perceive one of the attributes
+    (`vlm.base.check_attributes`: the embedded VLM and a family it does not read) raises
+    `CapabilityError` before any request.
     """
     t0 = time.perf_counter()
     itf = get_interface(interface)
     check_interface(backend, itf.name)
     attrs = tuple(attributes)
+    check_attributes(backend, attrs)
     requests = itf.build_requests(image, attrs, seed, capabilities=backend.capabilities)
     responses = tuple(backend.complete(r) for r in requests)
     raw = tuple(c.text for r in responses for c in r.choices)

@@ -18,7 +18,11 @@ from pathlib import Path
 
 from vlmsearch.errors import DescriptionError
 from vlmsearch.world.vocabulary import AttributeFamily, Vocabulary
-from vlmsearch.world.vocabulary_file import builtin_vocabulary, load_vocabulary_file
+from vlmsearch.world.vocabulary_file import (
+    BUILTIN_VOCABULARIES,
+    builtin_vocabulary,
+    load_vocabulary_file,
+)
 
 __all__ = [
     "Target",
@@ -35,7 +39,11 @@ DEFAULT_VOCABULARY = builtin_vocabulary("default")
 PAPER_VOCABULARY = builtin_vocabulary("paper")
 
 #: The vocabulary files shipped in the package (`vocabulary_file.BUILTIN_VOCABULARIES`).
-_VOCABULARIES = {"default": DEFAULT_VOCABULARY, "paper": PAPER_VOCABULARY}
+_VOCABULARIES = {
+    "default": DEFAULT_VOCABULARY,
+    "paper": PAPER_VOCABULARY,
+    **{n: builtin_vocabulary(n) for n in BUILTIN_VOCABULARIES if n not in ("default", "paper")},
+}
 
 
 @lru_cache(maxsize=32)
@@ -44,7 +52,7 @@ def _file_vocabulary(path: str, mtime: float) -> Vocabulary:
 
 
 def get_vocabulary(name: str) -> Vocabulary:
-    """A named vocabulary (`default`, `paper`) or a vocabulary file (a path ending .toml)."""
+    """A named vocabulary (`default`, `paper`, `paper4`, `paper5`) or a vocabulary file (.toml)."""
     if name in _VOCABULARIES:
         return _VOCABULARIES[name]
     if name.endswith(".toml"):
@@ -151,14 +159,16 @@ class Description:
         return all(self.weight(a, attributes.get(a, "")) > 0.0 for a, _ in self.attributes)
 
     def text(self, vocabulary: Vocabulary | None = None) -> str:
-        """Canonical phrase in colour-pattern-shape order ("red striped triangle").
+        """Canonical phrase: other families first, then colour, pattern, shape (the noun).
 
-        A weighted attribute reads "red or orange"; values of weight below 1 carry it in
-        brackets ("red or orange (0.25)"), and attributes are then separated by commas.
+        "red striped triangle", "small black-rimmed red striped triangle" (English puts size
+        and the like before colour, the shape noun last). A weighted attribute reads "red or
+        orange"; values of weight below 1 carry it in brackets ("red or orange (0.25)"), and
+        attributes are then separated by commas.
         """
         d = dict(self.attributes)
         natural = ("color", "pattern", "shape")
-        order = [a for a in natural if a in d] + [a for a, _ in self.attributes if a not in natural]
+        order = [a for a, _ in self.attributes if a not in natural] + [a for a in natural if a in d]
         return (" " if self.is_crisp else ", ").join(_phrase(d[a]) for a in order)
 
     def __str__(self) -> str:

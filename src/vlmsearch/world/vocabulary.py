@@ -12,7 +12,15 @@ from dataclasses import dataclass, field
 
 from vlmsearch.errors import DescriptionError
 
-__all__: list[str] = []
+__all__ = ["MAX_FAMILIES", "MAX_VALUES"]
+
+#: The most attribute families a vocabulary may have. Eight covers any description a
+#: person writes about one object (colour, shape, pattern, size, outline, material, ...);
+#: every family adds a question to each VLM query and a factor to the identity likelihood.
+MAX_FAMILIES = 8
+#: The most values one family may have: the semantic gain tables grow with K per family
+#: (`planning.semantic_gain`), and 16 is past any colour list the embedded VLM tells apart.
+MAX_VALUES = 16
 
 
 @dataclass(frozen=True)
@@ -32,6 +40,10 @@ class AttributeFamily:
             raise DescriptionError(f"attribute {self.name!r} needs at least two values")
         if len(set(self.values)) != len(self.values):
             raise DescriptionError(f"attribute {self.name!r} has repeated values")
+        if len(self.values) > MAX_VALUES:
+            raise DescriptionError(
+                f"attribute {self.name!r} has {len(self.values)} values; at most {MAX_VALUES}"
+            )
 
     @property
     def k(self) -> int:
@@ -60,6 +72,15 @@ class Vocabulary:
     _word_index: dict[str, str] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        if not self.families:
+            raise DescriptionError(f"vocabulary {self.name!r} has no attribute family")
+        if len(self.families) > MAX_FAMILIES:
+            raise DescriptionError(
+                f"vocabulary {self.name!r} has {len(self.families)} attribute families; "
+                f"at most {MAX_FAMILIES}"
+            )
+        if len({f.name for f in self.families}) != len(self.families):
+            raise DescriptionError(f"vocabulary {self.name!r} repeats an attribute family")
         index: dict[str, str] = {}
         for fam in self.families:
             for v in fam.values:

@@ -1,11 +1,18 @@
-"""Vocabulary files (TOML): attributes, values, synonyms and colour sRGB, checked on load.
+"""Vocabulary files (TOML): attribute families, values, synonyms and colour sRGB, checked.
 
-One table per attribute the renderer draws (``color``, ``shape``, ``pattern``), each with
-``values`` (ordered), optional ``synonyms`` (value -> words) and, for colours, ``rgb``
-(value -> ``[r, g, b]`` or ``"#rrggbb"``). The built-in ``default`` and ``paper``
-vocabularies are such files in the package (``world/vocabularies``). Every mistake raises
-`DescriptionError` with one line; loading a file registers its colours
-(`colors.register_colors`) so the renderer and the embedded VLM know them.
+One table per attribute family, in the order the arrays use, each with ``values``
+(ordered), optional ``synonyms`` (value -> words) and, for colours, ``rgb`` (value ->
+``[r, g, b]`` or ``"#rrggbb"``). Any family name is allowed (``size``, ``material``,
+``"lid colour"``), from one family up to `MAX_FAMILIES`, each with 2 to `MAX_VALUES`
+values. The families the synthetic renderer draws (`DRAWABLE`: colour, shape, pattern,
+size, outline) have their values checked against what it can draw; any other family is
+data the renderer does not show (`undrawn_families`): a real VLM is asked about it by name
+and values, the embedded VLM refuses it (`vlm.embedded.model.check_perceivable`). A drawn family
+the vocabulary lacks is drawn at its default (`render.DEFAULT_APPEARANCE`), the same for
+every object. The built-in vocabularies are such files in the package
+(``world/vocabularies``). Every mistake raises `DescriptionError` with one line; loading a
+file registers its colours (`colors.register_colors`) so the renderer and the embedded VLM
+know them.
 """
 
 from __future__ import annotations
@@ -28,25 +35,41 @@ from vlmsearch.world.colors import (
     color_hue_deg,
     register_colors,
 )
-from vlmsearch.world.render import PATTERNS, SHAPES
-from vlmsearch.world.vocabulary import AttributeFamily, Vocabulary
+from vlmsearch.world.render import OUTLINES, PATTERNS, SHAPES, SIZES
+from vlmsearch.world.vocabulary import (
+    MAX_FAMILIES,
+    MAX_VALUES,
+    AttributeFamily,
+    Vocabulary,
+)
 
 __all__ = [
     "BUILTIN_VOCABULARIES",
     "DRAWABLE",
     "builtin_vocabulary",
     "load_vocabulary_file",
+    "undrawn_families",
     "vocabulary_from_toml",
 ]
 
-#: The built-in vocabulary files shipped in the package.
-BUILTIN_VOCABULARIES = ("default", "paper")
-#: What the renderer can draw, per attribute (None: any value, colours need an sRGB).
+#: The built-in vocabulary files shipped in the package: the paper's three families, the
+#: default six-colour one, and the paper's plus size (``paper4``) and outline (``paper5``).
+BUILTIN_VOCABULARIES = ("default", "paper", "paper4", "paper5")
+#: What the renderer can draw, per attribute family (None: any value, colours need an sRGB).
 DRAWABLE: dict[str, tuple[str, ...] | None] = {
     "color": None,
     "shape": tuple(SHAPES),
     "pattern": tuple(PATTERNS),
+    "size": tuple(SIZES),
+    "outline": tuple(OUTLINES),
 }
+
+
+def undrawn_families(vocabulary: Vocabulary) -> tuple[str, ...]:
+    """The vocabulary's families the synthetic renderer does not draw (not in `DRAWABLE`)."""
+    return tuple(f.name for f in vocabulary if f.name not in DRAWABLE)
+
+
 _WORD = re.compile(r"^[a-z0-9][a-z0-9 '\-]*$")
 _HEX = re.compile(r"^#([0-9a-fA-F]{6})$")
 
@@ -77,10 +100,6 @@ def _word(raw: object, where: str) -> str:
 
 def _family(name: str, table: object, source: str) -> AttributeFamily:
     where = f"{source} [{name}]"
-    if name not in DRAWABLE:
-        raise DescriptionError(
-            f"{where}: the renderer cannot draw attribute {name!r}; it draws {', '.join(DRAWABLE)}"
-        )
     if not isinstance(table, Mapping):
         raise DescriptionError(f"{where} must be a table with 'values'")
     unknown = sorted(set(table) - {"values", "synonyms", "rgb"})
@@ -95,7 +114,11 @@ def _family(name: str, table: object, source: str) -> AttributeFamily:
             raise DescriptionError(f"{where}: duplicate value {a!r}")
     if len(values) < 2:
         raise DescriptionError(f"{where}: attribute {name!r} needs at least two values")
-    drawable = DRAWABLE[name]
+    if len(values) > MAX_VALUES:
+        raise DescriptionError(
+            f"{where}: attribute {name!r} has {len(values)} values; at most {MAX_VALUES}"
+        )
+    drawable = DRAWABLE.get(name)
     if drawable is not None:
         for v in values:
             if v not in drawable:
@@ -160,14 +183,27 @@ def vocabulary_from_toml(data: Mapping[str, Any], name: str, source: str) -> Voc
     for key, table in data.items():
         if key == "name":
             continue
-        families.append(_family(str(key), table, source))
-    present = {f.name for f in families}
-    missing = [a for a in DRAWABLE if a not in present]
-    if missing:
+        fam_name = str(key)
+        if not _WORD.match(fam_name) or fam_name != " ".join(fam_name.split()):
+            raise DescriptionError(
+                f"{source}: bad attribute name {fam_name!r}: want lower-case letters, digits, "
+                "'-' or single spaces"
+            )
+        families.append(_family(fam_name, table, source))
+    if not families:
+        raise DescriptionError(f"{source}: a vocabulary needs at least one attribute family")
+    if len(families) > MAX_FAMILIES:
         raise DescriptionError(
-            f"{source}: a vocabulary needs the attributes {', '.join(DRAWABLE)} (the renderer "
-            f"draws all three); missing: {', '.join(missing)}"
+            f"{source}: {len(families)} attribute families; at most {MAX_FAMILIES}"
         )
+    names = {f.name for f in families}
+    for fam in families:
+        for w in (*fam.values, *(s for _, ws in fam.synonyms for s in ws)):
+            if w in names and w != fam.name:
+                raise DescriptionError(
+                    f"{source}: word {w!r} of attribute {fam.name!r} is the name of another "
+                    "attribute"
+                )
     words: dict[str, str] = {}
     for fam in families:
         for w in (*fam.values, *(s for _, ws in fam.synonyms for s in ws)):
@@ -207,6 +243,6 @@ def load_vocabulary_file(path: str | Path) -> Vocabulary:
     """
     text = read_user_text(path, "vocabulary file", DescriptionError, max_bytes=MAX_VOCABULARY_BYTES)
     vocab = vocabulary_from_toml(_read(text, str(path)), str(path), str(path))
-    colour = vocab["color"]
-    register_colors(dict(colour.rgb))
+    if "color" in vocab.attribute_names:
+        register_colors(dict(vocab["color"].rgb))
     return vocab

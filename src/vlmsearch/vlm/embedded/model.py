@@ -20,6 +20,7 @@ from vlmsearch.util import image_digest
 from vlmsearch.vlm.base import (
     AttributeQuery,
     Capabilities,
+    CapabilityError,
     Choice,
     VLMRequest,
     VLMResponse,
@@ -40,6 +41,7 @@ from vlmsearch.vlm.embedded.config import (
 )
 from vlmsearch.vlm.embedded.failure import reading
 from vlmsearch.vlm.embedded.perception import (
+    KNOWN_VALUES,
     Percept,
     distribution_from_percept,
     percept_of,
@@ -49,10 +51,45 @@ from vlmsearch.vlm.embedded.persistent import fingerprint
 from vlmsearch.vlm.embedded.reading import recognise
 from vlmsearch.vlm.embedded.writers import Question, answer_writer
 from vlmsearch.vlm.pixels import check_image
+from vlmsearch.world.colors import extra_colors
 
 __all__ = [
+    "PerceptionCapabilityError",
+    "check_perceivable",
     "model_name",
 ]
+
+
+class PerceptionCapabilityError(CapabilityError):
+    """An attribute family (or value) the embedded VLM cannot perceive from pixels."""
+
+
+def check_perceivable(attributes: Sequence[AttributeQuery]) -> None:
+    """Raise `PerceptionCapabilityError` for a family the embedded VLM cannot perceive.
+
+    The model reads a family by its name (`KNOWN_VALUES`: colour, shape, pattern, size,
+    outline) and knows a fixed set of words for each (colours: the built-in ones and those
+    a vocabulary file taught it). Any other family ("material", "lid colour") or value
+    would be answered with a uniform distribution, which is no answer: it is refused here,
+    before any request, so a study does not silently fuse nothing. A real VLM is asked
+    about any family by its name and values.
+    """
+    for a in attributes:
+        known = KNOWN_VALUES.get(a.name)
+        if known is None:
+            raise PerceptionCapabilityError(
+                f"the embedded VLM cannot perceive attribute {a.name!r} "
+                f"({', '.join(a.values)}); it reads {', '.join(KNOWN_VALUES)} from pixels. "
+                "Drop the family from the vocabulary or ask a real VLM (--backend openai)"
+            )
+        words = (*known, *extra_colors()) if a.name == "color" else known
+        unknown = [v for v in a.values if v.strip().lower() not in words]
+        if unknown:
+            raise PerceptionCapabilityError(
+                f"the embedded VLM cannot perceive {a.name} {unknown[0]!r}; it knows "
+                f"{', '.join(words)}"
+            )
+
 
 #: What the embedded model supports (it is its own server's reference backend); it runs
 #: in-process, so it is `local` (free, CPU-bound) and declares no pricing.
@@ -208,6 +245,10 @@ class EmbeddedVLM:
         the request, which would be counted as malformed answers, not a missing writer.
         """
         answer_writer(interface)
+
+    def check_attributes(self, attributes: Sequence[AttributeQuery]) -> None:
+        """`check_perceivable`: refuse a family the model cannot perceive (one line)."""
+        check_perceivable(attributes)
 
     def complete(self, request: VLMRequest) -> VLMResponse:
         """Answer a chat request from its image and words only (see the package docstring).
