@@ -74,6 +74,7 @@ Entropy bookkeeping is `belief.identity`'s odds-sum form of eq. 12 (O(1) per cha
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -113,6 +114,8 @@ if TYPE_CHECKING:  # the policy module builds on this one
 
 __all__ = [
     "MAX_ENUMERATED_COMBOS",
+    "MAX_LISTED_COMBOS",
+    "unrank_nonmatching",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -121,6 +124,43 @@ FloatArray = NDArray[np.float64]
 #: Truth combinations of the described attributes are enumerated exactly (weighted by the
 #: belief) up to this many; beyond it they are sampled by inverse CDF.
 MAX_ENUMERATED_COMBOS = 64
+#: The combinations of the described values (Π_a K_a) are listed as an array up to this
+#: many (every vocabulary of three families of up to 16 values); past it (5 families of 8
+#: values: 32768, 8 x 8: 16.7 M) the new-candidate histograms draw the same combinations
+#: without listing them (`unrank_nonmatching`, per-family draws of an acceptable one).
+MAX_LISTED_COMBOS = 4096
+
+
+def unrank_nonmatching(
+    ranks: NDArray[np.int64], acceptable: Sequence[NDArray[np.bool_]]
+) -> NDArray[np.int64]:
+    """The combinations of rank `ranks` among those some family does not accept.
+
+    Combinations run in `itertools.product` order (the last family fastest), the order
+    `SemanticGainModel` lists them in, and `acceptable[i]` marks family i's acceptable
+    values (a crisp description: one). A combination is non-matching when at least one of
+    its values is not acceptable. Digit by digit: below a prefix whose values are all
+    acceptable, Π K - Π acc of the suffix combinations are non-matching; below any other
+    prefix all Π K are. Returns (len(ranks), families) value indices; exactly the rows
+    ``others[ranks]`` of the listed array, without listing Π_a K_a combinations.
+    """
+    ks = [len(a) for a in acceptable]
+    n_acc = [int(np.count_nonzero(a)) for a in acceptable]
+    r = np.asarray(ranks, dtype=np.int64).copy()
+    out = np.empty((r.size, len(ks)), dtype=np.int64)
+    prefix_ok = np.ones(r.size, dtype=bool)
+    for i, k in enumerate(ks):
+        total = math.prod(ks[i + 1 :])
+        accepted = math.prod(n_acc[i + 1 :])
+        open_ = np.ones(r.size, dtype=bool)  # this family's value not chosen yet
+        for v in range(k):
+            count = np.where(prefix_ok & bool(acceptable[i][v]), total - accepted, total)
+            take = open_ & (r < count)
+            out[take, i] = v
+            r = np.where(open_ & ~take, r - count, r)
+            open_ &= ~take
+        prefix_ok &= np.asarray(acceptable[i], dtype=bool)[out[:, i]]
+    return out
 
 
 @dataclass
@@ -144,7 +184,9 @@ class SemanticGainModel:
     distance: DistanceBlur | None = None
     near_max: int | None = None
     _cum_inc: tuple[FloatArray, ...] = field(init=False, repr=False)
-    _combos: NDArray[np.int64] = field(init=False, repr=False)
+    #: the combinations of the described values, listed when at most `MAX_LISTED_COMBOS`
+    _combos: NDArray[np.int64] | None = field(init=False, repr=False)
+    _n_combos: int = field(init=False, repr=False, default=0)
     _pairs: NDArray[np.int64] | None = field(init=False, repr=False, default=None)
     _grid: NDArray[np.int64] | None = field(init=False, repr=False, default=None)
     _new: OddsHistogram = field(init=False, repr=False)
@@ -212,7 +254,12 @@ class SemanticGainModel:
             cum.append(np.ascontiguousarray(summed.transpose(3, 2, 0, 1)))
         self._cum_inc = tuple(cum)
         ks = [len(self.model[a].values) for a in self.attributes]
-        self._combos = np.array(list(itertools.product(*(range(k) for k in ks))), dtype=np.int64)
+        self._n_combos = math.prod(ks)
+        self._combos = (
+            np.array(list(itertools.product(*(range(k) for k in ks))), dtype=np.int64)
+            if self._n_combos <= MAX_LISTED_COMBOS
+            else None
+        )
         self._cache = {}
         self._stacked = None
         self._last_gains = None
@@ -263,8 +310,8 @@ class SemanticGainModel:
         Returns truth (J, M', A), answer rows (M',), weights (J, M') summing to 1 per row.
         """
         j = probs[0].shape[0]
-        n_c = len(self._combos)
-        if n_c <= MAX_ENUMERATED_COMBOS:
+        n_c = self._n_combos
+        if n_c <= MAX_ENUMERATED_COMBOS and self._combos is not None:
             per = max(self.n_samples // n_c, 1)
             w_combo = np.ones((j, n_c))
             for i, p in enumerate(probs):
@@ -323,13 +370,13 @@ class SemanticGainModel:
         ks = [len(self.model[a].values) for a in self.attributes]
         zeros = [np.zeros((1, k)) for k in ks]
         m = self.n_samples
-        match = target_weights(self._combos, self.targets)
         if all(isinstance(t, int) for t in self.targets):  # crisp: the one target combination
             target = np.broadcast_to(np.asarray(self.targets)[None, None, :], (1, m, len(ks)))
             t_hist = histogram_odds(
                 self._odds(zeros, target, np.arange(m)), np.full((1, m), 1.0 / m)
             )
-        else:  # weighted: every acceptable combination, drawn as scenarios draw it (∝ Π D_a)
+        elif self._combos is not None:  # weighted: every acceptable combination (∝ Π D_a)
+            match = target_weights(self._combos, self.targets)
             ok = np.flatnonzero(match > 0.0)
             per = max(m // len(ok), 1)
             t_w = np.repeat(match[ok] / match[ok].sum(), per) / per
@@ -341,19 +388,36 @@ class SemanticGainModel:
                 ),
                 t_w[None],
             )
-        others = self._combos[match <= 0.0]
-        if len(others) == 0:  # every combination matches: a new candidate always matches
+        else:  # too many to list: Π D_a is a product, so each family is drawn on its own
+            truth = np.empty((1, m, len(ks)), dtype=np.int64)
+            for i, t in enumerate(self.targets):
+                if isinstance(t, int):
+                    truth[0, :, i] = t
+                else:
+                    cdf = np.cumsum(np.asarray(t, dtype=np.float64) / math.fsum(t))
+                    truth[0, :, i] = (cdf[None, :-1] < self.crn.truth[:, i, None]).sum(axis=1)
+            t_hist = histogram_odds(
+                self._odds(zeros, truth, np.arange(m)), np.full((1, m), 1.0 / m)
+            )
+        acceptable = [
+            np.arange(k) == t if isinstance(t, int) else np.asarray(t) > 0.0
+            for k, t in zip(ks, self.targets, strict=True)
+        ]
+        n_others = self._n_combos - math.prod(int(np.count_nonzero(a)) for a in acceptable)
+        if n_others == 0:  # every combination matches: a new candidate always matches
             d_hist = t_hist
-        elif len(others) <= MAX_ENUMERATED_COMBOS:
-            per = max(m // len(others), 1)
+        elif n_others <= MAX_ENUMERATED_COMBOS:
+            others = unrank_nonmatching(np.arange(n_others), acceptable)
+            per = max(m // n_others, 1)
             truth = np.repeat(others, per, axis=0)[None]
-            answer = np.tile(np.arange(per), len(others))
+            answer = np.tile(np.arange(per), n_others)
             w = np.full((1, len(answer)), 1.0 / len(answer))
             d_hist = histogram_odds(self._odds(zeros, truth, answer), w)
         else:
-            pick = np.minimum((self.crn.combo * len(others)).astype(np.int64), len(others) - 1)
+            pick = np.minimum((self.crn.combo * n_others).astype(np.int64), n_others - 1)
             d_hist = histogram_odds(
-                self._odds(zeros, others[pick][None], np.arange(m)), np.full((1, m), 1.0 / m)
+                self._odds(zeros, unrank_nonmatching(pick, acceptable)[None], np.arange(m)),
+                np.full((1, m), 1.0 / m),
             )
         return OddsHistogram(
             np.concatenate([t_hist.weight, d_hist.weight]),
