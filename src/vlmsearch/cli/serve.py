@@ -67,7 +67,9 @@ def serve(
 ) -> None:
     """Serve the embedded VLM at http://HOST:PORT/v1 (POST /chat/completions, GET /models).
 
-    It also answers description-parser requests (`vlmsearch vlm parse --parser llm`).
+    It also answers description-parser requests (`vlmsearch vlm parse --parser llm`) and
+    family proposals, the latter with a deterministic stand-in for an LLM (a built-in table
+    of common families: size, material, finish, part colours; docs/descriptions.md).
     With --latency-ms, --jitter-ms and --rpm it behaves like a hosted provider: slow
     answers and 429 ``rate_limit_exceeded`` with Retry-After past the rate (benchmarks,
     tests of a client's concurrency and rate limiting).

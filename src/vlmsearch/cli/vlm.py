@@ -105,7 +105,9 @@ def ask(
     base_url: str | None = typer.Option(
         None, help="OpenAI-compatible server URL ending in /v1 (openai backend)."
     ),
-    vocabulary: str = typer.Option("default", help="Vocabulary (default, paper)."),
+    vocabulary: str = typer.Option(
+        "default", help="Vocabulary: default, paper, paper4, paper5 or a .toml file."
+    ),
     seed: int = seed_option(0, "Seed sent with the request (sampling)."),
     cache: Path | None = typer.Option(None, help="SQLite response cache file."),
     replay: bool = typer.Option(

@@ -25,7 +25,8 @@ Layout, one role per part:
   validation and the provider simulation (latency, rate limit) behind it;
 * shared: `pixels`, the segmentation both the embedded VLM and `quality` read;
   `description_llm`, the LLM description parser (a client of `OpenAIBackend.complete_json`
-  that `serve` answers).
+  that `serve` answers); `family_proposal`, the families an LLM proposes for a description's
+  unknown words (`serve` answers with a deterministic stand-in).
 
 `interfaces`, `embedded` and `client` never import one another; of the front they use only
 `base`, `errors`, `pricing` and `pixels` (`tests/vlm/test_layout.py`).

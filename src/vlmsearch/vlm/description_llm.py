@@ -31,7 +31,9 @@ __all__ = [
     "is_parser_request",
     "parser_messages",
     "parser_schema",
+    "prompt_vocabulary",
     "read_parser_answer",
+    "vocabulary_line",
 ]
 
 #: The JSON-schema name that marks a description-parser request.
@@ -54,6 +56,8 @@ class LLMParseError(DescriptionError):
         short = raw if len(raw) <= 200 else raw[:200] + "..."
         super().__init__(f"{message}; raw answer: {short!r}")
         self.raw = raw
+        #: The message without the raw answer.
+        self.reason = message
 
 
 def _vocab_json(vocabulary: Vocabulary) -> dict[str, Any]:
@@ -100,9 +104,14 @@ def parser_schema(vocabulary: Vocabulary) -> dict[str, Any]:
     }
 
 
+def vocabulary_line(vocabulary: Vocabulary) -> str:
+    """The system prompt's VOCABULARY line (`prompt_vocabulary` reads it back)."""
+    return f"{_VOCAB_TAG}{json.dumps(_vocab_json(vocabulary), sort_keys=True)}"
+
+
 def parser_messages(text: str, vocabulary: Vocabulary) -> list[dict[str, Any]]:
     """The chat messages of one parser request."""
-    system = f"{_RULES}\n{_VOCAB_TAG}{json.dumps(_vocab_json(vocabulary), sort_keys=True)}"
+    system = f"{_RULES}\n{vocabulary_line(vocabulary)}"
     return [{"role": "system", "content": system}, {"role": "user", "content": text}]
 
 
@@ -202,7 +211,7 @@ def _strings(x: object) -> bool:
     return isinstance(x, list) and all(isinstance(v, str) for v in x)
 
 
-def _prompt_vocabulary(body: dict[str, Any]) -> tuple[Vocabulary, str]:
+def prompt_vocabulary(body: dict[str, Any]) -> tuple[Vocabulary, str]:
     """The vocabulary of the prompt's VOCABULARY line and the user text.
 
     Every shape is checked (a string where a list belongs would otherwise be read as its
@@ -252,7 +261,7 @@ def _prompt_vocabulary(body: dict[str, Any]) -> tuple[Vocabulary, str]:
 
 def answer_parser_request(body: dict[str, Any]) -> str:
     """The JSON answer text the embedded parser gives a parser request (a `problem` on errors)."""
-    vocabulary, text = _prompt_vocabulary(body)
+    vocabulary, text = prompt_vocabulary(body)
     empty = {
         f.name: {"mentioned": False, "weights": dict.fromkeys(f.values, 0.0)} for f in vocabulary
     }

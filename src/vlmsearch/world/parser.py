@@ -29,6 +29,7 @@ __all__ = [
     "ParsedDescription",
     "edit_distance",
     "parse",
+    "unknown_words",
 ]
 
 #: Weight of a hedged colour's hue neighbours ("reddish": red 1, orange and purple 0.25).
@@ -289,6 +290,40 @@ def _from_json(text: str, vocabulary: Vocabulary) -> ParsedDescription:
     return ParsedDescription(
         text, Description.from_mapping(data, vocabulary), vocabulary.name, "weights", (), text
     )
+
+
+def unknown_words(
+    text: str,
+    vocabulary: Vocabulary,
+    *,
+    background: Vocabulary | None = DEFAULT_VOCABULARY,
+    all_typos: bool = False,
+) -> tuple[str, ...]:
+    """The distinct words of `text` the vocabulary does not cover, in text order.
+
+    A word is covered when it is in the vocabulary's lexicon (values, synonyms, plurals,
+    hedges, grammar words, filler, `background`'s values outside the vocabulary), splits
+    into an affix and a value ("unstriped"), or is a one-edit typo `parse` reads as an
+    attribute or grammar word ("stripd" -> striped). A typo reading of filler or of part
+    of a phrase ("cap" as the filler "can", "lid" as the "mid" of "mid-sized") is not
+    coverage: the word likely means something the vocabulary lacks. With `all_typos`,
+    every typo reading `parse` makes counts (exactly the words `parse` fails on). Empty
+    when every word is covered (JSON weights too).
+    """
+    if text.lstrip().startswith("{"):
+        return ()
+    lex = build_lexicon(vocabulary, background if background is not vocabulary else None)
+
+    def covered(tok: str) -> bool:
+        if tok in lex.tokens:
+            return True
+        reading = _affix_or_typo(tok, lex)
+        if reading is None:
+            return False
+        meanings = [lex.meaning_of_token(w) for w in reading[0]]
+        return all_typos or all(m is not None and m.kind != "filler" for m in meanings)
+
+    return tuple(tok for tok in dict.fromkeys(tokenize(text)) if not covered(tok))
 
 
 def parse(

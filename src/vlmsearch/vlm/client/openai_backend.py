@@ -349,15 +349,23 @@ class OpenAIBackend:
         )
 
     def complete_json(
-        self, messages: list[dict[str, Any]], schema_name: str, schema: dict[str, Any]
+        self,
+        messages: list[dict[str, Any]],
+        schema_name: str,
+        schema: dict[str, Any],
+        *,
+        max_tokens: int = 800,
     ) -> str:
         """One text-only chat completion with JSON-schema output (retries as `complete`).
 
-        For requests without an image (the LLM description parser): returns the first
-        choice's text, or raises `BackendError`.
+        For requests without an image (the LLM description parser, the family proposal,
+        whose longer answers ask for more `max_tokens`): returns the first choice's text,
+        or raises `BackendError`.
         """
         params: dict[str, Any] = {"model": self.model, "messages": messages, "temperature": 0.0}
-        params["max_completion_tokens" if is_openai_api(self.base_url) else "max_tokens"] = 800
+        params["max_completion_tokens" if is_openai_api(self.base_url) else "max_tokens"] = (
+            max_tokens
+        )
         if self.capabilities.json_schema:
             params["response_format"] = {
                 "type": "json_schema",

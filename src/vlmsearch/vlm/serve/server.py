@@ -28,6 +28,7 @@ import numpy as np
 from vlmsearch.errors import ConfigError, VlmsearchError
 from vlmsearch.vlm.base import Backend, Choice, VLMRequest, VLMResponse
 from vlmsearch.vlm.description_llm import answer_parser_request, is_parser_request
+from vlmsearch.vlm.family_proposal import answer_family_request, is_family_request
 from vlmsearch.vlm.serve.provider_sim import ProviderSim
 from vlmsearch.vlm.serve.request_body import (
     RequestError,
@@ -298,12 +299,12 @@ def create_app(
             chunks.append(chunk)
         return b"".join(chunks)
 
-    def parser_reply(body: dict[str, Any]) -> JSONResponse:
+    def parser_reply(body: dict[str, Any], answer: Callable[[dict[str, Any]], str]) -> JSONResponse:
         if body.get("model") != name:
             shown = str(body.get("model"))[:80]
             return error(404, f"model {shown!r} not found", "model", "model_not_found")
         try:
-            text = answer_parser_request(body)
+            text = answer(body)
         except VlmsearchError as exc:
             return error(400, " ".join(str(exc).split())[:500], None, type(exc).__name__)
         injected = fault(body) if fault is not None else None
@@ -332,7 +333,9 @@ def create_app(
             except (ValueError, RecursionError):  # UnicodeDecodeError is a ValueError
                 return error(400, "the request body is not valid JSON", None, "invalid_json")
             if is_parser_request(body):  # a description-parser request: text in, JSON out
-                return await run_in_threadpool(parser_reply, body)
+                return await run_in_threadpool(parser_reply, body, answer_parser_request)
+            if is_family_request(body):  # a family proposal: the deterministic stand-in
+                return await run_in_threadpool(parser_reply, body, answer_family_request)
             try:
                 vlm_request = await run_in_threadpool(parse_chat_request, body)
             except RequestError as exc:
