@@ -77,6 +77,8 @@ nav:
       - Stopping with a guarantee: stopping.md
       - Unknown candidate count: unknown_count.md
       - Free-form descriptions: descriptions.md
+      - Attribute families as data: families.md
+      - Size and outline, read from pixels: families/perception.md
       - Baselines from the field: baselines.md
       - Teams of robots: team.md
       - Floor plans: maps.md

@@ -68,6 +68,9 @@ def time_plans(view: AgentView, planner: Any, n: int, *, cold_semantic: bool = F
             # one candidate just got a new answer: its hypothetical odds are resampled
             planner._gain._cache.pop(planner._gain._stacked[0][-1], None)
             planner._gain._stacked = None
+            # and the tables of the last state are not reused (`gains_by_answers`' memo)
+            planner._gain._last_gains = None
+            planner._gain._last_thin = None
         t0 = time.perf_counter()
         planner.plan(view, rng)
         out[i] = time.perf_counter() - t0

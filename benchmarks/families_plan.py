@@ -30,9 +30,10 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_planner import mid_episode_view, time_plans
 from vlmsearch.belief import SemanticBelief
 from vlmsearch.belief.observation_model import default_observation_model
-from vlmsearch.config import get_preset
+from vlmsearch.config import VLMConfig, get_preset
+from vlmsearch.episode import default_backend, run_episode
 from vlmsearch.planning import AgentView, make_planner
-from vlmsearch.world.attributes import PAPER_VOCABULARY, Description
+from vlmsearch.world.attributes import PAPER_VOCABULARY, Description, get_vocabulary
 from vlmsearch.world.vocabulary import AttributeFamily, Vocabulary
 
 
@@ -63,6 +64,7 @@ def with_vocabulary(view: AgentView, vocab: Vocabulary, seed: int) -> AgentView:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=300)
+    ap.add_argument("--episodes", type=int, default=8, help="whole episodes per vocabulary")
     args = ap.parse_args()
     print(
         f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
@@ -102,6 +104,29 @@ def main() -> None:
                 f"| {label} | {m[0]:.2f} ms | {np.percentile(warm, 90):.2f} ms | {r[0]} "
                 f"| {m[1]:.2f} ms | {r[1]} | {m[2]:.1f} ms | {r[2]} |"
             )
+    whole_episodes(args.episodes)
+
+
+def whole_episodes(n_seeds: int) -> None:
+    """Planning time per step of whole paper episodes (tables built once per episode)."""
+    print(
+        "\n| whole episodes, eig(.5,.5) | episodes | steps/episode | plan ms/step | "
+        "first plan ms |\n|---|---|---|---|---|"
+    )
+    vlm = default_backend(VLMConfig())
+    for vocab in ("paper", "paper4", "paper5"):
+        preset = get_preset("paper").with_overrides(world={"vocabulary": vocab})
+        res = [
+            run_episode(preset, "eig", {"alpha": 0.5, "beta": 0.5}, s, backend=vlm)
+            for s in range(n_seeds)
+        ]
+        steps = sum(r.steps for r in res)
+        plan = sum(r.plan_ms_total for r in res)
+        first = float(np.median([r.plan_ms_max for r in res]))
+        print(
+            f"| {vocab} ({len(get_vocabulary(vocab).families)} families) | {len(res)} | "
+            f"{steps / len(res):.0f} | {plan / steps:.2f} | {first:.0f} (max) |"
+        )
 
 
 if __name__ == "__main__":

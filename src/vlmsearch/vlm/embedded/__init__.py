@@ -37,6 +37,15 @@ Perception (`perceive`): every number comes from the pixels.
   under a Gaussian band model with 25 % template error; "solid" predicts no
   excess. At strong blur the predictions of every pattern fall below the noise,
   so all patterns become nearly equally likely: texture degrades first.
+* Size and outline (`render.SIZES`, `render.OUTLINES`; docs/families/perception.md):
+  the object's area (its total chroma over the chroma of its fully covered interior,
+  which blur conserves) against each shape's own area at each size's radius, mixed over
+  the shape reading; the rim's signed area (coverage without chroma: a black rim adds
+  coverage, a white one takes it away) against each outline's. Strong rim pixels are
+  cleared before the colour, shape and pattern readers run; a rimless view passes them
+  the very same array.
+* Any other family ("material", "lid colour") the model cannot perceive:
+  `check_attributes` refuses it before a request is sent (`model.check_perceivable`).
 
 Answers (`complete`): a small request reader (`reading.recognise`) recovers the
 attributes, their values and the answer format from the prompt wording, through the answer
