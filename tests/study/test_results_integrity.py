@@ -292,6 +292,19 @@ def test_team_study_resumes_after_kill_9(team_study: Path, tmp_path: Path) -> No
     proc.wait()
     done = log.read_bytes().count(b"\n")
     assert 1 <= done < 4
+    # the killed run's pool workers die by PR_SET_PDEATHSIG, asynchronously: until the last
+    # one has exited it still shares the folder's lock, and a resume is refused (rightly).
+    # Wait for them, bounded, as a user would.
+    from vlmsearch.study.store import StudyError, study_lock
+
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            with study_lock(out):
+                break
+        except StudyError:
+            assert time.monotonic() < deadline, "the killed run's workers never exited"
+            time.sleep(0.1)
     assert main([*TEAM, "--seeds", "2", "--out", str(out)]) == 0  # resumes, not refused
     assert log.read_bytes().count(b"\n") == 4  # no trial repeated or lost
     for name in ("trials.csv", "summary.csv"):  # the timings are in timing.csv

@@ -290,10 +290,14 @@ class SemanticGainModel:
         log_mu: FloatArray | float = 0.0
         for i, d in enumerate(self.targets):
             l0 = np.asarray(lam[i], dtype=np.float64)  # (J, K)
-            table = self._cum_inc[i]
-            tr = truth[:, :, i]
+            table = self._cum_inc[i]  # (K_values, K_true, S, columns), C-contiguous
+            k_true, s = table.shape[1], table.shape[2]
+            # row t·S + s of the (K_true·S, columns) view is table[v][t, s]: one take along
+            # the rows gathers what table[v][truth, answer] does, the same numbers, faster
+            rows = table.reshape(table.shape[0], k_true * s, table.shape[3])
+            flat = truth[:, :, i] * s + answer[None, :]
             # Λ' for every value v after 1..k_max answers: (J, M, k_max) each
-            vals = [table[v][tr, answer[None, :]] + l0[:, v, None, None] for v in range(len(table))]
+            vals = [rows[v].take(flat, axis=0) + l0[:, v, None, None] for v in range(len(table))]
             log_mu = log_mu + log_fused_value(vals, d)  # eq. 8, ln p(d_a) per outcome
         after = odds_from_log_compatibility(log_mu)  # eq. 9-10
         now = odds_from_log_evidence(lam, self.targets)  # (J,)
