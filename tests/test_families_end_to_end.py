@@ -138,3 +138,15 @@ def test_cli_refuses_an_unperceivable_family_in_one_line(
     assert not out.exists()
     assert main(["vlm", "parse", "a red wooden circle", "--vocabulary", str(vocab)]) == 0
     assert "material: wooden" in capsys.readouterr().out
+
+
+def test_the_gymnasium_environment_passes_check_env_on_five_families() -> None:
+    pytest.importorskip("gymnasium")
+    from gymnasium.utils.env_checker import check_env
+
+    from vlmsearch.env.gym import TargetSearchEnv
+
+    env = TargetSearchEnv(vocabulary="paper5")
+    check_env(env, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    assert set(obs) >= {"position", "detections", "views"}
