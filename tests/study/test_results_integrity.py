@@ -3,8 +3,11 @@ the library and the command line run one VLM per preset, caches key on all their
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -421,3 +424,57 @@ def test_a_sweep_with_other_calibration_targets_is_another_study(tmp_path: Path)
     run_sweep(get_preset("quick"), grid, conds, out, calibration_targets=50, **args)
     with pytest.raises(StudyError, match="calibration_targets"):
         run_sweep(get_preset("quick"), grid, conds, out, calibration_targets=60, **args)
+
+
+def _hold_lock_with_a_forked_worker(out: str, ready: Any, worker_pid: Any) -> None:
+    """In a child process: hold `out`'s study lock and fork a long-lived 'pool worker'."""
+    import multiprocessing
+    import time
+
+    from vlmsearch.study.store import release_inherited_locks, study_lock
+
+    ctx = multiprocessing.get_context("fork")
+    with study_lock(out):
+        worker = ctx.Process(target=_worker, args=(release_inherited_locks,), daemon=False)
+        worker.start()
+        worker_pid.value = worker.pid
+        time.sleep(0.5)  # the worker has run its initializer
+        ready.set()
+        time.sleep(60)  # killed by the test long before
+
+
+def _worker(initializer: Any) -> None:
+    import time
+
+    initializer()
+    time.sleep(30)  # an orphan that outlives the run (bounded)
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="forked workers only")
+def test_a_killed_runs_lock_ends_with_it_not_with_its_workers(tmp_path: Path) -> None:
+    """kill -9 of a run frees its folder at once, though a forked worker still lives."""
+    import multiprocessing
+    import signal
+    import time
+
+    from vlmsearch.study.store import study_lock
+
+    ctx = multiprocessing.get_context("fork")
+    ready, worker_pid = ctx.Event(), ctx.Value("i", 0)
+    out = tmp_path / "study"
+    run = ctx.Process(target=_hold_lock_with_a_forked_worker, args=(str(out), ready, worker_pid))
+    run.start()
+    try:
+        assert ready.wait(30)
+        os.kill(run.pid, signal.SIGKILL)  # type: ignore[arg-type]
+        deadline = time.monotonic() + 10  # not join(): the worker holds its sentinel pipe
+        while run.exitcode is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert run.exitcode == -signal.SIGKILL
+        with study_lock(out):  # the orphaned worker is alive and holds no lock
+            os.kill(worker_pid.value, 0)  # still running
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(worker_pid.value, signal.SIGKILL)
+        if run.is_alive():
+            run.kill()

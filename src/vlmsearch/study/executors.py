@@ -69,10 +69,15 @@ def _alive(pid: int) -> bool:
 def die_with_parent(parent: int) -> None:
     """Pool initializer: end this worker process when the process `parent` dies.
 
+    It first closes the study-lock fds the worker inherited (`store.release_inherited_locks`).
+
     On Linux the kernel sends SIGKILL when the parent goes (``prctl(PR_SET_PDEATHSIG)``);
     everywhere a daemon thread checks every `WATCHDOG_INTERVAL_S` whether this process was
     reparented or `parent` is gone, and exits at once if so.
     """
+    from vlmsearch.study.store import release_inherited_locks
+
+    release_inherited_locks()  # the run's folder lock ends with the run, not its workers
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
             libc = ctypes.CDLL(None, use_errno=True)

@@ -88,6 +88,30 @@ def identity(setting: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+#: The study locks this process holds: fd -> (st_dev, st_ino) of the lock file.
+_HELD_LOCKS: dict[int, tuple[int, int]] = {}
+
+
+def release_inherited_locks() -> None:
+    """In a forked worker: close the study-lock fds inherited from the run (pool initializer).
+
+    A forked process shares the run's open lock file and with it the `flock`: after the
+    run is killed (kill -9), its orphaned workers would hold the folder until the last of
+    them exits, and a resume started at once is refused. Closing the inherited fds leaves
+    the lock with the run's own process only. An fd is closed only if it still names the
+    same lock file (device and inode), so a worker that was not forked closes nothing.
+    """
+    for fd, ident in list(_HELD_LOCKS.items()):
+        try:
+            st = os.fstat(fd)
+        except OSError:
+            continue
+        if (st.st_dev, st.st_ino) == ident:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+    _HELD_LOCKS.clear()
+
+
 @contextlib.contextmanager
 def study_lock(out_dir: Path | str) -> Iterator[Path]:
     """Hold an exclusive lock on `out_dir` for the body; `StudyError` if another run has it.
@@ -112,12 +136,15 @@ def study_lock(out_dir: Path | str) -> Iterator[Path]:
                     "finish or choose another --out"
                 ) from None
         locked = True
+        st = os.fstat(fd)
+        _HELD_LOCKS[fd] = (st.st_dev, st.st_ino)
         try:  # nothing is written: a refused run leaves the folder exactly as it was
             yield path
         except BaseException:
             _undo_empty_start(out, had, made)
             raise
         finally:
+            _HELD_LOCKS.pop(fd, None)
             if fcntl is not None:  # explicit: forked workers share the open file
                 fcntl.flock(fd, fcntl.LOCK_UN)
     finally:
