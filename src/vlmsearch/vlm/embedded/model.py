@@ -44,6 +44,7 @@ from vlmsearch.vlm.embedded.perception import (
     KNOWN_VALUES,
     Percept,
     distribution_from_percept,
+    known_words,
     percept_of,
     prepare_prototypes,
 )
@@ -51,7 +52,6 @@ from vlmsearch.vlm.embedded.persistent import fingerprint
 from vlmsearch.vlm.embedded.reading import recognise
 from vlmsearch.vlm.embedded.writers import Question, answer_writer
 from vlmsearch.vlm.pixels import check_image
-from vlmsearch.world.colors import extra_colors
 
 __all__ = [
     "PerceptionCapabilityError",
@@ -75,14 +75,13 @@ def check_perceivable(attributes: Sequence[AttributeQuery]) -> None:
     about any family by its name and values.
     """
     for a in attributes:
-        known = KNOWN_VALUES.get(a.name)
-        if known is None:
+        if a.name not in KNOWN_VALUES:
             raise PerceptionCapabilityError(
                 f"the embedded VLM cannot perceive attribute {a.name!r} "
                 f"({', '.join(a.values)}); it reads {', '.join(KNOWN_VALUES)} from pixels. "
                 "Drop the family from the vocabulary or ask a real VLM (--backend openai)"
             )
-        words = (*known, *extra_colors()) if a.name == "color" else known
+        words = known_words(a.name)
         unknown = [v for v in a.values if v.strip().lower() not in words]
         if unknown:
             raise PerceptionCapabilityError(

@@ -38,6 +38,7 @@ __all__ = [
     "COLOR_HUE_DEG",
     "N_SHAPE_RAYS",
     "family_of",
+    "known_words",
     "percept_of",
     "prepare_prototypes",
     "softmax",
@@ -97,7 +98,7 @@ COLOR_HUE_DEG: dict[str, float] = {
 }
 
 
-def _known_words(family: str) -> tuple[str, ...]:
+def known_words(family: str) -> tuple[str, ...]:
     """The words the model knows for a family (colours: the built-in ones, then any taught)."""
     if family == "color":
         return (*KNOWN_VALUES["color"], *extra_colors())
@@ -472,7 +473,7 @@ def family_of(values: Sequence[str]) -> str | None:
     """Which family of words the values belong to (most of them known), else None."""
     best, hits = None, 0
     for fam in KNOWN_VALUES:
-        words = _known_words(fam)
+        words = known_words(fam)
         n = sum(v.strip().lower() in words for v in values)
         if n > hits:
             best, hits = fam, n
