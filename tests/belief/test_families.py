@@ -232,7 +232,7 @@ def test_unranked_nonmatching_combinations_equal_the_listed_ones() -> None:
     import itertools
 
     from vlmsearch.planning.semantic_gain import unrank_nonmatching
-    from vlmsearch.planning.semantic_state import target_weights
+    from vlmsearch.planning.semantic_state import acceptable_values, target_weights
 
     rng = np.random.default_rng(7)
     for _ in range(40):
@@ -243,11 +243,7 @@ def test_unranked_nonmatching_combinations_equal_the_listed_ones() -> None:
         )
         combos = np.array(list(itertools.product(*(range(k) for k in ks))), dtype=np.int64)
         others = combos[target_weights(combos, targets) <= 0.0]
-        acceptable = [
-            np.arange(k) == t if isinstance(t, int) else np.asarray(t) > 0.0
-            for k, t in zip(ks, targets, strict=True)
-        ]
-        got = unrank_nonmatching(np.arange(len(others)), acceptable)
+        got = unrank_nonmatching(np.arange(len(others)), acceptable_values(ks, targets))
         np.testing.assert_array_equal(got, others)
 
 

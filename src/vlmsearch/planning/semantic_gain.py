@@ -106,7 +106,12 @@ from vlmsearch.planning.gain_sampling import (
     histogram_odds,
     increments,
 )
-from vlmsearch.planning.semantic_state import SemanticState, normalize_targets, target_weights
+from vlmsearch.planning.semantic_state import (
+    SemanticState,
+    acceptable_values,
+    normalize_targets,
+    target_weights,
+)
 from vlmsearch.world.attributes import Target
 
 if TYPE_CHECKING:  # the policy module builds on this one
@@ -403,10 +408,7 @@ class SemanticGainModel:
             t_hist = histogram_odds(
                 self._odds(zeros, truth, np.arange(m)), np.full((1, m), 1.0 / m)
             )
-        acceptable = [
-            np.arange(k) == t if isinstance(t, int) else np.asarray(t) > 0.0
-            for k, t in zip(ks, self.targets, strict=True)
-        ]
+        acceptable = acceptable_values(ks, self.targets)
         n_others = self._n_combos - math.prod(int(np.count_nonzero(a)) for a in acceptable)
         if n_others == 0:  # every combination matches: a new candidate always matches
             d_hist = t_hist

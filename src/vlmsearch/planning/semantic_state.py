@@ -21,6 +21,7 @@ from vlmsearch.world.attributes import Target
 from vlmsearch.world.grid import Cell, as_cell
 
 __all__ = [
+    "acceptable_values",
     "normalize_targets",
     "target_weights",
 ]
@@ -89,6 +90,17 @@ def normalize_targets(targets: Sequence[Target]) -> tuple[Target, ...]:
     return tuple(
         int(t) if isinstance(t, (int, np.integer)) else tuple(float(x) for x in t) for t in targets
     )
+
+
+def acceptable_values(ks: Sequence[int], targets: Sequence[Target]) -> list[NDArray[np.bool_]]:
+    """Per described attribute, which of its K values the description accepts (D_a > 0).
+
+    A combination is acceptable (`target_weights` > 0) exactly when each of its values is.
+    """
+    return [
+        np.arange(k) == int(t) if isinstance(t, (int, np.integer)) else np.asarray(t) > 0.0
+        for k, t in zip(ks, targets, strict=True)
+    ]
 
 
 def target_weights(combos: NDArray[np.int64], targets: Sequence[Target]) -> FloatArray:
