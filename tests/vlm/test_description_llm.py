@@ -5,7 +5,7 @@ fault hook rewrites them) are typed errors with the raw text, counted, never gue
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -19,26 +19,12 @@ from vlmsearch.vlm.description_llm import (
     parser_schema,
     read_parser_answer,
 )
-from vlmsearch.vlm.serve.server import FaultHook, ServerThread, create_app
+from vlmsearch.vlm.serve.server import ServerThread
 from vlmsearch.world.attributes import DEFAULT_VOCABULARY, PAPER_VOCABULARY, get_vocabulary
 from vlmsearch.world.parser import parse
 
-MODEL = "vlmsearch-test"
+MODEL = "vlmsearch-test"  # the model `serve` (tests/vlm/conftest.py) answers to
 GARDEN = Path(__file__).resolve().parents[1] / "fixtures" / "vocabularies" / "garden.toml"
-
-
-@pytest.fixture
-def serve() -> Iterator[Callable[..., ServerThread]]:
-    started: list[ServerThread] = []
-
-    def start(fault: FaultHook | None = None) -> ServerThread:
-        srv = ServerThread(create_app(model_name=MODEL, fault=fault)).start()
-        started.append(srv)
-        return srv
-
-    yield start
-    for srv in started:
-        srv.stop()
 
 
 def _parser(srv: ServerThread) -> LLMDescriptionParser:

@@ -28,29 +28,15 @@ from vlmsearch.vlm.family_proposal import (
     propose_families,
     read_family_answer,
 )
-from vlmsearch.vlm.serve.server import FaultHook, ServerThread, create_app
+from vlmsearch.vlm.serve.server import ServerThread
 from vlmsearch.world.attributes import DEFAULT_VOCABULARY, PAPER_VOCABULARY, get_vocabulary
 from vlmsearch.world.parser import parse, unknown_words
 from vlmsearch.world.vocabulary import Vocabulary
 from vlmsearch.world.vocabulary_file import load_vocabulary_file, vocabulary_from_toml
 from vlmsearch.world.vocabulary_toml import same_vocabulary
 
-MODEL = "vlmsearch-test"
+MODEL = "vlmsearch-test"  # the model `serve` (tests/vlm/conftest.py) answers to
 BOX = "the small wooden box with a red lid"
-
-
-@pytest.fixture
-def serve() -> Iterator[Callable[..., ServerThread]]:
-    started: list[ServerThread] = []
-
-    def start(fault: FaultHook | None = None) -> ServerThread:
-        srv = ServerThread(create_app(model_name=MODEL, fault=fault)).start()
-        started.append(srv)
-        return srv
-
-    yield start
-    for srv in started:
-        srv.stop()
 
 
 def _backend(srv: ServerThread) -> OpenAIBackend:
