@@ -9,7 +9,16 @@ import pytest
 
 from vlmsearch.config import apply_overrides, get_preset
 from vlmsearch.study.conditions import parse_conditions
-from vlmsearch.study.fit import FIT_FIXED, FIT_GRID, fit_objective, run_fit
+from vlmsearch.errors import ConfigError
+from vlmsearch.study.fit import (
+    FIT_FIXED,
+    FIT_GRID,
+    FIT_QUERY_GRID,
+    FIT_QUERY_TARGET,
+    choose_query_policy,
+    fit_objective,
+    run_fit,
+)
 from vlmsearch.study.stop_study import run_stop_study
 from vlmsearch.study.sweep import parse_grid
 
@@ -27,13 +36,61 @@ def test_fit_grid_is_valid_and_has_at_most_three_free_parameters() -> None:
     apply_overrides(get_preset("wide-view"), list(FIT_FIXED))
 
 
-def test_run_fit_ranks_cells(tmp_path: Path) -> None:
+def test_query_grid_is_one_parameter_of_valid_policies() -> None:
+    (axis,) = parse_grid([FIT_QUERY_GRID])
+    assert axis.key == "search.query_policy" and axis.values[0] == "every"
+    assert FIT_QUERY_TARGET == 16.2  # the paper's Spatial-EIG queries per trial (§V-B)
+
+
+def test_choose_query_policy_takes_the_closest_count_and_the_earlier_on_ties() -> None:
+    assert choose_query_policy([("every", 27.0), ("a", 15.7), ("b", 14.0)]) == "a"
+    assert choose_query_policy([("every", 17.2), ("a", 15.2)]) == "every"  # 1.0 each
+    assert choose_query_policy([("every", 10.0), ("a", 30.0)], target=21.0) == "a"
+    with pytest.raises(ValueError):
+        choose_query_policy([])
+
+
+def test_run_fit_ranks_cells_and_fits_the_query_policy_on_spatial_eig_only(
+    tmp_path: Path,
+) -> None:
     base = get_preset("quick").with_overrides(search={"t_max": 60})
-    table = run_fit(tmp_path, base=base, grid=["sensor.p_detect=0.5,0.9"], trials=2,
-                    interface_targets=50, progress=False)  # fmt: skip
+    qgrid = "search.query_policy=every,decisive:tau=0.001"
+    table = run_fit(tmp_path, base=base, grid=["sensor.p_detect=0.5,0.9"], query_grid=qgrid,
+                    trials=2, interface_targets=50, progress=False)  # fmt: skip
     assert list(table["objective_pp2"]) == sorted(table["objective_pp2"])
     on_disk = pd.read_csv(tmp_path / "fit.csv")
     assert len(on_disk) == 2 and {"random_converged_pp", "interface_accuracy_pp"} <= set(on_disk)
+    queries = pd.read_csv(tmp_path / "queries.csv")
+    assert len(queries) == 4  # every cell x policy, Spatial-EIG's counts
+    cells = pd.read_csv(tmp_path / "sweep" / "cells.csv")
+    assert set(cells["condition"]) == {"eig-1-0", "random", "coverage"}
+    for _, row in on_disk.iterrows():
+        mine = queries[queries["cell"] == row["cell"]]
+        counts = list(zip(mine["query_policy"], mine["spatial_eig_queries"], strict=True))
+        assert row["query_policy"] == choose_query_policy(counts)
+        # the baselines are read under the chosen policy
+        key = f"{row['cell']};search.query_policy={row['query_policy']}"
+        rnd = cells[(cells["cell"] == key) & (cells["condition"] == "random")]
+        assert 100 * float(rnd["converged"].iloc[0]) == row["random_converged_pp"]
+
+
+def test_run_fit_without_a_query_grid_runs_the_baselines_only(tmp_path: Path) -> None:
+    base = get_preset("quick").with_overrides(search={"t_max": 40})
+    table = run_fit(tmp_path, base=base, grid=["sensor.p_detect=0.9"], query_grid=None,
+                    trials=1, interface_targets=50, progress=False)  # fmt: skip
+    assert "query_policy" not in table and not (tmp_path / "queries.csv").exists()
+    cells = pd.read_csv(tmp_path / "sweep" / "cells.csv")
+    assert set(cells["condition"]) == {"random", "coverage"}
+
+
+def test_run_fit_refuses_a_query_grid_over_another_field(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="search.query_policy only"):
+        run_fit(tmp_path, base=get_preset("quick"), grid=["sensor.p_detect=0.9"],
+                query_grid="sensor.radius=0,1", trials=1, progress=False)  # fmt: skip
+    with pytest.raises(ConfigError, match="decisive"):
+        run_fit(tmp_path, base=get_preset("quick"), grid=["sensor.p_detect=0.9"],
+                query_grid="search.query_policy=every,decisive:tau=-1", trials=1,
+                progress=False)  # fmt: skip
 
 
 def test_stop_study_writes_its_table(tmp_path: Path) -> None:
