@@ -1,7 +1,7 @@
 """The layers point one way: a module never imports a higher layer, not even in a function.
 
-Order (DESIGN.md §2): config/errors/registry/util < world < vlm < belief < planning < agent
-< env/episode/records < replay < study < cli. Every ``import`` and ``from ... import`` in
+Order (DESIGN.md §2): config/errors/registry/util < world, world3d < vlm < belief < planning
+< agent < env/episode/records < replay < study < cli. Every ``import`` and ``from ... import`` in
 every module of src/vlmsearch is read with `ast` (module level, inside functions, under
 TYPE_CHECKING alike) and relative imports are resolved.
 """
@@ -26,6 +26,7 @@ LAYERS: dict[str, int] = {
     "registry": 0,
     "util": 0,
     "world": 1,
+    "world3d": 1,  # the 3D world beside the 2D one: reads world (plans, line of sight)
     "vlm": 2,
     "belief": 3,
     "planning": 4,

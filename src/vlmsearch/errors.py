@@ -11,6 +11,7 @@ __all__ = [
     "CalibrationError",
     "ConfigError",
     "DescriptionError",
+    "Engine3DError",
     "MapError",
     "ScenarioError",
     "VlmsearchError",
@@ -39,3 +40,8 @@ class CalibrationError(VlmsearchError, ValueError):
 
 class MapError(ConfigError):
     """A floor-plan map is missing, malformed, too large, or cannot hold the task."""
+
+
+class Engine3DError(ConfigError):
+    """The 3D world's engine cannot start: the ``3d`` extra or a system library is missing
+    (`world3d.headless` names the package to install)."""
