@@ -37,10 +37,24 @@ Z_NEAR, Z_FAR = 0.04, 100.0
 _MESH_DIR = os.path.join(os.path.dirname(os.path.abspath(str(_mw.__file__))), "meshes")
 
 
+class _UntexturedMesh(ObjMesh):  # type: ignore[misc]
+    """A shipped mesh read without its textures: we draw meshes flat in one colour, and
+    decoding a mesh's texture (pyglet converts it pixel by pixel) costs up to a second."""
+
+    def _load_mtl(self, model_file: str) -> dict[str, dict[str, Any]]:
+        materials: dict[str, dict[str, Any]] = super()._load_mtl(model_file)
+        return {k: {n: v for n, v in m.items() if n != "map_Kd"} for k, m in materials.items()}
+
+
+_MESHES: dict[str, Any] = {}
+
+
 def _mesh(name: str) -> Any:
-    # an absolute path: MiniWorld's lookup would first try `name` relative to the working
-    # directory (utils.get_file_path), so a file called "cone" there would be loaded instead
-    return ObjMesh.get(os.path.join(_MESH_DIR, f"{name}.obj"))
+    if name not in _MESHES:
+        # an absolute path: MiniWorld's lookup would first try `name` relative to the working
+        # directory (utils.get_file_path), so a file called "cone" there would be read instead
+        _MESHES[name] = _UntexturedMesh(os.path.join(_MESH_DIR, f"{name}.obj"))
+    return _MESHES[name]
 
 
 def mesh_bounds(name: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -176,7 +176,13 @@ def project_points(
 
     u, v are meaningful only where z > 0 (a point behind the camera projects mirrored)."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    eye = pts @ view.view_matrix[:3, :3].T + view.view_matrix[:3, 3]
+    return _project_eye(view, pts @ view.view_matrix[:3, :3].T + view.view_matrix[:3, 3])
+
+
+def _project_eye(
+    view: View, eye: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """`project_points` for points already in eye coordinates."""
     clip = eye @ view.projection[:, :3].T + view.projection[:, 3]
     w = np.where(np.abs(clip[:, 3]) < 1e-12, 1e-12, clip[:, 3])
     u = (clip[:, 0] / w + 1) / 2 * view.width
@@ -208,10 +214,7 @@ def project_volume(view: View, volume: Volume, near: float = Z_NEAR) -> Box2D | 
         za, zb = z[a[cross]], z[b[cross]]
         t = (za - near) / (za - zb)
         keep.append(eye[a[cross]] + t[:, None] * (eye[b[cross]] - eye[a[cross]]))
-    pts_eye = np.concatenate(keep)
-    inv = np.linalg.inv(m)  # back to world, to reuse the one projection function
-    pts = pts_eye @ inv[:3, :3].T + inv[:3, 3]
-    u, v, _ = project_points(view, pts)
+    u, v, _ = _project_eye(view, np.concatenate(keep))
     x0, x1 = max(float(u.min()), 0.0), min(float(u.max()), float(view.width))
     y0, y1 = max(float(v.min()), 0.0), min(float(v.max()), float(view.height))
     if x1 <= x0 or y1 <= y0:

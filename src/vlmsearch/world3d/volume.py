@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,7 +27,7 @@ class Volume:
     lo: NDArray[np.float64]
     hi: NDArray[np.float64]
 
-    @property
+    @cached_property
     def rotation(self) -> NDArray[np.float64]:
         """(3, 3) local -> world rotation (``glRotatef(yaw, 0, 1, 0)``)."""
         c, s = math.cos(self.yaw), math.sin(self.yaw)
@@ -50,7 +51,14 @@ class Volume:
         return self.grid(2)
 
     def grid(self, n: int) -> NDArray[np.float64]:
-        """(n³, 3) world points of an n × n × n lattice spanning the box (corners included)."""
-        axes = [np.linspace(self.lo[i], self.hi[i], n) for i in range(3)]
-        pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        return self.to_world(pts)
+        """(n³, 3) world points of an n × n × n lattice spanning the box (corners included),
+        x-major then y then z."""
+        return self.to_world(self.lo + _unit_grid(int(n)) * (self.hi - self.lo))
+
+
+@lru_cache(maxsize=16)
+def _unit_grid(n: int) -> NDArray[np.float64]:
+    axis = np.linspace(0.0, 1.0, n)
+    out = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
+    out.flags.writeable = False
+    return out
