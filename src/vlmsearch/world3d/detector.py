@@ -126,7 +126,7 @@ def _jitter(box: Box2D, sigma: float, w: int, h: int, rng: np.random.Generator) 
     nx0, nx1 = min(max(nx0, 0.0), w - 1.0), min(max(nx1, 1.0), float(w))
     ny0, ny1 = min(max(ny0, 0.0), h - 1.0), min(max(ny1, 1.0), float(h))
     # at least one pixel wide and tall, so a crop always has content
-    return (nx0, ny0, max(nx1, nx0 + 1.0), max(ny1, ny0 + 1.0))
+    return (float(nx0), float(ny0), float(max(nx1, nx0 + 1.0)), float(max(ny1, ny0 + 1.0)))
 
 
 def _false_alarms(
@@ -151,7 +151,7 @@ def _false_alarms(
             break
         pix = int(free[rng.integers(len(free))])
         cy, cx = divmod(pix, w)
-        side = rng.uniform(lo, hi) * h
+        side = float(rng.uniform(lo, hi)) * h
         box = (
             max(cx + 0.5 - side / 2, 0.0),
             max(cy + 0.5 - side / 2, 0.0),
