@@ -82,6 +82,7 @@ nav:
       - Baselines from the field: baselines.md
       - Teams of robots: team.md
       - Floor plans: maps.md
+      - The 3D world (MiniWorld): world3d.md
       - The map study: map_study.md
       - Long horizons (eig-global, branch and bound): long_horizon.md
       - The scale study: scale_study.md
