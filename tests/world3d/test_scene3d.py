@@ -178,3 +178,34 @@ def test_two_live_scenes_each_render_their_own_walls(
             assert np.array_equal(render_panorama(bare, (1, 2), cam).depth, open_depth)
     with pytest.raises(ConfigError, match="closed"):
         render_panorama(walled, (1, 2), cam)
+
+
+_FRESH = """
+import hashlib, numpy as np
+from vlmsearch.world.floorplan import FloorPlan
+from vlmsearch.world3d.camera import CameraConfig, render_panorama
+from vlmsearch.world3d.scene import Candidate3D, build_scene
+cands = [Candidate3D((4, 3), "duckie", "yellow"), Candidate3D((1, 4), "cone", "blue")]
+with build_scene(FloorPlan.open(6, 6), cands, rng=np.random.default_rng(3)) as scene:
+    rgb = render_panorama(scene, (2, 2), CameraConfig(width=64, height=48)).rgb
+print("HASH", hashlib.sha256(rgb.tobytes()).hexdigest())
+"""
+
+
+def test_a_fresh_process_renders_the_same_images(engine: ModuleType) -> None:
+    # same seed, same images across processes; and here, after other scenes were built and
+    # closed, the textures cached in GL still draw the same
+    import hashlib
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-c", _FRESH], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    fresh = next(ln.split()[1] for ln in done.stdout.splitlines() if ln.startswith("HASH"))
+    plan = FloorPlan.open(6, 6)
+    cands = [Candidate3D((4, 3), "duckie", "yellow"), Candidate3D((1, 4), "cone", "blue")]
+    with build_scene(plan, cands, rng=np.random.default_rng(3)) as scene:
+        rgb = render_panorama(scene, (2, 2), CameraConfig(width=64, height=48)).rgb
+    assert hashlib.sha256(rgb.tobytes()).hexdigest() == fresh
