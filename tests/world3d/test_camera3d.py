@@ -70,6 +70,8 @@ def test_panorama_shapes_and_dtypes(open_scene: Scene3D) -> None:
     assert small.rgb.shape == (6, 32, 48, 3) and small.depth.shape == (6, 32, 48)
     with pytest.raises(ConfigError, match="not a free cell"):
         render_panorama(open_scene, (10, 5))
+    with pytest.raises(ConfigError, match="below the wall height 2 m"):
+        render_panorama(open_scene, (5, 5), CameraConfig(cam_height=2.5))
 
 
 def test_numpy_matrices_are_the_ones_gl_used(open_scene: Scene3D) -> None:

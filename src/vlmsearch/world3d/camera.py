@@ -19,6 +19,8 @@ object's bounding volume; a sample is visible when its pixel is in the frame and
 buffer there (the farthest within one pixel) is no nearer than where the ray *enters* the
 volume, less `depth_tolerance`. Comparing with the entry point, not the sample, means the
 object's own front never hides its back, while anything in front of the volume does.
+(MiniWorld's ``get_visible_ents`` answers only yes or no, from an occlusion query on a
+0.2 m box at the object's base, and renders again into the observation buffer.)
 """
 
 from __future__ import annotations
@@ -321,6 +323,12 @@ def render_panorama(
     camera = camera or CameraConfig()
     if not scene.plan.is_free(cell):
         raise ConfigError(f"the camera cell {tuple(cell)} is not a free cell of the map")
+    if camera.cam_height >= scene.config.wall_height:
+        # it would see over the walls, which the line of sight of `frustum_cells` says block
+        raise ConfigError(
+            f"camera height {camera.cam_height:g} m must be below the wall height "
+            f"{scene.config.wall_height:g} m"
+        )
     x, z = cell_to_world(cell, scene.plan.shape, scene.config.cell_size)
     eye = np.array([x, camera.cam_height, z])
     rgbs, depths, views = [], [], []
