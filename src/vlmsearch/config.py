@@ -197,6 +197,10 @@ def check_count_specs(candidate_count: str, count_prior: str) -> None:
     parse_count_prior(count_prior)
 
 
+#: The world engines `world.engine` names.
+WORLD_ENGINES = ("grid", "miniworld")
+
+
 @dataclass(frozen=True)
 class WorldConfig:
     """The simulated environment (paper §V-B)."""
@@ -226,9 +230,16 @@ class WorldConfig:
     #: map's (width and height are not read) and the default start is the free cell nearest
     #: its centre (`world.layout`).
     map: str | None = None
+    #: The world engine (docs/world3d.md): "grid", the paper's top-down grid with rendered
+    #: object views, or "miniworld", first-person views of a 3D world (the ``3d`` extra).
+    engine: str = "grid"
 
     def __post_init__(self) -> None:
         check_int(self.width, "world.width", 1, MAX_GRID_SIDE)
+        _check(
+            self.engine in WORLD_ENGINES,
+            f"world.engine must be one of {', '.join(WORLD_ENGINES)}, got {self.engine!r}",
+        )
         check_int(self.height, "world.height", 1, MAX_GRID_SIDE)
         if self.map is not None:
             _check(
@@ -612,7 +623,7 @@ class Preset:
 #: Sections left out of `Preset.to_dict` while at their defaults (see there).
 #: Fields added to a section after files were first written, left out of `Preset.to_dict`
 #: while they hold these defaults (so open-grid config.json and traces stay as before).
-_LATE_FIELDS: dict[tuple[str, str], Any] = {("world", "map"): None}
+_LATE_FIELDS: dict[tuple[str, str], Any] = {("world", "map"): None, ("world", "engine"): "grid"}
 
 _LATE_SECTIONS: dict[str, Any] = {
     "team": TeamConfig(),
