@@ -1,8 +1,11 @@
 """Fixtures of the 3D world's tests: the engine (skipped, with the reason, only where the
-``3d`` extra or a system library is missing; .ci/run installs both) and a few scenes."""
+``3d`` extra or a system library is missing; .ci/run installs both and sets
+``VLMSEARCH_REQUIRE_3D=1``, under which a missing engine fails the tests instead of
+skipping them) and a few scenes."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from types import ModuleType
 
@@ -22,6 +25,8 @@ def engine() -> ModuleType:
     try:
         return load_miniworld()
     except Engine3DError as exc:
+        if os.environ.get("VLMSEARCH_REQUIRE_3D") == "1":  # CI: rendering tests never skip
+            pytest.fail(f"the 3D engine cannot start, and VLMSEARCH_REQUIRE_3D=1: {exc}")
         pytest.skip(f"the 3D engine cannot start here: {exc}")
 
 
