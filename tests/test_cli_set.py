@@ -244,5 +244,5 @@ def test_reproduce_set_trials_is_trials(
 def test_preset_overrides_lists_what_differs() -> None:
     p = get_preset("paper")
     assert preset_overrides(p) == []
-    q = p.with_overrides(sensor={"image_radius": 0}, vlm={"persistent_rate": 0.1})
-    assert preset_overrides(q) == ["sensor.image_radius=0", "vlm.persistent_rate=0.1"]
+    q = p.with_overrides(sensor={"image_radius": 0}, vlm={"persistent_rate": 0.2})
+    assert preset_overrides(q) == ["sensor.image_radius=0", "vlm.persistent_rate=0.2"]

@@ -211,7 +211,11 @@ def _chebyshev(a: tuple[int, int], b: tuple[int, int]) -> int:
 
 @pytest.mark.parametrize(("radius", "image_radius"), TWO_RANGES)
 def test_no_requery_from_the_same_cell(radius: int, image_radius: int | None) -> None:
-    preset = PAPER.with_overrides(sensor={"radius": radius, "image_radius": image_radius})
+    # the camera's rule under the paper's query policy (a threshold policy may ask about a
+    # kept view at a later step, from elsewhere: `test_query_policies`)
+    preset = PAPER.with_overrides(
+        sensor={"radius": radius, "image_radius": image_radius}, search={"query_policy": "every"}
+    )
     reach = preset.sensor.imaging_radius
     res = run_episode(preset, "eig", {"alpha": 0.0, "beta": 1.0}, 4, record_trace=True)
     assert res.trace is not None
@@ -266,7 +270,7 @@ def test_every_interface_runs(interface: str) -> None:
 def test_requery_policy_follows_the_preset(radius: int, image_radius: int | None) -> None:
     preset = PAPER.with_overrides(
         sensor={"radius": radius, "image_radius": image_radius},
-        search={"requery_same_cell": True},
+        search={"requery_same_cell": True, "query_policy": "every"},
     )
     reach = preset.sensor.imaging_radius
     res = run_episode(preset, "eig", {"alpha": 0.0, "beta": 1.0}, 4, record_trace=True)

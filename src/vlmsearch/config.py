@@ -631,13 +631,14 @@ _LATE_SECTIONS: dict[str, Any] = {
     "planner": PlannerConfig(),
 }
 
-#: The fitted regime (docs/fit.md, `vlmsearch study fit`): three free parameters —
-#: p_detect 0.6, blur growing with the viewing distance (slope 0.6) and 5 % of object-
-#: attribute pairs persistently misread — fit to the paper's Random (20 %) and Coverage
-#: (72.7 %) convergence and its interface accuracy (0.89–0.93), on top of fixed choices:
-#: each object keeps its own appearance (jitter 1), a persistent misreading shows in 85 %
-#: of the views, independent lapses lowered to 0.5–3 %. Every EIG number is a prediction.
-_FITTED = {
+#: The first fit (docs/fit.md, `vlmsearch study fit --query-grid none`): three free
+#: parameters — p_detect 0.6, blur growing with the viewing distance (slope 0.6) and 5 % of
+#: object-attribute pairs persistently misread — fit to the paper's Random (20 %) and
+#: Coverage (72.7 %) convergence and its interface accuracy (0.89–0.93), on top of fixed
+#: choices: each object keeps its own appearance (jitter 1), a persistent misreading shows
+#: in 85 % of the views, independent lapses lowered to 0.5–3 %; every view queried. The
+#: `paper-v1` and `quick` presets.
+_FITTED_V1: dict[str, dict[str, Any]] = {
     "world": {"appearance_jitter": 1.0},
     "sensor": {"p_detect": 0.6},
     "blur": {"distance_slope": 0.6},
@@ -649,18 +650,34 @@ _FITTED = {
     },
 }
 
+#: The fitted regime (docs/fit.md, `vlmsearch study fit`, issue 30): the same fixed choices
+#: and three free parameters fit to the same baseline numbers, now with the query policy as
+#: a fourth parameter fit to the paper's Spatial-EIG queries per trial (16.2) only — p_detect
+#: 0.6, distance slope 0.6, 10 % of object-attribute pairs persistently misread, and
+#: `decisive:tau=0.0001` (ask when one more answer is expected to raise max π by >= 1e-4;
+#: the first look at every object is asked). Every other EIG number is a prediction.
+_FITTED: dict[str, dict[str, Any]] = {
+    **_FITTED_V1,
+    "vlm": {**_FITTED_V1["vlm"], "persistent_rate": 0.1},
+    "search": {"query_policy": "decisive:tau=0.0001"},
+}
+
 PRESETS: dict[str, Preset] = {
     "paper": Preset(name="paper").with_overrides(**_FITTED),
+    #: The `paper` preset before the query policy joined the fit (issue 30): the first fit,
+    #: every view queried. The pages measured before the refit rerun with it.
+    "paper-v1": Preset(name="paper-v1").with_overrides(**_FITTED_V1),
     #: The first version's `paper` setting (3x3 view for detection and camera, p_d 0.9,
     #: no distance blur, VLM errors drawn afresh per view): the study runs at a ceiling.
     "wide-view": Preset(name="wide-view"),
-    #: The fitted regime on a small grid, for smoke runs (`reproduce --quick`).
+    #: The first fit's regime on a small grid, for smoke runs and the test suite (its
+    #: recorded behaviour; every view queried).
     "quick": Preset(
         name="quick",
         world=WorldConfig(width=12, height=12, n_candidates=6),
         search=SearchConfig(horizon=4, t_max=200),
         trials=6,
-    ).with_overrides(**_FITTED),
+    ).with_overrides(**_FITTED_V1),
     #: The first version's `quick` setting.
     "quick-wide-view": Preset(
         name="quick-wide-view",

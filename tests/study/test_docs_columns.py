@@ -95,6 +95,12 @@ def test_sweep_columns(synthetic_trials: pd.DataFrame) -> None:
             "fit/fit.csv",
             ("sensor.p_detect", "blur.distance_slope", "vlm.persistent_rate"),
         ),
+        (
+            "studies/fit_columns.md",
+            "queries.csv",
+            "fit/queries.csv",
+            ("sensor.p_detect", "blur.distance_slope", "vlm.persistent_rate"),
+        ),
     ],
 )
 def test_columns_of_the_recorded_outputs(page: str, name: str, example: str, extra: tuple) -> None:

@@ -8,8 +8,8 @@ import pandas as pd
 import pytest
 
 from vlmsearch.config import apply_overrides, get_preset
-from vlmsearch.study.conditions import parse_conditions
 from vlmsearch.errors import ConfigError
+from vlmsearch.study.conditions import parse_conditions
 from vlmsearch.study.fit import (
     FIT_FIXED,
     FIT_GRID,
@@ -84,7 +84,7 @@ def test_run_fit_without_a_query_grid_runs_the_baselines_only(tmp_path: Path) ->
 
 
 def test_run_fit_refuses_a_query_grid_over_another_field(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="search.query_policy only"):
+    with pytest.raises(ConfigError, match=r"search\.query_policy only"):
         run_fit(tmp_path, base=get_preset("quick"), grid=["sensor.p_detect=0.9"],
                 query_grid="sensor.radius=0,1", trials=1, progress=False)  # fmt: skip
     with pytest.raises(ConfigError, match="decisive"):

@@ -116,10 +116,12 @@ def test_library_and_command_line_run_one_vlm(capsys: pytest.CaptureFixture[str]
     cli = _cli_json(["episode", "--preset", "paper", "--seed", "3", "--json"], capsys)
     for key in ("steps", "vlm_queries", "declared_id", "converged", "correct"):
         assert getattr(lib, key) == cli[key], key
-    # the CLI's (and the study's) numbers; 232 / 32 before the fixed-order numerics (issue 25)
-    assert (lib.steps, lib.vlm_queries) == (328, 38)
+    # the CLI's (and the study's) numbers: the refit `paper` preset (issue 30; seed 3 times
+    # out); 328 / 38 with the first fit (`paper-v1`), 232 / 32 before the fixed-order
+    # numerics (issue 25)
+    assert (lib.steps, lib.vlm_queries) == (400, 29)
     assert default_backend(p.vlm).model == build_backend(BackendSpec().for_preset(p)).model
-    assert default_backend(p.vlm).model == "embedded-pixel-v2+c30aaa8a"
+    assert default_backend(p.vlm).model == "embedded-pixel-v2+41805438"
 
 
 def test_library_and_command_line_run_one_vlm_for_a_team(

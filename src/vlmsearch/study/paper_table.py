@@ -27,9 +27,10 @@ from vlmsearch.study.stats import bca_mean_interval, wilson_interval
 
 __all__ = ["FIT_TARGETS", "PaperRow", "paper_rows", "paper_table_lines"]
 
-#: The §V-B numbers the fitted `paper` preset was fit to (docs/fit.md); all others are
-#: predictions.
-FIT_TARGETS = frozenset({"random converged", "coverage converged"})
+#: The §V-B numbers the fitted `paper` preset was fit to (docs/fit.md): the baselines'
+#: convergence (three free parameters) and Spatial-EIG's VLM queries (the query policy,
+#: issue 30); all others are predictions.
+FIT_TARGETS = frozenset({"random converged", "coverage converged", "Spatial-EIG (1,0) VLM queries"})
 
 _EIG = {
     "eig-1-0": "Spatial-EIG (1,0)",
