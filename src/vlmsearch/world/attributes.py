@@ -52,7 +52,8 @@ def _file_vocabulary(path: str, mtime: float) -> Vocabulary:
 
 
 def get_vocabulary(name: str) -> Vocabulary:
-    """A named vocabulary (`default`, `paper`, `paper4`, `paper5`) or a vocabulary file (.toml)."""
+    """A named vocabulary (`default`, `paper`, `paper4`, `paper5`, `3d`) or a vocabulary file
+    (.toml)."""
     if name in _VOCABULARIES:
         return _VOCABULARIES[name]
     if name.endswith(".toml"):

@@ -54,7 +54,7 @@ __all__ = [
 
 #: The built-in vocabulary files shipped in the package: the paper's three families, the
 #: default six-colour one, and the paper's plus size (``paper4``) and outline (``paper5``).
-BUILTIN_VOCABULARIES = ("default", "paper", "paper4", "paper5")
+BUILTIN_VOCABULARIES = ("default", "paper", "paper4", "paper5", "3d")
 #: What the renderer can draw, per attribute family (None: any value, colours need an sRGB).
 DRAWABLE: dict[str, tuple[str, ...] | None] = {
     "color": None,
