@@ -225,7 +225,11 @@ class Agent:
         cells = self.visibility.cells(position)  # the footprint, in line of sight on a map
         detected = det[cells[:, 0], cells[:, 1]]
         if np.any(detected < 0):
-            raise ValueError("the observation's detections do not cover the sensor footprint")
+            # the 3D world's views leave some footprint cells unobserved (the camera's own
+            # cell, cells below the frame): only the cells observed are fused; the grid's
+            # sensor always covers the whole footprint
+            seen = detected >= 0
+            cells, detected = cells[seen], detected[seen]
         views = tuple(obs["views"])
         occ = OccupancyObservation(
             position=position,

@@ -123,9 +123,9 @@ def _check(preset: Preset, *, world: bool) -> None:
 
     make_query_policy(preset.search.query_policy)
     if world:  # the map, the grid, the candidates and the description must make a world
-        from vlmsearch.world.simulator import World
+        from vlmsearch.world.simulator import make_world
 
-        World(preset, 0)
+        make_world(preset, 0).close()  # miniworld: the 3d extra and EGL must load here
 
 
 def effective_preset(

@@ -47,7 +47,7 @@ from vlmsearch.world.actions import Declare, decode_action
 from vlmsearch.world.attributes import get_vocabulary, parse_description
 from vlmsearch.world.grid import Cell
 from vlmsearch.world.layout import world_layout
-from vlmsearch.world.simulator import Task, World
+from vlmsearch.world.simulator import Task, World, make_world
 
 __all__: list[str] = []
 
@@ -139,7 +139,9 @@ class SearchEnv:
         if options:
             raise ConfigError(f"SearchEnv.reset takes no options, got {sorted(options)}")
         s = seed if seed is not None else self._default_seed
-        self._world = World(self.preset, 0 if s is None else s)
+        if self._world is not None:
+            self._world.close()
+        self._world = make_world(self.preset, 0 if s is None else s)
         self.position = self._world.task().start
         self.steps = 0
         self.target_seen = False
@@ -200,6 +202,8 @@ class SearchEnv:
         return render_map(world, self.position, self._trail, self.preset.sensor.radius)
 
     def close(self) -> None:
+        if self._world is not None:
+            self._world.close()
         self._world = None
 
     # -- what the agent is told and what evaluation may read -----------------------------------

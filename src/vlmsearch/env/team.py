@@ -35,7 +35,7 @@ from vlmsearch.env.core import ViewLog, observe_from
 from vlmsearch.errors import ConfigError
 from vlmsearch.world.actions import Declare, decode_action
 from vlmsearch.world.grid import Cell
-from vlmsearch.world.simulator import Task, World
+from vlmsearch.world.simulator import Task, World, make_world
 from vlmsearch.world.team import resolve_moves, team_starts
 
 __all__ = ["TeamSearchEnv", "robot_name"]
@@ -116,7 +116,9 @@ class TeamSearchEnv(_ParallelBase):  # type: ignore[misc,valid-type]
     ) -> tuple[dict[str, dict[str, Any]], dict[str, dict[str, Any]]]:
         """Build the seeded world, place the robots, sense from every start cell."""
         s = seed if seed is not None else self._default_seed
-        self._world = World(self.preset, 0 if s is None else s)
+        if self._world is not None:
+            self._world.close()
+        self._world = make_world(self.preset, 0 if s is None else s)
         self.positions = list(self.starts)
         self.agents = list(self.possible_agents)
         self.steps = 0
@@ -168,6 +170,8 @@ class TeamSearchEnv(_ParallelBase):  # type: ignore[misc,valid-type]
         )
 
     def close(self) -> None:
+        if self._world is not None:
+            self._world.close()
         self._world = None
 
     def look_from(self, robot: int, cell: Cell) -> dict[str, Any]:

@@ -118,9 +118,18 @@ def _start(
         observation_model=model,
         perception=perception,
         rng=env.world.planner_rng(),
-        blur=preset.blur,
+        blur=planner_blur(preset),
     )
     return env, obs, team, iface, model
+
+
+def planner_blur(preset: Preset) -> Any:
+    """The blur model the agent plans with: the preset's, but with no distance blur in the
+    3D world (``world.engine=miniworld``: its crops are not blurred with distance, so a
+    planner predicting ``blur.distance_slope`` there would model a camera that is not)."""
+    if preset.world.engine == "miniworld" and preset.blur.distance_slope > 0.0:
+        return replace(preset.blur, distance_slope=0.0)
+    return preset.blur
 
 
 def _planner(

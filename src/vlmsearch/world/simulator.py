@@ -31,7 +31,7 @@ from vlmsearch.world.sensor import OccupancyObservation, sense
 from vlmsearch.world.visibility import Visibility, visibility
 from vlmsearch.world.vocabulary import Vocabulary
 
-__all__ = ["STREAMS", "Task", "World"]
+__all__ = ["STREAMS", "Task", "World", "make_world"]
 
 #: Spawn-key index of each random stream of an episode.
 STREAMS = {"scenario": 0, "sensor": 1, "camera": 2, "vlm": 3, "planner": 4}
@@ -143,6 +143,9 @@ class World:
         cand = self._by_cell.get((int(cell[0]), int(cell[1])))
         return None if cand is None else cand.id
 
+    def close(self) -> None:
+        """Free what the world holds (the grid world holds nothing; the 3D world its scene)."""
+
     def move(self, position: Cell, move: Cell) -> Cell:
         dx, dy = int(move[0]), int(move[1])
         if max(abs(dx), abs(dy)) > 1:
@@ -155,3 +158,13 @@ class World:
             what = "into a wall" if not self.floor_plan.is_free(nxt) else "between two walls"
             raise ConfigError(f"illegal move {move!r} from {position}: {what}")
         return nxt
+
+
+def make_world(preset: Preset, seed: int) -> World:
+    """The world of `preset`'s ``world.engine``: `World` for the grid, `world3d.World3D`
+    (first-person MiniWorld senses, the ``3d`` extra) for ``miniworld``."""
+    if preset.world.engine == "miniworld":
+        from vlmsearch.world3d.world import World3D
+
+        return World3D(preset, seed)
+    return World(preset, seed)
