@@ -17,11 +17,13 @@ from vlmsearch.agent import Agent
 from vlmsearch.belief.observation_model import SemanticObservationModel
 from vlmsearch.env.team import TeamSearchEnv, robot_name
 from vlmsearch.records import (
+    FirstPersonRecord,
     PosteriorRecord,
     QueryRecord,
     RobotRecord,
     StepRecord,
     encode_occupancy,
+    encode_png,
 )
 from vlmsearch.team.agent import TeamAgent
 from vlmsearch.util import image_digest
@@ -36,6 +38,23 @@ TRACE_DIGEST_DIGITS = 16
 
 def _rounded(dists: Mapping[str, Any], digits: int = 4) -> dict[str, tuple[float, ...]]:
     return {k: tuple(round(float(x), digits) for x in v) for k, v in dists.items()}
+
+
+def first_person(world: Any, position: Cell) -> FirstPersonRecord | None:
+    """The panorama and boxes the 3D world sensed at `position` this step (robot 0's), or
+    None for a grid world."""
+    frames = getattr(world, "frames", None)
+    if frames is None or position not in frames:
+        return None
+    frame = frames[position]
+    rgb = frame.panorama.rgb  # (V, H, W, 3)
+    v, h, w = rgb.shape[:3]
+    boxes = tuple(
+        (int(d.view), tuple(float(x) for x in d.box), (int(c[0]), int(c[1])), d.entity is not None)
+        for d, c in zip(frame.detections, frame.cells, strict=True)
+    )
+    strip = np.concatenate(list(rgb), axis=1)  # the views side by side, view 0 on the left
+    return FirstPersonRecord(v, w, h, encode_png(strip), boxes)  # type: ignore[arg-type]
 
 
 class Recorder:
@@ -138,6 +157,7 @@ class Recorder:
             score=None if plan is None else plan.info.get("score"),
             plan_ms=team.plan_ms[-1] if planned else None,
             robots=None if lone else tuple(robots),
+            first_person=first_person(env.world, first.position),
         )
         self.steps.append(rec)
         waiting = {(k.cell, k.position) for b in team.brains for k in b.kept_views}

@@ -22,6 +22,11 @@ episode on a map (``world.map``): its free cells, resolution, origin and digest,
 draws the walls without the map file. The open grid writes no ``map`` (its bytes unchanged);
 a trace without one is an open-grid episode, and its grid is the preset's.
 
+Within versions 2 and 3, each step of a 3D episode (``world.engine=miniworld``) carries
+``first_person`` (`FirstPersonRecord`): the panorama the robot took there as one PNG (the V
+views side by side) and the detector's boxes, so a replay shows what the robot saw and
+recrops the VLM's images without the 3D engine. Grid steps write no ``first_person``.
+
 Every version loads; fields a version lacks are None (a missing query distance is 0).
 `TRACE_VERSION` is the newest, what a team trace is written as.
 """
@@ -62,6 +67,7 @@ __all__ = [
     "TRACE_FORMAT",
     "TRACE_SUFFIXES",
     "TRACE_VERSION",
+    "FirstPersonRecord",
     "PosteriorRecord",
     "QueryRecord",
     "RobotRecord",
@@ -72,6 +78,7 @@ __all__ = [
     "decode_map",
     "decode_occupancy",
     "encode_occupancy",
+    "encode_png",
     "map_entry",
     "read_trace",
 ]
@@ -241,6 +248,104 @@ class RobotRecord:
         )
 
 
+#: Largest panorama a trace may carry (views x width, height, in pixels).
+MAX_PANORAMA_PIXELS = 12 * 1280 * 1280
+
+
+def encode_png(rgb: np.ndarray) -> str:
+    """An (H, W, 3) uint8 image as base64 PNG text (lossless: a crop of the decoded image
+    is the crop of the original, pixel for pixel)."""
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8)).save(buf, format="PNG")
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+@dataclass(frozen=True)
+class FirstPersonRecord:
+    """A 3D step's panorama (the module doc): `png` the base64 PNG of the `views` views of
+    `width` x `height` side by side, `boxes` the detector's boxes that step, each
+    ``(view, (x0, y0, x1, y1), cell, is_object)``: pixels of its view, the cell it was
+    placed in, and whether a real object made it (False: a false alarm; evaluation side,
+    as the trace's scenario is)."""
+
+    views: int
+    width: int
+    height: int
+    png: str
+    boxes: tuple[tuple[int, tuple[float, float, float, float], Cell, bool], ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "views": self.views,
+            "width": self.width,
+            "height": self.height,
+            "png": self.png,
+            "boxes": [
+                {"view": v, "box": list(b), "cell": [c[0], c[1]], "object": o}
+                for v, b, c, o in self.boxes
+            ],
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, shape: tuple[int, int]) -> FirstPersonRecord:
+        if not isinstance(d, dict):
+            raise TraceError("first_person is malformed")
+        views, width, height = (
+            _int(d.get(k), f"first_person {k}") for k in ("views", "width", "height")
+        )
+        if not (1 <= views <= 12 and 1 <= width <= 1280 and 1 <= height <= 1280):
+            raise TraceError(f"first_person panorama {views} x {width} x {height} is out of range")
+        png = d.get("png")
+        if not isinstance(png, str):
+            raise TraceError("first_person png is not text")
+        try:
+            base64.b64decode(png, validate=True)
+        except ValueError:
+            raise TraceError("first_person png is not base64") from None
+        boxes = d.get("boxes")
+        if not isinstance(boxes, list):
+            raise TraceError("first_person boxes are malformed")
+        out = []
+        for b in boxes:
+            if not isinstance(b, dict) or not isinstance(b.get("box"), list) or len(b["box"]) != 4:
+                raise TraceError("a first_person box is malformed")
+            view = _int(b.get("view"), "a first_person box's view")
+            if not 0 <= view < views:
+                raise TraceError(f"a first_person box's view {view} is not in [0, {views})")
+            x0, y0, x1, y1 = (_num(v, "a first_person box edge") for v in b["box"])
+            if not (0 <= x0 < x1 <= width and 0 <= y0 < y1 <= height):
+                raise TraceError("a first_person box is not inside its view")
+            is_object = b.get("object")
+            if not isinstance(is_object, bool):
+                raise TraceError("a first_person box's object flag is not a boolean")
+            cell = _cell(b.get("cell"), shape, "a first_person box's cell")
+            out.append((view, (x0, y0, x1, y1), cell, is_object))
+        return cls(views, width, height, png, tuple(out))
+
+    def rgb(self) -> np.ndarray:
+        """The decoded (V, H, W, 3) uint8 panorama; `TraceError` when the PNG is not one of
+        the declared size."""
+        import io
+
+        from PIL import Image
+
+        if self.views * self.width * self.height > MAX_PANORAMA_PIXELS:
+            raise TraceError("first_person panorama is too large")
+        try:
+            with Image.open(io.BytesIO(base64.b64decode(self.png))) as img:
+                if img.size != (self.views * self.width, self.height) or img.mode != "RGB":
+                    raise TraceError("first_person png is not the declared panorama")
+                strip = np.asarray(img, dtype=np.uint8)
+        except (OSError, ValueError, Image.DecompressionBombError):
+            raise TraceError("first_person png does not decode") from None
+        v, h, w = self.views, self.height, self.width
+        return np.ascontiguousarray(strip.reshape(h, v, w, 3).transpose(1, 0, 2, 3))
+
+
 @dataclass(frozen=True)
 class StepRecord:
     """The state after `step` moves, and the plan chosen from there (None on the last)."""
@@ -262,26 +367,33 @@ class StepRecord:
     plan_ms: float | None = None
     #: Every robot of a team (version 3; None: one robot).
     robots: tuple[RobotRecord, ...] | None = None
+    #: The 3D world's panorama and boxes at this step (None: a grid episode, not written).
+    first_person: FirstPersonRecord | None = None
 
     def to_dict(self) -> dict[str, Any]:
         robots = None if self.robots is None else [r.to_dict() for r in self.robots]
-        return {
-            "step": self.step,
-            "position": [self.position[0], self.position[1]],
-            "detections": [[x, y] for x, y in self.detections],
-            "object_cells": [[x, y] for x, y in self.object_cells],
-            "queries": [q.to_dict() for q in self.queries],
-            "occupancy": self.occupancy,
-            "H_sp": self.H_sp,
-            "H_sem": self.H_sem,
-            "posterior": self.posterior.to_dict(),
-            "path": None if self.path is None else [[x, y] for x, y in self.path],
-            "move": None if self.move is None else [self.move[0], self.move[1]],
-            "I_sp": self.I_sp,
-            "I_sem": self.I_sem,
-            "score": self.score,
-            "plan_ms": self.plan_ms,
-        } | ({} if robots is None else {"robots": robots})
+        fp = None if self.first_person is None else {"first_person": self.first_person.to_dict()}
+        return (
+            {
+                "step": self.step,
+                "position": [self.position[0], self.position[1]],
+                "detections": [[x, y] for x, y in self.detections],
+                "object_cells": [[x, y] for x, y in self.object_cells],
+                "queries": [q.to_dict() for q in self.queries],
+                "occupancy": self.occupancy,
+                "H_sp": self.H_sp,
+                "H_sem": self.H_sem,
+                "posterior": self.posterior.to_dict(),
+                "path": None if self.path is None else [[x, y] for x, y in self.path],
+                "move": None if self.move is None else [self.move[0], self.move[1]],
+                "I_sp": self.I_sp,
+                "I_sem": self.I_sem,
+                "score": self.score,
+                "plan_ms": self.plan_ms,
+            }
+            | ({} if robots is None else {"robots": robots})
+            | (fp or {})
+        )
 
     @classmethod
     def from_dict(cls, d: Any, shape: tuple[int, int], t: int | None = None) -> StepRecord:
@@ -324,6 +436,9 @@ class StepRecord:
             robots=None
             if robots is None
             else tuple(RobotRecord.from_dict(r, shape) for r in robots),
+            first_person=None
+            if d.get("first_person") is None
+            else FirstPersonRecord.from_dict(d["first_person"], shape),
         )
 
 

@@ -7,7 +7,8 @@ latest VLM image and answer, the identity posterior with η, the chosen path's
 convergence marked. On a map (the trace header's ``map``) the walls are drawn dark
 (`WALL_COLOUR`, the HTML viewer's) and the cells in line of sight are shaded inside the
 dashed sensor reach, y up as in the map's image; on the open grid the frames are those of
-before. Long episodes are thinned to at most `max_frames` frames
+before. A 3D episode (steps with ``first_person``) shows the robot's panorama with the
+detector's boxes above a smaller map. Long episodes are thinned to at most `max_frames` frames
 (`frame_steps`); the last frame is always included and held for two seconds.
 """
 
@@ -132,8 +133,36 @@ class _Painter:
         )
         self.t_status = animated(fig.text(0.01, 0.925, "", fontsize=9, va="top"))
 
+        # -- a 3D episode's panorama above the map (the grid's frames are those of before) --
+        self.fp = [rec.first_person for rec in s]
+        self.pano = None
+        if any(fp is not None for fp in self.fp):
+            ax_pano = fig.add_axes((0.01, 0.70, 0.50, 0.19))
+            ax_pano.set_xticks([])
+            ax_pano.set_yticks([])
+            first = next(fp for fp in self.fp if fp is not None)
+            pw, ph = first.views * first.width, first.height
+            self.pano = animated(
+                ax_pano.imshow(np.zeros((ph, pw, 3), np.uint8), interpolation="nearest")
+            )
+            ax_pano.set_xlim(-0.5, pw - 0.5)
+            ax_pano.set_ylim(ph - 0.5, -0.5)
+            for k in range(1, first.views):
+                ax_pano.axvline(k * first.width - 0.5, color="white", lw=0.8, ls=":")
+            most = max(len(fp.boxes) for fp in self.fp if fp is not None)
+            self.pano_boxes = [
+                animated(
+                    ax_pano.add_patch(
+                        Rectangle((0, 0), 1, 1, fill=False, ec="#facc15", lw=1.5, visible=False)
+                    )
+                )
+                for _ in range(most)
+            ]
+            ax_pano.set_title("first-person panorama, detector boxes", fontsize=8, pad=2)
+        map_box = (0.01, 0.03, 0.50, 0.84) if self.pano is None else (0.01, 0.03, 0.50, 0.62)
+
         # -- map ------------------------------------------------------------------------------
-        ax = fig.add_axes((0.01, 0.03, 0.50, 0.84))
+        ax = fig.add_axes(map_box)
         self.ax_map = ax
         occ0 = replay.occupancy(0)
         plan = replay.floor_plan
@@ -329,6 +358,8 @@ class _Painter:
         )
         self._query_panel(t)
         self._plan_panel(rec, top)
+        if self.pano is not None:
+            self._panorama(t)
         self.cursor.set_xdata([t, t])
 
         canvas = self.canvas
@@ -336,6 +367,32 @@ class _Painter:
         for a in self.anim:
             (a.axes or self.fig).draw_artist(a)
         return np.ascontiguousarray(np.asarray(canvas.buffer_rgba())[..., :3])
+
+    def _panorama(self, t: int) -> None:
+        """Step t's panorama (the views side by side) and its detection boxes (3D only)."""
+        from vlmsearch.records import TraceError
+
+        fp = self.fp[t]
+        rgb = None
+        if fp is not None:
+            try:
+                rgb = fp.rgb()
+            except TraceError:
+                rgb = None
+        assert self.pano is not None
+        if rgb is None or fp is None:
+            self.pano.set_data(np.full(self.pano.get_array().shape, 235, np.uint8))
+            boxes: tuple[Any, ...] = ()
+        else:
+            self.pano.set_data(np.concatenate(list(rgb), axis=1))
+            boxes = fp.boxes
+        for i, patch in enumerate(self.pano_boxes):
+            patch.set_visible(i < len(boxes))
+            if i < len(boxes) and fp is not None:
+                view, (x0, y0, x1, y1), _, _ = boxes[i]
+                patch.set_xy((view * fp.width + x0 - 0.5, y0 - 0.5))
+                patch.set_width(x1 - x0)
+                patch.set_height(y1 - y0)
 
     def _bar(self, i: int, value: float | None, is_top: bool) -> None:
         bar, txt = self.bars[i], self.bar_txt[i]

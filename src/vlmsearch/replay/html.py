@@ -161,6 +161,41 @@ def fill_template(template: str, fills: dict[str, str]) -> str:
     return re.sub(pattern, lambda m: fills[m.group(0)], template)
 
 
+#: The 3D episode's first-person card: the step's panorama with the detector's boxes.
+PANORAMA_CARD = """
+    <div class="card wide" id="panoramaCard">
+      <h2>First-person panorama: what the robot's camera saw, with the detector's boxes</h2>
+      <div id="panorama"></div>
+    </div>"""
+
+#: Its script: an SVG of the panorama PNG (base64 checked by `records.FirstPersonRecord`)
+#: and one rectangle per box; with ground truth shown, false alarms are drawn red.
+PANORAMA_SCRIPT = """
+  function panoramaNodes(t) {
+    const fp = S[t].first_person;
+    if (!fp) return h("div", {class: "note"}, "no panorama at this step");
+    const PW = fp.width * fp.views, PH = fp.height;
+    const truth = document.body.classList.contains("truth");
+    const kids = [sv("image", {href: "data:image/png;base64," + fp.png, x: 0, y: 0,
+                               width: PW, height: PH, preserveAspectRatio: "none"})];
+    for (let k = 1; k < fp.views; k++)
+      kids.push(sv("line", {x1: k * fp.width, x2: k * fp.width, y1: 0, y2: PH,
+                            stroke: "white", "stroke-width": 1, "stroke-dasharray": "3 3"}));
+    for (const b of fp.boxes) {
+      const [x0, y0, x1, y1] = b.box, fa = truth && !b.object;
+      kids.push(sv("rect", {x: b.view * fp.width + x0, y: y0, width: x1 - x0, height: y1 - y0,
+                            fill: "none", stroke: fa ? "#dc2626" : "#facc15", "stroke-width": 1.5,
+                            "stroke-dasharray": fa ? "4 2" : null},
+                   sv("title", {}, "view " + b.view + ", cell " + cellTxt(b.cell))));
+    }
+    const svg = sv("svg", {viewBox: "0 0 " + PW + " " + PH, width: "100%",
+                           "data-boxes": fp.boxes.length}, kids);
+    return [svg, h("div", {class: "note"}, fp.views + " views of " + (360 / fp.views) +
+      "°, view 0 facing +x, counter-clockwise; " + fp.boxes.length + " detection box(es)" +
+      (truth ? " (red dashed: false alarms)" : ""))];
+  }"""
+
+
 def render_html(replay: Replay, *, images: bool = True, rendered: QueryImages | None = None) -> str:
     """The viewer page for `replay` as a string.
 
@@ -173,10 +208,15 @@ def render_html(replay: Replay, *, images: bool = True, rendered: QueryImages | 
     template = resources.files("vlmsearch.replay").joinpath("viewer.html").read_text("utf-8")
     meta = data["meta"]
     title = f"vlmsearch replay — {meta['preset']} seed {meta['seed']}, {meta['planner']}"
+    three_d = any(rec.first_person is not None for rec in replay.steps)
     fills = {
         "__REPLAY_TITLE__": html.escape(title),
         "__REPLAY_DATA__": script_json(data),
         "__REPLAY_TRUTH__": script_json(truth),
+        # a 3D episode's panorama card; the grid's page is the page of before, byte for byte
+        "__REPLAY_3D_CARD__": PANORAMA_CARD if three_d else "",
+        "__REPLAY_3D_SCRIPT__": PANORAMA_SCRIPT if three_d else "",
+        "__REPLAY_3D_SHOW__": '\n    put("panorama", panoramaNodes(cur));' if three_d else "",
     }
     return fill_template(template, fills)
 

@@ -7,6 +7,13 @@ replay rebuilds the world from the header's preset and seed and renders each que
 digest the trace recorded (`util.image_digest`, 16 digits, version 2) — or, for version-1 traces,
 against the recorded blur draw — and left out, with a note, when it does not match (e.g.
 the rendering code changed since the trace was written).
+
+A 3D episode (``world.engine=miniworld``) is not re-rendered: its images are crops of the
+robot's panoramas, which depend on the path. Its steps carry the panoramas and boxes
+(`records.FirstPersonRecord`), and each query's image is the crop (`world3d.crops.crop`)
+of a box of its object's cell in the panorama of its step or of an earlier one (a view the
+agent kept and asked about later), the one whose digest matches the recorded one. No 3D
+engine is needed.
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ from __future__ import annotations
 import base64
 import io
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -48,6 +56,8 @@ def query_images(replay: Replay) -> QueryImages:
     out = QueryImages(n_queries=len(wanted))
     if not wanted:
         return out
+    if replay.preset.get("world", {}).get("engine", "grid") == "miniworld":
+        return _recropped(replay, wanted, out)
     try:
         world = World(Preset.from_dict(replay.preset), replay.header.seed)
     except (VlmsearchError, KeyError, TypeError, ValueError) as exc:
@@ -73,6 +83,51 @@ def query_images(replay: Replay) -> QueryImages:
         out.note = (
             f"{mismatched} of {len(wanted)} query images could not be reproduced "
             "(rendering changed since the trace was written)"
+        )
+    return out
+
+
+def _recropped(replay: Replay, wanted: list[tuple[int, int, Any]], out: QueryImages) -> QueryImages:
+    """The 3D episode's query images, recropped from the trace's panoramas (module doc)."""
+    from vlmsearch.episode import TRACE_DIGEST_DIGITS
+    from vlmsearch.records import TraceError
+    from vlmsearch.util import image_digest
+    from vlmsearch.world3d.crops import crop
+
+    side = int(replay.preset.get("world", {}).get("image_size", 64))
+    frames: dict[int, np.ndarray | None] = {}
+
+    def frame(s: int) -> np.ndarray | None:
+        if s not in frames:
+            fp = replay.steps[s].first_person
+            try:
+                frames[s] = None if fp is None else fp.rgb()
+            except TraceError:
+                frames[s] = None
+        return frames[s]
+
+    missing = 0
+    for t, k, q in wanted:
+        found = None
+        for s in range(t, -1, -1):
+            fp = replay.steps[s].first_person
+            boxes = [] if fp is None else [b for b in fp.boxes if b[3] and b[2] == q.cell]
+            rgb = frame(s) if boxes else None
+            for view, box, _, _ in boxes if rgb is not None else []:
+                image = crop(rgb[view], box, size=side)  # type: ignore[index]
+                if q.image_sha256 and image_digest(image, TRACE_DIGEST_DIGITS) == q.image_sha256:
+                    found = image
+                    break
+            if found is not None:
+                break
+        if found is None:
+            missing += 1
+        else:
+            out.images[(t, k)] = found
+    if missing:
+        out.note = (
+            f"{missing} of {len(wanted)} query images could not be recropped from the "
+            "trace's panoramas"
         )
     return out
 

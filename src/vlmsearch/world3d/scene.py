@@ -19,6 +19,8 @@ the only randomness; MiniWorld's own domain randomisation is off (`world3d._engi
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -305,14 +307,17 @@ def build_scene(
         specs.append(engine.EntitySpec(kind.mesh, rgb, height, x, z, float(yaw), width=height))
         volumes.append(_volume(engine, kind, config.object_scale * s, x, z, float(yaw)))
     try:
-        world = engine.World(
-            size=(w * s, h * s),
-            wall_height=config.wall_height,
-            textures=(config.floor_texture, config.wall_texture, config.ceiling_texture),
-            ceiling=config.ceiling,
-            walls=walls,
-            entities=specs,
-        )
+        # MiniWorld prints a note when the GL driver has fewer multisamples than it asks
+        # for (llvmpipe: 4 of 8); it would end up in every CLI run's output
+        with contextlib.redirect_stdout(io.StringIO()):
+            world = engine.World(
+                size=(w * s, h * s),
+                wall_height=config.wall_height,
+                textures=(config.floor_texture, config.wall_texture, config.ceiling_texture),
+                ceiling=config.ceiling,
+                walls=walls,
+                entities=specs,
+            )
     except Exception as exc:  # a missing font library fails here, at pyglet's text label
         err = engine_error(exc)
         if err is None:
