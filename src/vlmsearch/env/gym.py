@@ -15,6 +15,12 @@ Needs the optional extra ``gym`` (``pip install 'vlmsearch[gym]'``). Spaces:
 
 ``gymnasium.make("vlmsearch/TargetSearch-v0", preset="quick")`` after ``import
 vlmsearch.env``, or ``gymnasium.make("vlmsearch.env:vlmsearch/TargetSearch-v0")``.
+
+``vlmsearch/TargetSearch3D-v0`` (`TargetSearch3DEnv`, the ``3d`` extra too) is the same
+task in the 3D world (``world.engine=miniworld``, vocabulary ``3d`` unless told): its
+observation adds ``panorama=Box(uint8, (V, h, w, 3))``, the robot's first-person views of
+this step (`engine3d.views` × `engine3d.frame_height` × `engine3d.frame_width`; after a
+declaration, the last one again), and its views' images are crops of that panorama.
 """
 
 from __future__ import annotations
@@ -30,9 +36,18 @@ from vlmsearch.env.core import SearchEnv
 from vlmsearch.world.actions import MOVES
 from vlmsearch.world.layout import world_layout
 
-__all__ = ["ENV_ID", "TargetSearchEnv", "free_map", "register_envs", "search_spaces"]
+__all__ = [
+    "ENV_ID",
+    "ENV_ID_3D",
+    "TargetSearch3DEnv",
+    "TargetSearchEnv",
+    "free_map",
+    "register_envs",
+    "search_spaces",
+]
 
 ENV_ID = "vlmsearch/TargetSearch-v0"
+ENV_ID_3D = "vlmsearch/TargetSearch3D-v0"
 
 
 def search_spaces(preset: Preset) -> tuple[spaces.Dict, spaces.Discrete]:
@@ -113,11 +128,51 @@ class TargetSearchEnv(gymnasium.Env):  # type: ignore[misc]
         self.core.close()
 
 
+class TargetSearch3DEnv(TargetSearchEnv):
+    """`TargetSearchEnv` in the 3D world, with the panorama as an image observation (module
+    doc). `preset` is taken with ``world.engine=miniworld``; `vocabulary` defaults to
+    ``3d`` (the paper's shapes and patterns are not drawn in 3D)."""
+
+    def __init__(
+        self,
+        preset: Preset | str = "quick",
+        render_mode: str | None = None,
+        description: str | None = None,
+        vocabulary: str | None = "3d",
+    ) -> None:
+        from vlmsearch.config import get_preset
+
+        base = get_preset(preset) if isinstance(preset, str) else preset
+        super().__init__(
+            base.with_overrides(world={"engine": "miniworld"}),
+            render_mode=render_mode,
+            description=description,
+            vocabulary=vocabulary,
+        )
+        e = self.core.preset.engine3d
+        self._pano_shape = (e.views, e.frame_height, e.frame_width, 3)
+        self.observation_space = spaces.Dict(
+            {
+                **self.observation_space.spaces,
+                "panorama": spaces.Box(0, 255, shape=self._pano_shape, dtype=np.uint8),
+            }
+        )
+        self._pano = np.zeros(self._pano_shape, dtype=np.uint8)
+
+    def _with_map(self, obs: dict[str, Any]) -> dict[str, Any]:
+        frame = getattr(self.core.world, "frame", None)  # the last sensed (a Declare senses not)
+        if frame is not None:
+            self._pano = np.ascontiguousarray(frame.panorama.rgb)
+        return {**super()._with_map(obs), "panorama": self._pano.copy()}
+
+
 def register_envs() -> None:
-    """Register ``vlmsearch/TargetSearch-v0`` (and the team's ``vlmsearch/TeamSearch-v0``)
-    with Gymnasium (idempotent)."""
+    """Register ``vlmsearch/TargetSearch-v0``, ``vlmsearch/TargetSearch3D-v0`` (and the
+    team's ``vlmsearch/TeamSearch-v0``) with Gymnasium (idempotent)."""
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(id=ENV_ID, entry_point="vlmsearch.env.gym:TargetSearchEnv")
+    if ENV_ID_3D not in gymnasium.registry:
+        gymnasium.register(id=ENV_ID_3D, entry_point="vlmsearch.env.gym:TargetSearch3DEnv")
     team_id = "vlmsearch/TeamSearch-v0"
     if team_id not in gymnasium.registry:
         gymnasium.register(id=team_id, entry_point="vlmsearch.env.team_gym:TeamTargetSearchEnv")
