@@ -22,8 +22,8 @@ from vlmsearch.records import (
     QueryRecord,
     RobotRecord,
     StepRecord,
+    encode_image,
     encode_occupancy,
-    encode_png,
 )
 from vlmsearch.team.agent import TeamAgent
 from vlmsearch.util import image_digest
@@ -40,9 +40,11 @@ def _rounded(dists: Mapping[str, Any], digits: int = 4) -> dict[str, tuple[float
     return {k: tuple(round(float(x), digits) for x in v) for k, v in dists.items()}
 
 
-def first_person(world: Any, position: Cell) -> FirstPersonRecord | None:
-    """The panorama and boxes the 3D world sensed at `position` this step (robot 0's), or
-    None for a grid world."""
+def first_person(
+    world: Any, position: Cell, crops: list[tuple[Cell, np.ndarray]]
+) -> FirstPersonRecord | None:
+    """The panorama and boxes the 3D world sensed at `position` this step (robot 0's) and
+    the step's camera `crops` (every robot's), or None for a grid world."""
     frames = getattr(world, "frames", None)
     if frames is None or position not in frames:
         return None
@@ -54,7 +56,14 @@ def first_person(world: Any, position: Cell) -> FirstPersonRecord | None:
         for d, c in zip(frame.detections, frame.cells, strict=True)
     )
     strip = np.concatenate(list(rgb), axis=1)  # the views side by side, view 0 on the left
-    return FirstPersonRecord(v, w, h, encode_png(strip), boxes)  # type: ignore[arg-type]
+    return FirstPersonRecord(
+        v,
+        w,
+        h,
+        encode_image(strip, "JPEG"),
+        boxes,  # type: ignore[arg-type]
+        tuple((c, encode_image(img)) for c, img in crops),
+    )
 
 
 class Recorder:
@@ -107,6 +116,7 @@ class Recorder:
         lone = self.robots == 1
         robots: list[RobotRecord] = []
         queries: list[QueryRecord] = []
+        crops: list[tuple[Cell, np.ndarray]] = []
         for i in range(self.robots):
             o, brain = obs[robot_name(i)], team.brain_of(i)
             position = (int(o["position"][0]), int(o["position"][1]))
@@ -117,6 +127,7 @@ class Recorder:
             for v in o["views"]:
                 cell = (int(v["cell"][0]), int(v["cell"][1]))
                 views[(cell, position)] = (v, logs[cell])
+                crops.append((cell, np.asarray(v["image"])))
             queries += [
                 self._query(brain, a, *views[(a.cell, a.position)], None if lone else i)
                 for a in team.last_answers[i]
@@ -157,7 +168,7 @@ class Recorder:
             score=None if plan is None else plan.info.get("score"),
             plan_ms=team.plan_ms[-1] if planned else None,
             robots=None if lone else tuple(robots),
-            first_person=first_person(env.world, first.position),
+            first_person=first_person(env.world, first.position, crops),
         )
         self.steps.append(rec)
         waiting = {(k.cell, k.position) for b in team.brains for k in b.kept_views}

@@ -23,9 +23,10 @@ draws the walls without the map file. The open grid writes no ``map`` (its bytes
 a trace without one is an open-grid episode, and its grid is the preset's.
 
 Within versions 2 and 3, each step of a 3D episode (``world.engine=miniworld``) carries
-``first_person`` (`FirstPersonRecord`): the panorama the robot took there as one PNG (the V
-views side by side) and the detector's boxes, so a replay shows what the robot saw and
-recrops the VLM's images without the 3D engine. Grid steps write no ``first_person``.
+``first_person`` (`FirstPersonRecord`): the panorama the robot took there as one JPEG (the V
+views side by side), the detector's boxes and the camera's crops of that step (PNG), so a
+replay shows what the robot and the VLM saw without the 3D engine. Grid steps write no
+``first_person``.
 
 Every version loads; fields a version lacks are None (a missing query distance is 0).
 `TRACE_VERSION` is the newest, what a team trace is written as.
@@ -75,10 +76,11 @@ __all__ = [
     "Trace",
     "TraceError",
     "TraceHeader",
+    "decode_image",
     "decode_map",
     "decode_occupancy",
+    "encode_image",
     "encode_occupancy",
-    "encode_png",
     "map_entry",
     "read_trace",
 ]
@@ -252,42 +254,78 @@ class RobotRecord:
 MAX_PANORAMA_PIXELS = 12 * 1280 * 1280
 
 
-def encode_png(rgb: np.ndarray) -> str:
-    """An (H, W, 3) uint8 image as base64 PNG text (lossless: a crop of the decoded image
-    is the crop of the original, pixel for pixel)."""
+def encode_image(rgb: np.ndarray, fmt: str = "PNG") -> str:
+    """An (H, W, 3) uint8 image as base64 text: PNG (lossless: the VLM's crops, checked by
+    digest) or JPEG (quality 80: a panorama, shown only)."""
     import io
 
     from PIL import Image
 
     buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8)).save(buf, format="PNG")
+    img = Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8))
+    img.save(buf, format=fmt, **({"quality": 80} if fmt == "JPEG" else {}))
     return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def decode_image(text: str, size: tuple[int, int], what: str) -> np.ndarray:
+    """The (H, W, 3) uint8 image of base64 `text` (PNG or JPEG) of `size` = (W, H);
+    `TraceError` when it does not decode to an RGB image of that size."""
+    import io
+
+    from PIL import Image
+
+    if size[0] * size[1] > MAX_PANORAMA_PIXELS:
+        raise TraceError(f"{what} is too large")
+    try:
+        with Image.open(io.BytesIO(base64.b64decode(text))) as img:
+            if img.size != size or img.mode != "RGB" or img.format not in ("PNG", "JPEG"):
+                raise TraceError(f"{what} is not a {size[0]}x{size[1]} RGB PNG or JPEG")
+            return np.asarray(img, dtype=np.uint8)
+    except (OSError, ValueError, Image.DecompressionBombError):
+        raise TraceError(f"{what} does not decode") from None
+
+
+def _b64(x: Any, what: str) -> str:
+    if not isinstance(x, str):
+        raise TraceError(f"{what} is not text")
+    try:
+        base64.b64decode(x, validate=True)
+    except ValueError:
+        raise TraceError(f"{what} is not base64") from None
+    return x
+
+
+Box = tuple[float, float, float, float]
 
 
 @dataclass(frozen=True)
 class FirstPersonRecord:
-    """A 3D step's panorama (the module doc): `png` the base64 PNG of the `views` views of
-    `width` x `height` side by side, `boxes` the detector's boxes that step, each
-    ``(view, (x0, y0, x1, y1), cell, is_object)``: pixels of its view, the cell it was
-    placed in, and whether a real object made it (False: a false alarm; evaluation side,
-    as the trace's scenario is)."""
+    """A 3D step (the module doc): `jpeg` the base64 JPEG of robot 0's `views` views of
+    `width` x `height` side by side (for display), `boxes` the detector's boxes that step,
+    each ``(view, (x0, y0, x1, y1), cell, is_object)`` (pixels of its view, the cell it was
+    placed in, and whether a real object made it: False is a false alarm, evaluation side as
+    the trace's scenario is), and `crops` the camera's images of that step, each
+    ``(object cell, base64 PNG)``: the VLM's images, lossless, so a replay shows them
+    exactly (checked against each query's digest)."""
 
     views: int
     width: int
     height: int
-    png: str
-    boxes: tuple[tuple[int, tuple[float, float, float, float], Cell, bool], ...] = ()
+    jpeg: str
+    boxes: tuple[tuple[int, Box, Cell, bool], ...] = ()
+    crops: tuple[tuple[Cell, str], ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "views": self.views,
             "width": self.width,
             "height": self.height,
-            "png": self.png,
+            "jpeg": self.jpeg,
             "boxes": [
                 {"view": v, "box": list(b), "cell": [c[0], c[1]], "object": o}
                 for v, b, c, o in self.boxes
             ],
+            "crops": [{"cell": [c[0], c[1]], "png": png} for c, png in self.crops],
         }
 
     @classmethod
@@ -299,16 +337,10 @@ class FirstPersonRecord:
         )
         if not (1 <= views <= 12 and 1 <= width <= 1280 and 1 <= height <= 1280):
             raise TraceError(f"first_person panorama {views} x {width} x {height} is out of range")
-        png = d.get("png")
-        if not isinstance(png, str):
-            raise TraceError("first_person png is not text")
-        try:
-            base64.b64decode(png, validate=True)
-        except ValueError:
-            raise TraceError("first_person png is not base64") from None
-        boxes = d.get("boxes")
-        if not isinstance(boxes, list):
-            raise TraceError("first_person boxes are malformed")
+        jpeg = _b64(d.get("jpeg"), "first_person jpeg")
+        boxes, crops = d.get("boxes"), d.get("crops", [])
+        if not isinstance(boxes, list) or not isinstance(crops, list):
+            raise TraceError("first_person boxes or crops are malformed")
         out = []
         for b in boxes:
             if not isinstance(b, dict) or not isinstance(b.get("box"), list) or len(b["box"]) != 4:
@@ -324,25 +356,18 @@ class FirstPersonRecord:
                 raise TraceError("a first_person box's object flag is not a boolean")
             cell = _cell(b.get("cell"), shape, "a first_person box's cell")
             out.append((view, (x0, y0, x1, y1), cell, is_object))
-        return cls(views, width, height, png, tuple(out))
+        cr = []
+        for c in crops:
+            if not isinstance(c, dict):
+                raise TraceError("a first_person crop is malformed")
+            cell = _cell(c.get("cell"), shape, "a first_person crop's cell")
+            cr.append((cell, _b64(c.get("png"), "a first_person crop's png")))
+        return cls(views, width, height, jpeg, tuple(out), tuple(cr))
 
     def rgb(self) -> np.ndarray:
-        """The decoded (V, H, W, 3) uint8 panorama; `TraceError` when the PNG is not one of
-        the declared size."""
-        import io
-
-        from PIL import Image
-
-        if self.views * self.width * self.height > MAX_PANORAMA_PIXELS:
-            raise TraceError("first_person panorama is too large")
-        try:
-            with Image.open(io.BytesIO(base64.b64decode(self.png))) as img:
-                if img.size != (self.views * self.width, self.height) or img.mode != "RGB":
-                    raise TraceError("first_person png is not the declared panorama")
-                strip = np.asarray(img, dtype=np.uint8)
-        except (OSError, ValueError, Image.DecompressionBombError):
-            raise TraceError("first_person png does not decode") from None
+        """The decoded (V, H, W, 3) uint8 panorama (JPEG: for display, not exact)."""
         v, h, w = self.views, self.height, self.width
+        strip = decode_image(self.jpeg, (v * w, h), "first_person jpeg")
         return np.ascontiguousarray(strip.reshape(h, v, w, 3).transpose(1, 0, 2, 3))
 
 

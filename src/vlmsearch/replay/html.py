@@ -168,7 +168,7 @@ PANORAMA_CARD = """
       <div id="panorama"></div>
     </div>"""
 
-#: Its script: an SVG of the panorama PNG (base64 checked by `records.FirstPersonRecord`)
+#: Its script: an SVG of the panorama JPEG (base64 checked by `records.FirstPersonRecord`)
 #: and one rectangle per box; with ground truth shown, false alarms are drawn red.
 PANORAMA_SCRIPT = """
   function panoramaNodes(t) {
@@ -176,7 +176,7 @@ PANORAMA_SCRIPT = """
     if (!fp) return h("div", {class: "note"}, "no panorama at this step");
     const PW = fp.width * fp.views, PH = fp.height;
     const truth = document.body.classList.contains("truth");
-    const kids = [sv("image", {href: "data:image/png;base64," + fp.png, x: 0, y: 0,
+    const kids = [sv("image", {href: "data:image/jpeg;base64," + fp.jpeg, x: 0, y: 0,
                                width: PW, height: PH, preserveAspectRatio: "none"})];
     for (let k = 1; k < fp.views; k++)
       kids.push(sv("line", {x1: k * fp.width, x2: k * fp.width, y1: 0, y2: PH,

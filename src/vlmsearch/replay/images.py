@@ -9,11 +9,10 @@ against the recorded blur draw — and left out, with a note, when it does not m
 the rendering code changed since the trace was written).
 
 A 3D episode (``world.engine=miniworld``) is not re-rendered: its images are crops of the
-robot's panoramas, which depend on the path. Its steps carry the panoramas and boxes
-(`records.FirstPersonRecord`), and each query's image is the crop (`world3d.crops.crop`)
-of a box of its object's cell in the panorama of its step or of an earlier one (a view the
-agent kept and asked about later), the one whose digest matches the recorded one. No 3D
-engine is needed.
+robot's panoramas, which depend on the path. Its steps carry the camera's crops
+(`records.FirstPersonRecord`, PNG), and each query's image is the crop of its object's cell
+stored at its step or an earlier one (a view the agent kept and asked about later) whose
+digest matches the recorded one. No 3D engine is needed.
 """
 
 from __future__ import annotations
@@ -88,33 +87,24 @@ def query_images(replay: Replay) -> QueryImages:
 
 
 def _recropped(replay: Replay, wanted: list[tuple[int, int, Any]], out: QueryImages) -> QueryImages:
-    """The 3D episode's query images, recropped from the trace's panoramas (module doc)."""
+    """The 3D episode's query images, from the crops its steps stored (module doc)."""
     from vlmsearch.episode import TRACE_DIGEST_DIGITS
-    from vlmsearch.records import TraceError
+    from vlmsearch.records import TraceError, decode_image
     from vlmsearch.util import image_digest
-    from vlmsearch.world3d.crops import crop
 
     side = int(replay.preset.get("world", {}).get("image_size", 64))
-    frames: dict[int, np.ndarray | None] = {}
-
-    def frame(s: int) -> np.ndarray | None:
-        if s not in frames:
-            fp = replay.steps[s].first_person
-            try:
-                frames[s] = None if fp is None else fp.rgb()
-            except TraceError:
-                frames[s] = None
-        return frames[s]
-
     missing = 0
     for t, k, q in wanted:
         found = None
-        for s in range(t, -1, -1):
+        for s in range(t, -1, -1):  # a kept view is asked about after the step that took it
             fp = replay.steps[s].first_person
-            boxes = [] if fp is None else [b for b in fp.boxes if b[3] and b[2] == q.cell]
-            rgb = frame(s) if boxes else None
-            for view, box, _, _ in boxes if rgb is not None else []:
-                image = crop(rgb[view], box, size=side)  # type: ignore[index]
+            for cell, png in () if fp is None else fp.crops:
+                if cell != q.cell:
+                    continue
+                try:
+                    image = decode_image(png, (side, side), "a first_person crop")
+                except TraceError:
+                    continue
                 if q.image_sha256 and image_digest(image, TRACE_DIGEST_DIGITS) == q.image_sha256:
                     found = image
                     break
@@ -125,10 +115,7 @@ def _recropped(replay: Replay, wanted: list[tuple[int, int, Any]], out: QueryIma
         else:
             out.images[(t, k)] = found
     if missing:
-        out.note = (
-            f"{missing} of {len(wanted)} query images could not be recropped from the "
-            "trace's panoramas"
-        )
+        out.note = f"{missing} of {len(wanted)} query images are not among the trace's crops"
     return out
 
 
