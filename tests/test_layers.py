@@ -21,6 +21,7 @@ LAYERS: dict[str, int] = {
     "__init__": 10,
     "__main__": 9,
     "config": 0,
+    "config3d": 0,  # the 3D world's preset section, re-exported by config
     "errors": 0,
     "numerics": 0,
     "registry": 0,

@@ -16,6 +16,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from vlmsearch.config3d import Engine3DConfig
 from vlmsearch.errors import ConfigError
 from vlmsearch.registry import parse_spec
 
@@ -510,68 +511,6 @@ class TeamConfig:
 
 
 @dataclass(frozen=True)
-class Engine3DConfig:
-    """The 3D world's settings (``world.engine=miniworld``, docs/world3d.md); read by no
-    other engine. Ranges are checked here (one-line `ConfigError`), so ``--set`` fails
-    before any world is built.
-
-    cell_size_m:   metres per grid cell (0.25–5).
-    views:         views of the panorama around the robot, 360°/views each (3–12).
-    frame_width, frame_height: pixels of one view (16–1280).
-    cam_height_m:  camera height above the floor (0.05–5 m, below `wall_height_m`).
-    wall_height_m: the walls' height (0.5–10 m).
-    max_range_m:   how far a view observes cells (metres from the eye to a cell's centre);
-                   None: the reach of the sensor footprint, ``sensor.radius`` · √2 cells.
-                   The observed cells are also clipped to that footprint (the planner's
-                   sensor model), so a wider view needs a larger ``sensor.radius``.
-    detector_*:    `world3d.detector.DetectorConfig`'s fields (its module doc has the model).
-    """
-
-    cell_size_m: float = 1.0
-    views: int = 4
-    frame_width: int = 160
-    frame_height: int = 120
-    cam_height_m: float = 0.6
-    wall_height_m: float = 2.0
-    max_range_m: float | None = None
-    detector_min_share: float = 0.3
-    detector_p_max: float = 0.95
-    detector_half_distance_m: float = 6.0
-    detector_steepness: float = 3.0
-    detector_share_exponent: float = 1.0
-    detector_false_alarm_rate: float = 0.1
-    detector_box_noise: float = 0.05
-
-    def __post_init__(self) -> None:
-        check_finite(self.cell_size_m, "engine3d.cell_size_m", 0.25, 5.0)
-        check_int(self.views, "engine3d.views", 3, 12)
-        check_int(self.frame_width, "engine3d.frame_width", 16, 1280)
-        check_int(self.frame_height, "engine3d.frame_height", 16, 1280)
-        check_finite(self.wall_height_m, "engine3d.wall_height_m", 0.5, 10.0)
-        check_finite(self.cam_height_m, "engine3d.cam_height_m", 0.05, 5.0)
-        _check(
-            self.cam_height_m < self.wall_height_m,
-            f"engine3d.cam_height_m={self.cam_height_m:g} must be below "
-            f"engine3d.wall_height_m={self.wall_height_m:g} (it would see over the walls)",
-        )
-        if self.max_range_m is not None:
-            check_finite(self.max_range_m, "engine3d.max_range_m", 0.1, 1000.0)
-        check_finite(self.detector_min_share, "engine3d.detector_min_share", 0.0, 1.0)
-        check_finite(self.detector_p_max, "engine3d.detector_p_max", 0.0, 1.0)
-        check_finite(self.detector_half_distance_m, "engine3d.detector_half_distance_m", 1e-3, 1e3)
-        check_finite(self.detector_steepness, "engine3d.detector_steepness", 1e-3, 100.0)
-        check_finite(self.detector_share_exponent, "engine3d.detector_share_exponent", 0.0, 100.0)
-        check_finite(self.detector_false_alarm_rate, "engine3d.detector_false_alarm_rate", 0, 100)
-        check_finite(self.detector_box_noise, "engine3d.detector_box_noise", 0.0, 1.0)
-
-    def max_range(self, sensor_radius: int) -> float:
-        """`max_range_m`, or the footprint's reach ``sensor_radius`` · √2 cells (metres)."""
-        if self.max_range_m is not None:
-            return float(self.max_range_m)
-        return max(int(sensor_radius), 1) * math.sqrt(2.0) * self.cell_size_m + 1e-6
-
-
-@dataclass(frozen=True)
 class Preset:
     """A named, complete experiment setting."""
 
@@ -748,17 +687,7 @@ def get_preset(name: str) -> Preset:
 # -- overrides from the command line (`--set SECTION.FIELD=VALUE`) --------------------------
 
 #: Preset sections `--set` reaches; `trials` is a plain field.
-SECTIONS = (
-    "world",
-    "sensor",
-    "blur",
-    "search",
-    "vlm",
-    "team",
-    "backend",
-    "planner",
-    "engine3d",
-)
+SECTIONS = ("world", "sensor", "blur", "search", "vlm", "team", "backend", "planner", "engine3d")
 
 
 def override_keys(section: str | None = None) -> tuple[str, ...]:
