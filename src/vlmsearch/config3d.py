@@ -14,7 +14,11 @@ __all__ = ["Engine3DConfig"]
 
 
 def _int(value: Any, name: str, lo: int, hi: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not lo <= value <= hi:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, numbers.Integral)
+        or not lo <= int(value) <= hi
+    ):
         raise ConfigError(f"{name} must be an integer from {lo} to {hi}, got {value!r}")
 
 

@@ -151,9 +151,11 @@ class TargetSearch3DEnv(TargetSearchEnv):
         )
         e = self.core.preset.engine3d
         self._pano_shape = (e.views, e.frame_height, e.frame_width, 3)
+        base_space = self.observation_space
+        assert isinstance(base_space, spaces.Dict)
         self.observation_space = spaces.Dict(
             {
-                **self.observation_space.spaces,
+                **base_space.spaces,
                 "panorama": spaces.Box(0, 255, shape=self._pano_shape, dtype=np.uint8),
             }
         )

@@ -147,8 +147,8 @@ class _Painter:
             )
             ax_pano.set_xlim(-0.5, pw - 0.5)
             ax_pano.set_ylim(ph - 0.5, -0.5)
-            for k in range(1, first.views):
-                ax_pano.axvline(k * first.width - 0.5, color="white", lw=0.8, ls=":")
+            for seam in range(1, first.views):
+                ax_pano.axvline(seam * first.width - 0.5, color="white", lw=0.8, ls=":")
             most = max(len(fp.boxes) for fp in self.fp if fp is not None)
             self.pano_boxes = [
                 animated(
