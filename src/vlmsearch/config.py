@@ -33,7 +33,6 @@ __all__ = [
     "SEED_MAX",
     "BackendConfig",
     "BlurConfig",
-    "Engine3DConfig",
     "PlannerConfig",
     "Preset",
     "SearchConfig",

@@ -88,7 +88,7 @@ def test_a_missing_font_library_at_construction_is_translated(
         WallSpec=lambda *a: a,
         EntitySpec=lambda *a, **k: a,
         COLORS={"red": np.array([1.0, 0.0, 0.0])},
-        World=world,
+        SceneEnv=world,
     )
     monkeypatch.setattr(scene, "_engine_module", lambda: fake)
     with pytest.raises(Engine3DError, match="apt-get install libfreetype6"):

@@ -10,7 +10,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from vlmsearch.config import PRESETS, Engine3DConfig, Preset, apply_overrides, get_preset
+from vlmsearch.config import PRESETS, Preset, apply_overrides, get_preset
+from vlmsearch.config3d import Engine3DConfig
 from vlmsearch.errors import ConfigError, Engine3DError
 from vlmsearch.world.simulator import World, make_world
 from vlmsearch.world.visibility import visibility

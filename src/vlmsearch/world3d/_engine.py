@@ -29,7 +29,7 @@ from miniworld.opengl import FrameBuffer, Texture  # noqa: E402
 from miniworld.params import DEFAULT_PARAMS  # noqa: E402
 from pyglet import gl  # noqa: E402
 
-__all__ = ["COLORS", "EntitySpec", "WallSpec", "World", "mesh_bounds"]
+__all__ = ["COLORS", "EntitySpec", "SceneEnv", "WallSpec", "mesh_bounds"]
 
 #: MiniWorld's near and far planes, hard-coded in ``MiniWorldEnv.render_obs``.
 Z_NEAR, Z_FAR = 0.04, 100.0
@@ -169,7 +169,7 @@ class WallBlock(Entity):  # type: ignore[misc]
         gl.glEnd()
 
 
-class World(MiniWorldEnv):  # type: ignore[misc]
+class SceneEnv(MiniWorldEnv):  # type: ignore[misc]
     """One rectangular room with wall blocks and candidates, all placed explicitly.
 
     No randomness: the parameters are MiniWorld's defaults with every range collapsed

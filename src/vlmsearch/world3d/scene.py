@@ -14,7 +14,7 @@ the room's wall texture. The open grid is the bare room.
 **Candidates.** Each stands on its cell's centre, a (kind, colour) from `KINDS` × `COLOURS`,
 drawn flat in that colour (a box, or a shipped mesh with its texture off), sized as a
 fraction of the cell, turned by a yaw drawn from the explicit `np.random.Generator` —
-the only randomness; MiniWorld's own domain randomisation is off (`world3d._engine.World`).
+the only randomness; MiniWorld's own domain randomisation is off (`world3d._engine.SceneEnv`).
 """
 
 from __future__ import annotations
@@ -310,7 +310,7 @@ def build_scene(
         # MiniWorld prints a note when the GL driver has fewer multisamples than it asks
         # for (llvmpipe: 4 of 8); it would end up in every CLI run's output
         with contextlib.redirect_stdout(io.StringIO()):
-            world = engine.World(
+            world = engine.SceneEnv(
                 size=(w * s, h * s),
                 wall_height=config.wall_height,
                 textures=(config.floor_texture, config.wall_texture, config.ceiling_texture),
