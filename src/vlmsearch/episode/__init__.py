@@ -164,7 +164,8 @@ def check_episode(
     if preset.team.robots != 1:
         preset = replace(preset, team=replace(preset.team, robots=1, starts=None))
     name, params = _planner(preset, planner_name, planner_params)
-    _start(preset, name, params, seed, None, interface, observation_model, None)
+    env = _start(preset, name, params, seed, None, interface, observation_model, None)[0]
+    env.close()  # a 3D world holds a GL context
 
 
 def run_episode(
@@ -206,7 +207,9 @@ def run_episode(
     )
     recorder = Recorder(model, env.n_robots) if record_trace else None
     drive_episode(env, obs, team, recorder)
-    return _result(env, team, preset, planner_name, params, iface.name, model, seed, recorder)
+    result = _result(env, team, preset, planner_name, params, iface.name, model, seed, recorder)
+    env.close()  # a 3D world frees its scene (the grid's holds nothing)
+    return result
 
 
 def start_episode(
