@@ -296,3 +296,59 @@ def test_a_missing_engine_is_one_line_exit_2(
     code, lines = _cli(argv, capsys)
     assert code == 2 and len(lines) == 1 and "libegl1" in lines[0], lines
     assert list(tmp_path.iterdir()) == []
+
+
+def _first_person(**changes: Any) -> dict[str, Any]:
+    from vlmsearch.records import encode_image
+
+    strip = np.zeros((6, 16, 3), np.uint8)
+    strip[:, 8:] = 200
+    d = {
+        "views": 2,
+        "width": 8,
+        "height": 6,
+        "jpeg": encode_image(strip, "JPEG"),
+        "boxes": [{"view": 1, "box": [1.0, 1.0, 4.5, 5.0], "cell": [2, 3], "object": True}],
+        "crops": [{"cell": [2, 3], "png": encode_image(np.full((4, 4, 3), 7, np.uint8))}],
+    }
+    return {**d, **changes}
+
+
+def test_a_first_person_record_round_trips_and_decodes() -> None:
+    from vlmsearch.records import FirstPersonRecord, decode_image
+
+    rec = FirstPersonRecord.from_dict(_first_person(), (5, 5))
+    assert FirstPersonRecord.from_dict(rec.to_dict(), (5, 5)) == rec
+    rgb = rec.rgb()
+    assert rgb.shape == (2, 6, 8, 3) and rgb[0].max() < 30 and rgb[1].min() > 170
+    crop_png = rec.crops[0][1]
+    np.testing.assert_array_equal(decode_image(crop_png, (4, 4), "crop"), 7)  # lossless
+
+
+@pytest.mark.parametrize(
+    ("changes", "words"),
+    [
+        ({"views": 13}, "out of range"),
+        ({"jpeg": "not base64!"}, "not base64"),
+        ({"boxes": [{"view": 2, "box": [0, 0, 1, 1], "cell": [0, 0], "object": True}]}, "view 2"),
+        ({"boxes": [{"view": 0, "box": [0, 0, 9, 1], "cell": [0, 0], "object": True}]}, "inside"),
+        ({"boxes": [{"view": 0, "box": [0, 0, 1, 1], "cell": [9, 0], "object": True}]}, "cell"),
+        ({"boxes": [{"view": 0, "box": [0, 0, 1, 1], "cell": [0, 0], "object": 1}]}, "boolean"),
+        ({"crops": [{"cell": [0, 0], "png": 5}]}, "not text"),
+    ],
+)
+def test_a_malformed_first_person_record_is_one_trace_error(
+    changes: dict[str, Any], words: str
+) -> None:
+    from vlmsearch.records import FirstPersonRecord, TraceError
+
+    with pytest.raises(TraceError, match=words):
+        FirstPersonRecord.from_dict(_first_person(**changes), (5, 5))
+
+
+def test_a_panorama_of_the_wrong_size_does_not_decode() -> None:
+    from vlmsearch.records import FirstPersonRecord, TraceError
+
+    rec = FirstPersonRecord.from_dict(_first_person(width=7), (5, 5))
+    with pytest.raises(TraceError, match="not a 14x6"):
+        rec.rgb()

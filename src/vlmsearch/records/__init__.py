@@ -278,11 +278,13 @@ def decode_image(text: str, size: tuple[int, int], what: str) -> np.ndarray:
         raise TraceError(f"{what} is too large")
     try:
         with Image.open(io.BytesIO(base64.b64decode(text))) as img:
-            if img.size != size or img.mode != "RGB" or img.format not in ("PNG", "JPEG"):
-                raise TraceError(f"{what} is not a {size[0]}x{size[1]} RGB PNG or JPEG")
-            return np.asarray(img, dtype=np.uint8)
+            ok = img.size == size and img.mode == "RGB" and img.format in ("PNG", "JPEG")
+            pixels = np.asarray(img, dtype=np.uint8) if ok else None
     except (OSError, ValueError, Image.DecompressionBombError):
         raise TraceError(f"{what} does not decode") from None
+    if pixels is None:
+        raise TraceError(f"{what} is not a {size[0]}x{size[1]} RGB PNG or JPEG")
+    return pixels
 
 
 def _b64(x: Any, what: str) -> str:
