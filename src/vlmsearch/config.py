@@ -16,6 +16,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from vlmsearch.config3d import Engine3DConfig
 from vlmsearch.errors import ConfigError
 from vlmsearch.registry import parse_spec
 
@@ -526,6 +527,8 @@ class Preset:
     backend: BackendConfig = field(default_factory=BackendConfig)
     #: The planner of `run_episode` and `vlmsearch episode` (studies: their conditions).
     planner: PlannerConfig = field(default_factory=PlannerConfig)
+    #: The 3D world's settings (read only with ``world.engine=miniworld``).
+    engine3d: Engine3DConfig = field(default_factory=Engine3DConfig)
 
     def __post_init__(self) -> None:
         check_int(self.trials, "trials", 1)
@@ -599,6 +602,7 @@ class Preset:
                 team=TeamConfig(**data.get("team", {})),
                 backend=BackendConfig(**data.get("backend", {})),
                 planner=PlannerConfig(**data.get("planner", {})),
+                engine3d=Engine3DConfig(**data.get("engine3d", {})),
             )
         except (TypeError, KeyError) as exc:
             raise ConfigError(f"invalid preset data: {exc}") from None
@@ -629,6 +633,7 @@ _LATE_SECTIONS: dict[str, Any] = {
     "team": TeamConfig(),
     "backend": BackendConfig(),
     "planner": PlannerConfig(),
+    "engine3d": Engine3DConfig(),
 }
 
 #: The first fit (docs/fit.md, `vlmsearch study fit --query-grid none`): three free
@@ -698,7 +703,7 @@ def get_preset(name: str) -> Preset:
 # -- overrides from the command line (`--set SECTION.FIELD=VALUE`) --------------------------
 
 #: Preset sections `--set` reaches; `trials` is a plain field.
-SECTIONS = ("world", "sensor", "blur", "search", "vlm", "team", "backend", "planner")
+SECTIONS = ("world", "sensor", "blur", "search", "vlm", "team", "backend", "planner", "engine3d")
 
 
 def override_keys(section: str | None = None) -> tuple[str, ...]:

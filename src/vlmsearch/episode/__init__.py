@@ -118,9 +118,18 @@ def _start(
         observation_model=model,
         perception=perception,
         rng=env.world.planner_rng(),
-        blur=preset.blur,
+        blur=planner_blur(preset),
     )
     return env, obs, team, iface, model
+
+
+def planner_blur(preset: Preset) -> Any:
+    """The blur model the agent plans with: the preset's, but with no distance blur in the
+    3D world (``world.engine=miniworld``: its crops are not blurred with distance, so a
+    planner predicting ``blur.distance_slope`` there would model a camera that is not)."""
+    if preset.world.engine == "miniworld" and preset.blur.distance_slope > 0.0:
+        return replace(preset.blur, distance_slope=0.0)
+    return preset.blur
 
 
 def _planner(
@@ -155,7 +164,8 @@ def check_episode(
     if preset.team.robots != 1:
         preset = replace(preset, team=replace(preset.team, robots=1, starts=None))
     name, params = _planner(preset, planner_name, planner_params)
-    _start(preset, name, params, seed, None, interface, observation_model, None)
+    env = _start(preset, name, params, seed, None, interface, observation_model, None)[0]
+    env.close()  # a 3D world holds a GL context
 
 
 def run_episode(
@@ -197,7 +207,9 @@ def run_episode(
     )
     recorder = Recorder(model, env.n_robots) if record_trace else None
     drive_episode(env, obs, team, recorder)
-    return _result(env, team, preset, planner_name, params, iface.name, model, seed, recorder)
+    result = _result(env, team, preset, planner_name, params, iface.name, model, seed, recorder)
+    env.close()  # a 3D world frees its scene (the grid's holds nothing)
+    return result
 
 
 def start_episode(

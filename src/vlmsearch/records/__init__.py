@@ -22,6 +22,12 @@ episode on a map (``world.map``): its free cells, resolution, origin and digest,
 draws the walls without the map file. The open grid writes no ``map`` (its bytes unchanged);
 a trace without one is an open-grid episode, and its grid is the preset's.
 
+Within versions 2 and 3, each step of a 3D episode (``world.engine=miniworld``) carries
+``first_person`` (`FirstPersonRecord`): the panorama the robot took there as one JPEG (the V
+views side by side), the detector's boxes and the camera's crops of that step (PNG), so a
+replay shows what the robot and the VLM saw without the 3D engine. Grid steps write no
+``first_person``.
+
 Every version loads; fields a version lacks are None (a missing query distance is 0).
 `TRACE_VERSION` is the newest, what a team trace is written as.
 """
@@ -62,6 +68,7 @@ __all__ = [
     "TRACE_FORMAT",
     "TRACE_SUFFIXES",
     "TRACE_VERSION",
+    "FirstPersonRecord",
     "PosteriorRecord",
     "QueryRecord",
     "RobotRecord",
@@ -69,8 +76,10 @@ __all__ = [
     "Trace",
     "TraceError",
     "TraceHeader",
+    "decode_image",
     "decode_map",
     "decode_occupancy",
+    "encode_image",
     "encode_occupancy",
     "map_entry",
     "read_trace",
@@ -241,6 +250,129 @@ class RobotRecord:
         )
 
 
+#: Largest panorama a trace may carry (views x width, height, in pixels).
+MAX_PANORAMA_PIXELS = 12 * 1280 * 1280
+
+
+def encode_image(rgb: np.ndarray, fmt: str = "PNG") -> str:
+    """An (H, W, 3) uint8 image as base64 text: PNG (lossless: the VLM's crops, checked by
+    digest) or JPEG (quality 80: a panorama, shown only)."""
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    img = Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8))
+    img.save(buf, format=fmt, **({"quality": 80} if fmt == "JPEG" else {}))
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def decode_image(text: str, size: tuple[int, int], what: str) -> np.ndarray:
+    """The (H, W, 3) uint8 image of base64 `text` (PNG or JPEG) of `size` = (W, H);
+    `TraceError` when it does not decode to an RGB image of that size."""
+    import io
+
+    from PIL import Image
+
+    if size[0] * size[1] > MAX_PANORAMA_PIXELS:
+        raise TraceError(f"{what} is too large")
+    try:
+        with Image.open(io.BytesIO(base64.b64decode(text))) as img:
+            ok = img.size == size and img.mode == "RGB" and img.format in ("PNG", "JPEG")
+            pixels = np.asarray(img, dtype=np.uint8) if ok else None
+    except (OSError, ValueError, Image.DecompressionBombError):
+        raise TraceError(f"{what} does not decode") from None
+    if pixels is None:
+        raise TraceError(f"{what} is not a {size[0]}x{size[1]} RGB PNG or JPEG")
+    return pixels
+
+
+def _b64(x: Any, what: str) -> str:
+    if not isinstance(x, str):
+        raise TraceError(f"{what} is not text")
+    try:
+        base64.b64decode(x, validate=True)
+    except ValueError:
+        raise TraceError(f"{what} is not base64") from None
+    return x
+
+
+Box = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class FirstPersonRecord:
+    """A 3D step (the module doc): `jpeg` the base64 JPEG of robot 0's `views` views of
+    `width` x `height` side by side (for display), `boxes` the detector's boxes that step,
+    each ``(view, (x0, y0, x1, y1), cell, is_object)`` (pixels of its view, the cell it was
+    placed in, and whether a real object made it: False is a false alarm, evaluation side as
+    the trace's scenario is), and `crops` the camera's images of that step, each
+    ``(object cell, base64 PNG)``: the VLM's images, lossless, so a replay shows them
+    exactly (checked against each query's digest)."""
+
+    views: int
+    width: int
+    height: int
+    jpeg: str
+    boxes: tuple[tuple[int, Box, Cell, bool], ...] = ()
+    crops: tuple[tuple[Cell, str], ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "views": self.views,
+            "width": self.width,
+            "height": self.height,
+            "jpeg": self.jpeg,
+            "boxes": [
+                {"view": v, "box": list(b), "cell": [c[0], c[1]], "object": o}
+                for v, b, c, o in self.boxes
+            ],
+            "crops": [{"cell": [c[0], c[1]], "png": png} for c, png in self.crops],
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, shape: tuple[int, int]) -> FirstPersonRecord:
+        if not isinstance(d, dict):
+            raise TraceError("first_person is malformed")
+        views, width, height = (
+            _int(d.get(k), f"first_person {k}") for k in ("views", "width", "height")
+        )
+        if not (1 <= views <= 12 and 1 <= width <= 1280 and 1 <= height <= 1280):
+            raise TraceError(f"first_person panorama {views} x {width} x {height} is out of range")
+        jpeg = _b64(d.get("jpeg"), "first_person jpeg")
+        boxes, crops = d.get("boxes"), d.get("crops", [])
+        if not isinstance(boxes, list) or not isinstance(crops, list):
+            raise TraceError("first_person boxes or crops are malformed")
+        out = []
+        for b in boxes:
+            if not isinstance(b, dict) or not isinstance(b.get("box"), list) or len(b["box"]) != 4:
+                raise TraceError("a first_person box is malformed")
+            view = _int(b.get("view"), "a first_person box's view")
+            if not 0 <= view < views:
+                raise TraceError(f"a first_person box's view {view} is not in [0, {views})")
+            x0, y0, x1, y1 = (_num(v, "a first_person box edge") for v in b["box"])
+            if not (0 <= x0 < x1 <= width and 0 <= y0 < y1 <= height):
+                raise TraceError("a first_person box is not inside its view")
+            is_object = b.get("object")
+            if not isinstance(is_object, bool):
+                raise TraceError("a first_person box's object flag is not a boolean")
+            cell = _cell(b.get("cell"), shape, "a first_person box's cell")
+            out.append((view, (x0, y0, x1, y1), cell, is_object))
+        cr = []
+        for c in crops:
+            if not isinstance(c, dict):
+                raise TraceError("a first_person crop is malformed")
+            cell = _cell(c.get("cell"), shape, "a first_person crop's cell")
+            cr.append((cell, _b64(c.get("png"), "a first_person crop's png")))
+        return cls(views, width, height, jpeg, tuple(out), tuple(cr))
+
+    def rgb(self) -> np.ndarray:
+        """The decoded (V, H, W, 3) uint8 panorama (JPEG: for display, not exact)."""
+        v, h, w = self.views, self.height, self.width
+        strip = decode_image(self.jpeg, (v * w, h), "first_person jpeg")
+        return np.ascontiguousarray(strip.reshape(h, v, w, 3).transpose(1, 0, 2, 3))
+
+
 @dataclass(frozen=True)
 class StepRecord:
     """The state after `step` moves, and the plan chosen from there (None on the last)."""
@@ -262,26 +394,33 @@ class StepRecord:
     plan_ms: float | None = None
     #: Every robot of a team (version 3; None: one robot).
     robots: tuple[RobotRecord, ...] | None = None
+    #: The 3D world's panorama and boxes at this step (None: a grid episode, not written).
+    first_person: FirstPersonRecord | None = None
 
     def to_dict(self) -> dict[str, Any]:
         robots = None if self.robots is None else [r.to_dict() for r in self.robots]
-        return {
-            "step": self.step,
-            "position": [self.position[0], self.position[1]],
-            "detections": [[x, y] for x, y in self.detections],
-            "object_cells": [[x, y] for x, y in self.object_cells],
-            "queries": [q.to_dict() for q in self.queries],
-            "occupancy": self.occupancy,
-            "H_sp": self.H_sp,
-            "H_sem": self.H_sem,
-            "posterior": self.posterior.to_dict(),
-            "path": None if self.path is None else [[x, y] for x, y in self.path],
-            "move": None if self.move is None else [self.move[0], self.move[1]],
-            "I_sp": self.I_sp,
-            "I_sem": self.I_sem,
-            "score": self.score,
-            "plan_ms": self.plan_ms,
-        } | ({} if robots is None else {"robots": robots})
+        fp = None if self.first_person is None else {"first_person": self.first_person.to_dict()}
+        return (
+            {
+                "step": self.step,
+                "position": [self.position[0], self.position[1]],
+                "detections": [[x, y] for x, y in self.detections],
+                "object_cells": [[x, y] for x, y in self.object_cells],
+                "queries": [q.to_dict() for q in self.queries],
+                "occupancy": self.occupancy,
+                "H_sp": self.H_sp,
+                "H_sem": self.H_sem,
+                "posterior": self.posterior.to_dict(),
+                "path": None if self.path is None else [[x, y] for x, y in self.path],
+                "move": None if self.move is None else [self.move[0], self.move[1]],
+                "I_sp": self.I_sp,
+                "I_sem": self.I_sem,
+                "score": self.score,
+                "plan_ms": self.plan_ms,
+            }
+            | ({} if robots is None else {"robots": robots})
+            | (fp or {})
+        )
 
     @classmethod
     def from_dict(cls, d: Any, shape: tuple[int, int], t: int | None = None) -> StepRecord:
@@ -324,6 +463,9 @@ class StepRecord:
             robots=None
             if robots is None
             else tuple(RobotRecord.from_dict(r, shape) for r in robots),
+            first_person=None
+            if d.get("first_person") is None
+            else FirstPersonRecord.from_dict(d["first_person"], shape),
         )
 
 

@@ -7,6 +7,12 @@ replay rebuilds the world from the header's preset and seed and renders each que
 digest the trace recorded (`util.image_digest`, 16 digits, version 2) — or, for version-1 traces,
 against the recorded blur draw — and left out, with a note, when it does not match (e.g.
 the rendering code changed since the trace was written).
+
+A 3D episode (``world.engine=miniworld``) is not re-rendered: its images are crops of the
+robot's panoramas, which depend on the path. Its steps carry the camera's crops
+(`records.FirstPersonRecord`, PNG), and each query's image is the crop of its object's cell
+stored at its step or an earlier one (a view the agent kept and asked about later) whose
+digest matches the recorded one. No 3D engine is needed.
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from __future__ import annotations
 import base64
 import io
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -48,6 +55,8 @@ def query_images(replay: Replay) -> QueryImages:
     out = QueryImages(n_queries=len(wanted))
     if not wanted:
         return out
+    if replay.preset.get("world", {}).get("engine", "grid") == "miniworld":
+        return _recropped(replay, wanted, out)
     try:
         world = World(Preset.from_dict(replay.preset), replay.header.seed)
     except (VlmsearchError, KeyError, TypeError, ValueError) as exc:
@@ -74,6 +83,39 @@ def query_images(replay: Replay) -> QueryImages:
             f"{mismatched} of {len(wanted)} query images could not be reproduced "
             "(rendering changed since the trace was written)"
         )
+    return out
+
+
+def _recropped(replay: Replay, wanted: list[tuple[int, int, Any]], out: QueryImages) -> QueryImages:
+    """The 3D episode's query images, from the crops its steps stored (module doc)."""
+    from vlmsearch.episode import TRACE_DIGEST_DIGITS
+    from vlmsearch.records import TraceError, decode_image
+    from vlmsearch.util import image_digest
+
+    side = int(replay.preset.get("world", {}).get("image_size", 64))
+    missing = 0
+    for t, k, q in wanted:
+        found = None
+        for s in range(t, -1, -1):  # a kept view is asked about after the step that took it
+            fp = replay.steps[s].first_person
+            for cell, png in () if fp is None else fp.crops:
+                if cell != q.cell:
+                    continue
+                try:
+                    image = decode_image(png, (side, side), "a first_person crop")
+                except TraceError:
+                    continue
+                if q.image_sha256 and image_digest(image, TRACE_DIGEST_DIGITS) == q.image_sha256:
+                    found = image
+                    break
+            if found is not None:
+                break
+        if found is None:
+            missing += 1
+        else:
+            out.images[(t, k)] = found
+    if missing:
+        out.note = f"{missing} of {len(wanted)} query images are not among the trace's crops"
     return out
 
 
