@@ -53,8 +53,9 @@ __all__ = [
 ]
 
 #: The built-in vocabulary files shipped in the package: the paper's three families, the
-#: default six-colour one, and the paper's plus size (``paper4``) and outline (``paper5``).
-BUILTIN_VOCABULARIES = ("default", "paper", "paper4", "paper5")
+#: default six-colour one, the paper's plus size (``paper4``) and outline (``paper5``), and
+#: the 3D world's colours x kinds (``3d``, docs/world3d_perception.md).
+BUILTIN_VOCABULARIES = ("default", "paper", "paper4", "paper5", "3d")
 #: What the renderer can draw, per attribute family (None: any value, colours need an sRGB).
 DRAWABLE: dict[str, tuple[str, ...] | None] = {
     "color": None,
