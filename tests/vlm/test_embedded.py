@@ -222,6 +222,9 @@ def test_never_receives_ground_truth() -> None:
                         "vlmsearch.world.attributes",
                         "vlmsearch.world.colors",  # colour words (and those a file taught)
                         "vlmsearch.world.render",
+                        # the 3D reader renders its reference split (prototypes, trained
+                        # on that split's truth once per process; inference reads pixels)
+                        "vlmsearch.world3d.targets",
                     )
                     world_names |= {a.name for a in node.names}
     assert not world_names & {"DEFAULT_STYLE", "HUE_STYLE_FRACTION", "SIZE_STYLE", "draw_style"}

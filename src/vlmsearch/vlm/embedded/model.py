@@ -48,6 +48,12 @@ from vlmsearch.vlm.embedded.perception import (
     percept_of,
     prepare_prototypes,
 )
+from vlmsearch.vlm.embedded.perception3d import (
+    asks_about_3d,
+    check_perceivable_3d,
+    distribution_3d,
+    percept_3d,
+)
 from vlmsearch.vlm.embedded.persistent import fingerprint
 from vlmsearch.vlm.embedded.reading import recognise
 from vlmsearch.vlm.embedded.writers import Question, answer_writer
@@ -73,7 +79,16 @@ def check_perceivable(attributes: Sequence[AttributeQuery]) -> None:
     would be answered with a uniform distribution, which is no answer: it is refused here,
     before any request, so a study does not silently fuse nothing. A real VLM is asked
     about any family by its name and values.
+
+    A question about `kind` is about a 3D crop (`perception3d.asks_about_3d`): it is read by
+    the 3D reader, which knows colour and kind only (the 3d vocabulary's values); any other
+    family or value in it is refused the same way (`perception3d.check_perceivable_3d`).
     """
+    if asks_about_3d(attributes):
+        reason = check_perceivable_3d(attributes)
+        if reason is not None:
+            raise PerceptionCapabilityError(reason)
+        return
     for a in attributes:
         if a.name not in KNOWN_VALUES:
             raise PerceptionCapabilityError(
@@ -200,16 +215,44 @@ class EmbeddedVLM:
                 self._cache.popitem(last=False)
         return out
 
+    def percept_3d(self, image: np.ndarray) -> Percept:
+        """The 3D reader's percept of a crop (`perception3d.percept_3d`), cached like `percept`
+        (its own keys: the same image read as a 2D view is another percept)."""
+        check_image(image)
+        img = np.ascontiguousarray(image)
+        key = "3d:" + image_digest(img)
+        with self._lock:
+            hit = self._cache.get(key)
+            if hit is not None:
+                self._cache.move_to_end(key)
+                return hit
+        out = percept_3d(img)
+        with self._lock:
+            self._cache[key] = out
+            while len(self._cache) > self.cache_size:
+                self._cache.popitem(last=False)
+        return out
+
+    def _percept_and_reader(
+        self, image: np.ndarray, attributes: Sequence[AttributeQuery]
+    ) -> tuple[Percept, Any]:
+        """The percept of `image` for a question about `attributes` and its distribution
+        function: the 3D reader's for a question about kind, else the 2D reader's."""
+        if asks_about_3d(attributes):
+            return self.percept_3d(image), distribution_3d
+        return self.percept(image), distribution_from_percept
+
     def perceive(
         self, image: np.ndarray, attributes: Sequence[AttributeQuery]
     ) -> dict[str, np.ndarray]:
         """The perception distribution q over each attribute's values (in their order).
 
         This is the pixel reading only; the chat answers (`complete`, `reading`) add the
-        profile's failure model on top of it.
+        profile's failure model on top of it. A question about kind is read by the 3D
+        reader (`perception3d`), any other by the 2D one.
         """
-        p = self.percept(image)
-        return {a.name: distribution_from_percept(p, a, self.config) for a in attributes}
+        p, dist = self._percept_and_reader(image, attributes)
+        return {a.name: dist(p, a, self.config) for a in attributes}
 
     def reading(self, request: VLMRequest) -> dict[str, np.ndarray] | None:
         """The distributions `complete` writes its answer from (None if the prompt is unclear).
@@ -226,12 +269,12 @@ class EmbeddedVLM:
 
     def _reading(self, request: VLMRequest, question: Question) -> dict[str, np.ndarray]:
         cfg = self.config
-        percept = self.percept(request.image)
+        percept, dist = self._percept_and_reader(request.image, question.attributes)
         quality = float(percept.evidence.get("quality", 0.0))
         fp = fingerprint(percept, cfg) if cfg.persistent_rate > 0.0 else None
         out = {}
         for a in question.attributes:
-            q = distribution_from_percept(percept, a, cfg)
+            q = dist(percept, a, cfg)
             out[a.name] = reading(q, a, quality, request, question.format, cfg, fp)
         return out
 

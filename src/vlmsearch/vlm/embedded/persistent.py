@@ -56,7 +56,8 @@ def fingerprint(percept: Percept, cfg: PerceptionConfig) -> str | None:
     # files this process has loaded (it is a stable key of the object, not a colour answer)
     colours = percept.logits.get("color", {})
     colour = _top({c: colours[c] for c in COLOR_HUE_DEG if c in colours})
-    shape = _top(dict(percept.logits.get("shape", {})))
+    # a 3D crop's percept has no shape; its kind word plays that part (`perception3d`)
+    shape = _top(dict(percept.logits.get("shape", percept.logits.get("kind", {}))))
     if not percept.found or colour is None or hue is None or not math.isfinite(float(hue)):
         return None
     offset = (float(hue) - COLOR_HUE_DEG[colour] + 180.0) % 360.0 - 180.0
