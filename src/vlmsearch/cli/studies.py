@@ -158,6 +158,7 @@ def interface_study(
         image_size=p.world.image_size,
         appearance_jitter=p.world.appearance_jitter,
         sharp_twin=sharp_twin,
+        world_engine=p.world.engine,
     )
     _confirm(be, plan_study(be, names, targets), opts.yes)
     result = run_interface_study(
@@ -259,6 +260,7 @@ def calibrate(
         blur=blur_spec,
         image_size=p.world.image_size,
         appearance_jitter=p.world.appearance_jitter,
+        world_engine=p.world.engine,
     )
     _confirm(be, plan_study(be, [name], {"calibration": preview}), opts.yes)
     try:
@@ -271,6 +273,7 @@ def calibrate(
             blur=blur_spec,
             image_size=p.world.image_size,
             appearance_jitter=p.world.appearance_jitter,
+            world_engine=p.world.engine,
             preset=p,
             n_bins=n_bins,
             n_samples=n_samples,

@@ -58,6 +58,7 @@ def run_calibration(
     blur: BlurSpec = "uniform",
     image_size: int = 64,
     appearance_jitter: float = 0.0,
+    world_engine: str = "grid",
     n_bins: int = DEFAULT_N_BINS,
     n_samples: int = DEFAULT_N_SAMPLES,
     holdout: float = DEFAULT_HOLDOUT,
@@ -94,6 +95,7 @@ def run_calibration(
         blur=blur,
         image_size=image_size,
         appearance_jitter=appearance_jitter,
+        world_engine=world_engine,
     )
     if out is None:
         table = collect_answers(

@@ -55,6 +55,7 @@ class TargetSpec:
     blur: BlurSpec = "uniform"
     image_size: int = 64
     appearance_jitter: float = 0.0
+    world_engine: str = "grid"
 
 
 @functools.lru_cache(maxsize=8)
@@ -68,6 +69,7 @@ def _target_set(spec: TargetSpec) -> TargetSet:
         blur=spec.blur,
         image_size=spec.image_size,
         appearance_jitter=spec.appearance_jitter,
+        world_engine=spec.world_engine,
     )
 
 
@@ -237,7 +239,7 @@ def target_spec(ts: TargetSet) -> TargetSpec:
     blur: Any = ts.blur if ts.blur in ("uniform", "sharp") else float(ts.blur)
     split: Split = "calibration" if ts.split == "calibration" else "eval"
     spec = TargetSpec(len(ts), ts.vocabulary, split, ts.seed, blur, ts.image_size,
-                      ts.appearance_jitter)  # fmt: skip
+                      ts.appearance_jitter, ts.engine)  # fmt: skip
     if _target_set(spec).image_hashes() != ts.image_hashes():
         raise ConfigError(
             "these targets are not a whole make_target_set: pass a backend object "

@@ -469,5 +469,6 @@ def calibrate_cell(
         blur=preset_blur(preset.blur),
         image_size=preset.world.image_size,
         appearance_jitter=preset.world.appearance_jitter,
+        world_engine=preset.world.engine,
         preset=preset,
     )

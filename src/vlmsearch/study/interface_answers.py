@@ -114,13 +114,20 @@ def make_study_targets(
     image_size: int = 64,
     appearance_jitter: float = 0.0,
     sharp_twin: bool = True,
+    world_engine: str = "grid",
 ) -> dict[str, TargetSet]:
-    """The evaluation target sets of a study, by condition (see module docstring)."""
+    """The evaluation target sets of a study, by condition (see module docstring).
+
+    `world_engine` "miniworld" (a preset's ``world.engine``) gives first-person crops of the
+    3D world (`targets.make_target_set_3d`): one condition, "sharp" (3D crops are not
+    blurred, so there is no sharp twin).
+    """
     kw: dict[str, Any] = {
         "split": "eval",
         "seed": seed,
         "image_size": image_size,
         "appearance_jitter": appearance_jitter,
+        "world_engine": world_engine,
     }
     main = make_target_set(n, vocabulary, blur=blur, **kw)
     sets = {condition_name(main.blur): main}
@@ -152,7 +159,7 @@ def target_rows(
 ) -> tuple[list[dict[str, Any]], Usage]:
     """The answer rows (one per attribute) of each interface asked about `record`."""
     attrs = attribute_queries(vocabulary)
-    quality = image_quality(record.image)
+    quality = image_quality(record.image) if record.quality is None else record.quality
     truth = record.attribute_dict()
     rows: list[dict[str, Any]] = []
     usage = Usage()

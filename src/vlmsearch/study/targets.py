@@ -42,6 +42,7 @@ __all__ = [
     "combination_counts",
     "image_hash",
     "make_target_set",
+    "make_target_set_3d",
 ]
 
 #: The paper's interface-study size (§V-A).
@@ -71,6 +72,11 @@ class TargetRecord:
     image: np.ndarray
     #: The object's persistent appearance (hue turn in degrees, size factor).
     style: Style = DEFAULT_STYLE
+    #: A 3D target's crop quality (`perception3d.crop_quality`) and its distance from the
+    #: camera in metres (for analysis only); None for a 2D view, whose quality is
+    #: `image_quality` of its pixels.
+    quality: float | None = None
+    distance_m: float | None = None
 
     def attribute_dict(self) -> dict[str, str]:
         return dict(self.attributes)
@@ -91,6 +97,8 @@ class TargetSet:
     image_size: int
     records: tuple[TargetRecord, ...]
     appearance_jitter: float = 0.0
+    #: "grid" (2D renders) or "miniworld" (first-person crops, `make_target_set_3d`).
+    engine: str = "grid"
 
     def __len__(self) -> int:
         return len(self.records)
@@ -114,6 +122,7 @@ class TargetSet:
             self.image_size,
             tuple(self.records[i] for i in indices),
             self.appearance_jitter,
+            self.engine,
         )
 
     def describe(self) -> dict[str, object]:
@@ -128,6 +137,8 @@ class TargetSet:
         }
         if self.appearance_jitter > 0.0:
             out["appearance_jitter"] = self.appearance_jitter
+        if self.engine != "grid":
+            out["engine"] = self.engine
         return out
 
 
@@ -170,8 +181,12 @@ def make_target_set(
     blur: BlurSpec = "uniform",
     image_size: int = 64,
     appearance_jitter: float = 0.0,
+    world_engine: str = "grid",
 ) -> TargetSet:
     """Render `n` seeded targets of `split` spanning the attribute combinations.
+
+    `world_engine` "miniworld" gives first-person crops of the 3D world instead
+    (`make_target_set_3d`); the default, "grid", the 2D views described here.
 
     Combinations come in shuffled passes over the full product of the vocabulary, so with
     n >= n_combinations every combination appears and counts differ by at most one. Each
@@ -195,6 +210,13 @@ def make_target_set(
         raise ConfigError(f"appearance_jitter must be in [0, 1], got {appearance_jitter!r}")
     vocab = get_vocabulary(vocabulary) if isinstance(vocabulary, str) else vocabulary
     label = blur_label(blur)
+    if world_engine == "miniworld":
+        return make_target_set_3d(
+            int(n), vocab, split=split, seed=int(seed), blur=label, image_size=int(image_size),
+            appearance_jitter=jitter,
+        )  # fmt: skip
+    if world_engine != "grid":
+        raise ConfigError(f"world engine must be 'grid' or 'miniworld', got {world_engine!r}")
     root = np.random.SeedSequence(int(seed), spawn_key=(SPLIT_KEYS[split],))
     # spawn(4)'s first three children are spawn(3)'s: the style stream moves nothing else
     order_ss, blur_ss, image_ss, style_ss = root.spawn(4)
@@ -238,3 +260,69 @@ def combination_counts(targets: TargetSet) -> Mapping[tuple[str, ...], int]:
         key = tuple(v for _, v in r.attributes)
         counts[key] = counts.get(key, 0) + 1
     return counts
+
+
+def make_target_set_3d(
+    n: int,
+    vocabulary: Vocabulary,
+    *,
+    split: Split = "eval",
+    seed: int = 0,
+    blur: str = "uniform",
+    image_size: int = 64,
+    appearance_jitter: float = 0.0,
+) -> TargetSet:
+    """`n` first-person crops of the 3D world (`world3d.targets.render_crops`) as a target set.
+
+    The vocabulary's families must be `kind` and, optionally, `color` (the 3d vocabulary),
+    with values the 3D engine shows; without `color` the objects take the 3d vocabulary's
+    colours. Candidates cycle through every combination in shuffled order, in open 8 x 8
+    rooms; the robot stands at random cells and every detection within 6 m is a target
+    (so distances run from about 0.5 to 6 m). The crops carry no simulated blur: the set's
+    label is "sharp" (so no sharp twin is made), `blur` "uniform" or "sharp" are accepted as
+    the preset's default and a blur level is refused; a far object's crop, upsampled from a
+    few pixels, is what degrades. `appearance_jitter` is not applied (MiniWorld draws every
+    object flat in its colour's exact sRGB) and the set records 0. Each record keeps its quality
+    (`perception3d.crop_quality`, the score calibration bins) and distance. Seeding: the
+    split's root ``SeedSequence(seed, spawn_key=(SPLIT_KEYS[split],))``, as for 2D sets, so
+    the two splits never share a scene; the embedded VLM's reference split uses its own
+    seed. Raises `ConfigError` (one line) for a vocabulary the 3D engine cannot show.
+    """
+    from vlmsearch.vlm.embedded.perception3d import COLOURS_3D, crop_quality
+    from vlmsearch.world3d.targets import CropSetConfig, render_crops
+
+    names = vocabulary.attribute_names
+    if "kind" not in names or not set(names) <= {"kind", "color"}:
+        raise ConfigError(
+            f"the 3D world shows color and kind; vocabulary {vocabulary.name!r} has "
+            f"{', '.join(names)} (use --set world.vocabulary=3d)"
+        )
+    if blur not in ("uniform", "sharp"):
+        raise ConfigError(
+            f"blur {blur}: 3D crops are not blurred (their quality falls with distance); "
+            "leave blur at the preset's range"
+        )
+    kinds = vocabulary["kind"].values
+    colours = vocabulary["color"].values if "color" in names else COLOURS_3D
+    root = np.random.SeedSequence(int(seed), spawn_key=(SPLIT_KEYS[split],))
+    crops = render_crops(
+        n, kinds, colours, rng=np.random.default_rng(root),
+        config=CropSetConfig(image_size=image_size),
+    )  # fmt: skip
+    records = []
+    for i, c in enumerate(crops):
+        truth = {"kind": c.kind, "color": c.colour}
+        attrs = tuple((name, truth[name]) for name in names)
+        records.append(
+            TargetRecord(
+                f"{split}-{i:05d}",
+                attrs,
+                0.0,
+                c.image,
+                quality=crop_quality(c.image),
+                distance_m=c.distance_m,
+            )
+        )
+    return TargetSet(
+        vocabulary, split, int(seed), "sharp", int(image_size), tuple(records), 0.0, "miniworld"
+    )
