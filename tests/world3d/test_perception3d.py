@@ -105,3 +105,22 @@ def test_check_perceivable_accepts_the_3d_vocabulary_and_refuses_others() -> Non
 def vocab_kind(vocab: object) -> AttributeQuery:
     fam = vocab["kind"]  # type: ignore[index]
     return AttributeQuery(fam.name, fam.values)
+
+
+def test_a_colour_question_on_a_crop_is_read_in_3d(near_crops: list[CropView]) -> None:
+    from vlmsearch.study.targets import make_target_set
+
+    colour = AttributeQuery("color", p3.COLOURS_3D)
+    shown = [p3.shows_floor(c.image) for c in near_crops]
+    assert np.mean(shown) >= 0.9  # a crop cut at the frame's bottom may miss the floor
+    assert [p3.reads_as_3d(c.image, [colour]) for c in near_crops] == shown
+    flat = make_target_set(30, "default", seed=2)  # 2D views, orange among the colours
+    assert not any(p3.shows_floor(r.image) for r in flat)
+    shape = AttributeQuery("shape", ("circle", "square"))
+    assert not p3.reads_as_3d(near_crops[0].image, [colour, shape])
+    vlm = EmbeddedVLM()
+    hits = [
+        p3.COLOURS_3D[int(np.argmax(vlm.perceive(c.image, [colour])["color"]))] == c.colour
+        for c in near_crops
+    ]
+    assert np.mean(hits) >= 0.85

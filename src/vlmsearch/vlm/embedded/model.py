@@ -53,6 +53,7 @@ from vlmsearch.vlm.embedded.perception3d import (
     check_perceivable_3d,
     distribution_3d,
     percept_3d,
+    reads_as_3d,
 )
 from vlmsearch.vlm.embedded.persistent import fingerprint
 from vlmsearch.vlm.embedded.reading import recognise
@@ -237,8 +238,9 @@ class EmbeddedVLM:
         self, image: np.ndarray, attributes: Sequence[AttributeQuery]
     ) -> tuple[Percept, Any]:
         """The percept of `image` for a question about `attributes` and its distribution
-        function: the 3D reader's for a question about kind, else the 2D reader's."""
-        if asks_about_3d(attributes):
+        function: the 3D reader's for a question about kind or a colour question on a crop
+        that shows the floor (`perception3d.reads_as_3d`), else the 2D reader's."""
+        if reads_as_3d(image, attributes):
             return self.percept_3d(image), distribution_3d
         return self.percept(image), distribution_from_percept
 
@@ -248,8 +250,9 @@ class EmbeddedVLM:
         """The perception distribution q over each attribute's values (in their order).
 
         This is the pixel reading only; the chat answers (`complete`, `reading`) add the
-        profile's failure model on top of it. A question about kind is read by the 3D
-        reader (`perception3d`), any other by the 2D one.
+        profile's failure model on top of it. A question about kind, or about colour on a
+        first-person crop, is read by the 3D reader (`perception3d.reads_as_3d`), any other
+        by the 2D one.
         """
         p, dist = self._percept_and_reader(image, attributes)
         return {a.name: dist(p, a, self.config) for a in attributes}

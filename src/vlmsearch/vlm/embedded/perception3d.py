@@ -39,6 +39,11 @@ with another object at the edge. `read_crop` takes the pixels and nothing else.
   (1 - sigma_edge / (side / 16)), so a far object, upsampled from a few pixels, reads as a
   degraded view, and the failure model of the chat profile (lapses, overconfidence)
   applies to 3D crops exactly as it does to 2D views.
+
+Which reader answers (`reads_as_3d`): a question that names the kind is read here, colour
+included; a question about colour alone (interfaces that ask one attribute per request) is
+read here when the crop shows the wood floor in its bottom rows (`shows_floor`); any
+question with a 2D family goes to the 2D reader without a look at the pixels.
 """
 
 from __future__ import annotations
@@ -77,7 +82,9 @@ __all__ = [
     "object_mask",
     "percept_3d",
     "read_crop",
+    "reads_as_3d",
     "reference",
+    "shows_floor",
     "silhouette_features",
 ]
 
@@ -381,13 +388,55 @@ def family_3d(attribute: AttributeQuery) -> str | None:
 
 
 def asks_about_3d(attributes: Sequence[AttributeQuery]) -> bool:
-    """Whether a question is about a 3D crop: one of its attributes is the object's kind.
-
-    The request carries no flag (the embedded VLM reads only the image and the words, as a
-    server would): `kind` is a family only the 3D world draws, so a question about it is
-    read by this reader, colour included; any other question by the 2D reader, unchanged.
-    """
+    """Whether a question names the object's kind, a family only the 3D world draws."""
     return any(family_3d(a) == "kind" for a in attributes)
+
+
+#: The wood floor as `shows_floor` finds it: hue, saturation and value ranges around the
+#: floor's measured ones (hue 29-34 deg, saturation 0.17-0.60, median 0.56, value
+#: 0.53-0.67 on empty rooms), widened for lighting; the crop's bottom rows it looks at, and
+#: the share of floor pixels there that makes a first-person crop.
+FLOOR_HUE_DEG = (22.0, 40.0)
+FLOOR_SAT = (0.3, FLOOR_SATURATION)
+FLOOR_VALUE = (0.35, 0.8)
+FLOOR_ROWS = 0.15
+FLOOR_SHARE = 0.25
+
+
+def shows_floor(image: NDArray[np.uint8]) -> bool:
+    """Whether `image` looks like a first-person crop: its bottom rows show the wood floor.
+
+    Objects stand on the floor and a crop keeps a margin around the box, so the bottom 15 %
+    of the rows is mostly floor (at least 0.32 of them in 99 % of 400 rendered crops, median
+    1.0); a 2D view's bottom rows are its grey background (at most 0.11 of them floor-like,
+    a blurred orange object's halo, over 600 views of each built-in 2D vocabulary at blur
+    U[0, 1] and appearance jitter 1). The threshold is `FLOOR_SHARE` (0.25).
+    """
+    n = max(1, round(image.shape[0] * FLOOR_ROWS))
+    hue, sat, val = _hsv(image[-n:])
+    h = np.degrees(hue)
+    floor = (
+        (h > FLOOR_HUE_DEG[0]) & (h < FLOOR_HUE_DEG[1]) & (sat > FLOOR_SAT[0])
+        & (sat < FLOOR_SAT[1]) & (val > FLOOR_VALUE[0]) & (val < FLOOR_VALUE[1])
+    )  # fmt: skip
+    return bool(floor.mean() >= FLOOR_SHARE)
+
+
+def reads_as_3d(image: NDArray[np.uint8], attributes: Sequence[AttributeQuery]) -> bool:
+    """Whether the embedded VLM reads this question about this image with the 3D reader.
+
+    The request carries no flag (the model reads only the image and the words, as a server
+    would). A question that names the kind (`asks_about_3d`) is a 3D one, colour included; a
+    question about colour only is one when the image shows the floor (`shows_floor`):
+    interfaces that ask one attribute per request ask colour alone. Every other question
+    (any 2D family in it) goes to the 2D reader without looking, so 2D answers are as
+    before.
+    """
+    if asks_about_3d(attributes):
+        return True
+    if not attributes or any(family_3d(a) != "color" for a in attributes):
+        return False
+    return shows_floor(image)
 
 
 def check_perceivable_3d(attributes: Sequence[AttributeQuery]) -> str | None:
