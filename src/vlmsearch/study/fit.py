@@ -119,6 +119,7 @@ def _interface_accuracy(preset: Preset, n_targets: int, seed: int) -> float:
         image_size=preset.world.image_size,
         appearance_jitter=preset.world.appearance_jitter,
         sharp_twin=False,
+        world_engine=preset.world.engine,
     )
     res = run_interface_study(backend, ["direct-score"], targets, seed=seed, n_boot=0,
                               progress=False, figure=False)  # fmt: skip

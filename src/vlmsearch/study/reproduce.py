@@ -180,6 +180,7 @@ def reproduce(
             blur=blur,
             image_size=p.world.image_size,
             appearance_jitter=p.world.appearance_jitter,
+            world_engine=p.world.engine,
         )
         if confirm is not None:
             confirm(
@@ -203,6 +204,7 @@ def reproduce(
             blur=blur,
             image_size=p.world.image_size,
             appearance_jitter=p.world.appearance_jitter,
+            world_engine=p.world.engine,
             progress=progress,
             preset=p,
             workers=concurrency,
