@@ -83,6 +83,7 @@ nav:
       - Teams of robots: team.md
       - Floor plans: maps.md
       - The 3D world (MiniWorld): world3d.md
+      - Reading 3D crops (colour and kind): world3d_perception.md
       - The map study: map_study.md
       - Long horizons (eig-global, branch and bound): long_horizon.md
       - The scale study: scale_study.md
