@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import ModuleType
 
 import numpy as np
@@ -55,3 +56,16 @@ def test_the_interface_study_runs_on_3d_targets(engine: ModuleType) -> None:
     by_id = {r.target_id: r.quality for r in ts}
     assert all(q == by_id[t] for t, q in zip(table["target_id"], table["quality"], strict=True))
     assert table["correct"].mean() > 0.4
+
+
+@pytest.mark.parametrize("command", ["interface", "calibrate"])
+def test_cli_refuses_kind_in_the_grid_world_for_the_embedded_vlm(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from vlmsearch.cli import main
+
+    out = tmp_path / ("out.json" if command == "calibrate" else "out")
+    assert main(["study", command, "--set", "world.vocabulary=3d", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "world.engine=miniworld" in err[0]
+    assert not out.exists()

@@ -69,6 +69,24 @@ def _blur(text: str, preset: Preset) -> BlurSpec:
     return level
 
 
+def _check_world(preset: Preset) -> None:
+    """Refuse the embedded VLM on a vocabulary with `kind` in the grid world (one line): it
+    reads kind from first-person crops only, and the 2D renderer does not draw kind."""
+    from vlmsearch.world.attributes import get_vocabulary
+
+    names = get_vocabulary(preset.world.vocabulary).attribute_names
+    if (
+        preset.world.engine == "grid"
+        and "kind" in names
+        and preset.backend.kind in ("embedded", "embedded-ideal")
+    ):
+        fail(
+            "the embedded VLM reads kind from first-person crops only and the grid world "
+            "does not draw it: add --set world.engine=miniworld, or ask a real VLM "
+            "(--backend openai)"
+        )
+
+
 def _backend(opts: StudyOptions, preset: Preset) -> tuple[Any, Any, Any]:
     """The study's `BackendSpec`, its backend built here (for the cost estimate) and the
     client limits of `opts` (--concurrency, --rpm, --tpm)."""
@@ -142,6 +160,7 @@ def interface_study(
     from vlmsearch.study.store import check_study_kind
 
     p = opts.effective(world=False, vocabulary=vocabulary, image_size=image_size)
+    _check_world(p)
     names = parse_interfaces(interfaces)
     blur_spec = _blur(blur, p)
     check_out_dir(out)
@@ -233,6 +252,7 @@ def calibrate(
     from vlmsearch.study.targets import make_target_set
 
     p = opts.effective(world=False, vocabulary=vocabulary, image_size=image_size)
+    _check_world(p)
     names = parse_interfaces(interface)
     if len(names) != 1:
         fail(f"--interface takes exactly one interface name, got {interface!r}")
