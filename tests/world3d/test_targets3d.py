@@ -69,3 +69,24 @@ def test_cli_refuses_kind_in_the_grid_world_for_the_embedded_vlm(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "world.engine=miniworld" in err[0]
     assert not out.exists()
+
+
+def test_a_served_vlm_gets_the_same_crops_over_the_openai_path(engine: ModuleType) -> None:
+    from vlmsearch.vlm.client.openai_backend import OpenAIBackend
+    from vlmsearch.vlm.serve.server import ServerThread, create_app
+
+    ts = make_target_set(4, "3d", seed=2, world_engine="miniworld")
+    itfs = ["direct-probability", "token-logprob"]
+    local = collect_answers(EmbeddedVLM(), itfs, ts, seed=0)
+    srv = ServerThread(create_app(model_name="w3d-test")).start()
+    try:
+        backend = OpenAIBackend("w3d-test", base_url=srv.base_url, max_retries=0)
+        served = collect_answers(backend, itfs, ts, seed=0)
+    finally:
+        srv.stop()
+    assert (served["error"] == "").all()
+    assert list(served["predicted"]) == list(local["predicted"])
+    # the answers, not their texts: a remote backend's declared capabilities shape the
+    # requests (e.g. Token-Logprob's letters), not what the model reads from the crop
+    for a, b in zip(served["distribution"], local["distribution"], strict=True):
+        assert a == pytest.approx(b, abs=1e-6)
