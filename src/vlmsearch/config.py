@@ -636,13 +636,11 @@ _LATE_SECTIONS: dict[str, Any] = {
     "engine3d": Engine3DConfig(),
 }
 
-#: The first fit (docs/fit.md, `vlmsearch study fit --query-grid none`): three free
-#: parameters — p_detect 0.6, blur growing with the viewing distance (slope 0.6) and 5 % of
-#: object-attribute pairs persistently misread — fit to the paper's Random (20 %) and
-#: Coverage (72.7 %) convergence and its interface accuracy (0.89–0.93), on top of fixed
-#: choices: each object keeps its own appearance (jitter 1), a persistent misreading shows
-#: in 85 % of the views, independent lapses lowered to 0.5–3 %; every view queried. The
-#: `paper-v1` and `quick` presets.
+#: The first fit (docs/fit.md, `study fit --query-grid none`; presets `paper-v1`, `quick`):
+#: p_detect 0.6, blur slope 0.6 with the viewing distance, 5 % of object-attribute pairs
+#: persistently misread, fit to the paper's Random (20 %) and Coverage (72.7 %) convergence
+#: and interface accuracy (0.89–0.93) over fixed choices (own appearance per object, a
+#: persistent misreading in 85 % of views, lapses 0.5–3 %); every view queried.
 _FITTED_V1: dict[str, dict[str, Any]] = {
     "world": {"appearance_jitter": 1.0},
     "sensor": {"p_detect": 0.6},
@@ -655,12 +653,10 @@ _FITTED_V1: dict[str, dict[str, Any]] = {
     },
 }
 
-#: The fitted regime (docs/fit.md, `vlmsearch study fit`, issue 30): the same fixed choices
-#: and three free parameters fit to the same baseline numbers, now with the query policy as
-#: a fourth parameter fit to the paper's Spatial-EIG queries per trial (16.2) only — p_detect
-#: 0.6, distance slope 0.6, 10 % of object-attribute pairs persistently misread, and
-#: `decisive:tau=0.0001` (ask when one more answer is expected to raise max π by >= 1e-4;
-#: the first look at every object is asked). Every other EIG number is a prediction.
+#: The refit (docs/fit.md, `vlmsearch study fit`, issue 30): the same choices and targets,
+#: plus the query policy fit to the paper's Spatial-EIG queries (16.2) only — 10 % pairs
+#: persistently misread and `decisive:tau=0.0001` (ask when one more answer is expected to
+#: raise max π by >= 1e-4; first looks always). Every other EIG number is a prediction.
 _FITTED: dict[str, dict[str, Any]] = {
     **_FITTED_V1,
     "vlm": {**_FITTED_V1["vlm"], "persistent_rate": 0.1},
