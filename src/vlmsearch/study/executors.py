@@ -95,6 +95,19 @@ def die_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="vlmsearch-parent-watchdog", daemon=True).start()
 
 
+def pool_context() -> Any:
+    """The multiprocessing context of the pools: the platform's default (fork on Linux),
+    unless this process holds an OpenGL context — the 3D engine loaded (MiniWorld's pyglet
+    opens a headless EGL context at import, e.g. when a study checks its 3D setting before
+    the trials). A forked child cannot use a parent's GL context: it hangs at its first
+    render. Then forkserver: its server process starts clean and forks the workers."""
+    import multiprocessing
+
+    if "pyglet.gl" in sys.modules:
+        return multiprocessing.get_context("forkserver")
+    return multiprocessing.get_context()
+
+
 class Executor(Protocol):
     def run(self, fn: Callable[[Any], Any], tasks: Sequence[Any]) -> Iterator[tuple[int, Any]]: ...
 
@@ -131,7 +144,10 @@ class LocalExecutor:
             yield from ThreadExecutor(self.concurrency).run(fn, tasks)
             return
         with ProcessPoolExecutor(
-            max_workers=workers, initializer=die_with_parent, initargs=(os.getpid(),)
+            max_workers=workers,
+            mp_context=pool_context(),
+            initializer=die_with_parent,
+            initargs=(os.getpid(),),
         ) as pool:
             yield from _bounded(pool, fn, tasks, 2 * workers)
 
@@ -232,10 +248,9 @@ def _threaded_worker(
 def _threaded_processes(
     fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int, concurrency: int
 ) -> Iterator[tuple[int, Any]]:
-    import multiprocessing
     import queue
 
-    ctx = multiprocessing.get_context()
+    ctx = pool_context()
     todo, results = ctx.Queue(), ctx.Queue()
     # indices go out as results come back (2 per thread ahead), not all at once: a study
     # of 10^8 tasks would otherwise queue 10^8 of them before the first one ran
