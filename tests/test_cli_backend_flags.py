@@ -117,7 +117,7 @@ def test_reproduce_backend_is_backend_kind(
 
     tiny = rp.ReproduceSize(calibration_targets=60, interface_targets=6, trials=1, n_boot=20)
     monkeypatch.setattr(rp, "QUICK", tiny)
-    argv = ["reproduce", "--quick", "--executor", "serial", "--no-progress"]
+    argv = ["reproduce", "--quick", "--preset", "quick", "--executor", "serial", "--no-progress"]
     flag, by_set = tmp_path / "flag", tmp_path / "set"
     assert main([*argv, "--backend", "embedded-ideal", "--out", str(flag)]) == 0
     assert main([*argv, "--set", "backend.kind=embedded-ideal", "--out", str(by_set)]) == 0
