@@ -117,3 +117,22 @@ def test_run_fit_passes_executor_concurrency_and_traces_to_its_sweep(
         run_fit(tmp_path, base=get_preset("quick"), trials=1, executor="serial",
                 concurrency=3, save_traces=True)  # fmt: skip
     assert (seen["executor"], seen["concurrency"], seen["save_traces"]) == ("serial", 3, True)
+
+
+def test_run_fit_passes_yes_to_its_sweep(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A fit past the sweep's confirmation size (--trials 50: 10 800 trials) runs with --yes."""
+    seen: dict[str, object] = {}
+
+    def spy(*args: object, **kwargs: object) -> None:
+        seen.update(kwargs)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("vlmsearch.study.fit.run_sweep", spy)
+    with pytest.raises(KeyboardInterrupt):
+        run_fit(tmp_path, base=get_preset("quick"), trials=50, yes=True)
+    assert seen["yes"] is True
+    with pytest.raises(ConfigError, match="--yes"):
+        from vlmsearch.study.sweep import check_sweep_size
+
+        axes = parse_grid([*FIT_GRID, FIT_QUERY_GRID])
+        check_sweep_size(axes, 3, 50, True, False)  # what the fit's sweep refuses without it

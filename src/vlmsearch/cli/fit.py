@@ -22,7 +22,9 @@ commands = command_app()
 @study_command(
     commands, "fit", without={"address", "rpm", "tpm"}, defaults={"preset": "wide-view"},
     helps={"preset": "Base preset the fixed choices and the grid are applied to.",
-           "executor": "local (process pool), serial, or ray."},
+           "executor": "local (process pool), serial, or ray.",
+           "yes": "Run a sweep of more than 10 000 trials (e.g. --trials 50); send paid "
+                  "requests."},
 )  # fmt: skip
 def fit_preset(
     *,
@@ -56,7 +58,8 @@ def fit_preset(
     base = opts.effective(trials=trials, default_trials=40)
     ready = opts.prepare(base, "the fit", out=out)  # a remote VLM asks first
     table = run_fit(out, base=base, trials=base.trials, interface_targets=interface_targets,
-                    query_grid=qgrid, seed=seed, on_stage=lambda line: typer.echo(line, err=True),
+                    query_grid=qgrid, seed=seed, yes=opts.yes,
+                    on_stage=lambda line: typer.echo(line, err=True),
                     **opts.engine(ready.limits))  # fmt: skip
     cols = ["cell", *(["query_policy", "spatial_eig_queries"] if qgrid else []),
             "random_converged_pp", "coverage_converged_pp", "interface_accuracy_pp",

@@ -142,11 +142,14 @@ def run_fit(
     executor: str = "local",
     concurrency: int = 1,
     save_traces: bool = False,
+    yes: bool = False,
 ) -> pd.DataFrame:
     """Run the fit (module docstring); write ``fit.csv`` ranked by the objective and return it.
 
     `query_grid`: ``search.query_policy=V1,V2,...``, the query policy's values (None: not
-    fitted, the base preset's policy throughout, and no Spatial-EIG runs).
+    fitted, the base preset's policy throughout, and no Spatial-EIG runs). `yes`: run the
+    sweep even past `sweep.MAX_RUNS_WITHOUT_CONFIRMATION` trials (the default fit runs
+    8640; ``--trials 50`` would be 10 800).
     """
     from vlmsearch.study.sweep import parse_grid
 
@@ -169,7 +172,7 @@ def run_fit(
     sweep_axes = axes if qaxis is None else (*axes, qaxis)
     res = run_sweep(start, sweep_axes, conds, Path(out) / "sweep", trials=trials, seed=seed,
                     executor=executor, workers=workers, progress=progress, on_stage=say,
-                    concurrency=concurrency, save_traces=save_traces)  # fmt: skip
+                    concurrency=concurrency, save_traces=save_traces, yes=yes)  # fmt: skip
     cells = res.cells.set_index(["cell", "condition"])
     rows: list[dict[str, Any]] = []
     qrows: list[dict[str, Any]] = []
