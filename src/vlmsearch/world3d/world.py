@@ -20,9 +20,10 @@ streams and the moves are `world.simulator.World`'s; only the senses differ:
   as 0.0: a crop is as sharp as the frame; what falls with distance is the crop's source
   resolution (a far object's box has few pixels) and the detection probability.
 - **view** (for replays): the crops this world took, by (cell, index). A replay does not
-  rebuild the scene: the trace stores each step's panorama (PNG) and boxes, and the
-  replay recrops a query's image from them, checked against the recorded digest
-  (`replay.images`).
+  rebuild the scene: the trace stores each step's panorama (JPEG, shown only), its boxes
+  and the camera's crops (PNG, lossless), and the replay reads a query's image from the
+  stored crops, checked against the recorded digest (`records.FirstPersonRecord`,
+  `replay.images`).
 
 Truth: the scene (true positions), the detector model and the occupancy it reports read
 simulator truth, as the 2D sensor does. The crops the VLM sees and everything the agent
