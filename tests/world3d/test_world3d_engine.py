@@ -352,3 +352,21 @@ def test_a_panorama_of_the_wrong_size_does_not_decode() -> None:
     rec = FirstPersonRecord.from_dict(_first_person(width=7), (5, 5))
     with pytest.raises(TraceError, match="not a 14x6"):
         rec.rgb()
+
+
+def test_engine3d_detector_defaults_are_the_detector_models() -> None:
+    """`Engine3DConfig`'s ``detector_*`` fields copy `DetectorConfig`'s defaults (the config
+    layer cannot import the detector); the two must not drift apart."""
+    from vlmsearch.world3d.detector import DetectorConfig
+
+    e, d = Engine3DConfig(), DetectorConfig()
+    pairs = {
+        "detector_min_share": d.min_share,
+        "detector_p_max": d.p_max,
+        "detector_half_distance_m": d.half_distance,
+        "detector_steepness": d.steepness,
+        "detector_share_exponent": d.share_exponent,
+        "detector_false_alarm_rate": d.false_alarm_rate,
+        "detector_box_noise": d.box_noise,
+    }
+    assert {k: getattr(e, k) for k in pairs} == pairs
